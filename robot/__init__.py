@@ -1,0 +1,1 @@
+"""Robot side of the lab: parameters, description (URDF), dynamics models, drivers."""

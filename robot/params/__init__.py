@@ -1,0 +1,168 @@
+"""Robot parameters: one YAML file, loaded into validated, immutable models.
+
+Every number the rest of the project uses about the robot comes from
+``mobile_manipulator.yaml`` beside this module. Overrides (for studies of
+model uncertainty, or a scenario's ``params`` block) are dotted keys, e.g.
+``{"arm.m3": 1.5, "base.linear_friction": 10.0}``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+PARAMS_FILE = Path(__file__).with_name("mobile_manipulator.yaml")
+
+_Positive = Field(gt=0.0, allow_inf_nan=False)
+_NonNegative = Field(ge=0.0, allow_inf_nan=False)
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+def _check_triplet(values: list[float], name: str, minimum: float = 0.0) -> list[float]:
+    if len(values) != 3:
+        raise ValueError(f"{name} needs 3 values (waist, shoulder, elbow), got {len(values)}")
+    for v in values:
+        if not math.isfinite(v) or v < minimum:
+            raise ValueError(f"{name} values must be finite and >= {minimum}, got {v}")
+    return values
+
+
+class ArmParams(_Frozen):
+    """Katana 6M-180, three joints; thin uniform rods (m, kg, N*m*s/rad, kg*m^2)."""
+
+    d1: float = _Positive
+    a2: float = _Positive
+    a3: float = _Positive
+    m1: float = _Positive
+    m2: float = _Positive
+    m3: float = _Positive
+    friction: list[float]
+    armature: list[float]
+    encoder_counts: list[int]
+    mount: list[float]
+    visual_radius: float = _Positive
+
+    @field_validator("friction", "armature")
+    @classmethod
+    def _triplet(cls, v: list[float], info: Any) -> list[float]:
+        return _check_triplet(v, info.field_name)
+
+    @field_validator("encoder_counts")
+    @classmethod
+    def _counts(cls, v: list[int]) -> list[int]:
+        return [int(c) for c in _check_triplet([float(c) for c in v], "encoder_counts", 1.0)]
+
+    @field_validator("mount")
+    @classmethod
+    def _mount(cls, v: list[float]) -> list[float]:
+        if len(v) != 3 or not all(math.isfinite(x) for x in v):
+            raise ValueError("mount needs 3 finite coordinates (x, y, z) in m")
+        return v
+
+
+class BaseParams(_Frozen):
+    """Pioneer 3-AT skid-steer base (kg, m, kg*m^2, N*s/m, N*m*s/rad)."""
+
+    mass: float = _Positive
+    track: float = _Positive
+    wheel_radius_right: float = _Positive
+    wheel_radius_left: float = _Positive
+    length: float = _Positive
+    width: float = _Positive
+    yaw_inertia: float = _Positive
+    linear_friction: float = _NonNegative
+    angular_friction: float = _NonNegative
+    encoder_counts: int = Field(gt=0)
+    chassis_height: float = _Positive
+    chassis_bottom: float = _NonNegative
+    wheelbase: float = _Positive
+    wheel_width: float = _Positive
+
+
+class RobotParams(_Frozen):
+    """All robot numbers (SI)."""
+
+    gravity: float = _NonNegative
+    arm: ArmParams
+    base: BaseParams
+
+
+def _apply_override(tree: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    node: Any = tree
+    for i, part in enumerate(parts[:-1]):
+        if not isinstance(node, dict) or part not in node:
+            raise KeyError(f"unknown parameter '{'.'.join(parts[: i + 1])}'")
+        node = node[part]
+    leaf = parts[-1]
+    if isinstance(node, list):
+        index = int(leaf)
+        if not 0 <= index < len(node):
+            raise KeyError(f"unknown parameter '{key}' (index out of range)")
+        node[index] = value
+        return
+    if not isinstance(node, dict) or leaf not in node:
+        raise KeyError(f"unknown parameter '{key}'")
+    node[leaf] = value
+
+
+def raw_params() -> dict[str, Any]:
+    """The parameter file as plain nested dicts and lists."""
+    with PARAMS_FILE.open() as fh:
+        return yaml.safe_load(fh)
+
+
+def load_params(overrides: dict[str, Any] | None = None) -> RobotParams:
+    """Load the robot parameters, optionally overriding dotted keys.
+
+    ``overrides={"arm.m3": 1.5, "arm.friction.0": 0.3}``; an unknown key raises
+    ``KeyError`` naming it, an invalid value raises ``pydantic.ValidationError``.
+    """
+    tree = raw_params()
+    for key, value in (overrides or {}).items():
+        _apply_override(tree, key, value)
+    return RobotParams.model_validate(tree)
+
+
+def scaled_params(params: RobotParams, factor: float) -> RobotParams:
+    """Copy with every mass, inertia and friction value scaled by ``factor``.
+
+    Used to give a controller a wrong model (e.g. +/-20 %) while the plant
+    keeps the nominal one.
+    """
+    arm = params.arm.model_copy(
+        update={
+            "m1": params.arm.m1 * factor,
+            "m2": params.arm.m2 * factor,
+            "m3": params.arm.m3 * factor,
+            "friction": [f * factor for f in params.arm.friction],
+            "armature": [a * factor for a in params.arm.armature],
+        }
+    )
+    base = params.base.model_copy(
+        update={
+            "mass": params.base.mass * factor,
+            "yaw_inertia": params.base.yaw_inertia * factor,
+            "linear_friction": params.base.linear_friction * factor,
+            "angular_friction": params.base.angular_friction * factor,
+        }
+    )
+    return params.model_copy(update={"arm": arm, "base": base})
+
+
+__all__ = [
+    "PARAMS_FILE",
+    "ArmParams",
+    "BaseParams",
+    "RobotParams",
+    "load_params",
+    "raw_params",
+    "scaled_params",
+]

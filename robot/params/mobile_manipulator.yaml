@@ -1,0 +1,56 @@
+# Robot numbers: the one source of truth (SI units, radians).
+# Values from the thesis's annex A are marked "annex A.x"; every value the
+# thesis leaves out carries the reason for the number chosen.
+
+gravity: 9.81                    # m/s^2 along -z (thesis 2.2.1)
+
+arm:
+  # Katana 6M-180, three joints used (thesis table 2.1 / annex A.1).
+  # Links are thin uniform rods: COM at mid-length, inertia m*l^2/12 across
+  # the rod and zero along it.
+  d1: 0.06                       # m, waist link length along the waist axis (annex A.1)
+  a2: 0.19                       # m, shoulder link length (annex A.1)
+  a3: 0.327                      # m, elbow link length (annex A.1)
+  m1: 2.867                      # kg, waist link (annex A.1)
+  m2: 0.633                      # kg, shoulder link (annex A.1)
+  m3: 1.300                      # kg, elbow link (annex A.1)
+  friction: [0.42, 0.42, 0.42]   # N*m*s/rad, viscous, waist/shoulder/elbow (annex A.1)
+  # Rotor inertia added on the diagonal of M. The rod model gives the waist
+  # zero inertia about its own axis, so M(1,1) = 0 whenever the arm is
+  # vertical; 1e-3 kg*m^2 (order of a geared DC motor's reflected rotor
+  # inertia) keeps M invertible there. Shoulder and elbow stay the thesis's.
+  armature: [1.0e-3, 0.0, 0.0]   # kg*m^2
+  # Encoder counts per joint revolution (Katana 300 config katana6M180.cfg,
+  # motors 1-3; see shared hardware fact sheet).
+  encoder_counts: [51200, 94976, 81408]
+  # Joint limits of the real arm from the same config (rad, project angles);
+  # the simulator does not enforce them, the hardware backend does.
+  mount: [0.0, 0.0, 0.277]       # m, waist origin in the base frame: centre of the Pioneer 3-AT top plate (height 0.277 m); the thesis puts the arm on the base axis
+  visual_radius: 0.03            # m, drawn rod radius (rendering only)
+
+base:
+  # Pioneer 3-AT (annex A.3 for mass, track and wheel radii).
+  mass: 12.0                     # kg (annex A.3)
+  track: 0.381                   # m, wheel centre to wheel centre, L (annex A.3)
+  wheel_radius_right: 0.111      # m, Rr (annex A.3)
+  wheel_radius_left: 0.111       # m, Rl (annex A.3)
+  # Not given by the thesis: yaw inertia of a uniform 12 kg box of the
+  # Pioneer 3-AT's footprint, m*(l^2+w^2)/12.
+  length: 0.508                  # m, chassis footprint length (Pioneer 3-AT)
+  width: 0.497                   # m, chassis footprint width (Pioneer 3-AT)
+  yaw_inertia: 0.505073          # kg*m^2, Jb = 12*(0.508^2+0.497^2)/12
+  # Not given by the thesis: chosen so the open-loop tests of 2.3.2 reach a
+  # terminal speed in a few seconds near the real robot's top speeds.
+  # Cv: time constant mb/Cv = 1 s, 1+1 N*m gives 9.01 N -> 0.75 m/s terminal.
+  linear_friction: 12.0          # N*s/m, Cv
+  # Cw: time constant Jb/Cw = 0.36 s, +1/-1 N*m gives 3.43 N*m -> 2.45 rad/s
+  # terminal (the Pioneer 3-AT turns at up to ~140 deg/s).
+  angular_friction: 1.4          # N*m*s/rad, Cw
+  # Wheel encoder counts per wheel revolution. Not in the thesis nor the
+  # fact sheets: 100-line quadrature encoder behind a 49.8:1 gearbox.
+  encoder_counts: 19920
+  # Drawing only (the dynamics use mass, Jb, track and radii).
+  chassis_height: 0.18           # m
+  chassis_bottom: 0.097          # m, so the top plate sits at 0.277 m
+  wheelbase: 0.268               # m, front to rear axle (Pioneer 3-AT)
+  wheel_width: 0.095             # m
