@@ -1,0 +1,110 @@
+"""Flatten a pinocchio-backed model into arrays the compiled kernel reads."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from robot.model import DynamicsModel
+
+
+def _inertia6(inertia: pin.Inertia) -> np.ndarray:
+    """6x6 spatial inertia, pinocchio order [linear; angular], about the frame origin."""
+    return np.array(inertia.matrix(), dtype=float)
+
+
+@dataclass(frozen=True)
+class CompiledTree:
+    """Arrays of one model for the kernel.
+
+    Bodies 0..nb-1 are the revolute links in order; ``parent[i] == -1`` means
+    the root (the base body, or the fixed world for the arm alone).
+    Transforms are the child joint frame in the parent's, at zero angle.
+    """
+
+    parent: np.ndarray  # (nb,) int64
+    rot: np.ndarray  # (nb, 3, 3)
+    trans: np.ndarray  # (nb, 3)
+    axis: np.ndarray  # (nb, 3) joint axis in the child frame
+    inertia: np.ndarray  # (nb, 6, 6)
+    base_inertia: np.ndarray  # (6, 6); zeros when there is no base
+    has_base: int  # 1 when v starts with [v, omega]
+    armature: np.ndarray  # (nv,)
+    friction: np.ndarray  # (nv,)
+    gravity: float  # m/s^2
+    input_matrix: np.ndarray  # (nv, nu)
+
+    @property
+    def nb(self) -> int:
+        return int(self.parent.shape[0])
+
+    @property
+    def nv(self) -> int:
+        return int(self.armature.shape[0])
+
+    def as_tuple(self) -> tuple:
+        """The layout the numba functions take."""
+        return (
+            self.parent,
+            self.rot,
+            self.trans,
+            self.axis,
+            self.inertia,
+            self.base_inertia,
+            self.has_base,
+            self.armature,
+            self.friction,
+            self.gravity,
+        )
+
+
+def compile_tree(model: DynamicsModel) -> CompiledTree:
+    """Read the tree of ``model`` from its pinocchio model."""
+    pm = model.pin_model
+    parents: list[int] = []
+    rots: list[np.ndarray] = []
+    trans: list[np.ndarray] = []
+    axes: list[np.ndarray] = []
+    inertias: list[np.ndarray] = []
+    base_inertia = np.zeros((6, 6))
+    body_of_joint: dict[int, int] = {}
+    q0 = pin.neutral(pm)
+    for j in range(1, pm.njoints):
+        joint = pm.joints[j]
+        if pm.names[j] == "root_joint":
+            base_inertia = _inertia6(pm.inertias[j])
+            body_of_joint[j] = -1
+            continue
+        if joint.nv != 1:
+            raise ValueError(f"joint {pm.names[j]!r}: only revolute joints are supported in the kernel")
+        jd = joint.createData()
+        joint.calc(jd, q0)
+        S = np.array(jd.S).reshape(6)
+        if np.linalg.norm(S[:3]) > 1e-12 or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-12:
+            raise ValueError(f"joint {pm.names[j]!r} is not revolute")
+        placement = pm.jointPlacements[j]
+        parent_joint = pm.parents[j]
+        parents.append(-1 if parent_joint == 0 else body_of_joint[parent_joint])
+        rots.append(np.array(placement.rotation))
+        trans.append(np.array(placement.translation))
+        axes.append(S[3:].copy())
+        inertias.append(_inertia6(pm.inertias[j]))
+        body_of_joint[j] = len(parents) - 1
+    nb = len(parents)
+    arm_armature = np.array(pm.armature[pm.nv - nb :], dtype=float) if nb else np.zeros(0)
+    armature = np.concatenate((np.zeros(2), arm_armature)) if model.has_base else arm_armature
+    return CompiledTree(
+        parent=np.array(parents, dtype=np.int64),
+        rot=np.array(rots).reshape(nb, 3, 3),
+        trans=np.array(trans).reshape(nb, 3),
+        axis=np.array(axes).reshape(nb, 3),
+        inertia=np.array(inertias).reshape(nb, 6, 6),
+        base_inertia=base_inertia,
+        has_base=1 if model.has_base else 0,
+        armature=armature,
+        friction=model.friction_coefficients(),
+        gravity=float(model.params.gravity),
+        input_matrix=model.input_matrix(),
+    )
