@@ -10,9 +10,13 @@ import pinocchio as pin
 from robot.model import DynamicsModel
 
 
-def _inertia6(inertia: pin.Inertia) -> np.ndarray:
-    """6x6 spatial inertia, pinocchio order [linear; angular], about the frame origin."""
-    return np.array(inertia.matrix(), dtype=float)
+def _inertia_about_origin(inertia: pin.Inertia) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass, first moment m*c, rotational inertia about the frame origin)."""
+    m = float(inertia.mass)
+    c = np.array(inertia.lever, dtype=float)
+    I_com = np.array(inertia.inertia, dtype=float)
+    I_origin = I_com + m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    return m, m * c, I_origin
 
 
 @dataclass(frozen=True)
@@ -28,8 +32,9 @@ class CompiledTree:
     rot: np.ndarray  # (nb, 3, 3)
     trans: np.ndarray  # (nb, 3)
     axis: np.ndarray  # (nb, 3) joint axis in the child frame
-    inertia: np.ndarray  # (nb, 6, 6)
-    base_inertia: np.ndarray  # (6, 6); zeros when there is no base
+    mass: np.ndarray  # (nb + 1,) kg; last entry the base (0 without one)
+    moment: np.ndarray  # (nb + 1, 3) first moment m*c in the body frame (kg*m)
+    inertia: np.ndarray  # (nb + 1, 3, 3) rotational inertia about the body origin (kg*m^2)
     has_base: int  # 1 when v starts with [v, omega]
     armature: np.ndarray  # (nv,)
     friction: np.ndarray  # (nv,)
@@ -51,8 +56,9 @@ class CompiledTree:
             self.rot,
             self.trans,
             self.axis,
+            self.mass,
+            self.moment,
             self.inertia,
-            self.base_inertia,
             self.has_base,
             self.armature,
             self.friction,
@@ -67,14 +73,14 @@ def compile_tree(model: DynamicsModel) -> CompiledTree:
     rots: list[np.ndarray] = []
     trans: list[np.ndarray] = []
     axes: list[np.ndarray] = []
-    inertias: list[np.ndarray] = []
-    base_inertia = np.zeros((6, 6))
+    inertias: list[tuple[float, np.ndarray, np.ndarray]] = []
+    base_inertia: tuple[float, np.ndarray, np.ndarray] = (0.0, np.zeros(3), np.zeros((3, 3)))
     body_of_joint: dict[int, int] = {}
     q0 = pin.neutral(pm)
     for j in range(1, pm.njoints):
         joint = pm.joints[j]
         if pm.names[j] == "root_joint":
-            base_inertia = _inertia6(pm.inertias[j])
+            base_inertia = _inertia_about_origin(pm.inertias[j])
             body_of_joint[j] = -1
             continue
         if joint.nv != 1:
@@ -90,9 +96,10 @@ def compile_tree(model: DynamicsModel) -> CompiledTree:
         rots.append(np.array(placement.rotation))
         trans.append(np.array(placement.translation))
         axes.append(S[3:].copy())
-        inertias.append(_inertia6(pm.inertias[j]))
+        inertias.append(_inertia_about_origin(pm.inertias[j]))
         body_of_joint[j] = len(parents) - 1
     nb = len(parents)
+    all_inertias = [*inertias, base_inertia]
     arm_armature = np.array(pm.armature[pm.nv - nb :], dtype=float) if nb else np.zeros(0)
     armature = np.concatenate((np.zeros(2), arm_armature)) if model.has_base else arm_armature
     return CompiledTree(
@@ -100,8 +107,9 @@ def compile_tree(model: DynamicsModel) -> CompiledTree:
         rot=np.array(rots).reshape(nb, 3, 3),
         trans=np.array(trans).reshape(nb, 3),
         axis=np.array(axes).reshape(nb, 3),
-        inertia=np.array(inertias).reshape(nb, 6, 6),
-        base_inertia=base_inertia,
+        mass=np.array([m for m, _, _ in all_inertias]),
+        moment=np.array([h for _, h, _ in all_inertias]).reshape(nb + 1, 3),
+        inertia=np.array([i for _, _, i in all_inertias]).reshape(nb + 1, 3, 3),
         has_base=1 if model.has_base else 0,
         armature=armature,
         friction=model.friction_coefficients(),

@@ -1,0 +1,200 @@
+"""Turn a :class:`~sim.scenario.Scenario` into the kernel's arrays.
+
+Nothing here integrates anything: it loads the models (plant and the CTP's
+own, possibly wrong, model), flattens them, and encodes references,
+disturbances, sensors and the controller.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from robot.model import DynamicsModel, load_model
+from robot.params import RobotParams, load_params, scaled_params
+from sim.axes import ACTUATORS, AXES, BODIES
+from sim.kernel.dynamics import workspace
+from sim.kernel.loop import CTRL_CTP, CTRL_OPEN, CTRL_PD, SENSOR_ENCODER, SENSOR_IDEAL
+from sim.kernel.signals import (
+    DIST_AXIS,
+    DIST_BODY,
+    DIST_COLUMNS,
+    REF_EXPONENTIAL,
+    REF_HOLD,
+    REF_MINJERK,
+    REF_RAMP,
+    REF_STEP,
+    REF_WAYPOINTS,
+)
+from sim.kernel.tree import CompiledTree, compile_tree
+from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
+
+REF_COLUMNS = 1 + 2 * 64
+
+
+@lru_cache(maxsize=64)
+def _model_cached(name: str, params_json: str, scale: float) -> tuple[DynamicsModel, CompiledTree]:
+    params = load_params(json.loads(params_json))
+    if scale != 1.0:
+        params = scaled_params(params, scale)
+    model = load_model(name, params)
+    return model, compile_tree(model)
+
+
+def model_and_tree(name: str, overrides: dict[str, Any] | None = None, scale: float = 1.0) -> tuple[DynamicsModel, CompiledTree]:
+    """Load (cached) a model and its compiled tree."""
+    return _model_cached(name, json.dumps(overrides or {}, sort_keys=True), float(scale))
+
+
+def sensor_quantum(model_name: str, params: RobotParams) -> np.ndarray:
+    """One encoder count per axis: rad for joints, m of path for base_linear,
+    rad of heading for base_angular (one count on one wheel)."""
+    b = params.base
+    r = 0.5 * (b.wheel_radius_left + b.wheel_radius_right)
+    wheel = 2.0 * np.pi * r / b.encoder_counts
+    per_axis = {
+        "base_linear": wheel,
+        "base_angular": wheel / b.track,
+        "waist": 2.0 * np.pi / params.arm.encoder_counts[0],
+        "shoulder": 2.0 * np.pi / params.arm.encoder_counts[1],
+        "elbow": 2.0 * np.pi / params.arm.encoder_counts[2],
+    }
+    return np.array([per_axis[a] for a in AXES[model_name]])
+
+
+def encode_reference(spec: ReferenceSpec | None, initial: float) -> tuple[int, np.ndarray]:
+    """Kernel code and parameter row of one axis's reference."""
+    row = np.zeros(REF_COLUMNS)
+    if spec is None or spec.kind == "hold":
+        row[0] = initial if spec is None or spec.start is None else spec.start
+        return REF_HOLD, row
+    y0 = initial if spec.start is None else spec.start
+    if spec.kind == "step":
+        row[:3] = (spec.t0, y0, spec.target)
+        return REF_STEP, row
+    if spec.kind == "exponential":
+        row[:4] = (spec.t0, y0, spec.target, spec.tau)
+        return REF_EXPONENTIAL, row
+    if spec.kind == "ramp":
+        t1 = spec.t1 if spec.t1 is not None else 1e9
+        row[:4] = (spec.t0, y0, spec.rate, t1)
+        return REF_RAMP, row
+    if spec.kind == "min_jerk":
+        row[:4] = (spec.t0, y0, spec.target, spec.duration)
+        return REF_MINJERK, row
+    pts = spec.waypoints
+    n = len(pts)
+    row[0] = n
+    row[1 : 1 + n] = [p[0] for p in pts]
+    row[1 + n : 1 + 2 * n] = [p[1] for p in pts]
+    return REF_WAYPOINTS, row
+
+
+def encode_references(scenario: Scenario, p0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(kinds (nv,), params (nv, REF_COLUMNS)) for every axis."""
+    axes = AXES[scenario.model]
+    kinds = np.zeros(len(axes), dtype=np.int64)
+    params = np.zeros((len(axes), REF_COLUMNS))
+    for i, a in enumerate(axes):
+        kinds[i], params[i] = encode_reference(scenario.reference.get(a), float(p0[i]))
+    return kinds, params
+
+
+def encode_disturbances(model_name: str, specs: list[DisturbanceSpec]) -> np.ndarray:
+    """Kernel rows for the disturbance pulses (see :mod:`sim.kernel.signals`)."""
+    axes = AXES[model_name]
+    bodies = BODIES[model_name]
+    arm_bodies = [b for b in bodies if b != "base_link"]
+    rows = np.zeros((len(specs), DIST_COLUMNS))
+    for i, d in enumerate(specs):
+        rows[i, 2:4] = (d.t0, d.t1)
+        if d.kind == "axis":
+            rows[i, 0] = DIST_AXIS
+            rows[i, 1] = axes.index(str(d.axis))
+            rows[i, 4] = d.magnitude
+        else:
+            rows[i, 0] = DIST_BODY
+            rows[i, 1] = len(arm_bodies) if d.body == "base_link" else arm_bodies.index(str(d.body))
+            rows[i, 4:7] = d.force
+            rows[i, 7:10] = d.torque
+            rows[i, 10:13] = d.point
+    return rows
+
+
+def initial_state(scenario: Scenario) -> np.ndarray:
+    """Kernel state ``[p, v, (x, y)]`` from the scenario's initial block."""
+    axes = AXES[scenario.model]
+    p = [scenario.initial.positions.get(a, 0.0) for a in axes]
+    v = [scenario.initial.velocities.get(a, 0.0) for a in axes]
+    y = p + v
+    if "base_linear" in axes:
+        y += [scenario.initial.x, scenario.initial.y]
+    return np.array(y, dtype=float)
+
+
+@dataclass
+class ControllerArrays:
+    """Everything :func:`sim.kernel.loop.control` needs, mutable in place (gains)."""
+
+    kind: int
+    kp: np.ndarray
+    kd: np.ndarray
+    B: np.ndarray
+    Binv: np.ndarray
+    u_open: np.ndarray
+    u_max: np.ndarray
+    tree1: CompiledTree
+    off1: int
+    n1: int
+    tree2: CompiledTree
+    off2: int
+    n2: int
+
+    def as_tuple(self) -> tuple:
+        return (
+            self.kind, self.kp, self.kd, self.B, self.Binv, self.u_open, self.u_max,
+            self.tree1.as_tuple(), self.off1, self.n1, self.tree2.as_tuple(), self.off2, self.n2,
+        )
+
+    def workspaces(self) -> tuple[tuple, tuple]:
+        return workspace(self.tree1.nb, self.tree1.nv), workspace(self.tree2.nb, self.tree2.nv)
+
+
+def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerSpec | None = None) -> ControllerArrays:
+    """Encode the controller; CTP models are built from the scenario's params,
+    then the controller's own overrides and scale."""
+    spec = spec or scenario.controller
+    axes = AXES[scenario.model]
+    actuators = ACTUATORS[scenario.model]
+    kp = np.array([spec.gains[a].kp if a in spec.gains else 0.0 for a in axes])
+    kd = np.array([spec.gains[a].kd if a in spec.gains else 0.0 for a in axes])
+    u_open = np.array([spec.open_loop_torques.get(a, 0.0) for a in actuators])
+    u_max = np.array([spec.torque_limits.get(a, np.inf) for a in actuators])
+    B = plant.input_matrix
+    ctrl_overrides = {**scenario.params, **spec.model_params}
+    scale = spec.model_scale
+    kind = {"none": CTRL_OPEN, "pd": CTRL_PD}.get(spec.kind, CTRL_CTP)
+    nv = len(axes)
+    _, tree1 = model_and_tree(scenario.model, ctrl_overrides, scale)
+    tree2, off1, n1, off2, n2 = tree1, 0, nv, 0, 0
+    if spec.kind == "ctp_decoupled" and scenario.model == "mobile_manipulator":
+        _, tree1 = model_and_tree("arm", ctrl_overrides, scale)
+        _, tree2 = model_and_tree("base", ctrl_overrides, scale)
+        off1, n1, off2, n2 = 2, 3, 0, 2
+    return ControllerArrays(kind, kp, kd, B, np.linalg.inv(B), u_open, u_max, tree1, off1, n1, tree2, off2, n2)
+
+
+def sensor_arrays(scenario: Scenario, params: RobotParams, rows: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """(mode, quantum, noise counts (rows, nv)) — the noise drawn from the seed."""
+    quantum = sensor_quantum(scenario.model, params)
+    nv = quantum.shape[0]
+    if scenario.sensor.kind == "ideal":
+        return SENSOR_IDEAL, quantum, np.zeros((rows, nv))
+    n = scenario.sensor.noise_counts
+    rng = np.random.default_rng(scenario.sensor.seed)
+    noise = rng.integers(-n, n + 1, size=(rows, nv)).astype(float) if n > 0 else np.zeros((rows, nv))
+    return SENSOR_ENCODER, quantum, noise

@@ -1,0 +1,265 @@
+"""Scenario: one validated specification that fully determines a run.
+
+GUI, REST, CLI and experiments all build Scenarios; the same Scenario (seed
+included) gives the same Trace. Units are SI and radians; ``Scenario.load``
+reads YAML or JSON; ``scenario_json_schema()`` publishes the schema.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from sim.axes import ACTUATORS, AXES, BODIES
+
+MAX_SAMPLES = 2_000_000
+"""Largest number of trace samples a run may produce (duration x rate)."""
+
+MAX_GAIN = 1.0e7
+MAX_DURATION = 3600.0
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Gains(_Spec):
+    """Per-axis gains: PD uses tau = kp e + kd de; CTP uses them in e'' + kd e' + kp e = 0."""
+
+    kp: Annotated[float, Field(ge=0.0, le=MAX_GAIN, allow_inf_nan=False)] = 0.0
+    kd: Annotated[float, Field(ge=0.0, le=MAX_GAIN, allow_inf_nan=False)] = 0.0
+
+
+class ControllerSpec(_Spec):
+    """Which controller, its gains, and the model it believes in."""
+
+    kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody"] = "none"
+    gains: dict[str, Gains] = Field(default_factory=dict)
+    model_scale: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 1.0
+    """The CTP model's masses, inertias and friction times this factor (1 = perfect model)."""
+    model_params: dict[str, Any] = Field(default_factory=dict)
+    """Parameter overrides seen only by the CTP model (dotted keys)."""
+    torque_limits: dict[str, Positive] = Field(default_factory=dict)
+    """Saturation per actuator (N*m); missing = none."""
+    open_loop_torques: dict[str, Finite] = Field(default_factory=dict)
+    """Constant actuator torques (N*m) added to the controller's output."""
+
+
+class ReferenceSpec(_Spec):
+    """Reference of one axis. ``start`` defaults to the axis's initial position."""
+
+    kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints"] = "step"
+    start: Finite | None = None
+    target: Finite = 1.0
+    t0: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
+    tau: Positive = 0.1
+    """Time constant of the exponential (s)."""
+    duration: Positive = 1.0
+    """Duration of the min-jerk move (s)."""
+    rate: Finite = 0.1
+    """Ramp slope (unit/s), from t0 until t1."""
+    t1: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = None
+    waypoints: list[tuple[Finite, Finite]] = Field(default_factory=list, max_length=64)
+    """(time s, position) pairs, times strictly increasing; min-jerk between them."""
+
+    @model_validator(mode="after")
+    def _check(self) -> ReferenceSpec:
+        if self.kind == "waypoints":
+            if len(self.waypoints) < 2:
+                raise ValueError("waypoints: give at least two (time, position) pairs")
+            times = [w[0] for w in self.waypoints]
+            if any(b <= a for a, b in zip(times, times[1:], strict=False)) or times[0] < 0:
+                raise ValueError("waypoints: times must be >= 0 and strictly increasing")
+        if self.kind == "ramp" and self.t1 is not None and self.t1 < self.t0:
+            raise ValueError("t1 must not be before t0")
+        return self
+
+
+class DisturbanceSpec(_Spec):
+    """A pulse over [t0, t1): a generalized force on an axis, or a wrench on a body."""
+
+    kind: Literal["axis", "body"] = "axis"
+    axis: str | None = None
+    body: str | None = None
+    magnitude: Finite = 0.0
+    """Axis pulse: N for base_linear, N*m otherwise."""
+    force: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Body pulse: force in world axes (N)."""
+    torque: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Body pulse: torque in world axes (N*m)."""
+    point: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Body pulse: where the force acts, in the body frame (m)."""
+    t0: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+    t1: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> DisturbanceSpec:
+        if self.t1 <= self.t0:
+            raise ValueError("t1 must be after t0")
+        if self.kind == "axis" and not self.axis:
+            raise ValueError("an axis disturbance needs 'axis'")
+        if self.kind == "body" and not self.body:
+            raise ValueError("a body disturbance needs 'body'")
+        return self
+
+
+class InitialState(_Spec):
+    """Initial axis positions/velocities by axis name (missing = 0) and base position (m)."""
+
+    positions: dict[str, Finite] = Field(default_factory=dict)
+    velocities: dict[str, Finite] = Field(default_factory=dict)
+    x: Finite = 0.0
+    y: Finite = 0.0
+
+
+class SensorSpec(_Spec):
+    """``ideal``: exact state. ``encoder``: positions quantised at the encoder's
+    counts per revolution plus a uniform integer error in [-noise_counts,
+    noise_counts] counts, velocity by discrete derivative."""
+
+    kind: Literal["ideal", "encoder"] = "ideal"
+    noise_counts: Annotated[int, Field(ge=0, le=10_000)] = 3
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+
+
+class TimingSpec(_Spec):
+    """Duration and rates. ``continuous``: controller inside the ODE (as the
+    thesis simulated), output every 1/rate_hz; ``discrete``: controller and
+    sensors at rate_hz with zero-order hold (as on hardware)."""
+
+    duration: Annotated[float, Field(gt=0.0, le=MAX_DURATION, allow_inf_nan=False)] = 20.0
+    control: Literal["continuous", "discrete"] = "discrete"
+    rate_hz: Annotated[float, Field(gt=0.0, le=100_000.0, allow_inf_nan=False)] = 1000.0
+    substeps: Annotated[int, Field(ge=1, le=1000)] = 1
+    """Discrete mode: RK4 plant steps per control period."""
+    rtol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-7
+    atol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-10
+
+    @property
+    def dt(self) -> float:
+        """Control/output period (s)."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def n_steps(self) -> int:
+        """Number of periods in the run."""
+        return int(round(self.duration * self.rate_hz))
+
+    @model_validator(mode="after")
+    def _check(self) -> TimingSpec:
+        if self.n_steps < 1:
+            raise ValueError("duration must cover at least one control period")
+        if self.n_steps + 1 > MAX_SAMPLES:
+            raise ValueError(
+                f"duration x rate_hz = {self.n_steps} samples, more than the limit of {MAX_SAMPLES}; "
+                "shorten the run or lower the rate"
+            )
+        return self
+
+
+class Scenario(_Spec):
+    """Everything that determines a run."""
+
+    name: str = Field(default="scenario", max_length=200)
+    description: str = Field(default="", max_length=4000)
+    model: Literal["arm", "base", "mobile_manipulator"] = "mobile_manipulator"
+    params: dict[str, Any] = Field(default_factory=dict)
+    """Robot parameter overrides (dotted keys into the params file)."""
+    controller: ControllerSpec = Field(default_factory=ControllerSpec)
+    reference: dict[str, ReferenceSpec] = Field(default_factory=dict)
+    """Reference per axis; axes left out hold their initial position."""
+    initial: InitialState = Field(default_factory=InitialState)
+    disturbances: list[DisturbanceSpec] = Field(default_factory=list, max_length=64)
+    sensor: SensorSpec = Field(default_factory=SensorSpec)
+    timing: TimingSpec = Field(default_factory=TimingSpec)
+
+    @field_validator("params")
+    @classmethod
+    def _params_valid(cls, v: dict[str, Any]) -> dict[str, Any]:
+        from robot.params import load_params
+
+        try:
+            load_params(v)
+        except KeyError as exc:
+            raise ValueError(str(exc).strip("'\"")) from None
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            raise ValueError(f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
+        return v
+
+    @model_validator(mode="after")
+    def _names_exist(self) -> Scenario:
+        axes = AXES[self.model]
+        actuators = ACTUATORS[self.model]
+        bodies = BODIES[self.model]
+
+        def check(names: Any, allowed: tuple[str, ...], what: str, where: str) -> None:
+            for n in names:
+                if n not in allowed:
+                    raise ValueError(f"{where}: unknown {what} '{n}' for model '{self.model}'; choose from {', '.join(allowed)}")
+
+        check(self.controller.gains, axes, "axis", "controller.gains")
+        check(self.controller.torque_limits, actuators, "actuator", "controller.torque_limits")
+        check(self.controller.open_loop_torques, actuators, "actuator", "controller.open_loop_torques")
+        check(self.reference, axes, "axis", "reference")
+        check(self.initial.positions, axes, "axis", "initial.positions")
+        check(self.initial.velocities, axes, "axis", "initial.velocities")
+        for i, d in enumerate(self.disturbances):
+            if d.kind == "axis":
+                check([d.axis], axes, "axis", f"disturbances.{i}.axis")
+            else:
+                check([d.body], bodies, "body", f"disturbances.{i}.body")
+            if d.t0 >= self.timing.duration:
+                raise ValueError(f"disturbances.{i}.t0: starts at {d.t0} s, after the run ends ({self.timing.duration} s)")
+        if self.controller.model_params:
+            from robot.params import load_params
+
+            try:
+                load_params({**self.params, **self.controller.model_params})
+            except (KeyError, ValidationError) as exc:
+                raise ValueError(f"controller.model_params: {exc}") from None
+        return self
+
+    # ----- io -----------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path) -> Scenario:
+        """Read a YAML or JSON file."""
+        text = Path(path).read_text()
+        data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: a scenario file must hold a mapping at the top level")
+        return cls.model_validate(data)
+
+    def dump_yaml(self) -> str:
+        """YAML text of the full scenario (defaults included)."""
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+    def axes(self) -> tuple[str, ...]:
+        """Control axes of this scenario's model, in state order."""
+        return AXES[self.model]
+
+
+def scenario_json_schema() -> dict[str, Any]:
+    """JSON schema of :class:`Scenario` (pydantic, draft 2020-12)."""
+    return Scenario.model_json_schema()
+
+
+def describe_validation_error(exc: ValidationError) -> str:
+    """One readable line per problem, naming the field."""
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "scenario"
+        msg = err["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc}: {msg}")
+    return "; ".join(lines)
+
+

@@ -1,0 +1,177 @@
+"""Run a Scenario: the one entry point from specification to Trace.
+
+:class:`Simulation` keeps the compiled state of one run so it can also be
+advanced in chunks (the live console) with gains, references and
+disturbances changed between chunks; :func:`run_scenario` runs a scenario to
+the end.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sim.axes import ACTUATORS, AXES
+from sim.build import (
+    controller_arrays,
+    encode_disturbances,
+    encode_references,
+    initial_state,
+    model_and_tree,
+    sensor_arrays,
+)
+from sim.kernel.dynamics import workspace
+from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, simulate_continuous, simulate_discrete
+from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
+from sim.trace import Trace
+
+P_MAX = 1.0e4
+"""Runaway bound on |position| (m or rad)."""
+V_MAX = 1.0e4
+"""Runaway bound on |velocity| (m/s or rad/s)."""
+
+STATUS_NAMES = {STATUS_OK: "finished", STATUS_DIVERGED: "diverged", 2: "diverged"}
+
+
+class Simulation:
+    """The compiled, advanceable state of one scenario."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.axes = AXES[scenario.model]
+        self.actuators = ACTUATORS[scenario.model]
+        self.model, self.plant = model_and_tree(scenario.model, scenario.params)
+        self.params = self.model.params
+        self.wsp = workspace(self.plant.nb, self.plant.nv)
+        self.y = initial_state(scenario)
+        self.t = 0.0
+        self.step_index = 0
+        self.dt = scenario.timing.dt
+        self.set_controller(scenario.controller)
+        self.ref_kinds, self.ref_params = encode_references(scenario, self.y[: len(self.axes)])
+        self.set_disturbances(scenario.disturbances)
+        total_rows = scenario.timing.n_steps + 2
+        self.sensor_mode, self.quantum, self._noise = sensor_arrays(scenario, self.params, total_rows)
+        if scenario.timing.control == "continuous" and self._noise.shape[0] > 1:
+            self._noise[0] = self._noise[1]
+        self._memory = np.zeros(len(self.axes) + 1)
+        self._stats = np.zeros(3)
+        self.status = "running"
+        self.t_fail: float | None = None
+
+    # ----- live changes -------------------------------------------------
+    def set_controller(self, spec: ControllerSpec) -> None:
+        """Replace the controller (kind, gains, model) from now on."""
+        self.controller_spec = spec
+        self.ctrl = controller_arrays(self.scenario, self.plant, spec)
+        self._ctrl_tuple = self.ctrl.as_tuple()
+        self._ws1, self._ws2 = self.ctrl.workspaces()
+
+    def set_gains(self, axis: str, kp: float, kd: float) -> None:
+        """Change one axis's gains in place (takes effect at the next control period)."""
+        i = self.axes.index(axis)
+        self.ctrl.kp[i] = kp
+        self.ctrl.kd[i] = kd
+
+    def set_reference(self, axis: str, spec: ReferenceSpec) -> None:
+        """Replace one axis's reference (times are absolute run times)."""
+        from sim.build import encode_reference
+
+        i = self.axes.index(axis)
+        self.ref_kinds[i], self.ref_params[i] = encode_reference(spec, float(self.y[i]))
+
+    def set_disturbances(self, specs: list[DisturbanceSpec]) -> None:
+        """Replace the list of disturbance pulses (absolute times)."""
+        self.disturbances = list(specs)
+        self._dist = encode_disturbances(self.scenario.model, self.disturbances)
+
+    # ----- running ------------------------------------------------------
+    def _noise_rows(self, start: int, rows: int) -> np.ndarray:
+        """Noise rows for samples start..start+rows-1, extending the stream if needed."""
+        need = start + rows
+        if need > self._noise.shape[0]:
+            extra = need - self._noise.shape[0]
+            n = self.scenario.sensor.noise_counts
+            rng = np.random.default_rng([self.scenario.sensor.seed, self._noise.shape[0]])
+            more = rng.integers(-n, n + 1, size=(extra, len(self.axes))).astype(float) if self.sensor_mode else np.zeros((extra, len(self.axes)))
+            self._noise = np.vstack((self._noise, more))
+        return self._noise[start:need]
+
+    def advance(self, n_steps: int) -> dict[str, np.ndarray]:
+        """Simulate ``n_steps`` periods from the current state.
+
+        Returns the samples at t, t + dt, ..., t + n_steps dt (n_steps + 1
+        rows; the first repeats the end of the previous chunk). Stops early
+        when the run diverges (``self.status`` says so).
+        """
+        nv, nu = len(self.axes), len(self.actuators)
+        rows = n_steps + 1
+        T = np.zeros(rows)
+        Y = np.zeros((rows, self.y.shape[0]))
+        R = np.zeros((rows, nv))
+        RD = np.zeros((rows, nv))
+        PM = np.zeros((rows, nv))
+        TAU = np.zeros((rows, nv))
+        U = np.zeros((rows, nu))
+        timing = self.scenario.timing
+        if self.status not in ("running",):
+            raise RuntimeError(f"the simulation has {self.status}; reset it to run again")
+        if timing.control == "discrete":
+            noise = self._noise_rows(self.step_index, rows)
+            status, t_fail, written = simulate_discrete(
+                self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
+                n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U,
+            )
+        else:
+            noise = self._noise_rows(self.step_index, rows + 1)
+            status, t_fail, written = simulate_continuous(
+                self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
+                n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
+            )
+        written = int(written)
+        if status == STATUS_OK:
+            self.y = Y[n_steps].copy()
+            self.t = float(T[n_steps])
+            self.step_index += n_steps
+        else:
+            self.status = STATUS_NAMES[int(status)]
+            self.t_fail = float(t_fail)
+        sl = slice(0, written)
+        return {"t": T[sl], "y": Y[sl], "r": R[sl], "rd": RD[sl], "pm": PM[sl], "tau": TAU[sl], "u": U[sl]}
+
+    def run(self) -> Trace:
+        """Run the scenario from the current state to its end."""
+        start = time.perf_counter()
+        remaining = self.scenario.timing.n_steps - self.step_index
+        out = self.advance(remaining)
+        if self.status == "running":
+            self.status = "finished"
+        wall = time.perf_counter() - start
+        return trace_from_samples(self.scenario, out, self.status, self.t_fail, wall, self._stats)
+
+
+def trace_from_samples(scenario: Scenario, out: dict[str, np.ndarray], status: str, t_fail: float | None,
+                       wall: float, stats: np.ndarray | None = None) -> Trace:
+    """Assemble a :class:`Trace` from kernel sample arrays."""
+    axes = AXES[scenario.model]
+    nv = len(axes)
+    y = out["y"]
+    xy = y[:, 2 * nv : 2 * nv + 2] if y.shape[1] > 2 * nv else np.zeros((y.shape[0], 2))
+    info = {}
+    if stats is not None and scenario.timing.control == "continuous":
+        info = {"accepted_steps": int(stats[1]), "rejected_steps": int(stats[2])}
+    return Trace(
+        scenario=scenario, axes=axes, actuators=ACTUATORS[scenario.model], t=out["t"], position=y[:, :nv],
+        velocity=y[:, nv : 2 * nv], base_xy=xy, reference=out["r"], reference_velocity=out["rd"],
+        measured=out["pm"], generalized_force=out["tau"], actuator=out["u"], status=status, t_fail=t_fail,
+        wall_time=wall, info=info,
+    )
+
+
+def run_scenario(scenario: Scenario) -> Trace:
+    """Run ``scenario`` from its initial state to the end; never raises on divergence
+    (the Trace's ``status`` is ``"diverged"`` with ``t_fail``)."""
+    return Simulation(scenario).run()

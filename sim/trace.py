@@ -1,0 +1,104 @@
+"""Trace: the sampled result of one run, with metrics and CSV export."""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.metrics import axis_metrics, running_itae
+from sim.scenario import Scenario
+
+
+@dataclass
+class Trace:
+    """Sampled signals of a run (rows = samples).
+
+    ``position`` holds the axis positions (s, phi, th1, th2, th3 for the
+    mobile manipulator), ``velocity`` the quasi-velocities, ``base_xy`` the
+    base's world position (zeros without a base), ``measured`` what the
+    sensors reported, ``generalized_force`` the applied control forces and
+    ``actuator`` the actuator torques (wheel and joint, N*m).
+    """
+
+    scenario: Scenario
+    axes: tuple[str, ...]
+    actuators: tuple[str, ...]
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    base_xy: np.ndarray
+    reference: np.ndarray
+    reference_velocity: np.ndarray
+    measured: np.ndarray
+    generalized_force: np.ndarray
+    actuator: np.ndarray
+    status: str = "finished"
+    t_fail: float | None = None
+    wall_time: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def error(self) -> np.ndarray:
+        """Reference minus true position, (N, n_axes)."""
+        return self.reference - self.position
+
+    def axis(self, name: str) -> int:
+        """Column of an axis."""
+        return self.axes.index(name)
+
+    def running_itae(self) -> np.ndarray:
+        """Cumulative ITAE per axis."""
+        return running_itae(self.t, self.error)
+
+    def metrics(self) -> dict[str, Any]:
+        """Status and per-axis indices (see :mod:`sim.metrics`)."""
+        per_axis = {
+            name: axis_metrics(self.t, self.position[:, i], self.reference[:, i]) for i, name in enumerate(self.axes)
+        }
+        return {
+            "scenario": self.scenario.name,
+            "status": self.status,
+            "t_fail": self.t_fail,
+            "duration": float(self.t[-1]) if self.t.size else 0.0,
+            "samples": int(self.t.size),
+            "wall_time": self.wall_time,
+            "axes": per_axis,
+        }
+
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """Header and the table of all signals, for CSV."""
+        names = ["t"]
+        blocks = [self.t[:, None]]
+        for label, arr, cols in (
+            ("pos", self.position, self.axes),
+            ("vel", self.velocity, self.axes),
+            ("ref", self.reference, self.axes),
+            ("refvel", self.reference_velocity, self.axes),
+            ("meas", self.measured, self.axes),
+            ("force", self.generalized_force, self.axes),
+            ("u", self.actuator, self.actuators),
+        ):
+            names += [f"{label}_{c}" for c in cols]
+            blocks.append(arr)
+        if "base_linear" in self.axes:
+            names += ["x", "y"]
+            blocks.append(self.base_xy)
+        return names, np.hstack(blocks)
+
+    def to_csv(self, path: str | Path | None = None) -> str:
+        """Write (or return) the CSV text: one row per sample, SI units."""
+        names, table = self.columns()
+        buf = io.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(names)
+        for row in table:
+            writer.writerow([repr(float(x)) for x in row])
+        text = buf.getvalue()
+        if path is not None:
+            Path(path).write_text(text)
+        return text
