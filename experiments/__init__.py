@@ -1,0 +1,1 @@
+"""Experiments built from Scenarios: the thesis's validation tests, studies, reports."""

@@ -104,7 +104,16 @@ def encode_references(scenario: Scenario, p0: np.ndarray) -> tuple[np.ndarray, n
     return kinds, params
 
 
-def encode_disturbances(model_name: str, specs: list[DisturbanceSpec]) -> np.ndarray:
+def body_com(model: DynamicsModel, body: str) -> list[float]:
+    """Centre of mass of a body in its own frame (m), from the pinocchio model."""
+    pm = model.pin_model
+    frame = pm.frames[pm.getFrameId(body)]
+    if frame.name == "base_link" and model.has_base:
+        return [float(x) for x in pm.inertias[frame.parentJoint].lever]
+    return [float(x) for x in (frame.placement.inverse() * pm.inertias[frame.parentJoint]).lever]
+
+
+def encode_disturbances(model: DynamicsModel, model_name: str, specs: list[DisturbanceSpec]) -> np.ndarray:
     """Kernel rows for the disturbance pulses (see :mod:`sim.kernel.signals`)."""
     axes = AXES[model_name]
     bodies = BODIES[model_name]
@@ -121,7 +130,7 @@ def encode_disturbances(model_name: str, specs: list[DisturbanceSpec]) -> np.nda
             rows[i, 1] = len(arm_bodies) if d.body == "base_link" else arm_bodies.index(str(d.body))
             rows[i, 4:7] = d.force
             rows[i, 7:10] = d.torque
-            rows[i, 10:13] = d.point
+            rows[i, 10:13] = body_com(model, str(d.body)) if d.point == "com" else d.point
     return rows
 
 

@@ -96,8 +96,8 @@ class DisturbanceSpec(_Spec):
     """Body pulse: force in world axes (N)."""
     torque: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Body pulse: torque in world axes (N*m)."""
-    point: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
-    """Body pulse: where the force acts, in the body frame (m)."""
+    point: Vector3 | Literal["com"] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Body pulse: where the force acts, in the body frame (m), or ``"com"``."""
     t0: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
     t1: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
 

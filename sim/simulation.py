@@ -84,7 +84,7 @@ class Simulation:
     def set_disturbances(self, specs: list[DisturbanceSpec]) -> None:
         """Replace the list of disturbance pulses (absolute times)."""
         self.disturbances = list(specs)
-        self._dist = encode_disturbances(self.scenario.model, self.disturbances)
+        self._dist = encode_disturbances(self.model, self.scenario.model, self.disturbances)
 
     # ----- running ------------------------------------------------------
     def _noise_rows(self, start: int, rows: int) -> np.ndarray:

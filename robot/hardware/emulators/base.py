@@ -145,7 +145,12 @@ class EmulatorBase:
             buf = bytearray(packet)
             buf[len(buf) // 2] ^= 0xFF
             packet = bytes(buf)
-        self._out.put(packet)
+        if self.throttle or self._mismatched():
+            self._out.put(packet)
+        else:
+            with contextlib.suppress(OSError):
+                self._transport.write(packet)
+            self.bytes_sent += len(packet)
 
     def _mismatched(self) -> bool:
         if not self.emulate_baud_mismatch:

@@ -1,0 +1,137 @@
+"""Speed benchmark: real-time factors of the simulator, and the ratio against
+the Robotics Toolbox for Python simulating the same arm scenario.
+
+Run with ``mmlab bench`` (``--json`` for one JSON object). The toolbox is an
+optional extra (``pip install -e '.[bench]'``); without it the ratio is
+reported as null.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from robot.params import load_params
+from sim.scenario import Scenario
+from sim.simulation import run_scenario
+
+ARM_AXES = ("waist", "shoulder", "elbow")
+MM_AXES = ("base_linear", "base_angular", "waist", "shoulder", "elbow")
+
+
+def wholebody_ctp_scenario(duration: float = 20.0) -> Scenario:
+    """Whole-body CTP of the full robot at 1 kHz, encoder noise on (3 counts)."""
+    gains = {a: {"kp": 400.0, "kd": 40.0} for a in MM_AXES}
+    return Scenario.model_validate({
+        "name": "bench_wholebody_ctp", "model": "mobile_manipulator",
+        "controller": {"kind": "ctp_wholebody", "gains": gains},
+        "reference": {a: {"kind": "min_jerk", "target": 0.5, "t0": 1.0, "duration": 2.0} for a in MM_AXES},
+        "sensor": {"kind": "encoder", "noise_counts": 3, "seed": 1},
+        "timing": {"duration": duration, "control": "discrete", "rate_hz": 1000.0},
+    })
+
+
+def arm_pd_scenario(duration: float = 20.0, noise: bool = True) -> Scenario:
+    """PD on the arm alone at 1 kHz."""
+    gains = {a: {"kp": 400.0, "kd": 10.0} for a in ARM_AXES}
+    return Scenario.model_validate({
+        "name": "bench_arm_pd", "model": "arm",
+        "controller": {"kind": "pd", "gains": gains},
+        "reference": {a: {"kind": "min_jerk", "target": 0.5, "t0": 1.0, "duration": 2.0} for a in ARM_AXES},
+        "sensor": {"kind": "encoder" if noise else "ideal", "noise_counts": 3, "seed": 1},
+        "timing": {"duration": duration, "control": "discrete", "rate_hz": 1000.0},
+    })
+
+
+def realtime_factor(scenario: Scenario, repeats: int = 5) -> tuple[float, Any]:
+    """Simulated seconds per wall second (best of ``repeats``, metrics included), after a warm-up."""
+    trace = run_scenario(scenario)
+    trace.metrics()
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        trace = run_scenario(scenario)
+        trace.metrics()
+        best = min(best, time.perf_counter() - start)
+    return scenario.timing.duration / best, trace
+
+
+def _toolbox_arm():
+    """The same 3-DOF arm as a DHRobot (thesis table 2.1, rods, friction, armature)."""
+    from roboticstoolbox import DHRobot, RevoluteDH
+
+    a = load_params().arm
+    rods = [
+        dict(d=a.d1, a=0.0, alpha=math.pi / 2, m=a.m1, r=[0.0, -a.d1 / 2, 0.0],
+             I=[a.m1 * a.d1**2 / 12, 0.0, a.m1 * a.d1**2 / 12, 0, 0, 0]),
+        dict(d=0.0, a=a.a2, alpha=0.0, m=a.m2, r=[-a.a2 / 2, 0.0, 0.0], I=[0.0, a.m2 * a.a2**2 / 12, a.m2 * a.a2**2 / 12, 0, 0, 0]),
+        dict(d=0.0, a=a.a3, alpha=0.0, m=a.m3, r=[-a.a3 / 2, 0.0, 0.0], I=[0.0, a.m3 * a.a3**2 / 12, a.m3 * a.a3**2 / 12, 0, 0, 0]),
+    ]
+    links = [RevoluteDH(**rod, B=b, G=1.0, Jm=jm) for rod, b, jm in zip(rods, a.friction, a.armature, strict=True)]
+    return DHRobot(links, name="katana3")
+
+
+def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarray]:
+    """The arm PD scenario (ideal sensors) simulated with the toolbox's ``accel``:
+    same 1 kHz zero-order hold, same RK4 step. Returns (real-time factor, final state)."""
+    from sim.build import encode_references
+    from sim.kernel.signals import reference
+
+    robot = _toolbox_arm()
+    kp = np.array([scenario.controller.gains[a].kp for a in ARM_AXES])
+    kd = np.array([scenario.controller.gains[a].kd for a in ARM_AXES])
+    kinds, params = encode_references(scenario, np.zeros(3))
+    r, rd, rdd = np.zeros(3), np.zeros(3), np.zeros(3)
+    dt = scenario.timing.dt
+    q, qd = np.zeros(3), np.zeros(3)
+
+    def f(qq: np.ndarray, vv: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.asarray(robot.accel(qq, vv, tau), dtype=float).reshape(3)
+
+    steps = int(round(duration / dt))
+    start = time.perf_counter()
+    for k in range(steps):
+        reference(kinds, params, k * dt, r, rd, rdd)
+        tau = kp * (r - q) + kd * (rd - qd)
+        a1 = f(q, qd, tau)
+        q2, v2 = q + 0.5 * dt * qd, qd + 0.5 * dt * a1
+        a2 = f(q2, v2, tau)
+        q3, v3 = q + 0.5 * dt * v2, qd + 0.5 * dt * a2
+        a3 = f(q3, v3, tau)
+        q4, v4 = q + dt * v3, qd + dt * a3
+        a4 = f(q4, v4, tau)
+        q = q + dt / 6 * (qd + 2 * v2 + 2 * v3 + v4)
+        qd = qd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    wall = time.perf_counter() - start
+    return duration / wall, np.concatenate((q, qd))
+
+
+def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
+    """All figures in one dict."""
+    rtf_wb, _ = realtime_factor(wholebody_ctp_scenario(), repeats)
+    rtf_arm, _ = realtime_factor(arm_pd_scenario(), repeats)
+    result: dict[str, Any] = {
+        "realtime_factor_wholebody_ctp": rtf_wb,
+        "realtime_factor_arm_pd": rtf_arm,
+        "speedup_vs_roboticstoolbox": None,
+    }
+    try:
+        import roboticstoolbox  # noqa: F401
+    except ImportError:
+        result["roboticstoolbox"] = "not installed (pip install -e '.[bench]')"
+        return result
+    ideal = arm_pd_scenario(duration=toolbox_seconds, noise=False)
+    rtf_ours, trace = realtime_factor(ideal, repeats)
+    rtf_tb, final_tb = toolbox_arm_pd(ideal, toolbox_seconds)
+    ours_final = np.concatenate((trace.position[-1], trace.velocity[-1]))
+    result.update({
+        "realtime_factor_arm_pd_ideal": rtf_ours,
+        "realtime_factor_roboticstoolbox_arm_pd_ideal": rtf_tb,
+        "speedup_vs_roboticstoolbox": rtf_ours / rtf_tb,
+        "max_state_difference_vs_roboticstoolbox": float(np.max(np.abs(ours_final - final_tb))),
+        "toolbox_simulated_seconds": toolbox_seconds,
+    })
+    return result
