@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from sim.axes import AXIS_UNITS  # noqa: E402
-from sim.trace import Trace  # noqa: E402
+from sim.axes import AXIS_UNITS
+from sim.trace import Trace
 
 
 def trace_figure(trace: Trace, path: str | Path, title: str | None = None) -> Path:

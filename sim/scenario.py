@@ -7,6 +7,7 @@ reads YAML or JSON; ``scenario_json_schema()`` publishes the schema.
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -77,7 +78,7 @@ class ReferenceSpec(_Spec):
             if len(self.waypoints) < 2:
                 raise ValueError("waypoints: give at least two (time, position) pairs")
             times = [w[0] for w in self.waypoints]
-            if any(b <= a for a, b in zip(times, times[1:], strict=False)) or times[0] < 0:
+            if any(b <= a for a, b in itertools.pairwise(times)) or times[0] < 0:
                 raise ValueError("waypoints: times must be >= 0 and strictly increasing")
         if self.kind == "ramp" and self.t1 is not None and self.t1 < self.t0:
             raise ValueError("t1 must not be before t0")
@@ -152,7 +153,7 @@ class TimingSpec(_Spec):
     @property
     def n_steps(self) -> int:
         """Number of periods in the run."""
-        return int(round(self.duration * self.rate_hz))
+        return round(self.duration * self.rate_hz)
 
     @model_validator(mode="after")
     def _check(self) -> TimingSpec:

@@ -94,7 +94,8 @@ class Simulation:
             extra = need - self._noise.shape[0]
             n = self.scenario.sensor.noise_counts
             rng = np.random.default_rng([self.scenario.sensor.seed, self._noise.shape[0]])
-            more = rng.integers(-n, n + 1, size=(extra, len(self.axes))).astype(float) if self.sensor_mode else np.zeros((extra, len(self.axes)))
+            shape = (extra, len(self.axes))
+            more = rng.integers(-n, n + 1, size=shape).astype(float) if self.sensor_mode else np.zeros(shape)
             self._noise = np.vstack((self._noise, more))
         return self._noise[start:need]
 

@@ -80,11 +80,13 @@ def _base_link(p: RobotParams) -> str:
     iyy = b.mass * (b.length**2 + b.chassis_height**2) / 12.0
     body = _inertial(b.mass, (0.0, 0.0, zc), ixx, iyy, iz)
     body += _visual("chassis", _box(b.length, chassis_w, b.chassis_height), (0.0, 0.0, zc), (0, 0, 0), _RED)
-    body += _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, b.chassis_bottom + b.chassis_height + 0.005 - 0.01), (0, 0, 0), _BLACK)
+    top = b.chassis_bottom + b.chassis_height - 0.005
+    body += _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, top), (0, 0, 0), _BLACK)
     for side, y in (("left", b.track / 2.0), ("right", -b.track / 2.0)):
         radius = b.wheel_radius_left if side == "left" else b.wheel_radius_right
         for end, x in (("front", b.wheelbase / 2.0), ("rear", -b.wheelbase / 2.0)):
-            body += _visual(f"wheel_{end}_{side}", _cylinder(radius, b.wheel_width), (x, y, radius), (1.5707963267948966, 0, 0), _BLACK)
+            wheel = _cylinder(radius, b.wheel_width)
+            body += _visual(f"wheel_{end}_{side}", wheel, (x, y, radius), (1.5707963267948966, 0, 0), _BLACK)
     return '  <link name="base_link">\n' + body + "  </link>\n"
 
 

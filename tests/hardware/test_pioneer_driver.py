@@ -25,8 +25,15 @@ def hx(text: str) -> bytes:
     return bytes.fromhex(text.replace(" ", ""))
 
 
-def connect(emu: PioneerEmulator, closers: Closers, request_config: bool = True, **kwargs: object) -> PioneerDriver:
+def connect(
+    emu: PioneerEmulator, closers: Closers, request_config: bool = True, default_timeouts: bool = False, **kwargs: object
+) -> PioneerDriver:
+    """Connected driver. Unless ``default_timeouts``, the link timeout is relaxed to 0.5 s: the
+    emulator shares this process's threads, and the tests not about link loss must not trip on
+    scheduling hiccups."""
     kwargs.setdefault("sync_timeout", 0.3)
+    if not default_timeouts:
+        kwargs.setdefault("link_timeout", 0.5)
     driver = PioneerDriver(emu.url, **kwargs)  # type: ignore[arg-type]
     closers.append(driver.close)
     driver.connect(request_config=request_config)
@@ -219,7 +226,7 @@ def test_bad_packets_are_dropped_and_counted(pioneer_emulator: Factory, closers:
 def test_disconnect_pty_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
     emu = pioneer_emulator("pty", throttle=True)
     lost = threading.Event()
-    driver = connect(emu, closers, on_link_lost=lambda err: lost.set())
+    driver = connect(emu, closers, default_timeouts=True, on_link_lost=lambda err: lost.set())
     driver.enable_motors()
     driver.wait_for_state()
     t0 = time.monotonic()
@@ -237,7 +244,7 @@ def test_disconnect_pty_detected_within_200ms(pioneer_emulator: Factory, closers
 def test_disconnect_tcp_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
     emu = pioneer_emulator("tcp")
     lost = threading.Event()
-    driver = connect(emu, closers, on_link_lost=lambda err: lost.set())
+    driver = connect(emu, closers, default_timeouts=True, on_link_lost=lambda err: lost.set())
     driver.wait_for_state()
     t0 = time.monotonic()
     emu.disconnect_client()
