@@ -197,13 +197,7 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     return ControllerArrays(kind, kp, kd, B, np.linalg.inv(B), u_open, u_max, tree1, off1, n1, tree2, off2, n2)
 
 
-def sensor_arrays(scenario: Scenario, params: RobotParams, rows: int) -> tuple[int, np.ndarray, np.ndarray]:
-    """(mode, quantum, noise counts (rows, nv)) — the noise drawn from the seed."""
-    quantum = sensor_quantum(scenario.model, params)
-    nv = quantum.shape[0]
-    if scenario.sensor.kind == "ideal":
-        return SENSOR_IDEAL, quantum, np.zeros((rows, nv))
-    n = scenario.sensor.noise_counts
-    rng = np.random.default_rng(scenario.sensor.seed)
-    noise = rng.integers(-n, n + 1, size=(rows, nv)).astype(float) if n > 0 else np.zeros((rows, nv))
-    return SENSOR_ENCODER, quantum, noise
+def sensor_setup(scenario: Scenario, params: RobotParams) -> tuple[int, np.ndarray]:
+    """(kernel sensor mode, one encoder count per axis)."""
+    mode = SENSOR_IDEAL if scenario.sensor.kind == "ideal" else SENSOR_ENCODER
+    return mode, sensor_quantum(scenario.model, params)

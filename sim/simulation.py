@@ -19,17 +19,19 @@ from sim.build import (
     encode_references,
     initial_state,
     model_and_tree,
-    sensor_arrays,
+    sensor_setup,
 )
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, simulate_continuous, simulate_discrete
-from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
+from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.trace import Trace
 
 P_MAX = 1.0e4
 """Runaway bound on |position| (m or rad)."""
 V_MAX = 1.0e4
 """Runaway bound on |velocity| (m/s or rad/s)."""
+
+NOISE_BLOCK = 4096
 
 STATUS_NAMES = {STATUS_OK: "finished", STATUS_DIVERGED: "diverged", 2: "diverged"}
 
@@ -51,10 +53,8 @@ class Simulation:
         self.set_controller(scenario.controller)
         self.ref_kinds, self.ref_params = encode_references(scenario, self.y[: len(self.axes)])
         self.set_disturbances(scenario.disturbances)
-        total_rows = scenario.timing.n_steps + 2
-        self.sensor_mode, self.quantum, self._noise = sensor_arrays(scenario, self.params, total_rows)
-        if scenario.timing.control == "continuous" and self._noise.shape[0] > 1:
-            self._noise[0] = self._noise[1]
+        self.sensor_mode, self.quantum = sensor_setup(scenario, self.params)
+        self._noise_blocks: dict[int, np.ndarray] = {}
         self._memory = np.zeros(len(self.axes) + 1)
         self._stats = np.zeros(3)
         self.status = "running"
@@ -81,6 +81,12 @@ class Simulation:
         i = self.axes.index(axis)
         self.ref_kinds[i], self.ref_params[i] = encode_reference(spec, float(self.y[i]))
 
+    def set_sensor(self, spec: SensorSpec) -> None:
+        """Replace the sensor model from the next sample on."""
+        self.scenario = self.scenario.model_copy(update={"sensor": spec})
+        self.sensor_mode, self.quantum = sensor_setup(self.scenario, self.params)
+        self._noise_blocks.clear()
+
     def set_disturbances(self, specs: list[DisturbanceSpec]) -> None:
         """Replace the list of disturbance pulses (absolute times)."""
         self.disturbances = list(specs)
@@ -88,16 +94,26 @@ class Simulation:
 
     # ----- running ------------------------------------------------------
     def _noise_rows(self, start: int, rows: int) -> np.ndarray:
-        """Noise rows for samples start..start+rows-1, extending the stream if needed."""
-        need = start + rows
-        if need > self._noise.shape[0]:
-            extra = need - self._noise.shape[0]
-            n = self.scenario.sensor.noise_counts
-            rng = np.random.default_rng([self.scenario.sensor.seed, self._noise.shape[0]])
-            shape = (extra, len(self.axes))
-            more = rng.integers(-n, n + 1, size=shape).astype(float) if self.sensor_mode else np.zeros(shape)
-            self._noise = np.vstack((self._noise, more))
-        return self._noise[start:need]
+        """Noise counts of samples start..start+rows-1 (continuous mode: one more, see kernel).
+
+        Drawn in blocks of ``NOISE_BLOCK`` samples, each from its own stream
+        seeded with (seed, block), so any chunking of a run sees the same noise.
+        """
+        nv = len(self.axes)
+        if self.sensor_mode == 0 or self.scenario.sensor.noise_counts == 0:
+            return np.zeros((rows, nv))
+        out = np.empty((rows, nv))
+        for r in range(rows):
+            k = start + r
+            block, offset = divmod(k, NOISE_BLOCK)
+            if block not in self._noise_blocks:
+                if len(self._noise_blocks) > 8:
+                    self._noise_blocks.clear()
+                n = self.scenario.sensor.noise_counts
+                rng = np.random.default_rng([self.scenario.sensor.seed, block])
+                self._noise_blocks[block] = rng.integers(-n, n + 1, size=(NOISE_BLOCK, nv)).astype(float)
+            out[r] = self._noise_blocks[block][offset]
+        return out
 
     def advance(self, n_steps: int) -> dict[str, np.ndarray]:
         """Simulate ``n_steps`` periods from the current state.
@@ -119,14 +135,18 @@ class Simulation:
         if self.status not in ("running",):
             raise RuntimeError(f"the simulation has {self.status}; reset it to run again")
         if timing.control == "discrete":
-            noise = self._noise_rows(self.step_index, rows)
+            noise = self._noise_rows(self.step_index, rows)  # row k: sample step_index + k
             status, t_fail, written = simulate_discrete(
                 self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
                 n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U,
             )
         else:
-            noise = self._noise_rows(self.step_index, rows + 1)
+            if self.step_index == 0:  # row 0 repeats sample 0: no difference quotient before the start
+                current = self._noise_rows(0, rows)
+                noise = np.vstack((current[:1], current))
+            else:
+                noise = self._noise_rows(self.step_index - 1, rows + 1)
             status, t_fail, written = simulate_continuous(
                 self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,

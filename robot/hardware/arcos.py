@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any
 
 HEADER = b"\xfa\xfb"
 ARGINT = 0x3B
@@ -171,12 +172,7 @@ class PacketFramer:
     def feed(self, data: bytes, now: float | None = None) -> list[bytes]:
         """Add received bytes (``now`` in seconds, any monotonic clock); return complete payloads."""
         if now is not None:
-            if (
-                self.stale_after is not None
-                and self._buf
-                and self._last_rx is not None
-                and now - self._last_rx > self.stale_after
-            ):
+            if self.stale_after is not None and self._buf and self._last_rx is not None and now - self._last_rx > self.stale_after:
                 self._drop_partial()
             if data:
                 self._last_rx = now
@@ -569,7 +565,7 @@ def parse_sip(payload: bytes, params: RobotParams = P3AT_SH) -> Sip:
         raise MalformedPacketError("SIP ends inside the sonar or I/O block")
     sonar = tuple((d[20 + 3 * k], _u16(d, 21 + 3 * k) * params.range_conv / 1000.0) for k in range(n_sonar))
     stall = _u16(d, 12)
-    values: dict[str, float | int | None] = {}
+    values: dict[str, Any] = {}
     i = end + 5
     for name, kind in _SIP_OPTIONAL:
         size = _SIZE[kind]
@@ -612,7 +608,7 @@ def parse_sip(payload: bytes, params: RobotParams = P3AT_SH) -> Sip:
         digital_in=d[end + 3],
         digital_out=d[end + 4],
         packet_type=d[0],
-        **values,  # type: ignore[arg-type]
+        **values,
     )
 
 
@@ -628,12 +624,7 @@ def encode_sip(sip: Sip, params: RobotParams = P3AT_SH) -> bytes:
     ptype = PacketType.SIP_STOPPED if lv == 0 and rv == 0 else PacketType.SIP_MOVING
     th_units = round(_wrap_pi(sip.theta) / params.angle_conv)
     th_units = ((th_units + 2048) % 4096) - 2048
-    stall = (
-        int(sip.stall_left)
-        | ((sip.rear_bumpers & 0x7F) << 1)
-        | (int(sip.stall_right) << 8)
-        | ((sip.front_bumpers & 0x7F) << 9)
-    )
+    stall = int(sip.stall_left) | ((sip.rear_bumpers & 0x7F) << 1) | (int(sip.stall_right) << 8) | ((sip.front_bumpers & 0x7F) << 9)
     out = bytearray([ptype])
     out += _p16(round(sip.x / dist) & 0x7FFF)
     out += _p16(round(sip.y / dist) & 0x7FFF)

@@ -57,11 +57,14 @@ axis (+ counter-clockwise seen from above), th2 = shoulder elevation from the
 horizontal (+ up), th3 = elbow relative to link 2 in the same sense; all
 zero = arm stretched out horizontally.
 
-KNI angles (those of the configuration file, :class:`MotorConfig`) follow the
-Katana 6M180 kinematics shipped with KNI, which places link 2 at
-``theta2 - pi/2`` from the vertical and link 3 at a further ``theta3 - pi``,
-both measured in the plane whose horizontal direction is azimuth
-``theta1 + pi`` when the link points forward. Hence:
+KNI angles (those of the configuration file, :class:`MotorConfig`) follow
+KNI's 6M180 direct kinematics: link 2 makes ``theta2 - pi/2`` with the
+vertical and link 3 a further ``theta3 - pi``, both leaning towards azimuth
+``theta1``. So KNI theta2 = 0 is link 2 horizontal pointing towards azimuth
+``theta1 + pi``, theta2 = 90 deg is straight up, and theta3 = 180 deg is
+link 3 in line with link 2. Taking the project's forward direction as
+azimuth ``theta1 + pi`` gives (the offsets the ROS katana_driver also applies
+to motors 1 and 3):
 
 * waist: th1 = theta1 - pi (KNI 180 deg is the middle of the waist range);
 * shoulder: th2 = theta2 (KNI 0 = horizontal, 90 deg = straight up);
@@ -124,9 +127,7 @@ class KatanaDriver:
         self.port = port
         self.baudrate = baudrate
         self.address = address
-        self.configs: tuple[MotorConfig, ...] = (
-            tuple(configs) if configs is not None else kp.katana300_6m180(motor3_encoders_per_cycle)
-        )
+        self.configs: tuple[MotorConfig, ...] = tuple(configs) if configs is not None else kp.katana300_6m180(motor3_encoders_per_cycle)
         self.joint_map = tuple(joint_map)
         self.reply_timeout = reply_timeout
         self.retries = retries
@@ -180,9 +181,7 @@ class KatanaDriver:
             self.connect()
         return self
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
 
     @property

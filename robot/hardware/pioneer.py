@@ -114,7 +114,8 @@ class PioneerDriver:
         attempts_per_baud: silent SYNC attempts before the next baud.
         sync_timeout: s to wait for each SYNC reply.
         sync_attempts: total SYNC packets before giving up (default from the bauds).
-        pulse_interval: s of client silence after which a PULSE is sent (None = never).
+        pulse_interval: s of client silence after which a PULSE is sent (None = never);
+            shortened to a quarter of the CONFIG watchdog if that is smaller.
         link_timeout: s without any received byte after which the link is declared lost
             (the SIP stream leaves gaps of about one SIP cycle).
         packet_timeout: s without a valid packet after which the link is declared lost.
@@ -208,6 +209,9 @@ class PioneerDriver:
             self._link_check_paused_until = 0.0
             if request_config:
                 self.config = self.request_config()
+                watchdog = self.config.watchdog_s if self.config else None
+                if self.pulse_interval is not None and watchdog:
+                    self.pulse_interval = min(self.pulse_interval, watchdog / 4.0)
             if enable_motors:
                 self.enable_motors(True)
         except BaseException:
@@ -252,9 +256,7 @@ class PioneerDriver:
             self.connect()
         return self
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
 
     # -- state ---------------------------------------------------------------------

@@ -38,9 +38,7 @@ CLIENT_PACKETS = [
 ]
 
 SYNC2_MYP3AT = "FA FB 1A 02 4D 79 50 33 41 54 00 50 69 6F 6E 65 65 72 00 70 33 61 74 2D 73 68 00 01 34"
-SIP_EXAMPLE = (
-    "FA FB 22 32 E8 03 38 7F 00 04 00 00 00 00 81 00 00 00 00 01 00 00 00 00 00 00 FF 00 81 00 00 00 00 00 00 BC 21"
-)
+SIP_EXAMPLE = "FA FB 22 32 E8 03 38 7F 00 04 00 00 00 00 81 00 00 00 00 01 00 00 00 00 00 00 FF 00 81 00 00 00 00 00 00 BC 21"
 
 
 @pytest.mark.parametrize(("command", "arg", "wire"), CLIENT_PACKETS)
@@ -64,7 +62,8 @@ def test_checksum_worked_examples() -> None:
 def test_vel2_left_100_right_minus_60() -> None:
     arg = arcos.vel2_argument(100 // 20, -60 // 20)
     assert arcos.encode_command(Command.VEL2, arg) == hx("FA FB 06 20 3B FD 05 1D 40")
-    assert arcos.split_vel2(arcos.decode_command(hx("20 3B FD 05")).arg) == (5, -3)
+    assert arcos.decode_command(hx("20 3B FD 05")).arg == 0x05FD
+    assert arcos.split_vel2(0x05FD) == (5, -3)
 
 
 def test_vel2_negative_word_uses_the_sign_rule() -> None:
@@ -72,7 +71,8 @@ def test_vel2_negative_word_uses_the_sign_rule() -> None:
     arg = arcos.vel2_argument(-1, 0)
     assert arg == -256
     assert arcos.command_payload(Command.VEL2, arg) == hx("20 1B 00 01")
-    assert arcos.split_vel2(arcos.decode_command(hx("20 1B 00 01")).arg) == (-1, 0)
+    assert arcos.decode_command(hx("20 1B 00 01")).arg == -256
+    assert arcos.split_vel2(-256) == (-1, 0)
     with pytest.raises(ValueError):
         arcos.vel2_argument(128, 0)
 
@@ -176,7 +176,7 @@ def test_sip_too_short_is_malformed() -> None:
 
 
 def test_config_round_trip_and_truncation() -> None:
-    values = {"robot_type": "Pioneer", "subtype": "p3at-sh", "name": "MyP3AT", "sip_cycle": 100, "watchdog": 2000}
+    values: dict[str, int | str] = {"robot_type": "Pioneer", "subtype": "p3at-sh", "name": "MyP3AT", "sip_cycle": 100, "watchdog": 2000}
     cfg = arcos.parse_config(arcos.unframe(arcos.encode_config(values)))
     assert cfg.get("subtype") == "p3at-sh"
     assert cfg.watchdog_s == 2.0

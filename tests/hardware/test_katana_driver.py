@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import pytest
 import serial
@@ -30,14 +31,14 @@ def be16(v: int) -> bytes:
 HOME_KNI_DEG = (180.0, 20.0, 160.0, 180.0, 180.0, 0.0)
 
 
-def connect(emu: KatanaEmulator, closers: Closers, **kwargs: object) -> KatanaDriver:
-    driver = KatanaDriver(emu.url, **kwargs)  # type: ignore[arg-type]
+def connect(emu: KatanaEmulator, closers: Closers, **kwargs: Any) -> KatanaDriver:
+    driver = KatanaDriver(emu.url, **kwargs)
     closers.append(driver.close)
     driver.connect()
     return driver
 
 
-def calibrated_arm(factory: Factory, transport: str = "pty", **kwargs: object) -> KatanaEmulator:
+def calibrated_arm(factory: Factory, transport: str = "pty", **kwargs: Any) -> KatanaEmulator:
     return factory(transport, calibrated=True, initial_angles=[math.radians(a) for a in HOME_KNI_DEG], **kwargs)
 
 
@@ -181,16 +182,18 @@ def test_collision_is_reported_and_unblocked(katana_emulator: Factory, closers: 
 
 
 def test_pushing_a_stopper_with_crash_limits_on_is_a_collision(katana_emulator: Factory, closers: Closers) -> None:
-    emu = calibrated_arm(katana_emulator, "pty")
+    start = [math.radians(a) for a in HOME_KNI_DEG]
+    start[1] = math.radians(120.0)  # shoulder 4.25 deg (1121 counts) from its stopper at 124.25 deg
+    emu = katana_emulator("pty", calibrated=True, initial_angles=start)
     driver = connect(emu, closers)
     driver.motors_on()
     fast_limits(driver)
     driver.set_crash_limits_enabled(True)
     assert emu.received("A")[-1] == hx("41 00 01")
-    driver.set_actual_position(2, 0)  # counter now 0 at KNI 20 deg: the stopper at 124.25 deg is -27000 counts away
-    driver.set_motor_target(2, -31000)
+    driver.set_actual_position(2, -28000)  # a wrong counter: the stopper now lies at about -29121
+    driver.set_motor_target(2, -31000)  # so this target is ~1900 counts past it (crash limit 800)
     with pytest.raises(CollisionError):
-        driver.wait_for_motors({2: -31000}, timeout=4.0)
+        driver.wait_for_motors({2: -31000}, timeout=2.0)
     assert math.degrees(emu.angles()[1]) == pytest.approx(124.25)
 
 
@@ -204,14 +207,15 @@ def test_corrupt_reply_is_retried_and_counted(katana_emulator: Factory, closers:
 
 
 def test_calibration_sequence(katana_emulator: Factory, closers: Closers) -> None:
-    # start 3 degrees inside each calibration stopper; the counters start at 0 (uncalibrated)
+    # start 1.5 degrees inside each calibration stopper; the counters start at 0 (uncalibrated)
     from robot.hardware.katana_protocol import katana300_6m180
 
-    start = [c.angle_offset + math.copysign(math.radians(3.0), c.angle_range) for c in katana300_6m180()]
+    start = [c.angle_offset + math.copysign(math.radians(1.5), c.angle_range) for c in katana300_6m180()]
     emu = katana_emulator("pty", initial_angles=start)
     assert emu.counters() == (0,) * 6
     driver = connect(emu, closers)
-    final = driver.calibrate(speed=120, poll_interval=0.03, operating_speed=dict.fromkeys(range(1, 7), 200))
+    fast = dict.fromkeys(range(1, 7), 200)
+    final = driver.calibrate(speed=120, accel=2, poll_interval=0.03, operating_speed=fast, operating_accel=dict.fromkeys(fast, 2))
     # encoderPositionAfter per motor (fact sheet): 30000, -30000, -30000, 30000, 30000, 30000
     expected = (30000, -30000, -30000, 30000, 30000, 30000)
     assert all(abs(p - e) <= 100 for p, e in zip(final, expected, strict=True))
@@ -227,7 +231,12 @@ def test_calibration_sequence(katana_emulator: Factory, closers: Closers) -> Non
     searches = [r for r in c if r[2] == 24 and r[1] < 128 and abs(int.from_bytes(r[3:5], "big", signed=True)) == 32000]
     # calibration order 2, 3, 4, 5, 6, 1; motors 2 and 3 search negative
     assert [(r[1], int.from_bytes(r[3:5], "big", signed=True)) for r in searches] == [
-        (2, -32000), (3, -32000), (4, 32000), (5, 32000), (6, 32000), (1, 32000)
+        (2, -32000),
+        (3, -32000),
+        (4, 32000),
+        (5, 32000),
+        (6, 32000),
+        (1, 32000),
     ]
     # before each search the counter is set to the far extreme opposite the search direction
     assert hx("43 82 08") + be16(31000) in c and hx("43 81 08") + be16(-31000) in c

@@ -202,5 +202,5 @@ class TestJointMapping:
             driver.joint_to_counts("shoulder", math.radians(130))
         with pytest.raises(JointLimitError, match="elbow"):
             driver.joint_to_counts(2, math.radians(-130))
-        with pytest.raises(JointLimitError, match="-31000..6726"):
+        with pytest.raises(JointLimitError, match=r"-31000\.\.6726"):
             driver.joint_to_counts(1, math.radians(-20))

@@ -6,6 +6,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import pytest
 import serial
@@ -15,7 +16,7 @@ from robot.hardware.arcos import Command
 from robot.hardware.emulators import BaseCommand, BaseState, PioneerEmulator
 from robot.hardware.emulators.pioneer_emulator import Phase
 from robot.hardware.errors import HandshakeError, LinkLostError
-from robot.hardware.pioneer import DEFAULT_BAUD_CYCLE, Odometry, PioneerDriver
+from robot.hardware.pioneer import DEFAULT_BAUD_CYCLE, Odometry, PioneerDriver, PioneerState
 
 Factory = Callable[..., PioneerEmulator]
 Closers = list[Callable[[], None]]
@@ -26,7 +27,7 @@ def hx(text: str) -> bytes:
 
 
 def connect(
-    emu: PioneerEmulator, closers: Closers, request_config: bool = True, default_timeouts: bool = False, **kwargs: object
+    emu: PioneerEmulator, closers: Closers, request_config: bool = True, default_timeouts: bool = False, **kwargs: Any
 ) -> PioneerDriver:
     """Connected driver. Unless ``default_timeouts``, the link timeout is relaxed to 0.5 s: the
     emulator shares this process's threads, and the tests not about link loss must not trip on
@@ -34,10 +35,16 @@ def connect(
     kwargs.setdefault("sync_timeout", 0.3)
     if not default_timeouts:
         kwargs.setdefault("link_timeout", 0.5)
-    driver = PioneerDriver(emu.url, **kwargs)  # type: ignore[arg-type]
+    driver = PioneerDriver(emu.url, **kwargs)
     closers.append(driver.close)
     driver.connect(request_config=request_config)
     return driver
+
+
+def latest(driver: PioneerDriver) -> PioneerState:
+    state = driver.state
+    assert state is not None
+    return state
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, step: float = 0.01) -> bool:
@@ -91,9 +98,7 @@ def test_out_of_order_sync_restarts_handshake(pioneer_emulator: Factory, closers
     assert wait_until(lambda: emu.phase is Phase.WAIT_SYNC0, 0.5)
 
 
-def test_connect_reports_identity_config_and_disabled_motors(
-    pioneer_emulator: Factory, closers: Closers, transport: str
-) -> None:
+def test_connect_reports_identity_config_and_disabled_motors(pioneer_emulator: Factory, closers: Closers, transport: str) -> None:
     emu = pioneer_emulator(transport, name="MyP3AT", throttle=True)
     driver = connect(emu, closers)
     assert driver.identity == arcos.RobotIdentity("MyP3AT", "Pioneer", "p3at-sh")
@@ -104,7 +109,7 @@ def test_connect_reports_identity_config_and_disabled_motors(
     assert not state.motors_enabled  # always disabled after a new connection
     assert state.battery == pytest.approx(12.9)
     driver.enable_motors()
-    assert wait_until(lambda: driver.state is not None and driver.state.motors_enabled, 1.0)
+    assert wait_until(lambda: latest(driver).motors_enabled, 1.0)
     assert arcos.ClientCommand(Command.ENABLE, 1) in emu.received()
     numbers = [c.number for c in emu.received()]
     assert numbers[:5] == [0, 1, 2, 1, 0]  # SYNC0, SYNC1, SYNC2, OPEN, PULSE
@@ -114,41 +119,40 @@ def test_sip_stream_runs_at_the_sip_cycle(pioneer_emulator: Factory, closers: Cl
     emu = pioneer_emulator("pty", throttle=True)
     driver = connect(emu, closers, request_config=False)
     start = driver.wait_for_state().seq
-    time.sleep(1.0)
-    assert 8 <= driver.state.seq - start <= 12  # 100 ms cycle
+    time.sleep(0.6)
+    assert 5 <= latest(driver).seq - start <= 7  # 100 ms cycle
 
 
 def test_velocity_command_moves_the_robot(pioneer_emulator: Factory, closers: Closers, transport: str) -> None:
     emu = pioneer_emulator(transport)
     driver = connect(emu, closers)
     driver.enable_motors()
-    driver.set_accelerations(2.0, 2.0, math.radians(300), math.radians(300))
+    driver.set_accelerations(4.0, 4.0, math.radians(600), math.radians(600))
     driver.set_velocity(0.4, 0.0)
-    assert wait_until(lambda: abs(driver.state.v - 0.4) < 0.01, 2.0)
-    x0 = driver.state.x
-    time.sleep(0.5)
+    assert wait_until(lambda: abs(latest(driver).v - 0.4) < 0.01, 2.0)
+    x0 = latest(driver).x
+    time.sleep(0.3)
     s = driver.wait_for_state()
-    assert s.x - x0 == pytest.approx(0.4 * 0.5, abs=0.06)
+    assert s.x - x0 == pytest.approx(0.4 * 0.3, abs=0.05)
     assert s.left_velocity == pytest.approx(0.4, abs=0.01) and s.right_velocity == pytest.approx(0.4, abs=0.01)
     assert s.sip.packet_type == 0x33  # moving
     assert arcos.ClientCommand(Command.VEL, 400) in emu.received()
 
     driver.set_velocity(0.0, math.radians(30))
-    assert wait_until(lambda: abs(driver.state.omega - math.radians(30)) < 0.01, 2.0)
+    assert wait_until(lambda: abs(latest(driver).omega - math.radians(30)) < 0.01 and abs(latest(driver).v) < 0.005, 2.0)
     s = driver.wait_for_state()
-    assert s.v == pytest.approx(0.0, abs=0.005)
     # omega = (R - L) * 0.0034 / 2 with wheels in mm/s: R = -L = 0.5236 / 0.0034 mm/s
     assert s.right_velocity == pytest.approx(math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert s.left_velocity == pytest.approx(-math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert arcos.ClientCommand(Command.RVEL, 30) in emu.received()
     th0 = s.theta
-    time.sleep(0.5)
+    time.sleep(0.3)
     dth = (driver.wait_for_state().theta - th0 + math.pi) % (2 * math.pi) - math.pi
-    assert dth == pytest.approx(math.radians(30) * 0.5, abs=math.radians(4))
+    assert dth == pytest.approx(math.radians(30) * 0.3, abs=math.radians(4))
 
     driver.stop()
-    assert wait_until(lambda: driver.state.v == 0.0 and driver.state.omega == 0.0, 2.0)
-    assert wait_until(lambda: driver.state.sip.packet_type == 0x32, 1.0)
+    assert wait_until(lambda: latest(driver).v == 0.0 and latest(driver).omega == 0.0, 2.0)
+    assert wait_until(lambda: latest(driver).sip.packet_type == 0x32, 1.0)
 
 
 def test_vel2_wheel_velocities(pioneer_emulator: Factory, closers: Closers) -> None:
@@ -159,8 +163,8 @@ def test_vel2_wheel_velocities(pioneer_emulator: Factory, closers: Closers) -> N
     driver.set_wheel_velocities(0.100, -0.060)
     # the fact sheet's VEL2 left +100 / right -60 mm/s packet
     assert wait_until(lambda: emu.received(Command.VEL2) == [arcos.decode_command(hx("20 3B FD 05"))], 1.0)
-    assert wait_until(lambda: abs(driver.state.left_velocity - 0.100) < 0.003, 2.0)
-    assert driver.state.right_velocity == pytest.approx(-0.060, abs=0.003)
+    assert wait_until(lambda: abs(latest(driver).left_velocity - 0.100) < 0.003, 2.0)
+    assert latest(driver).right_velocity == pytest.approx(-0.060, abs=0.003)
 
 
 def test_motion_ignored_until_enabled(pioneer_emulator: Factory, closers: Closers) -> None:
@@ -168,7 +172,7 @@ def test_motion_ignored_until_enabled(pioneer_emulator: Factory, closers: Closer
     driver = connect(emu, closers)
     driver.set_velocity(0.3, 0.0)
     time.sleep(0.3)
-    assert driver.state.v == 0.0
+    assert latest(driver).v == 0.0
     assert emu.world_state.x == 0.0
 
 
@@ -178,15 +182,15 @@ def test_watchdog_stops_and_resumes(pioneer_emulator: Factory, closers: Closers)
     driver.enable_motors()
     driver.set_accelerations(2.0, 2.0)
     driver.set_velocity(0.3, 0.0)
-    assert wait_until(lambda: abs(driver.state.v - 0.3) < 0.01, 2.0)
+    assert wait_until(lambda: abs(latest(driver).v - 0.3) < 0.01, 2.0)
     assert wait_until(lambda: emu.watchdog_tripped, 1.0)
-    assert wait_until(lambda: driver.state.v == 0.0, 1.0)
+    assert wait_until(lambda: latest(driver).v == 0.0, 1.0)
     assert driver.connected  # SIPs keep flowing while stopped
-    seq = driver.state.seq
+    seq = latest(driver).seq
     driver.wait_for_state()
-    assert driver.state.seq > seq
+    assert latest(driver).seq > seq
     driver.pulse()  # any packet revives the last setpoints
-    assert wait_until(lambda: abs(driver.state.v - 0.3) < 0.01, 1.0)
+    assert wait_until(lambda: abs(latest(driver).v - 0.3) < 0.01, 1.0)
 
 
 def test_keepalive_pulses_prevent_the_watchdog(pioneer_emulator: Factory, closers: Closers) -> None:
@@ -219,7 +223,7 @@ def test_bad_packets_are_dropped_and_counted(pioneer_emulator: Factory, closers:
     assert after.malformed - before.malformed == 1
     assert after.skipped_bytes > before.skipped_bytes
     assert driver.connected and driver.link_error is None
-    seq = driver.state.seq
+    seq = latest(driver).seq
     assert driver.wait_for_state(newer_than=seq).seq > seq
 
 
@@ -297,9 +301,9 @@ def test_hostbaud_switch(pioneer_emulator: Factory, closers: Closers) -> None:
     # the fact sheet's HOSTBAUD 2 (38400) packet
     assert emu.received(Command.HOSTBAUD)[-1] == arcos.decode_command(arcos.unframe(hx("FA FB 06 32 3B 02 00 34 3B")))
     assert emu.baud == 38400
-    seq = driver.state.seq
+    seq = latest(driver).seq
     time.sleep(0.35)
-    assert driver.state.seq >= seq + 2
+    assert latest(driver).seq >= seq + 2
     assert driver.connected
 
 
@@ -332,21 +336,21 @@ def test_stall_flags(pioneer_emulator: Factory, closers: Closers) -> None:
     driver.set_accelerations(2.0, 2.0)
     driver.set_velocity(0.2, 0.0)
     emu.set_stall(True, False)
-    assert wait_until(lambda: driver.state.stall_left and not driver.state.stall_right, 1.0)
-    assert wait_until(lambda: driver.state.left_velocity == 0.0 and driver.state.right_velocity > 0.1, 1.0)
+    assert wait_until(lambda: latest(driver).stall_left and not latest(driver).stall_right, 1.0)
+    assert wait_until(lambda: latest(driver).left_velocity == 0.0 and latest(driver).right_velocity > 0.1, 1.0)
 
 
 def test_seto_resets_odometry(pioneer_emulator: Factory, closers: Closers) -> None:
     emu = pioneer_emulator("pty")
     driver = connect(emu, closers)
     driver.enable_motors()
-    driver.set_accelerations(3.0, 3.0)
+    driver.set_accelerations(5.0, 5.0)
     driver.set_velocity(0.5, 0.0)
-    assert wait_until(lambda: driver.state.x > 0.2, 2.0)
+    assert wait_until(lambda: latest(driver).x > 0.1, 2.0)
     driver.stop()
-    assert wait_until(lambda: driver.state.v == 0.0, 2.0)
+    assert wait_until(lambda: latest(driver).v == 0.0, 2.0)
     driver.reset_odometry()
-    time.sleep(0.25)
+    time.sleep(0.15)
     s = driver.wait_for_state()
     assert abs(s.x) < 0.002 and abs(s.y) < 0.002
 

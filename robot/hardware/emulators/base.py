@@ -7,6 +7,7 @@ import queue
 import threading
 import time
 from types import TracebackType
+from typing import Self
 
 from robot.hardware.emulators.transport import make_transport
 
@@ -66,7 +67,7 @@ class EmulatorBase:
         """Port for ``serial.serial_for_url``: pty slave path or ``socket://127.0.0.1:PORT``."""
         return self._transport.url
 
-    def start(self) -> EmulatorBase:
+    def start(self) -> Self:
         """Start the background threads (idempotent)."""
         if self._started:
             return self
@@ -95,12 +96,10 @@ class EmulatorBase:
         """True while the background threads are alive."""
         return any(t.is_alive() for t in self._threads)
 
-    def __enter__(self) -> EmulatorBase:
+    def __enter__(self) -> Self:
         return self.start()
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.stop()
 
     # -- faults --------------------------------------------------------------

@@ -12,7 +12,8 @@ limits. Motion comes from a :class:`~robot.hardware.emulators.motion.MotionModel
 working in KNI motor angles; the default stops at the mechanical stoppers
 given by the configuration's angle range. Status bytes are Katana-300 style:
 24 while powered, 0 when off, 40 after a collision (pushing a stopper by more
-than the crash limit while crash limits are on, or :meth:`inject_collision`).
+than the crash limit while crash limits are on, or :meth:`inject_collision`);
+a crashed motor ignores new targets until unblocked with FREEZE (``C m 8``).
 Trajectory commands (G, G+128, H), M and I are not implemented.
 """
 
@@ -104,9 +105,7 @@ class KatanaEmulator(EmulatorBase):
         self.address = address
         self.configs: tuple[MotorConfig, ...] = tuple(configs) if configs is not None else kp.katana300_6m180()
         limits = [c.angle_limits for c in self.configs]
-        self.motion: MotionModel[ArmCommand, ArmState] = (
-            motion if motion is not None else TrapezoidArm(limits, initial_angles)
-        )
+        self.motion: MotionModel[ArmCommand, ArmState] = motion if motion is not None else TrapezoidArm(limits, initial_angles)
         self.stoppers = tuple(limits)
         self.physics_dt = physics_dt
         self.reply_delay = reply_delay
@@ -119,9 +118,17 @@ class KatanaEmulator(EmulatorBase):
         self.wrong_address = 0
         self.collisions = 0
         self.crash_limits_enabled = False
-        self.motors = [MotorState(speed_pos=c.speed_limit, speed_neg=c.speed_limit, accel=c.accel_limit,
-                                  crash_limit=c.crash_limit, crash_limit_linear=c.crash_limit, params={})
-                       for c in self.configs]
+        self.motors = [
+            MotorState(
+                speed_pos=c.speed_limit,
+                speed_neg=c.speed_limit,
+                accel=c.accel_limit,
+                crash_limit=c.crash_limit,
+                crash_limit_linear=c.crash_limit,
+                params={},
+            )
+            for c in self.configs
+        ]
         pos = self.motion.state.position
         for cfg, m, angle in zip(self.configs, self.motors, pos, strict=True):
             m.offset = 0.0 if calibrated else -cfg.angle_to_encoder_exact(angle)
@@ -255,9 +262,12 @@ class KatanaEmulator(EmulatorBase):
             st.mode = Mode.OFF if flag == MotorFlag.OFF else (Mode.ON if flag == MotorFlag.ON else Mode.FREEZE)
         elif flag == MotorFlag.OFF:
             st.mode = Mode.OFF
-        elif flag in (MotorFlag.FREEZE, MotorFlag.ON):
+        elif flag == MotorFlag.FREEZE:
             st.target = pos
-            st.mode = Mode.FREEZE if flag == MotorFlag.FREEZE else Mode.ON
+            st.mode = Mode.FREEZE
+        elif flag == MotorFlag.ON and st.mode is not Mode.CRASHED:
+            st.target = pos
+            st.mode = Mode.ON
         return bytes([ord("c"), motor, 0])
 
     def _calibrate_all(self) -> None:
@@ -342,4 +352,3 @@ class KatanaEmulator(EmulatorBase):
             if at_stopper and abs(st.target - self._counter(cfg, st, angle)) > st.crash_limit:
                 st.mode = Mode.CRASHED
                 self.collisions += 1
-

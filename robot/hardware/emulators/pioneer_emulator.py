@@ -393,4 +393,3 @@ class PioneerEmulator(EmulatorBase):
             fault_flags=0,
         )
         return arcos.encode_sip(sip, self.params)
-

@@ -17,9 +17,7 @@ import tty
 from typing import Protocol
 
 _BAUD_BY_CONSTANT: dict[int, int] = {
-    getattr(termios, f"B{b}"): b
-    for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
-    if hasattr(termios, f"B{b}")
+    getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400) if hasattr(termios, f"B{b}")
 }
 
 

@@ -1,0 +1,462 @@
+"""Live sessions: a Scenario executed at a real-time pace, changed while it runs.
+
+A :class:`LiveSession` owns one backend (the internal simulator here; the
+hardware backend plugs in behind the same methods), the session's current
+configuration (a :class:`~sim.scenario.Scenario`), a rolling window for the
+live plots and the full-rate record of the current run. When a run reaches
+its duration it becomes a Trace, is checked (validation tests) and stored.
+Views (console, REST) only call these methods and read :meth:`snapshot`;
+nothing here computes physics.
+
+:class:`SessionManager` creates sessions (with a cap), frees idle ones, and
+ticks every running session from one thread.
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from app.store import RunStore, StoreError
+from sim.axes import AXES
+from sim.metrics import axis_metrics
+from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
+from sim.simulation import Simulation, trace_from_samples
+from sim.trace import Trace
+
+LIVE_RATE_HZ = 1000.0
+PLOT_RATE_HZ = 100.0
+PLOT_WINDOW_S = 10.0
+MAX_RUN_S = 300.0
+TRAIL_POINTS = 400
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+Status = Literal["ready", "running", "paused", "finished", "diverged"]
+
+
+class SessionError(ValueError):
+    """A request a session cannot honour (bad value, wrong state); the message says why."""
+
+
+def default_scenario() -> Scenario:
+    """The console's starting point: whole robot, PD with gains a 1 kHz discrete
+    loop holds over the arm's working range (the thesis's are far too stiff
+    for it), steps on every axis."""
+    return Scenario.model_validate({
+        "name": "live",
+        "model": "mobile_manipulator",
+        "controller": {"kind": "pd", "gains": {
+            "base_linear": {"kp": 40.0, "kd": 68.0}, "base_angular": {"kp": 880.0, "kd": 72.0},
+            "waist": {"kp": 100.0, "kd": 10.0}, "shoulder": {"kp": 100.0, "kd": 5.0}, "elbow": {"kp": 50.0, "kd": 2.0}}},
+        "reference": {
+            "base_linear": {"kind": "step", "target": 1.0}, "base_angular": {"kind": "step", "target": 0.5},
+            "waist": {"kind": "step", "target": 0.5}, "shoulder": {"kind": "step", "target": 0.5},
+            "elbow": {"kind": "step", "target": -0.5}},
+        "timing": {"duration": 20.0, "control": "discrete", "rate_hz": LIVE_RATE_HZ},
+    })
+
+
+@dataclass
+class RunRecord:
+    """Full-rate samples of the current run, in chunks."""
+
+    chunks: list[dict[str, np.ndarray]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
+        if self.chunks:
+            chunk = {k: v[1:] for k, v in chunk.items()}
+        if chunk["t"].size:
+            self.chunks.append(chunk)
+
+    def samples(self) -> dict[str, np.ndarray]:
+        keys = ("t", "y", "r", "rd", "pm", "tau", "u")
+        return {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
+
+
+class LiveSession:
+    """One student's (or script's) robot: configuration, simulation, live data."""
+
+    def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,
+                 owner: str = "student") -> None:
+        self.id = session_id
+        self.secret = secret
+        self.owner = owner
+        self.store = store
+        self.lock = threading.RLock()
+        self.created = time.time()
+        self.last_active = time.time()
+        self.version = 0
+        self.speed = 1.0
+        self.test_name: str | None = None
+        self.results: list[dict[str, Any]] = []
+        self.message = ""
+        self._due = 0.0
+        self.lag = 0.0
+        self._on_finish: list[Callable[[LiveSession, dict[str, Any]], None]] = []
+        self.load(scenario or default_scenario())
+
+    # ----- configuration ------------------------------------------------
+    def load(self, scenario: Scenario, test_name: str | None = None) -> None:
+        """Replace the configuration and reset to its initial state."""
+        with self.lock:
+            if scenario.timing.duration > MAX_RUN_S:
+                raise SessionError(f"timing.duration: a live run lasts at most {MAX_RUN_S:.0f} s")
+            self.scenario = scenario
+            self.test_name = test_name
+            self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state of the current configuration; nothing runs."""
+        with self.lock:
+            self.sim = Simulation(self.scenario)
+            self.status: Status = "ready"
+            self.record = RunRecord()
+            n = len(self.axes)
+            self._plot: deque[np.ndarray] = deque(maxlen=int(PLOT_WINDOW_S * PLOT_RATE_HZ))
+            self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
+            self._itae = np.zeros(n)
+            self._last_sample: dict[str, np.ndarray] | None = None
+            self._plot_next = 0.0
+            self._due = 0.0
+            self.lag = 0.0
+            first = self.sim.advance(0)
+            self._ingest(first)
+            self._touch()
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        return AXES[self.scenario.model]
+
+    def _touch(self) -> None:
+        self.version += 1
+        self.last_active = time.time()
+
+    def _update_scenario(self, **changes: Any) -> None:
+        data = self.scenario.model_dump()
+        data.update(changes)
+        self.scenario = Scenario.model_validate(data)
+
+    def set_controller(self, kind: str) -> None:
+        """Switch controller kind from the next control period on."""
+        with self.lock:
+            spec = ControllerSpec.model_validate({**self.scenario.controller.model_dump(), "kind": kind})
+            self._update_scenario(controller=spec.model_dump())
+            self.sim.set_controller(self.scenario.controller)
+            self._event("controller", kind=kind)
+            self._touch()
+
+    def set_gains(self, gains: dict[str, Gains | dict[str, float]]) -> None:
+        """Change gains of some axes (validated; unknown axes refused)."""
+        with self.lock:
+            parsed = {a: g if isinstance(g, Gains) else Gains.model_validate(g) for a, g in gains.items()}
+            for a in parsed:
+                if a not in self.axes:
+                    raise SessionError(f"gains: unknown axis '{a}' for model '{self.scenario.model}'")
+            current = {a: g.model_dump() for a, g in self.scenario.controller.gains.items()}
+            current.update({a: g.model_dump() for a, g in parsed.items()})
+            controller = {**self.scenario.controller.model_dump(), "gains": current}
+            self._update_scenario(controller=controller)
+            for a, g in parsed.items():
+                self.sim.set_gains(a, g.kp, g.kd)
+            self._event("gains", gains={a: g.model_dump() for a, g in parsed.items()})
+            self._touch()
+
+    def set_reference(self, axis: str, spec: ReferenceSpec) -> None:
+        """Replace one axis's reference (its times are run times, s)."""
+        with self.lock:
+            if axis not in self.axes:
+                raise SessionError(f"reference: unknown axis '{axis}' for model '{self.scenario.model}'")
+            refs = {a: r.model_dump() for a, r in self.scenario.reference.items()}
+            refs[axis] = spec.model_dump()
+            self._update_scenario(reference=refs)
+            self.sim.set_reference(axis, spec)
+            self._event("reference", axis=axis, spec=spec.model_dump())
+            self._touch()
+
+    def set_sensor(self, spec: SensorSpec) -> None:
+        """Switch sensors (ideal / encoder with noise counts) from the next sample on."""
+        with self.lock:
+            self._update_scenario(sensor=spec.model_dump())
+            self.sim.set_sensor(self.scenario.sensor)
+            self._event("sensor", spec=spec.model_dump())
+            self._touch()
+
+    def set_speed(self, speed: float) -> None:
+        """Simulated seconds per wall second (0.25 to 4)."""
+        if not (isinstance(speed, int | float) and 0.25 <= float(speed) <= 4.0):
+            raise SessionError("speed: must be between 0.25 and 4 (times real time)")
+        with self.lock:
+            self.speed = float(speed)
+            self._touch()
+
+    def apply_disturbance(self, spec: DisturbanceSpec, start_in: float = 0.0) -> DisturbanceSpec:
+        """Add a pulse starting ``start_in`` s from now; its [t0, t1) is shifted to run time."""
+        with self.lock:
+            width = spec.t1 - spec.t0
+            t0 = self.sim.t + max(0.0, start_in)
+            placed = DisturbanceSpec.model_validate({**spec.model_dump(), "t0": t0, "t1": t0 + width})
+            check = Scenario.model_validate({**self.scenario.model_dump(), "disturbances": [placed.model_dump()],
+                                             "timing": {**self.scenario.timing.model_dump(), "duration": max(
+                                                 self.scenario.timing.duration, t0 + width + 1.0)}})
+            del check
+            self.sim.set_disturbances([*self.sim.disturbances, placed])
+            self._event("disturbance", spec=placed.model_dump())
+            self._touch()
+            return placed
+
+    # ----- running ------------------------------------------------------
+    def run(self) -> None:
+        """Start or resume."""
+        with self.lock:
+            if self.status in ("finished", "diverged"):
+                raise SessionError(f"the run has {self.status}; reset the session to run again")
+            self.status = "running"
+            self._touch()
+
+    def pause(self) -> None:
+        with self.lock:
+            if self.status == "running":
+                self.status = "paused"
+                self._touch()
+
+    def on_finish(self, callback: Callable[[LiveSession, dict[str, Any]], None]) -> None:
+        """Call ``callback(session, result)`` whenever a run ends."""
+        self._on_finish.append(callback)
+
+    def tick(self, wall_dt: float) -> None:
+        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager)."""
+        with self.lock:
+            if self.status != "running":
+                return
+            dt = self.sim.dt
+            self._due += wall_dt * self.speed
+            remaining = self.scenario.timing.n_steps - self.sim.step_index
+            n = min(int(self._due / dt + 1e-9), remaining)
+            if n > 0:
+                self._due -= n * dt
+                chunk = self.sim.advance(n)
+                self._ingest(chunk)
+            self.lag = max(0.0, self._due - dt) / max(self.speed, 1e-9)
+            if self.sim.status != "running":
+                self._finish("diverged")
+            elif self.sim.step_index >= self.scenario.timing.n_steps:
+                self._finish("finished")
+
+    def advance_now(self, seconds: float) -> None:
+        """Run ``seconds`` of simulated time at once (scripts and tests)."""
+        with self.lock:
+            if self.status in ("finished", "diverged"):
+                raise SessionError(f"the run has {self.status}; reset the session first")
+            previous = self.status
+            self.status = "running"
+            self.tick(seconds / self.speed)
+            if self.status == "running":
+                self.status = previous if previous != "ready" else "paused"
+
+    def _ingest(self, chunk: dict[str, np.ndarray]) -> None:
+        if chunk["t"].size == 0:
+            return
+        self.record.add(chunk)
+        nv = len(self.axes)
+        t = chunk["t"]
+        y = chunk["y"]
+        err = chunk["r"] - y[:, :nv]
+        if self._last_sample is not None and t.size > 1:
+            w = t[:, None] * np.abs(err)
+            self._itae += np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
+        elif t.size > 1:
+            w = t[:, None] * np.abs(err)
+            self._itae += np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
+        # decimated plot window: [t, pos(nv), ref(nv), err(nv), itae(nv)] (itae at the chunk end)
+        step = 1.0 / PLOT_RATE_HZ
+        idx = np.flatnonzero(t >= self._plot_next - 1e-12)
+        if idx.size:
+            picks = [idx[0]]
+            for i in idx[1:]:
+                if t[i] >= t[picks[-1]] + step - 1e-12:
+                    picks.append(i)
+            for i in picks:
+                self._plot.append(np.concatenate(([t[i]], y[i, :nv], chunk["r"][i], err[i], self._itae)))
+            self._plot_next = float(t[picks[-1]]) + step
+        if "base_linear" in self.axes:
+            xy = y[-1, 2 * nv : 2 * nv + 2]
+            if not self._trail or np.hypot(xy[0] - self._trail[-1][0], xy[1] - self._trail[-1][1]) > 0.01:
+                self._trail.append((float(xy[0]), float(xy[1])))
+        self._last_sample = {k: v[-1] for k, v in chunk.items()}
+
+    def _event(self, kind: str, **data: Any) -> None:
+        self.record.events.append({"t": float(self.sim.t), "kind": kind, **data})
+
+    def _finish(self, status: str) -> None:
+        self.status = "diverged" if status == "diverged" else "finished"
+        samples = self.record.samples()
+        trace = trace_from_samples(self.scenario, samples, "diverged" if status == "diverged" else "finished",
+                                   self.sim.t_fail, 0.0)
+        result = self._result(trace)
+        self.message = f"run {self.status}" + (f" at t = {self.sim.t_fail:.3f} s" if self.sim.t_fail is not None else "")
+        if self.store is not None:
+            try:
+                result["run_id"] = self.store.add(trace, self.id, self.record.events)
+            except StoreError as exc:
+                result["run_id"] = None
+                self.message = f"{self.message}; not saved: {exc}"
+        self.results.append(result)
+        self._touch()
+        for cb in list(self._on_finish):
+            cb(self, result)
+
+    def _result(self, trace: Trace) -> dict[str, Any]:
+        metrics = {a: axis_metrics(trace.t, trace.position[:, i], trace.reference[:, i]) for i, a in enumerate(trace.axes)}
+        result: dict[str, Any] = {
+            "name": self.test_name or self.scenario.name, "status": trace.status, "t_fail": trace.t_fail,
+            "controller": self.scenario.controller.kind,
+            "gains": {a: g.model_dump() for a, g in self.scenario.controller.gains.items()},
+            "metrics": metrics, "run_id": None,
+        }
+        if self.test_name:
+            from experiments.validation import get_test
+
+            checks, numbers = get_test(self.test_name).check(trace, self.sim.params)
+            result["test"] = {"passed": trace.status == "finished" and all(c.passed for c in checks),
+                              "numbers": numbers, "checks": [c.as_dict() for c in checks]}
+        return result
+
+    def start_test(self, name: str) -> None:
+        """Load one of the thesis's validation tests and run it live."""
+        from experiments.validation import get_test
+
+        try:
+            test = get_test(name)
+        except KeyError as exc:
+            raise SessionError(str(exc).strip("'\"")) from None
+        with self.lock:
+            self.load(test.scenario(), test_name=name)
+            self.run()
+
+    # ----- views --------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """Everything a view shows, as plain numbers (SI, radians)."""
+        with self.lock:
+            last = self._last_sample
+            nv = len(self.axes)
+            y = last["y"] if last is not None else np.zeros(2 * nv)
+            pos = y[:nv]
+            xy = y[2 * nv : 2 * nv + 2] if y.shape[0] > 2 * nv else np.zeros(2)
+            ref = last["r"] if last is not None else np.zeros(nv)
+            active = [d.model_dump() for d in self.sim.disturbances if d.t0 <= self.sim.t < d.t1]
+            return {
+                "id": self.id, "status": self.status, "t": float(self.sim.t), "duration": self.scenario.timing.duration,
+                "model": self.scenario.model, "axes": list(self.axes), "speed": self.speed, "lag": self.lag,
+                "position": pos.tolist(), "velocity": y[nv : 2 * nv].tolist(), "reference": ref.tolist(),
+                "base_xy": xy.tolist(), "measured": (last["pm"] if last is not None else pos).tolist(),
+                "actuator": (last["u"] if last is not None else np.zeros(0)).tolist(),
+                "generalized_force": (last["tau"] if last is not None else np.zeros(nv)).tolist(),
+                "itae": self._itae.tolist(), "active_disturbances": active, "test": self.test_name,
+                "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,
+                "trail": list(self._trail),
+            }
+
+    def plot_window(self) -> np.ndarray:
+        """Rolling window (rows: t, positions, references, errors, running ITAE)."""
+        with self.lock:
+            if not self._plot:
+                return np.zeros((0, 1 + 4 * len(self.axes)))
+            return np.array(self._plot)
+
+    def current_trace(self) -> Trace:
+        """The run so far as a Trace (for downloads)."""
+        with self.lock:
+            return trace_from_samples(self.scenario, self.record.samples(), self.status, self.sim.t_fail, 0.0)
+
+
+class SessionLimitError(SessionError):
+    """No room for another session."""
+
+
+class SessionManager:
+    """Creates, finds and frees sessions; ticks the running ones from one thread."""
+
+    def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
+                 tick_hz: float = 100.0) -> None:
+        self.store = store
+        self.max_sessions = max_sessions
+        self.idle_timeout = idle_timeout
+        self.tick_hz = tick_hz
+        self._sessions: dict[str, LiveSession] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.max_lag = 0.0
+
+    def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
+        with self._lock:
+            self._reap_locked()
+            if len(self._sessions) >= self.max_sessions:
+                raise SessionLimitError(
+                    f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+            sid = secrets.token_hex(6)
+            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner)
+            self._sessions[sid] = session
+            return session
+
+    def get(self, session_id: str) -> LiveSession | None:
+        with self._lock:
+            return self._sessions.get(session_id)
+
+    def list(self) -> list[LiveSession]:
+        with self._lock:
+            return list(self._sessions.values())
+
+    def delete(self, session_id: str) -> bool:
+        with self._lock:
+            return self._sessions.pop(session_id, None) is not None
+
+    def _reap_locked(self) -> None:
+        now = time.time()
+        for sid, s in list(self._sessions.items()):
+            if now - s.last_active > self.idle_timeout:
+                del self._sessions[sid]
+
+    def start(self) -> None:
+        """Start the tick thread."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, name="mmlab-sessions", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _loop(self) -> None:
+        period = 1.0 / self.tick_hz
+        last = time.perf_counter()
+        reap_at = time.time() + 60.0
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            wall_dt = min(now - last, 0.25)
+            last = now
+            for s in self.list():
+                try:
+                    s.tick(wall_dt)
+                except Exception as exc:  # a broken session must not stop the others
+                    with s.lock:
+                        s.status = "paused"
+                        s.message = f"stopped: {type(exc).__name__}: {exc}"
+                self.max_lag = max(self.max_lag, s.lag)
+            if time.time() > reap_at:
+                with self._lock:
+                    self._reap_locked()
+                reap_at = time.time() + 60.0
+            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
