@@ -104,9 +104,10 @@ class KatanaDriver:
         motor3_encoders_per_cycle: 81408 (Katana 300), 94976 (slave firmware 1.xx).
         configs: full motor table (overrides ``motor3_encoders_per_cycle``).
         joint_map: project joint <-> motor table.
-        reply_timeout: s to wait for one complete reply.
+        reply_timeout: s to wait for one complete reply (KNI/ROS use 0.3 s; the default keeps
+            loss detection under 0.2 s, raise it if a real arm answers slowly).
         retries: re-sends after a short or corrupt reply.
-        link_timeout: s of silence after which the link is declared lost.
+        link_timeout: s of silence after which the link is declared lost (checked between attempts).
         tolerance: counts within which a target counts as reached.
     """
 
@@ -119,9 +120,9 @@ class KatanaDriver:
         motor3_encoders_per_cycle: int = kp.MOTOR3_ENCODERS_K300,
         configs: Sequence[MotorConfig] | None = None,
         joint_map: Sequence[JointMapping] = JOINT_MAP,
-        reply_timeout: float = 0.08,
+        reply_timeout: float = 0.07,
         retries: int = 3,
-        link_timeout: float = 0.18,
+        link_timeout: float = 0.15,
         tolerance: int = 100,
     ) -> None:
         self.port = port

@@ -551,7 +551,10 @@ class PioneerDriver:
             if data:
                 self._last_rx = now
             for payload in self._framer.feed(data, now):
-                self._dispatch(payload, now)
+                try:
+                    self._dispatch(payload, now)
+                except (ValueError, IndexError, UnicodeDecodeError):
+                    self._malformed += 1
             if now > self._link_check_paused_until:
                 if now - self._last_rx > self.link_timeout:
                     self._lost(f"nothing received for {now - self._last_rx:.3f} s (limit {self.link_timeout} s)")

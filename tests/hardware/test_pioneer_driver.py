@@ -130,10 +130,10 @@ def test_velocity_command_moves_the_robot(pioneer_emulator: Factory, closers: Cl
     driver.set_accelerations(4.0, 4.0, math.radians(600), math.radians(600))
     driver.set_velocity(0.4, 0.0)
     assert wait_until(lambda: abs(latest(driver).v - 0.4) < 0.01, 2.0)
-    x0 = latest(driver).x
+    s0 = driver.wait_for_state()
     time.sleep(0.3)
     s = driver.wait_for_state()
-    assert s.x - x0 == pytest.approx(0.4 * 0.3, abs=0.05)
+    assert (s.x - s0.x) / (s.stamp - s0.stamp) == pytest.approx(0.4, abs=0.05)
     assert s.left_velocity == pytest.approx(0.4, abs=0.01) and s.right_velocity == pytest.approx(0.4, abs=0.01)
     assert s.sip.packet_type == 0x33  # moving
     assert arcos.ClientCommand(Command.VEL, 400) in emu.received()
@@ -145,10 +145,10 @@ def test_velocity_command_moves_the_robot(pioneer_emulator: Factory, closers: Cl
     assert s.right_velocity == pytest.approx(math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert s.left_velocity == pytest.approx(-math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert arcos.ClientCommand(Command.RVEL, 30) in emu.received()
-    th0 = s.theta
     time.sleep(0.3)
-    dth = (driver.wait_for_state().theta - th0 + math.pi) % (2 * math.pi) - math.pi
-    assert dth == pytest.approx(math.radians(30) * 0.3, abs=math.radians(4))
+    s1 = driver.wait_for_state()
+    dth = (s1.theta - s.theta + math.pi) % (2 * math.pi) - math.pi
+    assert dth / (s1.stamp - s.stamp) == pytest.approx(math.radians(30), abs=math.radians(5))
 
     driver.stop()
     assert wait_until(lambda: latest(driver).v == 0.0 and latest(driver).omega == 0.0, 2.0)
@@ -182,7 +182,12 @@ def test_watchdog_stops_and_resumes(pioneer_emulator: Factory, closers: Closers)
     driver.enable_motors()
     driver.set_accelerations(2.0, 2.0)
     driver.set_velocity(0.3, 0.0)
-    assert wait_until(lambda: abs(latest(driver).v - 0.3) < 0.01, 2.0)
+
+    def pulsing_until_at_speed() -> bool:
+        driver.pulse()
+        return abs(latest(driver).v - 0.3) < 0.01
+
+    assert wait_until(pulsing_until_at_speed, 2.0, step=0.05)
     assert wait_until(lambda: emu.watchdog_tripped, 1.0)
     assert wait_until(lambda: latest(driver).v == 0.0, 1.0)
     assert driver.connected  # SIPs keep flowing while stopped
