@@ -130,6 +130,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    import uvicorn
+
+    from app.server import Settings, create_app
+
+    try:
+        settings = Settings.from_env(host=args.host, port=args.port, viser_port=args.viser_port, data_dir=args.data)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
+    print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, workers=1, reload=False,
+                log_level=args.log_level)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mmlab", description="Mobile manipulator control lab")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -157,6 +175,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--toolbox-seconds", type=float, default=2.0, help="simulated seconds for the toolbox run")
     p.add_argument("--repeats", type=int, default=5)
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("serve", help="serve the REST API and the browser console (one process, two ports)")
+    p.add_argument("--host", help="interface for both (default 127.0.0.1; env MMLAB_HOST)")
+    p.add_argument("--port", type=int, help="REST API port (default 8000; env MMLAB_PORT)")
+    p.add_argument("--viser-port", type=int, help="console port (default 8080, 0 = any; env MMLAB_VISER_PORT)")
+    p.add_argument("--data", help="data folder for runs.db (default ./data; env MMLAB_DATA_DIR)")
+    p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    p.set_defaults(func=cmd_serve)
     return parser
 
 

@@ -150,7 +150,7 @@ class LiveSession:
             spec = ControllerSpec.model_validate({**self.scenario.controller.model_dump(), "kind": kind})
             self._update_scenario(controller=spec.model_dump())
             self.sim.set_controller(self.scenario.controller)
-            self._event("controller", kind=kind)
+            self._event("controller", controller=kind)
             self._touch()
 
     def set_gains(self, gains: dict[str, Gains | dict[str, float]]) -> None:
@@ -269,10 +269,7 @@ class LiveSession:
         t = chunk["t"]
         y = chunk["y"]
         err = chunk["r"] - y[:, :nv]
-        if self._last_sample is not None and t.size > 1:
-            w = t[:, None] * np.abs(err)
-            self._itae += np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
-        elif t.size > 1:
+        if t.size > 1:  # a later chunk's first row repeats the previous end: the seam is integrated too
             w = t[:, None] * np.abs(err)
             self._itae += np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
         # decimated plot window: [t, pos(nv), ref(nv), err(nv), itae(nv)] (itae at the chunk end)
@@ -375,6 +372,31 @@ class LiveSession:
         """The run so far as a Trace (for downloads)."""
         with self.lock:
             return trace_from_samples(self.scenario, self.record.samples(), self.status, self.sim.t_fail, 0.0)
+
+    def stability(self) -> dict[str, Any]:
+        """Will the discrete loop hold the current gains? :func:`sim.stability.discrete_loop_stability`
+        linearised at the current configuration; not applicable to continuous control or no controller."""
+        from sim.stability import discrete_loop_stability
+
+        with self.lock:
+            kind = self.scenario.controller.kind
+            timing = self.scenario.timing
+            out: dict[str, Any] = {"controller": kind, "control": timing.control, "rate_hz": timing.rate_hz,
+                                   "applicable": False, "stable": None, "spectral_radius": None}
+            if kind == "none":
+                return {**out, "message": "no feedback controller: nothing to check"}
+            if timing.control == "continuous":
+                return {**out, "message": "continuous control: the controller runs inside the integrator, no discrete-loop limit"}
+            nv = len(self.axes)
+            y = self.sim.y.copy()
+            q0 = np.concatenate((y[2 * nv : 2 * nv + 2], y[1:nv])) if "base_linear" in self.axes else y[:nv]
+            if not np.all(np.isfinite(q0)):
+                return {**out, "message": f"the run has {self.status} (the state is not finite): reset the session first"}
+            kp, kd = self.sim.ctrl.kp.copy(), self.sim.ctrl.kd.copy()
+            model, dt, encoder = self.sim.model, self.sim.dt, self.scenario.sensor.kind == "encoder"
+        report = discrete_loop_stability(model, q0, kp, kd, dt, "pd" if kind == "pd" else "ctp", encoder)
+        return {**out, "applicable": True, "stable": report.stable, "spectral_radius": report.spectral_radius,
+                "message": report.message()}
 
 
 class SessionLimitError(SessionError):

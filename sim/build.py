@@ -166,10 +166,10 @@ class ControllerArrays:
     def as_tuple(self) -> tuple:
         return (
             self.kind, self.kp, self.kd, self.B, self.Binv, self.u_open, self.u_max,
-            self.tree1.as_tuple(), self.off1, self.n1, self.tree2.as_tuple(), self.off2, self.n2,
+            self.tree1.packed, self.off1, self.n1, self.tree2.packed, self.off2, self.n2,
         )
 
-    def workspaces(self) -> tuple[tuple, tuple]:
+    def workspaces(self) -> tuple[np.ndarray, np.ndarray]:
         return workspace(self.tree1.nb, self.tree1.nv), workspace(self.tree2.nb, self.tree2.nv)
 
 

@@ -103,16 +103,18 @@ class Simulation:
         if self.sensor_mode == 0 or self.scenario.sensor.noise_counts == 0:
             return np.zeros((rows, nv))
         out = np.empty((rows, nv))
-        for r in range(rows):
-            k = start + r
-            block, offset = divmod(k, NOISE_BLOCK)
+        r = 0
+        while r < rows:  # block by block (the same rows as one at a time, without a Python loop per sample)
+            block, offset = divmod(start + r, NOISE_BLOCK)
             if block not in self._noise_blocks:
                 if len(self._noise_blocks) > 8:
                     self._noise_blocks.clear()
                 n = self.scenario.sensor.noise_counts
                 rng = np.random.default_rng([self.scenario.sensor.seed, block])
                 self._noise_blocks[block] = rng.integers(-n, n + 1, size=(NOISE_BLOCK, nv)).astype(float)
-            out[r] = self._noise_blocks[block][offset]
+            take = min(rows - r, NOISE_BLOCK - offset)
+            out[r : r + take] = self._noise_blocks[block][offset : offset + take]
+            r += take
         return out
 
     def advance(self, n_steps: int) -> dict[str, np.ndarray]:
@@ -137,7 +139,7 @@ class Simulation:
         if timing.control == "discrete":
             noise = self._noise_rows(self.step_index, rows)  # row k: sample step_index + k
             status, t_fail, written = simulate_discrete(
-                self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                self.plant.packed, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
                 n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U,
             )
@@ -148,7 +150,7 @@ class Simulation:
             else:
                 noise = self._noise_rows(self.step_index - 1, rows + 1)
             status, t_fail, written = simulate_continuous(
-                self.plant.as_tuple(), self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                self.plant.packed, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
                 n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
             )

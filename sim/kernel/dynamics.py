@@ -1,4 +1,4 @@
-"""Compiled rigid-body algorithms on a :class:`~sim.kernel.tree.CompiledTree`.
+"""Compiled rigid-body algorithms on a packed :class:`~sim.kernel.tree.CompiledTree`.
 
 Spatial vectors use pinocchio's order: motion ``[v; w]``, force ``[f; n]``,
 each in a body's own frame; a spatial inertia is (mass m, first moment
@@ -6,8 +6,21 @@ h = m c, rotational inertia about the body origin), so ``I [v; w] =
 [m v - h x w; Ibar w + h x v]``. The root is either the fixed world (arm
 alone) or the planar base reduced to ``[v, omega]`` (no side slip); the base
 frame stays level, so gravity enters as an upward acceleration ``g`` of the
-root (the usual RNEA trick). All functions write into the preallocated
-arrays of :func:`workspace`, so a simulation step allocates nothing.
+root (the usual RNEA trick).
+
+Data layout (so that hot functions take two or three flat arrays, not tuples):
+
+* the **tree** is one float64 vector (:attr:`CompiledTree.packed`): a header
+  ``[nb, nv, has_base, g]``, then ``nb + 1`` body blocks of :data:`BODY`
+  numbers (block ``nb`` is the base; see the ``B_*`` offsets), then the
+  armature and the friction coefficients (``nv`` each);
+* the **workspace** of one tree is one float64 vector (:func:`workspace`);
+  :func:`ws_layout` gives the offsets of its parts.
+
+The algorithms read their inputs from and write their results to the
+workspace (``G_*`` rows of the generalized scratch), so a simulation step
+allocates nothing. The arithmetic is the same, operation for operation, as
+the straightforward 2-D/3-D array version, so results are bitwise identical.
 """
 
 from __future__ import annotations
@@ -15,48 +28,94 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# indices into CompiledTree.as_tuple()
-T_PARENT, T_ROT, T_TRANS, T_AXIS, T_MASS, T_MOMENT, T_INERTIA, T_HAS_BASE, T_ARMATURE, T_FRICTION, T_GRAVITY = range(11)
-# indices into workspace()
-W_R, W_P, W_VEL, W_ACC, W_FRC, W_CM, W_CH, W_CI, W_M, W_H, W_L, W_S6, W_SNV, W_FEXT, W_QARM, W_S33 = range(16)
+INNER = {"cache": True, "error_model": "numpy", "no_cpython_wrapper": True}
+"""Options of the kernel's internal functions (not callable from Python; no division checks)."""
+
+# ----- packed tree --------------------------------------------------------
+H_NB, H_NV, H_HAS_BASE, H_GRAVITY = range(4)
+HEADER = 4
+B_PARENT = 0  # parent body index; nb for the root (base body or fixed world)
+B_ROT = 1  # 9: child joint frame rotation in the parent at zero angle (row-major)
+B_TRANS = 10  # 3: child joint frame origin in the parent (m)
+B_AXIS = 13  # 3: joint axis in the child frame
+B_MASS = 16  # kg
+B_MOMENT = 17  # 3: first moment m*c in the body frame (kg*m)
+B_INERTIA = 20  # 9: rotational inertia about the body origin (kg*m^2, row-major)
+BODY = 32  # numbers per body block (29 used)
+
+# ----- generalized scratch rows of the workspace (nv numbers each) --------
+G_V, G_A, G_TAU, G_RHS, G_X, G_TD, G_Q, G_U = range(8)
+GEN_ROWS = 8
+COMP = 13  # composite inertia per body: m, h (3), I (9)
 
 
-def workspace(nb: int, nv: int) -> tuple:
-    """Work arrays for one tree (see the W_* indices)."""
-    return (
-        np.zeros((nb, 3, 3)),  # R: child rotation in parent
-        np.zeros((nb, 3)),  # p: child origin in parent
-        np.zeros((nb + 1, 6)),  # body velocities (row nb: base)
-        np.zeros((nb + 1, 6)),  # body accelerations
-        np.zeros((nb + 1, 6)),  # body forces
-        np.zeros(nb + 1),  # composite mass
-        np.zeros((nb + 1, 3)),  # composite first moment
-        np.zeros((nb + 1, 3, 3)),  # composite inertia about origin
-        np.zeros((nv, nv)),  # M
-        np.zeros(nv),  # h
-        np.zeros((nv, nv)),  # Cholesky factor
-        np.zeros((4, 6)),  # spatial scratch
-        np.zeros((8, nv)),  # generalized scratch
-        np.zeros((nb + 1, 6)),  # external wrenches
-        np.zeros(max(nb, 1)),  # arm angles
-        np.zeros((3, 3)),  # 3x3 scratch
-    )
+def packed_size(nb: int, nv: int) -> int:
+    """Length of a packed tree with ``nb`` revolute bodies and ``nv`` velocities."""
+    return HEADER + BODY * (nb + 1) + 2 * nv
 
 
-@njit(cache=True, inline="always")
+@njit(**INNER)
+def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int, int, int, int]:
+    """Offsets into a workspace: (vel, acc, frc, fext, comp, M, L, gen, Rw, y, dy, size).
+
+    The workspace starts with the nb x 9 child-in-parent rotations (row-major);
+    vel/acc/frc/fext: (nb + 1) x 6 spatial vectors (row nb: the base); comp:
+    (nb + 1) x 13 composite inertias; M, L: nv x nv mass matrix and Cholesky
+    factor (row-major); gen: GEN_ROWS x nv scratch (the G_* rows); Rw:
+    (nb + 1) x 9 world rotations (disturbances); y, dy: plant state and its
+    rate (2 nv + 2 each).
+    """
+    o_vel = 9 * nb
+    o_acc = o_vel + 6 * (nb + 1)
+    o_frc = o_acc + 6 * (nb + 1)
+    o_fext = o_frc + 6 * (nb + 1)
+    o_comp = o_fext + 6 * (nb + 1)
+    o_M = o_comp + COMP * (nb + 1)
+    o_L = o_M + nv * nv
+    o_gen = o_L + nv * nv
+    o_rw = o_gen + GEN_ROWS * nv
+    o_y = o_rw + 9 * (nb + 1)
+    o_dy = o_y + 2 * nv + 2
+    size = o_dy + 2 * nv + 2
+    return o_vel, o_acc, o_frc, o_fext, o_comp, o_M, o_L, o_gen, o_rw, o_y, o_dy, size
+
+
+def workspace(nb: int, nv: int) -> np.ndarray:
+    """Work vector for one tree (see :func:`ws_layout`)."""
+    return np.zeros(ws_layout.py_func(nb, nv)[-1])
+
+
+@njit(**INNER)
+def tree_dims(tree: np.ndarray) -> tuple[int, int, int]:
+    """(nb, nv, has_base) of a packed tree."""
+    return int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+
+
+@njit(**INNER)
+def set_angles(tree: np.ndarray, ws: np.ndarray, q: np.ndarray, q_off: int) -> None:
+    """Copy the arm angles ``q[q_off:q_off + nb]`` (rad) into the workspace row G_Q."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    o_q = ws_layout(nb, nv)[7] + G_Q * nv
+    for i in range(nb):
+        ws[o_q + i] = q[q_off + i]
+
+
+@njit(**INNER)
 def _cross(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> tuple[float, float, float]:
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(cache=True, inline="always")
-def kinematics(tree: tuple, q_arm: np.ndarray, ws: tuple) -> None:
-    """Child-in-parent rotation and translation of every body for the arm angles."""
-    rot, trans, axis = tree[T_ROT], tree[T_TRANS], tree[T_AXIS]
-    R, p = ws[W_R], ws[W_P]
-    for i in range(rot.shape[0]):
-        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
-        c = np.cos(q_arm[i])
-        s = np.sin(q_arm[i])
+@njit(**INNER)
+def kinematics(tree: np.ndarray, ws: np.ndarray) -> None:
+    """Child-in-parent rotation of every body for the arm angles (rad) in the workspace row G_Q."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    o_q = ws_layout(nb, nv)[7] + G_Q * nv
+    for i in range(nb):
+        b = HEADER + BODY * i
+        ux, uy, uz = tree[b + B_AXIS], tree[b + B_AXIS + 1], tree[b + B_AXIS + 2]
+        qi = ws[o_q + i]
+        c = np.cos(qi)
+        s = np.sin(qi)
         t = 1.0 - c
         j00 = c + ux * ux * t
         j01 = ux * uy * t - uz * s
@@ -68,248 +127,344 @@ def kinematics(tree: tuple, q_arm: np.ndarray, ws: tuple) -> None:
         j21 = uz * uy * t + ux * s
         j22 = c + uz * uz * t
         for r in range(3):
-            a0, a1, a2 = rot[i, r, 0], rot[i, r, 1], rot[i, r, 2]
-            R[i, r, 0] = a0 * j00 + a1 * j10 + a2 * j20
-            R[i, r, 1] = a0 * j01 + a1 * j11 + a2 * j21
-            R[i, r, 2] = a0 * j02 + a1 * j12 + a2 * j22
-            p[i, r] = trans[i, r]
+            a0, a1, a2 = tree[b + B_ROT + 3 * r], tree[b + B_ROT + 3 * r + 1], tree[b + B_ROT + 3 * r + 2]
+            o = 9 * i + 3 * r
+            ws[o] = a0 * j00 + a1 * j10 + a2 * j20
+            ws[o + 1] = a0 * j01 + a1 * j11 + a2 * j21
+            ws[o + 2] = a0 * j02 + a1 * j12 + a2 * j22
 
 
-@njit(cache=True, inline="always")
-def _motion_to_child(R: np.ndarray, p: np.ndarray, i: int, m: np.ndarray, out: np.ndarray) -> None:
-    """out = X_i m: w_c = R' w, v_c = R' (v + w x p)."""
-    wx, wy, wz = m[3], m[4], m[5]
-    cx, cy, cz = _cross(wx, wy, wz, p[i, 0], p[i, 1], p[i, 2])
-    vx, vy, vz = m[0] + cx, m[1] + cy, m[2] + cz
+@njit(**INNER)
+def _motion_to_child(tree: np.ndarray, ws: np.ndarray, i: int, src: int, dst: int) -> None:
+    """ws[dst:dst+6] = X_i ws[src:src+6]: w_c = R' w, v_c = R' (v + w x p)."""
+    b = HEADER + BODY * i + B_TRANS
+    wx, wy, wz = ws[src + 3], ws[src + 4], ws[src + 5]
+    cx, cy, cz = _cross(wx, wy, wz, tree[b], tree[b + 1], tree[b + 2])
+    vx, vy, vz = ws[src] + cx, ws[src + 1] + cy, ws[src + 2] + cz
+    o = 9 * i
     for r in range(3):
-        out[r] = R[i, 0, r] * vx + R[i, 1, r] * vy + R[i, 2, r] * vz
-        out[3 + r] = R[i, 0, r] * wx + R[i, 1, r] * wy + R[i, 2, r] * wz
+        R0, R1, R2 = ws[o + r], ws[o + 3 + r], ws[o + 6 + r]
+        ws[dst + r] = R0 * vx + R1 * vy + R2 * vz
+        ws[dst + 3 + r] = R0 * wx + R1 * wy + R2 * wz
 
 
-@njit(cache=True, inline="always")
-def _force_to_parent_add(R: np.ndarray, p: np.ndarray, i: int, f: np.ndarray, out: np.ndarray) -> None:
-    """out += X_i' f: f_p = R f, n_p = R n + p x f_p."""
-    fx = R[i, 0, 0] * f[0] + R[i, 0, 1] * f[1] + R[i, 0, 2] * f[2]
-    fy = R[i, 1, 0] * f[0] + R[i, 1, 1] * f[1] + R[i, 1, 2] * f[2]
-    fz = R[i, 2, 0] * f[0] + R[i, 2, 1] * f[1] + R[i, 2, 2] * f[2]
-    cx, cy, cz = _cross(p[i, 0], p[i, 1], p[i, 2], fx, fy, fz)
-    out[0] += fx
-    out[1] += fy
-    out[2] += fz
-    out[3] += R[i, 0, 0] * f[3] + R[i, 0, 1] * f[4] + R[i, 0, 2] * f[5] + cx
-    out[4] += R[i, 1, 0] * f[3] + R[i, 1, 1] * f[4] + R[i, 1, 2] * f[5] + cy
-    out[5] += R[i, 2, 0] * f[3] + R[i, 2, 1] * f[4] + R[i, 2, 2] * f[5] + cz
+@njit(**INNER)
+def _force_to_parent(tree: np.ndarray, ws: np.ndarray, i: int, f0: float, f1: float, f2: float, n0: float, n1: float,
+                     n2: float) -> tuple[float, float, float, float, float, float]:
+    """X_i' [f; n]: f_p = R f, n_p = R n + p x f_p."""
+    o = 9 * i
+    b = HEADER + BODY * i + B_TRANS
+    fx = ws[o] * f0 + ws[o + 1] * f1 + ws[o + 2] * f2
+    fy = ws[o + 3] * f0 + ws[o + 4] * f1 + ws[o + 5] * f2
+    fz = ws[o + 6] * f0 + ws[o + 7] * f1 + ws[o + 8] * f2
+    cx, cy, cz = _cross(tree[b], tree[b + 1], tree[b + 2], fx, fy, fz)
+    nx = ws[o] * n0 + ws[o + 1] * n1 + ws[o + 2] * n2 + cx
+    ny = ws[o + 3] * n0 + ws[o + 4] * n1 + ws[o + 5] * n2 + cy
+    nz = ws[o + 6] * n0 + ws[o + 7] * n1 + ws[o + 8] * n2 + cz
+    return fx, fy, fz, nx, ny, nz
 
 
-@njit(cache=True, inline="always")
-def _inertia_force(m: float, h: np.ndarray, Ib: np.ndarray, a: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
-    """out = I a + v x* (I v)."""
-    hx, hy, hz = h[0], h[1], h[2]
+@njit(**INNER, inline="always")
+def _inertia_force(tree: np.ndarray, ws: np.ndarray, i: int, o_a: int, o_v: int, o_f: int, o_e: int) -> None:
+    """ws[o_f:o_f+6] = I_i a + v x* (I_i v) - fext (a, v, fext at ws offsets)."""
+    b = HEADER + BODY * i
+    m = tree[b + B_MASS]
+    hx, hy, hz = tree[b + B_MOMENT], tree[b + B_MOMENT + 1], tree[b + B_MOMENT + 2]
+    bi = b + B_INERTIA
+    I00, I01, I02 = tree[bi], tree[bi + 1], tree[bi + 2]
+    I10, I11, I12 = tree[bi + 3], tree[bi + 4], tree[bi + 5]
+    I20, I21, I22 = tree[bi + 6], tree[bi + 7], tree[bi + 8]
+    v0, v1, v2, v3, v4, v5 = ws[o_v], ws[o_v + 1], ws[o_v + 2], ws[o_v + 3], ws[o_v + 4], ws[o_v + 5]
+    a0, a1, a2, a3, a4, a5 = ws[o_a], ws[o_a + 1], ws[o_a + 2], ws[o_a + 3], ws[o_a + 4], ws[o_a + 5]
     # I v
-    c1 = _cross(hx, hy, hz, v[3], v[4], v[5])
-    c2 = _cross(hx, hy, hz, v[0], v[1], v[2])
-    lx, ly, lz = m * v[0] - c1[0], m * v[1] - c1[1], m * v[2] - c1[2]
-    kx = Ib[0, 0] * v[3] + Ib[0, 1] * v[4] + Ib[0, 2] * v[5] + c2[0]
-    ky = Ib[1, 0] * v[3] + Ib[1, 1] * v[4] + Ib[1, 2] * v[5] + c2[1]
-    kz = Ib[2, 0] * v[3] + Ib[2, 1] * v[4] + Ib[2, 2] * v[5] + c2[2]
+    c1 = _cross(hx, hy, hz, v3, v4, v5)
+    c2 = _cross(hx, hy, hz, v0, v1, v2)
+    lx, ly, lz = m * v0 - c1[0], m * v1 - c1[1], m * v2 - c1[2]
+    kx = I00 * v3 + I01 * v4 + I02 * v5 + c2[0]
+    ky = I10 * v3 + I11 * v4 + I12 * v5 + c2[1]
+    kz = I20 * v3 + I21 * v4 + I22 * v5 + c2[2]
     # I a
-    d1 = _cross(hx, hy, hz, a[3], a[4], a[5])
-    d2 = _cross(hx, hy, hz, a[0], a[1], a[2])
+    d1 = _cross(hx, hy, hz, a3, a4, a5)
+    d2 = _cross(hx, hy, hz, a0, a1, a2)
     # v x* (l, k) = (w x l, w x k + v x l)
-    e1 = _cross(v[3], v[4], v[5], lx, ly, lz)
-    e2 = _cross(v[3], v[4], v[5], kx, ky, kz)
-    e3 = _cross(v[0], v[1], v[2], lx, ly, lz)
-    out[0] = m * a[0] - d1[0] + e1[0]
-    out[1] = m * a[1] - d1[1] + e1[1]
-    out[2] = m * a[2] - d1[2] + e1[2]
-    out[3] = Ib[0, 0] * a[3] + Ib[0, 1] * a[4] + Ib[0, 2] * a[5] + d2[0] + e2[0] + e3[0]
-    out[4] = Ib[1, 0] * a[3] + Ib[1, 1] * a[4] + Ib[1, 2] * a[5] + d2[1] + e2[1] + e3[1]
-    out[5] = Ib[2, 0] * a[3] + Ib[2, 1] * a[4] + Ib[2, 2] * a[5] + d2[2] + e2[2] + e3[2]
+    e1 = _cross(v3, v4, v5, lx, ly, lz)
+    e2 = _cross(v3, v4, v5, kx, ky, kz)
+    e3 = _cross(v0, v1, v2, lx, ly, lz)
+    ws[o_f] = m * a0 - d1[0] + e1[0] - ws[o_e]
+    ws[o_f + 1] = m * a1 - d1[1] + e1[1] - ws[o_e + 1]
+    ws[o_f + 2] = m * a2 - d1[2] + e1[2] - ws[o_e + 2]
+    ws[o_f + 3] = I00 * a3 + I01 * a4 + I02 * a5 + d2[0] + e2[0] + e3[0] - ws[o_e + 3]
+    ws[o_f + 4] = I10 * a3 + I11 * a4 + I12 * a5 + d2[1] + e2[1] + e3[1] - ws[o_e + 4]
+    ws[o_f + 5] = I20 * a3 + I21 * a4 + I22 * a5 + d2[2] + e2[2] + e3[2] - ws[o_e + 5]
 
 
-@njit(cache=True, inline="always")
-def rnea(tree: tuple, ws: tuple, v: np.ndarray, a: np.ndarray, gravity_on: float, fext: np.ndarray, tau: np.ndarray) -> None:
+@njit(**INNER)
+def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     """Generalized forces ``M a + C v + gravity_on * G - J' fext`` (no friction).
 
-    Needs :func:`kinematics` for the current angles first. ``fext`` is
-    (nb + 1, 6): the external wrench on each body in its own frame at its
-    origin, row ``nb`` for the base.
+    Reads ``v`` and ``a`` from the workspace rows G_V, G_A and the external
+    wrenches (each body's, in its own frame at its origin; row nb the base)
+    from the fext block; writes the result to row G_TAU. Needs
+    :func:`kinematics` for the current angles first.
     """
-    parent, axis = tree[T_PARENT], tree[T_AXIS]
-    mass, moment, inertia = tree[T_MASS], tree[T_MOMENT], tree[T_INERTIA]
-    has_base, armature, g = tree[T_HAS_BASE], tree[T_ARMATURE], tree[T_GRAVITY]
-    R, p, vel, acc, frc, tmp = ws[W_R], ws[W_P], ws[W_VEL], ws[W_ACC], ws[W_FRC], ws[W_S6][0]
-    nb = parent.shape[0]
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    g = tree[H_GRAVITY]
+    o_vel, o_acc, o_frc, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
+    o_v = o_gen + G_V * nv
+    o_a = o_gen + G_A * nv
+    o_t = o_gen + G_TAU * nv
+    o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base == 1 else 0
+    vb, ab, fb = o_vel + 6 * nb, o_acc + 6 * nb, o_frc + 6 * nb
     for r in range(6):
-        vel[nb, r] = 0.0
-        acc[nb, r] = 0.0
-        frc[nb, r] = 0.0
-    acc[nb, 2] = g * gravity_on
+        ws[vb + r] = 0.0
+        ws[ab + r] = 0.0
+        ws[fb + r] = 0.0
+    ws[ab + 2] = g * gravity_on
     if has_base == 1:
-        vel[nb, 0] = v[0]
-        vel[nb, 5] = v[1]
-        acc[nb, 0] = a[0]
-        acc[nb, 5] = a[1]
+        ws[vb] = ws[o_v]
+        ws[vb + 5] = ws[o_v + 1]
+        ws[ab] = ws[o_a]
+        ws[ab + 5] = ws[o_a + 1]
     for i in range(nb):
-        qd = v[off + i]
-        qdd = a[off + i]
-        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
-        pr = nb if parent[i] < 0 else parent[i]
-        _motion_to_child(R, p, i, vel[pr], tmp)
-        for r in range(6):
-            vel[i, r] = tmp[r]
-        vel[i, 3] += ux * qd
-        vel[i, 4] += uy * qd
-        vel[i, 5] += uz * qd
-        _motion_to_child(R, p, i, acc[pr], tmp)
+        b = HEADER + BODY * i
+        qd = ws[o_v + off + i]
+        qdd = ws[o_a + off + i]
+        ux, uy, uz = tree[b + B_AXIS], tree[b + B_AXIS + 1], tree[b + B_AXIS + 2]
+        pr = int(tree[b + B_PARENT])
+        vi, ai = o_vel + 6 * i, o_acc + 6 * i
+        _motion_to_child(tree, ws, i, o_vel + 6 * pr, vi)
+        ws[vi + 3] += ux * qd
+        ws[vi + 4] += uy * qd
+        ws[vi + 5] += uz * qd
+        _motion_to_child(tree, ws, i, o_acc + 6 * pr, ai)
         sx, sy, sz = ux * qd, uy * qd, uz * qd
-        c1 = _cross(vel[i, 0], vel[i, 1], vel[i, 2], sx, sy, sz)
-        c2 = _cross(vel[i, 3], vel[i, 4], vel[i, 5], sx, sy, sz)
-        acc[i, 0] = tmp[0] + c1[0]
-        acc[i, 1] = tmp[1] + c1[1]
-        acc[i, 2] = tmp[2] + c1[2]
-        acc[i, 3] = tmp[3] + ux * qdd + c2[0]
-        acc[i, 4] = tmp[4] + uy * qdd + c2[1]
-        acc[i, 5] = tmp[5] + uz * qdd + c2[2]
-        _inertia_force(mass[i], moment[i], inertia[i], acc[i], vel[i], frc[i])
-        for r in range(6):
-            frc[i, r] -= fext[i, r]
+        c1 = _cross(ws[vi], ws[vi + 1], ws[vi + 2], sx, sy, sz)
+        c2 = _cross(ws[vi + 3], ws[vi + 4], ws[vi + 5], sx, sy, sz)
+        ws[ai] += c1[0]
+        ws[ai + 1] += c1[1]
+        ws[ai + 2] += c1[2]
+        ws[ai + 3] = ws[ai + 3] + ux * qdd + c2[0]
+        ws[ai + 4] = ws[ai + 4] + uy * qdd + c2[1]
+        ws[ai + 5] = ws[ai + 5] + uz * qdd + c2[2]
+        _inertia_force(tree, ws, i, ai, vi, o_frc + 6 * i, o_fext + 6 * i)
     if has_base == 1:
-        _inertia_force(mass[nb], moment[nb], inertia[nb], acc[nb], vel[nb], frc[nb])
-        for r in range(6):
-            frc[nb, r] -= fext[nb, r]
+        _inertia_force(tree, ws, nb, ab, vb, fb, o_fext + 6 * nb)
     for i in range(nb - 1, -1, -1):
-        tau[off + i] = axis[i, 0] * frc[i, 3] + axis[i, 1] * frc[i, 4] + axis[i, 2] * frc[i, 5] + armature[off + i] * a[off + i]
-        pr = nb if parent[i] < 0 else parent[i]
-        _force_to_parent_add(R, p, i, frc[i], frc[pr])
+        b = HEADER + BODY * i
+        fi = o_frc + 6 * i
+        f0, f1, f2, n0, n1, n2 = ws[fi], ws[fi + 1], ws[fi + 2], ws[fi + 3], ws[fi + 4], ws[fi + 5]
+        ws[o_t + off + i] = (tree[b + B_AXIS] * n0 + tree[b + B_AXIS + 1] * n1 + tree[b + B_AXIS + 2] * n2
+                             + tree[o_arm + off + i] * ws[o_a + off + i])
+        fp = o_frc + 6 * int(tree[b + B_PARENT])
+        px, py, pz, qx, qy, qz = _force_to_parent(tree, ws, i, f0, f1, f2, n0, n1, n2)
+        ws[fp] += px
+        ws[fp + 1] += py
+        ws[fp + 2] += pz
+        ws[fp + 3] += qx
+        ws[fp + 4] += qy
+        ws[fp + 5] += qz
     if has_base == 1:
-        tau[0] = frc[nb, 0]
-        tau[1] = frc[nb, 5]
+        ws[o_t] = ws[fb]
+        ws[o_t + 1] = ws[fb + 5]
 
 
-@njit(cache=True, inline="always")
-def crba(tree: tuple, ws: tuple, M: np.ndarray) -> None:
-    """Mass matrix (armature included) into ``M``; needs :func:`kinematics` first."""
-    parent, axis = tree[T_PARENT], tree[T_AXIS]
-    mass, moment, inertia = tree[T_MASS], tree[T_MOMENT], tree[T_INERTIA]
-    has_base, armature = tree[T_HAS_BASE], tree[T_ARMATURE]
-    R, p, cm, ch, cI, F = ws[W_R], ws[W_P], ws[W_CM], ws[W_CH], ws[W_CI], ws[W_S6][1]
-    nb = parent.shape[0]
+@njit(**INNER)
+def crba(tree: np.ndarray, ws: np.ndarray) -> None:
+    """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
+    o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base == 1 else 0
     for i in range(nb + 1):
-        cm[i] = mass[i]
+        b = HEADER + BODY * i
+        c = o_c + COMP * i
+        ws[c] = tree[b + B_MASS]
         for r in range(3):
-            ch[i, r] = moment[i, r]
-            for c in range(3):
-                cI[i, r, c] = inertia[i, r, c]
+            ws[c + 1 + r] = tree[b + B_MOMENT + r]
+        for r in range(9):
+            ws[c + 4 + r] = tree[b + B_INERTIA + r]
     for i in range(nb - 1, -1, -1):
-        pr = nb if parent[i] < 0 else parent[i]
-        m = cm[i]
+        b = HEADER + BODY * i
+        ci = o_c + COMP * i
+        cp = o_c + COMP * int(tree[b + B_PARENT])
+        o = 9 * i
+        R00, R01, R02 = ws[o], ws[o + 1], ws[o + 2]
+        R10, R11, R12 = ws[o + 3], ws[o + 4], ws[o + 5]
+        R20, R21, R22 = ws[o + 6], ws[o + 7], ws[o + 8]
+        m = ws[ci]
         # h' = R h ; I' = R I R' + m (|p|^2 1 - p p') + 2 (p.h') 1 - p h'' - h' p'
-        hx = R[i, 0, 0] * ch[i, 0] + R[i, 0, 1] * ch[i, 1] + R[i, 0, 2] * ch[i, 2]
-        hy = R[i, 1, 0] * ch[i, 0] + R[i, 1, 1] * ch[i, 1] + R[i, 1, 2] * ch[i, 2]
-        hz = R[i, 2, 0] * ch[i, 0] + R[i, 2, 1] * ch[i, 1] + R[i, 2, 2] * ch[i, 2]
-        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        h0, h1, h2 = ws[ci + 1], ws[ci + 2], ws[ci + 3]
+        hx = R00 * h0 + R01 * h1 + R02 * h2
+        hy = R10 * h0 + R11 * h1 + R12 * h2
+        hz = R20 * h0 + R21 * h1 + R22 * h2
+        px, py, pz = tree[b + B_TRANS], tree[b + B_TRANS + 1], tree[b + B_TRANS + 2]
         pp = px * px + py * py + pz * pz
         ph = px * hx + py * hy + pz * hz
-        Ti = ws[W_S33]
-        for k in range(3):  # Ti = cI R'
-            for c in range(3):
-                Ti[k, c] = cI[i, k, 0] * R[i, c, 0] + cI[i, k, 1] * R[i, c, 1] + cI[i, k, 2] * R[i, c, 2]
+        # Ti = cI R' (row k, column c)
+        I = ci + 4
+        T00 = ws[I] * R00 + ws[I + 1] * R01 + ws[I + 2] * R02
+        T01 = ws[I] * R10 + ws[I + 1] * R11 + ws[I + 2] * R12
+        T02 = ws[I] * R20 + ws[I + 1] * R21 + ws[I + 2] * R22
+        T10 = ws[I + 3] * R00 + ws[I + 4] * R01 + ws[I + 5] * R02
+        T11 = ws[I + 3] * R10 + ws[I + 4] * R11 + ws[I + 5] * R12
+        T12 = ws[I + 3] * R20 + ws[I + 4] * R21 + ws[I + 5] * R22
+        T20 = ws[I + 6] * R00 + ws[I + 7] * R01 + ws[I + 8] * R02
+        T21 = ws[I + 6] * R10 + ws[I + 7] * R11 + ws[I + 8] * R12
+        T22 = ws[I + 6] * R20 + ws[I + 7] * R21 + ws[I + 8] * R22
+        dg = m * pp + 2.0 * ph
+        Ip = cp + 4
         for r in range(3):
             pr_r = px if r == 0 else (py if r == 1 else pz)
             hr = hx if r == 0 else (hy if r == 1 else hz)
-            for c in range(3):
-                pc = px if c == 0 else (py if c == 1 else pz)
-                hc = hx if c == 0 else (hy if c == 1 else hz)
-                val = R[i, r, 0] * Ti[0, c] + R[i, r, 1] * Ti[1, c] + R[i, r, 2] * Ti[2, c]
-                val += -m * pr_r * pc - pr_r * hc - hr * pc
-                if r == c:
-                    val += m * pp + 2.0 * ph
-                cI[pr, r, c] += val
-        cm[pr] += m
-        ch[pr, 0] += hx + m * px
-        ch[pr, 1] += hy + m * py
-        ch[pr, 2] += hz + m * pz
+            Ra = R00 if r == 0 else (R10 if r == 1 else R20)
+            Rb = R01 if r == 0 else (R11 if r == 1 else R21)
+            Rc = R02 if r == 0 else (R12 if r == 1 else R22)
+            v0 = Ra * T00 + Rb * T10 + Rc * T20
+            v0 += -m * pr_r * px - pr_r * hx - hr * px
+            v1 = Ra * T01 + Rb * T11 + Rc * T21
+            v1 += -m * pr_r * py - pr_r * hy - hr * py
+            v2 = Ra * T02 + Rb * T12 + Rc * T22
+            v2 += -m * pr_r * pz - pr_r * hz - hr * pz
+            if r == 0:
+                v0 += dg
+            elif r == 1:
+                v1 += dg
+            else:
+                v2 += dg
+            ws[Ip + 3 * r] += v0
+            ws[Ip + 3 * r + 1] += v1
+            ws[Ip + 3 * r + 2] += v2
+        ws[cp] += m
+        ws[cp + 1] += hx + m * px
+        ws[cp + 2] += hy + m * py
+        ws[cp + 3] += hz + m * pz
     for i in range(nb):
-        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
+        b = HEADER + BODY * i
+        ci = o_c + COMP * i
+        ux, uy, uz = tree[b + B_AXIS], tree[b + B_AXIS + 1], tree[b + B_AXIS + 2]
         # F = Ic S, S = [0; u]: f = -h x u, n = Ibar u
-        c = _cross(ch[i, 0], ch[i, 1], ch[i, 2], ux, uy, uz)
-        F[0], F[1], F[2] = -c[0], -c[1], -c[2]
-        for r in range(3):
-            F[3 + r] = cI[i, r, 0] * ux + cI[i, r, 1] * uy + cI[i, r, 2] * uz
-        M[off + i, off + i] = ux * F[3] + uy * F[4] + uz * F[5] + armature[off + i]
+        c = _cross(ws[ci + 1], ws[ci + 2], ws[ci + 3], ux, uy, uz)
+        f0, f1, f2 = -c[0], -c[1], -c[2]
+        I = ci + 4
+        n0 = ws[I] * ux + ws[I + 1] * uy + ws[I + 2] * uz
+        n1 = ws[I + 3] * ux + ws[I + 4] * uy + ws[I + 5] * uz
+        n2 = ws[I + 6] * ux + ws[I + 7] * uy + ws[I + 8] * uz
+        ii = off + i
+        ws[o_M + ii * nv + ii] = ux * n0 + uy * n1 + uz * n2 + tree[o_arm + ii]
         j = i
-        G = ws[W_S6][2]
         while True:
-            for r in range(6):
-                G[r] = 0.0
-            _force_to_parent_add(R, p, j, F, G)
-            for r in range(6):
-                F[r] = G[r]
-            pj = parent[j]
-            if pj < 0:
+            f0, f1, f2, n0, n1, n2 = _force_to_parent(tree, ws, j, f0, f1, f2, n0, n1, n2)
+            pj = int(tree[HEADER + BODY * j + B_PARENT])
+            if pj == nb:
                 break
             j = pj
-            val = axis[j, 0] * F[3] + axis[j, 1] * F[4] + axis[j, 2] * F[5]
-            M[off + j, off + i] = val
-            M[off + i, off + j] = val
+            bj = HEADER + BODY * j + B_AXIS
+            val = tree[bj] * n0 + tree[bj + 1] * n1 + tree[bj + 2] * n2
+            jj = off + j
+            ws[o_M + jj * nv + ii] = val
+            ws[o_M + ii * nv + jj] = val
         if has_base == 1:
-            M[0, off + i] = F[0]
-            M[off + i, 0] = F[0]
-            M[1, off + i] = F[5]
-            M[off + i, 1] = F[5]
+            ws[o_M + ii] = f0
+            ws[o_M + ii * nv] = f0
+            ws[o_M + nv + ii] = n2
+            ws[o_M + ii * nv + 1] = n2
     if has_base == 1:
-        M[0, 0] = cm[nb]
-        M[1, 1] = cI[nb, 2, 2]
-        M[0, 1] = -ch[nb, 1]
-        M[1, 0] = -ch[nb, 1]
+        cb = o_c + COMP * nb
+        ws[o_M] = ws[cb]
+        ws[o_M + nv + 1] = ws[cb + 4 + 8]
+        ws[o_M + 1] = -ws[cb + 2]
+        ws[o_M + nv] = -ws[cb + 2]
 
 
-@njit(cache=True, inline="always")
-def cholesky_solve(M: np.ndarray, b: np.ndarray, L: np.ndarray, x: np.ndarray) -> bool:
-    """Solve ``M x = b`` for symmetric positive definite ``M``; False if not SPD."""
-    n = M.shape[0]
+@njit(**INNER)
+def cholesky_solve(tree: np.ndarray, ws: np.ndarray) -> bool:
+    """Solve ``M x = rhs`` (M block, row G_RHS -> row G_X) by Cholesky; False if M is not SPD."""
+    nb, n = int(tree[H_NB]), int(tree[H_NV])
+    _, _, _, _, _, o_M, o_L, o_gen, _, _, _, _ = ws_layout(nb, n)
+    M = ws[o_M : o_M + n * n]
+    L = ws[o_L : o_L + n * n]
+    b = ws[o_gen + G_RHS * n : o_gen + (G_RHS + 1) * n]
+    x = ws[o_gen + G_X * n : o_gen + (G_X + 1) * n]
     for i in range(n):
+        ri = i * n
         for j in range(i + 1):
-            s = M[i, j]
+            rj = j * n
+            s = M[ri + j]
             for k in range(j):
-                s -= L[i, k] * L[j, k]
+                s -= L[ri + k] * L[rj + k]
             if i == j:
                 if not s > 0.0:
                     return False
-                L[i, i] = np.sqrt(s)
+                L[ri + i] = np.sqrt(s)
             else:
-                L[i, j] = s / L[j, j]
+                L[ri + j] = s / L[rj + j]
     for i in range(n):
         s = b[i]
         for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
+            s -= L[i * n + k] * x[k]
+        x[i] = s / L[i * n + i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+            s -= L[k * n + i] * x[k]
+        x[i] = s / L[i * n + i]
     return True
 
 
+# ----- array-in, array-out entry points (tests, tools) --------------------
 @njit(cache=True)
-def forward_dynamics(tree: tuple, ws: tuple, q_arm: np.ndarray, v: np.ndarray, tau: np.ndarray, fext: np.ndarray, vdot: np.ndarray) -> bool:
+def inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.ndarray, v: np.ndarray, a: np.ndarray,
+                     gravity_on: float, fext: np.ndarray, tau: np.ndarray) -> None:
+    """``tau = M a + C v + gravity_on * G - J' fext`` (no friction); ``fext`` (nb + 1, 6) as in :func:`rnea`."""
+    nb, nv, _ = tree_dims(tree)
+    _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
+    set_angles(tree, ws, q_arm, 0)
+    kinematics(tree, ws)
+    for i in range(nv):
+        ws[o_gen + G_V * nv + i] = v[i]
+        ws[o_gen + G_A * nv + i] = a[i]
+    for i in range(nb + 1):
+        for c in range(6):
+            ws[o_fext + 6 * i + c] = fext[i, c]
+    rnea(tree, ws, gravity_on)
+    for i in range(nv):
+        tau[i] = ws[o_gen + G_TAU * nv + i]
+
+
+@njit(cache=True)
+def mass_matrix(tree: np.ndarray, ws: np.ndarray, q_arm: np.ndarray, M: np.ndarray) -> None:
+    """Mass matrix (nv x nv, armature included) for the arm angles ``q_arm`` (rad)."""
+    nb, nv, _ = tree_dims(tree)
+    o_M = ws_layout(nb, nv)[5]
+    set_angles(tree, ws, q_arm, 0)
+    kinematics(tree, ws)
+    crba(tree, ws)
+    for i in range(nv):
+        for j in range(nv):
+            M[i, j] = ws[o_M + i * nv + j]
+
+
+@njit(cache=True)
+def forward_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                     fext: np.ndarray, vdot: np.ndarray) -> bool:
     """``vdot = M^-1 (tau - h - F v)`` with external wrenches ``fext``; False if M is not SPD."""
-    friction = tree[T_FRICTION]
-    nv = v.shape[0]
-    kinematics(tree, q_arm, ws)
-    h = ws[W_H]
-    scratch = ws[W_SNV]
-    zero = scratch[0]
-    rhs = scratch[1]
+    nb, nv, _ = tree_dims(tree)
+    _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
+    o_fric = HEADER + BODY * (nb + 1) + nv
+    set_angles(tree, ws, q_arm, 0)
+    kinematics(tree, ws)
     for i in range(nv):
-        zero[i] = 0.0
-    rnea(tree, ws, v, zero, 1.0, fext, h)
+        ws[o_gen + G_V * nv + i] = v[i]
+        ws[o_gen + G_A * nv + i] = 0.0
+    for i in range(nb + 1):
+        for c in range(6):
+            ws[o_fext + 6 * i + c] = fext[i, c]
+    rnea(tree, ws, 1.0)
     for i in range(nv):
-        rhs[i] = tau[i] - h[i] - friction[i] * v[i]
-    M = ws[W_M]
-    crba(tree, ws, M)
-    return cholesky_solve(M, rhs, ws[W_L], vdot)
+        ws[o_gen + G_RHS * nv + i] = tau[i] - ws[o_gen + G_TAU * nv + i] - tree[o_fric + i] * v[i]
+    crba(tree, ws)
+    ok = cholesky_solve(tree, ws)
+    for i in range(nv):
+        vdot[i] = ws[o_gen + G_X * nv + i]
+    return ok

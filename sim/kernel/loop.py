@@ -15,6 +15,10 @@ base's world position when there is a base.
   and adaptive steps that land on every output time (references and pulses
   change only there).
 
+Hot functions take flat arrays (a packed tree, its workspace vector, one
+packed controller vector, one signal matrix), never tuples, so each call is
+cheap and nothing has to be inlined at compile time.
+
 Status codes: 0 finished, 1 diverged (non-finite or runaway state, or the
 mass matrix lost positive definiteness), 2 step size underflow.
 """
@@ -25,153 +29,240 @@ import numpy as np
 from numba import njit
 
 from sim.kernel.dynamics import (
-    T_FRICTION,
-    T_HAS_BASE,
-    T_PARENT,
-    W_FEXT,
-    W_H,
-    W_L,
-    W_M,
-    W_QARM,
-    W_R,
-    W_SNV,
+    BODY,
+    G_A,
+    G_Q,
+    G_RHS,
+    G_TAU,
+    G_TD,
+    G_U,
+    G_V,
+    G_X,
+    H_HAS_BASE,
+    H_NB,
+    H_NV,
+    HEADER,
+    INNER,
     cholesky_solve,
     crba,
     kinematics,
     rnea,
+    set_angles,
+    ws_layout,
 )
-from sim.kernel.signals import disturbance_forces, reference
+from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
 
 STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW = 0, 1, 2
 CTRL_OPEN, CTRL_PD, CTRL_CTP = 0, 1, 2
 SENSOR_IDEAL, SENSOR_ENCODER = 0, 1
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
-RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
+
+# packed controller vector: header, then Kp (nv), Kd (nv), u_open (nu), u_max (nu), B (nv x nu), Binv (nu x nv)
+C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU = range(7)
+C_HEADER = 8
+# rows of the signal matrix (each max(nv, nu) wide)
+S_R, S_RD, S_RDD, S_PM, S_VM, S_TAU, S_U = range(7)
+S_ROWS = 7
 
 
-@njit(cache=True, inline="always")
-def _ctp_part(tree: tuple, ws: tuple, off: int, n: int, Kp: np.ndarray, Kd: np.ndarray,
-              pm: np.ndarray, vm: np.ndarray, r: np.ndarray, rd: np.ndarray, rdd: np.ndarray, tau: np.ndarray) -> None:
-    """tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v with the tree's model."""
-    has_base = tree[T_HAS_BASE]
-    friction = tree[T_FRICTION]
+@njit(**INNER)
+def pack_controller(ctrl: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(packed controller vector, tree1, tree2) from the controller tuple of :mod:`sim.build`."""
+    kind, Kp, Kd, B, Binv, u_open, u_max, tree1, off1, n1, tree2, off2, n2 = ctrl
+    nv, nu = B.shape[0], B.shape[1]
+    cfg = np.zeros(C_HEADER + 2 * nv + 2 * nu + 2 * nv * nu)
+    cfg[C_KIND], cfg[C_OFF1], cfg[C_N1], cfg[C_OFF2], cfg[C_N2], cfg[C_NV], cfg[C_NU] = kind, off1, n1, off2, n2, nv, nu
+    o = C_HEADER
+    for i in range(nv):
+        cfg[o + i] = Kp[i]
+        cfg[o + nv + i] = Kd[i]
+    o += 2 * nv
+    for i in range(nu):
+        cfg[o + i] = u_open[i]
+        cfg[o + nu + i] = u_max[i]
+    o += 2 * nu
+    for i in range(nv):
+        for j in range(nu):
+            cfg[o + i * nu + j] = B[i, j]
+    o += nv * nu
+    for i in range(nu):
+        for j in range(nv):
+            cfg[o + i * nv + j] = Binv[i, j]
+    return cfg, tree1, tree2
+
+
+@njit(**INNER)
+def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+    """Measured angles, velocities and the CTP's desired accelerations (rdd + Kd de + Kp e) into the workspace."""
+    nb, nv_t, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv_t)
+    nv = int(cfg[C_NV])
+    o_kp = C_HEADER
+    o_kd = C_HEADER + nv
     base_off = 2 if has_base == 1 else 0
-    nb = n - base_off
-    q_arm = ws[W_QARM]
+    o_q = o_gen + G_Q * nv_t
     for i in range(nb):
-        q_arm[i] = pm[off + base_off + i]
-    scratch = ws[W_SNV]
-    v = scratch[2]
-    a = scratch[3]
-    out = scratch[4]
-    fext = ws[W_FEXT]
-    fext[:, :] = 0.0
+        ws[o_q + i] = sig[S_PM, off + base_off + i]
+    for i in range(6 * (nb + 1)):
+        ws[o_fext + i] = 0.0
+    o_v = o_gen + G_V * nv_t
+    o_a = o_gen + G_A * nv_t
     for i in range(n):
         j = off + i
-        v[i] = vm[j]
-        a[i] = rdd[j] + Kd[j] * (rd[j] - vm[j]) + Kp[j] * (r[j] - pm[j])
-    kinematics(tree, q_arm, ws)
-    rnea(tree, ws, v, a, 1.0, fext, out)
+        vm = sig[S_VM, j]
+        ws[o_v + i] = vm
+        ws[o_a + i] = sig[S_RDD, j] + cfg[o_kd + j] * (sig[S_RD, j] - vm) + cfg[o_kp + j] * (sig[S_R, j] - sig[S_PM, j])
+
+
+@njit(**INNER)
+def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.ndarray) -> None:
+    """tau[off:off+n] = RNEA result + F v (the tree's own friction)."""
+    nb, nv_t = int(tree[H_NB]), int(tree[H_NV])
+    o_gen = ws_layout(nb, nv_t)[7]
+    o_fric = HEADER + BODY * (nb + 1) + nv_t
+    o_v = o_gen + G_V * nv_t
+    o_t = o_gen + G_TAU * nv_t
     for i in range(n):
-        tau[off + i] = out[i] + friction[i] * v[i]
+        sig[S_TAU, off + i] = ws[o_t + i] + tree[o_fric + i] * ws[o_v + i]
 
 
-@njit(cache=True, inline="always")
-def control(ctrl: tuple, ws1: tuple, ws2: tuple, pm: np.ndarray, vm: np.ndarray, r: np.ndarray, rd: np.ndarray,
-            rdd: np.ndarray, tau_app: np.ndarray, u: np.ndarray) -> None:
-    """Controller law -> actuator torques ``u`` (saturated) -> applied generalized forces."""
-    kind, Kp, Kd, B, Binv, u_open, u_max, tree1, off1, n1, tree2, off2, n2 = ctrl
-    nv = pm.shape[0]
-    tau = tau_app
+@njit(**INNER)
+def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray, ws2: np.ndarray,
+            sig: np.ndarray) -> None:
+    """Controller law -> actuator torques (row S_U, saturated) -> applied generalized forces (row S_TAU).
+
+    Reads the reference and the measurement from the other rows of ``sig``.
+    CTP: tau = M(q) (rdd + Kd de + Kp e) + C v + G + F v with the controller's
+    own model(s) (tree1 for axes off1.., tree2 for off2.. when n2 > 0).
+    """
+    kind = int(cfg[C_KIND])
+    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    o_kp = C_HEADER
+    o_kd = o_kp + nv
+    o_open = o_kd + nv
+    o_max = o_open + nu
+    o_B = o_max + nu
+    o_Binv = o_B + nv * nu
     for i in range(nv):
-        tau[i] = 0.0
+        sig[S_TAU, i] = 0.0
     if kind == CTRL_PD:
         for i in range(nv):
-            tau[i] = Kp[i] * (r[i] - pm[i]) + Kd[i] * (rd[i] - vm[i])
+            sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
     elif kind == CTRL_CTP:
-        _ctp_part(tree1, ws1, off1, n1, Kp, Kd, pm, vm, r, rd, rdd, tau)
+        off1, n1 = int(cfg[C_OFF1]), int(cfg[C_N1])
+        _ctp_inputs(tree1, ws1, off1, n1, cfg, sig)
+        kinematics(tree1, ws1)
+        rnea(tree1, ws1, 1.0)
+        _ctp_outputs(tree1, ws1, off1, n1, sig)
+        off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
-            _ctp_part(tree2, ws2, off2, n2, Kp, Kd, pm, vm, r, rd, rdd, tau)
-    nu = u.shape[0]
+            _ctp_inputs(tree2, ws2, off2, n2, cfg, sig)
+            kinematics(tree2, ws2)
+            rnea(tree2, ws2, 1.0)
+            _ctp_outputs(tree2, ws2, off2, n2, sig)
     for i in range(nu):
-        s = u_open[i]
+        s = cfg[o_open + i]
         for j in range(nv):
-            s += Binv[i, j] * tau[j]
-        if s > u_max[i]:
-            s = u_max[i]
-        elif s < -u_max[i]:
-            s = -u_max[i]
-        u[i] = s
+            s += cfg[o_Binv + i * nv + j] * sig[S_TAU, j]
+        u_max = cfg[o_max + i]
+        if s > u_max:
+            s = u_max
+        elif s < -u_max:
+            s = -u_max
+        sig[S_U, i] = s
     for i in range(nv):  # tau_app = B u (tau is no longer needed)
         s = 0.0
         for j in range(nu):
-            s += B[i, j] * u[j]
-        tau_app[i] = s
+            s += cfg[o_B + i * nu + j] * sig[S_U, j]
+        sig[S_TAU, i] = s
 
 
-@njit(cache=True, inline="always")
-def plant_rate(plant: tuple, ws: tuple, dist: np.ndarray, t: float, y: np.ndarray, tau_app: np.ndarray, dy: np.ndarray) -> bool:
-    """dy/dt of the plant under applied generalized forces and disturbances."""
-    parent = plant[T_PARENT]
-    has_base = plant[T_HAS_BASE]
-    friction = plant[T_FRICTION]
-    nb = parent.shape[0]
-    nv = tau_app.shape[0]
+@njit(**INNER)
+def plant_disturbances(tree: np.ndarray, ws: np.ndarray, dist: np.ndarray, t: float) -> None:
+    """Disturbance inputs at time ``t`` (s) for the plant state in the workspace (see :func:`plant_rate`)."""
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    o_y = ws_layout(nb, nv)[9]
+    set_angles(tree, ws, ws[o_y:], 2 if has_base == 1 else 0)
+    kinematics(tree, ws)
+    disturbance_forces(dist, t, tree, ws, ws[o_y + 1] if has_base == 1 else 0.0)
+
+
+@njit(**INNER)
+def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
+    """Plant state rate: workspace y block -> dy block (False if M is not SPD).
+
+    Applied generalized forces are read from row G_U, disturbances from the
+    fext block and row G_TD (kept zero, or set by :func:`plant_disturbances`).
+    """
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    o_fric = HEADER + BODY * (nb + 1) + nv
     off = 2 if has_base == 1 else 0
-    q_arm = ws[W_QARM]
+    o_q = o_gen + G_Q * nv
     for i in range(nb):
-        q_arm[i] = y[off + i]
-    kinematics(plant, q_arm, ws)
-    scratch = ws[W_SNV]
-    tau_d, zero, rhs, vdot, v = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
-    fext = ws[W_FEXT]
-    phi = y[1] if has_base == 1 else 0.0
-    disturbance_forces(dist, t, ws[W_R], parent, phi, tau_d, fext)
+        ws[o_q + i] = ws[o_y + off + i]
+    kinematics(tree, ws)
+    o_v = o_gen + G_V * nv
+    o_a = o_gen + G_A * nv
     for i in range(nv):
-        v[i] = y[nv + i]
-        zero[i] = 0.0
-    h = ws[W_H]
-    rnea(plant, ws, v, zero, 1.0, fext, h)
+        ws[o_v + i] = ws[o_y + nv + i]
+        ws[o_a + i] = 0.0
+    rnea(tree, ws, 1.0)
+    o_h = o_gen + G_TAU * nv
+    o_td = o_gen + G_TD * nv
+    o_rhs = o_gen + G_RHS * nv
+    o_u = o_gen + G_U * nv
     for i in range(nv):
-        rhs[i] = tau_app[i] + tau_d[i] - h[i] - friction[i] * v[i]
-    M = ws[W_M]
-    crba(plant, ws, M)
-    ok = cholesky_solve(M, rhs, ws[W_L], vdot)
+        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+    crba(tree, ws)
+    ok = cholesky_solve(tree, ws)
+    o_x = o_gen + G_X * nv
     for i in range(nv):
-        dy[i] = v[i]
-        dy[nv + i] = vdot[i]
+        ws[o_dy + i] = ws[o_v + i]
+        ws[o_dy + nv + i] = ws[o_x + i]
     if has_base == 1:
-        dy[2 * nv] = v[0] * np.cos(y[1])
-        dy[2 * nv + 1] = v[0] * np.sin(y[1])
+        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
+        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
     return ok
 
 
-@njit(cache=True, inline="always")
+@njit(**INNER)
+def _plant_io(tree: np.ndarray) -> tuple[int, int, int]:
+    """Workspace offsets of the plant's y and dy blocks and of the applied-force row."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    lay = ws_layout(nb, nv)
+    return lay[9], lay[10], lay[7] + G_U * nv
+
+
+@njit(**INNER)
 def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, y: np.ndarray,
-                      have_prev: bool, pm_prev: np.ndarray, pm: np.ndarray, vm: np.ndarray) -> None:
-    nv = pm.shape[0]
+                      have_prev: bool, pm_prev: np.ndarray, sig: np.ndarray) -> None:
+    nv = quantum.shape[0]
     for i in range(nv):
         if mode == SENSOR_IDEAL:
-            pm[i] = y[i]
-            vm[i] = y[nv + i]
+            sig[S_PM, i] = y[i]
+            sig[S_VM, i] = y[nv + i]
         else:
-            pm[i] = quantum[i] * (np.round(y[i] / quantum[i]) + noise[k, i])
-            vm[i] = (pm[i] - pm_prev[i]) / dt if have_prev else 0.0
+            pm = quantum[i] * (np.round(y[i] / quantum[i]) + noise[k, i])
+            sig[S_PM, i] = pm
+            sig[S_VM, i] = (pm - pm_prev[i]) / dt if have_prev else 0.0
 
 
-@njit(cache=True)
+@njit(**INNER)
 def _measure_continuous(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, y: np.ndarray,
-                        pm: np.ndarray, vm: np.ndarray) -> None:
-    nv = pm.shape[0]
+                        sig: np.ndarray) -> None:
+    nv = quantum.shape[0]
     for i in range(nv):
-        pm[i] = y[i]
-        vm[i] = y[nv + i]
+        pm = y[i]
+        vm = y[nv + i]
         if mode == SENSOR_ENCODER:
-            pm[i] += quantum[i] * noise[k + 1, i]
-            vm[i] += quantum[i] * (noise[k + 1, i] - noise[k, i]) / dt
+            pm += quantum[i] * noise[k + 1, i]
+            vm += quantum[i] * (noise[k + 1, i] - noise[k, i]) / dt
+        sig[S_PM, i] = pm
+        sig[S_VM, i] = vm
 
 
-@njit(cache=True, inline="always")
+@njit(**INNER)
 def _diverged(y: np.ndarray, nv: int, p_max: float, v_max: float) -> bool:
     for i in range(y.shape[0]):
         if not np.isfinite(y[i]):
@@ -182,93 +273,112 @@ def _diverged(y: np.ndarray, nv: int, p_max: float, v_max: float) -> bool:
     return False
 
 
-@njit(cache=True, inline="always")
-def _record(k: int, t: float, y: np.ndarray, r: np.ndarray, rd: np.ndarray, pm: np.ndarray, tau: np.ndarray,
-            u: np.ndarray, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray,
-            TAU: np.ndarray, U: np.ndarray) -> None:
+@njit(**INNER)
+def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
+            Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray) -> None:
     T[k] = t
-    Y[k, :] = y
-    Rr[k, :] = r
-    Rd[k, :] = rd
-    PM[k, :] = pm
-    TAU[k, :] = tau
-    U[k, :] = u
+    for i in range(y.shape[0]):
+        Y[k, i] = y[i]
+    for i in range(Rr.shape[1]):
+        Rr[k, i] = sig[S_R, i]
+        Rd[k, i] = sig[S_RD, i]
+        PM[k, i] = sig[S_PM, i]
+        TAU[k, i] = sig[S_TAU, i]
+    for i in range(U.shape[1]):
+        U[k, i] = sig[S_U, i]
 
 
 @njit(cache=True)
-def simulate_discrete(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: tuple, ref_kinds: np.ndarray,
-                      ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray, noise: np.ndarray,
-                      dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int, n_sub: int,
-                      p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
-                      Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray) -> tuple[int, float, int]:
+def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
+                      ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
+                      noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
+                      n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray, Y: np.ndarray,
+                      Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
+                      U: np.ndarray) -> tuple[int, float, int]:
     """Controller at 1/dt Hz with zero-order hold from ``t0``; returns (status, t_fail, samples written).
 
-    Writes samples 0..n_steps (n_steps + 1 rows; the last one is the state at
-    ``t0 + n_steps dt`` and its control). ``noise`` row k belongs to sample k.
-    ``memory = [have_previous, pm_previous (nv)]`` carries the last measurement
-    across calls (for the velocity derivative); it is updated in place, and
-    the state at the end is left in ``Y[n_steps]``.
+    ``plant``, ``ctrl``'s trees: packed trees; ``wsp``, ``ws1``, ``ws2``: their
+    workspaces. Writes samples 0..n_steps (n_steps + 1 rows; the last one is
+    the state at ``t0 + n_steps dt`` and its control). ``noise`` row k belongs
+    to sample k. ``memory = [have_previous, pm_previous (nv)]`` carries the
+    last measurement across calls (for the velocity derivative); it is updated
+    in place, and the state at the end is left in ``Y[n_steps]``.
     """
+    cfg, tree1, tree2 = pack_controller(ctrl)
+    clear_disturbances(plant, wsp)
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
     y = y0.copy()
-    r = np.empty(nv)
-    rd = np.empty(nv)
-    rdd = np.empty(nv)
-    pm = np.empty(nv)
+    sig = np.zeros((S_ROWS, max(nv, nu)))
     pm_prev = np.empty(nv)
-    vm = np.empty(nv)
-    tau = np.empty(nv)
-    u = np.empty(nu)
-    kk = np.empty((4, ny))
-    ys = np.empty(ny)
+    kk = np.empty(4 * ny)
+    o_y, o_dy, o_u = _plant_io(plant)
+    n_dist = dist.shape[0]
     h = dt / n_sub
     have_prev = memory[0] > 0.5
     for i in range(nv):
         pm_prev[i] = memory[1 + i]
     for k in range(n_steps + 1):
         t = t0 + k * dt
-        _measure_discrete(sensor_mode, quantum, noise, k, dt, y, have_prev, pm_prev, pm, vm)
+        _measure_discrete(sensor_mode, quantum, noise, k, dt, y, have_prev, pm_prev, sig)
         have_prev = True
         if k < n_steps:
             for i in range(nv):
-                pm_prev[i] = pm[i]
+                pm_prev[i] = sig[S_PM, i]
         memory[0] = 1.0
         for i in range(nv):
             memory[1 + i] = pm_prev[i]
-        reference(ref_kinds, ref_params, t, r, rd, rdd)
-        control(ctrl, ws1, ws2, pm, vm, r, rd, rdd, tau, u)
-        _record(k, t, y, r, rd, pm, tau, u, T, Y, Rr, Rd, PM, TAU, U)
+        reference_rows(ref_kinds, ref_params, t, sig, S_R)
+        control(cfg, tree1, ws1, tree2, ws2, sig)
+        _record(k, t, y, sig, T, Y, Rr, Rd, PM, TAU, U)
         if k == n_steps:
             break
+        for i in range(nv):
+            wsp[o_u + i] = sig[S_TAU, i]
         for sub in range(n_sub):
             ts = t + sub * h
             ok = True
-            for stage in range(4):  # classic RK4; one call site for the inlined plant
-                c = RK4_C[stage]
+            for stage in range(4):  # classic RK4
+                c = 0.0 if stage == 0 else (1.0 if stage == 3 else 0.5)
                 for i in range(ny):
-                    ys[i] = y[i] if stage == 0 else y[i] + c * h * kk[stage - 1, i]
-                ok &= plant_rate(plant, wsp, dist, ts + c * h, ys, tau, kk[stage])
+                    wsp[o_y + i] = y[i] if stage == 0 else y[i] + c * h * kk[(stage - 1) * ny + i]
+                if n_dist > 0:
+                    plant_disturbances(plant, wsp, dist, ts + c * h)
+                ok &= plant_rate(plant, wsp)
+                for i in range(ny):
+                    kk[stage * ny + i] = wsp[o_dy + i]
             for i in range(ny):
-                y[i] += h / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+                y[i] += h / 6.0 * (kk[i] + 2.0 * kk[ny + i] + 2.0 * kk[2 * ny + i] + kk[3 * ny + i])
             if not ok or _diverged(y, nv, p_max, v_max):
                 return STATUS_DIVERGED, ts + h, k + 1
     return STATUS_OK, 0.0, n_steps + 1
 
 
-@njit(cache=True)
-def _closed_loop_rate(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: tuple, ref_kinds: np.ndarray,
-                      ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
-                      dt: float, dist: np.ndarray, t: float, y: np.ndarray, dy: np.ndarray, work: tuple) -> bool:
-    r, rd, rdd, pm, vm, tau, u = work
-    _measure_continuous(sensor_mode, quantum, noise, k, dt, y, pm, vm)
-    reference(ref_kinds, ref_params, t, r, rd, rdd)
-    control(ctrl, ws1, ws2, pm, vm, r, rd, rdd, tau, u)
-    return plant_rate(plant, wsp, dist, t, y, tau, dy)
+@njit(**INNER)
+def _closed_loop_rate(plant: np.ndarray, wsp: np.ndarray, cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray,
+                      tree2: np.ndarray, ws2: np.ndarray, ref_kinds: np.ndarray, ref_params: np.ndarray,
+                      sensor_mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, dist: np.ndarray,
+                      t: float, y: np.ndarray, sig: np.ndarray, dy: np.ndarray) -> bool:
+    """dy = dy/dt of the closed loop (sensor, reference and controller inside the ODE)."""
+    _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
+    reference_rows(ref_kinds, ref_params, t, sig, S_R)
+    control(cfg, tree1, ws1, tree2, ws2, sig)
+    o_y, o_dy, o_u = _plant_io(plant)
+    for i in range(quantum.shape[0]):
+        wsp[o_u + i] = sig[S_TAU, i]
+    ny = y.shape[0]
+    for i in range(ny):
+        wsp[o_y + i] = y[i]
+    if dist.shape[0] > 0:
+        plant_disturbances(plant, wsp, dist, t)
+    ok = plant_rate(plant, wsp)
+    for i in range(ny):
+        dy[i] = wsp[o_dy + i]
+    return ok
 
 
-@njit(cache=True)
+@njit(**INNER)
 def _lu_factor(A: np.ndarray, piv: np.ndarray) -> bool:
     n = A.shape[0]
     for c in range(n):
@@ -292,7 +402,7 @@ def _lu_factor(A: np.ndarray, piv: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(**INNER)
 def _lu_solve(A: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
     n = A.shape[0]
     for c in range(n):
@@ -313,7 +423,7 @@ def _lu_solve(A: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
         b[r] = s / A[r, r]
 
 
-@njit(cache=True)
+@njit(**INNER)
 def _finish(stats: np.ndarray, h: float, accepted: int, rejected: int) -> None:
     stats[0] = h
     stats[1] += accepted
@@ -321,12 +431,12 @@ def _finish(stats: np.ndarray, h: float, accepted: int, rejected: int) -> None:
 
 
 @njit(cache=True)
-def simulate_continuous(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: tuple, ref_kinds: np.ndarray,
-                        ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray, noise: np.ndarray,
-                        dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int, rtol: float,
-                        atol: float, h_min: float, p_max: float, v_max: float, T: np.ndarray, Y: np.ndarray,
-                        Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray,
-                        stats: np.ndarray) -> tuple[int, float, int]:
+def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
+                        ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
+                        noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
+                        rtol: float, atol: float, h_min: float, p_max: float, v_max: float, T: np.ndarray,
+                        Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
+                        U: np.ndarray, stats: np.ndarray) -> tuple[int, float, int]:
     """Controller inside the ODE (ROS2, adaptive) from ``t0``; output every ``dt``.
 
     ``noise`` has n_steps + 2 rows: row k + 1 is the noise of sensor sample k,
@@ -334,12 +444,14 @@ def simulate_continuous(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: 
     is the proposed step size (in: initial, out: last), ``stats[1:3]`` get
     the accepted and rejected step counts.
     """
+    cfg, tree1, tree2 = pack_controller(ctrl)
+    clear_disturbances(plant, wsp)
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
     nz = 2 * nv  # implicit part: positions and velocities (x, y never feed back)
     y = y0.copy()
-    work = (np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nu))
+    sig = np.zeros((S_ROWS, max(nv, nu)))
     f0 = np.empty(ny)
     fj = np.empty(ny)
     f1 = np.empty(ny)
@@ -358,11 +470,10 @@ def simulate_continuous(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: 
     for k in range(n_steps + 1):
         t_k = t0 + k * dt
         # output sample at t_k (sensor sample k, reference just at t_k)
-        r, rd, rdd, pm, vm, tau, u = work
-        _measure_continuous(sensor_mode, quantum, noise, k, dt, y, pm, vm)
-        reference(ref_kinds, ref_params, t_k, r, rd, rdd)
-        control(ctrl, ws1, ws2, pm, vm, r, rd, rdd, tau, u)
-        _record(k, t_k, y, r, rd, pm, tau, u, T, Y, Rr, Rd, PM, TAU, U)
+        _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
+        reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
+        control(cfg, tree1, ws1, tree2, ws2, sig)
+        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U)
         if k == n_steps:
             break
         t = t_k
@@ -370,15 +481,15 @@ def simulate_continuous(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: 
         t_left = np.nextafter(t_end, -np.inf)
         while t < t_end:
             h = min(h_prop, t_end - t)
-            ok = _closed_loop_rate(plant, wsp, ctrl, ws1, ws2, ref_kinds, ref_params, sensor_mode, quantum, noise,
-                                   k, dt, dist, min(t, t_left), y, f0, work)
+            ok = _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode,
+                                   quantum, noise, k, dt, dist, min(t, t_left), y, sig, f0)
             for j in range(nz):
                 for i in range(ny):
                     yj[i] = y[i]
                 eps = 1e-7 * max(1.0, abs(y[j]))
                 yj[j] += eps
-                ok &= _closed_loop_rate(plant, wsp, ctrl, ws1, ws2, ref_kinds, ref_params, sensor_mode, quantum,
-                                        noise, k, dt, dist, min(t, t_left), yj, fj, work)
+                ok &= _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
+                                        sensor_mode, quantum, noise, k, dt, dist, min(t, t_left), yj, sig, fj)
                 for i in range(nz):
                     J[i, j] = (fj[i] - f0[i]) / eps
             if not ok:
@@ -397,8 +508,8 @@ def simulate_continuous(plant: tuple, wsp: tuple, ctrl: tuple, ws1: tuple, ws2: 
                 _lu_solve(W, piv, k1[:nz])
                 for i in range(ny):
                     y1[i] = y[i] + h * k1[i]
-                ok = _closed_loop_rate(plant, wsp, ctrl, ws1, ws2, ref_kinds, ref_params, sensor_mode, quantum,
-                                       noise, k, dt, dist, min(t + h, t_left), y1, f1, work)
+                ok = _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
+                                       sensor_mode, quantum, noise, k, dt, dist, min(t + h, t_left), y1, sig, f1)
                 for i in range(ny):
                     k2[i] = f1[i] - 2.0 * k1[i]
                 _lu_solve(W, piv, k2[:nz])

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from robot.model import DynamicsModel
-from sim.kernel.dynamics import crba, forward_dynamics, kinematics, rnea, workspace
+from sim.kernel.dynamics import forward_dynamics, inverse_dynamics, mass_matrix, workspace
 from sim.kernel.tree import compile_tree
 
 
@@ -19,16 +19,14 @@ def kernel_dynamics(model: DynamicsModel, q: np.ndarray, v: np.ndarray, a: np.nd
     ``vdot`` (forward dynamics for actuator torques ``u``).
     """
     tree = compile_tree(model)
-    t = tree.as_tuple()
     ws = workspace(tree.nb, tree.nv)
     q = np.asarray(q, dtype=float)
     q_arm = q[-tree.nb :].copy() if tree.nb else np.zeros(1)
     fext = np.zeros((tree.nb + 1, 6))
-    kinematics(t, q_arm, ws)
     tau = np.zeros(tree.nv)
-    rnea(t, ws, np.asarray(v, dtype=float), np.asarray(a, dtype=float), 1.0, fext, tau)
+    inverse_dynamics(tree.packed, ws, q_arm, np.asarray(v, dtype=float), np.asarray(a, dtype=float), 1.0, fext, tau)
     M = np.zeros((tree.nv, tree.nv))
-    crba(t, ws, M)
+    mass_matrix(tree.packed, ws, q_arm, M)
     vdot = np.zeros(tree.nv)
-    forward_dynamics(t, ws, q_arm, np.asarray(v, dtype=float), tree.input_matrix @ np.asarray(u, dtype=float), fext, vdot)
+    forward_dynamics(tree.packed, ws, q_arm, np.asarray(v, dtype=float), tree.input_matrix @ np.asarray(u, dtype=float), fext, vdot)
     return {"rnea": tau, "mass_matrix": M, "vdot": vdot}

@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim.kernel.dynamics import B_PARENT, BODY, G_TD, H_NB, H_NV, HEADER, INNER, ws_layout
+
 REF_HOLD, REF_STEP, REF_EXPONENTIAL, REF_RAMP, REF_MINJERK, REF_WAYPOINTS = 0, 1, 2, 3, 4, 5
 DIST_AXIS, DIST_BODY = 0, 1
 DIST_COLUMNS = 13
@@ -88,21 +90,43 @@ def reference(kinds: np.ndarray, params: np.ndarray, t: float, r: np.ndarray, rd
         rdd[i] = a
 
 
-@njit(cache=True, inline="always")
-def disturbance_forces(
-    dist: np.ndarray, t: float, R: np.ndarray, parent: np.ndarray, phi: float, tau_axis: np.ndarray, fext: np.ndarray
-) -> None:
-    """Active disturbances at ``t``: axis forces into ``tau_axis``, wrenches into ``fext``.
+@njit(**INNER)
+def reference_rows(kinds: np.ndarray, params: np.ndarray, t: float, out: np.ndarray, row: int) -> None:
+    """All axes' references at ``t`` (s) into rows ``row``, ``row + 1``, ``row + 2`` of ``out`` (p, v, a)."""
+    for i in range(kinds.shape[0]):
+        p, v, a = reference_axis(kinds[i], params[i], t)
+        out[row, i] = p
+        out[row + 1, i] = v
+        out[row + 2, i] = a
 
-    ``R`` holds each body's rotation in its parent (from the kinematics of the
-    current angles), ``phi`` the base heading (rad).
+
+@njit(**INNER)
+def clear_disturbances(tree: np.ndarray, ws: np.ndarray) -> None:
+    """Zero the disturbance inputs (fext block, row G_TD) of the workspace of ``tree``."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
+    for i in range(nv):
+        ws[o_gen + G_TD * nv + i] = 0.0
+    for i in range(6 * (nb + 1)):
+        ws[o_fext + i] = 0.0
+
+
+@njit(**INNER)
+def disturbance_forces(dist: np.ndarray, t: float, tree: np.ndarray, ws: np.ndarray, phi: float) -> None:
+    """Active disturbances at ``t`` (s) into the workspace of ``tree``.
+
+    Axis forces go to the generalized scratch row G_TD, body wrenches (in each
+    body's frame at its origin) to the fext block. Needs the kinematics of the
+    current angles (the rotations at the start of the workspace); ``phi`` is
+    the base heading (rad).
     """
-    nb = R.shape[0]
-    for i in range(tau_axis.shape[0]):
-        tau_axis[i] = 0.0
-    for i in range(fext.shape[0]):
-        for c in range(6):
-            fext[i, c] = 0.0
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    _, _, _, o_fext, _, _, _, o_gen, o_rw, _, _, _ = ws_layout(nb, nv)
+    o_td = o_gen + G_TD * nv
+    for i in range(nv):
+        ws[o_td + i] = 0.0
+    for i in range(6 * (nb + 1)):
+        ws[o_fext + i] = 0.0
     any_body = False
     if dist.shape[0] == 0:
         return
@@ -112,39 +136,43 @@ def disturbance_forces(
             active = True
     if not active:
         return
-    # world rotation of each body: Rz(phi) for the base, then the chain
-    Rw = np.empty((nb + 1, 3, 3))
+    # world rotation of each body (row-major 3x3 blocks): Rz(phi) for the base, then the chain
     c, s = np.cos(phi), np.sin(phi)
-    Rw[nb, 0, 0], Rw[nb, 0, 1], Rw[nb, 0, 2] = c, -s, 0.0
-    Rw[nb, 1, 0], Rw[nb, 1, 1], Rw[nb, 1, 2] = s, c, 0.0
-    Rw[nb, 2, 0], Rw[nb, 2, 1], Rw[nb, 2, 2] = 0.0, 0.0, 1.0
+    w = o_rw + 9 * nb
+    ws[w], ws[w + 1], ws[w + 2] = c, -s, 0.0
+    ws[w + 3], ws[w + 4], ws[w + 5] = s, c, 0.0
+    ws[w + 6], ws[w + 7], ws[w + 8] = 0.0, 0.0, 1.0
     for row in range(dist.shape[0]):
-        d = dist[row]
-        if t < d[2] or t >= d[3]:
+        if t < dist[row, 2] or t >= dist[row, 3]:
             continue
-        if d[0] == 0:
-            tau_axis[int(d[1])] += d[4]
+        if dist[row, 0] == 0:
+            ws[o_td + int(dist[row, 1])] += dist[row, 4]
             continue
         if not any_body:
             for i in range(nb):
-                pr = nb if parent[i] < 0 else parent[i]
+                wp = o_rw + 9 * int(tree[HEADER + BODY * i + B_PARENT])
+                wi = o_rw + 9 * i
                 for a in range(3):
                     for b in range(3):
                         acc = 0.0
                         for k in range(3):
-                            acc += Rw[pr, a, k] * R[i, k, b]
-                        Rw[i, a, b] = acc
+                            acc += ws[wp + 3 * a + k] * ws[9 * i + 3 * k + b]
+                        ws[wi + 3 * a + b] = acc
         any_body = True
-        body = int(d[1])
-        f = np.empty(3)
-        n = np.empty(3)
-        for a in range(3):
-            f[a] = Rw[body, 0, a] * d[4] + Rw[body, 1, a] * d[5] + Rw[body, 2, a] * d[6]
-            n[a] = Rw[body, 0, a] * d[7] + Rw[body, 1, a] * d[8] + Rw[body, 2, a] * d[9]
-        px, py, pz = d[10], d[11], d[12]
-        fext[body, 0] += f[0]
-        fext[body, 1] += f[1]
-        fext[body, 2] += f[2]
-        fext[body, 3] += n[0] + py * f[2] - pz * f[1]
-        fext[body, 4] += n[1] + pz * f[0] - px * f[2]
-        fext[body, 5] += n[2] + px * f[1] - py * f[0]
+        body = int(dist[row, 1])
+        wb = o_rw + 9 * body
+        d4, d5, d6, d7, d8, d9 = dist[row, 4], dist[row, 5], dist[row, 6], dist[row, 7], dist[row, 8], dist[row, 9]
+        f0 = ws[wb] * d4 + ws[wb + 3] * d5 + ws[wb + 6] * d6
+        f1 = ws[wb + 1] * d4 + ws[wb + 4] * d5 + ws[wb + 7] * d6
+        f2 = ws[wb + 2] * d4 + ws[wb + 5] * d5 + ws[wb + 8] * d6
+        n0 = ws[wb] * d7 + ws[wb + 3] * d8 + ws[wb + 6] * d9
+        n1 = ws[wb + 1] * d7 + ws[wb + 4] * d8 + ws[wb + 7] * d9
+        n2 = ws[wb + 2] * d7 + ws[wb + 5] * d8 + ws[wb + 8] * d9
+        px, py, pz = dist[row, 10], dist[row, 11], dist[row, 12]
+        fe = o_fext + 6 * body
+        ws[fe] += f0
+        ws[fe + 1] += f1
+        ws[fe + 2] += f2
+        ws[fe + 3] += n0 + py * f2 - pz * f1
+        ws[fe + 4] += n1 + pz * f0 - px * f2
+        ws[fe + 5] += n2 + px * f1 - py * f0

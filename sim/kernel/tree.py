@@ -8,6 +8,22 @@ import numpy as np
 import pinocchio as pin
 
 from robot.model import DynamicsModel
+from sim.kernel.dynamics import (
+    B_AXIS,
+    B_INERTIA,
+    B_MASS,
+    B_MOMENT,
+    B_PARENT,
+    B_ROT,
+    B_TRANS,
+    BODY,
+    H_GRAVITY,
+    H_HAS_BASE,
+    H_NB,
+    H_NV,
+    HEADER,
+    packed_size,
+)
 
 
 def _inertia_about_origin(inertia: pin.Inertia) -> tuple[float, np.ndarray, np.ndarray]:
@@ -26,6 +42,8 @@ class CompiledTree:
     Bodies 0..nb-1 are the revolute links in order; ``parent[i] == -1`` means
     the root (the base body, or the fixed world for the arm alone).
     Transforms are the child joint frame in the parent's, at zero angle.
+    ``packed`` is the same data in the one-vector layout the compiled kernel
+    takes (see :mod:`sim.kernel.dynamics`).
     """
 
     parent: np.ndarray  # (nb,) int64
@@ -40,6 +58,7 @@ class CompiledTree:
     friction: np.ndarray  # (nv,)
     gravity: float  # m/s^2
     input_matrix: np.ndarray  # (nv, nu)
+    packed: np.ndarray  # kernel layout of all of the above but the input matrix
 
     @property
     def nb(self) -> int:
@@ -49,21 +68,31 @@ class CompiledTree:
     def nv(self) -> int:
         return int(self.armature.shape[0])
 
-    def as_tuple(self) -> tuple:
-        """The layout the numba functions take."""
-        return (
-            self.parent,
-            self.rot,
-            self.trans,
-            self.axis,
-            self.mass,
-            self.moment,
-            self.inertia,
-            self.has_base,
-            self.armature,
-            self.friction,
-            self.gravity,
-        )
+
+
+def pack_tree(parent: np.ndarray, rot: np.ndarray, trans: np.ndarray, axis: np.ndarray, mass: np.ndarray,
+              moment: np.ndarray, inertia: np.ndarray, has_base: int, armature: np.ndarray, friction: np.ndarray,
+              gravity: float) -> np.ndarray:
+    """The kernel's one-vector layout of a tree (header, body blocks, armature, friction)."""
+    nb, nv = parent.shape[0], armature.shape[0]
+    out = np.zeros(packed_size(nb, nv))
+    out[H_NB], out[H_NV], out[H_HAS_BASE], out[H_GRAVITY] = nb, nv, has_base, gravity
+    for i in range(nb + 1):
+        b = HEADER + BODY * i
+        if i < nb:
+            out[b + B_PARENT] = nb if parent[i] < 0 else parent[i]
+            out[b + B_ROT : b + B_ROT + 9] = rot[i].reshape(9)
+            out[b + B_TRANS : b + B_TRANS + 3] = trans[i]
+            out[b + B_AXIS : b + B_AXIS + 3] = axis[i]
+        else:
+            out[b + B_PARENT] = -1
+        out[b + B_MASS] = mass[i]
+        out[b + B_MOMENT : b + B_MOMENT + 3] = moment[i]
+        out[b + B_INERTIA : b + B_INERTIA + 9] = inertia[i].reshape(9)
+    o = HEADER + BODY * (nb + 1)
+    out[o : o + nv] = armature
+    out[o + nv : o + 2 * nv] = friction
+    return out
 
 
 def compile_tree(model: DynamicsModel) -> CompiledTree:
@@ -102,17 +131,17 @@ def compile_tree(model: DynamicsModel) -> CompiledTree:
     all_inertias = [*inertias, base_inertia]
     arm_armature = np.array(pm.armature[pm.nv - nb :], dtype=float) if nb else np.zeros(0)
     armature = np.concatenate((np.zeros(2), arm_armature)) if model.has_base else arm_armature
-    return CompiledTree(
-        parent=np.array(parents, dtype=np.int64),
-        rot=np.array(rots).reshape(nb, 3, 3),
-        trans=np.array(trans).reshape(nb, 3),
-        axis=np.array(axes).reshape(nb, 3),
-        mass=np.array([m for m, _, _ in all_inertias]),
-        moment=np.array([h for _, h, _ in all_inertias]).reshape(nb + 1, 3),
-        inertia=np.array([i for _, _, i in all_inertias]).reshape(nb + 1, 3, 3),
-        has_base=1 if model.has_base else 0,
-        armature=armature,
-        friction=model.friction_coefficients(),
-        gravity=float(model.params.gravity),
-        input_matrix=model.input_matrix(),
-    )
+    fields = {
+        "parent": np.array(parents, dtype=np.int64),
+        "rot": np.array(rots).reshape(nb, 3, 3),
+        "trans": np.array(trans).reshape(nb, 3),
+        "axis": np.array(axes).reshape(nb, 3),
+        "mass": np.array([m for m, _, _ in all_inertias]),
+        "moment": np.array([h for _, h, _ in all_inertias]).reshape(nb + 1, 3),
+        "inertia": np.array([i for _, _, i in all_inertias]).reshape(nb + 1, 3, 3),
+        "has_base": 1 if model.has_base else 0,
+        "armature": armature,
+        "friction": model.friction_coefficients(),
+        "gravity": float(model.params.gravity),
+    }
+    return CompiledTree(**fields, input_matrix=model.input_matrix(), packed=pack_tree(**fields))

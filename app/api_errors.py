@@ -1,0 +1,151 @@
+"""Error handling of the REST API: every failure is JSON ``{"detail": "..."}``
+naming the field or the reason, with the right status, never a stack trace.
+
+- request bodies with NaN/Infinity (which Python's JSON parser accepts) or
+  numbers that overflow to inf are refused before validation (422);
+- validation errors (request or raised inside a handler) -> 422, one line
+  per problem, ``field.path: message``; no input values echoed;
+- ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` -> 503;
+  ``SessionError`` -> 422 (handlers turn state conflicts into 409);
+- responses replace non-finite floats by null (strict JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable, Coroutine
+from typing import Any
+
+from fastapi import FastAPI, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
+from pydantic import ValidationError
+
+from app.jobs import JobQueueFullError
+from app.session import SessionError, SessionLimitError
+from app.store import StoreError
+
+log = logging.getLogger("mmlab.api")
+
+
+def _finite(obj: Any) -> Any:
+    """Copy of ``obj`` with NaN/inf floats replaced by None."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+class SafeJSONResponse(JSONResponse):
+    """Strict JSON: non-finite floats become null."""
+
+    def render(self, content: Any) -> bytes:
+        return json.dumps(_finite(content), ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode("utf-8")
+
+
+def error(status: int, detail: str, headers: dict[str, str] | None = None) -> SafeJSONResponse:
+    return SafeJSONResponse({"detail": detail}, status_code=status, headers=headers)
+
+
+class _NonFinite:
+    pass
+
+
+def _non_finite_path(node: Any, path: tuple[str, ...] = ()) -> tuple[str, ...] | None:
+    if isinstance(node, _NonFinite) or (isinstance(node, float) and not math.isfinite(node)):
+        return path
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, value in items:
+        found = _non_finite_path(value, (*path, str(key)))
+        if found is not None:
+            return found
+    return None
+
+
+def non_finite_field(body: bytes) -> str | None:
+    """Dotted path of the first NaN/Infinity (or overflowing number) in a JSON body, or None."""
+    try:
+        data = json.loads(body, parse_constant=lambda _: _NonFinite())
+    except (ValueError, RecursionError):
+        return None  # malformed: FastAPI reports it
+    path = _non_finite_path(data)
+    return None if path is None else (".".join(path) or "body")
+
+
+class FiniteJSONRoute(APIRoute):
+    """Route that refuses NaN/Infinity anywhere in a JSON body (422 naming the field)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def checked(request: Request) -> Response:
+            if request.method in ("POST", "PUT", "PATCH"):
+                body = await request.body()
+                if body:
+                    field = non_finite_field(body)
+                    if field is not None:
+                        return error(422, f"{field}: must be a finite number (NaN and Infinity are not allowed)")
+            return await handler(request)
+
+        return checked
+
+
+def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
+    parts = [str(p) for p in loc]
+    if parts and parts[0] in ("body", "query", "path", "header") and len(parts) > 1:
+        parts = parts[1:]
+    return ".".join(parts) or "body"
+
+
+def describe_errors(errors: list[dict[str, Any]]) -> str:
+    """``field.path: message; ...`` without echoing input values."""
+    lines = []
+    for err in errors[:10]:
+        msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
+        if err.get("type") == "json_invalid":
+            reason = (err.get("ctx") or {}).get("error", "")
+            lines.append(f"body: malformed JSON at character {_loc(err.get('loc', ()))}" + (f" ({reason})" if reason else ""))
+            continue
+        lines.append(f"{_loc(err.get('loc', ()))}: {msg}")
+    if len(errors) > 10:
+        lines.append(f"... and {len(errors) - 10} more")
+    return "; ".join(lines)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Register the handlers above on ``app``."""
+
+    @app.exception_handler(RequestValidationError)
+    async def _request_invalid(request: Request, exc: RequestValidationError) -> Response:
+        return error(422, describe_errors(list(exc.errors())))
+
+    @app.exception_handler(ValidationError)
+    async def _model_invalid(request: Request, exc: ValidationError) -> Response:
+        return error(422, describe_errors(exc.errors()))
+
+    @app.exception_handler(SessionLimitError)
+    async def _full(request: Request, exc: SessionLimitError) -> Response:
+        return error(503, str(exc), {"Retry-After": "30"})
+
+    @app.exception_handler(SessionError)
+    async def _session(request: Request, exc: SessionError) -> Response:
+        return error(422, str(exc))
+
+    @app.exception_handler(StoreError)
+    async def _store(request: Request, exc: StoreError) -> Response:
+        return error(503, f"run store unavailable: {exc}", {"Retry-After": "5"})
+
+    @app.exception_handler(JobQueueFullError)
+    async def _jobs(request: Request, exc: JobQueueFullError) -> Response:
+        return error(503, str(exc), {"Retry-After": "10"})
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> Response:
+        log.error("unexpected error on %s %s: %s: %s", request.method, request.url.path, type(exc).__name__, exc)
+        return error(500, f"internal error ({type(exc).__name__}); the server log has details")

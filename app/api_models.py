@@ -1,0 +1,169 @@
+"""Request and response bodies of the REST API (pydantic).
+
+Requests reuse the Scenario parts from :mod:`sim.scenario` (they validate
+every field and refuse NaN/inf); these models only wrap them. Units are SI
+and radians throughout.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.session import MAX_RUN_S
+from sim.scenario import ControllerSpec, Scenario
+
+ControllerKind = ControllerSpec.model_fields["kind"].annotation
+"""The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody")."""
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorBody(BaseModel):
+    """Every error: one readable line naming the field or the reason."""
+
+    detail: str
+
+
+class SessionCreate(_Request):
+    """A new live session: a full scenario, or a validation test loaded (not started), or the default."""
+
+    scenario: Scenario | None = None
+    test: str | None = Field(default=None, max_length=100, description="Name of a validation test to load")
+
+
+class ControllerChange(_Request):
+    kind: ControllerKind  # type: ignore[valid-type]
+
+
+class SpeedChange(_Request):
+    speed: Annotated[float, Field(ge=0.25, le=4.0, allow_inf_nan=False)] = Field(
+        description="Simulated seconds per wall second")
+
+
+class AdvanceRequest(_Request):
+    seconds: Annotated[float, Field(gt=0.0, le=MAX_RUN_S, allow_inf_nan=False)] = Field(
+        description="Simulated time to run at once (s)")
+
+
+class SessionSummary(BaseModel):
+    """One line of the session list."""
+
+    id: str
+    owner: str
+    status: str
+    t: float = Field(description="Run time (s)")
+    duration: float = Field(description="Run length (s)")
+    model: str
+    controller: str
+    test: str | None
+    speed: float
+    created: float = Field(description="s since the epoch")
+    last_active: float = Field(description="s since the epoch")
+    version: int = Field(description="Increases on every change (views refresh on it)")
+    message: str
+
+
+class SessionView(SessionSummary):
+    """A session's live state and configuration."""
+
+    snapshot: dict[str, Any] = Field(description="Positions, velocities, references, torques, ITAE so far, ...")
+    scenario: Scenario = Field(description="The current configuration")
+    results: list[dict[str, Any]] = Field(description="Finished runs of this session: metrics, test checks, run id")
+
+
+class SessionCreated(BaseModel):
+    """The new session; ``secret`` is shown only here: send it as ``X-Session-Secret``."""
+
+    id: str
+    secret: str
+    console_url: str | None
+    session: SessionView
+
+
+class DisturbanceApplied(BaseModel):
+    """The pulse as placed on the run's clock (t0, t1 in run time, s)."""
+
+    placed: dict[str, Any]
+    session: SessionView
+
+
+class Stability(BaseModel):
+    """Linearised check of the discrete loop for the current gains (spectral radius < 1 holds)."""
+
+    controller: str
+    control: str
+    rate_hz: float
+    applicable: bool
+    stable: bool | None
+    spectral_radius: float | None
+    message: str
+
+
+class ScenarioRunResult(BaseModel):
+    """A finished headless run, already in the store."""
+
+    run_id: str
+    status: str
+    t_fail: float | None
+    metrics: dict[str, Any]
+    result_url: str
+
+
+class JobAccepted(BaseModel):
+    """A headless run queued as a job; poll ``status_url``."""
+
+    job_id: str
+    status: str
+    status_url: str
+
+
+class JobView(BaseModel):
+    """A job's progress (0 to 1) and, once done, its result."""
+
+    id: str
+    name: str
+    status: str
+    progress: float
+    created: float
+    started: float | None
+    finished: float | None
+    error: str | None
+    result: ScenarioRunResult | None
+    result_url: str | None
+
+
+class RunSummaryOut(BaseModel):
+    """A stored run without its trace."""
+
+    id: str
+    created: float
+    session_id: str | None
+    name: str
+    status: str
+    controller: str
+    metrics: dict[str, Any]
+
+
+class ValidationTestInfo(BaseModel):
+    name: str
+    title: str
+
+
+class ScenarioInfo(BaseModel):
+    name: str
+    description: str
+
+
+class Health(BaseModel):
+    status: str
+    version: str
+    sessions: int
+    max_sessions: int
+    jobs_pending: int
+    console: bool
+    viser_port: int | None
+    console_url: str | None

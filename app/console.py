@@ -1,0 +1,166 @@
+"""The browser console: one LiveSession per browser tab, served by viser.
+
+:func:`attach_console` hooks a :class:`Console` onto a running
+``viser.ViserServer``: each connecting tab gets a session from the
+SessionManager (or a "lab is full" modal), its own GUI
+(:mod:`app.console_gui`) and 3D scene (:mod:`app.scene`); closing the tab
+deletes the session. One publisher thread pushes scene updates at
+``publish_hz`` and plot windows at ``plot_hz`` to every tab, and refreshes
+a tab's widgets when its session was changed elsewhere (the REST API).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import viser
+
+from app.console_gui import SessionGui, build_session_gui, show_lab_full
+from app.scene import TARGET_XY, CameraFollower, RobotScene
+from app.session import LiveSession, SessionLimitError, SessionManager
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ClientState:
+    """What the console keeps for one connected tab."""
+
+    client: viser.ClientHandle
+    session: LiveSession
+    gui: SessionGui
+    scene: RobotScene
+    camera: CameraFollower
+    closed: bool = False
+    errors: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def publish(self, manager: SessionManager, plots: bool) -> None:
+        """Push one frame of live data to this tab."""
+        with self.lock:
+            if self.closed:
+                return
+            if manager.get(self.session.id) is None:
+                self.gui.mark_expired()
+            snap = self.session.snapshot()
+            with self.client.atomic():
+                self.scene.update(snap)
+                self.camera.update(snap, bool(self.gui.follow.value))
+            self.gui.publish_status(snap)
+            if plots:
+                self.gui.publish_plots(self.session.plot_window())
+
+
+class Console:
+    """Per-tab sessions, GUIs and scenes, and the thread that keeps them live."""
+
+    def __init__(self, server: viser.ViserServer, manager: SessionManager, *, publish_hz: float = 20.0, plot_hz: float = 10.0,
+                 target_xy: tuple[float, float] | None = TARGET_XY) -> None:
+        if not (0.0 < publish_hz <= 120.0 and 0.0 < plot_hz <= publish_hz):
+            raise ValueError("publish_hz must be in (0, 120] and plot_hz in (0, publish_hz]")
+        self.server = server
+        self.manager = manager
+        self.publish_hz = publish_hz
+        self.plot_hz = plot_hz
+        self.target_xy = target_xy
+        self._states: dict[int, ClientState] = {}
+        self._refused: set[int] = set()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="mmlab-console", daemon=True)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self._thread.start()
+
+    # ----- clients ------------------------------------------------------------
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self._stop.is_set():
+            return
+        try:
+            session = self.manager.create(owner=f"browser-{client.client_id}")
+        except SessionLimitError as exc:
+            with self._lock:
+                self._refused.add(client.client_id)
+            show_lab_full(client, str(exc))
+            return
+        try:
+            client.camera.position = (-0.9, -2.6, 1.6)  # position first: it drags look_at along
+            client.camera.look_at = (0.5, -0.2, 0.3)
+            scene = RobotScene(client, target_xy=self.target_xy)
+            gui = build_session_gui(client, session)
+        except Exception:
+            log.exception("could not build the console for client %s", client.client_id)
+            self.manager.delete(session.id)
+            raise
+        state = ClientState(client, session, gui, scene, CameraFollower(client))
+        with self._lock:
+            if self._stop.is_set():
+                self.manager.delete(session.id)
+                return
+            self._states[client.client_id] = state
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            state = self._states.pop(client.client_id, None)
+            self._refused.discard(client.client_id)
+        if state is None:
+            return
+        with state.lock:
+            state.closed = True
+        self.manager.delete(state.session.id)
+
+    def client_state(self, client_id: int) -> ClientState | None:
+        """The console's state for a connected tab (None if unknown or refused)."""
+        with self._lock:
+            return self._states.get(client_id)
+
+    def clients(self) -> list[ClientState]:
+        with self._lock:
+            return list(self._states.values())
+
+    def is_refused(self, client_id: int) -> bool:
+        """Whether this tab was shown the "lab is full" modal."""
+        with self._lock:
+            return client_id in self._refused
+
+    # ----- publishing ---------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / self.publish_hz
+        plot_period = 1.0 / self.plot_hz
+        next_plot = 0.0
+        while not self._stop.is_set():
+            start = time.monotonic()
+            plots = start >= next_plot
+            if plots:
+                next_plot = start + plot_period - 0.5 * period
+            for state in self.clients():
+                try:
+                    state.publish(self.manager, plots)
+                    state.errors = 0
+                except Exception:
+                    state.errors += 1
+                    if state.errors in (1, 100):
+                        log.exception("publishing to client %s failed", state.client.client_id)
+            self._stop.wait(max(0.0, period - (time.monotonic() - start)))
+
+    def stop(self) -> None:
+        """Stop publishing and delete the sessions of the connected tabs."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        with self._lock:
+            states = list(self._states.values())
+            self._states.clear()
+        for state in states:
+            with state.lock:
+                state.closed = True
+            self.manager.delete(state.session.id)
+
+
+def attach_console(server: viser.ViserServer, manager: SessionManager, *, publish_hz: float = 20.0,
+                   plot_hz: float = 10.0, target_xy: tuple[float, float] | None = TARGET_XY) -> Console:
+    """Serve the console on ``server``: every tab that connects gets its own session."""
+    return Console(server, manager, publish_hz=publish_hz, plot_hz=plot_hz, target_xy=target_xy)

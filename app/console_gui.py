@@ -1,0 +1,454 @@
+"""One browser tab's controls, plots and results, bound to one LiveSession.
+
+:func:`build_session_gui` takes anything with viser's ``gui`` API (a real
+``ClientHandle``); callbacks validate every value (:mod:`app.console_forms`),
+call the session and report refusals in the message line, never raising.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import viser
+from pydantic import ValidationError
+
+from app import console_forms as forms
+from app.console_forms import ALL_AXES, AXIS_LABEL, InputError
+from app.session import LiveSession, SessionError
+from experiments.validation import VALIDATION_TESTS
+from sim.axes import AXES
+from sim.scenario import MAX_GAIN, describe_validation_error
+
+log = logging.getLogger(__name__)
+
+AXIS_COLOURS = {"base_linear": "#1c7ed6", "base_angular": "#7048e8", "waist": "#e8590c", "shoulder": "#2b8a3e",
+                "elbow": "#c2255c"}
+RUN_ACTIONS = ("Run", "Pause", "Reset")
+PLOT_HEIGHT = 150
+PLOT_PADDING = (12, 12, 0, 4)
+
+
+def _series(label: str, colour: str, width: float = 2.0, dash: tuple[float, ...] | None = None) -> dict[str, Any]:
+    s: dict[str, Any] = {"label": label, "stroke": colour, "width": width}
+    if dash:
+        s["dash"] = dash
+    return s
+
+
+def _x_series() -> dict[str, Any]:
+    return {"label": "t (s)"}
+
+
+def _empty(n: int) -> tuple[np.ndarray, ...]:
+    return tuple(np.zeros(1) for _ in range(n))
+
+
+class SessionGui:
+    """Widgets of one client; ``refresh`` pulls values from the session, ``publish`` pushes live data."""
+
+    def __init__(self, client: viser.ClientHandle, session: LiveSession) -> None:
+        self.client = client
+        self.session = session
+        self.lock = threading.RLock()
+        self._quiet = threading.local()
+        self.seen_version = -1
+        self.layout_model: str | None = None
+        self.results_count = -1
+        self._plot_key: tuple[Any, ...] = ()
+        self._status = ""
+        self._expired = False
+        gui = client.gui
+        gui.set_panel_label("mmlab · mobile manipulator lab")
+        gui.main_panel.set_width(380)
+        self._build_status(gui)
+        self._build_run(gui)
+        self._build_tests(gui)
+        self._build_controller(gui)
+        self._build_reference(gui)
+        self._build_sensor(gui)
+        self._build_disturbance(gui)
+        self._build_side_panel(gui)
+        self.refresh()
+
+    # ----- building ---------------------------------------------------------
+    def _build_status(self, gui: Any) -> None:
+        self.status_md = gui.add_markdown("…")
+        self.warning_md = gui.add_markdown("", visible=False)
+        self.message_md = gui.add_markdown("", visible=False)
+
+    def _build_run(self, gui: Any) -> None:
+        with gui.add_folder("Run"):
+            self.run_buttons = gui.add_button_group("Simulation", RUN_ACTIONS)
+            self.run_buttons.on_click(self._handler(self._on_run_action))
+            self.speed = gui.add_dropdown("Speed", tuple(forms.SPEED_LABELS), initial_value="1x",
+                                          hint="simulated seconds per wall second")
+            self.speed.on_update(self._handler(self._on_speed))
+            self.follow = gui.add_checkbox("Camera follows the base", True)
+            self.download = gui.add_button("Download CSV of the run", icon=viser.Icon.DOWNLOAD)
+            self.download.on_click(self._handler(self._on_download))
+
+    def _build_tests(self, gui: Any) -> None:
+        self.test_buttons: dict[str, Any] = {}
+        with gui.add_folder("Thesis model checks (2.3)"):
+            for test in VALIDATION_TESTS:
+                button = gui.add_button(test.title, hint=f"loads and runs {test.name}")
+                button.on_click(self._handler(lambda name=test.name: self._on_test(name)))
+                self.test_buttons[test.name] = button
+
+    def _build_controller(self, gui: Any) -> None:
+        self.gain_folders: dict[str, Any] = {}
+        self.gain_sliders: dict[str, dict[str, Any]] = {}
+        self.gain_numbers: dict[str, dict[str, Any]] = {}
+        with gui.add_folder("Controller and gains"):
+            self.controller = gui.add_dropdown("Controller", tuple(forms.CONTROLLERS), initial_value="PD")
+            self.controller.on_update(self._handler(self._on_controller))
+            self.preset_buttons: dict[str, Any] = {}
+            for name in (*forms.GAIN_PRESETS, "reset"):
+                label = "Reset gains" if name == "reset" else f"Preset: {name}"
+                button = gui.add_button(label, color="gray" if name == "reset" else None)
+                button.on_click(self._handler(lambda n=name: self._on_preset(n)))
+                self.preset_buttons[name] = button
+            for axis in ALL_AXES:
+                with gui.add_folder(f"Gains · {AXIS_LABEL[axis]}", expand_by_default=False) as folder:
+                    self.gain_folders[axis] = folder
+                    self.gain_sliders[axis], self.gain_numbers[axis] = {}, {}
+                    for which in ("kp", "kd"):
+                        name = which.capitalize()
+                        slider = gui.add_slider(f"{name} (log₁₀)", forms.GAIN_LOG_MIN, forms.GAIN_LOG_MAX, 0.01, forms.GAIN_LOG_MIN,
+                                                marks=forms.gain_marks(), hint="drag for decades; type the exact value below")
+                        number = gui.add_number(name, 0.0, min=0.0, max=MAX_GAIN, step=0.001)
+                        slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w)))
+                        number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w)))
+                        self.gain_sliders[axis][which], self.gain_numbers[axis][which] = slider, number
+
+    def _build_reference(self, gui: Any) -> None:
+        self.ref_targets: dict[str, Any] = {}
+        with gui.add_folder("Reference", expand_by_default=False):
+            self.ref_shape = gui.add_dropdown("Shape", tuple(forms.REFERENCE_SHAPES), initial_value="step")
+            self.ref_shape.on_update(self._handler(self._show_reference_fields, guarded=False))
+            self.ref_delay = gui.add_number("Starts in (s)", 1.0, min=0.0, max=forms.MAX_REFERENCE_DELAY_S, step=0.1)
+            self.ref_tau = gui.add_number("Time constant τ (s)", 0.1, min=0.001, max=100.0, step=0.01)
+            self.ref_move = gui.add_number("Move time (s)", 2.0, min=0.01, max=300.0, step=0.1)
+            for axis in ALL_AXES:
+                self.ref_targets[axis] = gui.add_number(f"Target {AXIS_LABEL[axis]} ({forms.unit(axis)})", 0.0,
+                                                        min=-forms.MAX_REFERENCE, max=forms.MAX_REFERENCE, step=0.01)
+            self.ref_waypoints = gui.add_text("Waypoints", "waist: 1 0, 3 0.8, 6 -0.4", multiline=True,
+                                              hint="one line per axis: 'axis: t q, t q, ...' (t in s of run time)")
+            self.ref_apply = gui.add_button("Apply reference")
+            self.ref_apply.on_click(self._handler(self._on_reference))
+
+    def _build_sensor(self, gui: Any) -> None:
+        with gui.add_folder("Sensors", expand_by_default=False):
+            self.noise_on = gui.add_checkbox("Encoder noise", False, hint="quantised encoders with random counts of error")
+            self.noise_counts = gui.add_number("Noise (counts)", 3.0, min=0.0, max=10_000.0, step=1.0)
+            self.noise_on.on_update(self._handler(self._on_sensor))
+            self.noise_counts.on_update(self._handler(self._on_sensor))
+
+    def _build_disturbance(self, gui: Any) -> None:
+        with gui.add_folder("Disturbance", expand_by_default=False):
+            self.dist_target = gui.add_dropdown("Acts on", tuple(forms.disturbance_targets("mobile_manipulator")))
+            self.dist_magnitude = gui.add_number("Magnitude (N or N·m)", 3.0, min=-forms.MAX_DISTURBANCE,
+                                                 max=forms.MAX_DISTURBANCE, step=0.1)
+            self.dist_direction = gui.add_vector3("Force direction (world)", (1.0, 0.0, 0.0), step=0.1,
+                                                  hint="body forces only; normalised")
+            self.dist_duration = gui.add_number("Duration (s)", 0.1, min=0.001, max=forms.MAX_PULSE_S, step=0.01)
+            self.dist_apply = gui.add_button("Apply now", color="pink")
+            self.dist_apply.on_click(self._handler(self._on_disturbance))
+
+    def _build_side_panel(self, gui: Any) -> None:
+        self.panel = gui.add_panel()
+        self.axis_plots: dict[str, Any] = {}
+        with self.panel.add_tab("Live plots", viser.Icon.CHART_LINE):
+            for axis in ALL_AXES:
+                colour = AXIS_COLOURS[axis]
+                self.axis_plots[axis] = gui.add_uplot(
+                    _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
+                    title=f"{AXIS_LABEL[axis]} ({forms.unit(axis)})", scales={"x": {"time": False}}, height=PLOT_HEIGHT,
+                    padding=PLOT_PADDING)
+            self.error_plot = gui.add_uplot(_empty(6), self._axis_series(ALL_AXES), title="error = reference − position",
+                                            scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING)
+            self.itae_plot = gui.add_uplot(_empty(6), self._axis_series(ALL_AXES), title="running ITAE",
+                                           scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING)
+        with self.panel.add_tab("Results", viser.Icon.TABLE):
+            gui.add_markdown("**Finished runs** (newest on the right): compare PD and CTP side by side.")
+            self.results_html = gui.add_html(forms.results_html([]))
+        self.panel.dock_left()
+        self.panel.set_width(470)
+
+    @staticmethod
+    def _axis_series(axes: tuple[str, ...]) -> tuple[dict[str, Any], ...]:
+        return (_x_series(), *(_series(AXIS_LABEL[a], AXIS_COLOURS[a], 1.5) for a in axes))
+
+    # ----- callback plumbing --------------------------------------------------
+    @contextmanager
+    def quietly(self) -> Iterator[None]:
+        """Set widget values from Python without running their callbacks (this thread only)."""
+        previous = getattr(self._quiet, "on", False)
+        self._quiet.on = True
+        try:
+            yield
+        finally:
+            self._quiet.on = previous
+
+    def _handler(self, action: Callable[[], None], guarded: bool = True) -> Callable[[Any], None]:
+        def handle(_event: Any) -> None:
+            if getattr(self._quiet, "on", False):
+                return
+            with self.lock:
+                self._run_safely(action, revert=guarded)
+
+        return handle
+
+    def _run_safely(self, action: Callable[[], None], revert: bool) -> None:
+        try:
+            action()
+        except InputError as exc:
+            self.say(f"Refused: {exc}", error=True)
+        except ValidationError as exc:
+            self.say(f"Refused: {describe_validation_error(exc)}", error=True)
+        except (SessionError, ValueError) as exc:
+            self.say(f"Refused: {exc}", error=True)
+        except Exception as exc:
+            log.exception("console callback failed")
+            self.say(f"Could not do that ({type(exc).__name__}: {exc})", error=True)
+        else:
+            self.seen_version = self.session.version
+            return
+        if revert:
+            self.refresh()
+
+    def say(self, text: str, error: bool = False) -> None:
+        """Show a message line (errors also as a notification)."""
+        self.message_md.content = ("❗ " if error else "") + text
+        self.message_md.visible = bool(text)
+        if error:
+            self.client.add_notification("Not applied", text, color="red", auto_close_seconds=6.0)
+
+    # ----- actions -------------------------------------------------------------
+    def _on_run_action(self) -> None:
+        action = self.run_buttons.value
+        if action not in RUN_ACTIONS:
+            raise InputError(f"unknown action '{action}'")
+        if action == "Run":
+            self.session.run()
+            self.say(self.warning_md.content if self.warning_md.visible else "Running.")
+        elif action == "Pause":
+            self.session.pause()
+            self.say("Paused.")
+        else:
+            self.session.reset()
+            self.say("Reset to the initial state.")
+
+    def _on_speed(self) -> None:
+        self.session.set_speed(forms.speed_value(self.speed.value))
+
+    def _on_download(self) -> None:
+        trace = self.session.current_trace()
+        if trace.t.size < 2 and self.session.results and self.session.store is not None:
+            run_id = self.session.results[-1].get("run_id")
+            stored = self.session.store.trace(run_id) if run_id else None
+            trace = stored if stored is not None else trace
+        if trace.t.size < 2:
+            raise InputError("nothing to download yet: run the simulation first")
+        name = (self.session.test_name or trace.scenario.name).replace(" ", "_")
+        self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", trace.to_csv().encode())
+        self.say(f"Sent {trace.t.size} samples as CSV.")
+
+    def _on_test(self, name: str) -> None:
+        self.session.start_test(name)
+        self.refresh()
+        title = next(t.title for t in VALIDATION_TESTS if t.name == name)
+        self.say(f"Running check: {title}.")
+
+    def _on_controller(self) -> None:
+        self.session.set_controller(forms.controller_kind(self.controller.value))
+        self.update_warning()
+
+    def _on_preset(self, name: str) -> None:
+        kind, gains = forms.preset_gains(name, self.session.scenario.controller.kind)
+        axes = self.session.axes
+        self.session.set_gains({a: g for a, g in gains.items() if a in axes})
+        if kind != self.session.scenario.controller.kind:
+            self.session.set_controller(kind)
+        self.refresh()
+        what = "default gains" if name == "reset" else f"'{name}'"
+        self.say(f"Loaded {what} with {forms.CONTROLLER_LABEL[kind]}.")
+
+    def _on_gain_slider(self, axis: str, which: str) -> None:
+        value = forms.slider_to_gain(self.gain_sliders[axis][which].value, axis, which)
+        with self.quietly():
+            self.gain_numbers[axis][which].value = value
+        self._set_gain(axis, which, value)
+
+    def _on_gain_number(self, axis: str, which: str) -> None:
+        value = forms.gain_value(self.gain_numbers[axis][which].value, axis, which)
+        with self.quietly():
+            self.gain_sliders[axis][which].value = forms.gain_to_slider(value)
+        self._set_gain(axis, which, value)
+
+    def _set_gain(self, axis: str, which: str, value: float) -> None:
+        if axis not in self.session.axes:
+            raise InputError(f"the '{self.session.scenario.model}' model has no {AXIS_LABEL[axis]} axis")
+        current = self.session.scenario.controller.gains.get(axis)
+        gains = current.model_dump() if current is not None else {"kp": 0.0, "kd": 0.0}
+        gains[which] = value
+        self.session.set_gains({axis: gains})
+        self.update_warning()
+
+    def _on_reference(self) -> None:
+        snap = self.session.snapshot()
+        axes = tuple(snap["axes"])
+        specs = forms.reference_specs(
+            self.ref_shape.value, axes, {a: self.ref_targets[a].value for a in axes}, snap["t"], self.ref_delay.value,
+            self.ref_tau.value, self.ref_move.value, self.ref_waypoints.value, dict(zip(axes, snap["reference"], strict=True)))
+        for axis, spec in specs.items():
+            self.session.set_reference(axis, spec)
+        self.update_warning()
+        self.say(f"Reference '{self.ref_shape.value}' applied to {', '.join(AXIS_LABEL[a] for a in specs)}.")
+
+    def _show_reference_fields(self) -> None:
+        shape = self.ref_shape.value
+        self.ref_tau.visible = shape == "exponential"
+        self.ref_move.visible = shape == "min-jerk"
+        self.ref_waypoints.visible = shape == "waypoints"
+        self.ref_delay.visible = shape not in ("waypoints", "hold")
+        axes = AXES[self.layout_model or "mobile_manipulator"]
+        for axis, handle in self.ref_targets.items():
+            handle.visible = axis in axes and shape not in ("waypoints", "hold")
+
+    def _on_sensor(self) -> None:
+        spec = forms.sensor_spec(self.noise_on.value, self.noise_counts.value, self.session.scenario.sensor.seed)
+        self.session.set_sensor(spec)
+        self.update_warning()
+
+    def _on_disturbance(self) -> None:
+        spec = forms.disturbance_spec(self.session.scenario.model, self.dist_target.value, self.dist_magnitude.value,
+                                      self.dist_direction.value, self.dist_duration.value)
+        placed = self.session.apply_disturbance(spec)
+        self.say(f"Disturbance on {self.dist_target.value} from t = {placed.t0:.2f} s to {placed.t1:.2f} s.")
+
+    # ----- pulling from the session ------------------------------------------
+    def refresh(self) -> None:
+        """Show the session's configuration in every widget (callbacks stay silent)."""
+        with self.lock, self.quietly():
+            self.seen_version = self.session.version
+            sc = self.session.scenario
+            self._apply_layout(sc.model)
+            self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
+            for axis in sc.axes():
+                g = sc.controller.gains.get(axis)
+                for which in ("kp", "kd"):
+                    value = float(getattr(g, which)) if g is not None else 0.0
+                    self.gain_numbers[axis][which].value = value
+                    self.gain_sliders[axis][which].value = forms.gain_to_slider(value)
+                spec = sc.reference.get(axis)
+                if spec is not None and spec.kind not in ("hold", "ramp", "waypoints"):
+                    self.ref_targets[axis].value = float(spec.target)
+            kinds = [sc.reference[a].kind for a in sc.axes() if a in sc.reference]
+            if kinds and kinds[0] in forms.REFERENCE_LABEL:
+                self.ref_shape.value = forms.REFERENCE_LABEL[kinds[0]]
+            self._show_reference_fields()
+            self.noise_on.value = sc.sensor.kind == "encoder"
+            self.noise_counts.value = float(sc.sensor.noise_counts)
+            self.speed.value = forms.speed_label(self.session.speed)
+            self.update_warning()
+
+    def _apply_layout(self, model: str) -> None:
+        """Show the widgets and plots of the model's axes only."""
+        if model == self.layout_model:
+            return
+        axes = AXES[model]
+        with self.client.atomic():
+            for axis in ALL_AXES:
+                self.gain_folders[axis].visible = axis in axes
+                self.axis_plots[axis].visible = axis in axes
+            for plot in (self.error_plot, self.itae_plot):
+                plot.series = self._axis_series(axes)
+                plot.data = _empty(len(axes) + 1)
+            options = tuple(forms.disturbance_targets(model))
+            self.dist_target.options = options
+            if self.dist_target.value not in options:
+                self.dist_target.value = options[0]
+        self.layout_model = model
+        self._plot_key = ()
+
+    def update_warning(self) -> None:
+        """Discrete-loop stability of the current gains, now and at the targets."""
+        try:
+            text = forms.loop_warning(self.session.scenario, self.session.snapshot()["position"])
+        except Exception as exc:  # the check is advice; never let it break a callback
+            log.exception("stability check failed")
+            text = f"stability check unavailable: {exc}"
+        self.warning_md.content = f"⚠️ **Gains too stiff for the discrete loop.** {text}" if text else ""
+        self.warning_md.visible = bool(text)
+
+    # ----- publishing -----------------------------------------------------------
+    def refresh_if_changed(self, version: int) -> None:
+        """Refresh when the session moved past the last version this GUI saw (a change made elsewhere)."""
+        if version <= self.seen_version:
+            return
+        with self.lock:
+            if version > self.seen_version:
+                self.refresh()
+
+    def publish_status(self, snap: dict[str, Any]) -> None:
+        self.refresh_if_changed(snap["version"])
+        text = forms.status_markdown(snap)
+        if self._expired:
+            text = "**This session has ended** (idle too long or closed). Reload the page for a new one."
+        if text != self._status:
+            self.status_md.content = text
+            self._status = text
+        n = len(self.session.results)
+        if n != self.results_count:
+            self.results_html.content = forms.results_html(self.session.results)
+            if n > self.results_count >= 0:
+                self._announce(self.session.results[-1])
+            self.results_count = n
+
+    def _announce(self, result: dict[str, Any]) -> None:
+        test = result.get("test")
+        verdict = "" if not test else (" — check passed" if test["passed"] else " — check FAILED")
+        self.client.add_notification(f"Run {result['status']}{verdict}", f"{result['name']}: see the Results tab.",
+                                     color="green" if result["status"] == "finished" else "red", auto_close_seconds=6.0)
+
+    def mark_expired(self) -> None:
+        self._expired = True
+
+    def publish_plots(self, window: np.ndarray) -> None:
+        """Rolling window rows [t, positions, references, errors, ITAE] into the uPlots."""
+        model = self.layout_model or "mobile_manipulator"
+        axes = AXES[model]
+        nv = len(axes)
+        if window.ndim != 2 or window.shape[1] != 1 + 4 * nv or window.shape[0] == 0:
+            return
+        key = (model, window.shape[0], float(window[-1, 0]), float(window[0, 0]))
+        if key == self._plot_key:
+            return
+        self._plot_key = key
+        t = np.ascontiguousarray(window[:, 0])
+        col = {name: i for i, name in enumerate(axes)}
+        with self.client.atomic():
+            for axis in axes:
+                i = col[axis]
+                self.axis_plots[axis].data = (t, np.ascontiguousarray(window[:, 1 + i]),
+                                              np.ascontiguousarray(window[:, 1 + nv + i]))
+            self.error_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 2 * nv + i]) for i in range(nv)))
+            self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
+
+
+def build_session_gui(client: viser.ClientHandle, session: LiveSession) -> SessionGui:
+    """Build one tab's GUI for ``session``."""
+    return SessionGui(client, session)
+
+
+def show_lab_full(client: viser.ClientHandle, reason: str) -> None:
+    """A modal instead of a GUI when no session can be created."""
+    with client.gui.add_modal("The lab is full"):
+        client.gui.add_markdown(f"{reason}\n\nEvery browser tab runs its own robot. Close an unused tab, "
+                                "or reload this page in a few minutes.")

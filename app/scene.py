@@ -1,0 +1,214 @@
+"""The 3D view of one session: robot, reference ghost, disturbance arrows, trail, target.
+
+The robot is the URDF the dynamics are built from (``build_urdf()``), drawn
+with viser's ViserUrdf under a frame moved for the base pose. Handles are
+created once and only their properties change afterwards.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import threading
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import viser
+import yourdfpy
+from viser.extras import ViserUrdf
+
+from robot.description.urdf import build_urdf
+from robot.model import DynamicsModel, load_model
+from sim.build import body_com
+
+TARGET_XY: tuple[float, float] = (2.0 * math.cos(math.radians(-40.0)), 2.0 * math.sin(math.radians(-40.0)))
+"""The red object of the thesis's chapter 4: 2 m away at -40 degrees."""
+
+ROOT = "/mmlab"
+GHOST_RGBA = (0.30, 0.60, 1.00, 0.22)
+ARROW_RGB = (230, 0, 170)
+TRAIL_RGB = (30, 110, 230)
+
+
+@lru_cache(maxsize=1)
+def _urdf_text() -> str:
+    return build_urdf()
+
+
+_KINEMATICS_LOCK = threading.Lock()
+
+
+@lru_cache(maxsize=1)
+def _kinematics() -> DynamicsModel:
+    """The scene's own model instance (its pinocchio data is used under _KINEMATICS_LOCK only)."""
+    return load_model("mobile_manipulator")
+
+
+def _load_urdf() -> yourdfpy.URDF:
+    """A fresh URDF object (ViserUrdf mutates its configuration)."""
+    return yourdfpy.URDF.load(io.StringIO(_urdf_text()))
+
+
+def _yaw_wxyz(phi: float) -> tuple[float, float, float, float]:
+    return (math.cos(phi / 2.0), 0.0, 0.0, math.sin(phi / 2.0))
+
+
+def pose_from_snapshot(snap: dict[str, Any], key: str = "position") -> tuple[float, float, float, np.ndarray]:
+    """(x, y, phi, arm angles) drawn for a snapshot's positions or reference.
+
+    The arm-only model keeps the base at the origin; the base-only model
+    holds the arm at zero angles. For the reference, the base is placed
+    ahead of the actual one by the path-length error, at the reference heading."""
+    axes = snap["axes"]
+    values = dict(zip(axes, snap[key], strict=True))
+    actual = dict(zip(axes, snap["position"], strict=True))
+    x, y = (float(v) for v in snap["base_xy"]) if "base_linear" in axes else (0.0, 0.0)
+    phi = float(values.get("base_angular", 0.0))
+    if key != "position" and "base_linear" in axes:
+        heading = float(actual["base_angular"])
+        ds = float(values["base_linear"]) - float(actual["base_linear"])
+        x, y = x + ds * math.cos(heading), y + ds * math.sin(heading)
+    arm = np.array([float(values.get(j, 0.0)) for j in ("waist", "shoulder", "elbow")])
+    return x, y, phi, arm
+
+
+class RobotScene:
+    """Scene nodes of one client (or of the shared scene when given the server).
+
+    The ghost shows the reference pose while a controller tracks one (it is
+    hidden in open loop, where there is nothing to track)."""
+
+    def __init__(self, target: viser.ClientHandle | viser.ViserServer, *, target_xy: tuple[float, float] | None = TARGET_XY,
+                 show_ghost: bool = True) -> None:
+        scene = target.scene
+        self.model = _kinematics()
+        scene.add_grid(f"{ROOT}/ground", width=12.0, height=12.0, cell_size=0.25, section_size=1.0,
+                       position=(1.0, -1.0, 0.0))
+        self.base = scene.add_frame(f"{ROOT}/robot", show_axes=False)
+        self.robot = ViserUrdf(target, _load_urdf(), root_node_name=f"{ROOT}/robot")
+        self.show_ghost = show_ghost
+        self.ghost_base = scene.add_frame(f"{ROOT}/ghost", show_axes=False, visible=show_ghost)
+        self.ghost = ViserUrdf(target, _load_urdf(), root_node_name=f"{ROOT}/ghost", mesh_color_override=GHOST_RGBA)
+        self.trail = scene.add_line_segments(f"{ROOT}/trail", np.zeros((1, 2, 3)), TRAIL_RGB, thickness=0.015,
+                                             visible=False)
+        self.arrows = scene.add_arrows(f"{ROOT}/disturbances", np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]]), ARROW_RGB,
+                                       shaft_radius=0.012, head_radius=0.03, head_length=0.06, visible=False)
+        self.target_object = None
+        if target_xy is not None:
+            self.target_object = scene.add_icosphere(f"{ROOT}/target", radius=0.09, color=(220, 25, 25),
+                                                     position=(float(target_xy[0]), float(target_xy[1]), 0.09))
+        self._last: dict[str, Any] = {}
+
+    def update(self, snap: dict[str, Any]) -> None:
+        """Move everything to the snapshot; unchanged parts send nothing."""
+        x, y, phi, arm = pose_from_snapshot(snap)
+        if self._changed("pose", (x, y, phi, *arm)):
+            self.base.position = (x, y, 0.0)
+            self.base.wxyz = _yaw_wxyz(phi)
+            self.robot.update_cfg(arm)
+        tracking = self.show_ghost and snap["controller"] != "none"
+        if tracking != self._last.get("ghost_on"):
+            self.ghost_base.visible = tracking
+            self._last["ghost_on"] = tracking
+        gx, gy, gphi, garm = pose_from_snapshot(snap, "reference")
+        if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
+            self.ghost_base.position = (gx, gy, 0.0)
+            self.ghost_base.wxyz = _yaw_wxyz(gphi)
+            self.ghost.update_cfg(garm)
+        self._update_trail(snap["trail"])
+        self._update_arrows(snap, (x, y, phi, arm))
+
+    def _changed(self, key: str, value: tuple[float, ...], tol: float = 1e-5) -> bool:
+        old = self._last.get(key)
+        if old is not None and len(old) == len(value) and max(abs(a - b) for a, b in zip(old, value, strict=True)) < tol:
+            return False
+        self._last[key] = value
+        return True
+
+    def _update_trail(self, trail: list[tuple[float, float]]) -> None:
+        key = (len(trail), *(trail[-1] if trail else ()), *(trail[0] if trail else ()))
+        if not self._changed("trail", key, 1e-9):
+            return
+        if len(trail) < 2:
+            self.trail.visible = False
+            return
+        pts = np.array(trail, dtype=float)
+        seg = np.zeros((len(pts) - 1, 2, 3))
+        seg[:, 0, :2], seg[:, 1, :2] = pts[:-1], pts[1:]
+        seg[:, :, 2] = 0.005
+        self.trail.points = seg
+        self.trail.visible = True
+
+    def _update_arrows(self, snap: dict[str, Any], pose: tuple[float, float, float, np.ndarray]) -> None:
+        active = snap["active_disturbances"]
+        key = (len(active), *pose[:3], *pose[3])
+        if not active:
+            if self._last.get("arrows_on"):
+                self.arrows.visible = False
+                self._last["arrows_on"] = False
+            return
+        if not self._changed("arrows", key):
+            return
+        segments = [s for s in (self._arrow(d, pose) for d in active) if s is not None]
+        if not segments:
+            return
+        self.arrows.points = np.array(segments)
+        self.arrows.visible = True
+        self._last["arrows_on"] = True
+
+    def _arrow(self, spec: dict[str, Any], pose: tuple[float, float, float, np.ndarray]) -> np.ndarray | None:
+        """[tail, head] of one disturbance, anchored at the body it acts on."""
+        x, y, phi, arm = pose
+        with _KINEMATICS_LOCK:
+            places = self.model.body_placements(np.array([x, y, phi, *arm]))
+        if spec["kind"] == "body":
+            body = spec["body"]
+            p, R = places[body]
+            local = body_com(self.model, body) if spec["point"] == "com" else spec["point"]
+            anchor = p + R @ np.asarray(local, dtype=float)
+            f = np.asarray(spec["force"], dtype=float)
+            size = float(np.linalg.norm(f))
+            if size < 1e-12:
+                return None
+            direction = f / size
+            return np.array([anchor - direction * _arrow_length(size), anchor])
+        axis, mag = spec["axis"], float(spec["magnitude"])
+        if mag == 0.0:
+            return None
+        sign = 1.0 if mag > 0 else -1.0
+        p, R = places["base_link"]
+        if axis == "base_linear":
+            start = p + R @ np.array([0.0, 0.0, 0.35])
+            return np.array([start, start + sign * R[:, 0] * _arrow_length(abs(mag))])
+        if axis == "base_angular":
+            start = p + R @ np.array([0.35, 0.0, 0.35])
+            return np.array([start, start + sign * R[:, 1] * _arrow_length(abs(mag))])
+        body = {"waist": "waist_link", "shoulder": "shoulder_link", "elbow": "elbow_link"}[axis]
+        p, R = places[body]
+        joint_axis = R[:, 2] if axis == "waist" else -R[:, 1]
+        return np.array([p, p + sign * joint_axis * _arrow_length(abs(mag))])
+
+
+class CameraFollower:
+    """Drags a client's camera along with the base (keeping the user's view angle and distance)."""
+
+    def __init__(self, client: viser.ClientHandle) -> None:
+        self.client = client
+        self._last: tuple[float, float] | None = None
+
+    def update(self, snap: dict[str, Any], enabled: bool) -> None:
+        x, y, _, _ = pose_from_snapshot(snap)
+        if not enabled or self._last is None:
+            self._last = (x, y)
+            return
+        dx, dy = x - self._last[0], y - self._last[1]
+        if math.hypot(dx, dy) < 0.01:
+            return
+        self.client.camera.position = np.asarray(self.client.camera.position) + np.array([dx, dy, 0.0])
+        self._last = (x, y)
+
+
+def _arrow_length(size: float) -> float:
+    """Arrow length (m) for a force (N) or torque (N*m): readable from 0.01 to 1000."""
+    return float(np.clip(0.15 + 0.12 * math.log10(1.0 + 10.0 * size), 0.15, 0.7))

@@ -1,0 +1,192 @@
+"""The lab server: FastAPI (REST + landing page) and the viser console, one process, two ports.
+
+:func:`create_app` builds the FastAPI app; its lifespan opens the run store,
+starts the session manager's tick thread and the job queue, starts
+``viser.ViserServer(host, viser_port)`` and attaches the console. Shutdown
+runs in reverse: console, jobs, sessions, viser. Run it with one uvicorn
+worker and no reload (each process would start its own viser server):
+``mmlab serve``.
+
+Settings come from ``MMLAB_*`` environment variables (see :class:`Settings`).
+"""
+
+from __future__ import annotations
+
+import gc
+import html
+import logging
+import os
+import secrets
+import sys
+from collections.abc import AsyncIterator, Mapping
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
+
+from app.api import router
+from app.api_errors import SafeJSONResponse, install_error_handlers
+from app.jobs import JobQueue
+from app.session import SessionManager
+from app.store import RunStore
+
+log = logging.getLogger("mmlab.server")
+
+ASSETS = Path(__file__).resolve().parent.parent / "frontend_assets"
+ENV_PREFIX = "MMLAB_"
+
+Port = Annotated[int, Field(ge=0, le=65535)]
+
+
+class Settings(BaseModel):
+    """Server settings; each field ``name`` is read from ``MMLAB_<NAME>`` by :meth:`from_env`."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    host: str = "127.0.0.1"
+    """Interface for both the REST API and the console (viser has no authentication: keep it local)."""
+    port: Port = 8000
+    """REST API port."""
+    viser_port: Port = 8080
+    """Console port (0 = any free port; a busy port is replaced by the next free one)."""
+    data_dir: Path = Path("data")
+    """Folder of the run store (``runs.db``, SQLite WAL)."""
+    instructor_token: SecretStr | None = None
+    """``Authorization: Bearer`` token for instructor actions; generated and printed once when unset."""
+    max_sessions: Annotated[int, Field(ge=1, le=500)] = 12
+    """Live sessions at once (12 keeps a 2-core machine in real time)."""
+    idle_timeout: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1800.0
+    """Seconds without a change after which a session is freed."""
+    tick_hz: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
+    """Rate of the session tick thread (Hz)."""
+    lock_timeout: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
+    """Longest a request waits for a busy session (s) before 503."""
+    sync_max_samples: Annotated[int, Field(ge=0)] = 60_000
+    """POST /scenarios/run answers synchronously up to this many samples (duration x rate)."""
+    sync_timeout: Annotated[float, Field(gt=0.0, le=600.0)] = 20.0
+    """... and if the run ends within this many seconds; otherwise 202 with a job."""
+    job_workers: Annotated[int, Field(ge=1, le=16)] = 1
+    """Threads running headless scenarios."""
+    max_jobs: Annotated[int, Field(ge=1, le=1000)] = 16
+    """Jobs queued or running at once (503 beyond)."""
+    console: bool = True
+    """Start the viser console (False: REST only)."""
+    switch_interval: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
+    """Python's thread switch interval while serving (s): short, so the tick thread never waits long for the GIL."""
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str] | None = None, **overrides: Any) -> Settings:
+        """Defaults, then ``MMLAB_*`` variables, then ``overrides`` (None values ignored)."""
+        environ = os.environ if environ is None else environ
+        data: dict[str, Any] = {}
+        for name in cls.model_fields:
+            key = ENV_PREFIX + name.upper()
+            if key in environ:
+                data[name] = environ[key]
+        data.update({k: v for k, v in overrides.items() if v is not None})
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            problems = "; ".join(f"{ENV_PREFIX}{'.'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors())
+            raise ValueError(f"bad settings: {problems}") from None
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "runs.db"
+
+
+def _attach_console(server: Any, manager: SessionManager) -> Any:
+    """The console from :mod:`app.console`, or None (logged) if it is missing or fails."""
+    try:
+        from app.console import attach_console
+    except Exception as exc:  # not written yet, or broken mid-edit
+        log.warning("console not available (%s: %s): the browser console is off; the REST API works",
+                    type(exc).__name__, exc)
+        return None
+    try:
+        return attach_console(server, manager)
+    except Exception as exc:
+        log.error("could not attach the console (%s: %s): the browser console is off", type(exc).__name__, exc)
+        return None
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    settings: Settings = app.state.settings
+    store = RunStore(settings.db_path)
+    manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz)
+    jobs = JobQueue(settings.job_workers, settings.max_jobs)
+    manager.start()
+    server = console = None
+    port: int | None = None
+    if settings.console:
+        import viser
+
+        server = viser.ViserServer(host=settings.host, port=settings.viser_port, verbose=False)
+        port = server.get_port()
+        console = _attach_console(server, manager)
+    app.state.store, app.state.manager, app.state.jobs = store, manager, jobs
+    app.state.viser, app.state.viser_port, app.state.console = server, port, console
+    if app.state.token_generated:
+        print(f"mmlab: instructor token (generated; set MMLAB_INSTRUCTOR_TOKEN to choose one): {app.state.instructor_token}",
+              flush=True)
+    log.info("run store %s; up to %d sessions; console %s", settings.db_path, settings.max_sessions,
+             f"on http://{settings.host}:{port}" if port is not None else "off")
+    # Real-time pacing: the start-up objects (models, viser, pydantic) leave the collector's
+    # view, so full collections stay short, and waiting threads get the GIL within ~1 ms.
+    previous_interval = sys.getswitchinterval()
+    sys.setswitchinterval(settings.switch_interval)
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        sys.setswitchinterval(previous_interval)
+        if console is not None:
+            try:
+                console.stop()
+            except Exception as exc:
+                log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
+        jobs.shutdown()
+        manager.stop()
+        if server is not None:
+            server.stop()
+        log.info("stopped")
+
+
+def _landing(request: Request) -> HTMLResponse:
+    port = request.app.state.viser_port
+    host = request.url.hostname or request.app.state.settings.host
+    console_url = f"http://{host}:{port}" if port is not None else ""
+    page = ASSETS / "index.html"
+    text = page.read_text() if page.exists() else (
+        "<!doctype html><title>mmlab</title><h1>mmlab</h1>"
+        '<p><a href="{{console_url}}">console</a> &middot; <a href="/docs">API docs</a></p>')
+    for key, value in {"console_url": console_url or "#", "console_state": "" if port is not None else "off",
+                       "viser_port": str(port) if port is not None else "off"}.items():
+        text = text.replace("{{" + key + "}}", html.escape(value))
+    return HTMLResponse(text)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The FastAPI app (REST under /, docs at /docs); serve with one worker."""
+    settings = settings or Settings.from_env()
+    app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "
+                  "Student actions need the session's X-Session-Secret; instructor actions 'Authorization: Bearer <token>'.",
+                  lifespan=_lifespan, default_response_class=SafeJSONResponse)
+    app.state.settings = settings
+    app.state.token_generated = settings.instructor_token is None
+    app.state.instructor_token = (settings.instructor_token.get_secret_value() if settings.instructor_token
+                                  else secrets.token_urlsafe(24))
+    app.state.viser_port = None
+    install_error_handlers(app)
+    app.include_router(router)
+    app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
+    if ASSETS.is_dir():
+        app.mount("/static", StaticFiles(directory=ASSETS), name="static")
+    return app

@@ -1,0 +1,65 @@
+"""Shared by the bench scripts: an mmlab server in this process (loopback, free ports, temp data dir)."""
+
+from __future__ import annotations
+
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import uvicorn
+from fastapi import FastAPI
+
+from app.server import Settings, create_app
+
+TOKEN = "bench-instructor-token"
+INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def running_server(**settings: object) -> Iterator[tuple[str, FastAPI]]:
+    """Start uvicorn in a thread; yields (base URL, app); stops it on exit."""
+    with tempfile.TemporaryDirectory(prefix="mmlab-bench-") as data:
+        port = free_port()
+        app = create_app(Settings(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings))
+        server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+        thread = threading.Thread(target=server.run, name="bench-uvicorn", daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 30.0
+        while not server.started:
+            if time.monotonic() > deadline or not thread.is_alive():
+                raise RuntimeError("the server did not start")
+            time.sleep(0.05)
+        try:
+            yield f"http://127.0.0.1:{port}", app
+        finally:
+            server.should_exit = True
+            thread.join(15.0)
+
+
+def thread_cpu_seconds(native_id: int) -> float:
+    """CPU time (user + system, s) of one thread of this process (Linux /proc)."""
+    try:
+        fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    import os
+
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def percentile(values: list[float], q: float) -> float:
+    """q-th percentile (0-100) by nearest rank; nan when empty."""
+    if not values:
+        return float("nan")
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, round(q / 100.0 * (len(ordered) - 1))))]

@@ -1,0 +1,155 @@
+"""Eight sessions in real time with the console publishing: each session's max lag behind
+real time (target <= 100 ms) and the server's CPU use.
+
+Starts an mmlab server in this process (loopback, free ports). With the
+console available, ``--sessions`` headless websocket clients connect to the
+viser port (each tab gets its own session and GUI from the console, and
+receives every scene/plot update, like a browser); without it the sessions
+come from POST /sessions. Every session then gets a long whole-robot
+scenario over REST (instructor token) and runs for ``--seconds`` under the
+manager's tick thread. Lag of a session = wall time since its run started
+(taken just before POST /run) minus simulated time, sampled every 20 ms.
+The figures include whatever else the machine runs: note its load.
+
+    python bench/sessions_load.py [--sessions 8] [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _harness import INSTRUCTOR, percentile, running_server, thread_cpu_seconds
+
+
+def long_scenario(seconds: float, k: int) -> dict[str, Any]:
+    """Whole robot, PD at 1 kHz, encoder noise, steps on every axis (varied per session)."""
+    return {
+        "name": f"load-{k}", "model": "mobile_manipulator",
+        "controller": {"kind": "ctp_wholebody" if k % 2 else "pd", "gains": {
+            "base_linear": {"kp": 40.0, "kd": 68.0}, "base_angular": {"kp": 880.0, "kd": 72.0},
+            "waist": {"kp": 100.0, "kd": 10.0}, "shoulder": {"kp": 100.0, "kd": 5.0}, "elbow": {"kp": 50.0, "kd": 2.0}}},
+        "reference": {"base_linear": {"kind": "step", "target": 1.0}, "waist": {"kind": "step", "target": 0.2 + 0.05 * k},
+                      "shoulder": {"kind": "step", "target": 0.5}, "elbow": {"kind": "step", "target": -0.5}},
+        "sensor": {"kind": "encoder", "noise_counts": 3, "seed": k},
+        "timing": {"duration": seconds + 10.0, "control": "discrete", "rate_hz": 1000.0},
+    }
+
+
+class HeadlessTab(threading.Thread):
+    """A websocket client speaking viser's protocol: sends one camera message, then drains."""
+
+    def __init__(self, port: int, stop: threading.Event) -> None:
+        super().__init__(name="bench-tab", daemon=True)
+        self.port, self.stop, self.bytes, self.messages, self.error = port, stop, 0, 0, ""
+
+    def run(self) -> None:
+        import msgspec
+        import viser
+        from viser import _messages
+        from websockets.sync.client import connect
+
+        camera = _messages.ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(-1.2, -3.4, 2.0), fov=1.0, near=0.01,
+                                               far=100.0, image_height=720, image_width=1280, look_at=(0.9, -0.5, 0.25),
+                                               up_direction=(0.0, 0.0, 1.0))
+        try:
+            with connect(f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+                         max_size=None, compression=None) as ws:
+                ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+                while not self.stop.is_set():
+                    try:
+                        msg = ws.recv(timeout=0.5)
+                    except TimeoutError:
+                        continue
+                    self.bytes += len(msg)
+                    self.messages += 1
+        except Exception as exc:  # reported, the bench goes on
+            self.error = f"{type(exc).__name__}: {exc}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sessions", type=int, default=8)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--no-console", action="store_true", help="REST sessions only, no viser console")
+    parser.add_argument("--switch-interval", type=float, help="override sys.setswitchinterval (s) for the experiment")
+    args = parser.parse_args()
+    if args.switch_interval:
+        sys.setswitchinterval(args.switch_interval)
+    stop = threading.Event()
+    server = running_server(max_sessions=max(12, args.sessions), console=not args.no_console)
+    with server as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
+        tabs: list[HeadlessTab] = []
+        if app.state.console is not None and not args.no_console:
+            tabs = [HeadlessTab(app.state.viser_port, stop) for _ in range(args.sessions)]
+            for tab in tabs:
+                tab.start()
+            deadline = time.monotonic() + 20.0
+            while len(app.state.console.clients()) < args.sessions and time.monotonic() < deadline:
+                time.sleep(0.05)
+            ids = [state.session.id for state in app.state.console.clients()]
+            print(f"console: {len(ids)} headless tabs connected, each with its own session")
+        else:
+            ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(args.sessions)]
+            print("console not available: sessions created over REST, no publishing")
+        for k, sid in enumerate(ids):
+            r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(args.seconds, k), headers=INSTRUCTOR)
+            assert r.status_code == 200, r.text
+        sessions = [app.state.manager.get(sid) for sid in ids]
+        client_threads = [t.native_id for t in tabs if t.native_id is not None]
+        cpu0, wall0 = os.times(), time.perf_counter()
+        clients_cpu0 = sum(thread_cpu_seconds(n) for n in client_threads)
+        starts = {}
+        for s in sessions:
+            starts[s.id] = time.perf_counter()  # before the request: a conservative (larger) lag
+            http.post(f"/sessions/{s.id}/run", headers=INSTRUCTOR)
+        lags: dict[str, list[float]] = {s.id: [] for s in sessions}
+        end = time.perf_counter() + args.seconds
+        while time.perf_counter() < end:
+            now = time.perf_counter()
+            for s in sessions:
+                lags[s.id].append((now - starts[s.id]) * s.speed - s.sim.t)
+            time.sleep(0.02)
+        wall = time.perf_counter() - wall0
+        cpu1 = os.times()
+        clients_cpu = sum(thread_cpu_seconds(n) for n in client_threads) - clients_cpu0
+        statuses = [s.status for s in sessions]
+        stop.set()
+        received = [(t.messages, t.bytes, t.error) for t in tabs]
+
+    process_cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    server_cpu = process_cpu - clients_cpu
+    print(f"{len(sessions)} sessions for {wall:.1f} s (statuses: {', '.join(sorted(set(statuses)))})")
+    worst = 0.0
+    for i, s in enumerate(sessions):
+        values = lags[s.id]
+        worst = max(worst, max(values))
+        at = 0.02 * values.index(max(values))
+        print(f"  session {i} ({s.scenario.controller.kind:<13}) max lag {1e3 * max(values):6.1f} ms (at ~{at:4.1f} s)   "
+              f"p99 {1e3 * percentile(values, 99):6.1f} ms   median {1e3 * percentile(values, 50):5.1f} ms")
+    print(f"worst lag {1e3 * worst:.1f} ms (target <= 100 ms)")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core ({os.cpu_count()} cores), "
+          f"bench clients {100 * clients_cpu / wall:.0f} %")
+    if received:
+        msgs = sum(m for m, _, _ in received)
+        mb = sum(b for _, b, _ in received) / 1e6
+        print(f"console published {msgs / wall / len(received):.0f} messages/s and {mb / wall / len(received):.2f} MB/s per tab")
+        errors = {e for _, _, e in received if e}
+        if errors:
+            print(f"client errors: {errors}")
+    ok = worst <= 0.100 and all(st == "running" for st in statuses)
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

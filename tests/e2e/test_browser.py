@@ -1,0 +1,98 @@
+"""The console in a real browser: Playwright driving Debian's headless Chromium.
+
+Opens the page viser serves, clicks a thesis check by its label, and reads
+viser's test hooks (scene nodes, uPlot charts) to see the robot move and
+the plots fill. A screenshot goes to $MMLAB_ARTIFACT_DIR (or pytest's tmp dir).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import viser
+
+from app.console import Console, attach_console
+from app.session import SessionManager
+from app.store import RunStore
+
+CHROMIUM = os.environ.get("MMLAB_CHROMIUM", "/usr/bin/chromium")
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--no-first-run", "--disable-sync"]
+TEST_LABEL = "Both wheels forward (+1/+1 N·m)"
+
+ROBOT_X = "() => { const n = window.__viserMutable?.nodeRefFromName?.['/mmlab/robot']; return n ? n.position.x : null; }"
+PLOT_POINTS = """() => {
+  const plots = window.__viserTestpoints?.uplots;
+  if (!plots) return null;
+  return Object.values(plots).map((p) => (p.chart.data && p.chart.data[0] ? p.chart.data[0].length : 0));
+}"""
+
+
+def _playwright() -> Any:
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright)")
+    if not (Path(CHROMIUM).exists() or shutil.which(CHROMIUM)):
+        pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+    return sync_playwright
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[tuple[viser.ViserServer, SessionManager, Console]]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    manager = SessionManager(RunStore(tmp_path / "runs.db"))
+    manager.start()
+    console = attach_console(server, manager)
+    yield server, manager, console
+    console.stop()
+    manager.stop()
+    server.stop()
+
+
+def _poll(fn: Any, timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = fn()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_console_in_chromium(lab: tuple[viser.ViserServer, SessionManager, Console], tmp_path: Path) -> None:
+    sync_playwright = _playwright()
+    server, _, console = lab
+    out_dir = Path(os.environ.get("MMLAB_ARTIFACT_DIR", tmp_path))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 960})
+            page.goto(f"http://127.0.0.1:{server.get_port()}/", wait_until="domcontentloaded")
+            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
+                                   timeout=30_000)
+            client_id = next(iter(_poll(server.get_clients, 30.0, "the tab to register")))
+            state = _poll(lambda: console.client_state(client_id), 30.0, "the console to build the tab")
+            button = page.get_by_role("button", name=TEST_LABEL)
+            button.wait_for(timeout=30_000)
+            page.wait_for_function(f"() => ({ROBOT_X})() !== null", timeout=30_000)
+            x0 = page.evaluate(ROBOT_X)
+            state.session.set_speed(2.0)  # as the REST API would; the GUI follows
+            button.click()
+            _poll(lambda: state.session.snapshot()["test"] == "v4_base_forward", 10.0, "the test to load")
+            assert state.session.snapshot()["status"] in ("running", "finished")
+            page.wait_for_function(f"() => ({PLOT_POINTS})()?.some((n) => n > 1)", timeout=30_000)
+            first = page.evaluate(PLOT_POINTS)
+            page.wait_for_function(f"() => ({ROBOT_X})() > {x0} + 0.05", timeout=30_000)
+            page.screenshot(path=str(out_dir / "console.png"))
+            page.wait_for_function(f"() => Math.max(...({PLOT_POINTS})()) > {max(first)}", timeout=30_000)
+            assert page.evaluate(ROBOT_X) > x0 + 0.05
+        finally:
+            browser.close()
