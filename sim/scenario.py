@@ -141,9 +141,13 @@ class TimingSpec(_Spec):
     control: Literal["continuous", "discrete"] = "discrete"
     rate_hz: Annotated[float, Field(gt=0.0, le=100_000.0, allow_inf_nan=False)] = 1000.0
     substeps: Annotated[int, Field(ge=1, le=1000)] = 1
-    """Discrete mode: RK4 plant steps per control period."""
+    """Integrator steps per period: RK4 plant steps (discrete) or Radau IIA steps (continuous)."""
+    integrator: Literal["radau", "ros2"] = "radau"
+    """Continuous mode: fixed-step Radau IIA (order 5) or adaptive ROS2 with error control."""
     rtol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-7
+    """ROS2 only: relative tolerance."""
     atol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-10
+    """ROS2 only: absolute tolerance."""
 
     @property
     def dt(self) -> float:
@@ -180,6 +184,8 @@ class Scenario(_Spec):
     """Reference per axis; axes left out hold their initial position."""
     initial: InitialState = Field(default_factory=InitialState)
     disturbances: list[DisturbanceSpec] = Field(default_factory=list, max_length=64)
+    locked: list[str] = Field(default_factory=list)
+    """Axes held still (an ideal brake), as in the thesis's one-axis-at-a-time tuning."""
     sensor: SensorSpec = Field(default_factory=SensorSpec)
     timing: TimingSpec = Field(default_factory=TimingSpec)
 
@@ -214,6 +220,10 @@ class Scenario(_Spec):
         check(self.reference, axes, "axis", "reference")
         check(self.initial.positions, axes, "axis", "initial.positions")
         check(self.initial.velocities, axes, "axis", "initial.velocities")
+        check(self.locked, axes, "axis", "locked")
+        for a in self.locked:
+            if self.initial.velocities.get(a, 0.0) != 0.0:
+                raise ValueError(f"initial.velocities.{a}: a locked axis starts at rest")
         for i, d in enumerate(self.disturbances):
             if d.kind == "axis":
                 check([d.axis], axes, "axis", f"disturbances.{i}.axis")

@@ -23,6 +23,9 @@ from sim.build import (
 )
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, simulate_continuous, simulate_discrete
+from sim.kernel.radau_loop import simulate_continuous_radau
+from sim.kernel.tree import with_locked_axes
+from sim.radau import NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.trace import Trace
 
@@ -46,6 +49,8 @@ class Simulation:
         self.model, self.plant = model_and_tree(scenario.model, scenario.params)
         self.params = self.model.params
         self.wsp = workspace(self.plant.nb, self.plant.nv)
+        locked = [a in scenario.locked for a in self.axes]
+        self._plant = with_locked_axes(self.plant.packed, np.array(locked)) if any(locked) else self.plant.packed
         self.y = initial_state(scenario)
         self.t = 0.0
         self.step_index = 0
@@ -139,7 +144,7 @@ class Simulation:
         if timing.control == "discrete":
             noise = self._noise_rows(self.step_index, rows)  # row k: sample step_index + k
             status, t_fail, written = simulate_discrete(
-                self.plant.packed, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
                 n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U,
             )
@@ -149,11 +154,19 @@ class Simulation:
                 noise = np.vstack((current[:1], current))
             else:
                 noise = self._noise_rows(self.step_index - 1, rows + 1)
-            status, t_fail, written = simulate_continuous(
-                self.plant.packed, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
-                self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
-            )
+            if timing.integrator == "radau":
+                status, t_fail, written = simulate_continuous_radau(
+                    self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                    self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
+                    n_steps, timing.substeps, RADAU_A, RADAU_C, NEWTON_TOL, NEWTON_MAX_ITER, P_MAX, V_MAX,
+                    T, Y, R, RD, PM, TAU, U, self._stats,
+                )
+            else:
+                status, t_fail, written = simulate_continuous(
+                    self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                    self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
+                    n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
+                )
         written = int(written)
         if status == STATUS_OK:
             self.y = Y[n_steps].copy()
@@ -185,7 +198,10 @@ def trace_from_samples(scenario: Scenario, out: dict[str, np.ndarray], status: s
     xy = y[:, 2 * nv : 2 * nv + 2] if y.shape[1] > 2 * nv else np.zeros((y.shape[0], 2))
     info = {}
     if stats is not None and scenario.timing.control == "continuous":
-        info = {"accepted_steps": int(stats[1]), "rejected_steps": int(stats[2])}
+        if scenario.timing.integrator == "radau":
+            info = {"steps": int(stats[0]), "newton_iterations": int(stats[1]), "jacobians": int(stats[2])}
+        else:
+            info = {"accepted_steps": int(stats[1]), "rejected_steps": int(stats[2])}
     return Trace(
         scenario=scenario, axes=axes, actuators=ACTUATORS[scenario.model], t=out["t"], position=y[:, :nv],
         velocity=y[:, nv : 2 * nv], base_xy=xy, reference=out["r"], reference_velocity=out["rd"],

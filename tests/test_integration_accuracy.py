@@ -178,7 +178,8 @@ def test_continuous_mode_matches_radau_reference_with_stiff_thesis_gains(kind: s
 def test_continuous_ctp_exponential_reference_is_accurate_with_few_steps() -> None:
     """The thesis's CTP reference (exponential, tau = 0.1 s) through the stiffest loop (shoulder, pole -5.1e5 1/s).
 
-    Accuracy against Radau, and cost: an L-stable second-order method on a
+    The arm starts on the reference (position and velocity), so there is no
+    fast transient to resolve. Accuracy against Radau and eq. 2.5, and cost: an L-stable second-order method on a
     reference whose time scale is 0.1 s needs h ~ tau * rtol^(1/3) ~ 5e-4 s
     for rtol = 1e-7, i.e. about 20 steps in 10 ms (10 at least, since outputs
     come every 1 ms); 1000 steps is a generous budget.
@@ -189,6 +190,7 @@ def test_continuous_ctp_exponential_reference_is_accurate_with_few_steps() -> No
         "model": "arm",
         "controller": {"kind": "ctp_wholebody", "gains": _gains(gains)},
         "reference": {"shoulder": {"kind": "exponential", "target": 1.0, "t0": 0.0, "tau": 0.1}},
+        "initial": {"velocities": {"shoulder": 10.0}},
         "timing": {"duration": duration, "control": "continuous", "rate_hz": 1000.0},
     })
     tr = run_scenario(scenario)
@@ -196,8 +198,11 @@ def test_continuous_ctp_exponential_reference_is_accurate_with_few_steps() -> No
     kp = np.array([0.0, gains["shoulder"][0], 0.0])
     kd = np.array([0.0, gains["shoulder"][1], 0.0])
     ref = _exponential_reference(np.zeros(3), np.array([0.0, 1.0, 0.0]), 0.0, 0.1)
-    want = _integrate_piecewise(_closed_loop(load_arm(), "ctp", kp, kd, ref), np.zeros(6), t, [], **RADAU)
+    y0 = np.array([0.0, 0.0, 0.0, 0.0, 10.0, 0.0])
+    want = _integrate_piecewise(_closed_loop(load_arm(), "ctp", kp, kd, ref), y0, t, [], **RADAU)
     _assert_matches(_state(tr), want, scenario.timing.rtol, "ctp exponential")
+    exact = 1.0 - np.exp(-t / 0.1)
+    assert float(np.max(np.abs(tr.position[:, 1] - exact))) <= 1e-6, "starting on the reference, e stays 0 (eq. 2.5)"
     steps = tr.info["accepted_steps"] + tr.info["rejected_steps"]
     assert steps <= 1000, f"{steps} integrator steps for {duration} s of a smooth reference"
 
@@ -342,7 +347,7 @@ def test_discrete_ctp_with_thesis_gains_diverges_and_reports_it() -> None:
     tr = run_scenario(scenario)
     assert tr.status == "diverged"
     assert tr.t_fail is not None and np.isfinite(tr.t_fail)
-    assert 0.0 < tr.t_fail < scenario.timing.duration
+    assert 0.0 < tr.t_fail <= T0 + 10 * dt, "errors grow ~500-fold per period once the reference moves"
     assert tr.t.size < scenario.timing.n_steps + 1
     assert tr.t[-1] <= tr.t_fail + 1e-12
     assert np.all(np.isfinite(tr.position)) and np.all(np.isfinite(tr.velocity))

@@ -51,7 +51,7 @@ COMP = 13  # composite inertia per body: m, h (3), I (9)
 
 def packed_size(nb: int, nv: int) -> int:
     """Length of a packed tree with ``nb`` revolute bodies and ``nv`` velocities."""
-    return HEADER + BODY * (nb + 1) + 2 * nv
+    return HEADER + BODY * (nb + 1) + 3 * nv
 
 
 @njit(**INNER)

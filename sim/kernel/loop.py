@@ -7,9 +7,10 @@ base's world position when there is a base.
 * **Discrete**: the controller runs every ``dt`` on sampled, quantised, noisy
   measurements; its torque is held while the plant is integrated by classic
   RK4 in ``n_sub`` sub-steps (the plant alone is not stiff).
-* **Continuous**: the controller is part of the ODE, as in the thesis's
-  simulations. The closed loop can have poles near -5e5 1/s, so it is
-  integrated by the L-stable two-stage Rosenbrock method ROS2
+* **Continuous** (see also :mod:`sim.kernel.radau_loop`, the default): the
+  controller is part of the ODE, as in the thesis's simulations. The closed
+  loop can have poles near -5e5 1/s; here it is integrated by the L-stable
+  two-stage Rosenbrock method ROS2
   (Verwer et al. 1999, gamma = 1 + 1/sqrt(2)) with a finite-difference
   Jacobian of the whole closed loop, an embedded first-order error estimate
   and adaptive steps that land on every output time (references and pulses
@@ -215,6 +216,15 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
     crba(tree, ws)
+    o_lock = o_fric + nv
+    for i in range(nv):
+        if tree[o_lock + i] > 0.5:  # held still: row and column of M cleared, v_dot = 0
+            o_M = ws_layout(nb, nv)[5]
+            for j in range(nv):
+                ws[o_M + i * nv + j] = 0.0
+                ws[o_M + j * nv + i] = 0.0
+            ws[o_M + i * nv + i] = 1.0
+            ws[o_rhs + i] = 0.0
     ok = cholesky_solve(tree, ws)
     o_x = o_gen + G_X * nv
     for i in range(nv):

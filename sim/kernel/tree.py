@@ -73,7 +73,7 @@ class CompiledTree:
 def pack_tree(parent: np.ndarray, rot: np.ndarray, trans: np.ndarray, axis: np.ndarray, mass: np.ndarray,
               moment: np.ndarray, inertia: np.ndarray, has_base: int, armature: np.ndarray, friction: np.ndarray,
               gravity: float) -> np.ndarray:
-    """The kernel's one-vector layout of a tree (header, body blocks, armature, friction)."""
+    """The kernel's one-vector layout of a tree (header, body blocks, armature, friction, locked-axis mask)."""
     nb, nv = parent.shape[0], armature.shape[0]
     out = np.zeros(packed_size(nb, nv))
     out[H_NB], out[H_NV], out[H_HAS_BASE], out[H_GRAVITY] = nb, nv, has_base, gravity
@@ -92,6 +92,16 @@ def pack_tree(parent: np.ndarray, rot: np.ndarray, trans: np.ndarray, axis: np.n
     o = HEADER + BODY * (nb + 1)
     out[o : o + nv] = armature
     out[o + nv : o + 2 * nv] = friction
+    return out
+
+
+def with_locked_axes(packed: np.ndarray, locked: np.ndarray) -> np.ndarray:
+    """Copy of a packed tree whose axes with ``locked[i]`` true are held still
+    (their accelerations forced to zero: an ideal brake)."""
+    nb, nv = int(packed[H_NB]), int(packed[H_NV])
+    out = packed.copy()
+    o = HEADER + BODY * (nb + 1) + 2 * nv
+    out[o : o + nv] = np.asarray(locked, dtype=float)
     return out
 
 
