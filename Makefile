@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/mmlab validate
+	$(VENV)/bin/mmlab serve
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

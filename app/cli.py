@@ -148,6 +148,28 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from experiments.reproduce import run_reproduction, write_report
+
+    out = Path(args.out)
+    bar = tqdm(total=32, desc="reproduce", unit="run", disable=args.quiet)
+
+    def step(label: str) -> None:
+        bar.set_postfix_str(label)
+        bar.update(1)
+
+    report, traces = run_reproduction(progress=step)
+    bar.close()
+    path = write_report(report, traces, out)
+    print(path.read_text())
+    if report.failures:
+        print(f"{len(report.failures)} cell(s) where CTP does not beat PD although the thesis says it does", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mmlab", description="Mobile manipulator control lab")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -162,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/validation", help="output folder (default: out/validation)")
     p.add_argument("--only", nargs="*", help="run only these tests")
     p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("reproduce", help="reproduce tables 3.5/3.6, the model-error and coupling studies")
+    p.add_argument("--out", default="report", help="output folder (default: report)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("schema", help="print the Scenario JSON schema")
     p.add_argument("--out", help="write to this file instead")

@@ -60,7 +60,7 @@ def axis_metrics(t: np.ndarray, position: np.ndarray, reference: np.ndarray) -> 
         "itae": _trapezoid(t * np.abs(e), t),
         "iae": _trapezoid(np.abs(e), t),
         "ise": _trapezoid(e * e, t),
-        "settling_time": settling_time(t, e, change),
+        "settling_time": settling_time(t, reference[-1] - position, change),
         "overshoot_percent": overshoot_percent(position, float(reference[-1]), change),
         "final_error": float(e[-1]),
         "max_abs_error": float(np.max(np.abs(e))),

@@ -124,13 +124,17 @@ def _state(tr: Trace) -> np.ndarray:
     return np.hstack(parts)
 
 
-def _assert_matches(got: np.ndarray, want: np.ndarray, rtol: float, what: str) -> None:
-    """Positions and velocities within ten times the integrator's rtol of each signal's peak."""
-    n = (want.shape[1] // 2)
+ACCURACY = 1e-6
+"""Required agreement with the reference, relative to each signal's peak (at least 1 rad or 1 rad/s)."""
+
+
+def _assert_matches(got: np.ndarray, want: np.ndarray, what: str) -> None:
+    """Positions and velocities within ACCURACY of each signal's peak."""
+    n = want.shape[1] // 2
     for cols, name in ((slice(0, n), "position"), (slice(n, 2 * n), "velocity")):
         peak = max(1.0, float(np.max(np.abs(want[:, cols]))))
         err = float(np.max(np.abs(got[:, cols] - want[:, cols])))
-        assert err <= 10.0 * rtol * peak, f"{what} {name}: max error {err:.3e} against the reference (peak {peak:.3g})"
+        assert err <= ACCURACY * peak, f"{what} {name}: max error {err:.3e} against the reference (peak {peak:.3g})"
 
 
 def _time_grid(tr: Trace) -> np.ndarray:
@@ -147,9 +151,10 @@ def _time_grid(tr: Trace) -> np.ndarray:
 def test_continuous_mode_matches_radau_reference_with_stiff_thesis_gains(kind: str, gains: dict[str, tuple[float, float]]) -> None:
     """Steps on all three joints at 0.2 s, arm starting stretched out horizontally.
 
-    The kernel controls its local error at rtol = 1e-7 (the scenario
-    default); over the run a global error of up to ten times that, relative
-    to each signal's peak, is allowed. With the CTP the error also follows
+    The run must agree with the reference to 1e-6 of each signal's peak
+    (velocities reach ~24 rad/s right after the steps; the default
+    tolerances of the adaptive integrator, rtol 1e-7, give a few 1e-7
+    relative). With the CTP the error also follows
     eq. 2.5 in closed form (all three loops overdamped; the shoulder's slow
     pole of -0.175 1/s leaves most of its step unsettled at 2 s).
     """
@@ -166,7 +171,7 @@ def test_continuous_mode_matches_radau_reference_with_stiff_thesis_gains(kind: s
     kd = np.array([gains[a][1] for a in ARM_AXES])
     ref = _step_reference(np.zeros(3), np.array([STEP_TARGETS[a] for a in ARM_AXES]), T0)
     want = _integrate_piecewise(_closed_loop(model, "pd" if kind == "pd" else "ctp", kp, kd, ref), np.zeros(6), t, [T0], **RADAU)
-    _assert_matches(_state(tr), want, scenario.timing.rtol, kind)
+    _assert_matches(_state(tr), want, kind)
     if kind == "ctp_wholebody":
         after = t >= T0
         for i, a in enumerate(ARM_AXES):
@@ -200,10 +205,11 @@ def test_continuous_ctp_exponential_reference_is_accurate_with_few_steps() -> No
     ref = _exponential_reference(np.zeros(3), np.array([0.0, 1.0, 0.0]), 0.0, 0.1)
     y0 = np.array([0.0, 0.0, 0.0, 0.0, 10.0, 0.0])
     want = _integrate_piecewise(_closed_loop(load_arm(), "ctp", kp, kd, ref), y0, t, [], **RADAU)
-    _assert_matches(_state(tr), want, scenario.timing.rtol, "ctp exponential")
+    _assert_matches(_state(tr), want, "ctp exponential")
     exact = 1.0 - np.exp(-t / 0.1)
     assert float(np.max(np.abs(tr.position[:, 1] - exact))) <= 1e-6, "starting on the reference, e stays 0 (eq. 2.5)"
-    steps = tr.info["accepted_steps"] + tr.info["rejected_steps"]
+    steps = sum(int(tr.info.get(k, 0)) for k in ("accepted_steps", "rejected_steps", "steps"))
+    assert steps > 0, tr.info
     assert steps <= 1000, f"{steps} integrator steps for {duration} s of a smooth reference"
 
 

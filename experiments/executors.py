@@ -1,0 +1,142 @@
+"""Where sweep chunks run: in this process, in local worker processes, or on a Dask cluster.
+
+A task is one chunk of candidates of one :class:`sim.batch.AxisTuningProblem`;
+its result is the ``evaluate_gains`` rows. Every executor yields
+``(chunk index, rows)`` as chunks finish (any order), and each chunk is
+computed by the same deterministic kernel, so the results do not depend on
+the executor (tests check local against Dask).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from typing import Any, Protocol
+
+import numpy as np
+
+from sim.batch import AxisTuningProblem, evaluate_gains
+
+Chunk = tuple[np.ndarray, np.ndarray]
+"""(kp, kd) arrays of one task."""
+
+
+def evaluate_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    """``evaluate_gains`` rows of one chunk (the function every executor ships)."""
+    return evaluate_gains(problem, kp, kd)
+
+
+def _init_worker(threads: int) -> None:
+    """Pin numba's thread count in a worker so workers x threads matches the cores."""
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+class SweepExecutor(Protocol):
+    """Runs chunks and yields ``(index, rows)`` as they finish."""
+
+    name: str
+
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]: ...
+
+    def close(self) -> None: ...
+
+
+class InlineExecutor:
+    """Chunks one after the other in this process (numba threads use every core)."""
+
+    name = "inline"
+
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
+        for i, (kp, kd) in enumerate(chunks):
+            yield i, evaluate_chunk(problem, kp, kd)
+
+    def close(self) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """A pool of local worker processes (spawned, so numba's threads are never forked).
+
+    ``workers`` defaults to the number of cores; each worker runs
+    ``cores // workers`` numba threads. At most ``2 x workers`` chunks are in
+    flight, so a stop loses little work.
+    """
+
+    name = "processes"
+
+    def __init__(self, workers: int | None = None) -> None:
+        cores = os.cpu_count() or 1
+        self.workers = max(1, workers or cores)
+        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
+                                         initializer=_init_worker, initargs=(max(1, cores // self.workers),))
+
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
+        pending: dict[Future[np.ndarray], int] = {}
+        todo = iter(enumerate(chunks))
+        try:
+            while True:
+                while len(pending) < 2 * self.workers:
+                    item = next(todo, None)
+                    if item is None:
+                        break
+                    i, (kp, kd) = item
+                    pending[self._pool.submit(evaluate_chunk, problem, kp, kd)] = i
+                if not pending:
+                    return
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield pending.pop(fut), fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """Chunks as tasks on a Dask distributed cluster (``tcp://host:port`` or a ``Client``)."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | Any) -> None:
+        from distributed import Client
+
+        if isinstance(scheduler, str):
+            self._client = Client(scheduler, set_as_default=False)
+            self._owned = True
+        else:
+            self._client = scheduler
+            self._owned = False
+
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
+        from distributed import as_completed
+
+        futures = {self._client.submit(evaluate_chunk, problem, kp, kd, pure=False): i for i, (kp, kd) in enumerate(chunks)}
+        try:
+            for fut in as_completed(futures):
+                yield futures[fut], np.asarray(fut.result())
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def close(self) -> None:
+        if self._owned:
+            self._client.close()
+
+
+def make_executor(scheduler: str | None = None, workers: int | None = None, kind: str = "processes") -> SweepExecutor:
+    """Dask when ``scheduler`` is given, else local processes (``kind="processes"``) or this process (``"inline"``)."""
+    if scheduler:
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+            raise ValueError(f"scheduler: expected an address like tcp://host:8786, got {scheduler!r}")
+        return DaskExecutor(scheduler)
+    if kind == "inline":
+        return InlineExecutor()
+    if kind == "processes":
+        return ProcessExecutor(workers)
+    raise ValueError(f"executor: unknown kind {kind!r}; choose inline or processes")
