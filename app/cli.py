@@ -130,6 +130,97 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+    from tqdm import tqdm
+
+    from experiments.tuning import NOISE_COUNTS, TUNING_AXES, TuningSpec, describe_spec_error, tune_axis, tuning_benchmark, write_outputs
+
+    if args.bench:
+        r = tuning_benchmark(points=args.bench_points)
+        if args.json:
+            print(json.dumps(r))
+            return 0
+        print(f"{r['runs']} closed-loop runs ({args.bench_points} x {args.bench_points} grid, {r['axis']}, {r['controller'].upper()}), "
+              f"{r['duration_s']:g} s each at {r['rate_hz']:g} Hz, {r['threads']} threads:")
+        print(f"wall {r['wall_s']:.2f} s, CPU {r['cpu_s']:.2f} s, {r['runs_per_s']:.0f} runs/s, "
+              f"{r['simulated_s_per_wall_s']:.0f} simulated s per wall s; best Kp = {r['best_kp']:.6g}, "
+              f"Kd = {r['best_kd']:.6g}, ITAE = {r['best_itae']:.4e}")
+        return 0
+    noise = args.noise_counts if args.noise_counts is not None else (NOISE_COUNTS if args.noise else 0)
+    axes = list(TUNING_AXES) if "all" in args.axis else args.axis
+    specs = []
+    for axis in axes:
+        fields = {"axis": axis, "controller": args.controller, "kp_min": args.kp_min, "kp_max": args.kp_max,
+                  "kd_min": args.kd_min, "kd_max": args.kd_max, "kp_points": args.points, "kd_points": args.points,
+                  "rounds": args.rounds, "zoom": args.zoom, "duration": args.duration, "rate_hz": args.rate,
+                  "noise_counts": noise, "seed": args.seed}
+        try:
+            specs.append(TuningSpec.model_validate(fields))
+        except ValidationError as exc:
+            raise UserError(describe_spec_error(exc)) from None
+    if args.compare:
+        from experiments.optimize import compare_methods, format_comparison
+
+        bar = tqdm(desc="compare", unit="step", leave=False)
+
+        def step(msg: str) -> None:
+            bar.set_description(msg)
+            bar.update(1)
+
+        s0 = specs[0]
+        rows = compare_methods(axes, args.controller, points=args.points, rounds=args.rounds, kp_max=s0.kp_max,
+                               kd_max=s0.kd_max, duration=args.duration, noise_counts=noise, cma_evals=args.cma_evals,
+                               coupled=not args.no_coupled, coupled_evals=args.coupled_evals, on_step=step)
+        bar.close()
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "compare.json").write_text(json.dumps(rows, indent=2))
+        print(format_comparison(rows))
+        print(f"(ITAE in rad*s, base_linear in m*s; negative % = lower ITAE than the grid; wrote {out}/compare.json)")
+        return 0
+    from experiments.executors import make_executor
+    from experiments.sweep_store import SweepStore
+
+    out = Path(args.out)
+    try:
+        executor = make_executor(args.scheduler, args.workers, "inline" if args.inline else "processes")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"scheduler: cannot reach {args.scheduler}: {exc}") from None
+    store = SweepStore(args.db or out / "sweeps.db")
+    summary = {}
+    try:
+        for spec in specs:
+            bars: list = []
+
+            def on_round(r: int, n: int, spec: TuningSpec = spec, bars: list = bars) -> None:
+                if bars:
+                    bars.pop().close()
+                bars.append(tqdm(total=n, desc=f"{spec.axis} {spec.controller} round {r + 1}/{spec.rounds}", unit="run", leave=False))
+
+            def on_points(n: int, bars: list = bars) -> None:
+                bars[-1].update(n)
+
+            res = tune_axis(spec, executor, store, chunk_size=args.chunk, on_round=on_round, on_points=on_points)
+            for b in bars:
+                b.close()
+            write_outputs(res, out, store)
+            summary[spec.axis] = res.summary()
+            edge = f"  (on the edge: {', '.join(res.at_edge)}; widen the range)" if res.at_edge else ""
+            print(f"{spec.axis:<14}Kp = {res.best_kp:<12.6g}Kd = {res.best_kd:<12.6g}ITAE = {res.best_itae:.4e}   "
+                  f"[{res.computed} run, {res.reused} from {store.path}; {res.wall_s:.1f} s wall, {res.cpu_s:.1f} s CPU]{edge}")
+    finally:
+        executor.close()
+        store.close()
+    stem = f"{args.controller}" + (f"_noise{noise}" if noise else "")
+    (out / f"best_gains_{stem}.json").write_text(json.dumps({a: {"kp": v["kp"], "kd": v["kd"], "itae": v["itae"]}
+                                                             for a, v in summary.items()}, indent=2))
+    print(f"wrote {out}/best_gains_{stem}.json, best_*.json, points_*.csv, heatmap_*.png")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import logging
 
@@ -202,6 +293,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--toolbox-seconds", type=float, default=2.0, help="simulated seconds for the toolbox run")
     p.add_argument("--repeats", type=int, default=5)
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("tune", help="grid-tune (Kp, Kd) per axis by ITAE (thesis ch. 3); --bench, --compare")
+    p.add_argument("--axis", nargs="+", default=["all"],
+                   choices=("all", "waist", "shoulder", "elbow", "base_angular", "base_linear"))
+    p.add_argument("--controller", choices=("pd", "ctp"), default="pd")
+    p.add_argument("--noise", action="store_true", help="encoder noise of 3 counts (thesis 3.4)")
+    p.add_argument("--noise-counts", type=int, help="encoder noise in counts (overrides --noise)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--kp-min", type=float, default=0.0)
+    p.add_argument("--kp-max", type=float, default=10_000.0)
+    p.add_argument("--kd-min", type=float, default=0.0)
+    p.add_argument("--kd-max", type=float, default=10_000.0)
+    p.add_argument("--points", type=int, default=50, help="grid points per gain and round (default 50)")
+    p.add_argument("--rounds", type=int, default=3, help="first grid + narrowed grids (default 3)")
+    p.add_argument("--zoom", type=float, default=2.0, help="next window half-width in cells of the current grid")
+    p.add_argument("--duration", type=float, default=20.0, help="run length (s)")
+    p.add_argument("--rate", type=float, default=1000.0, help="integration/output rate (Hz)")
+    p.add_argument("--out", default="out/tune", help="output folder (default: out/tune)")
+    p.add_argument("--db", help="SQLite file of sweeps (default: OUT/sweeps.db); a rerun resumes")
+    p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port (default: local processes)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    p.add_argument("--inline", action="store_true", help="run in this process instead of worker processes")
+    p.add_argument("--chunk", type=int, default=256, help="candidates per task")
+    p.add_argument("--bench", action="store_true", help="time a grid of closed-loop runs (default 100 x 100, shoulder PD)")
+    p.add_argument("--bench-points", type=int, default=100)
+    p.add_argument("--json", action="store_true", help="--bench: print one JSON object")
+    p.add_argument("--compare", action="store_true", help="grid vs CMA-ES vs LQR table")
+    p.add_argument("--cma-evals", type=int, default=3000, help="--compare: CMA-ES evaluations (locked axes)")
+    p.add_argument("--coupled-evals", type=int, default=200, help="--compare: CMA-ES evaluations on the coupled robot")
+    p.add_argument("--no-coupled", action="store_true", help="--compare: skip the coupled-robot rows")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("serve", help="serve the REST API and the browser console (one process, two ports)")
     p.add_argument("--host", help="interface for both (default 127.0.0.1; env MMLAB_HOST)")

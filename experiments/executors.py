@@ -2,7 +2,7 @@
 
 A task is one chunk of candidates of one :class:`sim.batch.AxisTuningProblem`;
 its result is the ``evaluate_gains`` rows. Every executor yields
-``(chunk index, rows)`` as chunks finish (any order), and each chunk is
+``(chunk index, rows, CPU seconds)`` as chunks finish (any order), and each chunk is
 computed by the same deterministic kernel, so the results do not depend on
 the executor (tests check local against Dask).
 """
@@ -10,6 +10,7 @@ the executor (tests check local against Dask).
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -24,8 +25,26 @@ Chunk = tuple[np.ndarray, np.ndarray]
 
 
 def evaluate_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
-    """``evaluate_gains`` rows of one chunk (the function every executor ships)."""
-    return evaluate_gains(problem, kp, kd)
+    """``evaluate_gains`` rows of one chunk (the function every executor ships).
+
+    Candidates are shuffled (fixed permutation) before the parallel loop and
+    put back after: a grid's costly high-gain points sit together, and
+    numba's prange splits candidates into contiguous blocks per thread.
+    Candidates are independent, so the rows do not depend on the order.
+    """
+    kp = np.asarray(kp, dtype=float)
+    kd = np.asarray(kd, dtype=float)
+    perm = np.random.default_rng(12345).permutation(kp.shape[0])
+    out = np.empty((kp.shape[0], 6))
+    out[perm] = evaluate_gains(problem, kp[perm], kd[perm])
+    return out
+
+
+def timed_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> tuple[np.ndarray, float]:
+    """(rows, CPU seconds of the evaluating process, all its threads) of one chunk."""
+    c0 = time.process_time()
+    rows = evaluate_chunk(problem, kp, kd)
+    return rows, time.process_time() - c0
 
 
 def _init_worker(threads: int) -> None:
@@ -36,11 +55,11 @@ def _init_worker(threads: int) -> None:
 
 
 class SweepExecutor(Protocol):
-    """Runs chunks and yields ``(index, rows)`` as they finish."""
+    """Runs chunks and yields ``(index, rows, cpu_s)`` as they finish (cpu_s: CPU seconds spent on the chunk)."""
 
     name: str
 
-    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]: ...
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]: ...
 
     def close(self) -> None: ...
 
@@ -50,9 +69,9 @@ class InlineExecutor:
 
     name = "inline"
 
-    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]:
         for i, (kp, kd) in enumerate(chunks):
-            yield i, evaluate_chunk(problem, kp, kd)
+            yield i, *timed_chunk(problem, kp, kd)
 
     def close(self) -> None:
         pass
@@ -74,8 +93,8 @@ class ProcessExecutor:
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
                                          initializer=_init_worker, initargs=(max(1, cores // self.workers),))
 
-    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
-        pending: dict[Future[np.ndarray], int] = {}
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]:
+        pending: dict[Future[tuple[np.ndarray, float]], int] = {}
         todo = iter(enumerate(chunks))
         try:
             while True:
@@ -84,12 +103,12 @@ class ProcessExecutor:
                     if item is None:
                         break
                     i, (kp, kd) = item
-                    pending[self._pool.submit(evaluate_chunk, problem, kp, kd)] = i
+                    pending[self._pool.submit(timed_chunk, problem, kp, kd)] = i
                 if not pending:
                     return
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    yield pending.pop(fut), fut.result()
+                    yield pending.pop(fut), *fut.result()
         finally:
             for fut in pending:
                 fut.cancel()
@@ -113,13 +132,14 @@ class DaskExecutor:
             self._client = scheduler
             self._owned = False
 
-    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray]]:
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]:
         from distributed import as_completed
 
-        futures = {self._client.submit(evaluate_chunk, problem, kp, kd, pure=False): i for i, (kp, kd) in enumerate(chunks)}
+        futures = {self._client.submit(timed_chunk, problem, kp, kd, pure=False): i for i, (kp, kd) in enumerate(chunks)}
         try:
             for fut in as_completed(futures):
-                yield futures[fut], np.asarray(fut.result())
+                rows, cpu = fut.result()
+                yield futures[fut], np.asarray(rows), float(cpu)
         finally:
             for fut in futures:
                 fut.cancel()

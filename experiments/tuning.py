@@ -5,8 +5,10 @@ horizontally, base at the origin), continuous control (controller inside the
 ODE, fixed-step Radau IIA at 1/rate), ITAE = integral of t |e| dt (rad*s or
 m*s). A first grid over [kp_min, kp_max] x [kd_min, kd_max] is followed by
 ``rounds - 1`` finer grids, each centred on the best point found so far and
-``zoom`` cells of the previous grid wide on either side, clipped at 0. The
-best gains are the lowest ITAE over every point evaluated, so each round is at
+``zoom`` cells of the previous grid wide on either side, clipped to the
+first range (so at 0 below). A best point on the edge of the first range
+(``at_edge``) means the optimum lies beyond it: widen the range, as the
+thesis did for CTP. The best gains are the lowest ITAE over every point evaluated, so each round is at
 least as good as the one before.
 
 PD is tuned on a step 0 -> 1 at t = 1 s; CTP on the steep exponential
@@ -30,7 +32,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from experiments.executors import InlineExecutor, SweepExecutor
+from experiments.executors import InlineExecutor, SweepExecutor, evaluate_chunk
 from experiments.sweep_store import SweepStore
 from sim.batch import AxisTuningProblem, evaluate_gains
 from sim.scenario import MAX_SAMPLES, ReferenceSpec
@@ -163,6 +165,13 @@ class TuningResult:
     sweep_id: int | None = None
     wall_s: float = 0.0
     cpu_s: float = 0.0
+    """CPU seconds of the simulations of this call (summed over workers and threads)."""
+
+    @property
+    def at_edge(self) -> list[str]:
+        """Which gains ended on the upper edge of the first range (``kp_max``/``kd_max``)."""
+        s = self.spec
+        return [name for name, v, hi in (("kp_max", self.best_kp, s.kp_max), ("kd_max", self.best_kd, s.kd_max)) if v >= hi]
 
     @property
     def computed(self) -> int:
@@ -179,7 +188,7 @@ class TuningResult:
         return {
             "axis": self.spec.axis, "model": self.spec.model, "controller": self.spec.controller,
             "noise_counts": self.spec.noise_counts, "kp": self.best_kp, "kd": self.best_kd,
-            "itae": self.best_itae, "iae": self.best_iae, "ise": self.best_ise,
+            "itae": self.best_itae, "iae": self.best_iae, "ise": self.best_ise, "at_edge": self.at_edge,
             "rounds": [{"round": r.index, "kp_range": [float(r.kp[0]), float(r.kp[-1])],
                         "kd_range": [float(r.kd[0]), float(r.kd[-1])], "best_kp": r.best_kp, "best_kd": r.best_kd,
                         "best_itae": r.best_itae} for r in self.rounds],
@@ -187,7 +196,7 @@ class TuningResult:
         }
 
 
-class SweepStopped(RuntimeError):
+class SweepStoppedError(RuntimeError):
     """Raised when a sweep is stopped on purpose (``max_chunks``); finished chunks are stored."""
 
 
@@ -196,21 +205,22 @@ def grid_axes(lo_kp: float, hi_kp: float, n_kp: int, lo_kd: float, hi_kd: float,
     return np.linspace(lo_kp, hi_kp, n_kp), np.linspace(lo_kd, hi_kd, n_kd)
 
 
-def narrowed(best: float, lo: float, hi: float, n: int, zoom: float) -> tuple[float, float]:
-    """Next window around ``best``: ``zoom`` cells of the current grid each side, clipped to [0, GAIN_LIMIT]."""
+def narrowed(best: float, lo: float, hi: float, n: int, zoom: float, bounds: tuple[float, float]) -> tuple[float, float]:
+    """Next window around ``best``: ``zoom`` cells of the current grid each side, clipped to ``bounds`` (>= 0)."""
     half = zoom * (hi - lo) / (n - 1)
-    return max(0.0, best - half), min(GAIN_LIMIT, best + half)
+    return max(bounds[0], best - half), min(bounds[1], best + half)
 
 
 def run_grid(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray, executor: SweepExecutor,
              store: SweepStore | None = None, sweep_id: int | None = None, round_index: int = 0,
              chunk_size: int = DEFAULT_CHUNK, on_points: Callable[[int], None] | None = None,
-             max_chunks: int | None = None) -> tuple[np.ndarray, int, int]:
+             max_chunks: int | None = None) -> tuple[np.ndarray, int, int, float]:
     """Evaluate candidates (flat kp, kd) through ``executor``, storing chunks as they finish.
 
-    Returns (rows (n, 5) = itae, iae, ise, final_error, diverged; computed; reused).
+    Returns (rows (n, 5) = itae, iae, ise, final_error, diverged; computed; reused;
+    CPU seconds of the evaluations, wherever they ran).
     Points already in the store are read back, not recomputed. ``max_chunks``
-    stops (``SweepStopped``) after that many chunks were stored.
+    stops (``SweepStoppedError``) after that many chunks were stored.
     """
     n = kp.shape[0]
     if store is not None and sweep_id is not None:
@@ -222,18 +232,18 @@ def run_grid(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray, executo
         on_points(int(found.sum()))
     chunks_idx = [todo[i : i + chunk_size] for i in range(0, todo.size, chunk_size)]
     chunks = [(kp[ix], kd[ix]) for ix in chunks_idx]
-    done = 0
-    for ci, out in executor.run(problem, chunks):
+    cpu = 0.0
+    for done, (ci, out, chunk_cpu) in enumerate(executor.run(problem, chunks), start=1):
         ix = chunks_idx[ci]
+        cpu += chunk_cpu
         rows[ix] = out[:, :5]
         if store is not None and sweep_id is not None:
             store.add_points(sweep_id, kp[ix], kd[ix], out[:, :5], round_index)
         if on_points is not None:
             on_points(ix.size)
-        done += 1
         if max_chunks is not None and done >= max_chunks and done < len(chunks):
-            raise SweepStopped(f"stopped after {done} of {len(chunks)} chunks")
-    return rows, int(todo.size), int(found.sum())
+            raise SweepStoppedError(f"stopped after {done} of {len(chunks)} chunks")
+    return rows, int(todo.size), int(found.sum()), cpu
 
 
 def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: SweepStore | None = None,
@@ -250,19 +260,20 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
     sweep_id = store.open_sweep(spec.model_dump(mode="json")) if store is not None else None
     result = TuningResult(spec=spec, sweep_id=sweep_id)
     lo_kp, hi_kp, lo_kd, hi_kd = spec.kp_min, spec.kp_max, spec.kd_min, spec.kd_max
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0 = time.perf_counter()
     budget = max_chunks
     for r in range(spec.rounds):
         kp_ax, kd_ax = grid_axes(lo_kp, hi_kp, spec.kp_points, lo_kd, hi_kd, spec.kd_points)
         KP, KD = np.meshgrid(kp_ax, kd_ax)
         if on_round is not None:
             on_round(r, KP.size)
-        rows, computed, reused = run_grid(problem, KP.ravel(), KD.ravel(), executor, store, sweep_id, r, chunk_size,
+        rows, computed, reused, cpu = run_grid(problem, KP.ravel(), KD.ravel(), executor, store, sweep_id, r, chunk_size,
                                           on_points, budget)
+        result.cpu_s += cpu
         if budget is not None:
             budget -= math.ceil(computed / chunk_size)
             if budget <= 0 and r < spec.rounds - 1:
-                raise SweepStopped(f"stopped after round {r}")
+                raise SweepStoppedError(f"stopped after round {r}")
         itae = rows[:, 0].reshape(KP.shape)
         j = int(np.argmin(np.where(np.isfinite(rows[:, 0]), rows[:, 0], np.inf)))
         rr = RoundResult(r, kp_ax, kd_ax, itae, rows[:, 1].reshape(KP.shape), rows[:, 2].reshape(KP.shape),
@@ -274,9 +285,9 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
             result.best_itae, result.best_iae, result.best_ise = float(rows[j, 0]), float(rows[j, 1]), float(rows[j, 2])
         if not math.isfinite(result.best_itae):
             break  # every candidate diverged: nothing to narrow around
-        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom)
-        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom)
-    result.wall_s, result.cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom, (spec.kp_min, spec.kp_max))
+        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom, (spec.kd_min, spec.kd_max))
+    result.wall_s = time.perf_counter() - t0
     if store is not None and sweep_id is not None:
         store.finish_sweep(sweep_id, {k: v for k, v in result.summary().items() if k != "spec"})
     return result
@@ -337,7 +348,7 @@ def tuning_benchmark(points: int = 100, axis: str = "shoulder", controller: str 
     kp, kd = grid_axes(0.0, kp_max, points, 0.0, kd_max, points)
     KP, KD = np.meshgrid(kp, kd)
     t0, c0 = time.perf_counter(), time.process_time()
-    rows = evaluate_gains(problem, KP.ravel(), KD.ravel())
+    rows = evaluate_chunk(problem, KP.ravel(), KD.ravel())
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     j = int(np.argmin(np.where(np.isfinite(rows[:, 0]), rows[:, 0], np.inf)))
     runs = KP.size

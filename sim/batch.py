@@ -24,9 +24,9 @@ from numba import njit, prange
 
 from robot.model import DynamicsModel
 from sim.axes import AXES
-from sim.build import encode_reference, model_and_tree, sensor_quantum
+from sim.build import encode_reference, model_and_tree, sensor_quantum, snap_reference_times
 from sim.kernel.signals import reference_axis
-from sim.radau import NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C
+from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
 from sim.scenario import ReferenceSpec
 
 PD, CTP = 0, 1
@@ -79,8 +79,8 @@ def _rate(ctrl: int, kp: float, kd: float, I: float, b: float, g: float, phase: 
 @njit(cache=True, parallel=True)
 def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.ndarray, model: np.ndarray,
                         ref_kind: int, ref_params: np.ndarray, th0: float, dt: float, n_steps: int,
-                        noise: np.ndarray, quantum: float, A: np.ndarray, c: np.ndarray,
-                        out: np.ndarray) -> None:
+                        noise: np.ndarray, quantum: float, graded: np.ndarray, grading: np.ndarray, fine: int,
+                        A: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
     """Simulate every candidate (kp[j], kd[j]); ``out[j] = [itae, iae, ise, final_error, diverged, t_fail]``.
 
     ``plant``/``model`` = [I, b, alpha, beta] of the plant and of the CTP's
@@ -111,55 +111,71 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
         else:
             j21 = -(Ic * p) / I
             j22 = -(Ic * d + b - bc) / I
-        # Newton matrix N = I6 - h (A kron J) for z = [th_1, w_1, th_2, w_2, th_3, w_3], inverted once
-        N = np.zeros((6, 6))
-        for s in range(3):
-            for q in range(3):
-                N[2 * s, 2 * q + 1] -= h * A[s, q]
-                N[2 * s + 1, 2 * q] -= h * A[s, q] * j21
-                N[2 * s + 1, 2 * q + 1] -= h * A[s, q] * j22
-            N[2 * s, 2 * s] += 1.0
-            N[2 * s + 1, 2 * s + 1] += 1.0
-        Ni = np.linalg.inv(N)
+        # Newton matrices N = I6 - h (A kron J) for z = [th_1, w_1, th_2, w_2, th_3, w_3], inverted once:
+        # row 0 for the uniform step, rows 1.. for the graded fractions after a discontinuity
+        n_h = 2 + grading.shape[0]
+        Ni = np.zeros((n_h, 6, 6))
+        for m in range(n_h):
+            hm = dt if m == 0 else (dt / fine if m == 1 else grading[m - 2] * dt)
+            N = np.zeros((6, 6))
+            for s in range(3):
+                for q in range(3):
+                    N[2 * s, 2 * q + 1] -= hm * A[s, q]
+                    N[2 * s + 1, 2 * q] -= hm * A[s, q] * j21
+                    N[2 * s + 1, 2 * q + 1] -= hm * A[s, q] * j22
+                N[2 * s, 2 * s] += 1.0
+                N[2 * s + 1, 2 * s + 1] += 1.0
+            Ni[m] = np.linalg.inv(N)
         Z = np.zeros(6)
         F = np.zeros(6)
         R = np.zeros(6)
         rs = np.zeros((3, 3))
         for k in range(n_steps):
-            t = k * dt
+            t_k = k * dt
             t_left = np.nextafter((k + 1) * dt, -np.inf)
             nk = noise[k + 1] * quantum
             dwk = (noise[k + 1] - noise[k]) * quantum / dt
-            for s in range(3):
-                rs[s, 0], rs[s, 1], rs[s, 2] = reference_axis(ref_kind, ref_params, min(t + c[s] * h, t_left))
-            tol_th = NEWTON_TOL * (1.0 + abs(th))
-            tol_w = NEWTON_TOL * (1.0 + abs(w))
-            # Z starts from the previous step's stage increments (smooth solutions change little)
-            for _ in range(NEWTON_MAX_ITER):
+            level = graded[k]
+            n_here = grading.shape[0] if level == 2 else (fine if level == 1 else 1)
+            t = t_k
+            for sub in range(n_here):
+                m = sub + 2 if level == 2 else (1 if level == 1 else 0)
+                h = grading[sub] * dt if level == 2 else (dt / fine if level == 1 else dt)
                 for s in range(3):
-                    ths = th + Z[2 * s]
-                    ws = w + Z[2 * s + 1]
-                    F[2 * s] = ws
-                    F[2 * s + 1] = _rate(ctrl, p, d, I, b, g, phase, Ic, bc, gc, phase_c, rs[s, 0], rs[s, 1], rs[s, 2],
-                                         ths, ws, ths + nk, ws + dwk)
-                for s in range(3):
-                    R[2 * s] = -Z[2 * s] + h * (A[s, 0] * F[0] + A[s, 1] * F[2] + A[s, 2] * F[4])
-                    R[2 * s + 1] = -Z[2 * s + 1] + h * (A[s, 0] * F[1] + A[s, 1] * F[3] + A[s, 2] * F[5])
-                done = True
-                for row in range(6):
-                    acc = 0.0
+                    rs[s, 0], rs[s, 1], rs[s, 2] = reference_axis(ref_kind, ref_params, min(t + c[s] * h, t_left))
+                tol_th = NEWTON_TOL * (1.0 + abs(th))
+                tol_w = NEWTON_TOL * (1.0 + abs(w))
+                if level == 2:
                     for q in range(6):
-                        acc += Ni[row, q] * R[q]
-                    Z[row] += acc
-                    if abs(acc) > (tol_th if row % 2 == 0 else tol_w):
-                        done = False
-                if done:
-                    break
-            th += Z[4]
-            w += Z[5]
+                        Z[q] = 0.0
+                # otherwise Z starts from the previous step's stage increments (smooth solutions change little)
+                for _ in range(NEWTON_MAX_ITER):
+                    for s in range(3):
+                        ths = th + Z[2 * s]
+                        ws = w + Z[2 * s + 1]
+                        F[2 * s] = ws
+                        F[2 * s + 1] = _rate(ctrl, p, d, I, b, g, phase, Ic, bc, gc, phase_c, rs[s, 0], rs[s, 1],
+                                             rs[s, 2], ths, ws, ths + nk, ws + dwk)
+                    for s in range(3):
+                        R[2 * s] = -Z[2 * s] + h * (A[s, 0] * F[0] + A[s, 1] * F[2] + A[s, 2] * F[4])
+                        R[2 * s + 1] = -Z[2 * s + 1] + h * (A[s, 0] * F[1] + A[s, 1] * F[3] + A[s, 2] * F[5])
+                    done = True
+                    for row in range(6):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Ni[m, row, q] * R[q]
+                        Z[row] += acc
+                        if abs(acc) > (tol_th if row % 2 == 0 else tol_w):
+                            done = False
+                    if done:
+                        break
+                th += Z[4]
+                w += Z[5]
+                t += h
+            t = t_k
             if not (np.isfinite(th) and np.isfinite(w)) or abs(th) > 1e4 or abs(w) > 1e4:
                 diverged = 1.0
-                t_fail = t + h
+                t_fail = (k + 1) * dt
                 break
             t1 = (k + 1) * dt
             r1, _, _ = reference_axis(ref_kind, ref_params, t1)
@@ -208,6 +224,9 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     th0 = float(q[i + 1] if model.has_base else q[i]) if problem.axis != "base_linear" else 0.0
     kind, prm = encode_reference(problem.reference, th0)
     dt = 1.0 / problem.rate_hz
+    kinds, prms = np.array([kind]), prm[None, :].copy()
+    snap_reference_times(kinds, prms, dt)
+    prm = prms[0]
     n_steps = round(problem.duration * problem.rate_hz)
     noise = np.zeros(n_steps + 2)
     if problem.noise_counts > 0:
@@ -220,7 +239,9 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     simulate_axis_batch(PD if problem.controller == "pd" else CTP, kp, kd,
                         np.array([pl.inertia, pl.friction, pl.alpha, pl.beta]),
                         np.array([ml.inertia, ml.friction, ml.alpha, ml.beta]),
-                        int(kind), prm, th0, dt, n_steps, noise, quantum, RADAU_A, RADAU_C, out)
+                        int(kind), prm, th0, dt, n_steps, noise, quantum,
+                        graded_periods(np.array([kind]), prm[None, :], np.zeros((0, 13)), 0.0, dt, n_steps), GRADING, FINE_SUBSTEPS,
+                        RADAU_A, RADAU_C, out)
     return out
 
 

@@ -94,6 +94,23 @@ def encode_reference(spec: ReferenceSpec | None, initial: float) -> tuple[int, n
     return REF_WAYPOINTS, row
 
 
+def snap_to_grid(times: np.ndarray | float, dt: float) -> np.ndarray:
+    """Times within 1e-6 of a period of a sample time become that sample time (k dt), so
+    0.35 s at 1 kHz means sample 350 although 350 * 0.001 != 0.35 in floating point."""
+    t = np.asarray(times, dtype=float)
+    k = np.round(t / dt)
+    return np.where(np.abs(t / dt - k) < 1e-6, k * dt, t)
+
+
+def snap_reference_times(kinds: np.ndarray, params: np.ndarray, dt: float) -> None:
+    """Snap the switching times of encoded references (step/exponential t0, ramp t0 and t1) in place."""
+    for i, kind in enumerate(kinds):
+        if kind in (REF_STEP, REF_EXPONENTIAL, REF_RAMP):
+            params[i, 0] = snap_to_grid(params[i, 0], dt)
+        if kind == REF_RAMP:
+            params[i, 3] = snap_to_grid(params[i, 3], dt)
+
+
 def encode_references(scenario: Scenario, p0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(kinds (nv,), params (nv, REF_COLUMNS)) for every axis."""
     axes = AXES[scenario.model]

@@ -197,7 +197,7 @@ class Scenario(_Spec):
         try:
             load_params(v)
         except KeyError as exc:
-            raise ValueError(str(exc).strip("'\"")) from None
+            raise ValueError(str(exc.args[0])) from None
         except ValidationError as exc:
             first = exc.errors()[0]
             raise ValueError(f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}") from None
@@ -236,8 +236,10 @@ class Scenario(_Spec):
 
             try:
                 load_params({**self.params, **self.controller.model_params})
-            except (KeyError, ValidationError) as exc:
-                raise ValueError(f"controller.model_params: {exc}") from None
+            except KeyError as exc:
+                raise ValueError(f"controller.model_params: {exc.args[0]}") from None
+            except ValidationError as exc:
+                raise ValueError(f"controller.model_params: {exc.errors()[0]['msg']}") from None
         return self
 
     # ----- io -----------------------------------------------------------

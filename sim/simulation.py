@@ -20,12 +20,14 @@ from sim.build import (
     initial_state,
     model_and_tree,
     sensor_setup,
+    snap_reference_times,
+    snap_to_grid,
 )
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, simulate_continuous, simulate_discrete
 from sim.kernel.radau_loop import simulate_continuous_radau
 from sim.kernel.tree import with_locked_axes
-from sim.radau import NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C
+from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.trace import Trace
 
@@ -57,6 +59,7 @@ class Simulation:
         self.dt = scenario.timing.dt
         self.set_controller(scenario.controller)
         self.ref_kinds, self.ref_params = encode_references(scenario, self.y[: len(self.axes)])
+        self._snap_references()
         self.set_disturbances(scenario.disturbances)
         self.sensor_mode, self.quantum = sensor_setup(scenario, self.params)
         self._noise_blocks: dict[int, np.ndarray] = {}
@@ -85,6 +88,10 @@ class Simulation:
 
         i = self.axes.index(axis)
         self.ref_kinds[i], self.ref_params[i] = encode_reference(spec, float(self.y[i]))
+        self._snap_references()
+
+    def _snap_references(self) -> None:
+        snap_reference_times(self.ref_kinds, self.ref_params, self.dt)
 
     def set_sensor(self, spec: SensorSpec) -> None:
         """Replace the sensor model from the next sample on."""
@@ -96,6 +103,7 @@ class Simulation:
         """Replace the list of disturbance pulses (absolute times)."""
         self.disturbances = list(specs)
         self._dist = encode_disturbances(self.model, self.scenario.model, self.disturbances)
+        self._dist[:, 2:4] = snap_to_grid(self._dist[:, 2:4], self.dt)
 
     # ----- running ------------------------------------------------------
     def _noise_rows(self, start: int, rows: int) -> np.ndarray:
@@ -158,7 +166,10 @@ class Simulation:
                 status, t_fail, written = simulate_continuous_radau(
                     self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                     self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                    n_steps, timing.substeps, RADAU_A, RADAU_C, NEWTON_TOL, NEWTON_MAX_ITER, P_MAX, V_MAX,
+                    n_steps, timing.substeps,
+                    graded_periods(self.ref_kinds, self.ref_params, self._dist, self.t, self.dt, n_steps), GRADING,
+                    FINE_SUBSTEPS,
+                    RADAU_A, RADAU_C, NEWTON_TOL, NEWTON_MAX_ITER, P_MAX, V_MAX,
                     T, Y, R, RD, PM, TAU, U, self._stats,
                 )
             else:

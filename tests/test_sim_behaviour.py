@@ -116,16 +116,20 @@ def test_discrete_velocity_is_backward_difference_of_measured_positions() -> Non
 
 # ----- disturbances ----------------------------------------------------------
 
+@pytest.mark.parametrize("edges", [
+    pytest.param((0.5, 0.6, 0.2, 0.3), id="edges_equal_k_dt"),
+    pytest.param((0.35, 0.7, 0.2, 0.35), id="edges_one_ulp_below_k_dt"),
+])
 @pytest.mark.parametrize("control", ["discrete", "continuous"])
-def test_axis_pulses_on_a_free_base_act_only_inside_their_window(control: str) -> None:
+def test_axis_pulses_on_a_free_base_act_only_inside_their_window(control: str, edges: tuple[float, ...]) -> None:
     """Frictionless base alone: v and omega are exactly piecewise linear, ramps of F/m and N/Jb in [t0, t1).
 
-    The pulse edges are sample times (k * dt exactly in floating point), where
-    both modes promise that pulses switch.
+    All pulse edges are sample times at 1 kHz. In floating point k * dt equals
+    0.2, 0.3, 0.5 and 0.6 exactly, while 350 * 0.001 and 700 * 0.001 land one
+    ulp above 0.35 and 0.7; either way the pulse must act over whole periods.
     """
-    force, t0, t1 = 2.0, 0.5, 0.6
-    torque, s0, s1 = 0.3, 0.2, 0.3
-    assert all(round(x * 1000) * 1e-3 == x for x in (t0, t1, s0, s1))
+    force, torque = 2.0, 0.3
+    t0, t1, s0, s1 = edges
     scenario = Scenario.model_validate({
         "model": "base",
         "params": FREE_BASE,

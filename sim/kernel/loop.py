@@ -316,6 +316,7 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
+    k0 = np.round(t0 / dt)  # times from the global sample index: chunked runs equal one run bit for bit
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
@@ -330,7 +331,8 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     for i in range(nv):
         pm_prev[i] = memory[1 + i]
     for k in range(n_steps + 1):
-        t = t0 + k * dt
+        t = (k0 + k) * dt
+        t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
         _measure_discrete(sensor_mode, quantum, noise, k, dt, y, have_prev, pm_prev, sig)
         have_prev = True
         if k < n_steps:
@@ -353,8 +355,8 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                 c = 0.0 if stage == 0 else (1.0 if stage == 3 else 0.5)
                 for i in range(ny):
                     wsp[o_y + i] = y[i] if stage == 0 else y[i] + c * h * kk[(stage - 1) * ny + i]
-                if n_dist > 0:
-                    plant_disturbances(plant, wsp, dist, ts + c * h)
+                if n_dist > 0:  # pulses switch at sample times only: never past this period's end
+                    plant_disturbances(plant, wsp, dist, min(ts + c * h, t_left))
                 ok &= plant_rate(plant, wsp)
                 for i in range(ny):
                     kk[stage * ny + i] = wsp[o_dy + i]
@@ -456,6 +458,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
+    k0 = np.round(t0 / dt)
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
@@ -464,6 +467,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
     sig = np.zeros((S_ROWS, max(nv, nu)))
     f0 = np.empty(ny)
     fj = np.empty(ny)
+    ft = np.empty(ny)
     f1 = np.empty(ny)
     yj = np.empty(ny)
     y1 = np.empty(ny)
@@ -478,7 +482,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
     rejected = 0
     t = 0.0
     for k in range(n_steps + 1):
-        t_k = t0 + k * dt
+        t_k = (k0 + k) * dt
         # output sample at t_k (sensor sample k, reference just at t_k)
         _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
         reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
@@ -487,7 +491,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
         if k == n_steps:
             break
         t = t_k
-        t_end = t0 + (k + 1) * dt
+        t_end = (k0 + k + 1) * dt
         t_left = np.nextafter(t_end, -np.inf)
         while t < t_end:
             h = min(h_prop, t_end - t)
@@ -502,6 +506,15 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
                                         sensor_mode, quantum, noise, k, dt, dist, min(t, t_left), yj, sig, fj)
                 for i in range(nz):
                     J[i, j] = (fj[i] - f0[i]) / eps
+            # time derivative of the closed loop (references enter through gains up to ~5e5): the
+            # non-autonomous terms of the Rosenbrock stages, +g h f_t for k1 and -g h f_t for k2
+            te = t + 1e-7 * max(1.0, abs(t))
+            if te > t_left:
+                te = t - 1e-7 * max(1.0, abs(t))
+            ok &= _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
+                                    sensor_mode, quantum, noise, k, dt, dist, te, y, sig, fj)
+            for i in range(ny):
+                ft[i] = (fj[i] - f0[i]) / (te - t)
             if not ok:
                 _finish(stats, h_prop, accepted, rejected)
                 return STATUS_DIVERGED, t, k + 1
@@ -514,20 +527,25 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
                     _finish(stats, h_prop, accepted, rejected)
                     return STATUS_DIVERGED, t, k + 1
                 for i in range(ny):
-                    k1[i] = f0[i]
+                    k1[i] = f0[i] + g * h * ft[i]
                 _lu_solve(W, piv, k1[:nz])
                 for i in range(ny):
                     y1[i] = y[i] + h * k1[i]
                 ok = _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
                                        sensor_mode, quantum, noise, k, dt, dist, min(t + h, t_left), y1, sig, f1)
                 for i in range(ny):
-                    k2[i] = f1[i] - 2.0 * k1[i]
+                    k2[i] = f1[i] - 2.0 * k1[i] - g * h * ft[i]
                 _lu_solve(W, piv, k2[:nz])
+                # error estimate filtered through W^-1 (Shampine), so stiff components that the
+                # L-stable step damps anyway do not force tiny steps
+                for i in range(ny):
+                    yj[i] = 0.5 * h * (k1[i] + k2[i])
+                _lu_solve(W, piv, yj[:nz])
                 err = 0.0
                 for i in range(ny):
                     y_new = y[i] + 1.5 * h * k1[i] + 0.5 * h * k2[i]
                     scale = atol + rtol * max(abs(y[i]), abs(y_new))
-                    e = 0.5 * h * (k1[i] + k2[i]) / scale
+                    e = yj[i] / scale
                     err += e * e
                 err = np.sqrt(err / ny)
                 if not ok or not np.isfinite(err):

@@ -78,17 +78,22 @@ def _newton_matrix(J: np.ndarray, A: np.ndarray, h: float, W: np.ndarray, piv: n
 def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
                               ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
                               noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
-                              n_sub: int, A: np.ndarray, c: np.ndarray, newton_tol: float, newton_max: int,
+                              n_sub: int, graded: np.ndarray, grading: np.ndarray, fine: int, A: np.ndarray, c: np.ndarray,
+                              newton_tol: float, newton_max: int,
                               p_max: float, v_max: float, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
                               Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray,
                               stats: np.ndarray) -> tuple[int, float, int]:
     """Controller inside the ODE, Radau IIA steps of dt / n_sub from ``t0``; output every ``dt``.
 
-    ``noise`` as for the ROS2 loop (row k + 1 = sample k). ``stats`` gets
-    [steps, Newton iterations, Jacobian evaluations] added.
+    Periods with ``graded[k] == 2`` (they start at a discontinuity) are split
+    by the fractions in ``grading`` instead, those with ``graded[k] == 1``
+    into ``fine`` equal steps (see :func:`sim.radau.graded_periods`). ``noise`` as for the ROS2 loop (row
+    k + 1 = sample k). ``stats`` gets [steps, Newton iterations, Jacobian
+    evaluations] added.
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
+    k0 = np.round(t0 / dt)  # times from the global sample index: chunked runs equal one run bit for bit
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
@@ -106,28 +111,36 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     Z = np.zeros(3 * ny)
     F = np.zeros(3 * ny)
     R = np.zeros(3 * ny)
-    h = dt / n_sub
+    h_uniform = dt / n_sub
+    h_factored = 0.0
     have_jac = False
     steps = 0
     iters = 0
     jacs = 0
     for k in range(n_steps + 1):
-        t_k = t0 + k * dt
+        t_k = (k0 + k) * dt
         _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
         reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
         control(cfg, tree1, ws1, tree2, ws2, sig)
         _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U)
         if k == n_steps:
             break
-        t_left = np.nextafter(t0 + (k + 1) * dt, -np.inf)
-        for sub in range(n_sub):
-            t = t_k + sub * h
+        t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
+        level = graded[k]
+        n_here = grading.shape[0] if level == 2 else (fine if level == 1 else n_sub)
+        t = t_k
+        for sub in range(n_here):
+            h = grading[sub] * dt if level == 2 else (dt / fine if level == 1 else h_uniform)
             converged = False
             for attempt in range(2):
-                if not have_jac or attempt == 1:
-                    ok = _jacobian(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode,
-                                   quantum, noise, k, dt, dist, min(t, t_left), y, sig, J, f0, fj, yj, nz)
-                    jacs += 1
+                if not have_jac or attempt == 1 or h != h_factored:
+                    if not have_jac or attempt == 1:
+                        ok = _jacobian(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode,
+                                       quantum, noise, k, dt, dist, min(t, t_left), y, sig, J, f0, fj, yj, nz)
+                        jacs += 1
+                    else:
+                        ok = True
+                    h_factored = h
                     if not ok or not _newton_matrix(J, A, h, W, piv):
                         stats[0] += steps
                         stats[1] += iters
@@ -171,12 +184,13 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
                 return STATUS_DIVERGED, t, k + 1
             for i in range(ny):
                 y[i] += Z[2 * ny + i]
+            t += h
             steps += 1
             if _diverged(y, nv, p_max, v_max):
                 stats[0] += steps
                 stats[1] += iters
                 stats[2] += jacs
-                return STATUS_DIVERGED, t + h, k + 1
+                return STATUS_DIVERGED, t, k + 1
     stats[0] += steps
     stats[1] += iters
     stats[2] += jacs

@@ -1,0 +1,359 @@
+"""Emulator physics from the project's own dynamics model.
+
+:class:`RobotPlant` integrates ``robot.model`` (the mobile manipulator, or
+the arm or base alone) under the *firmware servos* of the real robots, and
+two :class:`~robot.hardware.emulators.motion.MotionModel` adapters plug it
+into the emulators:
+
+* :class:`SimArm` (Katana): each motor's controller turns the position
+  target into a trapezoidal setpoint (the speed/acceleration limits the
+  host set, as ``TrapezoidArm``) and a PD servo on the joint tracks it,
+  ``tau_i = kp (p_set - q_i) + kd (v_set - v_i)``; motors 4-6 (not in the
+  model) follow the setpoint kinematically. An unpowered joint is held by
+  default (``sag_when_off=True`` lets it fall under gravity).
+* :class:`SimBase` (Pioneer): the firmware's ramped (v, omega) setpoint is
+  tracked by a stiff PI velocity servo producing the generalized base
+  force ``[F, tau]`` (the wheel torques follow from the model's ``B``).
+
+When both adapters share one plant the arm and base are coupled through the
+whole-body model (the falling arm pushes the base, the accelerating base
+swings the arm). Integration: fixed substeps (2 ms), linearly implicit in
+the servo and friction terms (stable for any servo stiffness, also where the
+waist inertia is tiny), gravity and Coriolis explicit; joints stop at the
+Katana's mechanical stoppers.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot.hardware.emulators.motion import ArmCommand, ArmState, BaseCommand, BaseState, trapezoid_step
+from robot.hardware.katana import JOINT_MAP, JointMapping
+from robot.hardware.katana_protocol import MotorConfig, katana300_6m180
+from robot.model import DynamicsModel, load_model
+
+
+def arm_joint_limits(configs: Sequence[MotorConfig] | None = None,
+                     joint_map: Sequence[JointMapping] = JOINT_MAP) -> tuple[tuple[float, float], ...]:
+    """(min, max) project angle of each mapped joint, rad (the motors' valid KNI angle ranges)."""
+    cfgs = {c.motor: c for c in (configs or katana300_6m180())}
+    out = []
+    for jm in joint_map:
+        a, b = (jm.to_project(x) for x in cfgs[jm.motor].angle_limits)
+        out.append((min(a, b), max(a, b)))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ServoGains:
+    """Firmware servo gains.
+
+    Arm: PD per joint (N*m/rad, N*m*s/rad). Base: PI velocity loop as a
+    bandwidth (1/s, times the model's inertia on that axis) and an integral
+    rate (1/s).
+    """
+
+    arm_kp: float = 300.0
+    arm_kd: float = 12.0
+    base_bandwidth: float = 15.0
+    base_integral: float = 5.0
+
+
+class RobotPlant:
+    """The simulated robot behind one or both emulators (thread-safe).
+
+    Args:
+        model: ``"mobile_manipulator"``, ``"arm"`` or ``"base"``.
+        params: parameter overrides (dotted keys).
+        arm: initial project joint angles th1..th3, rad.
+        pose: initial base pose (x, y, phi), m and rad.
+        gains: firmware servo gains.
+        substep: integration step, s.
+        sag_when_off: unpowered arm joints fall under gravity instead of being held.
+    """
+
+    def __init__(self, model: str = "mobile_manipulator", *, params: dict | None = None,
+                 arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0),
+                 gains: ServoGains | None = None, substep: float = 0.002, sag_when_off: bool = False) -> None:
+        self.model: DynamicsModel = load_model(model, overrides=params or None)
+        self.gains = gains or ServoGains()
+        self.substep = substep
+        self.sag_when_off = sag_when_off
+        self.limits = arm_joint_limits()
+        self.lock = threading.RLock()
+        m = self.model
+        self._qa = slice(m.nq - 3, m.nq) if m.has_arm else slice(0, 0)
+        self._va = m.arm_slice() if m.has_arm else slice(0, 0)
+        self._friction = m.friction_coefficients()
+        self.t = 0.0
+        self.reset(arm, pose)
+
+    # -- state ---------------------------------------------------------------
+    def reset(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Put the robot at rest at ``arm`` (rad) and base ``pose`` (m, m, rad); setpoints follow.
+
+        The plant clock keeps running (the emulators' clocks do too).
+        """
+        with self.lock:
+            m = self.model
+            self.q = np.zeros(m.nq)
+            self.v = np.zeros(m.nv)
+            if m.has_base:
+                self.q[:3] = pose
+            if m.has_arm:
+                self.q[self._qa] = arm
+            n = 3 if m.has_arm else 0
+            self.arm_target = self.q[self._qa].copy()
+            self.arm_set = self.arm_target.copy()
+            self.arm_set_v = np.zeros(n)
+            self.arm_powered = np.ones(n, dtype=bool)
+            self.arm_vmax = np.full(n, 1.0)
+            self.arm_amax = np.full(n, 2.0)
+            self.base_cmd = np.zeros(2)
+            self._base_int = np.zeros(2)
+
+    @property
+    def arm_angles(self) -> np.ndarray:
+        """Project joint angles th1..th3, rad."""
+        with self.lock:
+            return self.q[self._qa].copy()
+
+    @property
+    def arm_velocities(self) -> np.ndarray:
+        """Joint rates, rad/s."""
+        with self.lock:
+            return self.v[self._va].copy()
+
+    @property
+    def base_state(self) -> BaseState:
+        """World pose and body velocity of the base."""
+        with self.lock:
+            if not self.model.has_base:
+                return BaseState()
+            return BaseState(float(self.q[0]), float(self.q[1]), float(self.q[2]), float(self.v[0]), float(self.v[1]))
+
+    # -- commands ------------------------------------------------------------
+    def command_arm(self, target: Sequence[float], powered: Sequence[bool], vmax: Sequence[float],
+                    amax: Sequence[float]) -> None:
+        """Per-joint position targets (rad) and the limits of the setpoint profile (rad/s, rad/s^2)."""
+        with self.lock:
+            self.arm_target = np.asarray(target, dtype=float)
+            self.arm_powered = np.asarray(powered, dtype=bool)
+            self.arm_vmax = np.asarray(vmax, dtype=float)
+            self.arm_amax = np.asarray(amax, dtype=float)
+
+    def command_base(self, v: float, omega: float) -> None:
+        """Body velocity setpoint of the base servo, m/s and rad/s."""
+        with self.lock:
+            self.base_cmd = np.array([v, omega])
+
+    # -- integration -----------------------------------------------------------
+    def advance_to(self, t: float) -> None:
+        """Integrate until plant time ``t`` (s); no-op if already there."""
+        with self.lock:
+            h = self.substep
+            while self.t + 0.5 * h < t:
+                self._substep(h)
+                self.t += h
+
+    def _substep(self, h: float) -> None:
+        m, g = self.model, self.gains
+        q, v = self.q, self.v
+        nv = m.nv
+        M = m.mass_matrix(q)
+        rhs = -m.bias(q, v) - self._friction * v
+        K = np.zeros(nv)
+        D = self._friction.copy()
+        locked = np.zeros(nv, dtype=bool)
+        if m.has_base:
+            bw = g.base_bandwidth * np.array([M[0, 0], M[1, 1]])
+            err = self.base_cmd - v[:2]
+            self._base_int += g.base_integral * bw * err * h
+            rhs[:2] += bw * err + self._base_int
+            D[:2] += bw
+        if m.has_arm:
+            ia = np.arange(nv)[self._va]
+            qa = q[self._qa]
+            for k, i in enumerate(ia):
+                if not self.arm_powered[k]:
+                    self.arm_set[k], self.arm_set_v[k] = qa[k], 0.0
+                    locked[i] = not self.sag_when_off
+                    continue
+                p, w = trapezoid_step(self.arm_set[k], self.arm_set_v[k], self.arm_target[k],
+                                      self.arm_vmax[k], self.arm_amax[k], h)
+                lo, hi = self.limits[k]
+                self.arm_set[k], self.arm_set_v[k] = min(max(p, lo), hi), w
+                rhs[i] += g.arm_kp * (self.arm_set[k] - qa[k] - h * v[i]) + g.arm_kd * (self.arm_set_v[k] - v[i])
+                K[i] += g.arm_kp
+                D[i] += g.arm_kd
+        A = M + np.diag(h * D + h * h * K)
+        if locked.any():
+            A[locked, :] = 0.0
+            A[:, locked] = 0.0
+            A[locked, locked] = 1.0
+            rhs[locked] = 0.0
+            v[locked] = 0.0
+        a = np.linalg.solve(A, rhs)
+        v += h * a
+        q += h * m.configuration_rate(q, v)
+        if m.has_arm:
+            ia = np.arange(nv)[self._va]
+            qa = q[self._qa]
+            for k, i in enumerate(ia):
+                lo, hi = self.limits[k]
+                if qa[k] < lo or qa[k] > hi:
+                    qa[k] = min(max(qa[k], lo), hi)
+                    v[i] = 0.0
+            q[self._qa] = qa
+
+
+class SimArm:
+    """Katana motion model over a :class:`RobotPlant`: motors 1-3 are the plant's joints.
+
+    Works in KNI motor angles, like every Katana motion model; motors 4-6 follow
+    their trapezoidal setpoints exactly.
+    """
+
+    def __init__(self, plant: RobotPlant, configs: Sequence[MotorConfig] | None = None,
+                 joint_map: Sequence[JointMapping] = JOINT_MAP) -> None:
+        if not plant.model.has_arm:
+            raise ValueError("the plant has no arm")
+        self.plant = plant
+        self.configs = tuple(configs or katana300_6m180())
+        self.joint_map = tuple(joint_map)
+        self._mapped = {jm.motor: (i, jm) for i, jm in enumerate(self.joint_map)}
+        self._t = plant.t
+        angles = plant.arm_angles
+        self._extra = {c.motor: [0.5 * sum(c.angle_limits), 0.0] for c in self.configs if c.motor not in self._mapped}
+        self._state = self._compose(angles, plant.arm_velocities)
+
+    def _compose(self, angles: np.ndarray, rates: np.ndarray) -> ArmState:
+        pos, vel = [], []
+        for c in self.configs:
+            if c.motor in self._mapped:
+                i, jm = self._mapped[c.motor]
+                pos.append(jm.to_kni(float(angles[i])))
+                vel.append(float(rates[i]) / jm.sign)
+            else:
+                p, w = self._extra[c.motor]
+                pos.append(p)
+                vel.append(w)
+        return ArmState(tuple(pos), tuple(vel))
+
+    @property
+    def state(self) -> ArmState:
+        return self._state
+
+    def step(self, dt: float, command: ArmCommand) -> ArmState:
+        n = len(self.joint_map)
+        target, powered, vmax, amax = [0.0] * n, [True] * n, [1.0] * n, [1.0] * n
+        for k, c in enumerate(self.configs):
+            if c.motor in self._mapped:
+                i, jm = self._mapped[c.motor]
+                target[i] = jm.to_project(command.target[k])
+                powered[i] = command.powered[k]
+                vmax[i], amax[i] = command.max_speed[k], command.max_accel[k]
+            elif command.powered[k]:
+                p, w = self._extra[c.motor]
+                lo, hi = c.angle_limits
+                p, w = trapezoid_step(p, w, command.target[k], command.max_speed[k], command.max_accel[k], dt)
+                self._extra[c.motor] = [min(max(p, lo), hi), w]
+        self.plant.command_arm(target, powered, vmax, amax)
+        self._t += dt
+        self.plant.advance_to(self._t)
+        self._state = self._compose(self.plant.arm_angles, self.plant.arm_velocities)
+        return self._state
+
+
+class SimBase:
+    """Pioneer motion model over a :class:`RobotPlant` (world pose, body velocities)."""
+
+    def __init__(self, plant: RobotPlant) -> None:
+        if not plant.model.has_base:
+            raise ValueError("the plant has no base")
+        self.plant = plant
+        self._t = plant.t
+        self._state = plant.base_state
+
+    @property
+    def state(self) -> BaseState:
+        return self._state
+
+    def step(self, dt: float, command: BaseCommand) -> BaseState:
+        self.plant.command_base(command.v, command.omega)
+        self._t += dt
+        self.plant.advance_to(self._t)
+        self._state = self.plant.base_state
+        return self._state
+
+
+def kni_angles(project: Sequence[float], joint_map: Sequence[JointMapping] = JOINT_MAP) -> list[float]:
+    """Project angles th1..th3 (rad) -> KNI angles of motors 1..6 (motors 4..6 mid-range)."""
+    out = [0.5 * sum(c.angle_limits) for c in katana300_6m180()]
+    for jm, a in zip(joint_map, project, strict=True):
+        out[jm.motor - 1] = jm.to_kni(a)
+    return out
+
+
+def wrap_angle(a: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class EmulatedRobots:
+    """Both emulators over pseudo-terminals at the real baud rates, moved by one shared :class:`RobotPlant`.
+
+    ``arm_url`` / ``base_url`` are the pty paths the drivers open. Use as a
+    context manager; :meth:`place` puts the robot somewhere at rest (between
+    repeats of an experiment).
+
+    Args:
+        arm, pose: initial joint angles (rad) and base pose (m, m, rad).
+        base_baud: the Pioneer's power-on baud (9600; a driver may switch to 38400).
+        throttle: pace the emulators' output at their baud rates.
+        plant_kwargs: passed to :class:`RobotPlant`.
+    """
+
+    def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
+                 base_baud: int = 9600, throttle: bool = True, transport: str = "pty", **plant_kwargs: object) -> None:
+        from robot.hardware.emulators import KatanaEmulator, PioneerEmulator
+
+        self.plant = RobotPlant("mobile_manipulator", arm=arm, pose=pose, **plant_kwargs)  # type: ignore[arg-type]
+        self.arm = KatanaEmulator(transport, baud=57600, throttle=throttle, calibrated=True, motion=SimArm(self.plant))
+        self.base = PioneerEmulator(transport, baud=base_baud, throttle=throttle, motion=SimBase(self.plant))
+
+    @property
+    def arm_url(self) -> str:
+        return self.arm.url
+
+    @property
+    def base_url(self) -> str:
+        return self.base.url
+
+    def start(self) -> EmulatedRobots:
+        self.arm.start()
+        self.base.start()
+        return self
+
+    def stop(self) -> None:
+        self.base.stop()
+        self.arm.stop()
+
+    def place(self, arm: Sequence[float], pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Teleport the robot to rest at ``arm`` / ``pose``; the Katana's targets follow."""
+        with self.arm._lock, self.plant.lock:
+            self.plant.reset(arm, pose)
+            kni = kni_angles(arm)
+            for cfg, st, a in zip(self.arm.configs, self.arm.motors, kni, strict=True):
+                st.target = round(cfg.angle_to_encoder_exact(a) + st.offset)
+
+    def __enter__(self) -> EmulatedRobots:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
