@@ -36,7 +36,7 @@ def wholebody_ctp_scenario(duration: float = 20.0) -> Scenario:
 
 def arm_pd_scenario(duration: float = 20.0, noise: bool = True) -> Scenario:
     """PD on the arm alone at 1 kHz."""
-    gains = {a: {"kp": 400.0, "kd": 10.0} for a in ARM_AXES}
+    gains = {a: {"kp": 200.0, "kd": 3.0} for a in ARM_AXES}  # held by the 1 kHz loop over the workspace (sim.stability)
     return Scenario.model_validate({
         "name": "bench_arm_pd", "model": "arm",
         "controller": {"kind": "pd", "gains": gains},
@@ -111,12 +111,14 @@ def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarr
 
 def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
     """All figures in one dict."""
-    rtf_wb, _ = realtime_factor(wholebody_ctp_scenario(), repeats)
-    rtf_arm, _ = realtime_factor(arm_pd_scenario(), repeats)
+    rtf_wb, wb_trace = realtime_factor(wholebody_ctp_scenario(), repeats)
+    rtf_arm, arm_trace = realtime_factor(arm_pd_scenario(), repeats)
     result: dict[str, Any] = {
         "realtime_factor_wholebody_ctp": rtf_wb,
         "realtime_factor_arm_pd": rtf_arm,
         "speedup_vs_roboticstoolbox": None,
+        "status_wholebody_ctp": wb_trace.status,
+        "status_arm_pd": arm_trace.status,
     }
     try:
         import roboticstoolbox  # noqa: F401

@@ -24,8 +24,7 @@ def itae_heatmap(kp: np.ndarray, kd: np.ndarray, itae: np.ndarray, path: str | P
     valid = np.isfinite(z) & (z > 0.0)
     masked = np.ma.masked_where(~valid, z)
     fig, ax = plt.subplots(figsize=(7.0, 5.4), dpi=110)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.75")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.75")
     if valid.any():
         lo, hi = float(z[valid].min()), float(z[valid].max())
         norm = LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10.0)
