@@ -1,0 +1,298 @@
+"""The chapter-4 protocol on the robots: N runs to the camera goal with CTP and with PD.
+
+Each run: the robot starts at rest (base at the run frame's origin, arm at
+:data:`ARM_START`); the camera finds the red object (median of a few frames)
+and :mod:`robot.vision.reference` turns it into the base's references (2 m
+from the object, heading -40 deg to it); the arm moves from its start pose
+to :data:`ARM_GOAL` (waist pointing at where the object will be, +40 deg)
+while the base turns and drives; then the :class:`~robot.hardware.backend.HardwareBackend`
+runs the controller to the end and the run's Trace gives ITAE and settling
+time per axis (:mod:`sim.metrics`). Averages over the runs are written in
+the layout of the thesis's tables 4.1 (arm) and 4.2 (base), the thesis's
+values beside ours, with figures of the averaged running ITAE (figs.
+4.10-4.20) and of the first run of each controller.
+
+Settling times are averaged over the runs that settled ("N.E." if none did;
+the count is given).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robot.hardware.backend import HardwareBackend, LoopConfig, hardware_controller
+from robot.hardware.katana import KatanaDriver
+from robot.hardware.pioneer import PioneerDriver
+from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_references, schedule
+from sim.scenario import ReferenceSpec, Scenario
+from sim.trace import Trace
+
+ARM_START = (0.0, 1.0, -1.5)
+"""rad: arm folded up, as carried"""
+ARM_GOAL = (math.radians(40.0), 0.3, -0.5)
+"""rad: reaching out, waist turned to the object (which ends 40 deg to the left)"""
+ARM_AXES = ("waist", "shoulder", "elbow")
+BASE_AXES = ("base_linear", "base_angular")
+
+THESIS_TABLE_4_1 = {"waist": (7.8021, 7.8531, 17.6008, 17.1884), "shoulder": (2.7793, 2.8098, 10.8030, 10.7823),
+                    "elbow": (3.8800, 3.9514, 13.8637, 13.7791)}
+"""Arm: (ITAE CTP, ITAE PD [rad s], settling CTP, settling PD [s])."""
+THESIS_TABLE_4_2 = {"base_linear": (4.49, 6.3094, 4.43, 4.9784), "base_angular": (11.6472, 50.0046, 1.4664, 3.9736)}
+"""Base: (ITAE CTP, ITAE PD [m s or rad s], settling CTP, settling PD [s])."""
+
+CONTROLLER_LABELS = {"ctp_decoupled": "CTP", "pd": "PD", "ctp_wholebody": "CTP whole-body"}
+
+
+@dataclass
+class RunResult:
+    """One run of one controller."""
+
+    controller: str
+    repeat: int
+    status: str
+    metrics: dict[str, dict[str, Any]] = field(default_factory=dict)
+    goal: dict[str, Any] | None = None
+    message: str = ""
+    trace: Trace | None = None
+
+
+@dataclass
+class LabReport:
+    """All runs and their averages."""
+
+    runs: list[RunResult]
+    controllers: tuple[str, ...]
+    loop: dict[str, Any] = field(default_factory=dict)
+
+    def average(self, controller: str, axis: str) -> dict[str, Any]:
+        """Mean ITAE and mean settling time (over the runs that settled) of one axis."""
+        ok = [r for r in self.runs if r.controller == controller and r.status == "finished"]
+        itae = [r.metrics[axis]["itae"] for r in ok]
+        settled = [r.metrics[axis]["settling_time"] for r in ok if r.metrics[axis]["settling_time"] is not None]
+        return {"itae": statistics.fmean(itae) if itae else None,
+                "settling_time": statistics.fmean(settled) if settled else None,
+                "settled": len(settled), "runs": len(ok)}
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "controllers": list(self.controllers),
+            "averages": {c: {a: self.average(c, a) for a in (*ARM_AXES, *BASE_AXES)} for c in self.controllers},
+            "runs": [{"controller": r.controller, "repeat": r.repeat, "status": r.status, "message": r.message,
+                      "goal": r.goal, "metrics": r.metrics} for r in self.runs],
+            "loop": self.loop,
+        }
+
+
+def measure(read: Callable[[], Frame | None], detector: RedDetector, frames: int = 3) -> Detection | TargetLost:
+    """Median bearing and distance over a few frames; TargetLost if no frame shows the object."""
+    found: list[Detection] = []
+    last: TargetLost = TargetLost("no frame from the camera")
+    for _ in range(frames):
+        frame = read()
+        if frame is None:
+            continue
+        det = detector.detect(frame)
+        if isinstance(det, TargetLost):
+            last = det
+        else:
+            found.append(det)
+    if not found:
+        return last
+    return sorted(found, key=lambda d: d.distance)[len(found) // 2]
+
+
+def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None) -> Scenario:
+    """The run's Scenario: camera references for the base, ARM_START -> ARM_GOAL for the arm.
+
+    ``duration`` (s) shortens the motion to fit (phases scaled, 1.5 s left to settle);
+    default: the nominal schedule plus 3 s.
+    """
+    nominal = schedule(goal, t0=0.5)
+    if duration is None:
+        sched, length = nominal, nominal.end + 3.0
+    else:
+        scale = min(1.0, max(0.2, (duration - 1.5 - nominal.t0) / (nominal.end - nominal.t0)))
+        sched, length = schedule(goal, t0=0.5, time_scale=scale), duration
+    refs: dict[str, ReferenceSpec] = dict(base_references(goal, sched))
+    arm_time = sched.turn1 + sched.drive
+    for axis, target in zip(ARM_AXES, ARM_GOAL, strict=True):
+        refs[axis] = ReferenceSpec(kind="min_jerk", target=target, t0=sched.t0, duration=arm_time)
+    return Scenario(name=f"lab-{controller}", description="thesis ch. 4 protocol run", model="mobile_manipulator",
+                    controller=hardware_controller(controller), reference=refs,
+                    timing={"duration": length, "control": "discrete", "rate_hz": 25.0})
+
+
+def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[], Frame | None], *,
+                 repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
+                 before_run: Callable[[int, str], None] | None = None, detector: RedDetector | None = None,
+                 mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
+                 config: LoopConfig | None = None, log: Callable[[str], None] = print) -> LabReport:
+    """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator)."""
+    detector = detector or RedDetector()
+    runs: list[RunResult] = []
+    rates: list[float] = []
+    backend: HardwareBackend | None = None
+    for rep in range(repeats):
+        for ctrl in controllers:
+            if before_run is not None:
+                before_run(rep, ctrl)
+            det = measure(read_frame, detector)
+            if isinstance(det, TargetLost):
+                runs.append(RunResult(ctrl, rep, "target_lost", message=det.reason))
+                log(f"run {rep + 1} {ctrl}: target lost ({det.reason}); skipped")
+                continue
+            goal = base_goal(det, mount)
+            scenario = lab_scenario(goal, ctrl, duration)
+            if backend is None:
+                backend = HardwareBackend(scenario, arm=arm, base=base, config=config, holder="lab-protocol")
+                backend.connect()
+            else:
+                backend.load(scenario)
+            trace = backend.run()
+            metrics = trace.metrics()["axes"]
+            stats = backend.loop_stats()
+            rates.append(stats["rate_hz"])
+            status = "finished" if backend.status == "finished" else backend.status
+            msg = backend.fault.message if backend.fault else ""
+            goal_d = {"object_xy": goal.object_xy, "distance": goal.distance, "bearing_deg": math.degrees(det.bearing),
+                      "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length}
+            runs.append(RunResult(ctrl, rep, status, metrics, goal_d, msg, trace))
+            log(f"run {rep + 1} {CONTROLLER_LABELS.get(ctrl, ctrl)}: {status} at {stats['rate_hz']:.1f} Hz; ITAE "
+                + ", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES)) + (f"; {msg}" if msg else ""))
+            if backend.fault is not None and backend.fault.kind != "joint_limit":
+                log("stopping the protocol: the robots faulted")
+                backend.lock.release(backend.holder)
+                return LabReport(runs, tuple(controllers), {"rates_hz": rates})
+    if backend is not None:
+        backend.lock.release(backend.holder)
+    return LabReport(runs, tuple(controllers), {"rates_hz": rates, "mean_rate_hz": statistics.fmean(rates) if rates else 0.0})
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "N.E." if x is None else f"{x:.{digits}f}"
+
+
+def tables_markdown(report: LabReport) -> str:
+    """Tables 4.1 and 4.2, ours beside the thesis's."""
+    ctp, pd = "ctp_decoupled", "pd"
+    n = max((report.average(c, "waist")["runs"] for c in report.controllers), default=0)
+    lines = [f"# Chapter-4 protocol: {n} run(s) per controller", ""]
+    lines += ["## Table 4.1: arm (ITAE rad·s, settling time s)", "",
+              "| joint | ITAE CTP | ITAE PD | thesis ITAE CTP | thesis ITAE PD | t CTP | t PD | thesis t CTP | thesis t PD |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for axis, name in zip(ARM_AXES, ("waist", "shoulder", "elbow"), strict=True):
+        a, b, th = report.average(ctp, axis), report.average(pd, axis), THESIS_TABLE_4_1[axis]
+        lines.append(f"| {name} | {_fmt(a['itae'])} | {_fmt(b['itae'])} | {th[0]:.2f} | {th[1]:.2f} | "
+                     f"{_fmt(a['settling_time'], 2)} | {_fmt(b['settling_time'], 2)} | {th[2]:.2f} | {th[3]:.2f} |")
+    lines += ["", "## Table 4.2: base (ITAE m·s / rad·s, settling time s)", "",
+              "| axis | ITAE CTP | ITAE PD | thesis ITAE CTP | thesis ITAE PD | t CTP | t PD | thesis t CTP | thesis t PD |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for axis, name in zip(BASE_AXES, ("linear", "angular"), strict=True):
+        a, b, th = report.average(ctp, axis), report.average(pd, axis), THESIS_TABLE_4_2[axis]
+        lines.append(f"| {name} | {_fmt(a['itae'])} | {_fmt(b['itae'])} | {th[0]:.2f} | {th[1]:.2f} | "
+                     f"{_fmt(a['settling_time'], 2)} | {_fmt(b['settling_time'], 2)} | {th[2]:.2f} | {th[3]:.2f} |")
+    extra = [c for c in report.controllers if c not in (ctp, pd)]
+    for c in extra:
+        lines += ["", f"## {CONTROLLER_LABELS.get(c, c)} (no thesis value: future work 5.1)", "",
+                  "| axis | ITAE | settling time |", "|---|---|---|"]
+        for axis in (*ARM_AXES, *BASE_AXES):
+            a = report.average(c, axis)
+            lines.append(f"| {axis} | {_fmt(a['itae'])} | {_fmt(a['settling_time'], 2)} |")
+    lost = [r for r in report.runs if r.status != "finished"]
+    lines += ["", f"Settling: 2 % band of each axis's reference change, averaged over the runs that settled. "
+              f"Loop rate: {report.loop.get('mean_rate_hz', 0.0):.1f} Hz mean."]
+    if lost:
+        lines.append(f"Runs not finished: {', '.join(f'{r.controller} #{r.repeat + 1} ({r.status})' for r in lost)}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: LabReport, out: str | Path) -> Path:
+    """lab_protocol.md, lab_protocol.json, itae_<axis>.png, run1_<controller>.png; returns the .md path."""
+    from experiments.figures import trace_figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "lab_protocol.json").write_text(json.dumps(report.as_dict(), indent=2))
+    md = out / "lab_protocol.md"
+    md.write_text(tables_markdown(report))
+    _itae_figure(report, out / "itae_average.png")
+    for c in report.controllers:
+        first = next((r for r in report.runs if r.controller == c and r.trace is not None), None)
+        if first is not None and first.trace is not None:
+            trace_figure(first.trace, out / f"run1_{c}.png", title=f"first run, {CONTROLLER_LABELS.get(c, c)}")
+    return md
+
+
+def _itae_figure(report: LabReport, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axes = (*ARM_AXES, *BASE_AXES)
+    fig, axs = plt.subplots(1, len(axes), figsize=(3.2 * len(axes), 3.2))
+    for k, axis in enumerate(axes):
+        for c in report.controllers:
+            traces = [r.trace for r in report.runs if r.controller == c and r.trace is not None and r.status == "finished"]
+            if not traces:
+                continue
+            t = traces[0].t
+            curves = [np.interp(t, tr.t, tr.running_itae()[:, tr.axis(axis)]) for tr in traces]
+            axs[k].plot(t, np.mean(curves, axis=0), label=CONTROLLER_LABELS.get(c, c))
+        axs[k].set_title(axis)
+        axs[k].set_xlabel("t [s]")
+        axs[k].grid(alpha=0.3)
+    axs[0].set_ylabel("mean running ITAE")
+    axs[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
+                 object_xyz: Sequence[float] = (4.0, 1.2, 0.3), duration: float | None = None,
+                 base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
+                 log: Callable[[str], None] = print) -> LabReport:
+    """The protocol against both emulators over pty at their real baud rates (Katana 57600,
+    Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
+    camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose."""
+    import sys
+
+    from robot.hardware.backend import open_drivers
+    from robot.hardware.motion_sim import EmulatedRobots
+    from robot.vision import RedSphere, SyntheticCamera
+
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)  # emulators, drivers and the loop share one interpreter: switch often
+    try:
+        with EmulatedRobots(arm=ARM_START, base_baud=base_baud) as emu:
+            arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
+            assert arm is not None and base is not None
+            camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
+
+            def read() -> Frame:
+                s = emu.plant.base_state
+                return camera.render((s.x, s.y, s.theta))
+
+            def place(rep: int, ctrl: str) -> None:
+                emu.place(ARM_START)
+                import time
+
+                time.sleep(0.35)  # a fresh SIP after the teleport
+
+            try:
+                return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
+                                    mount=camera.mount, duration=duration, log=log)
+            finally:
+                arm.close()
+                base.close()
+    finally:
+        sys.setswitchinterval(previous)
