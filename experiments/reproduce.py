@@ -182,7 +182,8 @@ def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:
     for r in report.robustness:
         lines.append(f"| {r['axis']} | {_fmt(r['pd'])} | {_fmt(r['nominal'])} | {_fmt(r['x0.8'])} | {_fmt(r['x1.2'])} |")
     lines += ["", "## Decoupled vs whole-body CTP on a coupled manoeuvre", "",
-              "Base drives 1 m and turns 1.2 rad while the arm moves (min-jerk references), thesis CTP gains, continuous control, 10 s.", "",
+              "Base drives 1 m and turns 1.2 rad while the arm moves (min-jerk references), thesis CTP gains, "
+              "continuous control, 10 s.", "",
               "| axis | ITAE decoupled | ITAE whole-body |", "|---|---|---|"]
     for a in ("base_linear", "base_angular", *ARM_AXES):
         lines.append(f"| {a} | {_fmt(report.coupling['ctp_decoupled'][a])} | {_fmt(report.coupling['ctp_wholebody'][a])} |")
