@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
+	$(VENV)/bin/mmlab validate --out out/validation
 	$(VENV)/bin/mmlab serve
 
 test: $(STAMP)
