@@ -234,9 +234,47 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
     print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, workers=1, reload=False,
+    app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
+    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
                 log_level=args.log_level)
     return 0
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise UserError(f"{what}: give {n} comma-separated numbers, got {text!r}")
+    return values
+
+
+def cmd_lab_protocol(args: argparse.Namespace) -> int:
+    from experiments.lab_protocol import run_emulated, run_hardware, write_report
+
+    if args.repeats < 1:
+        raise UserError("--repeats must be at least 1")
+    if args.duration is not None and args.duration < 3.0:
+        raise UserError("--duration must be at least 3 s")
+    controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
+    if args.hardware == "emulated":
+        obj = _floats(args.object, 3, "--object")
+        report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
+                              switch_baud=args.switch_baud or None)
+    else:
+        ports = args.hardware.split(",")
+        if len(ports) != 2 or not all(ports):
+            raise UserError("--hardware: 'emulated' or ARM_PORT,BASE_PORT")
+        if args.camera == "synthetic":
+            raise UserError("--camera: the real robots need a camera (device index, URL or video file)")
+        report = run_hardware(ports[0], ports[1], args.camera, repeats=args.repeats, controllers=controllers,
+                              duration=args.duration, base_baud=args.base_baud, switch_baud=args.switch_baud or None,
+                              confirm=not args.yes)
+    path = write_report(report, args.out)
+    print(path.read_text())
+    print(f"wrote {args.out}/lab_protocol.md, lab_protocol.json, itae_average.png, run1_*.png")
+    return 0 if all(r.status == "finished" for r in report.runs) else EXIT_FAILED
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -331,7 +369,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--viser-port", type=int, help="console port (default 8080, 0 = any; env MMLAB_VISER_PORT)")
     p.add_argument("--data", help="data folder for runs.db (default ./data; env MMLAB_DATA_DIR)")
     p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    p.add_argument("--hardware", help="'emulated' (both emulators over pty) or ARM_PORT,BASE_PORT: "
+                   "the /hardware endpoints drive the robots")
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("lab-protocol", help="thesis ch. 4: N runs to the camera goal with CTP and PD (tables 4.1/4.2)")
+    p.add_argument("--repeats", type=int, default=7, help="runs per controller (default 7, as the thesis)")
+    p.add_argument("--hardware", default="emulated", help="'emulated' (default) or ARM_PORT,BASE_PORT")
+    p.add_argument("--out", default="out/lab_protocol", help="output folder (default: out/lab_protocol)")
+    p.add_argument("--duration", type=float, help="seconds per run (motion shortened to fit; default: as planned + 3 s)")
+    p.add_argument("--camera", default="synthetic", help="'synthetic' (emulated only), a device index, URL or video file")
+    p.add_argument("--object", default="4.0,1.2,0.3", help="emulated: red ball centre x,y,z in m (default 4.0,1.2,0.3)")
+    p.add_argument("--base-baud", type=int, default=9600, help="Pioneer power-on baud (default 9600)")
+    p.add_argument("--switch-baud", type=int, default=38400, help="switch the Pioneer to this baud (0 = stay)")
+    p.add_argument("--wholebody", action="store_true", help="also run whole-body CTP (thesis future work 5.1)")
+    p.add_argument("--yes", action="store_true", help="real robots: do not wait for Enter before each run")
+    p.set_defaults(func=cmd_lab_protocol)
     return parser
 
 

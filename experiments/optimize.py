@@ -127,15 +127,27 @@ def coupled_itae(gains: dict[str, tuple[float, float]], duration: float = 10.0, 
     return {a: float(m[a]["itae"]) for a in COUPLED_AXES}
 
 
-def coupled_box(rate_hz: float = 1000.0, kp_max: float = 10_000.0) -> dict[str, tuple[float, float, float, float]]:
-    """Gain box per axis for the discrete loop: Kp in [1, kp_max], Kd in [0.01, M_ii * rate_hz].
+KD_FRACTION = 0.15
+"""Coupled box: Kd * dt / M_ii at most this (unit steps on all axes diverge from about 0.3)."""
 
-    Kd * dt / M_ii <= 1 keeps the zero-order-hold loop well inside its limit
-    of about 2 (M_ii = the robot's mass-matrix diagonal at rest, kg*m^2 or kg).
+
+def coupled_box(rate_hz: float = 1000.0, kp_max: float = 5000.0) -> dict[str, tuple[float, float, float, float]]:
+    """Gain box per axis for the discrete loop: Kp in [1, kp_max], Kd in [0.01, KD_FRACTION * M_ii * rate_hz].
+
+    M_ii = the robot's mass-matrix diagonal at rest (kg*m^2 or kg). The linear
+    zero-order-hold limit is Kd * dt / M ~ 2, but the coupled mass matrix and
+    1 rad / 1 m steps on all five axes at once make the loop diverge from
+    about 0.3 (measured), so the box stops at KD_FRACTION.
     """
     model, _ = model_and_tree("mobile_manipulator")
     m = np.diag(model.mass_matrix(np.zeros(model.nq)))
-    return {a: (1.0, kp_max, 0.01, float(m[i] * rate_hz)) for i, a in enumerate(COUPLED_AXES)}
+    return {a: (1.0, kp_max, 0.01, float(KD_FRACTION * m[i] * rate_hz)) for i, a in enumerate(COUPLED_AXES)}
+
+
+def safe_coupled_gains(rate_hz: float = 1000.0) -> dict[str, tuple[float, float]]:
+    """A start that holds on the coupled robot: Kp = 1000, Kd = 0.1 M_ii / dt."""
+    box = coupled_box(rate_hz)
+    return {a: (1000.0, b[3] * 0.1 / KD_FRACTION) for a, b in box.items()}
 
 
 def cma_coupled(x0: dict[str, tuple[float, float]] | None = None, duration: float = 10.0, rate_hz: float = 1000.0,
@@ -239,7 +251,7 @@ def compare_methods(axes: Sequence[str] = TUNING_AXES, controller: str = "pd", p
 
     One row per (scope, axis) with kp, kd, itae per method and the change of
     each method's ITAE against the grid's (percent, negative = better); a
-    ``total`` row sums the axes. With ``coupled``, rows of scope "coupled"
+    ``total`` row sums the axes. With ``coupled`` (PD, all five axes), rows of scope "coupled"
     evaluate on the full robot at 1 kHz (discrete): the grid's per-axis gains
     and CMA-ES run on the coupled robot from them (gains clipped to the
     discrete box of :func:`coupled_box`).
@@ -274,14 +286,15 @@ def compare_methods(axes: Sequence[str] = TUNING_AXES, controller: str = "pd", p
                  "cma": (math.nan, math.nan, tot["cma"]), "lqr": (math.nan, math.nan, tot["lqr"]),
                  "cma_vs_grid_pct": pct(tot["cma"], tot["grid"]), "lqr_vs_grid_pct": pct(tot["lqr"], tot["grid"]),
                  "cma_evaluations": cm.evaluations})
-    if coupled and set(COUPLED_AXES) <= set(axes):
+    if coupled and controller == "pd" and set(COUPLED_AXES) <= set(axes):
         box = coupled_box()
         clip = {a: (min(max(grid[a][0], box[a][0]), box[a][1]), min(max(grid[a][1], box[a][2]), box[a][3])) for a in COUPLED_AXES}
         lclip = {a: (min(max(lqr[a][0], box[a][0]), box[a][1]), min(max(lqr[a][1], box[a][2]), box[a][3])) for a in COUPLED_AXES}
         note("coupled: per-axis gains on the full robot")
         g_it, l_it = coupled_itae(clip, coupled_duration), coupled_itae(lclip, coupled_duration)
         note("coupled: cma on the full robot")
-        cc = cma_coupled(x0=clip, duration=coupled_duration, max_evals=coupled_evals)
+        start = clip if math.isfinite(sum(g_it.values())) else safe_coupled_gains()
+        cc = cma_coupled(x0=start, duration=coupled_duration, max_evals=coupled_evals)
         for a in COUPLED_AXES:
             rows.append({"scope": "coupled", "axis": a, "grid": (*clip[a], g_it[a]), "cma": (*cc.gains[a], cc.itae[a]),
                          "lqr": (*lclip[a], l_it[a]), "cma_vs_grid_pct": pct(cc.itae[a], g_it[a]),
