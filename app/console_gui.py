@@ -72,6 +72,7 @@ class SessionGui:
         self._build_reference(gui)
         self._build_sensor(gui)
         self._build_disturbance(gui)
+        self.tuning = __import__("app.console_tuning", fromlist=["add_tuning_folder"]).add_tuning_folder(self, gui)
         self._build_side_panel(gui)
         self.refresh()
 

@@ -121,6 +121,14 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz)
     jobs = JobQueue(settings.job_workers, settings.max_jobs)
     manager.start()
+    hardware = None
+    if app.state.hardware_spec:
+        from robot.hardware.backend import HardwareService
+
+        hardware = HardwareService(app.state.hardware_spec)
+        hardware.start()
+        log.info("hardware: %s (endpoints under /hardware)", app.state.hardware_spec)
+    app.state.hardware = hardware
     server = console = None
     port: int | None = None
     if settings.console:
@@ -154,6 +162,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
                 log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
         jobs.shutdown()
         manager.stop()
+        if hardware is not None:
+            hardware.close()
         if server is not None:
             server.stop()
         log.info("stopped")
@@ -173,13 +183,19 @@ def _landing(request: Request) -> HTMLResponse:
     return HTMLResponse(text)
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """The FastAPI app (REST under /, docs at /docs); serve with one worker."""
+def create_app(settings: Settings | None = None, hardware: str | None = None) -> FastAPI:
+    """The FastAPI app (REST under /, docs at /docs); serve with one worker.
+
+    ``hardware``: ``"emulated"`` or ``"ARM_PORT,BASE_PORT"`` connects the robots at start-up
+    for the ``/hardware`` endpoints (default: none).
+    """
     settings = settings or Settings.from_env()
     app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "
                   "Student actions need the session's X-Session-Secret; instructor actions 'Authorization: Bearer <token>'.",
                   lifespan=_lifespan, default_response_class=SafeJSONResponse)
     app.state.settings = settings
+    app.state.hardware_spec = hardware
+    app.state.hardware = None
     app.state.token_generated = settings.instructor_token is None
     app.state.instructor_token = (settings.instructor_token.get_secret_value() if settings.instructor_token
                                   else secrets.token_urlsafe(24))

@@ -163,7 +163,9 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
             status = "finished" if backend.status == "finished" else backend.status
             msg = backend.fault.message if backend.fault else ""
             goal_d = {"object_xy": goal.object_xy, "distance": goal.distance, "bearing_deg": math.degrees(det.bearing),
-                      "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length}
+                      "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length,
+                      "final_xy": trace.base_xy[-1].tolist() if trace.t.size else None,
+                      "final_heading_deg": math.degrees(trace.position[-1, 1]) if trace.t.size else None}
             runs.append(RunResult(ctrl, rep, status, metrics, goal_d, msg, trace))
             log(f"run {rep + 1} {CONTROLLER_LABELS.get(ctrl, ctrl)}: {status} at {stats['rate_hz']:.1f} Hz; ITAE "
                 + ", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES)) + (f"; {msg}" if msg else ""))
@@ -265,27 +267,25 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
     camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose."""
     import sys
+    import time
 
     from robot.hardware.backend import open_drivers
-    from robot.hardware.motion_sim import EmulatedRobots
+    from robot.hardware.motion_sim import EmulatorProcess
     from robot.vision import RedSphere, SyntheticCamera
 
     previous = sys.getswitchinterval()
-    sys.setswitchinterval(0.001)  # emulators, drivers and the loop share one interpreter: switch often
+    sys.setswitchinterval(0.001)  # drivers and the loop share this interpreter: switch often
     try:
-        with EmulatedRobots(arm=ARM_START, base_baud=base_baud) as emu:
+        with EmulatorProcess(arm=ARM_START, base_baud=base_baud) as emu:
             arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
             assert arm is not None and base is not None
             camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
 
             def read() -> Frame:
-                s = emu.plant.base_state
-                return camera.render((s.x, s.y, s.theta))
+                return camera.render(emu.state()["pose"])
 
             def place(rep: int, ctrl: str) -> None:
                 emu.place(ARM_START)
-                import time
-
                 time.sleep(0.35)  # a fresh SIP after the teleport
 
             try:
@@ -296,3 +296,31 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                 base.close()
     finally:
         sys.setswitchinterval(previous)
+
+
+def run_hardware(arm_port: str, base_port: str, camera: str, *, repeats: int = 7,
+                 controllers: Sequence[str] = ("ctp_decoupled", "pd"), duration: float | None = None,
+                 base_baud: int = 9600, switch_baud: int | None = 38400, confirm: bool = True,
+                 log: Callable[[str], None] = print) -> LabReport:
+    """The protocol on the real robots: before each run the arm moves to ARM_START and, with
+    ``confirm``, the operator puts the base at the start and presses Enter."""
+    from robot.hardware.backend import open_drivers
+    from robot.vision import CaptureSource
+
+    source = CaptureSource(camera)
+    arm, base = open_drivers(arm_port, base_port, base_baud=base_baud, switch_baud=switch_baud)
+    assert arm is not None and base is not None
+
+    def place(rep: int, ctrl: str) -> None:
+        arm.move_joints(ARM_START, timeout=30.0)
+        if confirm:
+            input(f"run {rep + 1} ({CONTROLLER_LABELS.get(ctrl, ctrl)}): put the base at the start, facing the "
+                  "object, then press Enter ")
+
+    try:
+        return run_protocol(arm, base, source.read, repeats=repeats, controllers=controllers, before_run=place,
+                            duration=duration, log=log)
+    finally:
+        source.close()
+        arm.close()
+        base.close()

@@ -68,7 +68,7 @@ HARDWARE_GAINS: dict[str, dict[str, tuple[float, float]]] = {
     "pd": {"base_linear": (1.5, 0.3), "base_angular": (2.5, 0.2),
            "waist": (3.0, 0.3), "shoulder": (3.0, 0.3), "elbow": (3.0, 0.3)},
     "ctp": {"base_linear": (4.0, 4.0), "base_angular": (9.0, 6.0),
-            "waist": (4.0, 4.0), "shoulder": (4.0, 4.0), "elbow": (4.0, 4.0)},
+            "waist": (9.0, 6.0), "shoulder": (9.0, 6.0), "elbow": (9.0, 6.0)},
 }
 """(Kp, Kd) a 25 Hz loop holds on the robots. PD: velocity setpoint gains (1/s, -);
 CTP: e'' + Kd e' + Kp e = 0 (1/s^2, 1/s), double poles at -2 or -3 1/s."""
@@ -153,6 +153,7 @@ class HardwareBackend:
         self.dt = 1.0 / self.config.rate_hz
         self._io = threading.RLock()
         self._state = threading.RLock()
+        self._fault_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._watchdog: threading.Thread | None = None
@@ -313,7 +314,7 @@ class HardwareBackend:
             with contextlib.suppress(HardwareError):
                 self.base.estop()
         self._freeze_arm()
-        with self._state:
+        with self._fault_lock:
             if self.fault is None:
                 self.fault = Fault("estop", "emergency stop", self.t)
             self.status = "estopped"
@@ -522,7 +523,7 @@ class HardwareBackend:
             self._stop.wait(0.5 * self.dt)
 
     def _fail(self, kind: str, message: str) -> None:
-        with self._state:
+        with self._fault_lock:  # never the loop's locks: the watchdog must not wait for a stalled loop
             if self.fault is not None:
                 return
             self.fault = Fault(kind, message, self.t)
@@ -604,7 +605,8 @@ def open_drivers(arm_port: str | None, base_port: str | None, *, base_baud: int 
 
     Katana: 60 ms per reply, link lost after 160 ms of silence (one retry fits);
     Pioneer at ``base_baud`` (power-on 9600), optionally switched to ``switch_baud``
-    (e.g. 38400), link lost after 180 ms without a byte (SIPs come every 100 ms).
+    (e.g. 38400; a robot left at that speed by an earlier session is found there too),
+    link lost after 180 ms without a byte (SIPs come every 100 ms).
     """
     arm = base = None
     try:
@@ -612,7 +614,9 @@ def open_drivers(arm_port: str | None, base_port: str | None, *, base_baud: int 
             arm = KatanaDriver(arm_port, reply_timeout=0.06, link_timeout=0.16)
             arm.connect()
         if base_port:
-            base = PioneerDriver(base_port, base_baud, link_timeout=0.18, sync_timeout=0.5)
+            bauds = (base_baud, switch_baud) if switch_baud and switch_baud != base_baud else (base_baud,)
+            base = PioneerDriver(base_port, base_baud, baud_candidates=bauds, attempts_per_baud=2,
+                                 link_timeout=0.18, sync_timeout=0.5)
             base.connect()
             if switch_baud and switch_baud != base_baud and not base.set_baud(switch_baud):
                 raise HardwareError(f"the Pioneer did not answer at {switch_baud} baud")
@@ -623,3 +627,87 @@ def open_drivers(arm_port: str | None, base_port: str | None, *, base_baud: int 
                     d.close()
         raise
     return arm, base
+
+
+class HardwareService:
+    """The lab's robots behind a server: connected once, one holder and one run at a time.
+
+    Args:
+        spec: ``"emulated"`` (both emulators in a child process over pty) or ``"ARM_PORT,BASE_PORT"``.
+    """
+
+    def __init__(self, spec: str, *, base_baud: int = 9600, switch_baud: int | None = 38400) -> None:
+        self.spec = spec
+        self.base_baud, self.switch_baud = base_baud, switch_baud
+        self.lock = HardwareLock()
+        self.emulators: Any = None
+        self.arm: KatanaDriver | None = None
+        self.base: PioneerDriver | None = None
+        self.backend: HardwareBackend | None = None
+
+    def start(self) -> None:
+        """Start the emulators (if emulated) and connect both drivers."""
+        if self.spec == "emulated":
+            from robot.hardware.motion_sim import EmulatorProcess
+
+            self.emulators = EmulatorProcess(base_baud=self.base_baud)
+            ports = [self.emulators.arm_url, self.emulators.base_url]
+        else:
+            ports = self.spec.split(",")
+            if len(ports) != 2 or not all(ports):
+                raise ValueError("hardware: 'emulated' or ARM_PORT,BASE_PORT")
+        self.arm, self.base = open_drivers(ports[0], ports[1], base_baud=self.base_baud, switch_baud=self.switch_baud)
+
+    def run(self, holder: str, scenario: Scenario) -> None:
+        """Start ``scenario`` on the robots (``holder`` must hold the lock)."""
+        self.lock.check(holder)
+        if self.backend is not None and self.backend.running:
+            raise RuntimeError("a run is in progress; stop it first")
+        if self.backend is None:
+            self.backend = HardwareBackend(scenario, arm=self.arm, base=self.base, lock=self.lock, holder=holder)
+            self.backend.connect()
+        else:
+            self.backend.holder = holder
+            self.backend.load(scenario)
+        self.backend.start()
+
+    def stop(self, holder: str) -> None:
+        """End the current run (holder only)."""
+        self.lock.check(holder)
+        if self.backend is not None:
+            self.backend.stop()
+
+    def estop(self) -> None:
+        """Emergency stop: anyone may."""
+        if self.backend is not None:
+            self.backend.estop()
+        else:
+            if self.base is not None:
+                with contextlib.suppress(HardwareError):
+                    self.base.estop()
+            if self.arm is not None:
+                with contextlib.suppress(HardwareError):
+                    self.arm.motors_on([jm.motor for jm in self.arm.joint_map])
+
+    def status(self) -> dict[str, Any]:
+        """Holder, run status, fault, loop figures and the last metrics."""
+        b = self.backend
+        out: dict[str, Any] = {"hardware": self.spec, "holder": self.lock.holder, "status": "idle", "fault": None,
+                               "t": 0.0, "loop": None, "metrics": None}
+        if b is not None:
+            out.update(status=b.status, t=b.t, loop=b.loop_stats(),
+                       fault=None if b.fault is None else {"kind": b.fault.kind, "message": b.fault.message, "t": b.fault.t})
+            if not b.running and b.samples:
+                out["metrics"] = b.trace().metrics()["axes"]
+        return out
+
+    def close(self) -> None:
+        """Stop, close the drivers, end the emulators."""
+        if self.backend is not None:
+            self.backend.close()
+        for d in (self.arm, self.base):
+            if d is not None:
+                with contextlib.suppress(Exception):
+                    d.close()
+        if self.emulators is not None:
+            self.emulators.stop()

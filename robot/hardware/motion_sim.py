@@ -25,6 +25,7 @@ Katana's mechanical stoppers.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 from collections.abc import Sequence
@@ -354,6 +355,140 @@ class EmulatedRobots:
 
     def __enter__(self) -> EmulatedRobots:
         return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _client_main(address: str, key_hex: str, kwargs_json: str) -> None:
+    """Entry point of the child process of :class:`EmulatorProcess`."""
+    import json
+    from multiprocessing.connection import Client
+
+    conn = Client(address, "AF_UNIX", authkey=bytes.fromhex(key_hex))
+    kwargs = json.loads(kwargs_json)
+    _serve(conn, {"arm": tuple(kwargs["arm"]), "pose": tuple(kwargs["pose"]), "base_baud": kwargs["base_baud"]})
+
+
+def _serve(conn: object, kwargs: dict) -> None:
+    """Child process: run :class:`EmulatedRobots` and answer :class:`EmulatorProcess` requests."""
+    emu = EmulatedRobots(**kwargs).start()
+    conn.send(("ready", emu.arm_url, emu.base_url))  # type: ignore[attr-defined]
+    try:
+        while True:
+            msg = conn.recv()  # type: ignore[attr-defined]
+            op, args = msg[0], msg[1:]
+            if op == "stop":
+                conn.send(None)  # type: ignore[attr-defined]
+                return
+            conn.send(_answer(emu, op, args))  # type: ignore[attr-defined]
+    except (EOFError, OSError):
+        return
+    finally:
+        emu.stop()
+
+
+def _answer(emu: EmulatedRobots, op: str, args: tuple) -> object:
+    if op == "place":
+        emu.place(args[0], args[1])
+        return None
+    if op == "state":
+        s = emu.plant.base_state
+        return {"pose": (s.x, s.y, s.theta), "base_velocity": (s.v, s.omega), "arm": emu.plant.arm_angles.tolist(),
+                "arm_set": emu.plant.arm_set.tolist(), "arm_modes": [m.mode.value for m in emu.arm.motors[:3]],
+                "base_motors_enabled": emu.base.motors_enabled, "t": emu.plant.t}
+    robot = emu.arm if args and args[0] == "arm" else emu.base
+    if op == "drop_link":
+        robot.drop_link()
+        return None
+    if op == "restore_link":
+        robot.restore_link()
+        return None
+    if op == "received":
+        with robot._lock:
+            if robot is emu.arm:
+                return [(t, bytes(c)) for t, c in emu.arm.requests]
+            return [(t, c.number, c.arg if isinstance(c.arg, int) else None) for t, c in emu.base.commands]
+    raise ValueError(f"unknown request {op!r}")
+
+
+class EmulatorProcess:
+    """:class:`EmulatedRobots` in a child process (its own interpreter, so the emulators keep
+    their timing whatever the host loop does). Same pty URLs; faults and state by request.
+
+    Times in :meth:`received` are ``time.monotonic()`` of the child (the same clock on Linux).
+    """
+
+    def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
+                 base_baud: int = 9600, startup_timeout: float = 90.0) -> None:
+        import json
+        import os
+        import secrets
+        import subprocess
+        import sys
+        import tempfile
+        from multiprocessing.connection import Listener
+
+        self._dir = tempfile.mkdtemp(prefix="mmlab-emu-")
+        address = os.path.join(self._dir, "ctl")
+        key = secrets.token_bytes(16)
+        listener = Listener(address, "AF_UNIX", authkey=key)
+        self._lock = threading.Lock()
+        kwargs = json.dumps({"arm": list(arm), "pose": list(pose), "base_baud": base_baud})
+        code = f"from robot.hardware.motion_sim import _client_main; _client_main({address!r}, {key.hex()!r}, {kwargs!r})"
+        self.process = subprocess.Popen([sys.executable, "-c", code])
+        try:
+            listener._listener._socket.settimeout(startup_timeout)  # type: ignore[attr-defined]
+            self._conn = listener.accept()
+        except OSError as exc:
+            self.process.kill()
+            raise TimeoutError(f"the emulator process did not start: {exc}") from exc
+        finally:
+            listener.close()
+        _, self.arm_url, self.base_url = self._conn.recv()
+
+    def _call(self, *msg: object) -> object:
+        with self._lock:
+            self._conn.send(msg)
+            return self._conn.recv()
+
+    def place(self, arm: Sequence[float], pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Teleport the robot to rest."""
+        self._call("place", tuple(arm), tuple(pose))
+
+    def state(self) -> dict:
+        """True plant state: base pose/velocity, arm angles, motor modes."""
+        return self._call("state")  # type: ignore[return-value]
+
+    def drop_link(self, robot: str) -> None:
+        """``"arm"`` or ``"base"`` goes silent (pulled cable)."""
+        self._call("drop_link", robot)
+
+    def restore_link(self, robot: str) -> None:
+        self._call("restore_link", robot)
+
+    def received(self, robot: str) -> list:
+        """Arm: (time, request bytes); base: (time, command number, int argument)."""
+        return self._call("received", robot)  # type: ignore[return-value]
+
+    def stop(self) -> None:
+        """End the child process."""
+        import shutil
+
+        if self.process.poll() is None:
+            with contextlib.suppress(EOFError, OSError):
+                self._call("stop")
+            try:
+                self.process.wait(5.0)
+            except Exception:
+                self.process.kill()
+                self.process.wait(2.0)
+        with contextlib.suppress(OSError):
+            self._conn.close()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def __enter__(self) -> EmulatorProcess:
+        return self
 
     def __exit__(self, *exc: object) -> None:
         self.stop()

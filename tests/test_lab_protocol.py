@@ -1,0 +1,38 @@
+"""End to end: the chapter-4 protocol on the emulated robots (short runs)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from app.cli import main
+
+OBJECT = (2.6, 0.3, 0.3)
+
+
+def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
+    out = tmp_path / "lab"
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "6",
+                 "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    md = (out / "lab_protocol.md").read_text()
+    for thesis_value in ("7.80", "7.85", "2.78", "3.95", "4.49", "6.31", "11.65", "50.00", "1.47", "3.97"):
+        assert thesis_value in md
+    data = json.loads((out / "lab_protocol.json").read_text())
+    assert [r["status"] for r in data["runs"]] == ["finished", "finished"]
+    for ctrl in ("ctp_decoupled", "pd"):
+        for axis in ("waist", "shoulder", "elbow", "base_linear", "base_angular"):
+            assert data["averages"][ctrl][axis]["itae"] > 0.0
+    # the camera's goal against the ground truth of the scene (the base starts at the origin, heading 0)
+    azimuth = math.atan2(OBJECT[1], OBJECT[0])
+    goal = np.array(OBJECT[:2]) - 2.0 * np.array([math.cos(azimuth), math.sin(azimuth)])
+    for run in data["runs"]:
+        assert np.allclose(run["goal"]["goal_xy"], goal, atol=0.05)
+        assert math.isclose(run["goal"]["heading_deg"], math.degrees(azimuth) - 40.0, abs_tol=1.0)
+        assert np.allclose(run["goal"]["final_xy"], goal, atol=0.1)  # the robot got there
+        assert math.isclose(run["goal"]["final_heading_deg"], math.degrees(azimuth) - 40.0, abs_tol=3.0)
+    for name in ("itae_average.png", "run1_ctp_decoupled.png", "run1_pd.png"):
+        assert (out / name).stat().st_size > 1000
