@@ -38,6 +38,7 @@ from app.api_models import (
     Stability,
     ValidationTestInfo,
 )
+from app.api_sweeps import router as sweeps_router
 from app.auth import Caller, authorize_session, get_caller, require_instructor
 from app.jobs import Job, run_headless
 from app.session import LiveSession, SessionError, SessionManager
@@ -499,4 +500,4 @@ def health(request: Request) -> Health:
     return Health(status="ok", version=ver, sessions=len(state.manager.list()), max_sessions=state.manager.max_sessions,
                   jobs_pending=state.jobs.pending(), console=state.console is not None, viser_port=state.viser_port,
                   console_url=_console_url(request))
-router.include_router(__import__("app.api_sweeps", fromlist=["router"]).router)  # /sweeps: ITAE grid tuning (app/api_sweeps.py)
+router.include_router(sweeps_router)  # /sweeps: ITAE grid tuning

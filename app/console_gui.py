@@ -19,6 +19,7 @@ from pydantic import ValidationError
 
 from app import console_forms as forms
 from app.console_forms import ALL_AXES, AXIS_LABEL, InputError
+from app.console_tuning import add_tuning_folder
 from app.session import LiveSession, SessionError
 from experiments.validation import VALIDATION_TESTS
 from sim.axes import AXES
@@ -72,7 +73,7 @@ class SessionGui:
         self._build_reference(gui)
         self._build_sensor(gui)
         self._build_disturbance(gui)
-        self.tuning = __import__("app.console_tuning", fromlist=["add_tuning_folder"]).add_tuning_folder(self, gui)
+        self.tuning = add_tuning_folder(self, gui)
         self._build_side_panel(gui)
         self.refresh()
 

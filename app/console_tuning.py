@@ -64,15 +64,15 @@ class TuningFolder:
         self.outcome: SweepOutcome | None = None
         self._thread: threading.Thread | None = None
         self._shown_percent = -1.0
-        with gui.add_folder(FOLDER_TITLE, expand_by_default=False):
+        with gui.add_folder(FOLDER_TITLE, expand_by_default=False) as self.folder:
             self.axis = gui.add_dropdown("Axis", tuple(AXIS_CHOICES), initial_value=AXIS_LABEL["shoulder"],
                                          hint="tuned alone, the other axes held (arm stretched out, base at the origin)")
             self.controller = gui.add_dropdown("Controller", tuple(CONTROLLER_CHOICES), initial_value="PD",
                                                hint="PD on a step at 1 s; CTP on an exponential (τ = 0.1 s) from 1 s")
             self.noise = gui.add_checkbox(f"Encoder noise ({NOISE_COUNTS} counts)", False)
-            self.points = gui.add_number("Grid points per gain", 20, min=2, max=MAX_SWEEP_POINTS, step=1,
+            self.points = gui.add_number("Grid points per gain", 20.0, min=2.0, max=MAX_SWEEP_POINTS, step=1.0,
                                          hint="points x points candidates per round")
-            self.rounds = gui.add_number("Rounds", 2, min=1, max=MAX_SWEEP_ROUNDS, step=1,
+            self.rounds = gui.add_number("Rounds", 2.0, min=1.0, max=MAX_SWEEP_ROUNDS, step=1.0,
                                          hint="each round after the first narrows around the best point")
             self.kp_max = gui.add_number("Kp max", 10_000.0, min=0.0, max=GAIN_LIMIT, step=1.0)
             self.kd_max = gui.add_number("Kd max", 10_000.0, min=0.0, max=GAIN_LIMIT, step=1.0)

@@ -14,7 +14,7 @@ OBJECT = (2.6, 0.3, 0.3)
 
 def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
     out = tmp_path / "lab"
-    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "6",
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9",
                  "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text

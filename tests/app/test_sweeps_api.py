@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -68,15 +67,14 @@ def test_best_gains_applied_to_a_session(client: TestClient, done_sweep: dict[st
     session_id, secret = new_session(client)
     session = client.app.state.manager.get(session_id)
     best = done_sweep["best"]
-    before = session.scenario.controller.gains["shoulder"]
+    before, waist = session.scenario.controller.gains["shoulder"], session.scenario.controller.gains["waist"]
     assert (before.kp, before.kd) != (best["kp"], best["kd"])
     r = client.post(f"/sessions/{session_id}/gains/from-sweep/{done_sweep['id']}", headers=secret)
     assert r.status_code == 200, r.text
     after = session.scenario.controller.gains["shoulder"]
     assert (after.kp, after.kd) == (best["kp"], best["kd"])
     assert r.json()["scenario"]["controller"]["gains"]["shoulder"] == {"kp": best["kp"], "kd": best["kd"]}
-    assert session.scenario.controller.gains["waist"] == before.__class__(**client.get(
-        f"/sessions/{session_id}", headers=secret).json()["scenario"]["controller"]["gains"]["waist"])
+    assert session.scenario.controller.gains["waist"] == waist  # only the swept axis changes
     instructor = {"Authorization": f"Bearer {TOKEN}"}
     assert client.post(f"/sessions/{session_id}/gains/from-sweep/{done_sweep['id']}", headers=instructor).status_code == 200
 

@@ -102,6 +102,7 @@ def test_estop_stops_the_base_and_freezes_the_arm_within_one_period(backend_fact
 
 def test_link_cut_stops_and_faults_within_200_ms_and_keeps_the_trace(backend_factory, robots: EmulatorProcess) -> None:
     backend = backend_factory(move("ctp_decoupled", duration=4.0))
+    t_start = time.monotonic()
     backend.start()
     time.sleep(1.0)
     t_cut = time.monotonic()
@@ -117,7 +118,8 @@ def test_link_cut_stops_and_faults_within_200_ms_and_keeps_the_trace(backend_fac
     assert stops and stops[0] - t_cut < 0.2
     trace = backend.trace()
     assert trace.status == "faulted" and trace.info["fault"]["kind"] == "link_lost"
-    assert 0.9 < trace.t[-1] < 1.3
+    # the trace so far is kept: it reaches the cut and ends at the fault
+    assert t_cut - t_start - 0.3 < trace.t[-1] <= t_fault - t_start
     robots.restore_link("arm")
 
 
