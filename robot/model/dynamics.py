@@ -11,6 +11,7 @@ differs from the thesis's Newton-Euler derivation.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -58,10 +59,10 @@ class DynamicsModel:
     _B: FloatArray
     _friction: FloatArray
     _T: FloatArray = field(init=False)
-    _data: pin.Data = field(init=False)
+    _local: threading.local = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._data = self.pin_model.createData()
+        self._local = threading.local()
         nv_pin = self.pin_model.nv
         T = np.zeros((nv_pin, self.nv))
         if self.has_base:
@@ -71,6 +72,14 @@ class DynamicsModel:
         else:
             T[:, :] = np.eye(nv_pin)
         self._T = T
+
+    @property
+    def _data(self) -> pin.Data:
+        """Pinocchio's work data, one per thread (models are shared between sessions)."""
+        data = getattr(self._local, "data", None)
+        if data is None:
+            data = self._local.data = self.pin_model.createData()
+        return data
 
     # ----- layout -------------------------------------------------------
     @property
