@@ -26,7 +26,7 @@ import numpy as np
 
 from app.store import RunStore, StoreError
 from sim.axes import AXES
-from sim.metrics import axis_metrics
+from sim.metrics import axis_metrics, itae_increment
 from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace
@@ -269,9 +269,7 @@ class LiveSession:
         t = chunk["t"]
         y = chunk["y"]
         err = chunk["r"] - y[:, :nv]
-        if t.size > 1:  # a later chunk's first row repeats the previous end: the seam is integrated too
-            w = t[:, None] * np.abs(err)
-            self._itae += np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
+        self._itae += itae_increment(t, err)  # a later chunk's first row repeats the previous end
         # decimated plot window: [t, pos(nv), ref(nv), err(nv), itae(nv)] (itae at the chunk end)
         step = 1.0 / PLOT_RATE_HZ
         idx = np.flatnonzero(t >= self._plot_next - 1e-12)

@@ -31,6 +31,16 @@ def running_itae(t: np.ndarray, error: np.ndarray) -> np.ndarray:
     return out
 
 
+def itae_increment(t: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """ITAE added over the samples ``t`` (N,) of ``error`` (N, n_axes), trapezoid rule;
+    summing the increments of consecutive chunks that share their seam rows
+    gives the ITAE of the whole run."""
+    if t.shape[0] < 2:
+        return np.zeros(error.shape[1])
+    w = t[:, None] * np.abs(error)
+    return np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
+
+
 def settling_time(t: np.ndarray, error: np.ndarray, change: float, band: float = SETTLING_BAND) -> float | None:
     """Time after which |error| stays within ``band * |change|``; None if never."""
     if abs(change) < 1e-12:
