@@ -19,7 +19,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -63,22 +62,39 @@ def default_scenario() -> Scenario:
     })
 
 
-@dataclass
 class RunRecord:
-    """Full-rate samples of the current run, in chunks."""
+    """Full-rate samples of the current run in growing arrays (no per-chunk
+    Python objects, so a long run does not load the garbage collector)."""
 
-    chunks: list[dict[str, np.ndarray]] = field(default_factory=list)
-    events: list[dict[str, Any]] = field(default_factory=list)
+    KEYS = ("t", "y", "r", "rd", "pm", "tau", "u")
+
+    def __init__(self) -> None:
+        self._buf: dict[str, np.ndarray] = {}
+        self.n = 0
+        self.events: list[dict[str, Any]] = []
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
-        if self.chunks:
-            chunk = {k: v[1:] for k, v in chunk.items()}
-        if chunk["t"].size:
-            self.chunks.append(chunk)
+        """Append a chunk; a later chunk's first row repeats the previous end and is skipped."""
+        rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS}
+        m = rows["t"].shape[0]
+        if m == 0:
+            return
+        if not self._buf:
+            self._buf = {k: np.empty((max(4096, m), *v.shape[1:])) for k, v in rows.items()}
+        cap = self._buf["t"].shape[0]
+        if self.n + m > cap:
+            new_cap = max(2 * cap, self.n + m)
+            for k, v in self._buf.items():
+                grown = np.empty((new_cap, *v.shape[1:]))
+                grown[: self.n] = v[: self.n]
+                self._buf[k] = grown
+        for k, v in rows.items():
+            self._buf[k][self.n : self.n + m] = v
+        self.n += m
 
     def samples(self) -> dict[str, np.ndarray]:
-        keys = ("t", "y", "r", "rd", "pm", "tau", "u")
-        return {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
+        """The recorded samples (copies)."""
+        return {k: self._buf[k][: self.n].copy() for k in self.KEYS}
 
 
 class LiveSession:

@@ -113,6 +113,19 @@ def main() -> int:
             http.post(f"/sessions/{s.id}/run", headers=INSTRUCTOR)
         lags: dict[str, list[float]] = {s.id: [] for s in sessions}
         end = time.perf_counter() + args.seconds
+        jitter = [0.0]
+
+        def probe() -> None:
+            """Baseline in the same run: how late does a bare 10 ms sleep wake up on this machine?"""
+            last = time.perf_counter()
+            while time.perf_counter() < end:
+                time.sleep(0.01)
+                now = time.perf_counter()
+                jitter[0] = max(jitter[0], now - last - 0.01)
+                last = now
+
+        prober = threading.Thread(target=probe, daemon=True)
+        prober.start()
         while time.perf_counter() < end:
             now = time.perf_counter()
             for s in sessions:
@@ -128,6 +141,7 @@ def main() -> int:
     process_cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
     server_cpu = process_cpu - clients_cpu
     print(f"{len(sessions)} sessions for {wall:.1f} s (statuses: {', '.join(sorted(set(statuses)))})")
+    print(f"machine baseline: a bare 10 ms sleep loop in the same process woke up to {1e3 * jitter[0]:.1f} ms late")
     worst = 0.0
     for i, s in enumerate(sessions):
         values = lags[s.id]

@@ -185,7 +185,7 @@ class Scenario(_Spec):
     initial: InitialState = Field(default_factory=InitialState)
     disturbances: list[DisturbanceSpec] = Field(default_factory=list, max_length=64)
     locked: list[str] = Field(default_factory=list)
-    """Axes held still (an ideal brake), as in the thesis's one-axis-at-a-time tuning."""
+    """Axes held still (an ideal brake) and measured exactly, as in the thesis's one-axis-at-a-time tuning."""
     sensor: SensorSpec = Field(default_factory=SensorSpec)
     timing: TimingSpec = Field(default_factory=TimingSpec)
 

@@ -52,6 +52,7 @@ class Simulation:
         self.params = self.model.params
         self.wsp = workspace(self.plant.nb, self.plant.nv)
         locked = [a in scenario.locked for a in self.axes]
+        self._locked_mask = np.array(locked, dtype=bool)
         self._plant = with_locked_axes(self.plant.packed, np.array(locked)) if any(locked) else self.plant.packed
         self.y = initial_state(scenario)
         self.t = 0.0
@@ -128,6 +129,8 @@ class Simulation:
             take = min(rows - r, NOISE_BLOCK - offset)
             out[r : r + take] = self._noise_blocks[block][offset : offset + take]
             r += take
+        if self._locked_mask.any():
+            out[:, self._locked_mask] = 0.0  # a locked axis is not part of the system: measured exactly
         return out
 
     def advance(self, n_steps: int) -> dict[str, np.ndarray]:
