@@ -6,6 +6,7 @@ import contextlib
 import queue
 import threading
 import time
+from abc import ABC, abstractmethod
 from types import TracebackType
 from typing import Self
 
@@ -17,7 +18,7 @@ def garble(data: bytes) -> bytes:
     return bytes(b ^ 0xA5 for b in data[::2])
 
 
-class EmulatorBase:
+class EmulatorBase(ABC):
     """Runs a protocol handler in a background thread behind a pty or TCP transport.
 
     Subclasses implement :meth:`_on_bytes` (bytes from the host) and
@@ -129,11 +130,13 @@ class EmulatorBase:
 
     # -- subclass interface --------------------------------------------------
 
+    @abstractmethod
     def _on_bytes(self, data: bytes, now: float) -> None:
-        raise NotImplementedError
+        """Handle bytes received from the client at time ``now`` (s)."""
 
+    @abstractmethod
     def _on_tick(self, now: float) -> None:
-        raise NotImplementedError
+        """Periodic firmware work (status packets, watchdog, physics) at time ``now`` (s)."""
 
     def _send(self, packet: bytes) -> None:
         """Queue a packet for the wire (respects drop/corrupt faults)."""
