@@ -260,8 +260,12 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
     controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
     if args.hardware == "emulated":
         obj = _floats(args.object, 3, "--object")
+        from robot.hardware.safety import SafetyLimits
+
+        if args.watchdog_periods < 1:
+            raise UserError("--watchdog-periods must be at least 1")
         report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
-                              switch_baud=args.switch_baud or None)
+                              switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods))
     else:
         ports = args.hardware.split(",")
         if len(ports) != 2 or not all(ports):
@@ -383,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base-baud", type=int, default=9600, help="Pioneer power-on baud (default 9600)")
     p.add_argument("--switch-baud", type=int, default=38400, help="switch the Pioneer to this baud (0 = stay)")
     p.add_argument("--wholebody", action="store_true", help="also run whole-body CTP (thesis future work 5.1)")
+    p.add_argument("--watchdog-periods", type=int, default=5,
+                   help="emulated: stop when the loop is this many periods late (default 5, as on the robots)")
     p.add_argument("--yes", action="store_true", help="real robots: do not wait for Enter before each run")
     p.set_defaults(func=cmd_lab_protocol)
     return parser

@@ -31,6 +31,7 @@ import numpy as np
 from robot.hardware.backend import HardwareBackend, LoopConfig, hardware_controller
 from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
+from robot.hardware.safety import SafetyLimits
 from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_references, schedule
 from sim.scenario import ReferenceSpec, Scenario
 from sim.trace import Trace
@@ -134,7 +135,8 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                  repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
                  before_run: Callable[[int, str], None] | None = None, detector: RedDetector | None = None,
                  mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
-                 config: LoopConfig | None = None, log: Callable[[str], None] = print) -> LabReport:
+                 config: LoopConfig | None = None, limits: SafetyLimits | None = None,
+                 log: Callable[[str], None] = print) -> LabReport:
     """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator)."""
     detector = detector or RedDetector()
     runs: list[RunResult] = []
@@ -152,7 +154,7 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
             goal = base_goal(det, mount)
             scenario = lab_scenario(goal, ctrl, duration)
             if backend is None:
-                backend = HardwareBackend(scenario, arm=arm, base=base, config=config, holder="lab-protocol")
+                backend = HardwareBackend(scenario, arm=arm, base=base, config=config, limits=limits, holder="lab-protocol")
                 backend.connect()
             else:
                 backend.load(scenario)
@@ -262,7 +264,7 @@ def _itae_figure(report: LabReport, path: Path) -> None:
 def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
                  object_xyz: Sequence[float] = (4.0, 1.2, 0.3), duration: float | None = None,
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
-                 log: Callable[[str], None] = print) -> LabReport:
+                 limits: SafetyLimits | None = None, log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
     camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose."""
@@ -290,7 +292,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
 
             try:
                 return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
-                                    mount=camera.mount, duration=duration, log=log)
+                                    mount=camera.mount, duration=duration, limits=limits, log=log)
             finally:
                 arm.close()
                 base.close()

@@ -14,7 +14,9 @@ OBJECT = (2.6, 0.3, 0.3)
 
 def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
     out = tmp_path / "lab"
-    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9",
+    # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
+    # tested in tests/hardware/test_backend.py, here it must not end the protocol run
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9", "--watchdog-periods", "25",
                  "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text

@@ -27,17 +27,21 @@ def robots() -> Iterator[EmulatorProcess]:
     emu.stop()
 
 
+TOLERANT = SafetyLimits(late_periods=12)
+"""For the tests not about the watchdog: a virtual machine can stall a process for ~0.2 s."""
+
+
 @pytest.fixture
 def backend_factory(robots: EmulatorProcess) -> Iterator:
     made: list[HardwareBackend] = []
 
-    def make(scenario: Scenario) -> HardwareBackend:
+    def make(scenario: Scenario, limits: SafetyLimits = TOLERANT) -> HardwareBackend:
         robots.restore_link("arm")
         robots.restore_link("base")
         robots.place(START)
         time.sleep(0.3)
         arm, base = open_drivers(robots.arm_url, robots.base_url, base_baud=9600)
-        backend = HardwareBackend(scenario, arm=arm, base=base)
+        backend = HardwareBackend(scenario, arm=arm, base=base, limits=limits)
         backend.connect()
         made.append(backend)
         return backend
@@ -124,7 +128,7 @@ def test_link_cut_stops_and_faults_within_200_ms_and_keeps_the_trace(backend_fac
 
 
 def test_watchdog_stops_a_late_loop(backend_factory, robots: EmulatorProcess) -> None:
-    backend = backend_factory(move("pd", duration=3.0))
+    backend = backend_factory(move("pd", duration=3.0), SafetyLimits())
     original = backend._reference
 
     def slow(t: float):
