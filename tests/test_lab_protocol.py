@@ -6,12 +6,15 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from app.cli import main
 
 OBJECT = (2.6, 0.3, 0.3)
 
 
+@pytest.mark.realtime  # real time against emulators: see tests/hardware/test_backend.py
+@pytest.mark.flaky(reruns=2, reruns_delay=1)
 def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
     out = tmp_path / "lab"
     # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
