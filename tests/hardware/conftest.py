@@ -27,13 +27,14 @@ def closers() -> Iterator[list[Callable[[], None]]]:
         close()
 
 
-@pytest.fixture
-def pioneer_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[..., PioneerEmulator]]:
-    made: list[PioneerEmulator] = []
+def _emulators(cls: type, closers: list[Callable[[], None]]) -> Iterator[Callable[..., Any]]:
+    """A factory of started emulators of ``cls``; at teardown: close the clients, stop the
+    emulators, and check that they stopped cleanly and left no threads behind."""
+    made: list[Any] = []
 
-    def make(transport: str = "pty", **kwargs: Any) -> PioneerEmulator:
+    def make(transport: str = "pty", **kwargs: Any) -> Any:
         kwargs.setdefault("throttle", False)
-        emu = PioneerEmulator(transport, **kwargs).start()
+        emu = cls(transport, **kwargs).start()
         made.append(emu)
         return emu
 
@@ -46,27 +47,16 @@ def pioneer_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[...
         assert not emu.running
         assert emu.error is None
     _assert_no_threads()
+
+
+@pytest.fixture
+def pioneer_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[..., PioneerEmulator]]:
+    yield from _emulators(PioneerEmulator, closers)
 
 
 @pytest.fixture
 def katana_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[..., KatanaEmulator]]:
-    made: list[KatanaEmulator] = []
-
-    def make(transport: str = "pty", **kwargs: Any) -> KatanaEmulator:
-        kwargs.setdefault("throttle", False)
-        emu = KatanaEmulator(transport, **kwargs).start()
-        made.append(emu)
-        return emu
-
-    yield make
-    for close in reversed(closers):
-        close()
-    closers.clear()
-    for emu in made:
-        emu.stop()
-        assert not emu.running
-        assert emu.error is None
-    _assert_no_threads()
+    yield from _emulators(KatanaEmulator, closers)
 
 
 def _assert_no_threads() -> None:
