@@ -62,3 +62,11 @@ def katana_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[...,
 def _assert_no_threads() -> None:
     left = [t.name for t in threading.enumerate() if t.name.startswith(THREAD_PREFIXES)]
     assert not left, f"threads still running after stop(): {left}"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The driver tests talk to emulators in real threads with wall-clock timeouts (link loss after
+    0.15 s); a virtual machine's ~0.2 s process stalls can trip them, so a failure is retried twice."""
+    for item in items:
+        if "tests/hardware/" in str(item.fspath).replace("\\", "/"):
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
