@@ -1,8 +1,8 @@
 """The 3D view of one session: robot, reference ghost, disturbance arrows, trail, target.
 
 The robot is the URDF the dynamics are built from (``build_urdf()``), drawn
-with viser's ViserUrdf under a frame moved for the base pose. Handles are
-created once and only their properties change afterwards.
+by :class:`~app.urdf_view.UrdfView` under a frame moved for the base pose.
+Handles are created once and only their properties change afterwards.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import viser
 import yourdfpy
-from viser.extras import ViserUrdf
 
+from app.urdf_view import UrdfView
 from robot.description.urdf import build_urdf
 from robot.model import DynamicsModel, load_model
 from sim.build import body_com
@@ -26,6 +26,7 @@ TARGET_XY: tuple[float, float] = (2.0 * math.cos(math.radians(-40.0)), 2.0 * mat
 """The red object of the thesis's chapter 4: 2 m away at -40 degrees."""
 
 ROOT = "/mmlab"
+ARM_JOINTS = ("waist", "shoulder", "elbow")
 GHOST_RGBA = (0.30, 0.60, 1.00, 0.22)
 ARROW_RGB = (230, 0, 170)
 TRAIL_RGB = (30, 110, 230)
@@ -45,9 +46,10 @@ def _kinematics() -> DynamicsModel:
     return load_model("mobile_manipulator")
 
 
+@lru_cache(maxsize=1)
 def _load_urdf() -> yourdfpy.URDF:
-    """A fresh URDF object (ViserUrdf mutates its configuration)."""
-    return yourdfpy.URDF.load(io.StringIO(_urdf_text()))
+    """The parsed URDF (read only: the scene takes its tree and visuals)."""
+    return yourdfpy.URDF.load(io.StringIO(_urdf_text()), build_scene_graph=False, load_meshes=False)
 
 
 def _yaw_wxyz(phi: float) -> tuple[float, float, float, float]:
@@ -86,10 +88,12 @@ class RobotScene:
         scene.add_grid(f"{ROOT}/ground", width=12.0, height=12.0, cell_size=0.25, section_size=1.0,
                        position=(1.0, -1.0, 0.0))
         self.base = scene.add_frame(f"{ROOT}/robot", show_axes=False)
-        self.robot = ViserUrdf(target, _load_urdf(), root_node_name=f"{ROOT}/robot")
+        self.robot = UrdfView(scene, _load_urdf(), f"{ROOT}/robot")
         self.show_ghost = show_ghost
         self.ghost_base = scene.add_frame(f"{ROOT}/ghost", show_axes=False, visible=show_ghost)
-        self.ghost = ViserUrdf(target, _load_urdf(), root_node_name=f"{ROOT}/ghost", mesh_color_override=GHOST_RGBA)
+        self.ghost = UrdfView(scene, _load_urdf(), f"{ROOT}/ghost", color_override=GHOST_RGBA)
+        if self.robot.joint_names != ARM_JOINTS:
+            raise ValueError(f"the URDF's joints are {self.robot.joint_names}, the scene draws {ARM_JOINTS}")
         self.trail = scene.add_line_segments(f"{ROOT}/trail", np.zeros((1, 2, 3)), TRAIL_RGB, thickness=0.015,
                                              visible=False)
         self.arrows = scene.add_arrows(f"{ROOT}/disturbances", np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]]), ARROW_RGB,
@@ -106,7 +110,7 @@ class RobotScene:
         if self._changed("pose", (x, y, phi, *arm)):
             self.base.position = (x, y, 0.0)
             self.base.wxyz = _yaw_wxyz(phi)
-            self.robot.update_cfg(arm)
+            self.robot.set_angles(arm)
         tracking = self.show_ghost and snap["controller"] != "none"
         if tracking != self._last.get("ghost_on"):
             self.ghost_base.visible = tracking
@@ -115,7 +119,7 @@ class RobotScene:
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
             self.ghost_base.position = (gx, gy, 0.0)
             self.ghost_base.wxyz = _yaw_wxyz(gphi)
-            self.ghost.update_cfg(garm)
+            self.ghost.set_angles(garm)
         self._update_trail(snap["trail"])
         self._update_arrows(snap, (x, y, phi, arm))
 

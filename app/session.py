@@ -31,7 +31,7 @@ from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace
 
 LIVE_RATE_HZ = 1000.0
-PLOT_RATE_HZ = 100.0
+PLOT_RATE_HZ = 50.0
 PLOT_WINDOW_S = 10.0
 MAX_RUN_S = 300.0
 TRAIL_POINTS = 400
@@ -97,6 +97,26 @@ class RunRecord:
         return {k: self._buf[k][: self.n].copy() for k in self.KEYS}
 
 
+class PlotRing:
+    """The last ``capacity`` rows of the live plots in one preallocated array."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self._rows = np.zeros((capacity, width))
+        self._next = 0
+        self.count = 0
+
+    def append(self, row: np.ndarray) -> None:
+        self._rows[self._next] = row
+        self._next = (self._next + 1) % self._rows.shape[0]
+        self.count = min(self.count + 1, self._rows.shape[0])
+
+    def window(self) -> np.ndarray:
+        """The rows, oldest first (a copy)."""
+        if self.count < self._rows.shape[0]:
+            return self._rows[: self.count].copy()
+        return np.concatenate((self._rows[self._next :], self._rows[: self._next]))
+
+
 class LiveSession:
     """One student's (or script's) robot: configuration, simulation, live data."""
 
@@ -136,7 +156,7 @@ class LiveSession:
             self.status: Status = "ready"
             self.record = RunRecord()
             n = len(self.axes)
-            self._plot: deque[np.ndarray] = deque(maxlen=int(PLOT_WINDOW_S * PLOT_RATE_HZ))
+            self._plot = PlotRing(int(PLOT_WINDOW_S * PLOT_RATE_HZ), 1 + 4 * n)
             self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
             self._itae = np.zeros(n)
             self._last_sample: dict[str, np.ndarray] | None = None
@@ -378,9 +398,7 @@ class LiveSession:
     def plot_window(self) -> np.ndarray:
         """Rolling window (rows: t, positions, references, errors, running ITAE)."""
         with self.lock:
-            if not self._plot:
-                return np.zeros((0, 1 + 4 * len(self.axes)))
-            return np.array(self._plot)
+            return self._plot.window()
 
     def current_trace(self) -> Trace:
         """The run so far as a Trace (for downloads)."""

@@ -298,7 +298,7 @@ def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: 
         U[k, i] = sig[S_U, i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
                       ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
                       noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
@@ -442,7 +442,7 @@ def _finish(stats: np.ndarray, h: float, accepted: int, rejected: int) -> None:
     stats[2] += rejected
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
                         ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
                         noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,

@@ -74,7 +74,7 @@ def _newton_matrix(J: np.ndarray, A: np.ndarray, h: float, W: np.ndarray, piv: n
     return _lu_factor(W, piv)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
                               ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
                               noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,

@@ -1,0 +1,69 @@
+"""The drawn robot is where the dynamics say it is.
+
+The scene only sets the joints' frame rotations and the base frame; the
+browser composes them. Composing the handles' poses here, link by link,
+must give the pinocchio model's body placements (forward kinematics of the
+same URDF by an independent implementation), and the quaternion helpers
+must agree with rotation matrices about the axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import viser
+import viser.transforms as vtf
+
+from app.scene import RobotScene
+from app.urdf_view import axis_angle_quat, quat_mul
+from robot.model import load_model
+
+
+def _pose(handle: object) -> tuple[np.ndarray, np.ndarray]:
+    R = vtf.SO3(np.asarray(handle.wxyz, dtype=float)).as_matrix()  # type: ignore[attr-defined]
+    return np.asarray(handle.position, dtype=float), R  # type: ignore[attr-defined]
+
+
+def _compose(*poses: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    p, R = np.zeros(3), np.eye(3)
+    for pi, Ri in poses:
+        p, R = p + R @ pi, R @ Ri
+    return p, R
+
+
+def test_quaternion_helpers_match_rotation_matrices() -> None:
+    z = np.array([0.0, 0.0, 1.0])
+    q = axis_angle_quat(z, 0.7)
+    Rz = np.array([[math.cos(0.7), -math.sin(0.7), 0.0], [math.sin(0.7), math.cos(0.7), 0.0], [0.0, 0.0, 1.0]])
+    assert np.allclose(vtf.SO3(np.array(q)).as_matrix(), Rz, atol=1e-14)
+    y = np.array([0.0, -1.0, 0.0])
+    q2 = quat_mul(q, axis_angle_quat(y, -0.4))
+    Ry = np.array([[math.cos(0.4), 0.0, math.sin(0.4)], [0.0, 1.0, 0.0], [-math.sin(0.4), 0.0, math.cos(0.4)]])
+    assert np.allclose(vtf.SO3(np.array(q2)).as_matrix(), Rz @ Ry, atol=1e-14)
+
+
+@pytest.mark.parametrize("config", [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.4, -0.3, 1.1, 0.8, -0.6, 1.9),
+                                    (-1.0, 2.0, -2.5, -2.2, 1.3, -0.7)])
+def test_drawn_links_sit_at_the_model_body_placements(config: tuple[float, ...]) -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = RobotScene(server, target_xy=None)
+        x, y, phi, *arm = config
+        scene.update({"axes": ["base_linear", "base_angular", "waist", "shoulder", "elbow"],
+                      "position": [0.0, phi, *arm], "reference": [0.0, phi, *arm], "base_xy": [x, y],
+                      "controller": "none", "trail": [], "active_disturbances": []})
+        joints = {name: joint.frame for name, joint in scene.robot._joints.items()}
+        base = _pose(scene.base)
+        drawn = {"waist_link": _compose(base, _pose(joints["waist"]))}
+        drawn["shoulder_link"] = _compose(drawn["waist_link"], _pose(joints["shoulder"]))
+        drawn["elbow_link"] = _compose(drawn["shoulder_link"], _pose(joints["elbow"]))
+        places = load_model("mobile_manipulator").body_placements(np.array(config))
+        assert np.allclose(base[0], places["base_link"][0], atol=1e-12)
+        assert np.allclose(base[1], places["base_link"][1], atol=1e-12)
+        for body, (p, R) in drawn.items():
+            assert np.allclose(p, places[body][0], atol=1e-9), body
+            assert np.allclose(R, places[body][1], atol=1e-9), body
+    finally:
+        server.stop()
