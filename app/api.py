@@ -42,7 +42,7 @@ from app.api_sweeps import router as sweeps_router
 from app.auth import Caller, authorize_session, get_caller, require_instructor
 from app.jobs import Job, run_headless
 from app.session import LiveSession, SessionError, SessionManager
-from app.store import RunStore
+from app.store import RunStore, StoreError
 from sim.axes import BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec, scenario_json_schema
 
@@ -306,8 +306,8 @@ def run_scenario_endpoint(request: Request, scenario: Scenario, background: Anno
     if not background and scenario.timing.n_steps <= settings.sync_max_samples and job.done.wait(settings.sync_timeout):
         if job.status == "done" and job.result is not None:
             return ScenarioRunResult(**job.result)
-        if job.error and job.error.startswith("StoreError"):
-            raise HTTPException(503, f"run store unavailable: {job.error.removeprefix('StoreError: ')}")
+        if isinstance(job.exception, StoreError):
+            raise job.exception  # 503 (locked) or 507 (full), see app.api_errors
         raise HTTPException(422, f"the run failed: {job.error}")
     accepted = JobAccepted(job_id=job.id, status=job.status, status_url=f"/jobs/{job.id}")
     return SafeJSONResponse(accepted.model_dump(), status_code=202, headers={"Location": accepted.status_url})
@@ -382,94 +382,6 @@ def delete_run(request: Request, run_id: Annotated[str, Path(max_length=64)],
     if not _store(request).delete(run_id):
         raise HTTPException(404, f"no run {run_id!r}")
     return {"deleted": run_id}
-
-
-# ----- hardware ---------------------------------------------------------------------
-def _hardware(request: Request) -> Any:
-    service = getattr(request.app.state, "hardware", None)
-    if service is None:
-        raise HTTPException(404, "this server runs without robots (start it with 'mmlab serve --hardware ...')")
-    return service
-
-
-def _holder(request: Request, caller: Caller, session_id: str | None) -> str:
-    """The hardware holder id of this request: the instructor, or a session the caller opens."""
-    if session_id is None:
-        if caller.instructor:
-            return "instructor"
-        raise HTTPException(422 if not caller.anonymous else 401, "give ?session_id= of your session (or the instructor token)")
-    session = _manager(request).get(session_id)
-    if session is None:
-        raise HTTPException(404, f"no session {session_id!r}")
-    authorize_session(session, caller)
-    return f"session:{session_id}"
-
-
-HolderQuery = Annotated[str | None, Query(max_length=64, description="Session that holds the hardware")]
-
-
-def _hardware_call(action: Callable[[], Any]) -> None:
-    from robot.hardware.safety import HardwareBusyError
-
-    try:
-        action()
-    except HardwareBusyError as exc:
-        raise HTTPException(409, str(exc)) from None
-    except (RuntimeError, ValueError) as exc:
-        raise HTTPException(409, str(exc)) from None
-
-
-@router.get("/hardware", tags=["hardware"])
-def hardware_status(request: Request) -> dict[str, Any]:
-    """Who holds the robots, the run's status, fault, loop rate and last metrics."""
-    return _hardware(request).status()
-
-
-@router.post("/hardware/claim", tags=["hardware"])
-def hardware_claim(request: Request, caller: CallerDep, session_id: HolderQuery = None) -> dict[str, Any]:
-    """Take the robots; taking them from another holder needs the instructor token."""
-    service = _hardware(request)
-    holder = _holder(request, caller, session_id)
-    _hardware_call(lambda: service.lock.claim(holder, instructor=caller.instructor))
-    return service.status()
-
-
-@router.post("/hardware/release", tags=["hardware"])
-def hardware_release(request: Request, caller: CallerDep, session_id: HolderQuery = None) -> dict[str, Any]:
-    """Give the robots back (stops a run of yours first)."""
-    service = _hardware(request)
-    holder = _holder(request, caller, session_id)
-    _hardware_call(lambda: service.stop(holder))
-    service.lock.release(holder)
-    return service.status()
-
-
-@router.post("/hardware/run", tags=["hardware"])
-def hardware_run(request: Request, scenario: Scenario, caller: CallerDep, session_id: HolderQuery = None) -> dict[str, Any]:
-    """Run a Scenario on the robots (the holder only; gains in hardware units, see robot.hardware.backend)."""
-    service = _hardware(request)
-    holder = _holder(request, caller, session_id)
-    _hardware_call(lambda: service.run(holder, scenario))
-    return service.status()
-
-
-@router.post("/hardware/stop", tags=["hardware"])
-def hardware_stop(request: Request, caller: CallerDep, session_id: HolderQuery = None) -> dict[str, Any]:
-    """End the current run: base stopped, arm frozen."""
-    service = _hardware(request)
-    holder = _holder(request, caller, session_id)
-    _hardware_call(lambda: service.stop(holder))
-    return service.status()
-
-
-@router.post("/hardware/estop", tags=["hardware"])
-def hardware_estop(request: Request, caller: CallerDep) -> dict[str, Any]:
-    """Emergency stop: any caller with credentials (a session secret or the instructor token)."""
-    if caller.anonymous:
-        raise HTTPException(401, "send a session secret or the instructor token")
-    service = _hardware(request)
-    service.estop()
-    return service.status()
 
 
 # ----- reference --------------------------------------------------------------------

@@ -1,11 +1,13 @@
 """Error handling of the REST API: every failure is JSON ``{"detail": "..."}``
 naming the field or the reason, with the right status, never a stack trace.
 
-- request bodies with NaN/Infinity (which Python's JSON parser accepts) or
-  numbers that overflow to inf are refused before validation (422);
+- request bodies with NaN/Infinity (which Python's JSON parser accepts),
+  numbers that overflow to inf, or bytes that are not UTF-8 are refused
+  before validation (422);
 - validation errors (request or raised inside a handler) -> 422, one line
   per problem, ``field.path: message``; no input values echoed;
-- ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` -> 503;
+- ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` -> 503,
+  except a full store (disk full or size limit) -> 507;
   ``SessionError`` -> 422 (handlers turn state conflicts into 409);
 - responses replace non-finite floats by null (strict JSON).
 """
@@ -88,6 +90,10 @@ class FiniteJSONRoute(APIRoute):
             if request.method in ("POST", "PUT", "PATCH"):
                 body = await request.body()
                 if body:
+                    try:
+                        body.decode("utf-8")
+                    except UnicodeDecodeError as exc:
+                        return error(422, f"body: malformed JSON (not UTF-8 text at byte {exc.start})")
                     field = non_finite_field(body)
                     if field is not None:
                         return error(422, f"{field}: must be a finite number (NaN and Infinity are not allowed)")
@@ -139,7 +145,9 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StoreError)
     async def _store(request: Request, exc: StoreError) -> Response:
-        return error(503, f"run store unavailable: {exc}", {"Retry-After": "5"})
+        if exc.kind == "full":
+            return error(507, f"not saved: {exc}")
+        return error(503, f"store unavailable: {exc}", {"Retry-After": "5"})
 
     @app.exception_handler(JobQueueFullError)
     async def _jobs(request: Request, exc: JobQueueFullError) -> Response:

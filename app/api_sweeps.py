@@ -2,33 +2,45 @@
 
 A sweep is :func:`experiments.tuning.tune_axis` run in this process (no
 worker processes) as a job of the server's queue, in short chunks so the
-live sessions' tick thread gets the GIL between them. Its outcome (best
-gains, ITAE, the last round's heat map as PNG) is kept in memory next to the
-job, for as long as the queue keeps the job. :func:`run_sweep` is shared with
-the console's tuning folder.
+live sessions' tick thread gets the GIL between them. Every finished chunk
+of candidates is saved in the data folder's ``sweeps.db``
+(:class:`experiments.sweep_store.SweepStore`) and the job's status in the run
+store's journal, so a sweep cut short by a crash or a shutdown is listed
+after a restart as ``interrupted`` (or ``cancelled``) and resumes where it
+stopped: automatically at start-up (``Settings.resume_sweeps``) or by
+``POST /sweeps/{id}/resume``, without recomputing a saved point. The outcome
+(best gains, ITAE, the last round's heat map as PNG) is kept in memory next
+to the job and rebuilt from the saved points when needed after a restart.
+:func:`run_sweep` is shared with the console's tuning folder.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import tempfile
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.api_errors import FiniteJSONRoute, SafeJSONResponse
 from app.api_models import ErrorBody, SessionView
 from app.auth import Caller, authorize_session, get_caller
 from app.jobs import Job, JobCancelledError
 from app.session import LiveSession
-from experiments.executors import InlineExecutor
+from experiments.executors import Chunk, InlineExecutor
+from experiments.store_errors import StoreError
+from experiments.sweep_store import SweepStore
 from experiments.tuning import NOISE_COUNTS, Gain, TuningResult, TuningSpec, tune_axis
+from sim.batch import AxisTuningProblem
+
+log = logging.getLogger("mmlab.sweeps")
 
 MAX_SWEEP_POINTS = 100
 """Largest grid side (points x points per round) the server runs."""
@@ -37,6 +49,12 @@ MAX_SWEEP_DURATION_S = 60.0
 SIMULATED_S_PER_CHUNK = 640.0
 """Simulated seconds per chunk (about 30 ms of compute at 1 kHz): the GIL is free between chunks."""
 KEEP_OUTCOMES = 200
+SWEEP_DB = "sweeps.db"
+"""File of the sweeps' points in the data folder."""
+RESUMABLE = ("interrupted", "cancelled", "failed")
+"""Sweep statuses POST /sweeps/{id}/resume accepts."""
+AUTO_RESUME = ("interrupted", "cancelled")
+"""... and those resumed at start-up (a crash, a shutdown), when ``Settings.resume_sweeps``."""
 
 TuningAxis = TuningSpec.model_fields["axis"].annotation
 
@@ -82,7 +100,7 @@ class SweepOutcome:
         return {"axis": r.spec.axis, "controller": r.spec.controller, "noise_counts": r.spec.noise_counts,
                 "kp": r.best_kp if self.found else None, "kd": r.best_kd if self.found else None,
                 "itae": r.best_itae if self.found else None, "at_edge": r.at_edge if self.found else [],
-                "rounds_done": len(r.rounds), "wall_s": r.wall_s}
+                "rounds_done": len(r.rounds), "wall_s": r.wall_s, "computed": r.computed, "reused": r.reused}
 
 
 def chunk_size(spec: TuningSpec) -> int:
@@ -106,8 +124,10 @@ def heatmap_png(result: TuningResult) -> bytes:
 
 
 def run_sweep(spec: TuningSpec, progress: Callable[[float], None] | None = None,
-              cancel: threading.Event | None = None) -> SweepOutcome:
-    """Tune in this thread, ``progress(fraction)`` after every chunk; ``cancel`` raises ``JobCancelledError``."""
+              cancel: threading.Event | None = None, store: SweepStore | None = None) -> SweepOutcome:
+    """Tune in this thread, ``progress(fraction)`` after every chunk; ``cancel`` raises ``JobCancelledError``.
+
+    ``store``: save every chunk as it finishes and reuse the points it already holds for this spec."""
     total = spec.rounds * spec.kp_points * spec.kd_points
     done = 0
 
@@ -119,7 +139,7 @@ def run_sweep(spec: TuningSpec, progress: Callable[[float], None] | None = None,
         if progress is not None:
             progress(min(1.0, done / total))
 
-    result = tune_axis(spec, InlineExecutor(), chunk_size=chunk_size(spec), on_points=on_points)
+    result = tune_axis(spec, InlineExecutor(), store, chunk_size=chunk_size(spec), on_points=on_points)
     outcome = SweepOutcome(result, heatmap_png(result))
     if progress is not None:
         progress(1.0)
@@ -145,6 +165,8 @@ class SweepBest(BaseModel):
     at_edge: list[str] = Field(description="Gains that ended on the range's upper edge: widen it")
     rounds_done: int
     wall_s: float
+    computed: int = Field(description="Candidates simulated by the last run of the sweep")
+    reused: int = Field(description="Candidates read back from the sweep store (saved before an interruption)")
 
 
 class SweepView(BaseModel):
@@ -160,25 +182,33 @@ class SweepView(BaseModel):
     request: SweepRequest
     best: SweepBest | None
     heatmap_url: str | None
+    points_stored: int | None = Field(
+        description="Candidates saved in the sweep store so far (not recomputed on resume); null if unreadable")
+    points_total: int = Field(description="Candidates of all rounds (rounds x points x points)")
+    resume_url: str | None = Field(description="POST here to resume an interrupted, cancelled or failed sweep")
 
 
 @dataclass
 class _Record:
     request: SweepRequest
     outcome: SweepOutcome | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
 
 _registry_lock = threading.Lock()
 
 
-def _records(request: Request) -> OrderedDict[str, _Record]:
-    """This app's sweeps by job id (created on first use)."""
-    state = request.app.state
+def _records_of(state: Any) -> OrderedDict[str, _Record]:
+    """An app's sweeps by job id (created on first use); ``state`` is ``app.state``."""
     with _registry_lock:
         records = getattr(state, "sweep_records", None)
         if records is None:
             records = state.sweep_records = OrderedDict()
         return records
+
+
+def _records(request: Request) -> OrderedDict[str, _Record]:
+    return _records_of(request.app.state)
 
 
 def _sweep(request: Request, sweep_id: str) -> tuple[Job, _Record]:
@@ -189,53 +219,164 @@ def _sweep(request: Request, sweep_id: str) -> tuple[Job, _Record]:
     return job, record
 
 
-ERRORS: dict[int | str, dict[str, Any]] = {code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 503)}
-SweepId = Annotated[str, Path(max_length=64, description="Sweep id (from POST /sweeps)")]
-
-router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["sweeps"])
+def _db_path(state: Any) -> FilePath:
+    return state.settings.data_dir / SWEEP_DB
 
 
-@router.post("/sweeps", status_code=202, response_model=SweepAccepted)
-def start_sweep(request: Request, body: SweepRequest) -> Response:
-    """Queue an ITAE grid sweep of one axis; poll ``status_url``."""
-    spec = body.spec()
-    record = _Record(body)
+def _open_store(state: Any) -> SweepStore:
+    return SweepStore(_db_path(state), busy_timeout=state.settings.store_timeout)
+
+
+def _total(request: SweepRequest) -> int:
+    return request.rounds * request.points * request.points
+
+
+def _stored(state: Any, request: SweepRequest) -> int | None:
+    """Points of this request's spec in the sweep store (None if the store cannot be read)."""
+    try:
+        with _open_store(state) as store:
+            sweep_id = store.find_sweep(request.spec().model_dump(mode="json"))
+            return 0 if sweep_id is None else store.count(sweep_id)
+    except StoreError as exc:
+        log.warning("%s", exc)
+        return None
+
+
+class _StoredOnly:
+    """Executor that computes nothing: rebuilding a finished sweep must find every point in the store."""
+
+    name = "stored-only"
+
+    def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, Any, float]]:
+        if chunks:
+            raise LookupError(f"{sum(c[0].size for c in chunks)} points are missing from the sweep store")
+        yield from ()
+
+    def close(self) -> None:
+        pass
+
+
+def _outcome(state: Any, job: Job, record: _Record) -> SweepOutcome | None:
+    """The outcome of a done sweep; after a restart, rebuilt once from the saved points (nothing recomputed)."""
+    if job.status != "done":
+        return None
+    with record.lock:
+        if record.outcome is None:
+            spec = record.request.spec()
+            try:
+                with _open_store(state) as store:
+                    result = tune_axis(spec, _StoredOnly(), store, chunk_size=chunk_size(spec))
+            except LookupError as exc:
+                raise HTTPException(409, f"sweep {job.id}: {exc}; resume it to compute them again") from None
+            record.outcome = SweepOutcome(result, heatmap_png(result))
+        return record.outcome
+
+
+def _submit(state: Any, record: _Record, job_id: str | None = None) -> Job:
+    """Queue the sweep of ``record`` (``job_id``: resume that sweep under its id)."""
+    spec = record.request.spec()
 
     def work(job: Job) -> None:
         def progress(fraction: float) -> None:
             job.progress = fraction
 
-        record.outcome = run_sweep(spec, progress, job.cancel)
+        with _open_store(state) as store:
+            record.outcome = run_sweep(spec, progress, job.cancel, store)
         # Nothing in job.result: GET /jobs/{id} shows only scenario results; GET /sweeps/{id} shows this one.
 
-    job = request.app.state.jobs.submit(f"sweep {spec.axis} {spec.controller}", work)
-    records = _records(request)
+    job = state.jobs.submit(f"sweep {spec.axis} {spec.controller}", work, kind="sweep",
+                            params=record.request.model_dump(mode="json"), job_id=job_id)
+    records = _records_of(state)
     with _registry_lock:
+        records.pop(job.id, None)
         records[job.id] = record
         while len(records) > KEEP_OUTCOMES:
             records.popitem(last=False)
+    return job
+
+
+def restore_sweep(state: Any, job: Job, resume: bool) -> bool:
+    """Register a sweep job read back from the journal (``job.params``: its request); resume it when ``resume``
+    and it was cut short (:data:`AUTO_RESUME`). True if it was queued again. ``state`` is ``app.state``."""
+    try:
+        request = SweepRequest.model_validate(job.params or {})
+    except ValidationError:
+        log.warning("sweep %s: its stored request is no longer valid; not restored", job.id)
+        return False
+    record = _Record(request)
+    stored = _stored(state, request)
+    if stored is not None:
+        job.progress = min(1.0, stored / _total(request)) if job.status != "done" else 1.0
+    if job.status == "interrupted":
+        saved = f"{stored} of {_total(request)} candidates" if stored is not None else "the candidates"
+        job.error = f"interrupted: the server stopped while the sweep ran; {saved} saved before are not recomputed on resume"
+    state.jobs.adopt(job)
+    records = _records_of(state)
+    with _registry_lock:
+        records[job.id] = record
+    if resume and job.status in AUTO_RESUME:
+        try:
+            _submit(state, record, job.id)
+        except Exception as exc:  # the queue is full: it stays resumable by hand
+            log.warning("sweep %s not resumed: %s", job.id, exc)
+            return False
+        log.info("sweep %s resumed (%s candidates already saved)", job.id, stored)
+        return True
+    return False
+
+
+ERRORS: dict[int | str, dict[str, Any]] = {code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 503, 507)}
+SweepId = Annotated[str, Path(max_length=64, description="Sweep id (from POST /sweeps)")]
+
+router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["sweeps"])
+
+
+def _accepted(job: Job) -> Response:
     accepted = SweepAccepted(sweep_id=job.id, status=job.status, status_url=f"/sweeps/{job.id}")
     return SafeJSONResponse(accepted.model_dump(), status_code=202, headers={"Location": accepted.status_url})
 
 
+@router.post("/sweeps", status_code=202, response_model=SweepAccepted)
+def start_sweep(request: Request, body: SweepRequest) -> Response:
+    """Queue an ITAE grid sweep of one axis; poll ``status_url``."""
+    return _accepted(_submit(request.app.state, _Record(body)))
+
+
+@router.post("/sweeps/{sweep_id}/resume", status_code=202, response_model=SweepAccepted)
+def resume_sweep(request: Request, sweep_id: SweepId) -> Response:
+    """Queue an interrupted, cancelled or failed sweep again under its id; saved points are not recomputed."""
+    job, record = _sweep(request, sweep_id)
+    if job.status not in RESUMABLE:
+        raise HTTPException(409, f"sweep {sweep_id} is {job.status}; only an interrupted, cancelled or failed sweep resumes")
+    try:
+        resumed = _submit(request.app.state, record, job.id)
+    except ValueError as exc:  # resumed by another request meanwhile
+        raise HTTPException(409, f"sweep {sweep_id}: {exc}") from None
+    return _accepted(resumed)
+
+
 @router.get("/sweeps/{sweep_id}", response_model=SweepView)
 def get_sweep(request: Request, sweep_id: SweepId) -> SweepView:
-    """Status and progress; best gains, ITAE and ``heatmap_url`` once done."""
+    """Status and progress; best gains, ITAE and ``heatmap_url`` once done; ``resume_url`` when it can resume."""
+    state = request.app.state
     job, record = _sweep(request, sweep_id)
-    outcome = record.outcome if job.status == "done" else None
+    outcome = _outcome(state, job, record)
     return SweepView(id=job.id, status=job.status, progress=job.progress, created=job.created, started=job.started,
                      finished=job.finished, error=job.error, request=record.request,
                      best=SweepBest(**outcome.best()) if outcome else None,
-                     heatmap_url=f"/sweeps/{job.id}/heatmap.png" if outcome else None)
+                     heatmap_url=f"/sweeps/{job.id}/heatmap.png" if outcome else None,
+                     points_stored=_stored(state, record.request), points_total=_total(record.request),
+                     resume_url=f"/sweeps/{job.id}/resume" if job.status in RESUMABLE else None)
 
 
 @router.get("/sweeps/{sweep_id}/heatmap.png", response_class=Response,
             responses={200: {"content": {"image/png": {}}, "description": "The last round's ITAE heat map"}})
 def get_sweep_heatmap(request: Request, sweep_id: SweepId) -> Response:
     job, record = _sweep(request, sweep_id)
-    if job.status != "done" or record.outcome is None:
+    outcome = _outcome(request.app.state, job, record)
+    if outcome is None:
         raise HTTPException(409, f"sweep {sweep_id} is {job.status}; the heat map comes when it is done")
-    return Response(record.outcome.png, media_type="image/png")
+    return Response(outcome.png, media_type="image/png")
 
 
 @router.post("/sessions/{session_id}/gains/from-sweep/{sweep_id}", response_model=SessionView, tags=["sessions"])
@@ -249,9 +390,10 @@ def apply_sweep_gains(request: Request, session_id: Annotated[str, Path(max_leng
         raise HTTPException(404, f"no session {session_id!r} (closed, or freed after being idle)")
     authorize_session(session, caller)
     job, record = _sweep(request, sweep_id)
-    if job.status != "done" or record.outcome is None:
+    outcome = _outcome(request.app.state, job, record)
+    if outcome is None:
         raise HTTPException(409, f"sweep {sweep_id} is {job.status}; apply its gains once it is done")
-    if not record.outcome.found:
+    if not outcome.found:
         raise HTTPException(409, f"sweep {sweep_id} found no stable gains: every candidate diverged")
-    best = record.outcome.best()
+    best = outcome.best()
     return api._act(request, session, lambda: session.set_gains({best["axis"]: {"kp": best["kp"], "kd": best["kd"]}}))

@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from experiments.store_errors import StoreError
+
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 
@@ -233,6 +235,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
+    settings.open_store().close()  # a locked, full or unwritable data folder: one line, not a start-up traceback
     print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
     app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
@@ -258,6 +261,8 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration < 3.0:
         raise UserError("--duration must be at least 3 s")
     controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
+    if args.simulated_time and args.hardware != "emulated":
+        raise UserError("--simulated-time: only with --hardware emulated (the real robots run in real time)")
     if args.hardware == "emulated":
         obj = _floats(args.object, 3, "--object")
         from robot.hardware.safety import SafetyLimits
@@ -265,7 +270,8 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
         if args.watchdog_periods < 1:
             raise UserError("--watchdog-periods must be at least 1")
         report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
-                              switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods))
+                              switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods),
+                              simulated_time=args.simulated_time)
     else:
         ports = args.hardware.split(",")
         if len(ports) != 2 or not all(ports):
@@ -390,6 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-periods", type=int, default=5,
                    help="emulated: stop when the loop is this many periods late (default 5, as on the robots)")
     p.add_argument("--yes", action="store_true", help="real robots: do not wait for Enter before each run")
+    p.add_argument("--simulated-time", action="store_true",
+                   help="emulated: run the emulators in this process on a simulated clock (deterministic, no real-time limits)")
     p.set_defaults(func=cmd_lab_protocol)
     return parser
 
@@ -402,6 +410,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except StoreError as exc:  # a run or sweep store locked by another connection, or full
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

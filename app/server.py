@@ -8,6 +8,10 @@ worker and no reload (each process would start its own viser server):
 ``mmlab serve``.
 
 Settings come from ``MMLAB_*`` environment variables (see :class:`Settings`).
+
+At start-up the job journal is read back: jobs a crash left ``queued`` or
+``running`` are reported as ``interrupted``, and sweeps cut short resume
+(:func:`app.api_sweeps.restore_sweep`).
 """
 
 from __future__ import annotations
@@ -30,9 +34,10 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
 
 from app.api import router
 from app.api_errors import SafeJSONResponse, install_error_handlers
-from app.jobs import JobQueue
+from app.api_hardware import router as hardware_router
+from app.jobs import JobQueue, job_from_record
 from app.session import SessionManager
-from app.store import RunStore
+from app.store import RunStore, StoreError
 
 log = logging.getLogger("mmlab.server")
 
@@ -75,6 +80,12 @@ class Settings(BaseModel):
     """Jobs queued or running at once (503 beyond)."""
     console: bool = True
     """Start the viser console (False: REST only)."""
+    store_timeout: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 2.0
+    """Longest a read or write waits for a store another connection has locked (s) before 503."""
+    store_max_mb: Annotated[float | None, Field(gt=0.0, allow_inf_nan=False)] = None
+    """Size limit of runs.db (MB; unset: the disk's); saving beyond it fails as on a full disk (507)."""
+    resume_sweeps: bool = True
+    """Resume at start-up the sweeps a crash or a shutdown cut short (else: POST /sweeps/{id}/resume)."""
     switch_interval: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
     """Python's thread switch interval while serving (s): short, so the tick thread never waits long for the GIL."""
 
@@ -98,6 +109,35 @@ class Settings(BaseModel):
     def db_path(self) -> Path:
         return self.data_dir / "runs.db"
 
+    def open_store(self) -> RunStore:
+        """The run store these settings describe (raises :class:`StoreError`)."""
+        max_bytes = None if self.store_max_mb is None else int(self.store_max_mb * 1e6)
+        return RunStore(self.db_path, busy_timeout=self.store_timeout, max_bytes=max_bytes)
+
+
+INTERRUPTED = "interrupted: the server stopped before the job ended (crash or kill); submit it again"
+
+
+def _restore_jobs(app: FastAPI, store: RunStore, jobs: JobQueue) -> None:
+    """Jobs of earlier runs of the server from the journal: visible again, the cut-short ones ``interrupted``."""
+    from app.api_sweeps import restore_sweep
+
+    try:
+        cut = store.interrupt_jobs(INTERRUPTED)
+        rows = store.jobs(limit=jobs.keep)
+    except StoreError as exc:
+        log.warning("job journal not read: %s", exc)
+        return
+    resumed = 0
+    for row in rows:
+        job = job_from_record(row, INTERRUPTED)
+        if job.kind == "sweep":
+            resumed += restore_sweep(app.state, job, app.state.settings.resume_sweeps)
+        else:
+            jobs.adopt(job)
+    if cut or resumed:
+        log.warning("%d job(s) were cut short by the previous server process; %d sweep(s) resumed", len(cut), resumed)
+
 
 def _attach_console(server: Any, manager: SessionManager) -> Any:
     """The console from :mod:`app.console`, or None (logged) if it is missing or fails."""
@@ -117,18 +157,22 @@ def _attach_console(server: Any, manager: SessionManager) -> Any:
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
-    store = RunStore(settings.db_path)
+    store = settings.open_store()
     manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz)
-    jobs = JobQueue(settings.job_workers, settings.max_jobs)
+    jobs = JobQueue(settings.job_workers, settings.max_jobs, journal=store)
     manager.start()
-    hardware = None
+    hardware = hub = None
     if app.state.hardware_spec:
+        from app.hardware_session import HardwareSessions
         from robot.hardware.backend import HardwareService
 
-        hardware = HardwareService(app.state.hardware_spec)
+        spec = app.state.hardware_spec
+        hardware = spec if isinstance(spec, HardwareService) else HardwareService(spec)
         hardware.start()
-        log.info("hardware: %s (endpoints under /hardware)", app.state.hardware_spec)
-    app.state.hardware = hardware
+        hub = HardwareSessions(hardware, manager)
+        hub.start()
+        log.info("hardware: %s (a session takes the robots: POST /sessions/{id}/hardware)", hardware.spec)
+    app.state.hardware, app.state.hardware_sessions = hardware, hub
     server = console = None
     port: int | None = None
     if settings.console:
@@ -137,7 +181,12 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         server = viser.ViserServer(host=settings.host, port=settings.viser_port, verbose=False)
         port = server.get_port()
         console = _attach_console(server, manager)
+        if console is not None and hub is not None:
+            from app.console_hardware import attach_hardware_controls
+
+            app.state.hardware_console = attach_hardware_controls(console, hub, app.state.instructor_token)
     app.state.store, app.state.manager, app.state.jobs = store, manager, jobs
+    _restore_jobs(app, store, jobs)
     app.state.viser, app.state.viser_port, app.state.console = server, port, console
     if app.state.token_generated:
         print(f"mmlab: instructor token (generated; set MMLAB_INSTRUCTOR_TOKEN to choose one): {app.state.instructor_token}",
@@ -161,6 +210,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             except Exception as exc:
                 log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
         jobs.shutdown()
+        if hub is not None:
+            hub.stop()
         manager.stop()
         if hardware is not None:
             hardware.close()
@@ -183,11 +234,12 @@ def _landing(request: Request) -> HTMLResponse:
     return HTMLResponse(text)
 
 
-def create_app(settings: Settings | None = None, hardware: str | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
     """The FastAPI app (REST under /, docs at /docs); serve with one worker.
 
-    ``hardware``: ``"emulated"`` or ``"ARM_PORT,BASE_PORT"`` connects the robots at start-up
-    for the ``/hardware`` endpoints (default: none).
+    ``hardware``: ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
+    :class:`~robot.hardware.backend.HardwareService` connects the robots at start-up: sessions
+    can then take them (``/sessions/{id}/hardware``, ``/hardware``; default: none).
     """
     settings = settings or Settings.from_env()
     app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "
@@ -196,12 +248,15 @@ def create_app(settings: Settings | None = None, hardware: str | None = None) ->
     app.state.settings = settings
     app.state.hardware_spec = hardware
     app.state.hardware = None
+    app.state.hardware_sessions = None
+    app.state.hardware_console = None
     app.state.token_generated = settings.instructor_token is None
     app.state.instructor_token = (settings.instructor_token.get_secret_value() if settings.instructor_token
                                   else secrets.token_urlsafe(24))
     app.state.viser_port = None
     install_error_handlers(app)
     app.include_router(router)
+    app.include_router(hardware_router)
     app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")

@@ -1,4 +1,11 @@
-"""Finished runs in SQLite (WAL): scenario, metrics and the full trace, surviving restarts."""
+"""Finished runs in SQLite (WAL): scenario, metrics and the full trace, surviving restarts.
+
+The same file keeps a journal of the server's jobs (status changes, not
+progress), so that after a crash a job that was running is reported as
+``interrupted`` instead of vanishing. Failures raise :class:`StoreError`
+saying whether the file is locked by another connection (after
+``busy_timeout`` s) or full (disk, or the ``max_bytes`` limit).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.store_errors import StoreError, store_error
 from sim.scenario import Scenario
 from sim.trace import Trace
 
@@ -31,13 +39,28 @@ CREATE TABLE IF NOT EXISTS runs (
     trace BLOB NOT NULL
 );
 CREATE INDEX IF NOT EXISTS runs_session ON runs(session_id);
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,
+    name TEXT NOT NULL,
+    status TEXT NOT NULL,
+    created REAL NOT NULL,
+    started REAL,
+    finished REAL,
+    error TEXT,
+    result TEXT,
+    params TEXT
+);
 """
+KEEP_JOBS = 1000
+"""Journal rows kept (the newest); older ones are dropped by :meth:`RunStore.interrupt_jobs`."""
+JOURNAL_TIMEOUT_S = 0.25
+"""Longest a journal write waits for a locked store (s): a job's status is not worth stalling a request for."""
+_JOB_FIELDS = ("id", "kind", "name", "status", "created", "started", "finished", "error", "result", "params")
+
+__all__ = ["RunStore", "RunSummary", "StoreError"]
 
 _ARRAYS = ("t", "position", "velocity", "base_xy", "reference", "reference_velocity", "measured", "generalized_force", "actuator")
-
-
-class StoreError(RuntimeError):
-    """The run store cannot be read or written (locked, disk full, corrupt)."""
 
 
 @dataclass(frozen=True)
@@ -64,26 +87,53 @@ def _pack(trace: Trace) -> bytes:
 
 
 class RunStore:
-    """Thread-safe store; one connection per thread, WAL journal."""
+    """Thread-safe store; one connection per thread, WAL journal.
 
-    def __init__(self, path: str | Path) -> None:
+    ``busy_timeout``: longest a statement waits for another connection's write
+    lock (s) before :class:`StoreError` (kind ``"locked"``); ``max_bytes``: size
+    limit of the database file (None: the disk's), beyond which writes raise
+    :class:`StoreError` (kind ``"full"``) as a full disk would.
+    """
+
+    def __init__(self, path: str | Path, busy_timeout: float = 2.0, max_bytes: int | None = None) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.busy_timeout = busy_timeout
+        self.max_bytes = max_bytes
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(f"cannot open the run store {self.path}: {exc.strerror or exc}") from exc
         self._local = threading.local()
-        with self._connect() as db:
-            db.executescript(SCHEMA)
+        try:
+            with self._connect() as db:
+                db.executescript(SCHEMA)
+        except sqlite3.Error as exc:
+            raise self._error(exc, "cannot open the run store") from exc
+
+    def _error(self, exc: sqlite3.Error, action: str) -> StoreError:
+        return store_error(exc, action, self.path, self.busy_timeout)
 
     def _connect(self) -> sqlite3.Connection:
         db = getattr(self._local, "db", None)
         if db is None:
             try:
-                db = sqlite3.connect(self.path, timeout=5.0, check_same_thread=False)
+                db = sqlite3.connect(self.path, timeout=self.busy_timeout, check_same_thread=False)
                 db.execute("PRAGMA journal_mode=WAL")
                 db.execute("PRAGMA synchronous=NORMAL")
+                if self.max_bytes is not None:
+                    page = int(db.execute("PRAGMA page_size").fetchone()[0])
+                    db.execute(f"PRAGMA max_page_count = {max(1, self.max_bytes // page)}")
             except sqlite3.Error as exc:
-                raise StoreError(f"cannot open the run store {self.path}: {exc}") from exc
+                raise self._error(exc, "cannot open the run store") from exc
             self._local.db = db
         return db
+
+    def close(self) -> None:
+        """Close this thread's connection (others close when their threads end)."""
+        db = getattr(self._local, "db", None)
+        if db is not None:
+            db.close()
+            self._local.db = None
 
     def add(self, trace: Trace, session_id: str | None = None, events: list[dict[str, Any]] | None = None) -> str:
         """Store a finished run; returns its id."""
@@ -95,7 +145,7 @@ class RunStore:
             with self._connect() as db:
                 db.execute("INSERT INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
         except sqlite3.Error as exc:
-            raise StoreError(f"could not save the run: {exc}") from exc
+            raise self._error(exc, "could not save the run") from exc
         return run_id
 
     def list(self, session_id: str | None = None, limit: int = 200) -> list[RunSummary]:
@@ -109,7 +159,7 @@ class RunStore:
         try:
             rows = self._connect().execute(sql, (*args, limit)).fetchall()
         except sqlite3.Error as exc:
-            raise StoreError(f"could not read the run store: {exc}") from exc
+            raise self._error(exc, "could not read the run store") from exc
         return [RunSummary(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6])) for r in rows]
 
     def get(self, run_id: str) -> RunSummary | None:
@@ -119,7 +169,7 @@ class RunStore:
                 "SELECT id, created, session_id, name, status, controller, metrics FROM runs WHERE id = ?", (run_id,)
             ).fetchone()
         except sqlite3.Error as exc:
-            raise StoreError(f"could not read the run store: {exc}") from exc
+            raise self._error(exc, "could not read the run store") from exc
         return None if r is None else RunSummary(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6]))
 
     def trace(self, run_id: str) -> Trace | None:
@@ -127,7 +177,7 @@ class RunStore:
         try:
             r = self._connect().execute("SELECT scenario, status, trace FROM runs WHERE id = ?", (run_id,)).fetchone()
         except sqlite3.Error as exc:
-            raise StoreError(f"could not read the run store: {exc}") from exc
+            raise self._error(exc, "could not read the run store") from exc
         if r is None:
             return None
         scenario = Scenario.model_validate_json(r[0])
@@ -143,5 +193,63 @@ class RunStore:
             with self._connect() as db:
                 cur = db.execute("DELETE FROM runs WHERE id = ?", (run_id,))
         except sqlite3.Error as exc:
-            raise StoreError(f"could not delete the run: {exc}") from exc
+            raise self._error(exc, "could not delete the run") from exc
         return cur.rowcount > 0
+
+    def count(self) -> int:
+        """Number of stored runs."""
+        try:
+            return int(self._connect().execute("SELECT COUNT(*) FROM runs").fetchone()[0])
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not read the run store") from exc
+
+    # ----- job journal ----------------------------------------------------------
+    def save_job(self, job: dict[str, Any]) -> None:
+        """Insert or replace a job's row: ``id, kind, name, status, created, started, finished, error`` (times in s
+        since the epoch), ``result`` and ``params`` (JSON-ready or None)."""
+        row = tuple(json.dumps(job.get(k)) if k in ("result", "params") and job.get(k) is not None else job.get(k)
+                    for k in _JOB_FIELDS)
+        sql = f"INSERT OR REPLACE INTO jobs ({', '.join(_JOB_FIELDS)}) VALUES ({', '.join('?' * len(_JOB_FIELDS))})"
+        db = self._connect()
+        wait_ms = round(1000 * min(self.busy_timeout, JOURNAL_TIMEOUT_S))
+        try:
+            db.execute(f"PRAGMA busy_timeout = {wait_ms}")
+            with db:
+                db.execute(sql, row)
+        except sqlite3.Error as exc:
+            raise store_error(exc, "could not record the job", self.path, wait_ms / 1000) from exc
+        finally:
+            db.execute(f"PRAGMA busy_timeout = {round(1000 * self.busy_timeout)}")
+
+    def jobs(self, kind: str | None = None, limit: int = 200) -> list[dict[str, Any]]:
+        """The newest ``limit`` journal rows (optionally of one ``kind``), oldest first."""
+        sql = f"SELECT {', '.join(_JOB_FIELDS)} FROM jobs"
+        args: tuple = ()
+        if kind is not None:
+            sql += " WHERE kind = ?"
+            args = (kind,)
+        sql += " ORDER BY created DESC LIMIT ?"
+        try:
+            rows = self._connect().execute(sql, (*args, limit)).fetchall()
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not read the job journal") from exc
+        out = []
+        for r in reversed(rows):
+            job = dict(zip(_JOB_FIELDS, r, strict=True))
+            for k in ("result", "params"):
+                job[k] = json.loads(job[k]) if job[k] is not None else None
+            out.append(job)
+        return out
+
+    def interrupt_jobs(self, error: str) -> list[str]:
+        """Mark every journal row still ``queued`` or ``running`` (its process died) as ``interrupted``; their ids.
+
+        Called once at start-up; also drops all but the newest ``KEEP_JOBS`` rows."""
+        try:
+            with self._connect() as db:
+                db.execute("DELETE FROM jobs WHERE id NOT IN (SELECT id FROM jobs ORDER BY created DESC LIMIT ?)", (KEEP_JOBS,))
+                ids = [r[0] for r in db.execute("SELECT id FROM jobs WHERE status IN ('queued', 'running')")]
+                db.execute("UPDATE jobs SET status = 'interrupted', error = ? WHERE status IN ('queued', 'running')", (error,))
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not update the job journal") from exc
+        return ids

@@ -1,0 +1,310 @@
+"""REST under load: scripted traffic at a steady rate while N live sessions stream to their console tabs.
+
+Starts an mmlab server in this process (loopback, free ports; bench/_harness.py)
+and, as bench/sessions_load.py does, ``--sessions`` headless websocket tabs on
+the console (each gets its own session, GUI and every scene/plot update) running
+a long whole-robot scenario in real time. A separate client process then sends
+REST requests on an open-loop schedule: request i is due at start + i / rate,
+whatever happened to the earlier ones, and its latency is counted from that due
+time, so a stalled server shows up as latency instead of as fewer requests
+(no coordinated omission). The mix: session snapshot (GET), gains (PUT), stored
+runs (GET), stability check (GET), disturbance (POST), each on a random session
+with the instructor token.
+
+Printed: REST latency p50/p99/max (ms), errors (any non-2xx or exception), how
+late the client itself sent (its own health), and each session's max lag behind
+real time (wall time since its run started minus simulated time, sampled every
+20 ms). Target: 0 errors, p99 < 100 ms at 50 requests/s with 8 sessions, max
+lag <= 100 ms. ``--find-max`` runs 20 s steps at 4, 6, 8, 10, 12 sessions (a
+fresh server each, stopping at the first step that fails) and reports the
+largest that holds real time with 0 errors.
+The figures include whatever else the machine runs: note its load.
+
+    python bench/rest_load.py [--sessions 8] [--rate 50] [--seconds 60] [--no-console]
+    python bench/rest_load.py --find-max [--steps 4,6,8,10,12] [--step-seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import multiprocessing as mp
+import os
+import random
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+BENCH = Path(__file__).resolve().parent
+LAG_TARGET_S = 0.100
+P99_TARGET_S = 0.100
+MIX: tuple[tuple[str, float], ...] = (("snapshot", 0.40), ("gains", 0.20), ("runs", 0.15), ("stability", 0.15),
+                                      ("disturbance", 0.10))
+"""Request kinds and their shares of the traffic."""
+BASE_GAINS = {"waist": (100.0, 10.0), "shoulder": (100.0, 5.0), "elbow": (50.0, 2.0)}
+"""Arm gains of the bench scenario (kp, kd); PUT /gains scales them by 0.8-1.25."""
+
+
+# ----- the client process (no server imports: it only speaks HTTP) -----------------------------------------
+def plan(ids: list[str], rate: float, seconds: float, seed: int = 1) -> list[tuple[float, str, str, str, Any]]:
+    """The schedule: (due time after start (s), kind, method, path, JSON body or None) per request."""
+    rng = random.Random(seed)
+    kinds, weights = zip(*MIX, strict=True)
+    out = []
+    for i in range(int(rate * seconds)):
+        sid = rng.choice(ids)
+        kind = rng.choices(kinds, weights)[0]
+        if kind == "snapshot":
+            req = ("GET", f"/sessions/{sid}", None)
+        elif kind == "gains":
+            axis = rng.choice(tuple(BASE_GAINS))
+            kp, kd = BASE_GAINS[axis]
+            scale = rng.uniform(0.8, 1.25)
+            req = ("PUT", f"/sessions/{sid}/gains", {axis: {"kp": kp * scale, "kd": kd * scale}})
+        elif kind == "runs":
+            req = ("GET", "/runs?limit=50", None)
+        elif kind == "stability":
+            req = ("GET", f"/sessions/{sid}/stability", None)
+        else:
+            axis = rng.choice(tuple(BASE_GAINS))
+            req = ("POST", f"/sessions/{sid}/disturbances", {"kind": "axis", "axis": axis, "magnitude": rng.uniform(-0.5, 0.5),
+                                                            "t0": 0.0, "t1": 0.05})
+        out.append((i / rate, kind, *req))
+    return out
+
+
+async def _drive(base: str, headers: dict[str, str], schedule: list[tuple[float, str, str, str, Any]],
+                 timeout: float) -> dict[str, Any]:
+    import httpx
+
+    latencies: list[float] = []
+    send_late: list[float] = []
+    errors: dict[str, int] = {}
+    per_kind: dict[str, list[float]] = {}
+    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=timeout,
+                                 limits=httpx.Limits(max_connections=200, max_keepalive_connections=50)) as client:
+        await client.get("/health")  # open a connection before the clock starts
+
+        async def fire(due: float, kind: str, method: str, path: str, body: Any) -> None:
+            send_late.append(time.perf_counter() - due)
+            try:
+                r = await client.request(method, path, json=body)
+                ok, what = 200 <= r.status_code < 300, f"{kind}: HTTP {r.status_code}"
+            except Exception as exc:  # counted, the schedule goes on
+                ok, what = False, f"{kind}: {type(exc).__name__}"
+            elapsed = time.perf_counter() - due
+            latencies.append(elapsed)
+            per_kind.setdefault(kind, []).append(elapsed)
+            if not ok:
+                errors[what] = errors.get(what, 0) + 1
+
+        start = time.perf_counter() + 0.1
+        tasks = []
+        for offset, kind, method, path, body in schedule:
+            due = start + offset
+            delay = due - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            tasks.append(asyncio.create_task(fire(due, kind, method, path, body)))
+        await asyncio.gather(*tasks)
+        wall = time.perf_counter() - start
+    return {"latencies": latencies, "send_late": send_late, "errors": errors, "per_kind": per_kind, "wall": wall}
+
+
+def client_main(conn: Connection, base: str, headers: dict[str, str], ids: list[str], rate: float, seconds: float,
+                timeout: float) -> None:
+    """Child process: wait for "go", run the schedule, send the results back."""
+    schedule = plan(ids, rate, seconds)
+    conn.send("ready")
+    conn.recv()
+    conn.send(asyncio.run(_drive(base, headers, schedule, timeout)))
+
+
+# ----- the server side --------------------------------------------------------------------------------------
+@dataclass
+class StepResult:
+    """One load step: sessions, REST figures (s) and per-session max lag (s)."""
+
+    sessions: int
+    rate: float
+    seconds: float
+    latencies: list[float]
+    send_late: list[float]
+    errors: dict[str, int]
+    per_kind: dict[str, list[float]]
+    max_lags: list[float]
+    statuses: list[str]
+    controllers: list[str]
+    tab_errors: set[str] = field(default_factory=set)
+    load: float = 0.0
+    server_cpu: float = 0.0
+    """CPU seconds per wall second of the server process (tabs included), over the traffic."""
+    probe_late: float = 0.0
+    """Latest wake-up of a bare 10 ms sleep loop in the server process (s): the machine and GIL baseline."""
+
+    @property
+    def error_count(self) -> int:
+        return sum(self.errors.values())
+
+    @property
+    def worst_lag(self) -> float:
+        return max(self.max_lags, default=float("inf"))
+
+    def holds(self) -> bool:
+        """Real time (max lag <= 100 ms), every session still running, 0 REST errors."""
+        return (self.worst_lag <= LAG_TARGET_S and self.error_count == 0 and len(self.max_lags) == self.sessions
+                and all(s == "running" for s in self.statuses))
+
+
+def run_step(sessions: int, rate: float, seconds: float, timeout: float, console: bool = True) -> StepResult:
+    """A fresh server, ``sessions`` tabs running, ``seconds`` of REST traffic at ``rate`` requests/s
+    (``console=False``: sessions from POST /sessions, nothing published)."""
+    import httpx
+
+    sys.path.insert(0, str(BENCH))
+    from _harness import INSTRUCTOR, running_server
+    from sessions_load import HeadlessTab, long_scenario
+
+    stop = threading.Event()
+    with running_server(max_sessions=max(12, sessions), console=console) as (base, app), \
+            httpx.Client(base_url=base, timeout=30.0) as http:
+        tabs: list[HeadlessTab] = []
+        if app.state.console is not None:
+            tabs = [HeadlessTab(app.state.viser_port, stop) for _ in range(sessions)]
+            for tab in tabs:
+                tab.start()
+            deadline = time.monotonic() + 30.0
+            while len(app.state.console.clients()) < sessions and time.monotonic() < deadline:
+                time.sleep(0.05)
+            ids = [state.session.id for state in app.state.console.clients()]
+            print(f"  console: {len(ids)} headless tabs connected, each with its own session", flush=True)
+        else:
+            ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(sessions)]
+            print("  console not available: sessions created over REST, no publishing", flush=True)
+        for k, sid in enumerate(ids):
+            r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(min(290.0, 2.0 * seconds + 20.0), k), headers=INSTRUCTOR)
+            assert r.status_code == 200, r.text
+        seed = {"name": "seed", "model": "arm", "timing": {"duration": 0.5}}
+        for _ in range(3):  # something for GET /runs to list
+            assert http.post("/scenarios/run", json=seed).status_code == 200
+        live = [app.state.manager.get(sid) for sid in ids]
+        warm_up = {kind: (method, path, body) for _, kind, method, path, body in reversed(plan(ids, 200.0, 1.0, seed=2))}
+        for method, path, body in warm_up.values():  # every route once before the clock starts, not measured
+            http.request(method, path, json=body, headers=INSTRUCTOR)
+
+        ctx = mp.get_context("spawn")
+        here, there = ctx.Pipe()
+        client = ctx.Process(target=client_main, args=(there, base, INSTRUCTOR, ids, rate, seconds, timeout),
+                             name="rest-load-client", daemon=True)
+        client.start()
+        if not here.poll(60.0) or here.recv() != "ready":
+            raise RuntimeError("the load client did not start")
+        starts: dict[str, float] = {}
+        for s in live:
+            starts[s.id] = time.perf_counter()  # before the request: a conservative (larger) lag
+            http.post(f"/sessions/{s.id}/run", headers=INSTRUCTOR)
+        here.send("go")
+        cpu0, wall0 = os.times(), time.perf_counter()
+        lags: dict[str, float] = {s.id: 0.0 for s in live}
+        late = [0.0]
+        done = threading.Event()
+
+        def probe() -> None:
+            last = time.perf_counter()
+            while not done.is_set():
+                time.sleep(0.01)
+                now = time.perf_counter()
+                late[0] = max(late[0], now - last - 0.01)
+                last = now
+
+        prober = threading.Thread(target=probe, name="bench-probe", daemon=True)
+        prober.start()
+        while not here.poll(0.02):
+            now = time.perf_counter()
+            for s in live:
+                if s.status == "running":
+                    lags[s.id] = max(lags[s.id], (now - starts[s.id]) * s.speed - s.sim.t)
+        out = here.recv()
+        cpu1, wall = os.times(), time.perf_counter() - wall0
+        done.set()
+        client.join(10.0)
+        statuses = [s.status for s in live]
+        controllers = [s.scenario.controller.kind for s in live]
+        stop.set()
+        tab_errors = {t.error for t in tabs if t.error}
+    cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    return StepResult(sessions, rate, seconds, out["latencies"], out["send_late"], out["errors"], out["per_kind"],
+                      [lags[s.id] for s in live], statuses, controllers, tab_errors, os.getloadavg()[0], cpu / wall, late[0])
+
+
+def ms(x: float) -> str:
+    return f"{1e3 * x:6.1f}"
+
+
+def report(step: StepResult, per_session: bool = True) -> None:
+    from _harness import percentile
+
+    lat = step.latencies
+    print(f"  REST: {len(lat)} requests due at {step.rate:g}/s over {step.seconds:g} s: p50 {ms(percentile(lat, 50))} ms   "
+          f"p99 {ms(percentile(lat, 99))} ms   max {ms(max(lat, default=float('nan')))} ms   errors {step.error_count}")
+    for kind, values in sorted(step.per_kind.items()):
+        print(f"    {kind:<12} n={len(values):<5} p50 {ms(percentile(values, 50))} ms   p99 {ms(percentile(values, 99))} ms   "
+              f"max {ms(max(values))} ms")
+    if step.errors:
+        print(f"    errors: {', '.join(f'{k} x{v}' for k, v in sorted(step.errors.items()))}")
+    print(f"  client sent up to {ms(max(step.send_late, default=0.0)).strip()} ms after the due time "
+          f"(p99 {ms(percentile(step.send_late, 99)).strip()} ms): above a few ms the client itself was starved")
+    if per_session:
+        for i, (lag, kind, status) in enumerate(zip(step.max_lags, step.controllers, step.statuses, strict=True)):
+            print(f"  session {i:2d} ({kind:<13}) max lag {ms(lag)} ms   {status}")
+    print(f"  worst session lag {ms(step.worst_lag).strip()} ms (target <= {LAG_TARGET_S * 1e3:.0f} ms)")
+    print(f"  server process CPU {100 * step.server_cpu:.0f} % of one core; a bare 10 ms sleep loop in it woke up to "
+          f"{ms(step.probe_late).strip()} ms late; load average {step.load:.2f} on {os.cpu_count()} cores")
+    if step.tab_errors:
+        print(f"  tab errors: {step.tab_errors}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sessions", type=int, default=8)
+    parser.add_argument("--rate", type=float, default=50.0, help="REST requests per second (open loop)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the REST traffic (s)")
+    parser.add_argument("--timeout", type=float, default=10.0, help="per-request timeout (s); a timeout is an error")
+    parser.add_argument("--no-console", action="store_true", help="REST sessions only, no viser console (to separate costs)")
+    parser.add_argument("--find-max", action="store_true", help="step up the sessions; report the most that hold real time")
+    parser.add_argument("--steps", default="4,6,8,10,12", help="--find-max: session counts to try, in order")
+    parser.add_argument("--step-seconds", type=float, default=20.0, help="--find-max: seconds per step")
+    args = parser.parse_args()
+    sys.path.insert(0, str(BENCH))
+    from _harness import percentile
+
+    if not args.find_max:
+        print(f"{args.sessions} sessions, REST at {args.rate:g} requests/s for {args.seconds:g} s", flush=True)
+        step = run_step(args.sessions, args.rate, args.seconds, args.timeout, not args.no_console)
+        report(step)
+        p99 = percentile(step.latencies, 99)
+        ok = step.holds() and p99 < P99_TARGET_S
+        print(f"target: 0 errors, p99 < {P99_TARGET_S * 1e3:.0f} ms, max lag <= {LAG_TARGET_S * 1e3:.0f} ms: "
+              f"{'PASS' if ok else 'FAIL'}")
+        return 0 if ok else 1
+    best: int | None = None
+    for n in (int(x) for x in args.steps.split(",")):
+        print(f"step: {n} sessions, REST at {args.rate:g} requests/s for {args.step_seconds:g} s", flush=True)
+        step = run_step(n, args.rate, args.step_seconds, args.timeout, not args.no_console)
+        report(step, per_session=False)
+        held = step.holds()
+        print(f"  -> {'holds' if held else 'does not hold'} real time with 0 errors", flush=True)
+        if not held:
+            break
+        best = n
+    print(f"largest session count holding real time (max lag <= {LAG_TARGET_S * 1e3:.0f} ms) with 0 REST errors at "
+          f"{args.rate:g} requests/s: {best if best is not None else 'none of the steps'}")
+    return 0 if best is not None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
