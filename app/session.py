@@ -14,6 +14,8 @@ ticks every running session from one thread.
 
 from __future__ import annotations
 
+import logging
+import queue
 import secrets
 import threading
 import time
@@ -29,6 +31,8 @@ from sim.metrics import axis_metrics, itae_increment
 from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace
+
+log = logging.getLogger("mmlab.sessions")
 
 LIVE_RATE_HZ = 1000.0
 PLOT_RATE_HZ = 50.0
@@ -121,8 +125,10 @@ class LiveSession:
     """One student's (or script's) robot: configuration, simulation, live data."""
 
     def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,
-                 owner: str = "student") -> None:
+                 owner: str = "student", writer: RunWriter | None = None) -> None:
         self.id = session_id
+        self.writer = writer
+        self._save_inline = False
         self.secret = secret
         self.owner = owner
         self.store = store
@@ -268,7 +274,11 @@ class LiveSession:
         self._on_finish.append(callback)
 
     def tick(self, wall_dt: float) -> None:
-        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager)."""
+        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager).
+
+        A run that ends here is saved from the session's :class:`RunWriter`
+        when it has one, so a slow or locked store does not hold up the
+        manager's other sessions (:meth:`advance_now` saves before it returns)."""
         with self.lock:
             if self.status != "running":
                 return
@@ -293,7 +303,11 @@ class LiveSession:
                 raise SessionError(f"the run has {self.status}; reset the session first")
             previous = self.status
             self.status = "running"
-            self.tick(seconds / self.speed)
+            self._save_inline = True
+            try:
+                self.tick(seconds / self.speed)
+            finally:
+                self._save_inline = False
             if self.status == "running":
                 self.status = previous if previous != "ready" else "paused"
 
@@ -333,14 +347,25 @@ class LiveSession:
                                    self.sim.t_fail, 0.0)
         result = self._result(trace)
         self.message = f"run {self.status}" + (f" at t = {self.sim.t_fail:.3f} s" if self.sim.t_fail is not None else "")
+        self.results.append(result)
+        events = list(self.record.events)
+        if self.store is not None and self.writer is not None and not self._save_inline:
+            self.writer.submit(lambda: self._save(trace, events, result))
+        else:
+            self._save(trace, events, result)
+
+    def _save(self, trace: Trace, events: list[dict[str, Any]], result: dict[str, Any]) -> None:
+        """Store the finished run (its id goes into ``result``), then tell the on_finish callbacks."""
+        run_id, problem = None, ""
         if self.store is not None:
             try:
-                result["run_id"] = self.store.add(trace, self.id, self.record.events)
+                run_id = self.store.add(trace, self.id, events)
             except StoreError as exc:
-                result["run_id"] = None
-                self.message = f"{self.message}; not saved: {exc}"
-        self.results.append(result)
-        self._touch()
+                problem = f"; not saved: {exc}"
+        with self.lock:
+            result["run_id"] = run_id
+            self.message += problem
+            self._touch()
         for cb in list(self._on_finish):
             cb(self, result)
 
@@ -431,6 +456,32 @@ class LiveSession:
                 "message": report.message()}
 
 
+class RunWriter:
+    """Saves finished runs from its own thread, in the order they finished."""
+
+    def __init__(self) -> None:
+        self._queue: queue.Queue[Callable[[], None]] = queue.Queue()
+        self._thread = threading.Thread(target=self._loop, name="mmlab-run-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        self._queue.put(job)
+
+    def _loop(self) -> None:
+        while True:
+            job = self._queue.get()
+            try:
+                job()
+            except Exception:  # a failed save is reported by the job itself; never stop the writer
+                log.exception("saving a finished run failed")
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until what was queued so far is saved (False on timeout)."""
+        done = threading.Event()
+        self._queue.put(done.set)
+        return done.wait(timeout)
+
+
 class SessionLimitError(SessionError):
     """No room for another session."""
 
@@ -448,6 +499,7 @@ class SessionManager:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._writer = RunWriter()
         self.max_lag = 0.0
 
     def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
@@ -457,7 +509,7 @@ class SessionManager:
                 raise SessionLimitError(
                     f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
             sid = secrets.token_hex(6)
-            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner)
+            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
             self._sessions[sid] = session
             return session
 
@@ -472,6 +524,14 @@ class SessionManager:
     def delete(self, session_id: str) -> bool:
         with self._lock:
             return self._sessions.pop(session_id, None) is not None
+
+    def replace(self, session: Any) -> bool:
+        """Put ``session`` where the session with its id is (e.g. the same session on the robots); False if gone."""
+        with self._lock:
+            if session.id not in self._sessions:
+                return False
+            self._sessions[session.id] = session
+            return True
 
     def _reap_locked(self) -> None:
         now = time.time()
@@ -488,10 +548,12 @@ class SessionManager:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop ticking and save the runs that have finished."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+        self._writer.flush()
 
     def _loop(self) -> None:
         period = 1.0 / self.tick_hz
