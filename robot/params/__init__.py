@@ -8,7 +8,9 @@ model uncertainty, or a scenario's ``params`` block) are dotted keys, e.g.
 
 from __future__ import annotations
 
+import copy
 import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -113,10 +115,15 @@ def _apply_override(tree: dict[str, Any], key: str, value: Any) -> None:
     node[leaf] = value
 
 
-def raw_params() -> dict[str, Any]:
-    """The parameter file as plain nested dicts and lists."""
-    with PARAMS_FILE.open() as fh:
+@lru_cache(maxsize=4)
+def _parsed(path: Path, mtime_ns: int) -> dict[str, Any]:
+    with path.open() as fh:
         return yaml.safe_load(fh)
+
+
+def raw_params() -> dict[str, Any]:
+    """The parameter file as plain nested dicts and lists (a fresh copy; parsed again when the file changes)."""
+    return copy.deepcopy(_parsed(PARAMS_FILE, PARAMS_FILE.stat().st_mtime_ns))
 
 
 def load_params(overrides: dict[str, Any] | None = None) -> RobotParams:
