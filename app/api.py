@@ -10,6 +10,7 @@ tick thread) for long.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -399,17 +400,21 @@ def validation_tests() -> list[dict[str, str]]:
     return [{"name": t.name, "title": t.title} for t in VALIDATION_TESTS]
 
 
-@router.get("/health", response_model=Health, tags=["reference"])
-def health(request: Request) -> Health:
-    """Liveness, load and the console's real port."""
+@functools.lru_cache(maxsize=1)
+def _package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        ver = version("mmlab")
+        return version("mmlab")
     except PackageNotFoundError:
-        ver = "unknown"
+        return "unknown"
+
+
+@router.get("/health", response_model=Health, tags=["reference"])
+def health(request: Request) -> Health:
+    """Liveness, load and the console's real port."""
     state = request.app.state
-    return Health(status="ok", version=ver, sessions=len(state.manager.list()), max_sessions=state.manager.max_sessions,
+    return Health(status="ok", version=_package_version(), sessions=len(state.manager.list()), max_sessions=state.manager.max_sessions,
                   jobs_pending=state.jobs.pending(), console=state.console is not None, viser_port=state.viser_port,
                   console_url=_console_url(request))
 router.include_router(sweeps_router)  # /sweeps: ITAE grid tuning
