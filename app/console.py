@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import viser
@@ -68,6 +69,7 @@ class Console:
         self.target_xy = target_xy
         self._states: dict[int, ClientState] = {}
         self._refused: set[int] = set()
+        self._tab_hooks: list[Callable[[ClientState], None]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="mmlab-console", daemon=True)
@@ -101,6 +103,17 @@ class Console:
                 self.manager.delete(session.id)
                 return
             self._states[client.client_id] = state
+        for hook in list(self._tab_hooks):
+            try:
+                hook(state)
+            except Exception:
+                log.exception("extra controls failed for client %s", client.client_id)
+
+    def add_tab_hook(self, hook: Callable[[ClientState], None]) -> None:
+        """Run ``hook(state)`` for every tab, those connected now and those to come (extra controls)."""
+        self._tab_hooks.append(hook)
+        for state in self.clients():
+            hook(state)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:

@@ -264,10 +264,18 @@ def _itae_figure(report: LabReport, path: Path) -> None:
 def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
                  object_xyz: Sequence[float] = (4.0, 1.2, 0.3), duration: float | None = None,
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
-                 limits: SafetyLimits | None = None, log: Callable[[str], None] = print) -> LabReport:
+                 limits: SafetyLimits | None = None, simulated_time: bool = False,
+                 log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
-    camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose."""
+    camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose.
+
+    ``simulated_time``: the emulators run in this process on ``sim://`` links and everything
+    (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
+    the same runs, deterministic whatever the machine does, usually faster than real time."""
+    if simulated_time:
+        return _run_simulated(repeats=repeats, controllers=controllers, object_xyz=object_xyz, duration=duration,
+                              base_baud=base_baud, switch_baud=switch_baud, seed=seed, limits=limits, log=log)
     import sys
     import time
 
@@ -298,6 +306,40 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                 base.close()
     finally:
         sys.setswitchinterval(previous)
+
+
+def _run_simulated(*, repeats: int, controllers: Sequence[str], object_xyz: Sequence[float], duration: float | None,
+                   base_baud: int, switch_baud: int | None, seed: int, limits: SafetyLimits | None,
+                   log: Callable[[str], None]) -> LabReport:
+    """:func:`run_emulated` on a SimClock (this thread takes part until the runs end)."""
+    from robot.hardware.backend import open_drivers
+    from robot.hardware.clock import SimClock
+    from robot.hardware.motion_sim import EmulatedRobots
+    from robot.vision import RedSphere, SyntheticCamera
+
+    clock = SimClock()
+    try:
+        with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock) as emu:
+            arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
+            assert arm is not None and base is not None
+            camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
+
+            def read() -> Frame:
+                s = emu.plant.base_state
+                return camera.render((s.x, s.y, s.theta))
+
+            def place(rep: int, ctrl: str) -> None:
+                emu.place(ARM_START)
+                clock.sleep(0.35)  # a fresh SIP after the teleport
+
+            try:
+                return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
+                                    mount=camera.mount, duration=duration, limits=limits, log=log)
+            finally:
+                arm.close()
+                base.close()
+    finally:
+        clock.detach()
 
 
 def run_hardware(arm_port: str, base_port: str, camera: str, *, repeats: int = 7,

@@ -1,9 +1,10 @@
-"""End to end: the chapter-4 protocol on the emulated robots (short runs)."""
+"""End to end: the chapter-4 protocol on the emulated robots (short runs), in simulated and in real time."""
 
 from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +14,7 @@ from app.cli import main
 OBJECT = (2.6, 0.3, 0.3)
 
 
-@pytest.mark.realtime  # real time against emulators: see tests/hardware/test_backend.py
-@pytest.mark.flaky(reruns=2, reruns_delay=1)
-def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
-    out = tmp_path / "lab"
-    # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
-    # tested in tests/hardware/test_backend.py, here it must not end the protocol run
-    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9", "--watchdog-periods", "25",
-                 "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
-    text = capsys.readouterr().out
-    assert code == 0, text
+def _check_report(out: Path) -> None:
     md = (out / "lab_protocol.md").read_text()
     for thesis_value in ("7.80", "7.85", "2.78", "3.95", "4.49", "6.31", "11.65", "50.00", "1.47", "3.97"):
         assert thesis_value in md
@@ -41,3 +33,28 @@ def test_lab_protocol_on_the_emulated_robots(tmp_path, capsys) -> None:
         assert math.isclose(run["goal"]["final_heading_deg"], math.degrees(azimuth) - 40.0, abs_tol=3.0)
     for name in ("itae_average.png", "run1_ctp_decoupled.png", "run1_pd.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
+    """Deterministic: the loop's limits (watchdog at 5 late periods, 200 ms links) as on the robots."""
+    out = tmp_path / "lab"
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--simulated-time", "--duration", "9",
+                 "--object", ",".join(map(str, OBJECT)), "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    _check_report(out)
+    data = json.loads((out / "lab_protocol.json").read_text())
+    assert data["loop"]["mean_rate_hz"] == pytest.approx(25.0, abs=0.1)  # the 25 Hz grid, exactly in the clock's time
+
+
+@pytest.mark.realtime  # real time against emulators: see tests/hardware/test_backend_realtime.py
+@pytest.mark.flaky(reruns=2, reruns_delay=1)
+def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> None:
+    out = tmp_path / "lab"
+    # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
+    # tested in simulated time, here it must not end the protocol run
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9", "--watchdog-periods", "25",
+                 "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    _check_report(out)

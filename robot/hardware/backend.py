@@ -32,8 +32,14 @@ inside the joint ranges; every command is clipped to :class:`SafetyLimits`.
 Faults (a :class:`~robot.hardware.errors.HardwareError` such as
 LinkLostError, a measured joint out of range, the loop late by
 ``late_periods`` periods, seen by a watchdog thread) stop the base, freeze
-the arm, mark the backend ``faulted`` and keep the trace so far;
+the arm, mark the backend ``faulted`` and keep the trace so far; the
+Pioneer's reader thread reports a lost link at once, between periods.
 :meth:`HardwareBackend.estop` does the same from any thread at once.
+
+Time comes from a :class:`~robot.hardware.clock.Clock` (the drivers' by
+default: real time, or a :class:`~robot.hardware.clock.SimClock` behind
+``sim://`` links, where the loop, the watchdog and the emulators share one
+simulated time and the limits above hold exactly whatever the machine does).
 """
 
 from __future__ import annotations
@@ -41,12 +47,12 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from robot.hardware.clock import REAL_CLOCK, Clock
 from robot.hardware.errors import HardwareError, LinkLostError
 from robot.hardware.katana import KatanaDriver
 from robot.hardware.motion_sim import wrap_angle
@@ -79,6 +85,24 @@ def hardware_controller(kind: str, model: str = "mobile_manipulator") -> Control
     table = HARDWARE_GAINS["pd" if kind == "pd" else "ctp"]
     gains = {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items() if a in AXES[model]}
     return ControllerSpec.model_validate({"kind": kind, "gains": gains})
+
+
+def hardware_loop_radius(kind: str, kp: float, kd: float, rate_hz: float = 25.0) -> float:
+    """Spectral radius of one axis's loop on the robots, linearised, the servo one period behind.
+
+    PD (a velocity setpoint, integrated into the position target): ``q' = q + dt (Kp e + Kd de)``;
+    CTP (an acceleration, integrated twice): ``v' = v + dt (Kp e + Kd de)``, ``q' = q + dt v'``;
+    in both the measured position is the previous target and the rate the backward difference of
+    the measured positions. Below 1 the loop settles; Kp in 1/s (PD) or 1/s^2 (CTP), Kd in - or 1/s.
+    """
+    dt = 1.0 / rate_hz
+    if kind == "pd":  # x = [q_target, p, p_prev]
+        A = np.array([[1.0, -dt * kp - kd, kd], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    else:  # x = [q_target, v_target, p, p_prev]
+        acc = np.array([0.0, 0.0, -kp - kd / dt, kd / dt])
+        vel = np.array([0.0, 1.0, 0.0, 0.0]) + dt * acc
+        A = np.array([np.array([1.0, 0.0, 0.0, 0.0]) + dt * vel, vel, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
 @dataclass(frozen=True)
@@ -140,21 +164,23 @@ class HardwareBackend:
         limits: safety limits.
         lock: the hardware lock; :meth:`start` claims it for ``holder``.
         holder: id of whoever drives the robots through this backend.
+        clock: the loop's time (default: the drivers' clock).
     """
 
     def __init__(self, scenario: Scenario, *, arm: KatanaDriver | None = None, base: PioneerDriver | None = None,
                  config: LoopConfig | None = None, limits: SafetyLimits | None = None, lock: HardwareLock | None = None,
-                 holder: str = "backend") -> None:
+                 holder: str = "backend", clock: Clock | None = None) -> None:
         self.arm, self.base = arm, base
+        self.clock: Clock = clock or getattr(arm, "clock", None) or getattr(base, "clock", None) or REAL_CLOCK
         self.config = config or LoopConfig()
         self.limits = limits or SafetyLimits()
         self.lock = lock or HardwareLock()
         self.holder = holder
         self.dt = 1.0 / self.config.rate_hz
-        self._io = threading.RLock()
-        self._state = threading.RLock()
+        self._io = self.clock.rlock()
+        self._state = self.clock.rlock()
         self._fault_lock = threading.Lock()
-        self._stop = threading.Event()
+        self._stop = self.clock.event()
         self._thread: threading.Thread | None = None
         self._watchdog: threading.Thread | None = None
         self.fault: Fault | None = None
@@ -274,9 +300,11 @@ class HardwareBackend:
         self._estop = False
         self._init_run()
         self.status = "running"
-        self._beat = time.monotonic()
-        self._thread = threading.Thread(target=self._loop, name="mmlab-hw-loop", daemon=True)
-        self._watchdog = threading.Thread(target=self._watch, name="mmlab-hw-watchdog", daemon=True)
+        self._beat = self.clock.now()
+        if self.base is not None:
+            self.base.on_link_lost = self._on_base_link_lost
+        self._thread = self.clock.thread(self._loop, "mmlab-hw-loop")
+        self._watchdog = self.clock.thread(self._watch, "mmlab-hw-watchdog")
         self._thread.start()
         self._watchdog.start()
 
@@ -307,17 +335,18 @@ class HardwareBackend:
             self.status = "stopped"
 
     def estop(self) -> None:
-        """Emergency stop from any thread: ESTOP to the base and FREEZE to the arm right away."""
+        """Emergency stop from any thread: ESTOP to the base and FREEZE to the arm right away
+        (the status reads ``estopped`` before the commands go out, so no one sees the run end otherwise)."""
         self._estop = True
+        with self._fault_lock:
+            if self.fault is None:
+                self.fault = Fault("estop", "emergency stop", self.t, at=self.clock.now())
+            self.status = "estopped"
         self._stop.set()
         if self.base is not None:
             with contextlib.suppress(HardwareError):
                 self.base.estop()
         self._freeze_arm()
-        with self._fault_lock:
-            if self.fault is None:
-                self.fault = Fault("estop", "emergency stop", self.t)
-            self.status = "estopped"
 
     # ----- the loop -------------------------------------------------------------
     def _init_run(self) -> None:
@@ -337,7 +366,7 @@ class HardwareBackend:
             motors = [self.arm.config(jm.motor) for jm in self.arm.joint_map]
             self._arm_amax = np.array([0.8 * m.counts_to_accel(cfg.arm_accel_counts) for m in motors])
             self._arm_vmax = np.array([0.9 * m.counts_to_speed(cfg.arm_speed_counts) for m in motors])
-        self._t0 = time.monotonic()
+        self._t0 = self.clock.now()
         p, _v = self._measure(0.0)
         self._refs = [encode_reference(self.scenario.reference.get(a), float(p[i])) for i, a in enumerate(self.axes)]
         if self._last_q_arm is not None:
@@ -376,7 +405,7 @@ class HardwareBackend:
         if self.arm is not None and "waist" in self.axes:
             with self._io:
                 q = self.arm.read_joint_angles()
-            now = time.monotonic()
+            now = self.clock.now()
             k = self.axes.index("waist")
             p[k:k + 3] = q
             if self._arm_prev is not None and now > self._arm_prev[0]:
@@ -475,7 +504,7 @@ class HardwareBackend:
         last = None
         try:
             while not self._stop.is_set():
-                now = time.monotonic()
+                now = self.clock.now()
                 t = now - self._t0
                 if t > self._duration + 1e-9:
                     break
@@ -487,16 +516,16 @@ class HardwareBackend:
                 last = now
                 self._command(p, v, acc if self.controller_spec.kind != "pd" else out, step)
                 self._record(t, p, v, r, rd, out, u)
-                self._beat = time.monotonic()
+                self._beat = self.clock.now()
                 self.periods.append(self._beat - now)
                 k += 1
                 target = self._t0 + k * period
-                wait = target - time.monotonic()
+                wait = target - self.clock.now()
                 if wait < 0:
                     skipped = math.floor(-wait / period) + 1
                     self.overruns += 1
                     k += skipped - 1
-                    wait = self._t0 + k * period - time.monotonic()
+                    wait = self._t0 + k * period - self.clock.now()
                 if wait > 0:
                     self._stop.wait(wait)
         except _JointLimitError as exc:
@@ -508,7 +537,7 @@ class HardwareBackend:
         except Exception as exc:  # keep the robots safe whatever broke
             self._fail("error", f"{type(exc).__name__}: {exc}")
             return
-        if not self._estop:
+        if not self._estop and self.fault is None:  # a fault or an e-stop halted the robots already
             self._halt()
             with self._state:
                 if self.status == "running":
@@ -517,16 +546,21 @@ class HardwareBackend:
     def _watch(self) -> None:
         limit = self.limits.late_periods * self.dt
         while self.running and not self._stop.is_set():
-            if time.monotonic() - self._beat > limit:
+            if self.clock.now() - self._beat > limit:
                 self._fail("watchdog", f"control loop more than {self.limits.late_periods} periods late")
                 return
             self._stop.wait(0.5 * self.dt)
+
+    def _on_base_link_lost(self, error: LinkLostError) -> None:
+        """The Pioneer's reader thread saw the link go: fault now, not at the next period."""
+        if self.running and not self._stop.is_set():
+            self._fail("link_lost", str(error))
 
     def _fail(self, kind: str, message: str) -> None:
         with self._fault_lock:  # never the loop's locks: the watchdog must not wait for a stalled loop
             if self.fault is not None:
                 return
-            self.fault = Fault(kind, message, self.t)
+            self.fault = Fault(kind, message, self.t, at=self.clock.now())
             self.t_fail = self.t
             self.status = "faulted"
         self._stop.set()
@@ -600,23 +634,25 @@ class _JointLimitError(HardwareError):
 
 
 def open_drivers(arm_port: str | None, base_port: str | None, *, base_baud: int = 9600,
-                 switch_baud: int | None = None) -> tuple[KatanaDriver | None, PioneerDriver | None]:
+                 switch_baud: int | None = None, reply_timeout: float = 0.06, arm_link_timeout: float = 0.16,
+                 base_link_timeout: float = 0.18) -> tuple[KatanaDriver | None, PioneerDriver | None]:
     """Drivers with loop-friendly timeouts (connected).
 
-    Katana: 60 ms per reply, link lost after 160 ms of silence (one retry fits);
-    Pioneer at ``base_baud`` (power-on 9600), optionally switched to ``switch_baud``
-    (e.g. 38400; a robot left at that speed by an earlier session is found there too),
-    link lost after 180 ms without a byte (SIPs come every 100 ms).
+    Katana: ``reply_timeout`` per reply (60 ms), link lost after ``arm_link_timeout`` of
+    silence (160 ms: one retry fits); Pioneer at ``base_baud`` (power-on 9600), optionally
+    switched to ``switch_baud`` (e.g. 38400; a robot left at that speed by an earlier
+    session is found there too), link lost after ``base_link_timeout`` without a byte
+    (180 ms; SIPs come every 100 ms). Times in s.
     """
     arm = base = None
     try:
         if arm_port:
-            arm = KatanaDriver(arm_port, reply_timeout=0.06, link_timeout=0.16)
+            arm = KatanaDriver(arm_port, reply_timeout=reply_timeout, link_timeout=arm_link_timeout)
             arm.connect()
         if base_port:
             bauds = (base_baud, switch_baud) if switch_baud and switch_baud != base_baud else (base_baud,)
             base = PioneerDriver(base_port, base_baud, baud_candidates=bauds, attempts_per_baud=2,
-                                 link_timeout=0.18, sync_timeout=0.5)
+                                 link_timeout=base_link_timeout, sync_timeout=0.5)
             base.connect()
             if switch_baud and switch_baud != base_baud and not base.set_baud(switch_baud):
                 raise HardwareError(f"the Pioneer did not answer at {switch_baud} baud")
@@ -634,11 +670,20 @@ class HardwareService:
 
     Args:
         spec: ``"emulated"`` (both emulators in a child process over pty) or ``"ARM_PORT,BASE_PORT"``.
+        base_baud, switch_baud: the Pioneer's power-on baud and the one to switch to (None: stay).
+        config, limits: loop settings and safety limits of every run.
+        driver_timeouts: :func:`open_drivers` timeouts (``reply_timeout``, ``arm_link_timeout``,
+            ``base_link_timeout``, s) instead of the defaults.
     """
 
-    def __init__(self, spec: str, *, base_baud: int = 9600, switch_baud: int | None = 38400) -> None:
+    def __init__(self, spec: str, *, base_baud: int = 9600, switch_baud: int | None = 38400,
+                 config: LoopConfig | None = None, limits: SafetyLimits | None = None,
+                 driver_timeouts: dict[str, float] | None = None) -> None:
         self.spec = spec
         self.base_baud, self.switch_baud = base_baud, switch_baud
+        self.config = config or LoopConfig()
+        self.limits = limits or SafetyLimits()
+        self.driver_timeouts = dict(driver_timeouts or {})
         self.lock = HardwareLock()
         self.emulators: Any = None
         self.arm: KatanaDriver | None = None
@@ -656,7 +701,8 @@ class HardwareService:
             ports = self.spec.split(",")
             if len(ports) != 2 or not all(ports):
                 raise ValueError("hardware: 'emulated' or ARM_PORT,BASE_PORT")
-        self.arm, self.base = open_drivers(ports[0], ports[1], base_baud=self.base_baud, switch_baud=self.switch_baud)
+        self.arm, self.base = open_drivers(ports[0], ports[1], base_baud=self.base_baud, switch_baud=self.switch_baud,
+                                           **self.driver_timeouts)
 
     def run(self, holder: str, scenario: Scenario) -> None:
         """Start ``scenario`` on the robots (``holder`` must hold the lock)."""
@@ -664,12 +710,32 @@ class HardwareService:
         if self.backend is not None and self.backend.running:
             raise RuntimeError("a run is in progress; stop it first")
         if self.backend is None:
-            self.backend = HardwareBackend(scenario, arm=self.arm, base=self.base, lock=self.lock, holder=holder)
+            self.backend = HardwareBackend(scenario, arm=self.arm, base=self.base, lock=self.lock, holder=holder,
+                                           config=self.config, limits=self.limits)
             self.backend.connect()
         else:
             self.backend.holder = holder
             self.backend.load(scenario)
         self.backend.start()
+
+    def recover(self) -> list[str]:
+        """After a fault or an e-stop: reconnect the robots whose link was lost, switch the arm's
+        motors on where they stand and enable the base. Returns the robots reconnected."""
+        if self.backend is not None and self.backend.running:
+            raise RuntimeError("a run is in progress; stop it first")
+        again: list[str] = []
+        if self.arm is not None and self.arm.link_error is not None:
+            self.arm.connect()
+            again.append("Katana")
+        if self.base is not None and not self.base.connected:
+            self.base.close()
+            self.base.connect()
+            if self.switch_baud and self.base.baudrate != self.switch_baud and not self.base.set_baud(self.switch_baud):
+                raise HardwareError(f"the Pioneer did not answer at {self.switch_baud} baud")
+            again.append("Pioneer")
+        if self.backend is not None:
+            self.backend.connect()
+        return again
 
     def stop(self, holder: str) -> None:
         """End the current run (holder only)."""

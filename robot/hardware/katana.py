@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
@@ -22,8 +21,10 @@ import numpy as np
 import serial
 
 from robot.hardware import katana_protocol as kp
+from robot.hardware.clock import Clock
 from robot.hardware.errors import CollisionError, HardwareError, JointLimitError, LinkLostError, ProtocolError
 from robot.hardware.katana_protocol import MotorConfig, MotorFlag, MotorReading, SlaveFirmware
+from robot.hardware.simlink import open_port, port_clock
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,7 @@ class KatanaDriver:
         retries: re-sends after a short or corrupt reply.
         link_timeout: s of silence after which the link is declared lost (checked between attempts).
         tolerance: counts within which a target counts as reached.
+        clock: what time and waits mean (default: the port's, i.e. real time unless a ``sim://`` link).
     """
 
     def __init__(
@@ -124,8 +126,10 @@ class KatanaDriver:
         retries: int = 3,
         link_timeout: float = 0.15,
         tolerance: int = 100,
+        clock: Clock | None = None,
     ) -> None:
         self.port = port
+        self.clock: Clock = clock or port_clock(port)
         self.baudrate = baudrate
         self.address = address
         self.configs: tuple[MotorConfig, ...] = tuple(configs) if configs is not None else kp.katana300_6m180(motor3_encoders_per_cycle)
@@ -151,7 +155,7 @@ class KatanaDriver:
         self._link_error = None
         self._counts = dict.fromkeys(self._counts, 0)
         try:
-            self._ser = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=self.reply_timeout, write_timeout=1.0)
+            self._ser = open_port(self.port, baudrate=self.baudrate, timeout=self.reply_timeout)  # type: ignore[assignment]
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkLostError(f"cannot open {self.port}: {exc}") from exc
         try:
@@ -211,7 +215,7 @@ class KatanaDriver:
             raise LinkLostError("Katana not connected")
         request = kp.frame_request(command, self.address)
         size = kp.reply_size(command)
-        start = time.monotonic()
+        start = self.clock.now()
         heard = False
         problem = "no reply"
         self._counts["transactions"] += 1
@@ -237,7 +241,7 @@ class KatanaDriver:
                 self._counts["short_replies"] += 1
             else:
                 self._counts["timeouts"] += 1
-                elapsed = time.monotonic() - start
+                elapsed = self.clock.now() - start
                 if not heard and elapsed + self.reply_timeout > self.link_timeout:
                     raise self._lost(f"no reply to {command[:1]!r} for {elapsed:.3f} s")
         if not heard:
@@ -248,9 +252,9 @@ class KatanaDriver:
 
     def ping(self) -> float:
         """``Z`` echo; returns the round-trip time, s."""
-        t = time.monotonic()
+        t = self.clock.now()
         self.transact(kp.cmd_echo())
-        return time.monotonic() - t
+        return self.clock.now() - t
 
     def master_firmware(self) -> tuple[int, int]:
         """``B``: (version, revision)."""
@@ -387,7 +391,7 @@ class KatanaDriver:
         Raises CollisionError on status 40, TimeoutError after ``timeout`` s.
         """
         tol = self.tolerance if tolerance is None else tolerance
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         while True:
             positions = self.read_positions()
             status = self.read_statuses()
@@ -396,10 +400,10 @@ class KatanaDriver:
                 raise CollisionError(f"collision on motor(s) {crashed}; unblock before moving again")
             if all(abs(positions[m - 1] - t) <= tol for m, t in targets.items()):
                 return positions
-            if time.monotonic() > deadline:
+            if self.clock.now() > deadline:
                 errors = {m: positions[m - 1] - t for m, t in targets.items()}
                 raise TimeoutError(f"motors did not reach their targets within {timeout} s (errors in counts: {errors})")
-            time.sleep(poll_interval)
+            self.clock.sleep(poll_interval)
 
     # -- joint level (project angles, rad) -------------------------------------------------
 
@@ -524,13 +528,13 @@ class KatanaDriver:
         return self.read_positions()
 
     def _wait_for_stopper(self, motor: int, poll_interval: float, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         previous: int | None = None
         while True:
-            time.sleep(poll_interval)
+            self.clock.sleep(poll_interval)
             velocity = self.read_motor(motor).velocity
             if previous is not None and previous == 0 and velocity == 0:
                 return
             previous = velocity
-            if time.monotonic() > deadline:
+            if self.clock.now() > deadline:
                 raise HardwareError(f"motor {motor} did not reach its stopper within {timeout} s")

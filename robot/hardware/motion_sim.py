@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.hardware.clock import Clock
 from robot.hardware.emulators.motion import ArmCommand, ArmState, BaseCommand, BaseState, trapezoid_step
 from robot.hardware.katana import JOINT_MAP, JointMapping
 from robot.hardware.katana_protocol import MotorConfig, katana300_6m180
@@ -307,26 +308,35 @@ def wrap_angle(a: float) -> float:
 
 
 class EmulatedRobots:
-    """Both emulators over pseudo-terminals at the real baud rates, moved by one shared :class:`RobotPlant`.
+    """Both emulators at the real baud rates, moved by one shared :class:`RobotPlant`.
 
-    ``arm_url`` / ``base_url`` are the pty paths the drivers open. Use as a
-    context manager; :meth:`place` puts the robot somewhere at rest (between
-    repeats of an experiment).
+    ``arm_url`` / ``base_url`` are the ports the drivers open: pty paths, or
+    ``sim://`` links with ``transport="sim"``, where everything (firmware, wire,
+    physics) runs on ``clock``, a :class:`~robot.hardware.clock.SimClock`, and the
+    links time the bytes (the emulators do not throttle on top). Use as a context
+    manager; :meth:`place` puts the robot somewhere at rest (between repeats of an
+    experiment).
 
     Args:
         arm, pose: initial joint angles (rad) and base pose (m, m, rad).
         base_baud: the Pioneer's power-on baud (9600; a driver may switch to 38400).
-        throttle: pace the emulators' output at their baud rates.
+        throttle: pace the emulators' output at their baud rates (pty, tcp).
+        transport: ``"pty"``, ``"tcp"`` or ``"sim"``.
+        clock: the emulators' clock (default real time; required for ``"sim"``).
         plant_kwargs: passed to :class:`RobotPlant`.
     """
 
     def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
-                 base_baud: int = 9600, throttle: bool = True, transport: str = "pty", **plant_kwargs: object) -> None:
+                 base_baud: int = 9600, throttle: bool = True, transport: str = "pty", clock: Clock | None = None,
+                 **plant_kwargs: object) -> None:
         from robot.hardware.emulators import KatanaEmulator, PioneerEmulator
 
+        throttle = throttle and transport != "sim"
+        self.clock = clock
         self.plant = RobotPlant("mobile_manipulator", arm=arm, pose=pose, **plant_kwargs)  # type: ignore[arg-type]
-        self.arm = KatanaEmulator(transport, baud=57600, throttle=throttle, calibrated=True, motion=SimArm(self.plant))
-        self.base = PioneerEmulator(transport, baud=base_baud, throttle=throttle, motion=SimBase(self.plant))
+        self.arm = KatanaEmulator(transport, baud=57600, throttle=throttle, calibrated=True, motion=SimArm(self.plant),
+                                  clock=clock)
+        self.base = PioneerEmulator(transport, baud=base_baud, throttle=throttle, motion=SimBase(self.plant), clock=clock)
 
     @property
     def arm_url(self) -> str:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import TracebackType
@@ -23,7 +22,9 @@ import serial
 
 from robot.hardware import arcos
 from robot.hardware.arcos import Command, ConfigPacket, RobotIdentity, RobotParams, Sip
+from robot.hardware.clock import Clock
 from robot.hardware.errors import HandshakeError, LinkLostError
+from robot.hardware.simlink import open_port, port_clock
 
 DEFAULT_BAUD_CYCLE: tuple[int, ...] = (9600, 38400, 19200, 115200, 57600)
 """Order in which bauds are tried when the robot does not answer (p2os order)."""
@@ -34,7 +35,7 @@ class PioneerState:
     """Latest robot state, built from one SIP."""
 
     stamp: float
-    """time.monotonic() when the SIP was parsed, s"""
+    """driver clock time when the SIP was parsed, s"""
     seq: int
     """number of SIPs received in this session"""
     x: float
@@ -122,6 +123,7 @@ class PioneerDriver:
         params: conversion factors (default: chosen from the SYNC2 subclass).
         min_command_interval: s between client packets (the manual asks for 3-5 ms).
         on_link_lost: called once, from the reader thread, with the error.
+        clock: what time and waits mean (default: the port's, i.e. real time unless a ``sim://`` link).
     """
 
     def __init__(
@@ -139,8 +141,10 @@ class PioneerDriver:
         params: RobotParams | None = None,
         min_command_interval: float = 0.004,
         on_link_lost: Callable[[LinkLostError], None] | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.port = port
+        self.clock: Clock = clock or port_clock(port)
         self.baudrate = baudrate
         self.baud_candidates = tuple(baud_candidates) if baud_candidates else (baudrate,)
         self.attempts_per_baud = attempts_per_baud
@@ -158,9 +162,9 @@ class PioneerDriver:
         self._ser: serial.SerialBase | None = None
         self._framer = arcos.PacketFramer()
         self._odometry = Odometry(self.params)
-        self._cond = threading.Condition()
-        self._write_lock = threading.Lock()
-        self._stop = threading.Event()
+        self._cond = self.clock.condition()
+        self._write_lock = self.clock.lock()
+        self._stop = self.clock.event()
         self._reader_thread: threading.Thread | None = None
         self._state: PioneerState | None = None
         self._link_error: LinkLostError | None = None
@@ -186,7 +190,7 @@ class PioneerDriver:
             raise RuntimeError("already connected")
         self._reset_session()
         try:
-            self._ser = serial.serial_for_url(self.port, baudrate=self.baud_candidates[0], timeout=0.01, write_timeout=1.0)
+            self._ser = open_port(self.port, baudrate=self.baud_candidates[0], timeout=0.01)  # type: ignore[assignment]
         except (serial.SerialException, OSError, ValueError) as exc:
             raise HandshakeError(f"cannot open {self.port}: {exc}") from exc
         try:
@@ -197,10 +201,10 @@ class PioneerDriver:
             self._odometry = Odometry(self.params)
             self._write(arcos.encode_command(Command.OPEN))
             self._write(arcos.encode_command(Command.PULSE))
-            self._last_packet = self._last_rx = time.monotonic()
+            self._last_packet = self._last_rx = self.clock.now()
             self._link_check_paused_until = self._last_packet + max(1.0, self.sync_timeout)
             self._stop.clear()
-            self._reader_thread = threading.Thread(target=self._reader, name="pioneer-reader", daemon=True)
+            self._reader_thread = self.clock.thread(self._reader, "pioneer-reader")
             self._reader_thread.start()
             try:
                 self.wait_for_state(timeout=max(1.0, self.sync_timeout))
@@ -284,12 +288,12 @@ class PioneerDriver:
 
     def wait_for_state(self, timeout: float = 1.0, newer_than: int | None = None) -> PioneerState:
         """Block until a SIP newer than ``newer_than`` (default: the current one) arrives."""
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         with self._cond:
             seq0 = (self._state.seq if self._state else 0) if newer_than is None else newer_than
             while self._state is None or self._state.seq <= seq0:
                 self.check_link()
-                left = deadline - time.monotonic()
+                left = deadline - self.clock.now()
                 if left <= 0:
                     raise TimeoutError(f"no SIP within {timeout} s")
                 self._cond.wait(left)
@@ -399,11 +403,11 @@ class PioneerDriver:
         with self._cond:
             seq0 = self._config_seq
         self.send_command(Command.CONFIG, 1)
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         with self._cond:
             while self._config_seq == seq0:
                 self.check_link()
-                left = deadline - time.monotonic()
+                left = deadline - self.clock.now()
                 if left <= 0:
                     return None
                 self._cond.wait(left)
@@ -418,24 +422,24 @@ class PioneerDriver:
             raise ValueError(f"unsupported baud {baud}; use one of {sorted(arcos.BAUD_CODES)}")
         ser = self._require_port()
         old = ser.baudrate
-        self._link_check_paused_until = time.monotonic() + timeout + 0.5
+        self._link_check_paused_until = self.clock.now() + timeout + 0.5
         self.send_command(Command.HOSTBAUD, arcos.BAUD_CODES[baud])
-        time.sleep(0.01)
+        self.clock.sleep(0.01)
         ser.baudrate = baud
-        time.sleep(0.03)
+        self.clock.sleep(0.03)
         with self._cond:
             seq0 = self._packets
         self.pulse()
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         with self._cond:
-            while self._packets == seq0 and time.monotonic() < deadline:
+            while self._packets == seq0 and self.clock.now() < deadline:
                 self._cond.wait(0.02)
             ok = self._packets > seq0
         if ok:
             self.baudrate = baud
         else:
             ser.baudrate = old
-        self._link_check_paused_until = time.monotonic() + 0.5
+        self._link_check_paused_until = self.clock.now() + 0.5
         return ok
 
     # -- internals ----------------------------------------------------------------------
@@ -448,15 +452,15 @@ class PioneerDriver:
     def _write(self, packet: bytes) -> None:
         ser = self._require_port()
         with self._write_lock:
-            wait = self._last_tx + self.min_command_interval - time.monotonic()
+            wait = self._last_tx + self.min_command_interval - self.clock.now()
             if wait > 0:
-                time.sleep(wait)
+                self.clock.sleep(wait)
             try:
                 ser.write(packet)
             except (serial.SerialException, OSError) as exc:
                 err = self._lost(f"write to {self.port} failed: {exc}")
                 raise err from exc
-            self._last_tx = time.monotonic()
+            self._last_tx = self.clock.now()
 
     def _send(self, packet: bytes) -> None:
         self.check_link()
@@ -478,16 +482,16 @@ class PioneerDriver:
 
     def _read_payload(self, timeout: float) -> bytes | None:
         ser = self._require_port()
-        deadline = time.monotonic() + timeout
+        deadline = self.clock.now() + timeout
         while True:
             try:
                 data = ser.read(max(1, ser.in_waiting))
             except (serial.SerialException, OSError) as exc:
                 raise HandshakeError(f"read from {self.port} failed: {exc}") from exc
-            payloads = self._framer.feed(data, time.monotonic())
+            payloads = self._framer.feed(data, self.clock.now())
             if payloads:
                 return payloads[0]
-            if time.monotonic() >= deadline:
+            if self.clock.now() >= deadline:
                 return None
 
     def _flush_input(self) -> None:
@@ -522,7 +526,7 @@ class PioneerDriver:
             kind = payload[0]
             if kind in arcos.SIP_TYPES:
                 self._write(arcos.encode_command(Command.CLOSE))
-                time.sleep(0.05)
+                self.clock.sleep(0.05)
                 step = 0
                 continue
             if kind == step:
@@ -547,7 +551,7 @@ class PioneerDriver:
                 if not self._stop.is_set():
                     self._lost(f"read from {self.port} failed: {exc}")
                 return
-            now = time.monotonic()
+            now = self.clock.now()
             if data:
                 self._last_rx = now
             for payload in self._framer.feed(data, now):

@@ -83,9 +83,11 @@ class Fault:
     """"link_lost", "watchdog", "joint_limit", "estop" or "error" """
     message: str
     t: float
-    """run time, s"""
+    """run time of the last sample, s"""
     stamp: float = field(default_factory=time.time)
     """wall clock, s since the epoch"""
+    at: float | None = None
+    """the backend's clock when the fault was handled, s (compare with the drivers' and emulators' times)"""
 
 
 class HardwareLock:

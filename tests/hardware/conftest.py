@@ -66,7 +66,24 @@ def _assert_no_threads() -> None:
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The driver tests talk to emulators in real threads with wall-clock timeouts (link loss after
-    0.15 s); a virtual machine's ~0.2 s process stalls can trip them, so a failure is retried twice."""
+    0.15 s); a virtual machine's ~0.2 s process stalls can trip them, so a failure is retried twice.
+    Modules on a simulated clock (``SIMULATED_TIME = True``) are deterministic and are not retried."""
     for item in items:
-        if "tests/hardware/" in str(item.fspath).replace("\\", "/"):
+        simulated = getattr(getattr(item, "module", None), "SIMULATED_TIME", False)
+        if "tests/hardware/" in str(item.fspath).replace("\\", "/") and not simulated:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+
+
+@pytest.fixture
+def sim_robots() -> Iterator[Any]:
+    """Both emulators on ``sim://`` links, moved by the project's dynamics, in a fresh SimClock's time
+    (the test thread takes part: the clock waits for it whenever it is not waiting itself)."""
+    from robot.hardware.clock import SimClock
+    from robot.hardware.motion_sim import EmulatedRobots
+
+    clock = SimClock(limit=600.0, stall_timeout=60.0)
+    robots = EmulatedRobots(arm=(0.0, 1.0, -1.5), transport="sim", clock=clock).start()
+    yield robots
+    robots.stop()
+    assert robots.arm.error is None and robots.base.error is None
+    clock.detach()

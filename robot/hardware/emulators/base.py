@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import contextlib
-import queue
 import threading
-import time
 from abc import ABC, abstractmethod
+from collections import deque
 from types import TracebackType
 from typing import Self
 
+from robot.hardware.clock import REAL_CLOCK, Clock
 from robot.hardware.emulators.transport import make_transport
 
 
@@ -18,17 +18,38 @@ def garble(data: bytes) -> bytes:
     return bytes(b ^ 0xA5 for b in data[::2])
 
 
+class _OutQueue:
+    """FIFO of packets for the writer thread, waiting in the emulator's clock."""
+
+    def __init__(self, clock: Clock) -> None:
+        self._cond = clock.condition()
+        self._items: deque[bytes | None] = deque()
+
+    def put(self, item: bytes | None) -> None:
+        with self._cond:
+            self._items.append(item)
+            self._cond.notify()
+
+    def get(self) -> bytes | None:
+        with self._cond:
+            while not self._items:
+                self._cond.wait()
+            return self._items.popleft()
+
+
 class EmulatorBase(ABC):
-    """Runs a protocol handler in a background thread behind a pty or TCP transport.
+    """Runs a protocol handler in a background thread behind a pty, TCP or simulated transport.
 
     Subclasses implement :meth:`_on_bytes` (bytes from the host) and
     :meth:`_on_tick` (periodic work), both called with ``self._lock`` held and
-    the monotonic time in seconds, and send with :meth:`_send`.
+    the clock's time in seconds, and send with :meth:`_send`.
 
     Output is paced like a UART: each chunk leaves ``len * 10 / baud`` s after
-    the line became free (``throttle=False`` sends at once). On a pty, if the
-    host's configured baud differs from :attr:`baud`, traffic in both
-    directions is garbled.
+    the line became free (``throttle=False`` sends at once). On a pty (or a
+    ``sim`` link), if the host's configured baud differs from :attr:`baud`,
+    traffic in both directions is garbled. ``clock`` times everything (default
+    real time; transport ``"sim"``, a :class:`~robot.hardware.simlink.SimLink`,
+    needs a :class:`~robot.hardware.clock.SimClock`).
     """
 
     def __init__(
@@ -42,8 +63,10 @@ class EmulatorBase(ABC):
         chunk_size: int | None = None,
         tick: float = 0.002,
         emulate_baud_mismatch: bool = True,
+        clock: Clock | None = None,
     ) -> None:
-        self._transport = make_transport(transport, host, port)
+        self.clock: Clock = clock or REAL_CLOCK
+        self._transport = make_transport(transport, host, port, clock=self.clock, baud=baud)
         self.transport_kind = transport
         self.baud = baud
         self.throttle = throttle
@@ -51,8 +74,8 @@ class EmulatorBase(ABC):
         self.emulate_baud_mismatch = emulate_baud_mismatch
         self._tick_period = tick
         self._lock = threading.RLock()
-        self._stop_event = threading.Event()
-        self._out: queue.Queue[bytes | None] = queue.Queue()
+        self._stop_event = self.clock.event()
+        self._out = _OutQueue(self.clock)
         self._threads: list[threading.Thread] = []
         self._link_dropped = False
         self._corrupt_pending = 0
@@ -65,7 +88,7 @@ class EmulatorBase(ABC):
 
     @property
     def url(self) -> str:
-        """Port for ``serial.serial_for_url``: pty slave path or ``socket://127.0.0.1:PORT``."""
+        """The driver's port: pty slave path, ``socket://127.0.0.1:PORT`` or ``sim://NAME``."""
         return self._transport.url
 
     def start(self) -> Self:
@@ -75,8 +98,8 @@ class EmulatorBase(ABC):
         self._started = True
         name = type(self).__name__
         self._threads = [
-            threading.Thread(target=self._run, name=f"{name}-loop", daemon=True),
-            threading.Thread(target=self._writer, name=f"{name}-writer", daemon=True),
+            self.clock.thread(self._run, f"{name}-loop"),
+            self.clock.thread(self._writer, f"{name}-writer"),
         ]
         for t in self._threads:
             t.start()
@@ -166,7 +189,7 @@ class EmulatorBase(ABC):
         try:
             while not self._stop_event.is_set():
                 data = self._transport.read(self._tick_period)
-                now = time.monotonic()
+                now = self.clock.now()
                 with self._lock:
                     if data and not self._link_dropped:
                         if self._mismatched():

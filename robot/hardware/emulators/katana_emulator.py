@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from robot.hardware import katana_protocol as kp
+from robot.hardware.clock import Clock
 from robot.hardware.emulators.base import EmulatorBase
 from robot.hardware.emulators.motion import ArmCommand, ArmState, MotionModel, TrapezoidArm
 from robot.hardware.katana_protocol import MotorConfig, MotorFlag
@@ -80,6 +81,7 @@ class KatanaEmulator(EmulatorBase):
         reply_delay: s between a request and its reply (the real arm takes tens of ms).
         firmware: master firmware (version, revision).
         slave_firmware: (version, subversion, revision) of every motor.
+        clock: time of the firmware and the wire (default real time; a SimClock for transport ``"sim"``).
     """
 
     def __init__(
@@ -100,8 +102,9 @@ class KatanaEmulator(EmulatorBase):
         firmware: tuple[int, int] = (4, 19),
         slave_firmware: tuple[int, int, int] = (2, 1, 0),
         identification: str = "Katana 6M180 (300) emulator",
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(transport, host=host, port=port, baud=baud, throttle=throttle)
+        super().__init__(transport, host=host, port=port, baud=baud, throttle=throttle, clock=clock)
         self.address = address
         self.configs: tuple[MotorConfig, ...] = tuple(configs) if configs is not None else kp.katana300_6m180()
         limits = [c.angle_limits for c in self.configs]

@@ -19,6 +19,7 @@ from enum import Enum
 
 from robot.hardware import arcos
 from robot.hardware.arcos import ClientCommand, Command
+from robot.hardware.clock import Clock
 from robot.hardware.emulators.base import EmulatorBase
 from robot.hardware.emulators.motion import BaseCommand, BaseState, KinematicBase, MotionModel
 
@@ -72,6 +73,7 @@ class PioneerEmulator(EmulatorBase):
         physics_dt: s per physics step.
         battery: V reported in the SIP.
         limits: FLASH motion limits (restored on every new connection).
+        clock: time of the firmware and the wire (default real time; a SimClock for transport ``"sim"``).
     """
 
     def __init__(
@@ -92,8 +94,9 @@ class PioneerEmulator(EmulatorBase):
         battery: float = 12.9,
         limits: Limits | None = None,
         serial_number: str = "EMU-0001",
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(transport, host=host, port=port, baud=baud, throttle=throttle, chunk_size=8)
+        super().__init__(transport, host=host, port=port, baud=baud, throttle=throttle, chunk_size=8, clock=clock)
         self.identity = arcos.RobotIdentity(name, robot_class, subclass)
         self.params = arcos.params_for(subclass)
         self.sip_cycle = sip_cycle

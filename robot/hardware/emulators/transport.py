@@ -14,7 +14,10 @@ import socket
 import termios
 import threading
 import tty
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from robot.hardware.clock import Clock
 
 _BAUD_BY_CONSTANT: dict[int, int] = {
     getattr(termios, f"B{b}"): b for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400) if hasattr(termios, f"B{b}")
@@ -202,10 +205,18 @@ class TcpTransport:
             self._listener.close()
 
 
-def make_transport(kind: str, host: str = "127.0.0.1", port: int = 0) -> PtyTransport | TcpTransport:
-    """``"pty"`` or ``"tcp"``."""
+def make_transport(kind: str, host: str = "127.0.0.1", port: int = 0, *, clock: Clock | None = None,
+                   baud: int = 9600) -> ServerTransport:
+    """``"pty"``, ``"tcp"`` or ``"sim"`` (a :class:`~robot.hardware.simlink.SimLink` on ``clock``, a SimClock)."""
     if kind == "pty":
         return PtyTransport()
     if kind == "tcp":
         return TcpTransport(host, port)
-    raise ValueError(f"unknown transport {kind!r} (use 'pty' or 'tcp')")
+    if kind == "sim":
+        from robot.hardware.clock import SimClock
+        from robot.hardware.simlink import SimLink
+
+        if not isinstance(clock, SimClock):
+            raise ValueError("transport 'sim' needs a SimClock (clock=...)")
+        return SimLink(clock, baud=baud)
+    raise ValueError(f"unknown transport {kind!r} (use 'pty', 'tcp' or 'sim')")

@@ -1,0 +1,431 @@
+"""Sessions on the robots: take / release / takeover, PD and CTP runs, e-stop, faults, against the emulators.
+
+The REST and console tests run a server with ``hardware=HardwareService("emulated")`` (both
+emulators in a child process over pty, real baud rates, the project's dynamics), in real
+time. Runs are short; the drivers get generous link timeouts (1 s) and the watchdog 50
+periods, so that a stalled machine cannot end a run there. The last tests run the same
+session stack on ``sim://`` links in simulated time, with the robots' own limits: the
+session e-stopped within one period and faulted within 200 ms of a cut link, exactly.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+import websockets
+from fastapi.testclient import TestClient
+from viser import _messages
+
+from app.hardware_session import HardwareSession
+from app.server import Settings, create_app
+from app.session import LiveSession
+from robot.hardware.arcos import Command
+from robot.hardware.backend import HARDWARE_GAINS, HardwareService
+from robot.hardware.katana_protocol import MotorFlag
+from robot.hardware.safety import SafetyLimits
+from sim.scenario import Scenario
+
+TOKEN = "instructor-test-token-hw-0123"
+INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
+TARGETS = {"waist": 0.2, "shoulder": 0.25, "elbow": -0.2, "base_linear": 0.1, "base_angular": 0.15}
+
+
+def short_run(kind: str = "pd", duration: float = 1.6) -> dict[str, Any]:
+    """A small move on every axis (min-jerk over 0.9 s from t = 0.2 s), gains in hardware units."""
+    table = HARDWARE_GAINS["pd" if kind == "pd" else "ctp"]
+    return {
+        "name": f"hw-{kind}", "model": "mobile_manipulator",
+        "controller": {"kind": kind, "gains": {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items()}},
+        "reference": {a: {"kind": "min_jerk", "target": x, "t0": 0.2, "duration": 0.9} for a, x in TARGETS.items()},
+        "timing": {"duration": duration, "rate_hz": 25.0},
+    }
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    # watchdog 2 s > the 1 s link timeouts: a cut link is reported as such, not as a loop late while it waits
+    service = HardwareService("emulated", limits=SafetyLimits(late_periods=50),
+                              driver_timeouts={"reply_timeout": 0.25, "arm_link_timeout": 1.0, "base_link_timeout": 1.0})
+    settings = Settings(data_dir=tmp_path_factory.mktemp("hw"), viser_port=0, instructor_token=TOKEN)
+    with TestClient(create_app(settings, hardware=service)) as c:
+        yield c
+
+
+@pytest.fixture
+def robots_free(client: TestClient) -> Iterator[HardwareService]:
+    """The robots free before and after the test (and their links up)."""
+    service: HardwareService = client.app.state.hardware  # type: ignore[attr-defined]
+    assert client.get("/hardware").json()["holder"] is None
+    yield service
+    service.emulators.restore_link("arm")
+    service.emulators.restore_link("base")
+    if service.lock.holder is not None:  # a test that failed half-way: hand the robots back
+        client.app.state.hardware_sessions.claim_for("instructor", instructor=True)  # type: ignore[attr-defined]
+        service.lock.release("instructor")
+    if service.backend is not None:
+        service.backend.stop()
+    service.recover()  # reconnect what a fault left disconnected
+
+
+def new_session(client: TestClient) -> tuple[str, dict[str, str]]:
+    r = client.post("/sessions")
+    assert r.status_code == 201, r.text
+    return r.json()["id"], {"X-Session-Secret": r.json()["secret"]}
+
+
+def take(client: TestClient, sid: str, headers: dict[str, str]) -> dict[str, Any]:
+    r = client.post(f"/sessions/{sid}/hardware", headers=headers)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def wait_status(client: TestClient, sid: str, headers: dict[str, str], statuses: tuple[str, ...],
+                timeout: float = 15.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while True:
+        view = client.get(f"/sessions/{sid}", headers=headers).json()
+        if view["status"] in statuses:
+            return view
+        assert time.monotonic() < deadline, f"status still {view['status']!r}: {view['message']}"
+        time.sleep(0.05)
+
+
+def test_without_robots_the_hardware_routes_answer_404(tmp_path: Path) -> None:
+    settings = Settings(data_dir=tmp_path, console=False, instructor_token=TOKEN)
+    with TestClient(create_app(settings)) as c:
+        sid, headers = new_session(c)
+        assert c.get("/hardware").status_code == 404
+        r = c.post(f"/sessions/{sid}/hardware", headers=headers)
+        assert r.status_code == 404 and "without robots" in r.json()["detail"]
+
+
+def test_take_release_and_takeover_needs_the_instructor(client: TestClient, robots_free: HardwareService) -> None:
+    a, ha = new_session(client)
+    b, hb = new_session(client)
+    assert client.post(f"/sessions/{a}/hardware").status_code == 401
+    view = take(client, a, ha)
+    hw = view["snapshot"]["hardware"]
+    assert hw["holds"] and hw["holder"] == f"session:{a}" and hw["gain_units"] == ["1/s", "-"]
+    assert view["scenario"]["controller"]["gains"]["waist"] == {"kp": 3.0, "kd": 0.3}  # hardware units
+    assert view["scenario"]["timing"]["rate_hz"] == 25.0
+    assert client.get("/hardware").json()["session"] == a
+    assert client.get(f"/sessions/{b}/hardware", headers=hb).json()["holds"] is False
+    r = client.post(f"/sessions/{b}/hardware", headers=hb)
+    assert r.status_code == 409 and "instructor token" in r.json()["detail"]
+    assert client.post(f"/sessions/{b}/hardware", headers=ha).status_code == 403  # a's secret does not open b
+    assert client.post(f"/hardware/claim?session_id={b}", headers=hb).status_code == 409
+    view = take(client, b, {**hb, **INSTRUCTOR})  # the instructor takes them over for b
+    assert view["snapshot"]["hardware"]["holds"]
+    back = client.get(f"/sessions/{a}", headers=ha).json()
+    assert "hardware" not in back["snapshot"] and "instructor" in back["message"]
+    assert back["scenario"]["controller"]["gains"]["waist"]["kp"] == 100.0  # the simulator's gains again
+    assert client.get("/hardware").json()["session"] == b
+    r = client.delete(f"/sessions/{b}/hardware", headers=hb)
+    assert r.status_code == 200 and "hardware" not in r.json()["snapshot"]
+    assert client.get("/hardware").json()["holder"] is None
+
+
+def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, robots_free: HardwareService) -> None:
+    sid, h = new_session(client)
+    take(client, sid, h)
+    r = client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd"))
+    assert r.status_code == 200, r.text
+    r = client.put(f"/sessions/{sid}/gains", headers=h, json={"waist": {"kp": 1000.0, "kd": 0.3}})
+    assert r.status_code == 422 and "unstable" in r.json()["detail"]
+    stab = client.get(f"/sessions/{sid}/stability", headers=h).json()
+    assert stab["applicable"] and stab["stable"] and stab["rate_hz"] == 25.0 and stab["spectral_radius"] < 1.0
+    refused = (("put", "speed", {"speed": 2.0}, "real time"), ("put", "controller", {"kind": "none"}, "feedback"),
+               ("post", "disturbances", {"kind": "axis", "axis": "waist", "magnitude": 1.0, "t0": 0.0, "t1": 0.1}, "disturb"),
+               ("post", "tests/v1_arm_vertical", None, "simulator"))
+    for method, path, body, why in refused:
+        r = getattr(client, method)(f"/sessions/{sid}/{path}", headers=h, **({} if body is None else {"json": body}))
+        assert r.status_code == 422 and why in r.json()["detail"], (path, r.text)
+    assert client.post(f"/sessions/{sid}/advance", headers=h, json={"seconds": 1.0}).status_code == 409
+
+    results = []
+    for kind in ("pd", "ctp_decoupled"):
+        if kind != "pd":
+            assert client.post(f"/sessions/{sid}/reset", headers=h).status_code == 200
+            view = client.put(f"/sessions/{sid}/controller", headers=h, json={"kind": kind}).json()
+            assert view["scenario"]["controller"]["gains"]["waist"] == {"kp": 9.0, "kd": 6.0}  # CTP's hardware gains
+            assert view["snapshot"]["hardware"]["gain_units"] == ["1/s²", "1/s"]
+        r = client.post(f"/sessions/{sid}/run", headers=h)
+        assert r.status_code == 200 and r.json()["status"] == "running", r.text
+        if kind != "pd":  # changed while it runs: reaches the loop
+            r = client.put(f"/sessions/{sid}/gains", headers=h, json={"elbow": {"kp": 8.0, "kd": 5.5}})
+            assert r.status_code == 200
+            backend = robots_free.backend
+            assert backend is not None and backend.kp[backend.axes.index("elbow")] == 8.0
+        running = client.get(f"/sessions/{sid}", headers=h).json()
+        assert running["snapshot"]["hardware"]["holds"]
+        view = wait_status(client, sid, h, ("finished", "faulted", "stopped", "estopped"))
+        assert view["status"] == "finished", view["message"]
+        assert client.post(f"/sessions/{sid}/run", headers=h).status_code == 409  # reset first, as on the simulator
+        result = view["results"][-1]
+        results.append(result)
+        assert result["hardware"] and result["controller"] == kind and result["run_id"]
+        assert result["loop"]["rate_hz"] > 15.0
+        snap = view["snapshot"]
+        pos = dict(zip(snap["axes"], snap["position"], strict=True))
+        for axis in ("waist", "shoulder", "elbow"):
+            assert pos[axis] == pytest.approx(TARGETS[axis], abs=0.06), (kind, axis)
+        stored = client.get(f"/runs/{result['run_id']}").json()
+        assert stored["status"] == "finished" and stored["session_id"] == sid and stored["controller"] == kind
+        assert stored["metrics"]["axes"]["waist"]["itae"] > 0.0
+        csv = client.get(f"/runs/{result['run_id']}/csv").text.strip().splitlines()
+        assert 0.5 * 1.6 * 25 < len(csv) - 1 <= 1.6 * 25 + 2  # real time: a stalled machine skips periods
+        window = view["snapshot"]
+        assert len(window["itae"]) == 5 and all(x >= 0.0 for x in window["itae"])
+    assert [r["controller"] for r in client.get(f"/sessions/{sid}", headers=h).json()["results"]] == ["pd", "ctp_decoupled"]
+    released = client.delete(f"/sessions/{sid}/hardware", headers=h).json()
+    assert len(released["results"]) == 2  # the session keeps its hardware runs on the simulator
+
+
+def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robots_free: HardwareService) -> None:
+    sid, h = new_session(client)
+    take(client, sid, h)
+    assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=4.0)).status_code == 200
+    client.post(f"/sessions/{sid}/run", headers=h)
+    time.sleep(0.8)
+    assert client.post("/hardware/estop").status_code == 401  # anonymous
+    t_call = time.monotonic()
+    r = client.post(f"/sessions/{sid}/hardware/estop", headers=h)
+    t_back = time.monotonic()
+    assert r.status_code == 200
+    view = r.json()
+    assert view["status"] == "estopped" and "EMERGENCY STOP" in view["message"]
+    emu = robots_free.emulators
+    estops = [t for t, n, _ in emu.received("base") if n == Command.ESTOP and t >= t_call]
+    assert estops and estops[0] <= t_back
+    frozen = {r[1] for t, r in emu.received("arm") if t_call <= t <= t_back and r[:1] == b"C" and r[2] == MotorFlag.FREEZE}
+    assert frozen == {1, 2, 3}
+    result = view["results"][-1]
+    assert result["status"] == "estopped" and result["fault"]["kind"] == "estop"
+    assert client.get(f"/runs/{result['run_id']}").json()["status"] == "estopped"
+    assert client.post(f"/sessions/{sid}/run", headers=h).status_code == 409
+    assert client.post(f"/sessions/{sid}/reset", headers=h).json()["status"] == "ready"
+    assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=1.0)).status_code == 200
+    client.post(f"/sessions/{sid}/run", headers=h)
+    assert wait_status(client, sid, h, ("finished", "faulted", "stopped", "estopped"))["status"] == "finished"
+    client.delete(f"/sessions/{sid}/hardware", headers=h)
+
+
+def test_a_serial_fault_marks_the_session_faulted_and_keeps_its_trace(client: TestClient,
+                                                                    robots_free: HardwareService) -> None:
+    sid, h = new_session(client)
+    take(client, sid, h)
+    assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("ctp_decoupled", duration=6.0)).status_code == 200
+    client.post(f"/sessions/{sid}/run", headers=h)
+    time.sleep(1.0)
+    robots_free.emulators.drop_link("arm")
+    view = wait_status(client, sid, h, ("faulted", "finished", "stopped", "estopped"), timeout=10.0)
+    assert view["status"] == "faulted" and "link_lost" in view["message"]
+    result = view["results"][-1]
+    assert result["fault"]["kind"] == "link_lost" and result["run_id"]
+    csv = client.get(f"/runs/{result['run_id']}/csv").text.strip().splitlines()
+    assert 5 < len(csv) - 1 < 3.0 * 25
+    t_last = float(csv[-1].split(",")[0])
+    assert 0.5 < t_last < 3.0  # the trace up to the fault (cut at ~1 s, 1 s link timeout), not the 6 s run
+    assert client.get(f"/runs/{result['run_id']}").json()["status"] == "faulted"
+    robots_free.emulators.restore_link("arm")
+    view = client.post(f"/sessions/{sid}/reset", headers=h).json()
+    assert view["status"] == "ready" and "Katana" in view["message"]  # reconnected
+    assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=1.0)).status_code == 200
+    client.post(f"/sessions/{sid}/run", headers=h)
+    assert wait_status(client, sid, h, ("finished", "faulted", "stopped", "estopped"))["status"] == "finished"
+    client.delete(f"/sessions/{sid}/hardware", headers=h)
+
+
+def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: TestClient,
+                                                                      robots_free: HardwareService) -> None:
+    sid, h = new_session(client)
+    take(client, sid, h)
+    assert client.delete(f"/sessions/{sid}", headers=h).status_code == 200
+    status = client.get("/hardware").json()
+    assert status["holder"] is None and status["session"] is None
+    # the instructor, without a session
+    assert client.post("/hardware/claim", headers=INSTRUCTOR).json()["holder"] == "instructor"
+    other, ho = new_session(client)
+    assert client.post(f"/sessions/{other}/hardware", headers=ho).status_code == 409
+    r = client.post("/hardware/run", headers=INSTRUCTOR, json=short_run("pd", duration=1.0))
+    assert r.status_code == 200 and r.json()["status"] == "running"
+    deadline = time.monotonic() + 10.0
+    while client.get("/hardware").json()["status"] == "running":
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    status = client.get("/hardware").json()
+    assert status["status"] == "finished" and status["metrics"]["waist"]["itae"] >= 0.0
+    assert np.isfinite(status["loop"]["rate_hz"])
+    assert client.post("/hardware/release", headers=INSTRUCTOR).json()["holder"] is None
+
+
+# ----- the console's robot controls -------------------------------------------------------------------
+class Tab:
+    """A websocket client that connects like a viser browser tab and ignores what it is sent."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self._stop: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+        self._thread.start()
+        assert self._ready.wait(10.0), "the tab could not connect"
+
+    async def _main(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        camera = _messages.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=(3.0, 0.0, 1.0), fov=1.0, near=0.01, far=100.0,
+            image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
+        async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"],
+                                      max_size=None) as ws:
+            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+            self._ready.set()
+            while not self._stop.is_set():
+                try:
+                    await asyncio.wait_for(ws.recv(), timeout=0.1)
+                except TimeoutError:
+                    pass
+                except websockets.ConnectionClosed:
+                    return
+
+    def close(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout=5.0)
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "condition") -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestClient, robots_free: HardwareService) -> None:
+    state_ = client.app.state  # type: ignore[attr-defined]
+    server, console = state_.viser, state_.console
+    tab = Tab(server.get_port())
+    try:
+        cid = max(wait_for(server.get_clients, what="client"))
+        tab_state = wait_for(lambda: console.client_state(cid), what="the tab's session")
+        controls = wait_for(lambda: state_.hardware_console.controls(cid), what="the robot controls")
+        gui = tab_state.gui
+        sid = tab_state.session.id
+        assert controls.release_button.disabled and not controls.take_button.disabled
+        controls.take_button.value = True  # a click
+        session = tab_state.session
+        assert isinstance(session, HardwareSession) and state_.manager.get(sid) is session and gui.session is session
+        assert gui.gain_numbers["waist"]["kp"].value == 3.0 and "1/s" in controls.units_md.content
+        assert controls.take_button.disabled and not controls.release_button.disabled
+        gui.gain_numbers["waist"]["kp"].value = 1000.0  # the robots' loop cannot hold it
+        assert session.scenario.controller.gains["waist"].kp == 3.0 and "unstable" in gui.message_md.content
+        gui.speed.value = "2x"
+        assert session.speed == 1.0 and "real time" in gui.message_md.content
+        h = {"X-Session-Secret": session.secret}  # the same session over REST
+        assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=1.2)).status_code == 200
+        gui.run_buttons.value = "Run"
+        assert session.status == "running"
+        wait_for(lambda: session.status == "finished", 10.0, "the run's end")
+        wait_for(lambda: gui.results_count == 1, 5.0, "the results table")
+        assert "run finished on the robots" in session.message
+        window = gui.session.plot_window()
+        assert window.shape[1] == 1 + 4 * 5 and window.shape[0] > 10 and np.all(np.diff(window[:, 0]) > 0)
+        gui.run_buttons.value = "Reset"
+        assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=4.0)).status_code == 200
+        gui.run_buttons.value = "Run"
+        time.sleep(0.5)
+        controls.estop_button.value = True
+        assert session.status == "estopped" and "EMERGENCY STOP" in gui.message_md.content
+        gui.run_buttons.value = "Reset"
+        assert session.status == "ready"
+        controls.release_button.value = True
+        assert isinstance(tab_state.session, LiveSession) and state_.manager.get(sid) is tab_state.session
+        assert gui.gain_numbers["waist"]["kp"].value == 100.0  # the simulator's gains again
+        assert [r["status"] for r in tab_state.session.results] == ["finished", "estopped"]
+        assert tab_state.errors == 0  # every frame of the scene and plots published
+        assert client.get("/hardware").json()["holder"] is None
+    finally:
+        tab.close()
+
+
+# ----- the same session stack in simulated time: the limits checked exactly -----------------------------
+@pytest.fixture
+def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
+    """(clock, robots, hub, manager): HardwareService on ``sim://`` links to in-process emulators, one SimClock."""
+    from app.hardware_session import HardwareSessions
+    from app.session import SessionManager
+    from app.store import RunStore
+    from robot.hardware.clock import SimClock
+    from robot.hardware.motion_sim import EmulatedRobots
+
+    clock = SimClock(limit=600.0, stall_timeout=60.0)
+    robots = EmulatedRobots(arm=(0.0, 1.0, -1.5), transport="sim", clock=clock).start()
+    service = HardwareService(f"{robots.arm_url},{robots.base_url}")  # the robots' own limits and timeouts
+    service.start()
+    manager = SessionManager(RunStore(tmp_path / "runs.db"))  # no tick thread: the test ticks in clock time
+    hub = HardwareSessions(service, manager)
+    try:
+        yield clock, robots, hub, manager
+    finally:
+        service.close()
+        robots.stop()
+        clock.detach()
+
+
+def _run_on_robots(clock: Any, hub: Any, manager: Any, duration: float) -> Any:
+    live = manager.create()
+    hw = hub.take(live.id)
+    hw.load(Scenario.model_validate(short_run("pd", duration)))
+    hw.run()
+    clock.sleep(1.0)
+    hw.tick(0.0)
+    assert hw.status == "running" and hw.snapshot()["t"] > 0.9
+    return hw
+
+
+def test_session_estop_acts_within_one_period_in_clock_time(sim_lab: tuple[Any, Any, Any, Any]) -> None:
+    clock, robots, hub, manager = sim_lab
+    hw = _run_on_robots(clock, hub, manager, 4.0)
+    t_call = clock.now()
+    hw.estop()
+    assert hw.status == "estopped"
+    estops = [t for t, c in list(robots.base.commands) if c.number == Command.ESTOP and t >= t_call]
+    freezes = {r[1]: t for t, r in list(robots.arm.requests) if t >= t_call and r[:1] == b"C" and r[2] == MotorFlag.FREEZE}
+    assert estops and estops[0] - t_call < 0.04
+    assert set(freezes) == {1, 2, 3} and max(freezes.values()) - t_call < 0.04
+    result = hw.results[-1]
+    assert result["status"] == "estopped" and result["run_id"] and len(hw.current_trace().t) >= 24
+
+
+def test_session_faults_within_200_ms_of_a_cut_link_and_keeps_its_trace(sim_lab: tuple[Any, Any, Any, Any]) -> None:
+    clock, robots, hub, manager = sim_lab
+    hw = _run_on_robots(clock, hub, manager, 4.0)
+    backend = hub.service.backend
+    t_cut = clock.now()
+    robots.arm.drop_link()
+    while hw.status == "running":  # the manager's tick, every 10 ms
+        clock.sleep(0.01)
+        hw.tick(0.01)
+    assert hw.status == "faulted" and clock.now() - t_cut <= 0.2 + 0.01
+    assert backend.fault.kind == "link_lost" and backend.fault.at - t_cut < 0.2
+    stops = [t for t, c in list(robots.base.commands) if c.number == Command.STOP and t >= t_cut]
+    assert stops and stops[0] - t_cut < 0.2
+    result = hw.results[-1]
+    assert result["status"] == "faulted" and result["fault"]["kind"] == "link_lost"
+    stored = manager.store.trace(result["run_id"])
+    assert stored.status == "faulted" and 0.9 < stored.t[-1] < 1.3  # up to the cut at 1 s, not the 4 s run
+    assert "link_lost" in hw.snapshot()["message"]
