@@ -42,13 +42,16 @@ from app.api_models import (
 from app.api_sweeps import router as sweeps_router
 from app.auth import Caller, authorize_session, get_caller, require_instructor
 from app.jobs import Job, run_headless
-from app.session import LiveSession, SessionError, SessionManager
+from app.session import MAX_RUN_S, LiveSession, SessionError, SessionManager
 from app.store import RunStore, StoreError
 from sim.axes import BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec, scenario_json_schema
 
 ADVANCE_SLICE_S = 0.5
 """Simulated seconds per locked slice of POST /advance."""
+LIVE_MAX_STEPS_PER_S = 10_000
+"""Integrator steps per simulated second a live session may take (rate_hz x substeps): the one tick
+thread runs every session in real time, so one heavy session must not stall the others."""
 
 ERRORS: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 503)
@@ -102,6 +105,20 @@ SessionDep = Annotated[LiveSession, Depends(_session)]
 InstructorDep = Annotated[Caller, Depends(require_instructor)]
 
 
+def _check_live(scenario: Scenario | None) -> None:
+    """Refuse (422) a configuration a live session cannot run in real time."""
+    if scenario is None:
+        return
+    timing = scenario.timing
+    if timing.control == "continuous" and timing.integrator == "ros2":
+        raise SessionError("timing.integrator: a live session cannot use the adaptive 'ros2' integrator (its cost per "
+                           "simulated second is unbounded); use 'radau', or POST /scenarios/run")
+    steps = timing.rate_hz * timing.substeps
+    if steps > LIVE_MAX_STEPS_PER_S:
+        raise SessionError(f"timing.substeps: rate_hz x substeps = {steps:g} integrator steps per simulated second, more "
+                           f"than a live session runs in real time ({LIVE_MAX_STEPS_PER_S}); lower them, or POST /scenarios/run")
+
+
 def _summary(session: LiveSession) -> dict[str, Any]:
     return {"id": session.id, "owner": session.owner, "status": session.status, "t": float(session.sim.t),
             "duration": session.scenario.timing.duration, "model": session.scenario.model,
@@ -134,6 +151,7 @@ def create_session(request: Request, caller: CallerDep, body: SessionCreate | No
     """Open a live session (503 when the lab is full). Keep the secret: every action needs it."""
     body = body or SessionCreate()
     scenario = body.scenario
+    _check_live(scenario)
     if body.test is not None:
         from experiments.validation import get_test
 
@@ -174,6 +192,7 @@ def delete_session(request: Request, session: SessionDep) -> dict[str, str]:
 @router.put("/sessions/{session_id}/scenario", response_model=SessionView, tags=["sessions"])
 def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
     """Replace the whole configuration and reset (a live run lasts at most 300 s)."""
+    _check_live(body)
     return _act(request, session, lambda: session.load(body))
 
 
@@ -221,6 +240,8 @@ def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionD
         raise SessionError(f"axis: unknown axis {body.axis!r} for model '{model}'; choose from {', '.join(session.axes)}")
     if body.kind == "body" and body.body not in BODIES[model]:
         raise SessionError(f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
+    if body.t1 - body.t0 > MAX_RUN_S:
+        raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), longer than a live run ({MAX_RUN_S:g} s)")
     with _locked(request, session):
         placed = session.apply_disturbance(body, start_in)
     return DisturbanceApplied(placed=placed.model_dump(), session=_view(request, session))

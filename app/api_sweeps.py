@@ -27,7 +27,7 @@ from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from app.api_errors import FiniteJSONRoute, SafeJSONResponse
 from app.api_models import ErrorBody, SessionView
@@ -46,6 +46,8 @@ MAX_SWEEP_POINTS = 100
 """Largest grid side (points x points per round) the server runs."""
 MAX_SWEEP_ROUNDS = 5
 MAX_SWEEP_DURATION_S = 60.0
+MAX_SWEEP_SIMULATED_S = 200_000.0
+"""Largest sweep the server runs: rounds x points^2 x duration simulated seconds (about a minute on two cores)."""
 SIMULATED_S_PER_CHUNK = 640.0
 """Simulated seconds per chunk (about 30 ms of compute at 1 kHz): the GIL is free between chunks."""
 KEEP_OUTCOMES = 200
@@ -75,6 +77,15 @@ class SweepRequest(BaseModel):
     rounds: Annotated[int, Field(ge=1, le=MAX_SWEEP_ROUNDS)] = 2
     duration: Annotated[float, Field(gt=0.0, le=MAX_SWEEP_DURATION_S, allow_inf_nan=False)] = Field(
         default=20.0, description="Simulated seconds per candidate (1 kHz)")
+
+    @model_validator(mode="after")
+    def _bounded(self) -> SweepRequest:
+        total = self.rounds * self.points**2 * self.duration
+        if total > MAX_SWEEP_SIMULATED_S:
+            raise ValueError(f"points: rounds x points^2 x duration = {self.rounds} x {self.points}^2 x {self.duration:g} s = "
+                             f"{total:.3g} simulated seconds, more than the server's limit of {MAX_SWEEP_SIMULATED_S:.3g}; "
+                             "lower points, rounds or duration (or run 'mmlab tune' locally)")
+        return self
 
     def spec(self) -> TuningSpec:
         """The tuning spec; raises ``ValidationError`` naming the field (e.g. an empty range)."""

@@ -20,7 +20,7 @@ from app.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
 from sim.axes import AXES, AXIS_UNITS, BODIES
 from sim.metrics import format_settling
-from sim.scenario import MAX_GAIN, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
+from sim.scenario import MAX_GAIN, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec, joint_limits
 from sim.stability import discrete_loop_stability
 
 ALL_AXES: tuple[str, ...] = AXES["mobile_manipulator"]
@@ -209,12 +209,26 @@ def parse_waypoints(text: str, axes: tuple[str, ...]) -> dict[str, list[tuple[fl
     return out
 
 
+def within_joint_range(axis: str, value: float, what: str, limits: dict[str, tuple[float, float]] | None = None) -> float:
+    """``value`` (rad) if it lies in the arm joint's range (any value for the base's axes), else InputError."""
+    ranges = limits if limits is not None else joint_limits()
+    if axis in ranges:
+        lo, hi = ranges[axis]
+        if not lo <= value <= hi:
+            raise InputError(f"{what}: {value:g} rad is outside the {AXIS_LABEL.get(axis, axis)} joint's range "
+                             f"{lo:.3g} to {hi:.3g} rad")
+    return value
+
+
 def reference_specs(shape: Any, axes: tuple[str, ...], targets: dict[str, Any], now: float, delay: Any, tau: Any,
-                    move_time: Any, waypoints: str, current: dict[str, float]) -> dict[str, ReferenceSpec]:
+                    move_time: Any, waypoints: str, current: dict[str, float],
+                    limits: dict[str, tuple[float, float]] | None = None) -> dict[str, ReferenceSpec]:
     """New references for every axis (waypoints: the axes listed), starting ``delay`` s from ``now``.
 
     Before the run starts the move leaves from the axis's initial position;
-    during a run it leaves from the reference's current value."""
+    during a run it leaves from the reference's current value. Every value is
+    checked before any is returned (arm targets within ``limits``, default the
+    robot's ``arm.joint_limits``), so a refusal leaves every axis as it was."""
     if shape not in REFERENCE_SHAPES:
         raise InputError(f"reference: unknown shape '{shape}'")
     kind = REFERENCE_SHAPES[shape]
@@ -226,6 +240,8 @@ def reference_specs(shape: Any, axes: tuple[str, ...], targets: dict[str, Any], 
         if not lists:
             raise InputError("waypoints: list at least one axis, e.g. 'waist: 1 0, 3 0.8'")
         for axis, pts in lists.items():
+            for t, q in pts:
+                within_joint_range(axis, q, f"waypoint of {AXIS_LABEL[axis]} at t = {t:g} s", limits)
             try:
                 out[axis] = ReferenceSpec(kind="waypoints", waypoints=pts)
             except ValueError as exc:
@@ -235,6 +251,8 @@ def reference_specs(shape: Any, axes: tuple[str, ...], targets: dict[str, Any], 
     move_s = finite(move_time, "min-jerk move time (s)", 1e-2, 300.0)
     for axis in axes:
         target = finite(targets.get(axis), f"target of {AXIS_LABEL[axis]}", -MAX_REFERENCE, MAX_REFERENCE)
+        if kind != "hold":
+            within_joint_range(axis, target, f"target of {AXIS_LABEL[axis]}", limits)
         start = None if now <= 0.0 else float(current.get(axis, 0.0))
         if kind == "hold":
             out[axis] = ReferenceSpec(kind="hold", start=start)

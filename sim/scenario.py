@@ -7,6 +7,7 @@ reads YAML or JSON; ``scenario_json_schema()`` publishes the schema.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 from pathlib import Path
@@ -22,11 +23,22 @@ MAX_SAMPLES = 2_000_000
 
 MAX_GAIN = 1.0e7
 MAX_DURATION = 3600.0
+"""Longest run, and the latest time any reference or disturbance may name (s)."""
+MAX_INTEGRATOR_STEPS = 20_000_000
+"""Largest number of fixed integrator steps a run may take (duration x rate_hz x substeps)."""
+MIN_RTOL = 1e-10
+MIN_ATOL = 1e-14
+"""Tightest ROS2 tolerances: below them the error test is round-off and the adaptive step collapses."""
+ARM_AXES = ("waist", "shoulder", "elbow")
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+RunTime = Annotated[float, Field(ge=0.0, le=MAX_DURATION, allow_inf_nan=False)]
+"""A time on the run's clock (s)."""
+TimeSpan = Annotated[float, Field(gt=0.0, le=MAX_DURATION, allow_inf_nan=False)]
+"""A positive length of time (s)."""
 
 
 class _Spec(BaseModel):
@@ -61,15 +73,15 @@ class ReferenceSpec(_Spec):
     kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints"] = "step"
     start: Finite | None = None
     target: Finite = 1.0
-    t0: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.0
-    tau: Positive = 0.1
+    t0: RunTime = 1.0
+    tau: TimeSpan = 0.1
     """Time constant of the exponential (s)."""
-    duration: Positive = 1.0
+    duration: TimeSpan = 1.0
     """Duration of the min-jerk move (s)."""
     rate: Finite = 0.1
     """Ramp slope (unit/s), from t0 until t1."""
-    t1: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] | None = None
-    waypoints: list[tuple[Finite, Finite]] = Field(default_factory=list, max_length=64)
+    t1: RunTime | None = None
+    waypoints: list[tuple[RunTime, Finite]] = Field(default_factory=list, max_length=64)
     """(time s, position) pairs, times strictly increasing; min-jerk between them."""
 
     @model_validator(mode="after")
@@ -99,8 +111,8 @@ class DisturbanceSpec(_Spec):
     """Body pulse: torque in world axes (N*m)."""
     point: Vector3 | Literal["com"] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Body pulse: where the force acts, in the body frame (m), or ``"com"``."""
-    t0: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
-    t1: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+    t0: RunTime = 0.0
+    t1: RunTime = 0.0
 
     @model_validator(mode="after")
     def _check(self) -> DisturbanceSpec:
@@ -144,9 +156,9 @@ class TimingSpec(_Spec):
     """Integrator steps per period: RK4 plant steps (discrete) or Radau IIA steps (continuous)."""
     integrator: Literal["radau", "ros2"] = "radau"
     """Continuous mode: fixed-step Radau IIA (order 5) or adaptive ROS2 with error control."""
-    rtol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-7
+    rtol: Annotated[float, Field(ge=MIN_RTOL, le=1e-2, allow_inf_nan=False)] = 1e-7
     """ROS2 only: relative tolerance."""
-    atol: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-10
+    atol: Annotated[float, Field(ge=MIN_ATOL, le=1e-2, allow_inf_nan=False)] = 1e-10
     """ROS2 only: absolute tolerance."""
 
     @property
@@ -167,6 +179,11 @@ class TimingSpec(_Spec):
             raise ValueError(
                 f"duration x rate_hz = {self.n_steps} samples, more than the limit of {MAX_SAMPLES}; "
                 "shorten the run or lower the rate"
+            )
+        if self.n_steps * self.substeps > MAX_INTEGRATOR_STEPS:
+            raise ValueError(
+                f"substeps: duration x rate_hz x substeps = {self.n_steps * self.substeps} integrator steps, "
+                f"more than the limit of {MAX_INTEGRATOR_STEPS}; lower substeps or the rate, or shorten the run"
             )
         return self
 
@@ -231,6 +248,7 @@ class Scenario(_Spec):
                 check([d.body], bodies, "body", f"disturbances.{i}.body")
             if d.t0 >= self.timing.duration:
                 raise ValueError(f"disturbances.{i}.t0: starts at {d.t0} s, after the run ends ({self.timing.duration} s)")
+        self._targets_within_joint_limits()
         if self.controller.model_params:
             from robot.params import load_params
 
@@ -242,12 +260,35 @@ class Scenario(_Spec):
                 raise ValueError(f"controller.model_params: {exc.errors()[0]['msg']}") from None
         return self
 
+    def _targets_within_joint_limits(self) -> None:
+        """Arm references must aim inside the real arm's joint ranges (``arm.joint_limits``)."""
+        if self.model == "base" or not any(a in self.reference for a in ARM_AXES):
+            return
+        limits = joint_limits(self.params)
+        for axis in ARM_AXES:
+            spec = self.reference.get(axis)
+            if spec is None:
+                continue
+            if spec.kind in ("step", "exponential", "min_jerk"):
+                check_joint_target(axis, spec.target, f"reference.{axis}.target", limits)
+            elif spec.kind == "waypoints":
+                for i, (_, q) in enumerate(spec.waypoints):
+                    check_joint_target(axis, q, f"reference.{axis}.waypoints.{i}", limits)
+
     # ----- io -----------------------------------------------------------
     @classmethod
     def load(cls, path: str | Path) -> Scenario:
-        """Read a YAML or JSON file."""
+        """Read a YAML or JSON file (ValueError with one line for a file that does not parse)."""
         text = Path(path).read_text()
-        data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
+        try:
+            data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ValueError(f"YAML syntax error{where}: {problem}") from None
+        except RecursionError:
+            raise ValueError("nested too deeply to be a scenario") from None
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a scenario file must hold a mapping at the top level")
         return cls.model_validate(data)
@@ -261,6 +302,27 @@ class Scenario(_Spec):
         return AXES[self.model]
 
 
+def joint_limits(params: dict[str, Any] | None = None) -> dict[str, tuple[float, float]]:
+    """(min, max) angle of each arm axis (rad) from the robot parameters (with ``params`` overrides)."""
+    return dict(_joint_limits(json.dumps(params or {}, sort_keys=True, default=str)))
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_limits(params_json: str) -> tuple[tuple[str, tuple[float, float]], ...]:
+    from robot.params import load_params
+
+    ranges = load_params(json.loads(params_json)).arm.joint_limits
+    return tuple((axis, (float(lo), float(hi))) for axis, (lo, hi) in zip(ARM_AXES, ranges, strict=True))
+
+
+def check_joint_target(axis: str, value: float, field: str, limits: dict[str, tuple[float, float]] | None = None) -> None:
+    """Raise ValueError naming ``field`` when ``value`` (rad) lies outside ``axis``'s joint range."""
+    lo, hi = (limits or joint_limits())[axis]
+    if not lo <= value <= hi:
+        raise ValueError(f"{field}: {value:g} rad is outside the {axis} joint's range {lo:.4g} to {hi:.4g} rad "
+                         "(arm.joint_limits)")
+
+
 def scenario_json_schema() -> dict[str, Any]:
     """JSON schema of :class:`Scenario` (pydantic, draft 2020-12)."""
     return Scenario.model_json_schema()
@@ -270,9 +332,9 @@ def describe_validation_error(exc: ValidationError) -> str:
     """One readable line per problem, naming the field."""
     lines = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "scenario"
+        loc = ".".join(str(p) for p in err["loc"])
         msg = err["msg"].removeprefix("Value error, ")
-        lines.append(f"{loc}: {msg}")
+        lines.append(f"{loc}: {msg}" if loc else msg if ": " in msg else f"scenario: {msg}")
     return "; ".join(lines)
 
 

@@ -19,37 +19,47 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 PARAMS_FILE = Path(__file__).with_name("mobile_manipulator.yaml")
 
-_Positive = Field(gt=0.0, allow_inf_nan=False)
-_NonNegative = Field(ge=0.0, allow_inf_nan=False)
+MAX_LENGTH = 100.0
+"""m: longest link, track, wheel or chassis size an override may give (beyond it the model's numbers overflow)."""
+MAX_MASS = 1.0e6
+"""kg, and kg*m^2 for inertias; also the largest friction coefficient."""
+MAX_GRAVITY = 100.0
+MAX_COUNTS = 1_000_000_000
+
+_Length = Field(gt=0.0, le=MAX_LENGTH, allow_inf_nan=False)
+_Mass = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
+_Friction = Field(ge=0.0, le=MAX_MASS, allow_inf_nan=False)
 
 
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-def _check_triplet(values: list[float], name: str, minimum: float = 0.0) -> list[float]:
+def _check_triplet(values: list[float], name: str, minimum: float = 0.0, maximum: float = MAX_MASS) -> list[float]:
     if len(values) != 3:
         raise ValueError(f"{name} needs 3 values (waist, shoulder, elbow), got {len(values)}")
     for v in values:
-        if not math.isfinite(v) or v < minimum:
-            raise ValueError(f"{name} values must be finite and >= {minimum}, got {v}")
+        if not math.isfinite(v) or not minimum <= v <= maximum:
+            raise ValueError(f"{name} values must be finite, from {minimum:g} to {maximum:g}; got {v}")
     return values
 
 
 class ArmParams(_Frozen):
     """Katana 6M-180, three joints; thin uniform rods (m, kg, N*m*s/rad, kg*m^2)."""
 
-    d1: float = _Positive
-    a2: float = _Positive
-    a3: float = _Positive
-    m1: float = _Positive
-    m2: float = _Positive
-    m3: float = _Positive
+    d1: float = _Length
+    a2: float = _Length
+    a3: float = _Length
+    m1: float = _Mass
+    m2: float = _Mass
+    m3: float = _Mass
     friction: list[float]
     armature: list[float]
     encoder_counts: list[int]
+    joint_limits: list[tuple[float, float]]
+    """(min, max) angle of waist, shoulder, elbow (rad, project angles)."""
     mount: list[float]
-    visual_radius: float = _Positive
+    visual_radius: float = _Length
 
     @field_validator("friction", "armature")
     @classmethod
@@ -59,39 +69,49 @@ class ArmParams(_Frozen):
     @field_validator("encoder_counts")
     @classmethod
     def _counts(cls, v: list[int]) -> list[int]:
-        return [int(c) for c in _check_triplet([float(c) for c in v], "encoder_counts", 1.0)]
+        return [int(c) for c in _check_triplet([float(c) for c in v], "encoder_counts", 1.0, MAX_COUNTS)]
+
+    @field_validator("joint_limits")
+    @classmethod
+    def _limits(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        if len(v) != 3:
+            raise ValueError(f"joint_limits needs 3 (min, max) pairs (waist, shoulder, elbow), got {len(v)}")
+        for lo, hi in v:
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"joint_limits: each pair is (min, max) with min < max, both finite; got ({lo}, {hi})")
+        return v
 
     @field_validator("mount")
     @classmethod
     def _mount(cls, v: list[float]) -> list[float]:
-        if len(v) != 3 or not all(math.isfinite(x) for x in v):
-            raise ValueError("mount needs 3 finite coordinates (x, y, z) in m")
+        if len(v) != 3 or not all(math.isfinite(x) and abs(x) <= MAX_LENGTH for x in v):
+            raise ValueError(f"mount needs 3 finite coordinates (x, y, z) in m, each within +-{MAX_LENGTH:g}")
         return v
 
 
 class BaseParams(_Frozen):
     """Pioneer 3-AT skid-steer base (kg, m, kg*m^2, N*s/m, N*m*s/rad)."""
 
-    mass: float = _Positive
-    track: float = _Positive
-    wheel_radius_right: float = _Positive
-    wheel_radius_left: float = _Positive
-    length: float = _Positive
-    width: float = _Positive
-    yaw_inertia: float = _Positive
-    linear_friction: float = _NonNegative
-    angular_friction: float = _NonNegative
-    encoder_counts: int = Field(gt=0)
-    chassis_height: float = _Positive
-    chassis_bottom: float = _NonNegative
-    wheelbase: float = _Positive
-    wheel_width: float = _Positive
+    mass: float = _Mass
+    track: float = _Length
+    wheel_radius_right: float = _Length
+    wheel_radius_left: float = _Length
+    length: float = _Length
+    width: float = _Length
+    yaw_inertia: float = _Mass
+    linear_friction: float = _Friction
+    angular_friction: float = _Friction
+    encoder_counts: int = Field(gt=0, le=MAX_COUNTS)
+    chassis_height: float = _Length
+    chassis_bottom: float = Field(ge=0.0, le=MAX_LENGTH, allow_inf_nan=False)
+    wheelbase: float = _Length
+    wheel_width: float = _Length
 
 
 class RobotParams(_Frozen):
     """All robot numbers (SI)."""
 
-    gravity: float = _NonNegative
+    gravity: float = Field(ge=0.0, le=MAX_GRAVITY, allow_inf_nan=False)
     arm: ArmParams
     base: BaseParams
 

@@ -23,8 +23,13 @@ arm:
   # Encoder counts per joint revolution (Katana 300 config katana6M180.cfg,
   # motors 1-3; see shared hardware fact sheet).
   encoder_counts: [51200, 94976, 81408]
-  # Joint limits of the real arm from the same config (rad, project angles);
-  # the simulator does not enforce them, the hardware backend does.
+  # Joint limits of the real arm from the same config (rad, project angles):
+  # (min, max) per joint, the motors' valid angle ranges (waist +-173.35 deg,
+  # shoulder -18.75..124.25 deg, elbow -127.3..122.7 deg). The simulator does
+  # not enforce them on the motion (the thesis's tests let the arm hang at
+  # -90 deg); scenarios refuse reference targets outside them, and the
+  # hardware backend clips its commands to them.
+  joint_limits: [[-3.025528, 3.025528], [-0.327249, 2.168571], [-2.221804, 2.141518]]
   mount: [0.0, 0.0, 0.277]       # m, waist origin in the base frame: centre of the Pioneer 3-AT top plate (height 0.277 m); the thesis puts the arm on the base axis
   visual_radius: 0.03            # m, drawn rod radius (rendering only)
 

@@ -150,3 +150,167 @@ def test_generated_token_is_printed_once_not_logged(tmp_path: Path, caplog: pyte
         assert token not in c.get("/health").text
     assert capsys.readouterr().out.count(token) == 1
     assert token not in caplog.text
+
+
+# ----- more actions, the robots, stored runs, binding, credentials everywhere ------------------------
+MORE_ACTIONS: list[tuple[str, str, dict[str, Any] | None]] = [
+    ("PUT", "/scenario", RUN),
+    ("PUT", "/reference/waist", {"kind": "step", "target": 0.2}),
+    ("PUT", "/sensor", {"kind": "encoder", "noise_counts": 2}),
+    ("POST", "/disturbances", {"kind": "axis", "axis": "waist", "magnitude": 1.0, "t0": 0.0, "t1": 0.1}),
+    ("POST", "/pause", None),
+    ("POST", "/reset", None),
+]
+
+
+@pytest.mark.parametrize(("method", "suffix", "body"), MORE_ACTIONS)
+def test_a_student_cannot_change_another_session(client: TestClient, method: str, suffix: str, body: Any) -> None:
+    test_a_student_cannot_drive_another_session(client, method, suffix, body)
+
+
+def test_another_sessions_robot_routes_are_closed_to_a_student(client: TestClient) -> None:
+    """Refused before the server even looks for robots (this one has none: its own session gets 404)."""
+    a, secret_a = session(client)
+    b, _ = session(client)
+    for method in ("GET", "POST", "DELETE"):
+        r = client.request(method, f"/sessions/{b}/hardware", headers={"X-Session-Secret": secret_a})
+        assert r.status_code == 403, r.text
+        assert client.request(method, f"/sessions/{a}/hardware", headers={"X-Session-Secret": secret_a}).status_code == 404
+    assert client.post(f"/sessions/{b}/hardware/estop", headers={"X-Session-Secret": secret_a}).status_code == 403
+
+
+def test_a_student_cannot_delete_even_the_runs_of_their_own_session(client: TestClient) -> None:
+    sid, secret = session(client)
+    h = {"X-Session-Secret": secret}
+    client.put(f"/sessions/{sid}/scenario", json=RUN, headers=h)
+    run_id = client.post(f"/sessions/{sid}/advance", json={"seconds": 1.0}, headers=h).json()["results"][-1]["run_id"]
+    assert client.get(f"/runs?session_id={sid}").json()[0]["id"] == run_id
+    r = client.delete(f"/runs/{run_id}", headers=h)
+    assert r.status_code == 403 and "instructor" in r.json()["detail"]
+    r = client.delete(f"/runs/{run_id}", headers={**h, "Authorization": "Bearer " + TOKEN[:-1]})
+    assert r.status_code == 403 and "not valid" in r.json()["detail"]
+    assert client.get(f"/runs/{run_id}").status_code == 200
+    assert client.delete(f"/runs/{run_id}", headers={**h, **INSTRUCTOR}).status_code == 200
+
+
+@pytest.fixture(scope="module")
+def robots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """A server with the emulated robots (nothing is run on them here: only who may take them)."""
+    from robot.hardware.backend import HardwareService
+
+    settings = Settings(data_dir=tmp_path_factory.mktemp("robots"), console=False, instructor_token=TOKEN)
+    with TestClient(create_app(settings, hardware=HardwareService("emulated"))) as c:
+        yield c
+
+
+def test_a_student_cannot_take_the_robots_from_another(robots: TestClient) -> None:
+    c = robots
+    a, secret_a = session(c)
+    b, secret_b = session(c)
+    ha, hb = {"X-Session-Secret": secret_a}, {"X-Session-Secret": secret_b}
+
+    def holder() -> str | None:
+        return c.get("/hardware").json()["holder"]
+
+    assert c.post(f"/hardware/claim?session_id={a}", headers=ha).status_code == 200 and holder() == f"session:{a}"
+    refused = [
+        ("claim", f"?session_id={b}", hb, 409),   # b's own session: the robots are a's
+        ("claim", f"?session_id={a}", hb, 403),   # b's secret does not open a
+        ("claim", "", hb, 422),                   # only the instructor claims for itself
+        ("claim", "", {}, 401),
+        ("release", f"?session_id={a}", hb, 403),
+        ("stop", f"?session_id={a}", hb, 403),
+        ("stop", f"?session_id={b}", hb, 409),    # b holds nothing to stop
+        ("release", "", hb, 422),
+        ("estop", "", {}, 401),
+        ("claim", "", {"Authorization": f"Bearer {TOKEN}-not"}, 403),
+    ]
+    for action, query, headers, status in refused:
+        r = c.post(f"/hardware/{action}{query}", headers=headers)
+        assert r.status_code == status, (action, query, r.text)
+        assert holder() == f"session:{a}", (action, query)
+    r = c.post(f"/hardware/run?session_id={a}", json=RUN, headers=hb)
+    assert r.status_code == 403 and holder() == f"session:{a}"
+    assert c.post(f"/sessions/{b}/hardware", headers=hb).status_code == 409 and holder() == f"session:{a}"
+    assert c.post("/hardware/claim", headers=INSTRUCTOR).json()["holder"] == "instructor"  # the instructor can
+    assert c.post(f"/hardware/claim?session_id={a}", headers=ha).status_code == 409
+    assert c.post("/hardware/release", headers=INSTRUCTOR).json()["holder"] is None
+
+
+def test_serve_binds_both_servers_to_localhost_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    import uvicorn
+    import viser
+
+    from app import cli
+
+    for name in Settings.model_fields:
+        monkeypatch.delenv(f"MMLAB_{name.upper()}", raising=False)
+    args = cli.build_parser().parse_args(["serve"])
+    assert (args.host, args.port, args.viser_port) == (None, None, None)  # so the Settings defaults apply
+    with pytest.raises(SystemExit) as done:
+        cli.build_parser().parse_args(["serve", "--help"])
+    assert done.value.code == 0 and "default 127.0.0.1" in capsys.readouterr().out
+
+    seen: dict[str, Any] = {}
+    real_viser = viser.ViserServer
+
+    def fake_run(app: Any, **kwargs: Any) -> None:
+        seen["uvicorn"] = kwargs
+        with TestClient(app):  # the lifespan starts viser as `serve` would
+            pass
+
+    def viser_on_any_port(*a: Any, **kwargs: Any) -> Any:
+        seen["viser"] = kwargs
+        return real_viser(*a, **{**kwargs, "port": 0})
+
+    monkeypatch.setattr(logging, "basicConfig", lambda **kwargs: None)  # leave the test run's logging alone
+    monkeypatch.setattr(uvicorn, "run", fake_run)
+    monkeypatch.setattr(viser, "ViserServer", viser_on_any_port)
+    monkeypatch.setenv("MMLAB_INSTRUCTOR_TOKEN", TOKEN)
+    assert cli.main(["serve", "--data", str(tmp_path)]) == 0
+    assert seen["uvicorn"]["host"] == "127.0.0.1" and seen["uvicorn"]["port"] == 8000
+    assert seen["viser"]["host"] == "127.0.0.1" and seen["viser"]["port"] == 8080
+    assert TOKEN not in capsys.readouterr().out
+
+
+def _every_route(c: TestClient) -> list[tuple[str, str]]:
+    """(method, path template) of every operation in the OpenAPI schema, deletions last."""
+    schema = c.get("/openapi.json").json()
+    routes = [(m.upper(), p) for p, ops in schema["paths"].items() for m in ops]
+    return sorted(routes, key=lambda r: r[0] == "DELETE")
+
+
+def test_credentials_never_appear_in_any_answer_or_log(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Every operation, called with the instructor token, a session secret and a wrong token that starts
+    with the real one: no answer (body or headers) and no log line carries a token or another's secret."""
+    caplog.set_level(logging.DEBUG)
+    answers: list[str] = []
+    with TestClient(create_app(Settings(data_dir=tmp_path, viser_port=0, instructor_token=TOKEN))) as c:
+        created = c.post("/sessions", headers=INSTRUCTOR)
+        sid, secret = created.json()["id"], created.json()["secret"]
+        other = c.post("/sessions").json()
+        run_id = c.post("/scenarios/run", json=RUN).json()["run_id"]
+        job_id = c.post("/scenarios/run?background=true", json=RUN).json()["job_id"]
+        sweep_id = c.post("/sweeps", json={"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}).json()["sweep_id"]
+        ids = {"session_id": sid, "run_id": run_id, "job_id": job_id, "sweep_id": sweep_id, "axis": "waist",
+               "name": "v1_arm_vertical"}
+        bodies: dict[str, Any] = {"/gains": {"waist": {"kp": 1.0}}, "/speed": {"speed": 2.0}, "/advance": {"seconds": 0.1},
+                                  "/controller": {"kind": "pd"}, "/sensor": {"kind": "ideal"}, "/scenario": RUN,
+                                  "/scenarios/run": RUN, "/hardware/run": RUN, "/sweeps": {"axis": "elbow", "points": 2,
+                                                                                           "rounds": 1, "duration": 0.05}}
+        routes = _every_route(c)
+        assert len(routes) >= 35
+        for method, template in routes:
+            path = template.format(**ids)
+            body = next((v for k, v in bodies.items() if template.endswith(k)), None)
+            for headers in (INSTRUCTOR, {"X-Session-Secret": secret}, {"Authorization": f"Bearer {TOKEN}x"},
+                            {"X-Session-Secret": f"{other['secret']}, {secret}"}):
+                r = c.request(method, path, json=body, headers=headers)
+                assert r.status_code < 500, (method, path, r.text)
+                answers.append(f"{method} {path} {r.status_code} {r.headers} {r.text}")
+        answers += [c.get(p).text for p in ("/", "/docs", "/openapi.json", "/static/style.css")]
+    blob = "\n".join(answers)
+    assert TOKEN not in blob and secret not in blob and other["secret"] not in blob
+    logs = caplog.text + "".join(f"{rec.getMessage()} {rec.args}" for rec in caplog.records)
+    assert TOKEN not in logs and secret not in logs and other["secret"] not in logs
