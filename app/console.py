@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import viser
 
+from app import heap
 from app.console_gui import SessionGui, build_session_gui, show_lab_full
 from app.scene import TARGET_XY, CameraFollower, RobotScene
 from app.session import LiveSession, SessionLimitError, SessionManager
@@ -108,6 +109,7 @@ class Console:
                 hook(state)
             except Exception:
                 log.exception("extra controls failed for client %s", client.client_id)
+        heap.settle()  # the tab's GUI and scene live as long as the tab: out of the collector's way
 
     def add_tab_hook(self, hook: Callable[[ClientState], None]) -> None:
         """Run ``hook(state)`` for every tab, those connected now and those to come (extra controls)."""
@@ -124,6 +126,7 @@ class Console:
         with state.lock:
             state.closed = True
         self.manager.delete(state.session.id)
+        heap.released()
 
     def client_state(self, client_id: int) -> ClientState | None:
         """The console's state for a connected tab (None if unknown or refused)."""

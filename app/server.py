@@ -31,6 +31,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
+from threadpoolctl import threadpool_limits
 
 from app.api import router
 from app.api_errors import SafeJSONResponse, install_error_handlers
@@ -197,6 +198,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     # view, so full collections stay short, and waiting threads get the GIL within ~1 ms.
     previous_interval = sys.getswitchinterval()
     sys.setswitchinterval(settings.switch_interval)
+    # The server's matrices are 5x5: a second BLAS thread buys nothing and, spinning after
+    # every call (stability checks), takes most of the other core from the live sessions.
+    blas_limit = threadpool_limits(limits=1, user_api="blas")
     gc.collect()
     gc.freeze()
     try:
@@ -204,6 +208,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     finally:
         gc.unfreeze()
         sys.setswitchinterval(previous_interval)
+        blas_limit.restore_original_limits()
         if console is not None:
             try:
                 console.stop()

@@ -25,6 +25,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from app import heap
 from app.store import RunStore, StoreError
 from sim.axes import AXES
 from sim.metrics import axis_metrics, itae_increment
@@ -241,9 +242,11 @@ class LiveSession:
 
     def apply_disturbance(self, spec: DisturbanceSpec, start_in: float = 0.0) -> DisturbanceSpec:
         """Add a pulse starting ``start_in`` s from now; its [t0, t1) is shifted to run time."""
+        if not (isinstance(start_in, int | float) and 0.0 <= float(start_in) <= MAX_RUN_S):
+            raise SessionError(f"start_in: a pulse starts between now (0) and {MAX_RUN_S:.0f} s from now, not {start_in!r} s")
         with self.lock:
             width = spec.t1 - spec.t0
-            t0 = self.sim.t + max(0.0, start_in)
+            t0 = self.sim.t + float(start_in)
             placed = DisturbanceSpec.model_validate({**spec.model_dump(), "t0": t0, "t1": t0 + width})
             check = Scenario.model_validate({**self.scenario.model_dump(), "disturbances": [placed.model_dump()],
                                              "timing": {**self.scenario.timing.model_dump(), "duration": max(
@@ -511,7 +514,8 @@ class SessionManager:
             sid = secrets.token_hex(6)
             session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
             self._sessions[sid] = session
-            return session
+        heap.settle()
+        return session
 
     def get(self, session_id: str) -> LiveSession | None:
         with self._lock:
@@ -523,7 +527,10 @@ class SessionManager:
 
     def delete(self, session_id: str) -> bool:
         with self._lock:
-            return self._sessions.pop(session_id, None) is not None
+            gone = self._sessions.pop(session_id, None) is not None
+        if gone:
+            heap.released()
+        return gone
 
     def replace(self, session: Any) -> bool:
         """Put ``session`` where the session with its id is (e.g. the same session on the robots); False if gone."""
@@ -538,6 +545,7 @@ class SessionManager:
         for sid, s in list(self._sessions.items()):
             if now - s.last_active > self.idle_timeout:
                 del self._sessions[sid]
+                heap.released()
 
     def start(self) -> None:
         """Start the tick thread."""
@@ -559,6 +567,7 @@ class SessionManager:
         period = 1.0 / self.tick_hz
         last = time.perf_counter()
         reap_at = time.time() + 60.0
+        compact_at = time.time() + 5.0
         while not self._stop.is_set():
             now = time.perf_counter()
             wall_dt = min(now - last, 0.25)
@@ -575,4 +584,8 @@ class SessionManager:
                 with self._lock:
                     self._reap_locked()
                 reap_at = time.time() + 60.0
+            if time.time() > compact_at:
+                if not any(s.status == "running" for s in self.list()):
+                    heap.compact()  # a full collection only while no session runs
+                compact_at = time.time() + 5.0
             self._stop.wait(max(0.0, period - (time.perf_counter() - now)))

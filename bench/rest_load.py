@@ -1,8 +1,8 @@
 """REST under load: scripted traffic at a steady rate while N live sessions stream to their console tabs.
 
 Starts an mmlab server in this process (loopback, free ports; bench/_harness.py)
-and, as bench/sessions_load.py does, ``--sessions`` headless websocket tabs on
-the console (each gets its own session, GUI and every scene/plot update) running
+and, as bench/sessions_load.py does, ``--sessions`` headless websocket tabs
+(bench/tabs.py, in a child process) on the console (each gets its own session, GUI and every scene/plot update) running
 a long whole-robot scenario in real time. A separate client process then sends
 REST requests on an open-loop schedule: request i is due at start + i / rate,
 whatever happened to the earlier ones, and its latency is counted from that due
@@ -142,7 +142,7 @@ class StepResult:
     tab_errors: set[str] = field(default_factory=set)
     load: float = 0.0
     server_cpu: float = 0.0
-    """CPU seconds per wall second of the server process (tabs included), over the traffic."""
+    """CPU seconds per wall second of the server process, over the traffic."""
     probe_late: float = 0.0
     """Latest wake-up of a bare 10 ms sleep loop in the server process (s): the machine and GIL baseline."""
 
@@ -167,16 +167,14 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
 
     sys.path.insert(0, str(BENCH))
     from _harness import INSTRUCTOR, running_server
-    from sessions_load import HeadlessTab, long_scenario
+    from sessions_load import long_scenario
+    from tabs import TabsProcess
 
-    stop = threading.Event()
     with running_server(max_sessions=max(12, sessions), console=console) as (base, app), \
             httpx.Client(base_url=base, timeout=30.0) as http:
-        tabs: list[HeadlessTab] = []
+        tabs: TabsProcess | None = None
         if app.state.console is not None:
-            tabs = [HeadlessTab(app.state.viser_port, stop) for _ in range(sessions)]
-            for tab in tabs:
-                tab.start()
+            tabs = TabsProcess(app.state.viser_port, sessions)
             deadline = time.monotonic() + 30.0
             while len(app.state.console.clients()) < sessions and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -234,8 +232,7 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
         client.join(10.0)
         statuses = [s.status for s in live]
         controllers = [s.scenario.controller.kind for s in live]
-        stop.set()
-        tab_errors = {t.error for t in tabs if t.error}
+        tab_errors = {e for _, _, e in (tabs.stop() if tabs is not None else []) if e}
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
     return StepResult(sessions, rate, seconds, out["latencies"], out["send_late"], out["errors"], out["per_kind"],
                       [lags[s.id] for s in live], statuses, controllers, tab_errors, os.getloadavg()[0], cpu / wall, late[0])

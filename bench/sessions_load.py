@@ -2,9 +2,10 @@
 real time (target <= 100 ms) and the server's CPU use.
 
 Starts an mmlab server in this process (loopback, free ports). With the
-console available, ``--sessions`` headless websocket clients connect to the
-viser port (each tab gets its own session and GUI from the console, and
-receives every scene/plot update, like a browser); without it the sessions
+console available, ``--sessions`` headless websocket clients (bench/tabs.py,
+in a child process, as browsers would be) connect to the viser port (each
+tab gets its own session and GUI from the console, and receives every
+scene/plot update, like a browser); without it the sessions
 come from POST /sessions. Every session then gets a long whole-robot
 scenario over REST (instructor token) and runs for ``--seconds`` under the
 manager's tick thread. Lag of a session = wall time since its run started
@@ -27,7 +28,8 @@ from typing import Any
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _harness import INSTRUCTOR, percentile, running_server, thread_cpu_seconds
+from _harness import INSTRUCTOR, percentile, running_server
+from tabs import TabsProcess
 
 
 def long_scenario(seconds: float, k: int) -> dict[str, Any]:
@@ -44,37 +46,6 @@ def long_scenario(seconds: float, k: int) -> dict[str, Any]:
     }
 
 
-class HeadlessTab(threading.Thread):
-    """A websocket client speaking viser's protocol: sends one camera message, then drains."""
-
-    def __init__(self, port: int, stop: threading.Event) -> None:
-        super().__init__(name="bench-tab", daemon=True)
-        self.port, self.stop, self.bytes, self.messages, self.error = port, stop, 0, 0, ""
-
-    def run(self) -> None:
-        import msgspec
-        import viser
-        from viser import _messages
-        from websockets.sync.client import connect
-
-        camera = _messages.ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(-1.2, -3.4, 2.0), fov=1.0, near=0.01,
-                                               far=100.0, image_height=720, image_width=1280, look_at=(0.9, -0.5, 0.25),
-                                               up_direction=(0.0, 0.0, 1.0))
-        try:
-            with connect(f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
-                         max_size=None, compression=None) as ws:
-                ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-                while not self.stop.is_set():
-                    try:
-                        msg = ws.recv(timeout=0.5)
-                    except TimeoutError:
-                        continue
-                    self.bytes += len(msg)
-                    self.messages += 1
-        except Exception as exc:  # reported, the bench goes on
-            self.error = f"{type(exc).__name__}: {exc}"
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=int, default=8)
@@ -84,14 +55,11 @@ def main() -> int:
     args = parser.parse_args()
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
-    stop = threading.Event()
     server = running_server(max_sessions=max(12, args.sessions), console=not args.no_console)
     with server as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
-        tabs: list[HeadlessTab] = []
+        tabs: TabsProcess | None = None
         if app.state.console is not None and not args.no_console:
-            tabs = [HeadlessTab(app.state.viser_port, stop) for _ in range(args.sessions)]
-            for tab in tabs:
-                tab.start()
+            tabs = TabsProcess(app.state.viser_port, args.sessions)
             deadline = time.monotonic() + 20.0
             while len(app.state.console.clients()) < args.sessions and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -104,9 +72,7 @@ def main() -> int:
             r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(args.seconds, k), headers=INSTRUCTOR)
             assert r.status_code == 200, r.text
         sessions = [app.state.manager.get(sid) for sid in ids]
-        client_threads = [t.native_id for t in tabs if t.native_id is not None]
         cpu0, wall0 = os.times(), time.perf_counter()
-        clients_cpu0 = sum(thread_cpu_seconds(n) for n in client_threads)
         starts = {}
         for s in sessions:
             starts[s.id] = time.perf_counter()  # before the request: a conservative (larger) lag
@@ -133,13 +99,10 @@ def main() -> int:
             time.sleep(0.02)
         wall = time.perf_counter() - wall0
         cpu1 = os.times()
-        clients_cpu = sum(thread_cpu_seconds(n) for n in client_threads) - clients_cpu0
         statuses = [s.status for s in sessions]
-        stop.set()
-        received = [(t.messages, t.bytes, t.error) for t in tabs]
+        received = tabs.stop() if tabs is not None else []
 
-    process_cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
-    server_cpu = process_cpu - clients_cpu
+    server_cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
     print(f"{len(sessions)} sessions for {wall:.1f} s (statuses: {', '.join(sorted(set(statuses)))})")
     print(f"machine baseline: a bare 10 ms sleep loop in the same process woke up to {1e3 * jitter[0]:.1f} ms late")
     worst = 0.0
@@ -151,8 +114,7 @@ def main() -> int:
               f"p99 {1e3 * percentile(values, 99):6.1f} ms   median {1e3 * percentile(values, 50):5.1f} ms")
     print(f"worst lag {1e3 * worst:.1f} ms (target <= 100 ms)")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core ({os.cpu_count()} cores), "
-          f"bench clients {100 * clients_cpu / wall:.0f} %")
+    print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core ({os.cpu_count()} cores; the tabs run in another process)")
     if received:
         msgs = sum(m for m, _, _ in received)
         mb = sum(b for _, b, _ in received) / 1e6
