@@ -10,21 +10,17 @@ cases of tests/app/test_api.py are not repeated here.)
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import re
-import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import msgspec
 import pytest
 import viser
-import websockets
+from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
-from viser import _messages
 
 from app.console import ClientState, attach_console
 from app.server import Settings, create_app
@@ -223,39 +219,6 @@ def test_a_diverging_run_reports_it_and_the_session_stays_usable(api: TestClient
 
 
 # ----- the console --------------------------------------------------------------------------------
-class Tab:
-    """A websocket client that opens the console like a browser tab (viser's subprotocol and a camera message)."""
-
-    def __init__(self, port: int) -> None:
-        self._ready = threading.Event()
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main(port)), daemon=True)
-        self._thread.start()
-        assert self._ready.wait(10.0), "the tab could not connect"
-
-    async def _main(self, port: int) -> None:
-        self._loop, self._stop = asyncio.get_running_loop(), asyncio.Event()
-        camera = _messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(3.0, 0.0, 1.0), fov=1.0, near=0.01, far=100.0,
-            image_height=480, image_width=640, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
-        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
-            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-            self._ready.set()
-            while not self._stop.is_set():
-                try:
-                    await asyncio.wait_for(ws.recv(), timeout=0.1)
-                except TimeoutError:
-                    pass
-                except websockets.ConnectionClosed:
-                    return
-
-    def close(self) -> None:
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(timeout=5.0)
-
-
 def wait_for(predicate: Callable[[], Any], timeout: float = 10.0) -> Any:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -272,7 +235,7 @@ def tab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ClientState]:
     manager = SessionManager(RunStore(tmp_path_factory.mktemp("console") / "runs.db"), max_sessions=2)
     manager.start()
     console = attach_console(server, manager, publish_hz=10.0, plot_hz=2.0)
-    browser = Tab(server.get_port())
+    browser = FakeBrowser(server.get_port())
     try:
         client_id = next(iter(wait_for(server.get_clients)))
         yield wait_for(lambda: console.client_state(client_id))

@@ -8,18 +8,14 @@ click buttons as viser does for a browser event.
 
 from __future__ import annotations
 
-import asyncio
-import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import msgspec
 import numpy as np
 import pytest
 import viser
-import websockets
-from viser import _messages
+from fake_browser import FakeBrowser
 
 from app import console_forms as forms
 from app.console import ClientState, Console, attach_console
@@ -27,44 +23,6 @@ from app.scene import pose_from_snapshot
 from app.session import SessionManager
 from app.store import RunStore
 from experiments.validation import VALIDATION_TESTS
-
-
-class FakeBrowser:
-    """A websocket client that connects like a viser tab and ignores what it is sent."""
-
-    def __init__(self, port: int) -> None:
-        self.port = port
-        self.received = 0
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
-        self._thread.start()
-        assert self._ready.wait(10.0), "fake browser could not connect"
-
-    async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        camera = _messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(3.0, 0.0, 1.0), fov=1.0, near=0.01, far=100.0,
-            image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
-        async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                      max_size=None) as ws:
-            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-            self._ready.set()
-            while not self._stop.is_set():
-                try:
-                    await asyncio.wait_for(ws.recv(), timeout=0.1)
-                    self.received += 1
-                except TimeoutError:
-                    pass
-                except websockets.ConnectionClosed:
-                    return
-
-    def close(self) -> None:
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(timeout=5.0)
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "condition") -> Any:

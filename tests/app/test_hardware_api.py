@@ -10,20 +10,15 @@ session e-stopped within one period and faulted within 200 ms of a cut link, exa
 
 from __future__ import annotations
 
-import asyncio
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import numpy as np
 import pytest
-import viser
-import websockets
+from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
-from viser import _messages
 
 from app.hardware_session import HardwareSession
 from app.server import Settings, create_app
@@ -269,42 +264,6 @@ def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: Te
 
 
 # ----- the console's robot controls -------------------------------------------------------------------
-class Tab:
-    """A websocket client that connects like a viser browser tab and ignores what it is sent."""
-
-    def __init__(self, port: int) -> None:
-        self.port = port
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
-        self._thread.start()
-        assert self._ready.wait(10.0), "the tab could not connect"
-
-    async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        camera = _messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(3.0, 0.0, 1.0), fov=1.0, near=0.01, far=100.0,
-            image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
-        async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                      max_size=None) as ws:
-            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-            self._ready.set()
-            while not self._stop.is_set():
-                try:
-                    await asyncio.wait_for(ws.recv(), timeout=0.1)
-                except TimeoutError:
-                    pass
-                except websockets.ConnectionClosed:
-                    return
-
-    def close(self) -> None:
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(timeout=5.0)
-
-
 def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "condition") -> Any:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -318,7 +277,7 @@ def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "c
 def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestClient, robots_free: HardwareService) -> None:
     state_ = client.app.state  # type: ignore[attr-defined]
     server, console = state_.viser, state_.console
-    tab = Tab(server.get_port())
+    tab = FakeBrowser(server.get_port())
     try:
         cid = max(wait_for(server.get_clients, what="client"))
         tab_state = wait_for(lambda: console.client_state(cid), what="the tab's session")
