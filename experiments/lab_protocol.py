@@ -273,73 +273,61 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     ``simulated_time``: the emulators run in this process on ``sim://`` links and everything
     (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
     the same runs, deterministic whatever the machine does, usually faster than real time."""
-    if simulated_time:
-        return _run_simulated(repeats=repeats, controllers=controllers, object_xyz=object_xyz, duration=duration,
-                              base_baud=base_baud, switch_baud=switch_baud, seed=seed, limits=limits, log=log)
     import sys
-    import time
 
-    from robot.hardware.backend import open_drivers
-    from robot.hardware.motion_sim import EmulatorProcess
-    from robot.vision import RedSphere, SyntheticCamera
+    from robot.hardware.clock import SimClock
+    from robot.hardware.motion_sim import EmulatedRobots, EmulatorProcess
+
+    opts = {"repeats": repeats, "controllers": controllers, "object_xyz": object_xyz, "duration": duration,
+            "base_baud": base_baud, "switch_baud": switch_baud, "seed": seed, "limits": limits, "log": log}
+    if simulated_time:
+        clock = SimClock()  # this thread takes part until the runs end
+        try:
+            with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock) as robots:
+                def pose() -> tuple[float, float, float]:
+                    s = robots.plant.base_state
+                    return (s.x, s.y, s.theta)
+
+                return _protocol_on_emulators(robots, pose, clock.sleep, **opts)  # type: ignore[arg-type]
+        finally:
+            clock.detach()
+    import time
 
     previous = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # drivers and the loop share this interpreter: switch often
     try:
-        with EmulatorProcess(arm=ARM_START, base_baud=base_baud) as emu:
-            arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
-            assert arm is not None and base is not None
-            camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
-
-            def read() -> Frame:
-                return camera.render(emu.state()["pose"])
-
-            def place(rep: int, ctrl: str) -> None:
-                emu.place(ARM_START)
-                time.sleep(0.35)  # a fresh SIP after the teleport
-
-            try:
-                return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
-                                    mount=camera.mount, duration=duration, limits=limits, log=log)
-            finally:
-                arm.close()
-                base.close()
+        with EmulatorProcess(arm=ARM_START, base_baud=base_baud) as process:
+            return _protocol_on_emulators(process, lambda: process.state()["pose"], time.sleep, **opts)  # type: ignore[arg-type]
     finally:
         sys.setswitchinterval(previous)
 
 
-def _run_simulated(*, repeats: int, controllers: Sequence[str], object_xyz: Sequence[float], duration: float | None,
-                   base_baud: int, switch_baud: int | None, seed: int, limits: SafetyLimits | None,
-                   log: Callable[[str], None]) -> LabReport:
-    """:func:`run_emulated` on a SimClock (this thread takes part until the runs end)."""
+def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[float], None], *, repeats: int,
+                           controllers: Sequence[str], object_xyz: Sequence[float], duration: float | None,
+                           base_baud: int, switch_baud: int | None, seed: int, limits: SafetyLimits | None,
+                           log: Callable[[str], None]) -> LabReport:
+    """The protocol on running emulators: ``pose()`` is the base's true (x, y, heading) for the
+    synthetic camera, ``sleep`` waits in the emulators' time."""
     from robot.hardware.backend import open_drivers
-    from robot.hardware.clock import SimClock
-    from robot.hardware.motion_sim import EmulatedRobots
     from robot.vision import RedSphere, SyntheticCamera
 
-    clock = SimClock()
+    arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
+    assert arm is not None and base is not None
+    camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
+
+    def read() -> Frame:
+        return camera.render(pose())
+
+    def place(rep: int, ctrl: str) -> None:
+        emu.place(ARM_START)
+        sleep(0.35)  # a fresh SIP after the teleport
+
     try:
-        with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock) as emu:
-            arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
-            assert arm is not None and base is not None
-            camera = SyntheticCamera(target=RedSphere(center=tuple(object_xyz)), seed=seed)  # type: ignore[arg-type]
-
-            def read() -> Frame:
-                s = emu.plant.base_state
-                return camera.render((s.x, s.y, s.theta))
-
-            def place(rep: int, ctrl: str) -> None:
-                emu.place(ARM_START)
-                clock.sleep(0.35)  # a fresh SIP after the teleport
-
-            try:
-                return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
-                                    mount=camera.mount, duration=duration, limits=limits, log=log)
-            finally:
-                arm.close()
-                base.close()
+        return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
+                            mount=camera.mount, duration=duration, limits=limits, log=log)
     finally:
-        clock.detach()
+        arm.close()
+        base.close()
 
 
 def run_hardware(arm_port: str, base_port: str, camera: str, *, repeats: int = 7,
