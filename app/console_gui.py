@@ -60,6 +60,7 @@ class SessionGui:
         self.seen_version = -1
         self.layout_model: str | None = None
         self.results_count = -1
+        self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
         self._expired = False
@@ -358,7 +359,11 @@ class SessionGui:
             self.noise_on.value = sc.sensor.kind == "encoder"
             self.noise_counts.value = float(sc.sensor.noise_counts)
             self.speed.value = forms.speed_label(self.session.speed)
-            self.update_warning()
+            key = (type(self.session).__name__, sc.model_dump_json(include={"model", "params", "controller", "sensor",
+                                                                             "timing", "reference"}))
+            if key != self._warning_key:  # the check linearises the loop twice: only when its inputs changed
+                self._warning_key = key
+                self.update_warning()
 
     def _apply_layout(self, model: str) -> None:
         """Show the widgets and plots of the model's axes only."""
