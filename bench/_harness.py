@@ -46,17 +46,6 @@ def running_server(**settings: object) -> Iterator[tuple[str, FastAPI]]:
             thread.join(15.0)
 
 
-def thread_cpu_seconds(native_id: int) -> float:
-    """CPU time (user + system, s) of one thread of this process (Linux /proc)."""
-    try:
-        fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    import os
-
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def percentile(values: list[float], q: float) -> float:
     """q-th percentile (0-100) by nearest rank; nan when empty."""
     if not values:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -21,6 +20,7 @@ import pytest
 import viser
 from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
+from polling import wait_for
 
 from app.console import ClientState, attach_console
 from app.server import Settings, create_app
@@ -219,16 +219,6 @@ def test_a_diverging_run_reports_it_and_the_session_stays_usable(api: TestClient
 
 
 # ----- the console --------------------------------------------------------------------------------
-def wait_for(predicate: Callable[[], Any], timeout: float = 10.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError("timed out")
-
-
 @pytest.fixture(scope="module")
 def tab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ClientState]:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

@@ -8,14 +8,14 @@ click buttons as viser does for a browser event.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 import viser
 from fake_browser import FakeBrowser
+from polling import wait_for
 
 from app import console_forms as forms
 from app.console import ClientState, Console, attach_console
@@ -23,16 +23,6 @@ from app.scene import pose_from_snapshot
 from app.session import SessionManager
 from app.store import RunStore
 from experiments.validation import VALIDATION_TESTS
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ session e-stopped within one period and faulted within 200 ms of a cut link, exa
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
+from polling import wait_for
 
 from app.hardware_session import HardwareSession
 from app.server import Settings, create_app
@@ -264,16 +265,6 @@ def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: Te
 
 
 # ----- the console's robot controls -------------------------------------------------------------------
-def wait_for(predicate: Callable[[], Any], timeout: float = 10.0, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestClient, robots_free: HardwareService) -> None:
     state_ = client.app.state  # type: ignore[attr-defined]
     server, console = state_.viser, state_.console

@@ -13,6 +13,8 @@ import sqlite3
 import time
 from pathlib import Path
 
+from polling import wait_for
+
 from app.session import SessionManager
 from app.store import RunStore
 from sim.scenario import Scenario
@@ -23,15 +25,6 @@ ARM = {
     "reference": {"shoulder": {"kind": "step", "target": 0.5}},
     "timing": {"duration": 0.3, "rate_hz": 1000.0},
 }
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:  # type: ignore[no-untyped-def]
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_locked_store_does_not_stall_the_other_sessions(tmp_path: Path) -> None:
