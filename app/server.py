@@ -155,6 +155,17 @@ def _attach_console(server: Any, manager: SessionManager) -> Any:
         return None
 
 
+def _limit_blas() -> threadpool_limits:
+    """One BLAS thread for every BLAS library the server uses, numpy's and scipy's own.
+
+    The server's matrices are 5x5: a second BLAS thread buys nothing and, spinning after
+    every call (stability checks), takes half of the other core from the live sessions.
+    threadpoolctl limits only the libraries already loaded, so scipy's is loaded first."""
+    import scipy.linalg  # noqa: F401  (loads scipy's bundled OpenBLAS)
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
@@ -198,9 +209,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     # view, so full collections stay short, and waiting threads get the GIL within ~1 ms.
     previous_interval = sys.getswitchinterval()
     sys.setswitchinterval(settings.switch_interval)
-    # The server's matrices are 5x5: a second BLAS thread buys nothing and, spinning after
-    # every call (stability checks), takes most of the other core from the live sessions.
-    blas_limit = threadpool_limits(limits=1, user_api="blas")
+    blas_limit = _limit_blas()
     gc.collect()
     gc.freeze()
     try:

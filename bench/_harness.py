@@ -27,10 +27,10 @@ def free_port() -> int:
 
 @contextmanager
 def running_server(**settings: object) -> Iterator[tuple[str, FastAPI]]:
-    """Start uvicorn in a thread; yields (base URL, app); stops it on exit."""
+    """Start uvicorn in a thread; yields (base URL, app); stops it on exit (other settings from ``MMLAB_*``)."""
     with tempfile.TemporaryDirectory(prefix="mmlab-bench-") as data:
         port = free_port()
-        app = create_app(Settings(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings))
+        app = create_app(Settings.from_env(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings))
         server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
         thread = threading.Thread(target=server.run, name="bench-uvicorn", daemon=True)
         thread.start()

@@ -99,3 +99,31 @@ def test_mmlab_serve_command(tmp_path: Path) -> None:
     assert proc.returncode in (0, -signal.SIGTERM), out  # uvicorn re-raises the signal after a graceful stop
     assert "Server stopped" in out  # the lifespan's shutdown ran (viser stopped)
     assert "cli-test-token-123" not in out
+
+
+BLAS_PROBE = """
+import json, sys, tempfile
+from pathlib import Path
+from fastapi.testclient import TestClient
+from threadpoolctl import threadpool_info
+from app.server import Settings, create_app
+assert "scipy.linalg" not in sys.modules, "the probe must start without scipy"
+app = create_app(Settings(data_dir=Path(tempfile.mkdtemp()), console=False, instructor_token="t"))
+with TestClient(app) as c:
+    auth = {"Authorization": "Bearer t"}
+    sid = c.post("/sessions", headers=auth).json()["id"]
+    assert c.get(f"/sessions/{sid}/stability", headers=auth).status_code == 200  # the route that uses scipy
+    print(json.dumps([(i["filepath"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]))
+"""
+
+
+def test_every_blas_library_runs_one_thread_while_serving() -> None:
+    """scipy loads its own OpenBLAS lazily; an unlimited one spins a second thread after every stability check."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", BLAS_PROBE], capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.returncode == 0, out.stderr[-2000:]
+    libs = json.loads(out.stdout.strip().splitlines()[-1])
+    assert any("scipy_openblas" in path and "64" not in Path(path).name for path, _ in libs), libs  # scipy's own is loaded
+    assert libs and all(threads == 1 for _, threads in libs), libs
