@@ -25,6 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from pydantic import ValidationError
+from pydantic_core import to_json
 
 from app.jobs import JobQueueFullError
 from app.session import SessionError, SessionLimitError
@@ -33,22 +34,11 @@ from app.store import StoreError
 log = logging.getLogger("mmlab.api")
 
 
-def _finite(obj: Any) -> Any:
-    """Copy of ``obj`` with NaN/inf floats replaced by None."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 class SafeJSONResponse(JSONResponse):
-    """Strict JSON: non-finite floats become null."""
+    """Strict JSON: non-finite floats become null (pydantic-core's encoder, in one pass)."""
 
     def render(self, content: Any) -> bytes:
-        return json.dumps(_finite(content), ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode("utf-8")
+        return to_json(content, inf_nan_mode="null")
 
 
 def error(status: int, detail: str, headers: dict[str, str] | None = None) -> SafeJSONResponse:

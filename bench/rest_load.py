@@ -20,6 +20,7 @@ fresh server each, stopping at the first step that fails) and reports the
 largest that holds real time with 0 errors.
 The figures include whatever else the machine runs: note its load.
 
+    pip install -e ".[test,bench]"   # the client uses aiohttp
     python bench/rest_load.py [--sessions 8] [--rate 50] [--seconds 60] [--no-console]
     python bench/rest_load.py --find-max [--steps 4,6,8,10,12] [--step-seconds 20]
 """
@@ -79,21 +80,24 @@ def plan(ids: list[str], rate: float, seconds: float, seed: int = 1) -> list[tup
 
 async def _drive(base: str, headers: dict[str, str], schedule: list[tuple[float, str, str, str, Any]],
                  timeout: float) -> dict[str, Any]:
-    import httpx
+    import aiohttp  # C-accelerated HTTP: the client's own cost must stay small beside the server's
 
     latencies: list[float] = []
     send_late: list[float] = []
     errors: dict[str, int] = {}
     per_kind: dict[str, list[float]] = {}
-    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=timeout,
-                                 limits=httpx.Limits(max_connections=200, max_keepalive_connections=50)) as client:
-        await client.get("/health")  # open a connection before the clock starts
+    connector = aiohttp.TCPConnector(limit=200)
+    async with aiohttp.ClientSession(base, headers=headers, connector=connector,
+                                     timeout=aiohttp.ClientTimeout(total=timeout)) as client:
+        async with client.get("/health") as r:  # open a connection before the clock starts
+            await r.read()
 
         async def fire(due: float, kind: str, method: str, path: str, body: Any) -> None:
             send_late.append(time.perf_counter() - due)
             try:
-                r = await client.request(method, path, json=body)
-                ok, what = 200 <= r.status_code < 300, f"{kind}: HTTP {r.status_code}"
+                async with client.request(method, path, json=body) as r:
+                    await r.read()
+                    ok, what = 200 <= r.status < 300, f"{kind}: HTTP {r.status}"
             except Exception as exc:  # counted, the schedule goes on
                 ok, what = False, f"{kind}: {type(exc).__name__}"
             elapsed = time.perf_counter() - due

@@ -62,6 +62,16 @@ def strict_json(text: str) -> Any:
     return json.loads(text, parse_constant=refuse)
 
 
+def test_responses_are_strict_json_with_non_finite_floats_as_null() -> None:
+    from app.api_errors import SafeJSONResponse
+
+    content = {"itae": float("nan"), "torques": [float("inf"), 1.5, -float("inf")], "nested": {"t": (0.25, float("nan"))},
+               "name": "\u00e9lbow", "n": 3, "ok": True, "none": None}
+    body = SafeJSONResponse(content).body.decode("utf-8")
+    assert strict_json(body) == {"itae": None, "torques": [None, 1.5, None], "nested": {"t": [0.25, None]},
+                                 "name": "\u00e9lbow", "n": 3, "ok": True, "none": None}
+
+
 # ----- reference endpoints ------------------------------------------------------------
 def test_reference_endpoints(client: TestClient) -> None:
     health = client.get("/health").json()
