@@ -48,12 +48,14 @@ class ClientState:
             if manager.get(self.session.id) is None:
                 self.gui.mark_expired()
             snap = self.session.snapshot()
+            window = self.session.plot_window() if plots else None
+            # One atomic block: the tab's viser loop is woken once per frame, not once per message.
             with self.client.atomic():
                 self.scene.update(snap)
                 self.camera.update(snap, bool(self.gui.follow.value))
-            self.gui.publish_status(snap)
-            if plots:
-                self.gui.publish_plots(self.session.plot_window())
+                self.gui.publish_status(snap)
+                if window is not None:
+                    self.gui.publish_plots(window)
 
 
 class Console:
