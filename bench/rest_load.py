@@ -11,8 +11,10 @@ time, so a stalled server shows up as latency instead of as fewer requests
 runs (GET), stability check (GET), disturbance (POST), each on a random session
 with the instructor token.
 
-Printed: REST latency p50/p99/max (ms), errors (any non-2xx or exception), how
-late the client itself sent (its own health), and each session's max lag behind
+Printed: REST latency p50/p99/max (ms) from each request's due time and from
+the moment it was sent, errors (any non-2xx or exception), how late the client
+itself sent (its own health), the wake-up lateness of a 10 ms sleep loop in a
+process of its own (the machine's baseline), and each session's max lag behind
 real time (wall time since its run started minus simulated time, sampled every
 20 ms). Target: 0 errors, p99 < 100 ms at 50 requests/s with 8 sessions, max
 lag <= 100 ms. ``--find-max`` runs 20 s steps at 4, 6, 8, 10, 12 sessions (a
@@ -83,6 +85,7 @@ async def _drive(base: str, headers: dict[str, str], schedule: list[tuple[float,
     import aiohttp  # C-accelerated HTTP: the client's own cost must stay small beside the server's
 
     latencies: list[float] = []
+    served: list[float] = []
     send_late: list[float] = []
     errors: dict[str, int] = {}
     per_kind: dict[str, list[float]] = {}
@@ -93,15 +96,18 @@ async def _drive(base: str, headers: dict[str, str], schedule: list[tuple[float,
             await r.read()
 
         async def fire(due: float, kind: str, method: str, path: str, body: Any) -> None:
-            send_late.append(time.perf_counter() - due)
+            sent = time.perf_counter()
+            send_late.append(sent - due)
             try:
                 async with client.request(method, path, json=body) as r:
                     await r.read()
                     ok, what = 200 <= r.status < 300, f"{kind}: HTTP {r.status}"
             except Exception as exc:  # counted, the schedule goes on
                 ok, what = False, f"{kind}: {type(exc).__name__}"
-            elapsed = time.perf_counter() - due
+            now = time.perf_counter()
+            elapsed = now - due
             latencies.append(elapsed)
+            served.append(now - sent)
             per_kind.setdefault(kind, []).append(elapsed)
             if not ok:
                 errors[what] = errors.get(what, 0) + 1
@@ -116,7 +122,7 @@ async def _drive(base: str, headers: dict[str, str], schedule: list[tuple[float,
             tasks.append(asyncio.create_task(fire(due, kind, method, path, body)))
         await asyncio.gather(*tasks)
         wall = time.perf_counter() - start
-    return {"latencies": latencies, "send_late": send_late, "errors": errors, "per_kind": per_kind, "wall": wall}
+    return {"latencies": latencies, "served": served, "send_late": send_late, "errors": errors, "per_kind": per_kind, "wall": wall}
 
 
 def client_main(conn: Connection, base: str, headers: dict[str, str], ids: list[str], rate: float, seconds: float,
@@ -128,6 +134,21 @@ def client_main(conn: Connection, base: str, headers: dict[str, str], ids: list[
     conn.send(asyncio.run(_drive(base, headers, schedule, timeout)))
 
 
+def machine_probe_main(conn: Connection, seconds: float) -> None:
+    """Child process: sleep 10 ms at a time for ``seconds``; send back how late each wake-up was (s).
+
+    Nothing of the server runs in it: its lateness is this machine's own (stalled virtual CPUs, scheduling)."""
+    late = []
+    last = time.perf_counter()
+    end = last + seconds
+    while last < end:
+        time.sleep(0.01)
+        now = time.perf_counter()
+        late.append(now - last - 0.01)
+        last = now
+    conn.send(late)
+
+
 # ----- the server side --------------------------------------------------------------------------------------
 @dataclass
 class StepResult:
@@ -137,6 +158,8 @@ class StepResult:
     rate: float
     seconds: float
     latencies: list[float]
+    served: list[float]
+    """Latency from the moment the client sent each request (s): the server's response time alone."""
     send_late: list[float]
     errors: dict[str, int]
     per_kind: dict[str, list[float]]
@@ -149,6 +172,8 @@ class StepResult:
     """CPU seconds per wall second of the server process, over the traffic."""
     probe_late: float = 0.0
     """Latest wake-up of a bare 10 ms sleep loop in the server process (s): the machine and GIL baseline."""
+    machine_late: list[float] = field(default_factory=list)
+    """Wake-up lateness of a 10 ms sleep loop in a process of its own (s): the machine alone."""
 
     @property
     def error_count(self) -> int:
@@ -209,6 +234,9 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
         for s in live:
             starts[s.id] = time.perf_counter()  # before the request: a conservative (larger) lag
             http.post(f"/sessions/{s.id}/run", headers=INSTRUCTOR)
+        probe_here, probe_there = ctx.Pipe()
+        machine = ctx.Process(target=machine_probe_main, args=(probe_there, seconds), name="machine-probe", daemon=True)
+        machine.start()
         here.send("go")
         cpu0, wall0 = os.times(), time.perf_counter()
         lags: dict[str, float] = {s.id: 0.0 for s in live}
@@ -234,12 +262,15 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
         cpu1, wall = os.times(), time.perf_counter() - wall0
         done.set()
         client.join(10.0)
+        machine_late = probe_here.recv() if probe_here.poll(30.0) else []
+        machine.join(10.0)
         statuses = [s.status for s in live]
         controllers = [s.scenario.controller.kind for s in live]
         tab_errors = {e for _, _, e in (tabs.stop() if tabs is not None else []) if e}
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
-    return StepResult(sessions, rate, seconds, out["latencies"], out["send_late"], out["errors"], out["per_kind"],
-                      [lags[s.id] for s in live], statuses, controllers, tab_errors, os.getloadavg()[0], cpu / wall, late[0])
+    return StepResult(sessions, rate, seconds, out["latencies"], out["served"], out["send_late"], out["errors"], out["per_kind"],
+                      [lags[s.id] for s in live], statuses, controllers, tab_errors, os.getloadavg()[0], cpu / wall, late[0],
+                      machine_late)
 
 
 def ms(x: float) -> str:
@@ -257,8 +288,14 @@ def report(step: StepResult, per_session: bool = True) -> None:
               f"max {ms(max(values))} ms")
     if step.errors:
         print(f"    errors: {', '.join(f'{k} x{v}' for k, v in sorted(step.errors.items()))}")
+    srv = step.served
+    print(f"  from the moment each was sent (the server's response time): p50 {ms(percentile(srv, 50))} ms   "
+          f"p99 {ms(percentile(srv, 99))} ms   max {ms(max(srv, default=float('nan')))} ms")
     print(f"  client sent up to {ms(max(step.send_late, default=0.0)).strip()} ms after the due time "
-          f"(p99 {ms(percentile(step.send_late, 99)).strip()} ms): above a few ms the client itself was starved")
+          f"(p99 {ms(percentile(step.send_late, 99)).strip()} ms): above a few ms the client itself was stalled")
+    ml = step.machine_late
+    print(f"  machine baseline: a 10 ms sleep loop in a process of its own woke up p50 {ms(percentile(ml, 50)).strip()} ms, "
+          f"p99 {ms(percentile(ml, 99)).strip()} ms, max {ms(max(ml, default=float('nan'))).strip()} ms late")
     if per_session:
         for i, (lag, kind, status) in enumerate(zip(step.max_lags, step.controllers, step.statuses, strict=True)):
             print(f"  session {i:2d} ({kind:<13}) max lag {ms(lag)} ms   {status}")
