@@ -6,6 +6,12 @@ console refreshes on ``session.version``). Nothing here computes physics.
 Session locks are taken with a timeout (``Settings.lock_timeout``) and long
 advances are cut into short slices, so no request holds a session (or the
 tick thread) for long.
+
+The quick session actions (snapshot, gains, disturbances, run/pause, ...; all
+well under a millisecond) run on the event loop when the session's lock is
+free, which it is but for the ~1 ms of each tick; when it is busy they wait
+for it in a worker thread instead, so the loop never blocks. Credentials and
+the session lookup are checked on the loop too: no thread hop per request.
 """
 
 from __future__ import annotations
@@ -14,9 +20,10 @@ import functools
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
 
 from app.api_errors import FiniteJSONRoute, SafeJSONResponse
@@ -92,8 +99,8 @@ def _locked(request: Request, session: LiveSession) -> Iterator[None]:
         session.lock.release()
 
 
-def _session(request: Request, session_id: SessionId, caller: CallerDep) -> LiveSession:
-    """The session named in the path, if the caller may act on it."""
+async def _session(request: Request, session_id: SessionId, caller: CallerDep) -> LiveSession:
+    """The session named in the path, if the caller may act on it (on the event loop: a dict lookup, no waiting)."""
     session = _manager(request).get(session_id)
     if session is None:
         raise HTTPException(404, f"no session {session_id!r} (closed, or freed after being idle)")
@@ -127,22 +134,60 @@ def _summary(session: LiveSession) -> dict[str, Any]:
             "message": session.message}
 
 
+T = TypeVar("T")
+
+
+async def _under_lock(request: Request, session: LiveSession, call: Callable[[], T]) -> T:
+    """``call()`` holding the session's lock: on the event loop if the lock is free, else from a
+    worker thread that waits for it at most ``lock_timeout`` s (503 then)."""
+    if session.lock.acquire(blocking=False):
+        try:
+            return call()
+        finally:
+            session.lock.release()
+
+    def wait_then_call() -> T:
+        with _locked(request, session):
+            return call()
+
+    return await run_in_threadpool(wait_then_call)
+
+
+def _view_held(session: LiveSession) -> SessionView:
+    """The session's view; the caller holds its lock."""
+    return SessionView(**_summary(session), snapshot=session.snapshot(), scenario=session.scenario,
+                       results=list(session.results))
+
+
 def _view(request: Request, session: LiveSession) -> SessionView:
+    """The session's view, from a worker thread."""
     with _locked(request, session):
-        return SessionView(**_summary(session), snapshot=session.snapshot(), scenario=session.scenario,
-                           results=list(session.results))
+        return _view_held(session)
 
 
-def _act(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False) -> SessionView:
-    """Run ``action`` under the session lock; SessionError -> 409 if ``conflict`` else 422."""
-    with _locked(request, session):
+def _acted(session: LiveSession, action: Callable[[], Any], conflict: bool) -> Callable[[], SessionView]:
+    """``action`` then the view, in one hold of the lock; SessionError -> 409 if ``conflict`` else 422."""
+    def act() -> SessionView:
         try:
             action()
         except SessionError as exc:
             if conflict:
                 raise HTTPException(409, str(exc)) from None
             raise
-    return _view(request, session)
+        return _view_held(session)
+
+    return act
+
+
+def _act(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False) -> SessionView:
+    """:func:`_acted` from a worker thread."""
+    with _locked(request, session):
+        return _acted(session, action, conflict)()
+
+
+async def _act_async(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False) -> SessionView:
+    """:func:`_acted` on the event loop when the lock is free (see :func:`_under_lock`)."""
+    return await _under_lock(request, session, _acted(session, action, conflict))
 
 
 # ----- sessions ---------------------------------------------------------------
@@ -175,9 +220,9 @@ def list_sessions(request: Request, caller: CallerDep) -> list[dict[str, Any]]:
 
 
 @router.get("/sessions/{session_id}", response_model=SessionView, tags=["sessions"])
-def get_session(request: Request, session: SessionDep) -> SessionView:
+async def get_session(request: Request, session: SessionDep) -> SessionView:
     """Live snapshot and current configuration."""
-    return _view(request, session)
+    return await _under_lock(request, session, lambda: _view_held(session))
 
 
 @router.delete("/sessions/{session_id}", tags=["sessions"])
@@ -191,47 +236,49 @@ def delete_session(request: Request, session: SessionDep) -> dict[str, str]:
 
 @router.put("/sessions/{session_id}/scenario", response_model=SessionView, tags=["sessions"])
 def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
-    """Replace the whole configuration and reset (a live run lasts at most 300 s)."""
+    """Replace the whole configuration and reset (a live run lasts at most 300 s).
+
+    In a worker thread: a model not used before is built here (tens of ms), not on the event loop."""
     _check_live(body)
     return _act(request, session, lambda: session.load(body))
 
 
 @router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
-def set_controller(request: Request, body: ControllerChange, session: SessionDep) -> SessionView:
+async def set_controller(request: Request, body: ControllerChange, session: SessionDep) -> SessionView:
     """Switch controller kind from the next control period on."""
-    return _act(request, session, lambda: session.set_controller(body.kind))
+    return await _act_async(request, session, lambda: session.set_controller(body.kind))
 
 
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
-def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
+async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
               session: SessionDep) -> SessionView:
     """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7)."""
-    return _act(request, session, lambda: session.set_gains(body))
+    return await _act_async(request, session, lambda: session.set_gains(body))
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
-def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
+async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
                   session: SessionDep) -> SessionView:
     """Replace one axis's reference (its times are run times, s)."""
     if axis not in session.axes:
         raise SessionError(f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from {', '.join(session.axes)}")
-    return _act(request, session, lambda: session.set_reference(axis, body))
+    return await _act_async(request, session, lambda: session.set_reference(axis, body))
 
 
 @router.put("/sessions/{session_id}/sensor", response_model=SessionView, tags=["sessions"])
-def set_sensor(request: Request, body: SensorSpec, session: SessionDep) -> SessionView:
+async def set_sensor(request: Request, body: SensorSpec, session: SessionDep) -> SessionView:
     """Ideal sensors, or encoders with ``noise_counts`` of error."""
-    return _act(request, session, lambda: session.set_sensor(body))
+    return await _act_async(request, session, lambda: session.set_sensor(body))
 
 
 @router.put("/sessions/{session_id}/speed", response_model=SessionView, tags=["sessions"])
-def set_speed(request: Request, body: SpeedChange, session: SessionDep) -> SessionView:
+async def set_speed(request: Request, body: SpeedChange, session: SessionDep) -> SessionView:
     """Simulated seconds per wall second (0.25 to 4)."""
-    return _act(request, session, lambda: session.set_speed(body.speed))
+    return await _act_async(request, session, lambda: session.set_speed(body.speed))
 
 
 @router.post("/sessions/{session_id}/disturbances", response_model=DisturbanceApplied, tags=["sessions"])
-def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionDep,
+async def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionDep,
                       start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
                                                        description="Delay before the pulse starts (s)")] = 0.0) -> DisturbanceApplied:
     """Apply a pulse now (or ``start_in`` s from now); its width is ``t1 - t0`` (s)."""
@@ -242,26 +289,28 @@ def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionD
         raise SessionError(f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
     if body.t1 - body.t0 > MAX_RUN_S:
         raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), longer than a live run ({MAX_RUN_S:g} s)")
-    with _locked(request, session):
+    def place() -> DisturbanceApplied:
         placed = session.apply_disturbance(body, start_in)
-    return DisturbanceApplied(placed=placed.model_dump(), session=_view(request, session))
+        return DisturbanceApplied(placed=placed.model_dump(), session=_view_held(session))
+
+    return await _under_lock(request, session, place)
 
 
 @router.post("/sessions/{session_id}/run", response_model=SessionView, tags=["sessions"])
-def run_session(request: Request, session: SessionDep) -> SessionView:
+async def run_session(request: Request, session: SessionDep) -> SessionView:
     """Start or resume at the session's speed (409 once finished: reset first)."""
-    return _act(request, session, session.run, conflict=True)
+    return await _act_async(request, session, session.run, conflict=True)
 
 
 @router.post("/sessions/{session_id}/pause", response_model=SessionView, tags=["sessions"])
-def pause_session(request: Request, session: SessionDep) -> SessionView:
-    return _act(request, session, session.pause, conflict=True)
+async def pause_session(request: Request, session: SessionDep) -> SessionView:
+    return await _act_async(request, session, session.pause, conflict=True)
 
 
 @router.post("/sessions/{session_id}/reset", response_model=SessionView, tags=["sessions"])
-def reset_session(request: Request, session: SessionDep) -> SessionView:
+async def reset_session(request: Request, session: SessionDep) -> SessionView:
     """Back to the initial state of the current configuration."""
-    return _act(request, session, session.reset, conflict=True)
+    return await _act_async(request, session, session.reset, conflict=True)
 
 
 @router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
@@ -297,10 +346,9 @@ def advance_session(request: Request, body: AdvanceRequest, session: SessionDep)
 
 
 @router.get("/sessions/{session_id}/stability", response_model=Stability, tags=["sessions"])
-def session_stability(request: Request, session: SessionDep) -> dict[str, Any]:
+async def session_stability(request: Request, session: SessionDep) -> dict[str, Any]:
     """Whether the discrete loop holds the current gains (linearised check, a warning not a proof)."""
-    with _locked(request, session):
-        return session.stability()
+    return await _under_lock(request, session, session.stability)
 
 
 # ----- headless scenarios -------------------------------------------------------
@@ -422,6 +470,7 @@ def validation_tests() -> list[dict[str, str]]:
 
 
 @functools.lru_cache(maxsize=1)
+@functools.cache
 def _package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

@@ -53,9 +53,9 @@ class Caller:
         return self.instructor or any(_same(s, session.secret) for s in self.secrets)
 
 
-def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-               secret: Annotated[str | None, Depends(_secret)]) -> Caller:
-    """FastAPI dependency: read and check the request's credentials."""
+async def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+                     secret: Annotated[str | None, Depends(_secret)]) -> Caller:
+    """FastAPI dependency: read and check the request's credentials (on the event loop: it never blocks)."""
     instructor = False
     if bearer is not None:
         token: str = request.app.state.instructor_token
@@ -66,7 +66,7 @@ def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials 
     return Caller(instructor, parts)
 
 
-def require_instructor(caller: Annotated[Caller, Depends(get_caller)]) -> Caller:
+async def require_instructor(caller: Annotated[Caller, Depends(get_caller)]) -> Caller:
     """FastAPI dependency: instructor-only actions."""
     if caller.instructor:
         return caller

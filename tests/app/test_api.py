@@ -276,6 +276,42 @@ def test_busy_session_answers_503_quickly(tmp_path: Path) -> None:
         assert client.put(f"/sessions/{sid}/gains", json={"waist": {"kp": 1.0}}, headers=h).status_code == 200
 
 
+def test_request_waiting_for_a_busy_session_does_not_block_the_others(tmp_path: Path) -> None:
+    """Quick actions run on the event loop only when the lock is free; a busy session is waited for in a worker."""
+    with lab(tmp_path, lock_timeout=5.0) as client:
+        busy, h_busy = new_session(client)
+        other, h_other = new_session(client)
+        live = client.app.state.manager.get(busy)
+        held, release = threading.Event(), threading.Event()
+
+        def hold() -> None:
+            with live.lock:
+                held.set()
+                release.wait(10.0)
+
+        holder = threading.Thread(target=hold)
+        holder.start()
+        assert held.wait(2.0)
+        answers: list[Any] = []
+        waiter = threading.Thread(target=lambda: answers.append(
+            client.put(f"/sessions/{busy}/gains", json={"waist": {"kp": 7.0, "kd": 1.0}}, headers=h_busy)))
+        waiter.start()
+        time.sleep(0.3)  # the PUT is now waiting for the lock
+        start = time.perf_counter()
+        for _ in range(5):
+            assert client.get(f"/sessions/{other}", headers=h_other).status_code == 200
+            assert client.get("/health").status_code == 200
+        other_took = time.perf_counter() - start
+        assert not answers, "the PUT must still be waiting for the held lock"
+        release.set()
+        holder.join()
+        waiter.join(5.0)
+        assert other_took < 1.0, f"other requests took {other_took:.2f} s while one session was busy"
+        assert answers and answers[0].status_code == 200, answers
+        gains = answers[0].json()["scenario"]["controller"]["gains"]["waist"]
+        assert (gains["kp"], gains["kd"]) == (7.0, 1.0)
+
+
 # ----- headless runs, jobs, stored runs -------------------------------------------------------------
 def test_short_scenario_runs_synchronously(client: TestClient) -> None:
     r = client.post("/scenarios/run", json=SHORT_ARM)
