@@ -5,8 +5,10 @@
 SessionManager (or a "lab is full" modal), its own GUI
 (:mod:`app.console_gui`) and 3D scene (:mod:`app.scene`); closing the tab
 deletes the session. One publisher thread pushes scene updates at
-``publish_hz`` and plot windows at ``plot_hz`` to every tab, and refreshes
-a tab's widgets when its session was changed elsewhere (the REST API).
+``publish_hz`` and the status line and plot windows at ``plot_hz`` to every
+tab, and refreshes a tab's widgets when its session was changed elsewhere
+(the REST API). The tabs take their plot frames in turn, so each frame
+carries about the same work.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class ClientState:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def publish(self, manager: SessionManager, plots: bool) -> None:
-        """Push one frame of live data to this tab."""
+        """Push one frame of live data to this tab (``plots``: the status line and the plot windows too)."""
         with self.lock:
             if self.closed:
                 return
@@ -53,8 +55,8 @@ class ClientState:
             with self.client.atomic():
                 self.scene.update(snap)
                 self.camera.update(snap, bool(self.gui.follow.value))
-                self.gui.publish_status(snap)
                 if window is not None:
+                    self.gui.publish_status(snap)
                     self.gui.publish_plots(window)
 
 
@@ -147,21 +149,19 @@ class Console:
     # ----- publishing ---------------------------------------------------------
     def _loop(self) -> None:
         period = 1.0 / self.publish_hz
-        plot_period = 1.0 / self.plot_hz
-        next_plot = 0.0
+        every = max(1, round(self.publish_hz / self.plot_hz))  # frames per plot frame
+        frame = 0
         while not self._stop.is_set():
             start = time.monotonic()
-            plots = start >= next_plot
-            if plots:
-                next_plot = start + plot_period - 0.5 * period
             for state in self.clients():
                 try:
-                    state.publish(self.manager, plots)
+                    state.publish(self.manager, (frame + state.client.client_id) % every == 0)
                     state.errors = 0
                 except Exception:
                     state.errors += 1
                     if state.errors in (1, 100):
                         log.exception("publishing to client %s failed", state.client.client_id)
+            frame += 1
             self._stop.wait(max(0.0, period - (time.monotonic() - start)))
 
     def stop(self) -> None:
