@@ -30,6 +30,12 @@ ARM_JOINTS = ("waist", "shoulder", "elbow")
 GHOST_RGBA = (0.30, 0.60, 1.00, 0.22)
 ARROW_RGB = (230, 0, 170)
 TRAIL_RGB = (30, 110, 230)
+DRAW_TOL = 3e-4
+"""Smallest change of a joint angle (rad) or base coordinate (m) that is sent to the browser:
+0.3 mm, or 0.017 degrees (0.15 mm at the end of the 0.5 m arm), under a pixel at the
+console's zoom. A settled PD loop reading noisy encoders then sends a pose about once a
+second instead of every frame; the jitter CTP makes of the same noise (up to about 1 mrad per
+frame) still shows."""
 
 
 @lru_cache(maxsize=1)
@@ -110,7 +116,7 @@ class RobotScene:
         if self._changed("pose", (x, y, phi, *arm)):
             self.base.position = (x, y, 0.0)
             self.base.wxyz = _yaw_wxyz(phi)
-            self.robot.set_angles(arm)
+            self.robot.set_angles(arm, DRAW_TOL)
         tracking = self.show_ghost and snap["controller"] != "none"
         if tracking != self._last.get("ghost_on"):
             self.ghost_base.visible = tracking
@@ -119,11 +125,11 @@ class RobotScene:
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
             self.ghost_base.position = (gx, gy, 0.0)
             self.ghost_base.wxyz = _yaw_wxyz(gphi)
-            self.ghost.set_angles(garm)
+            self.ghost.set_angles(garm, DRAW_TOL)
         self._update_trail(snap["trail"])
         self._update_arrows(snap, (x, y, phi, arm))
 
-    def _changed(self, key: str, value: tuple[float, ...], tol: float = 1e-5) -> bool:
+    def _changed(self, key: str, value: tuple[float, ...], tol: float = DRAW_TOL) -> bool:
         old = self._last.get(key)
         if old is not None and len(old) == len(value) and max(abs(a - b) for a, b in zip(old, value, strict=True)) < tol:
             return False

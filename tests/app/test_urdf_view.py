@@ -67,3 +67,40 @@ def test_drawn_links_sit_at_the_model_body_placements(config: tuple[float, ...])
             assert np.allclose(R, places[body][1], atol=1e-9), body
     finally:
         server.stop()
+
+
+def test_changes_below_the_drawing_tolerance_send_nothing_and_never_accumulate() -> None:
+    """The browser gets a joint or base update only when it moved by DRAW_TOL since the last one sent,
+    so the drawn robot is never further than DRAW_TOL from the simulated one."""
+    from app.scene import DRAW_TOL
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = RobotScene(server, target_xy=None)
+
+        def draw(x: float, q: np.ndarray) -> None:
+            scene.update({"axes": ["base_linear", "base_angular", "waist", "shoulder", "elbow"],
+                          "position": [0.0, 0.3, *q], "reference": [0.0, 0.3, *q], "base_xy": [x, 0.0],
+                          "controller": "none", "trail": [], "active_disturbances": []})
+
+        def drawn_angle(name: str) -> float:
+            joint = scene.robot._joints[name]
+            rel = vtf.SO3(np.asarray(quat_mul((joint.origin[0], *(-c for c in joint.origin[1:])),
+                                              tuple(joint.frame.wxyz)))).log()
+            return float(np.dot(rel, joint.axis))
+
+        q = np.array([0.4, -0.3, 1.1])
+        draw(1.0, q)
+        sent = [tuple(scene.robot._joints[n].frame.wxyz) for n in ("waist", "shoulder", "elbow")]
+        base_sent = tuple(scene.base.position)
+        draw(1.0 + 0.5 * DRAW_TOL, q + 0.5 * DRAW_TOL)  # below the tolerance: nothing moves
+        assert [tuple(scene.robot._joints[n].frame.wxyz) for n in ("waist", "shoulder", "elbow")] == sent
+        assert tuple(scene.base.position) == base_sent
+        for k in range(1, 40):  # a slow drift is sent as soon as it adds up to the tolerance
+            true_q = q + 0.3 * DRAW_TOL * k
+            draw(1.0, true_q)
+            for name, angle in zip(("waist", "shoulder", "elbow"), true_q, strict=True):
+                assert abs(drawn_angle(name) - angle) <= DRAW_TOL + 1e-12, (k, name)
+        assert abs(drawn_angle("elbow") - q[2]) > 10 * DRAW_TOL  # it did move along
+    finally:
+        server.stop()
