@@ -12,19 +12,13 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from scenarios import SHORT_ARM
 
 from app.server import Settings, create_app
 from app.store import StoreError
 
 TOKEN = "instructor-test-token-0123"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
-
-SHORT_ARM = {
-    "name": "short-arm", "model": "arm",
-    "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100.0, "kd": 5.0}, "elbow": {"kp": 50.0, "kd": 2.0}}},
-    "reference": {"shoulder": {"kind": "step", "target": 0.5, "t0": 0.1}},
-    "timing": {"duration": 1.0, "rate_hz": 1000.0},
-}
 
 
 @contextmanager

@@ -23,17 +23,12 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from scenarios import SHORT_ARM
 
 from app.server import Settings, create_app
 
 TOKEN = "crash-test-instructor-token"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
-SHORT_ARM = {
-    "name": "short-arm", "model": "arm",
-    "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100.0, "kd": 5.0}, "elbow": {"kp": 50.0, "kd": 2.0}}},
-    "reference": {"shoulder": {"kind": "step", "target": 0.5, "t0": 0.1}},
-    "timing": {"duration": 1.0, "rate_hz": 1000.0},
-}
 LONG_JOB = {
     "name": "long-wholebody", "model": "mobile_manipulator",
     "controller": {"kind": "ctp_wholebody"},
