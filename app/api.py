@@ -251,14 +251,14 @@ async def set_controller(request: Request, body: ControllerChange, session: Sess
 
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
 async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
-              session: SessionDep) -> SessionView:
+                    session: SessionDep) -> SessionView:
     """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7)."""
     return await _act_async(request, session, lambda: session.set_gains(body))
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
 async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
-                  session: SessionDep) -> SessionView:
+                        session: SessionDep) -> SessionView:
     """Replace one axis's reference (its times are run times, s)."""
     if axis not in session.axes:
         raise SessionError(f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from {', '.join(session.axes)}")
@@ -279,8 +279,9 @@ async def set_speed(request: Request, body: SpeedChange, session: SessionDep) ->
 
 @router.post("/sessions/{session_id}/disturbances", response_model=DisturbanceApplied, tags=["sessions"])
 async def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionDep,
-                      start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
-                                                       description="Delay before the pulse starts (s)")] = 0.0) -> DisturbanceApplied:
+                            start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
+                                                             description="Delay before the pulse starts (s)")] = 0.0
+                            ) -> DisturbanceApplied:
     """Apply a pulse now (or ``start_in`` s from now); its width is ``t1 - t0`` (s)."""
     model = session.scenario.model
     if body.kind == "axis" and body.axis not in session.axes:
@@ -470,7 +471,6 @@ def validation_tests() -> list[dict[str, str]]:
 
 
 @functools.lru_cache(maxsize=1)
-@functools.cache
 def _package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

@@ -503,16 +503,27 @@ class SessionManager:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._writer = RunWriter()
+        self._building = 0
         self.max_lag = 0.0
 
     def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
+        """A new session; its place is reserved under the lock and it is built outside it (the first
+        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop)."""
         with self._lock:
             self._reap_locked()
-            if len(self._sessions) >= self.max_sessions:
+            if len(self._sessions) + self._building >= self.max_sessions:
                 raise SessionLimitError(
                     f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+            self._building += 1
+        try:
             sid = secrets.token_hex(6)
             session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
+        except BaseException:
+            with self._lock:
+                self._building -= 1
+            raise
+        with self._lock:
+            self._building -= 1
             self._sessions[sid] = session
         heap.settle()
         return session
