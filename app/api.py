@@ -8,9 +8,10 @@ advances are cut into short slices, so no request holds a session (or the
 tick thread) for long.
 
 The quick session actions (snapshot, gains, disturbances, run/pause, ...; all
-well under a millisecond) run on the event loop when the session's lock is
-free, which it is but for the ~1 ms of each tick; when it is busy they wait
-for it in a worker thread instead, so the loop never blocks. Credentials and
+well under a millisecond) of a simulated session run on the event loop when
+the session's lock is free, which it is but for the ~1 ms of each tick; when
+it is busy, and always for a session on the robots (whose actions wait on
+them), they run in a worker thread instead, so the loop never blocks. Credentials and
 the session lookup are checked on the loop too: no thread hop per request.
 """
 
@@ -138,9 +139,10 @@ T = TypeVar("T")
 
 
 async def _under_lock(request: Request, session: LiveSession, call: Callable[[], T]) -> T:
-    """``call()`` holding the session's lock: on the event loop if the lock is free, else from a
-    worker thread that waits for it at most ``lock_timeout`` s (503 then)."""
-    if session.lock.acquire(blocking=False):
+    """``call()`` holding the session's lock: on the event loop if the session's actions never
+    block and its lock is free, else from a worker thread that waits for the lock at most
+    ``lock_timeout`` s (503 then). A session on the robots always takes the worker thread."""
+    if not getattr(session, "actions_block", True) and session.lock.acquire(blocking=False):
         try:
             return call()
         finally:

@@ -106,6 +106,10 @@ class HardwareSession:
         hub: the coordinator that made it (asked whether this session still holds the robots).
     """
 
+    actions_block = True
+    """Its actions may wait on the robots (pause waits for the loop to stop, reset may reconnect):
+    the API runs them in worker threads, never on its event loop."""
+
     def __init__(self, live: LiveSession, service: HardwareService, hub: HardwareSessions) -> None:
         self.live = live
         self.service = service

@@ -125,6 +125,10 @@ class PlotRing:
 class LiveSession:
     """One student's (or script's) robot: configuration, simulation, live data."""
 
+    actions_block = False
+    """Its actions never wait on I/O (all in memory, well under a millisecond): the API may run them
+    on its event loop."""
+
     def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,
                  owner: str = "student", writer: RunWriter | None = None) -> None:
         self.id = session_id

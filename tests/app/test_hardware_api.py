@@ -10,6 +10,7 @@ session e-stopped within one period and faulted within 200 ms of a cut link, exa
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -379,3 +380,30 @@ def test_session_faults_within_200_ms_of_a_cut_link_and_keeps_its_trace(sim_lab:
     stored = manager.store.trace(result["run_id"])
     assert stored.status == "faulted" and 0.9 < stored.t[-1] < 1.3  # up to the cut at 1 s, not the 4 s run
     assert "link_lost" in hw.snapshot()["message"]
+
+
+def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, robots_free: HardwareService,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Actions on the robots may wait on them (a reconnect, a loop stopping): they run in a worker thread."""
+    from app.hardware_session import HardwareSession
+
+    sid, headers = new_session(client)
+    take(client, sid, headers)
+    real_reset = HardwareSession.reset
+
+    def slow_reset(self: HardwareSession) -> None:
+        time.sleep(1.0)  # as a reconnect of the robots would
+        real_reset(self)
+
+    monkeypatch.setattr(HardwareSession, "reset", slow_reset)
+    answers: list[Any] = []
+    resetting = threading.Thread(target=lambda: answers.append(client.post(f"/sessions/{sid}/reset", headers=headers)))
+    resetting.start()
+    time.sleep(0.2)
+    start = time.perf_counter()
+    assert client.get("/health").status_code == 200
+    took = time.perf_counter() - start
+    resetting.join(5.0)
+    assert took < 0.5, f"/health waited {took:.2f} s behind a reset on the robots"
+    assert answers and answers[0].status_code == 200, answers
+    assert client.delete(f"/sessions/{sid}/hardware", headers=headers).status_code == 200
