@@ -18,15 +18,34 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
+import numpy as np
 import viser
 
 from app import heap
 from app.console_gui import SessionGui, build_session_gui, show_lab_full
 from app.scene import TARGET_XY, CameraFollower, RobotScene
-from app.session import LiveSession, SessionLimitError, SessionManager
+from app.session import LiveSession, SessionLimitError
 
 log = logging.getLogger(__name__)
+
+
+Frame = tuple[bool, dict[str, Any], "np.ndarray | None"]
+"""What a tab draws of its session each frame: (still managed, snapshot, plot window or None)."""
+
+
+class SessionSource(Protocol):
+    """Where the console gets its sessions: a :class:`~app.session.SessionManager`, or its stand-in
+    in a console process of its own (:class:`~app.console_remote.RemoteManager`)."""
+
+    def create(self, *, owner: str) -> Any: ...
+
+    def get(self, session_id: str) -> Any: ...
+
+    def delete(self, session_id: str) -> bool: ...
+
+    def frames(self, wanted: list[tuple[Any, bool]]) -> list[Frame | None]: ...
 
 
 @dataclass
@@ -42,15 +61,14 @@ class ClientState:
     errors: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def publish(self, manager: SessionManager, plots: bool) -> None:
-        """Push one frame of live data to this tab (``plots``: the status line and the plot windows too)."""
+    def publish(self, frame: Frame) -> None:
+        """Push one frame of live data to this tab (with a plot window: the status line and the plots too)."""
+        alive, snap, window = frame
         with self.lock:
             if self.closed:
                 return
-            if manager.get(self.session.id) is None:
+            if not alive:
                 self.gui.mark_expired()
-            snap = self.session.snapshot()
-            window = self.session.plot_window() if plots else None
             # One atomic block: the tab's viser loop is woken once per frame, not once per message.
             with self.client.atomic():
                 self.scene.update(snap)
@@ -63,7 +81,7 @@ class ClientState:
 class Console:
     """Per-tab sessions, GUIs and scenes, and the thread that keeps them live."""
 
-    def __init__(self, server: viser.ViserServer, manager: SessionManager, *, publish_hz: float = 20.0, plot_hz: float = 10.0,
+    def __init__(self, server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0, plot_hz: float = 10.0,
                  target_xy: tuple[float, float] | None = TARGET_XY) -> None:
         if not (0.0 < publish_hz <= 120.0 and 0.0 < plot_hz <= publish_hz):
             raise ValueError("publish_hz must be in (0, 120] and plot_hz in (0, publish_hz]")
@@ -141,6 +159,10 @@ class Console:
         with self._lock:
             return list(self._states.values())
 
+    def session_ids(self) -> list[str]:
+        """The sessions of the connected tabs."""
+        return [state.session.id for state in self.clients()]
+
     def is_refused(self, client_id: int) -> bool:
         """Whether this tab was shown the "lab is full" modal."""
         with self._lock:
@@ -150,12 +172,25 @@ class Console:
     def _loop(self) -> None:
         period = 1.0 / self.publish_hz
         every = max(1, round(self.publish_hz / self.plot_hz))  # frames per plot frame
-        frame = 0
+        frame = failed = 0
         while not self._stop.is_set():
             start = time.monotonic()
-            for state in self.clients():
+            states = self.clients()
+            wanted = [(state.session, (frame + state.client.client_id) % every == 0) for state in states]
+            try:  # every tab's frame in one call (one trip to the server, for a console in a process of its own)
+                frames = self.manager.frames(wanted) if wanted else []
+            except Exception:
+                failed += 1
+                if failed in (1, 100):
+                    log.exception("the sessions' frames could not be read")
+                frames = [None] * len(states)
+            else:
+                failed = 0
+            for state, data in zip(states, frames, strict=True):
+                if data is None:
+                    continue
                 try:
-                    state.publish(self.manager, (frame + state.client.client_id) % every == 0)
+                    state.publish(data)
                     state.errors = 0
                 except Exception:
                     state.errors += 1
@@ -178,7 +213,7 @@ class Console:
             self.manager.delete(state.session.id)
 
 
-def attach_console(server: viser.ViserServer, manager: SessionManager, *, publish_hz: float = 20.0,
+def attach_console(server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0,
                    plot_hz: float = 10.0, target_xy: tuple[float, float] | None = TARGET_XY) -> Console:
     """Serve the console on ``server``: every tab that connects gets its own session."""
     return Console(server, manager, publish_hz=publish_hz, plot_hz=plot_hz, target_xy=target_xy)

@@ -1,11 +1,13 @@
-"""The lab server: FastAPI (REST + landing page) and the viser console, one process, two ports.
+"""The lab server: FastAPI (REST + landing page) and the viser console, two ports.
 
 :func:`create_app` builds the FastAPI app; its lifespan opens the run store,
-starts the session manager's tick thread and the job queue, starts
-``viser.ViserServer(host, viser_port)`` and attaches the console. Shutdown
-runs in reverse: console, jobs, sessions, viser. Run it with one uvicorn
-worker and no reload (each process would start its own viser server):
-``mmlab serve``.
+starts the session manager's tick thread and the job queue, and starts the
+console: by default in a process of its own (:mod:`app.console_process`),
+which serves ``viser.ViserServer(host, viser_port)`` and draws the sessions
+of this process; with ``console_process=False`` (and always on the robots)
+viser and the console run in this process. Shutdown runs in reverse:
+console, jobs, sessions, viser. Run it with one uvicorn worker and no reload
+(each would start its own console): ``mmlab serve``.
 
 Settings come from ``MMLAB_*`` environment variables (see :class:`Settings`).
 
@@ -21,7 +23,6 @@ import html
 import logging
 import os
 import secrets
-import sys
 from collections.abc import AsyncIterator, Mapping
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -31,12 +32,12 @@ from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
-from threadpoolctl import threadpool_limits
 
 from app.api import router
 from app.api_errors import SafeJSONResponse, install_error_handlers
 from app.api_hardware import router as hardware_router
 from app.jobs import JobQueue, job_from_record
+from app.pacing import paced
 from app.session import SessionManager
 from app.store import RunStore, StoreError
 
@@ -81,6 +82,9 @@ class Settings(BaseModel):
     """Jobs queued or running at once (503 beyond)."""
     console: bool = True
     """Start the viser console (False: REST only)."""
+    console_process: bool = True
+    """Run the console in a process of its own, so that drawing the tabs never holds up the REST API
+    (False: in the server's process; a server on the robots always keeps it there)."""
     store_timeout: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 2.0
     """Longest a read or write waits for a store another connection has locked (s) before 503."""
     store_max_mb: Annotated[float | None, Field(gt=0.0, allow_inf_nan=False)] = None
@@ -155,15 +159,15 @@ def _attach_console(server: Any, manager: SessionManager) -> Any:
         return None
 
 
-def _limit_blas() -> threadpool_limits:
-    """One BLAS thread for every BLAS library the server uses, numpy's and scipy's own.
+def _start_console_process(settings: Settings, manager: SessionManager) -> Any:
+    """The console in a process of its own (:mod:`app.console_process`), or None (logged) if it fails."""
+    from app.console_process import ConsoleProcess
 
-    The server's matrices are 5x5: a second BLAS thread buys nothing and, spinning after
-    every call (stability checks), takes half of the other core from the live sessions.
-    threadpoolctl limits only the libraries already loaded, so scipy's is loaded first."""
-    import scipy.linalg  # noqa: F401  (loads scipy's bundled OpenBLAS)
-
-    return threadpool_limits(limits=1, user_api="blas")
+    try:
+        return ConsoleProcess(manager, settings.host, settings.viser_port, switch_interval=settings.switch_interval)
+    except Exception as exc:
+        log.error("the console process did not start (%s: %s): the browser console is off", type(exc).__name__, exc)
+        return None
 
 
 @asynccontextmanager
@@ -187,7 +191,10 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.hardware, app.state.hardware_sessions = hardware, hub
     server = console = None
     port: int | None = None
-    if settings.console:
+    if settings.console and settings.console_process and hub is None:
+        console = _start_console_process(settings, manager)
+        port = None if console is None else console.port
+    elif settings.console:
         import viser
 
         server = viser.ViserServer(host=settings.host, port=settings.viser_port, verbose=False)
@@ -207,31 +214,27 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
              f"on http://{settings.host}:{port}" if port is not None else "off")
     # Real-time pacing: the start-up objects (models, viser, pydantic) leave the collector's
     # view, so full collections stay short, and waiting threads get the GIL within ~1 ms.
-    previous_interval = sys.getswitchinterval()
-    sys.setswitchinterval(settings.switch_interval)
-    blas_limit = _limit_blas()
-    gc.collect()
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
-        sys.setswitchinterval(previous_interval)
-        blas_limit.restore_original_limits()
-        if console is not None:
-            try:
-                console.stop()
-            except Exception as exc:
-                log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
-        jobs.shutdown()
-        if hub is not None:
-            hub.stop()
-        manager.stop()
-        if hardware is not None:
-            hardware.close()
-        if server is not None:
-            server.stop()
-        log.info("stopped")
+    with paced(settings.switch_interval):
+        gc.collect()
+        gc.freeze()
+        try:
+            yield
+        finally:
+            gc.unfreeze()
+            if console is not None:
+                try:
+                    console.stop()
+                except Exception as exc:
+                    log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
+            jobs.shutdown()
+            if hub is not None:
+                hub.stop()
+            manager.stop()
+            if hardware is not None:
+                hardware.close()
+            if server is not None:
+                server.stop()
+            log.info("stopped")
 
 
 def _landing(request: Request) -> HTMLResponse:

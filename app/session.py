@@ -536,6 +536,11 @@ class SessionManager:
         with self._lock:
             return self._sessions.get(session_id)
 
+    def frames(self, wanted: list[tuple[LiveSession, bool]]) -> list[tuple[bool, dict[str, Any], np.ndarray | None]]:
+        """What views draw of sessions each frame: for each (session, plots), (still managed here, its
+        snapshot, its plot window when ``plots``)."""
+        return [(self.get(s.id) is not None, s.snapshot(), s.plot_window() if plots else None) for s, plots in wanted]
+
     def list(self) -> list[LiveSession]:
         with self._lock:
             return list(self._sessions.values())

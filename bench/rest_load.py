@@ -189,6 +189,10 @@ class StepResult:
     """Latest wake-up of a bare 10 ms sleep loop in the server process (s): the machine and GIL baseline."""
     machine_late: list[float] = field(default_factory=list)
     """Wake-up lateness of a 10 ms sleep loop in a process of its own (s): the machine alone."""
+    console_cpu: float | None = None
+    """CPU seconds per wall second of the console process (None: the console runs in the server's)."""
+    tabs_cpu: float = 0.0
+    """CPU seconds per wall second of the headless tabs' process (what browsers elsewhere would spend)."""
 
     @property
     def error_count(self) -> int:
@@ -214,9 +218,22 @@ class StepResult:
         return self._healthy() and self.worst_p99_lag <= LAG_TARGET_S and max(self.end_lags, default=0.0) <= LAG_TARGET_S
 
 
-def run_step(sessions: int, rate: float, seconds: float, timeout: float, console: bool = True) -> StepResult:
+def process_cpu(pid: int | None) -> float:
+    """CPU seconds (user + system) another process has used so far (Linux /proc); 0 for None."""
+    if pid is None:
+        return 0.0
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_step(sessions: int, rate: float, seconds: float, timeout: float, console: bool = True,
+             console_process: bool = True) -> StepResult:
     """A fresh server, ``sessions`` tabs running, ``seconds`` of REST traffic at ``rate`` requests/s
-    (``console=False``: sessions from POST /sessions, nothing published)."""
+    (``console=False``: sessions from POST /sessions, nothing published; ``console_process=False``: the
+    console in the server's process)."""
     import httpx
 
     sys.path.insert(0, str(BENCH))
@@ -224,16 +241,18 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
     from sessions_load import long_scenario
     from tabs import TabsProcess
 
-    with running_server(max_sessions=max(12, sessions), console=console) as (base, app), \
+    with running_server(max_sessions=max(12, sessions), console=console, console_process=console_process) as (base, app), \
             httpx.Client(base_url=base, timeout=30.0) as http:
         tabs: TabsProcess | None = None
+        console_pid = getattr(app.state.console, "pid", None)
         if app.state.console is not None:
             tabs = TabsProcess(app.state.viser_port, sessions)
             deadline = time.monotonic() + 30.0
-            while len(app.state.console.clients()) < sessions and time.monotonic() < deadline:
+            while len(app.state.console.session_ids()) < sessions and time.monotonic() < deadline:
                 time.sleep(0.05)
-            ids = [state.session.id for state in app.state.console.clients()]
-            print(f"  console: {len(ids)} headless tabs connected, each with its own session", flush=True)
+            ids = app.state.console.session_ids()
+            where = "a process of its own" if console_pid is not None else "the server's process"
+            print(f"  console (in {where}): {len(ids)} headless tabs connected, each with its own session", flush=True)
         else:
             ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(sessions)]
             print("  console not available: sessions created over REST, no publishing", flush=True)
@@ -263,7 +282,8 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
         machine = ctx.Process(target=machine_probe_main, args=(probe_there, seconds), name="machine-probe", daemon=True)
         machine.start()
         here.send("go")
-        cpu0, wall0 = os.times(), time.perf_counter()
+        tabs_pid = None if tabs is None else tabs.pid
+        cpu0, console0, tabs0, wall0 = os.times(), process_cpu(console_pid), process_cpu(tabs_pid), time.perf_counter()
         lags: dict[str, list[float]] = {s.id: [] for s in live}
         late = [0.0]
         done = threading.Event()
@@ -284,7 +304,8 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
                 if s.status == "running":
                     lags[s.id].append((now - starts[s.id]) * s.speed - s.sim.t)
         out = here.recv()
-        cpu1, wall = os.times(), time.perf_counter() - wall0
+        cpu1, console1, tabs1 = os.times(), process_cpu(console_pid), process_cpu(tabs_pid)
+        wall = time.perf_counter() - wall0
         done.set()
         client.join(10.0)
         machine_late = probe_here.recv() if probe_here.poll(30.0) else []
@@ -296,7 +317,8 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
     return StepResult(sessions, rate, seconds, out["latencies"], out["served"], out["send_late"], out["errors"], out["per_kind"],
                       [max(lags[s.id], default=0.0) for s in live], [percentile(lags[s.id], 99) for s in live],
                       [lags[s.id][-1] if lags[s.id] else 0.0 for s in live], statuses, controllers, tab_errors,
-                      os.getloadavg()[0], cpu / wall, late[0], machine_late)
+                      os.getloadavg()[0], cpu / wall, late[0], machine_late,
+                      None if console_pid is None else (console1 - console0) / wall, (tabs1 - tabs0) / wall)
 
 
 def ms(x: float) -> str:
@@ -330,6 +352,10 @@ def report(step: StepResult, per_session: bool = True) -> None:
           f"worst lag at the end {ms(max(step.end_lags, default=0.0)).strip()} ms (target <= {LAG_TARGET_S * 1e3:.0f} ms)")
     print(f"  server process CPU {100 * step.server_cpu:.0f} % of one core; a bare 10 ms sleep loop in it woke up to "
           f"{ms(step.probe_late).strip()} ms late; load average {step.load:.2f} on {os.cpu_count()} cores")
+    if step.console_cpu is not None:
+        print(f"  console process CPU {100 * step.console_cpu:.0f} % of one core")
+    if step.tabs_cpu:
+        print(f"  headless tabs' process CPU {100 * step.tabs_cpu:.0f} % of one core (browsers on other machines in a class)")
     if step.tab_errors:
         print(f"  tab errors: {step.tab_errors}")
 
@@ -341,6 +367,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the REST traffic (s)")
     parser.add_argument("--timeout", type=float, default=10.0, help="per-request timeout (s); a timeout is an error")
     parser.add_argument("--no-console", action="store_true", help="REST sessions only, no viser console (to separate costs)")
+    parser.add_argument("--console-in-server", action="store_true",
+                        help="the console in the server's process (as with MMLAB_CONSOLE_PROCESS=false), to compare")
     parser.add_argument("--find-max", action="store_true", help="step up the sessions; report the most that hold real time")
     parser.add_argument("--steps", default="4,6,8,10,12", help="--find-max: session counts to try, in order")
     parser.add_argument("--step-seconds", type=float, default=20.0, help="--find-max: seconds per step")
@@ -350,7 +378,7 @@ def main() -> int:
 
     if not args.find_max:
         print(f"{args.sessions} sessions, REST at {args.rate:g} requests/s for {args.seconds:g} s", flush=True)
-        step = run_step(args.sessions, args.rate, args.seconds, args.timeout, not args.no_console)
+        step = run_step(args.sessions, args.rate, args.seconds, args.timeout, not args.no_console, not args.console_in_server)
         report(step)
         due, sent = percentile(step.latencies, 99), percentile(step.served, 99)
         rest_ok = step.error_count == 0 and due < P99_TARGET_S
@@ -365,7 +393,7 @@ def main() -> int:
     pace: int | None = None
     for n in (int(x) for x in args.steps.split(",")):
         print(f"step: {n} sessions, REST at {args.rate:g} requests/s for {args.step_seconds:g} s", flush=True)
-        step = run_step(n, args.rate, args.step_seconds, args.timeout, not args.no_console)
+        step = run_step(n, args.rate, args.step_seconds, args.timeout, not args.no_console, not args.console_in_server)
         report(step, per_session=False)
         print(f"  -> real time {'held' if step.holds() else 'not held'} strictly, pace {'kept' if step.keeps_pace() else 'lost'}",
               flush=True)

@@ -66,6 +66,10 @@ class TabsProcess:
         self._process = ctx.Process(target=_tabs_main, args=(there, port, n), name="bench-tabs", daemon=True)
         self._process.start()
 
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
     def stop(self) -> list[tuple[int, int, str]]:
         self._conn.send("stop")
         received = self._conn.recv() if self._conn.poll(15.0) else []

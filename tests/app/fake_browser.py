@@ -4,6 +4,7 @@ then it drains (and counts) every update until closed."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 
 import msgspec
@@ -45,6 +46,7 @@ class FakeBrowser:
                     return
 
     def close(self) -> None:
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
+        if self._loop is not None and self._stop is not None and not self._loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the server closed the connection and the loop ended meanwhile
+                self._loop.call_soon_threadsafe(self._stop.set)
         self._thread.join(timeout=5.0)

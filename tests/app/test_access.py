@@ -87,22 +87,43 @@ def test_only_the_instructor_deletes_runs(client: TestClient) -> None:
     assert client.get(f"/runs/{run_id}").status_code == 404
 
 
-def test_default_hosts_are_local(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+def _listening_addresses(port: int) -> set[str]:
+    """The IPv4 addresses a socket listens on at ``port``, read from the kernel (/proc/net/tcp)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hex_port = local.split(":")
+        if state == "0A" and int(hex_port, 16) == port:
+            found.add(".".join(str(int(address[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return found
+
+
+@pytest.mark.parametrize("console_process", [True, False], ids=["console_process", "console_in_server"])
+def test_default_hosts_are_local(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, console_process: bool) -> None:
     settings = Settings.from_env({})
     assert settings.host == "127.0.0.1" and settings.port == 8000 and settings.viser_port == 8080
-    assert settings.data_dir == Path("data") and settings.max_sessions == 12
+    assert settings.data_dir == Path("data") and settings.max_sessions == 12 and settings.console_process
     import viser
 
+    from app import console_process as cp
+
     seen: dict[str, Any] = {}
-    real = viser.ViserServer
+    real_viser, real_process = viser.ViserServer, cp.ConsoleProcess
 
     def recording(*args: Any, **kwargs: Any) -> Any:
         seen.update(kwargs)
-        return real(*args, **{**kwargs, "port": 0})
+        return real_viser(*args, **{**kwargs, "port": 0})
+
+    def recording_process(manager: Any, host: str, port: int, **kwargs: Any) -> Any:
+        seen.update(host=host)
+        return real_process(manager, host, 0, **kwargs)
 
     monkeypatch.setattr(viser, "ViserServer", recording)
-    with TestClient(create_app(Settings(data_dir=tmp_path, instructor_token=TOKEN))) as c:
-        assert c.get("/health").json()["viser_port"] > 0
+    monkeypatch.setattr(cp, "ConsoleProcess", recording_process)
+    with TestClient(create_app(Settings(data_dir=tmp_path, instructor_token=TOKEN, console_process=console_process))) as c:
+        port = c.get("/health").json()["viser_port"]
+        assert port > 0
+        assert _listening_addresses(port) == {"127.0.0.1"}
     assert seen["host"] == "127.0.0.1"
 
 
@@ -240,9 +261,8 @@ def test_a_student_cannot_take_the_robots_from_another(robots: TestClient) -> No
 def test_serve_binds_both_servers_to_localhost_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     import uvicorn
-    import viser
 
-    from app import cli
+    from app import cli, console_process
 
     for name in Settings.model_fields:
         monkeypatch.delenv(f"MMLAB_{name.upper()}", raising=False)
@@ -253,24 +273,24 @@ def test_serve_binds_both_servers_to_localhost_by_default(tmp_path: Path, monkey
     assert done.value.code == 0 and "default 127.0.0.1" in capsys.readouterr().out
 
     seen: dict[str, Any] = {}
-    real_viser = viser.ViserServer
+    real_process = console_process.ConsoleProcess
 
     def fake_run(app: Any, **kwargs: Any) -> None:
         seen["uvicorn"] = kwargs
-        with TestClient(app):  # the lifespan starts viser as `serve` would
-            pass
+        with TestClient(app):  # the lifespan starts the console (and its viser) as `serve` would
+            seen["viser_port"] = app.state.viser_port
 
-    def viser_on_any_port(*a: Any, **kwargs: Any) -> Any:
-        seen["viser"] = kwargs
-        return real_viser(*a, **{**kwargs, "port": 0})
+    def console_on_any_port(manager: Any, host: str, port: int, **kwargs: Any) -> Any:
+        seen["viser"] = {"host": host, "port": port}
+        return real_process(manager, host, 0, **kwargs)
 
     monkeypatch.setattr(logging, "basicConfig", lambda **kwargs: None)  # leave the test run's logging alone
     monkeypatch.setattr(uvicorn, "run", fake_run)
-    monkeypatch.setattr(viser, "ViserServer", viser_on_any_port)
+    monkeypatch.setattr(console_process, "ConsoleProcess", console_on_any_port)
     monkeypatch.setenv("MMLAB_INSTRUCTOR_TOKEN", TOKEN)
     assert cli.main(["serve", "--data", str(tmp_path)]) == 0
     assert seen["uvicorn"]["host"] == "127.0.0.1" and seen["uvicorn"]["port"] == 8000
-    assert seen["viser"]["host"] == "127.0.0.1" and seen["viser"]["port"] == 8080
+    assert seen["viser"]["host"] == "127.0.0.1" and seen["viser"]["port"] == 8080 and seen["viser_port"] > 0
     assert TOKEN not in capsys.readouterr().out
 
 

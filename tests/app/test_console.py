@@ -9,30 +9,35 @@ click buttons as viser does for a browser event.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import ExitStack
 from typing import Any
 
 import numpy as np
 import pytest
 import viser
+from bridged import bridged
 from fake_browser import FakeBrowser
 from polling import wait_for
 
 from app import console_forms as forms
 from app.console import ClientState, Console, attach_console
 from app.scene import pose_from_snapshot
-from app.session import SessionManager
+from app.session import LiveSession, SessionManager
 from app.store import RunStore
 from experiments.validation import VALIDATION_TESTS
 
 
-@pytest.fixture
-def lab(tmp_path: Any) -> Iterator[tuple[viser.ViserServer, SessionManager, Console]]:
+@pytest.fixture(params=["in_process", "over_a_pipe"])
+def lab(request: pytest.FixtureRequest, tmp_path: Any) -> Iterator[tuple[viser.ViserServer, SessionManager, Console]]:
+    """The console on the session manager itself, and on its stand-in over a pipe (as in a console process)."""
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
     manager.start()
-    console = attach_console(server, manager, publish_hz=20.0, plot_hz=10.0)
-    yield server, manager, console
-    console.stop()
+    with ExitStack() as stack:
+        source = manager if request.param == "in_process" else stack.enter_context(bridged(manager))[0]
+        console = attach_console(server, source, publish_hz=20.0, plot_hz=10.0)
+        yield server, manager, console
+        console.stop()
     manager.stop()
     server.stop()
 
@@ -46,6 +51,14 @@ def tab(lab: tuple[viser.ViserServer, SessionManager, Console]) -> Iterator[Clie
     yield state
     console.stop()
     browser.close()
+
+
+@pytest.fixture
+def session(lab: tuple[viser.ViserServer, SessionManager, Console], tab: ClientState) -> LiveSession:
+    """The tab's session itself (in the manager, whichever way the console reaches it)."""
+    found = lab[1].get(tab.session.id)
+    assert found is not None
+    return found
 
 
 def click(button: Any, value: str | None = None) -> None:
@@ -72,8 +85,8 @@ def test_each_tab_gets_a_session_and_loses_it_on_close(lab: tuple[viser.ViserSer
     wait_for(lambda: not manager.list(), what="all sessions deleted")
 
 
-def test_gains_controller_and_presets_reach_the_session(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_gains_controller_and_presets_reach_the_session(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     gui.controller.value = "CTP whole-body"
     assert session.scenario.controller.kind == "ctp_wholebody"
     gui.gain_numbers["waist"]["kp"].value = 1234.5
@@ -92,8 +105,8 @@ def test_gains_controller_and_presets_reach_the_session(tab: ClientState) -> Non
     assert not gui.warning_md.visible
 
 
-def test_bad_values_are_refused_with_a_message(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_bad_values_are_refused_with_a_message(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     before = session.scenario.controller.gains["waist"].kp
     gui.gain_numbers["waist"]["kp"].value = -5.0  # below the number field's min: viser does not check from Python
     assert session.scenario.controller.gains["waist"].kp == before
@@ -119,8 +132,8 @@ def test_bad_values_are_refused_with_a_message(tab: ClientState) -> None:
     assert "strictly increasing" in gui.message_md.content
 
 
-def test_reference_sensor_disturbance_and_speed(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_reference_sensor_disturbance_and_speed(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     gui.ref_shape.value = "exponential"
     gui.ref_targets["shoulder"].value = 0.8
     gui.ref_tau.value = 0.2
@@ -144,8 +157,8 @@ def test_reference_sensor_disturbance_and_speed(tab: ClientState) -> None:
     assert placed.body == "shoulder_link" and placed.force == pytest.approx([0.0, 2.0, 0.0])
 
 
-def test_run_pause_reset_and_live_publishing(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_run_pause_reset_and_live_publishing(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     click(gui.run_buttons, "Run")
     assert session.status == "running"
     wait_for(lambda: session.sim.t > 1.5, what="simulated time")
@@ -164,8 +177,8 @@ def test_run_pause_reset_and_live_publishing(tab: ClientState) -> None:
     assert session.status == "ready" and session.sim.t == 0.0
 
 
-def test_validation_test_button_runs_and_fills_results(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_validation_test_button_runs_and_fills_results(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     assert [b.label for b in gui.test_buttons.values()] == [t.title for t in VALIDATION_TESTS]
     gui.speed.value = "4x"
     click(gui.test_buttons["v4_base_forward"])
@@ -181,8 +194,8 @@ def test_validation_test_button_runs_and_fills_results(tab: ClientState) -> None
     assert "CSV" in gui.message_md.content
 
 
-def test_api_changes_show_in_the_widgets(tab: ClientState) -> None:
-    gui, session = tab.gui, tab.session
+def test_api_changes_show_in_the_widgets(tab: ClientState, session: LiveSession) -> None:
+    gui = tab.gui
     session.set_gains({"shoulder": {"kp": 777.0, "kd": 7.0}})  # as the REST API would
     session.set_controller("ctp_decoupled")
     session.set_speed(0.5)

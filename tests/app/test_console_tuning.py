@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import ExitStack
 from typing import Any
 
 import numpy as np
 import pytest
 import viser
+from bridged import bridged
 from test_console import FakeBrowser, click, wait_for
 
 from app.console import ClientState, attach_console
@@ -16,20 +18,23 @@ from app.session import SessionManager
 from app.store import RunStore
 
 
-@pytest.fixture
-def tab(tmp_path: Any) -> Iterator[ClientState]:
+@pytest.fixture(params=["in_process", "over_a_pipe"])
+def tab(request: pytest.FixtureRequest, tmp_path: Any) -> Iterator[ClientState]:
+    """A tab of the console on the session manager, or on its stand-in over a pipe (a console process)."""
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
     manager.start()
-    console = attach_console(server, manager, publish_hz=20.0, plot_hz=10.0)
-    browser = FakeBrowser(server.get_port())
-    client_id = next(iter(wait_for(server.get_clients, what="client")))
-    state = wait_for(lambda: console.client_state(client_id), what="console state")
-    yield state
-    tuning: TuningFolder = state.gui.tuning
-    tuning.wait(60.0)
-    console.stop()
-    browser.close()
+    with ExitStack() as stack:
+        source = manager if request.param == "in_process" else stack.enter_context(bridged(manager))[0]
+        console = attach_console(server, source, publish_hz=20.0, plot_hz=10.0)
+        browser = FakeBrowser(server.get_port())
+        client_id = next(iter(wait_for(server.get_clients, what="client")))
+        state = wait_for(lambda: console.client_state(client_id), what="console state")
+        yield state
+        tuning: TuningFolder = state.gui.tuning
+        tuning.wait(60.0)
+        console.stop()
+        browser.close()
     manager.stop()
     server.stop()
 

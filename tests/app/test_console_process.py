@@ -1,0 +1,123 @@
+"""The console in a process of its own: its tabs get sessions of the server's manager, and either
+process dying leaves the other in order."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fake_browser import FakeBrowser
+from polling import wait_for
+
+from app.console_process import ConsoleProcess, ConsoleStartError
+from app.session import SessionManager
+from app.store import RunStore
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def manager(tmp_path: Any) -> Iterator[SessionManager]:
+    m = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
+    m.start()
+    yield m
+    m.stop()
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:  # a zombie child of this process counts as gone once reaped
+        return os.waitpid(pid, os.WNOHANG)[0] == pid
+    except ChildProcessError:
+        return False
+
+
+def test_tabs_get_sessions_of_the_server_and_see_them_move(manager: SessionManager) -> None:
+    console = ConsoleProcess(manager, port=0)
+    try:
+        assert console.alive and console.port and _port_open(console.port)
+        first, second = FakeBrowser(console.port), FakeBrowser(console.port)
+        wait_for(lambda: len(manager.list()) == 2, what="a session per tab")
+        assert sorted(console.session_ids()) == sorted(s.id for s in manager.list())
+        third = FakeBrowser(console.port)  # max_sessions=2: refused, and no session made for it
+        time.sleep(1.0)
+        assert len(manager.list()) == 2
+        session = manager.get(console.session_ids()[0])
+        assert session is not None
+        session.run()
+        before = first.received + second.received
+        wait_for(lambda: first.received + second.received > before + 20, what="frames of the running robot")
+        first.close()
+        wait_for(lambda: len(manager.list()) == 1, what="the closed tab's session deleted")
+        third.close()
+        second.close()
+        wait_for(lambda: not manager.list(), what="every session deleted")
+    finally:
+        console.stop()
+    assert not console.alive
+    wait_for(lambda: not _port_open(console.port or 0), what="the console port closed")
+
+
+def test_a_console_process_that_dies_frees_its_sessions(manager: SessionManager, caplog: pytest.LogCaptureFixture) -> None:
+    console = ConsoleProcess(manager, port=0)
+    browser = FakeBrowser(console.port or 0)
+    try:
+        wait_for(lambda: len(manager.list()) == 1, what="the tab's session")
+        assert console.pid is not None
+        os.kill(console.pid, signal.SIGKILL)
+        wait_for(lambda: not manager.list(), what="the session freed")
+        assert not console.alive
+        assert "console process ended" in caplog.text
+        again = manager.create()  # the manager is unharmed
+        assert manager.get(again.id) is again
+    finally:
+        browser.close()
+        console.stop()
+
+
+def test_the_console_process_exits_when_the_server_is_killed(tmp_path: Path) -> None:
+    script = (
+        "import sys, time\n"
+        "from app.console_process import ConsoleProcess\n"
+        "from app.session import SessionManager\n"
+        "console = ConsoleProcess(SessionManager(), port=0)\n"
+        "print('PID', console.pid, flush=True)\n"
+        "time.sleep(120)\n")
+    server = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        lines = iter(server.stdout.readline, "") if server.stdout else iter(())
+        line = next((x for x in lines if x.startswith("PID ")), "")
+        assert line, "the server did not start its console"
+        pid = int(line.split()[1])
+        os.kill(server.pid, signal.SIGKILL)
+        server.wait(10.0)
+        deadline = time.monotonic() + 15.0
+        while not _gone(pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _gone(pid), "the console process outlived the server"
+    finally:
+        server.kill()
+
+
+def test_a_console_that_cannot_start_says_why(manager: SessionManager) -> None:
+    started = time.monotonic()
+    with pytest.raises(ConsoleStartError, match=r"could not serve 256\.0\.0\.1"):
+        ConsoleProcess(manager, host="256.0.0.1", port=0, start_timeout=60.0)
+    assert time.monotonic() - started < 30.0  # refused, not timed out
