@@ -15,6 +15,7 @@ from __future__ import annotations
 import gc
 import logging
 import multiprocessing as mp
+import os
 import signal
 import socket
 import threading
@@ -27,6 +28,9 @@ from app.session import SessionManager
 
 log = logging.getLogger(__name__)
 
+NICENESS = 5
+"""The console process's scheduling niceness above the server's: when both cores are busy, the
+sessions' physics and the REST API go first; a frame drawn a few ms late does not show at 20 Hz."""
 START_TIMEOUT_S = 90.0
 """Longest the server waits for the console process to serve its port (imports and the first model build)."""
 
@@ -50,6 +54,7 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
                  log_level: int) -> None:
     """The console process: viser on ``host:port``, the console on the server's sessions, until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which stops this process
+    os.nice(NICENESS)
     logging.basicConfig(level=log_level, format="%(levelname)s mmlab console: %(message)s")
     import viser
 

@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 import viser
 
-from app.console import Console, attach_console
+from app.console import attach_console
+from app.console_process import ConsoleProcess
 from app.session import SessionManager
 from app.store import RunStore
 
@@ -44,16 +45,22 @@ def _playwright() -> Any:
     return sync_playwright
 
 
-@pytest.fixture
-def lab(tmp_path: Path) -> Iterator[tuple[viser.ViserServer, SessionManager, Console]]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+@pytest.fixture(params=["console_in_server", "console_process"])
+def lab(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[tuple[int, SessionManager]]:
+    """(console port, the sessions' manager): viser in this process, or in a console process of its own."""
     manager = SessionManager(RunStore(tmp_path / "runs.db"))
     manager.start()
-    console = attach_console(server, manager)
-    yield server, manager, console
-    console.stop()
+    if request.param == "console_process":
+        process = ConsoleProcess(manager, port=0)
+        yield process.port or 0, manager
+        process.stop()
+    else:
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        console = attach_console(server, manager)
+        yield server.get_port(), manager
+        console.stop()
+        server.stop()
     manager.stop()
-    server.stop()
 
 
 def _poll(fn: Any, timeout: float, what: str) -> Any:
@@ -66,28 +73,27 @@ def _poll(fn: Any, timeout: float, what: str) -> Any:
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_console_in_chromium(lab: tuple[viser.ViserServer, SessionManager, Console], tmp_path: Path) -> None:
+def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) -> None:
     sync_playwright = _playwright()
-    server, _, console = lab
+    port, manager = lab
     out_dir = Path(os.environ.get("MMLAB_ARTIFACT_DIR", tmp_path))
     out_dir.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1600, "height": 960})
-            page.goto(f"http://127.0.0.1:{server.get_port()}/", wait_until="domcontentloaded")
+            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
             page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
                                    timeout=30_000)
-            client_id = next(iter(_poll(server.get_clients, 30.0, "the tab to register")))
-            state = _poll(lambda: console.client_state(client_id), 30.0, "the console to build the tab")
+            session = _poll(lambda: next(iter(manager.list()), None), 30.0, "the tab's session")
             button = page.get_by_role("button", name=TEST_LABEL)
             button.wait_for(timeout=30_000)
             page.wait_for_function(f"() => ({ROBOT_X})() !== null", timeout=30_000)
             x0 = page.evaluate(ROBOT_X)
-            state.session.set_speed(2.0)  # as the REST API would; the GUI follows
+            session.set_speed(2.0)  # as the REST API would; the GUI follows
             button.click()
-            _poll(lambda: state.session.snapshot()["test"] == "v4_base_forward", 10.0, "the test to load")
-            assert state.session.snapshot()["status"] in ("running", "finished")
+            _poll(lambda: session.snapshot()["test"] == "v4_base_forward", 10.0, "the test to load")
+            assert session.snapshot()["status"] in ("running", "finished")
             page.wait_for_function(f"() => ({PLOT_POINTS})()?.some((n) => n > 1)", timeout=30_000)
             first = page.evaluate(PLOT_POINTS)
             page.wait_for_function(f"() => ({ROBOT_X})() > {x0} + 0.05", timeout=30_000)
