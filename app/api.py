@@ -81,8 +81,14 @@ def _store(request: Request) -> RunStore:
     return request.app.state.store
 
 
+def console_port(state: Any) -> int | None:
+    """The console's port now (a console process started again may have had to take another one)."""
+    port = getattr(state.console, "port", None)
+    return port if isinstance(port, int) else state.viser_port
+
+
 def _console_url(request: Request) -> str | None:
-    port = request.app.state.viser_port
+    port = console_port(request.app.state)
     if port is None:
         return None
     host = request.url.hostname or request.app.state.settings.host
@@ -487,6 +493,7 @@ def health(request: Request) -> Health:
     """Liveness, load and the console's real port."""
     state = request.app.state
     return Health(status="ok", version=_package_version(), sessions=len(state.manager.list()), max_sessions=state.manager.max_sessions,
-                  jobs_pending=state.jobs.pending(), console=state.console is not None, viser_port=state.viser_port,
+                  jobs_pending=state.jobs.pending(), console=state.console is not None and bool(getattr(state.console, "alive", True)),
+                  viser_port=console_port(state),
                   console_url=_console_url(request))
 router.include_router(sweeps_router)  # /sweeps: ITAE grid tuning

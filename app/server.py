@@ -33,7 +33,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError
 
-from app.api import router
+from app.api import console_port, router
 from app.api_errors import SafeJSONResponse, install_error_handlers
 from app.api_hardware import router as hardware_router
 from app.jobs import JobQueue, job_from_record
@@ -238,7 +238,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 
 def _landing(request: Request) -> HTMLResponse:
-    port = request.app.state.viser_port
+    port = console_port(request.app.state)
     host = request.url.hostname or request.app.state.settings.host
     console_url = f"http://{host}:{port}" if port is not None else ""
     page = ASSETS / "index.html"

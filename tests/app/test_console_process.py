@@ -75,21 +75,52 @@ def test_tabs_get_sessions_of_the_server_and_see_them_move(manager: SessionManag
     wait_for(lambda: not _port_open(console.port or 0), what="the console port closed")
 
 
-def test_a_console_process_that_dies_frees_its_sessions(manager: SessionManager, caplog: pytest.LogCaptureFixture) -> None:
-    console = ConsoleProcess(manager, port=0)
-    browser = FakeBrowser(console.port or 0)
+def test_a_console_process_that_dies_frees_its_sessions_and_comes_back(manager: SessionManager,
+                                                                        caplog: pytest.LogCaptureFixture) -> None:
+    console = ConsoleProcess(manager, port=0, max_restarts=1)
+    port, first_pid = console.port or 0, console.pid
+    browser = FakeBrowser(port)
     try:
         wait_for(lambda: len(manager.list()) == 1, what="the tab's session")
-        assert console.pid is not None
-        os.kill(console.pid, signal.SIGKILL)
+        assert first_pid is not None
+        os.kill(first_pid, signal.SIGKILL)
         wait_for(lambda: not manager.list(), what="the session freed")
-        assert not console.alive
         assert "console process ended" in caplog.text
         again = manager.create()  # the manager is unharmed
         assert manager.get(again.id) is again
+        manager.delete(again.id)
+        wait_for(lambda: console.alive and console.pid != first_pid, timeout=60.0, what="a new console process")
+        assert console.port == port and console.restarts == 1
+        browser.close()
+        browser = FakeBrowser(port)  # as viser's page does when its socket drops: it connects again
+        wait_for(lambda: len(manager.list()) == 1, what="a session for the reconnected tab")
+        second_pid = console.pid
+        assert second_pid is not None
+        os.kill(second_pid, signal.SIGKILL)  # no restarts left: the console stays off, the sessions are freed
+        wait_for(lambda: not manager.list(), what="the session freed again")
+        time.sleep(2.0)
+        assert not console.alive and console.pid == second_pid and "browser console is off" in caplog.text
     finally:
         browser.close()
         console.stop()
+
+
+def test_health_reports_a_dead_console_and_the_api_goes_on(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from app.server import Settings, create_app
+
+    settings = Settings(data_dir=tmp_path, viser_port=0, instructor_token="t" * 16)
+    with TestClient(create_app(settings)) as client:
+        health = client.get("/health").json()
+        assert health["console"] is True and health["viser_port"] > 0
+        console = client.app.state.console  # type: ignore[attr-defined]
+        console.restarts_left = 0
+        os.kill(console.pid, signal.SIGKILL)
+        wait_for(lambda: client.get("/health").json()["console"] is False, what="health to see the console gone")
+        made = client.post("/sessions", headers={"Authorization": "Bearer " + "t" * 16})
+        assert made.status_code in (200, 201) and client.get(f"/sessions/{made.json()['id']}",
+                                                           headers={"X-Session-Secret": made.json()["secret"]}).status_code == 200
 
 
 def test_the_console_process_exits_when_the_server_is_killed(tmp_path: Path) -> None:
