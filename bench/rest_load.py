@@ -218,17 +218,6 @@ class StepResult:
         return self._healthy() and self.worst_p99_lag <= LAG_TARGET_S and max(self.end_lags, default=0.0) <= LAG_TARGET_S
 
 
-def process_cpu(pid: int | None) -> float:
-    """CPU seconds (user + system) another process has used so far (Linux /proc); 0 for None."""
-    if pid is None:
-        return 0.0
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def run_step(sessions: int, rate: float, seconds: float, timeout: float, console: bool = True,
              console_process: bool = True) -> StepResult:
     """A fresh server, ``sessions`` tabs running, ``seconds`` of REST traffic at ``rate`` requests/s
@@ -237,7 +226,7 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
     import httpx
 
     sys.path.insert(0, str(BENCH))
-    from _harness import INSTRUCTOR, percentile, running_server
+    from _harness import INSTRUCTOR, percentile, process_cpu, running_server
     from sessions_load import long_scenario
     from tabs import TabsProcess
 

@@ -28,7 +28,7 @@ from typing import Any
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _harness import INSTRUCTOR, percentile, running_server
+from _harness import INSTRUCTOR, percentile, process_cpu, running_server
 from tabs import TabsProcess
 
 
@@ -61,9 +61,9 @@ def main() -> int:
         if app.state.console is not None and not args.no_console:
             tabs = TabsProcess(app.state.viser_port, args.sessions)
             deadline = time.monotonic() + 20.0
-            while len(app.state.console.clients()) < args.sessions and time.monotonic() < deadline:
+            while len(app.state.console.session_ids()) < args.sessions and time.monotonic() < deadline:
                 time.sleep(0.05)
-            ids = [state.session.id for state in app.state.console.clients()]
+            ids = app.state.console.session_ids()
             print(f"console: {len(ids)} headless tabs connected, each with its own session")
         else:
             ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(args.sessions)]
@@ -72,7 +72,8 @@ def main() -> int:
             r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(args.seconds, k), headers=INSTRUCTOR)
             assert r.status_code == 200, r.text
         sessions = [app.state.manager.get(sid) for sid in ids]
-        cpu0, wall0 = os.times(), time.perf_counter()
+        console_pid = getattr(app.state.console, "pid", None)
+        cpu0, console0, wall0 = os.times(), process_cpu(console_pid), time.perf_counter()
         starts = {}
         for s in sessions:
             starts[s.id] = time.perf_counter()  # before the request: a conservative (larger) lag
@@ -98,7 +99,7 @@ def main() -> int:
                 lags[s.id].append((now - starts[s.id]) * s.speed - s.sim.t)
             time.sleep(0.02)
         wall = time.perf_counter() - wall0
-        cpu1 = os.times()
+        cpu1, console1 = os.times(), process_cpu(console_pid)
         statuses = [s.status for s in sessions]
         received = tabs.stop() if tabs is not None else []
 
@@ -114,7 +115,9 @@ def main() -> int:
               f"p99 {1e3 * percentile(values, 99):6.1f} ms   median {1e3 * percentile(values, 50):5.1f} ms")
     print(f"worst lag {1e3 * worst:.1f} ms (target <= 100 ms)")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core ({os.cpu_count()} cores; the tabs run in another process)")
+    console_part = "" if console_pid is None else f", console process {100 * (console1 - console0) / wall:.0f} %"
+    print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core{console_part} ({os.cpu_count()} cores; "
+          "the tabs run in another process)")
     if received:
         msgs = sum(m for m, _, _ in received)
         mb = sum(b for _, b, _ in received) / 1e6
