@@ -53,7 +53,8 @@ class ClientState:
     """What the console keeps for one connected tab."""
 
     client: viser.ClientHandle
-    session: LiveSession
+    session: LiveSession | Any
+    """The tab's session, or its stand-in when the console runs in a process of its own."""
     gui: SessionGui
     scene: RobotScene
     camera: CameraFollower
