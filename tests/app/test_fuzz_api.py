@@ -116,8 +116,9 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
         client = get_client(app)
         sweep_id = client.post("/sweeps", json=TINY_SWEEP).json()["sweep_id"]
         deadline = time.monotonic() + 120.0
-        while client.get(f"/sweeps/{sweep_id}").json()["status"] != "done":
-            assert time.monotonic() < deadline, "the set-up sweep did not finish"
+        while (state := client.get(f"/sweeps/{sweep_id}").json())["status"] != "done":
+            assert state["status"] in ("queued", "running"), f"the set-up sweep ended {state}"
+            assert time.monotonic() < deadline, f"the set-up sweep did not finish: {state}"
             time.sleep(0.05)
         client.post("/scenarios/run", json=TINY_RUN)
         yield Lab(app, schema, client, sweep_id)
