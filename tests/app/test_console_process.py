@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ from typing import Any
 
 import pytest
 from fake_browser import FakeBrowser
+from net import port_open
 from polling import wait_for
 
 from app.console_process import ConsoleProcess, ConsoleStartError
@@ -32,12 +32,6 @@ def manager(tmp_path: Any) -> Iterator[SessionManager]:
     m.stop()
 
 
-def _port_open(port: int) -> bool:
-    with socket.socket() as s:
-        s.settimeout(0.5)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
 def _gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -52,7 +46,7 @@ def _gone(pid: int) -> bool:
 def test_tabs_get_sessions_of_the_server_and_see_them_move(manager: SessionManager) -> None:
     console = ConsoleProcess(manager, port=0)
     try:
-        assert console.alive and console.port and _port_open(console.port)
+        assert console.alive and console.port and port_open(console.port)
         first, second = FakeBrowser(console.port), FakeBrowser(console.port)
         wait_for(lambda: len(manager.list()) == 2, what="a session per tab")
         assert sorted(console.session_ids()) == sorted(s.id for s in manager.list())
@@ -72,7 +66,7 @@ def test_tabs_get_sessions_of_the_server_and_see_them_move(manager: SessionManag
     finally:
         console.stop()
     assert not console.alive
-    wait_for(lambda: not _port_open(console.port or 0), what="the console port closed")
+    wait_for(lambda: not port_open(console.port or 0), what="the console port closed")
 
 
 def test_a_console_process_that_dies_frees_its_sessions_and_comes_back(manager: SessionManager,

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import uvicorn
+from net import port_open
 
 from app.server import Settings, create_app
 
@@ -67,13 +68,7 @@ def test_real_server_serves_both_ports_and_stops_cleanly(tmp_path: Path) -> None
         return [t.name for t in threading.enumerate() if t.ident not in before and not t.daemon]
 
     assert _wait_until(lambda: not leftover(), 5.0), leftover()
-    assert not _port_open(viser_port)
-
-
-def _port_open(port: int) -> bool:
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
+    assert not port_open(viser_port)
 
 
 def test_mmlab_serve_command(tmp_path: Path) -> None:
