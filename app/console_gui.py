@@ -173,15 +173,32 @@ class SessionGui:
                     _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
                     title=f"{AXIS_LABEL[axis]} ({forms.unit(axis)})", scales={"x": {"time": False}}, height=PLOT_HEIGHT,
                     padding=PLOT_PADDING)
-            self.error_plot = gui.add_uplot(_empty(6), self._axis_series(ALL_AXES), title="error = reference − position",
-                                            scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING)
-            self.itae_plot = gui.add_uplot(_empty(6), self._axis_series(ALL_AXES), title="running ITAE",
-                                           scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING)
+            # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
+            self.error_plots: dict[str, Any] = {}
+            self.itae_plots: dict[str, Any] = {}
+            for model, axes in AXES.items():
+                shown = model == "mobile_manipulator"
+                self.error_plots[model] = gui.add_uplot(
+                    _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position",
+                    scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+                self.itae_plots[model] = gui.add_uplot(
+                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE", scales={"x": {"time": False}},
+                    height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
         with self.panel.add_tab("Results", viser.Icon.TABLE):
             gui.add_markdown("**Finished runs** (newest on the right): compare PD and CTP side by side.")
             self.results_html = gui.add_html(forms.results_html([]))
         self.panel.dock_left()
         self.panel.set_width(470)
+
+    @property
+    def error_plot(self) -> Any:
+        """The error plot of the model shown."""
+        return self.error_plots[self.layout_model or "mobile_manipulator"]
+
+    @property
+    def itae_plot(self) -> Any:
+        """The running-ITAE plot of the model shown."""
+        return self.itae_plots[self.layout_model or "mobile_manipulator"]
 
     @staticmethod
     def _axis_series(axes: tuple[str, ...]) -> tuple[dict[str, Any], ...]:
@@ -374,9 +391,8 @@ class SessionGui:
             for axis in ALL_AXES:
                 self.gain_folders[axis].visible = axis in axes
                 self.axis_plots[axis].visible = axis in axes
-            for plot in (self.error_plot, self.itae_plot):
-                plot.series = self._axis_series(axes)
-                plot.data = _empty(len(axes) + 1)
+            for name in AXES:
+                self.error_plots[name].visible = self.itae_plots[name].visible = name == model
             options = tuple(forms.disturbance_targets(model))
             self.dist_target.options = options
             if self.dist_target.value not in options:

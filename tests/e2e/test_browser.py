@@ -33,6 +33,10 @@ PLOT_POINTS = """() => {
   if (!plots) return null;
   return Object.values(plots).map((p) => (p.chart.data && p.chart.data[0] ? p.chart.data[0].length : 0));
 }"""
+X_RANGES = """() => Object.values(window.__viserTestpoints?.uplots || {}).map((p) => {
+  const x = p.chart.data[0] || [];
+  return [x.length, x[0], x[x.length - 1], p.chart.scales.x.min, p.chart.scales.x.max];
+})"""
 
 
 def _playwright() -> Any:
@@ -100,5 +104,9 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             page.screenshot(path=str(out_dir / "console.png"))
             page.wait_for_function(f"() => Math.max(...({PLOT_POINTS})()) > {max(first)}", timeout=30_000)
             assert page.evaluate(ROBOT_X) > x0 + 0.05
+            # Every chart's time axis spans its data (the error and ITAE plots change layout with the model).
+            for n, t0, t1, lo, hi in page.evaluate(X_RANGES):
+                if n > 1:
+                    assert lo == pytest.approx(t0, abs=0.05) and hi == pytest.approx(t1, abs=0.05), (t0, t1, lo, hi)
         finally:
             browser.close()
