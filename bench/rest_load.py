@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import importlib.util
 import multiprocessing as mp
 import os
 import random
@@ -52,6 +53,8 @@ MIX: tuple[tuple[str, float], ...] = (("snapshot", 0.40), ("gains", 0.20), ("run
 """Request kinds and their shares of the traffic."""
 BASE_GAINS = {"waist": (100.0, 10.0), "shoulder": (100.0, 5.0), "elbow": (50.0, 2.0)}
 """Arm gains of the bench scenario (kp, kd); PUT /gains scales them by 0.8-1.25."""
+LIMITS = {"sessions": 64, "steps": 64, "rate": 1000.0, "seconds": 600.0, "step-seconds": 600.0, "timeout": 60.0}
+"""Upper bounds of the options: the load stays bounded (sessions, requests/s, s)."""
 
 
 # ----- the client process (no server imports: it only speaks HTTP) -----------------------------------------
@@ -362,6 +365,18 @@ def main() -> int:
     parser.add_argument("--steps", default="4,6,8,10,12", help="--find-max: session counts to try, in order")
     parser.add_argument("--step-seconds", type=float, default=20.0, help="--find-max: seconds per step")
     args = parser.parse_args()
+    if importlib.util.find_spec("aiohttp") is None:
+        parser.exit(2, "rest_load: the load client needs aiohttp, from the bench extra: pip install -e '.[test,bench]'\n")
+    try:
+        steps = [int(x) for x in args.steps.split(",")]
+    except ValueError:
+        parser.error(f"--steps: expected session counts separated by commas, got {args.steps!r}")
+    for name, value in (("--sessions", args.sessions), ("--rate", args.rate), ("--seconds", args.seconds),
+                        ("--timeout", args.timeout), ("--step-seconds", args.step_seconds), *(("--steps", n) for n in steps)):
+        limit = LIMITS.get(name.removeprefix("--"), float("inf"))
+        if not 0 < value <= limit or value == float("inf"):
+            parser.error(f"{name}: must be a positive finite number{f' up to {limit:g}' if limit < float('inf') else ''}, "
+                         f"got {value!r}")
     sys.path.insert(0, str(BENCH))
     from _harness import percentile
 
@@ -380,7 +395,7 @@ def main() -> int:
         return 0 if rest_ok else 1
     strict: int | None = None
     pace: int | None = None
-    for n in (int(x) for x in args.steps.split(",")):
+    for n in steps:
         print(f"step: {n} sessions, REST at {args.rate:g} requests/s for {args.step_seconds:g} s", flush=True)
         step = run_step(n, args.rate, args.step_seconds, args.timeout, not args.no_console, not args.console_in_server)
         report(step, per_session=False)
