@@ -365,8 +365,6 @@ def main() -> int:
     parser.add_argument("--steps", default="4,6,8,10,12", help="--find-max: session counts to try, in order")
     parser.add_argument("--step-seconds", type=float, default=20.0, help="--find-max: seconds per step")
     args = parser.parse_args()
-    if importlib.util.find_spec("aiohttp") is None:
-        parser.exit(2, "rest_load: the load client needs aiohttp, from the bench extra: pip install -e '.[test,bench]'\n")
     try:
         steps = [int(x) for x in args.steps.split(",")]
     except ValueError:
@@ -377,6 +375,8 @@ def main() -> int:
         if not 0 < value <= limit or value == float("inf"):
             parser.error(f"{name}: must be a positive finite number{f' up to {limit:g}' if limit < float('inf') else ''}, "
                          f"got {value!r}")
+    if importlib.util.find_spec("aiohttp") is None:
+        parser.exit(2, "rest_load: the load client needs aiohttp, from the bench extra: pip install -e '.[test,bench]'\n")
     sys.path.insert(0, str(BENCH))
     from _harness import percentile
 
