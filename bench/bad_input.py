@@ -17,6 +17,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import running_server
+from _options import positive
 
 CASES: list[tuple[str, str, str]] = [
     ("PUT", "gains", '{"waist": {"kp": NaN, "kd": 1}}'),
@@ -63,7 +64,7 @@ RUN_CASES = [
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--rounds", type=int, default=20)
+    parser.add_argument("--rounds", type=positive(int, 1000), default=20)
     args = parser.parse_args()
     codes: Counter[int] = Counter()
     others: list[str] = []

@@ -25,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import running_server
+from _options import positive
 
 SCENARIO = {
     "name": "latency", "model": "arm",
@@ -38,8 +39,8 @@ GAINS = (100.0, 140.0)
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--trials", type=int, default=40)
-    parser.add_argument("--gap", type=float, default=0.25, help="seconds between gain changes")
+    parser.add_argument("--trials", type=positive(int, 1000), default=40)
+    parser.add_argument("--gap", type=positive(float, 10.0), default=0.25, help="seconds between gain changes")
     args = parser.parse_args()
     with running_server() as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
         created = http.post("/sessions", json={"scenario": SCENARIO}).json()

@@ -20,6 +20,8 @@ import sys
 import time
 from typing import Any
 
+from _options import positive
+
 from robot.hardware.backend import HardwareBackend, LoopConfig, hardware_controller, open_drivers
 from robot.hardware.motion_sim import EmulatorProcess
 from sim.scenario import Scenario
@@ -36,8 +38,8 @@ def scenario(kind: str, seconds: float) -> Scenario:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--rate", type=float, default=25.0, help="target loop rate, Hz")
+    parser.add_argument("--seconds", type=positive(float, 600.0), default=5.0)
+    parser.add_argument("--rate", type=positive(float, 1000.0), default=25.0, help="target loop rate, Hz")
     parser.add_argument("--simulated-time", action="store_true", help="emulators in this process on a SimClock")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()

@@ -45,6 +45,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+from _options import counts, positive
+
 BENCH = Path(__file__).resolve().parent
 LAG_TARGET_S = 0.100
 P99_TARGET_S = 0.100
@@ -53,8 +55,6 @@ MIX: tuple[tuple[str, float], ...] = (("snapshot", 0.40), ("gains", 0.20), ("run
 """Request kinds and their shares of the traffic."""
 BASE_GAINS = {"waist": (100.0, 10.0), "shoulder": (100.0, 5.0), "elbow": (50.0, 2.0)}
 """Arm gains of the bench scenario (kp, kd); PUT /gains scales them by 0.8-1.25."""
-LIMITS = {"sessions": 64, "steps": 64, "rate": 1000.0, "seconds": 600.0, "step-seconds": 600.0, "timeout": 60.0}
-"""Upper bounds of the options: the load stays bounded (sessions, requests/s, s)."""
 
 
 # ----- the client process (no server imports: it only speaks HTTP) -----------------------------------------
@@ -354,27 +354,18 @@ def report(step: StepResult, per_session: bool = True) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sessions", type=int, default=8)
-    parser.add_argument("--rate", type=float, default=50.0, help="REST requests per second (open loop)")
-    parser.add_argument("--seconds", type=float, default=60.0, help="length of the REST traffic (s)")
-    parser.add_argument("--timeout", type=float, default=10.0, help="per-request timeout (s); a timeout is an error")
+    parser.add_argument("--sessions", type=positive(int, 64), default=8)
+    parser.add_argument("--rate", type=positive(float, 1000.0), default=50.0, help="REST requests per second (open loop)")
+    parser.add_argument("--seconds", type=positive(float, 600.0), default=60.0, help="length of the REST traffic (s)")
+    parser.add_argument("--timeout", type=positive(float, 60.0), default=10.0,
+                        help="per-request timeout (s); a timeout is an error")
     parser.add_argument("--no-console", action="store_true", help="REST sessions only, no viser console (to separate costs)")
     parser.add_argument("--console-in-server", action="store_true",
                         help="the console in the server's process (as with MMLAB_CONSOLE_PROCESS=false), to compare")
     parser.add_argument("--find-max", action="store_true", help="step up the sessions; report the most that hold real time")
-    parser.add_argument("--steps", default="4,6,8,10,12", help="--find-max: session counts to try, in order")
-    parser.add_argument("--step-seconds", type=float, default=20.0, help="--find-max: seconds per step")
+    parser.add_argument("--steps", type=counts(64), default=[4, 6, 8, 10, 12], help="--find-max: session counts to try, in order")
+    parser.add_argument("--step-seconds", type=positive(float, 600.0), default=20.0, help="--find-max: seconds per step")
     args = parser.parse_args()
-    try:
-        steps = [int(x) for x in args.steps.split(",")]
-    except ValueError:
-        parser.error(f"--steps: expected session counts separated by commas, got {args.steps!r}")
-    for name, value in (("--sessions", args.sessions), ("--rate", args.rate), ("--seconds", args.seconds),
-                        ("--timeout", args.timeout), ("--step-seconds", args.step_seconds), *(("--steps", n) for n in steps)):
-        limit = LIMITS.get(name.removeprefix("--"), float("inf"))
-        if not 0 < value <= limit or value == float("inf"):
-            parser.error(f"{name}: must be a positive finite number{f' up to {limit:g}' if limit < float('inf') else ''}, "
-                         f"got {value!r}")
     if importlib.util.find_spec("aiohttp") is None:
         parser.exit(2, "rest_load: the load client needs aiohttp, from the bench extra: pip install -e '.[test,bench]'\n")
     sys.path.insert(0, str(BENCH))
@@ -395,7 +386,7 @@ def main() -> int:
         return 0 if rest_ok else 1
     strict: int | None = None
     pace: int | None = None
-    for n in steps:
+    for n in args.steps:
         print(f"step: {n} sessions, REST at {args.rate:g} requests/s for {args.step_seconds:g} s", flush=True)
         step = run_step(n, args.rate, args.step_seconds, args.timeout, not args.no_console, not args.console_in_server)
         report(step, per_session=False)

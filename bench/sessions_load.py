@@ -29,6 +29,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import INSTRUCTOR, percentile, process_cpu, running_server
+from _options import positive
 from tabs import TabsProcess
 
 
@@ -48,10 +49,11 @@ def long_scenario(seconds: float, k: int) -> dict[str, Any]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sessions", type=int, default=8)
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--sessions", type=positive(int, 64), default=8)
+    parser.add_argument("--seconds", type=positive(float, 600.0), default=60.0)
     parser.add_argument("--no-console", action="store_true", help="REST sessions only, no viser console")
-    parser.add_argument("--switch-interval", type=float, help="override sys.setswitchinterval (s) for the experiment")
+    parser.add_argument("--switch-interval", type=positive(float, 0.1),
+                        help="override sys.setswitchinterval (s) for the experiment")
     args = parser.parse_args()
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
