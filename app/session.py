@@ -68,13 +68,17 @@ def default_scenario() -> Scenario:
 
 
 class RunRecord:
-    """Full-rate samples of the current run in growing arrays (no per-chunk
-    Python objects, so a long run does not load the garbage collector)."""
+    """Full-rate samples of the current run in fixed-size blocks (no per-chunk
+    Python objects, so a long run does not load the garbage collector, and no
+    array is ever copied to grow, so a tick never stalls on a long run's record)."""
 
     KEYS = ("t", "y", "r", "rd", "pm", "tau", "u")
+    BLOCK_ROWS = 8192
+    """Rows per block (8.2 s at 1 kHz)."""
 
     def __init__(self) -> None:
-        self._buf: dict[str, np.ndarray] = {}
+        self._blocks: list[dict[str, np.ndarray]] = []
+        self._used = 0  # rows filled in the last block
         self.n = 0
         self.events: list[dict[str, Any]] = []
 
@@ -82,24 +86,26 @@ class RunRecord:
         """Append a chunk; a later chunk's first row repeats the previous end and is skipped."""
         rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS}
         m = rows["t"].shape[0]
-        if m == 0:
-            return
-        if not self._buf:
-            self._buf = {k: np.empty((max(4096, m), *v.shape[1:])) for k, v in rows.items()}
-        cap = self._buf["t"].shape[0]
-        if self.n + m > cap:
-            new_cap = max(2 * cap, self.n + m)
-            for k, v in self._buf.items():
-                grown = np.empty((new_cap, *v.shape[1:]))
-                grown[: self.n] = v[: self.n]
-                self._buf[k] = grown
-        for k, v in rows.items():
-            self._buf[k][self.n : self.n + m] = v
+        done = 0
+        while done < m:
+            if not self._blocks or self._used == self.BLOCK_ROWS:
+                self._blocks.append({k: np.empty((self.BLOCK_ROWS, *v.shape[1:])) for k, v in rows.items()})
+                self._used = 0
+            block = self._blocks[-1]
+            take = min(m - done, self.BLOCK_ROWS - self._used)
+            for k, v in rows.items():
+                block[k][self._used : self._used + take] = v[done : done + take]
+            self._used += take
+            done += take
         self.n += m
 
     def samples(self) -> dict[str, np.ndarray]:
         """The recorded samples (copies)."""
-        return {k: self._buf[k][: self.n].copy() for k in self.KEYS}
+        if not self._blocks:
+            return {k: np.empty((0,)) for k in self.KEYS}
+        last = len(self._blocks) - 1
+        return {k: np.concatenate([b[k][: self._used if i == last else self.BLOCK_ROWS] for i, b in enumerate(self._blocks)])
+                for k in self.KEYS}
 
 
 class PlotRing:

@@ -62,7 +62,7 @@ def main() -> int:
         tabs: TabsProcess | None = None
         if app.state.console is not None and not args.no_console:
             tabs = TabsProcess(app.state.viser_port, args.sessions)
-            deadline = time.monotonic() + 20.0
+            deadline = time.monotonic() + 60.0  # the first start on a machine compiles the kernels
             while len(app.state.console.session_ids()) < args.sessions and time.monotonic() < deadline:
                 time.sleep(0.05)
             ids = app.state.console.session_ids()
@@ -127,7 +127,9 @@ def main() -> int:
         errors = {e for _, _, e in received if e}
         if errors:
             print(f"client errors: {errors}")
-    ok = worst <= 0.100 and all(st == "running" for st in statuses)
+    if len(sessions) < args.sessions:
+        print(f"only {len(sessions)} of {args.sessions} sessions started: the measurement does not count")
+    ok = len(sessions) == args.sessions and worst <= 0.100 and all(st == "running" for st in statuses)
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
 
