@@ -78,7 +78,6 @@ class RunRecord:
 
     def __init__(self) -> None:
         self._blocks: list[dict[str, np.ndarray]] = []
-        self._used = 0  # rows filled in the last block
         self.n = 0
         self.events: list[dict[str, Any]] = []
 
@@ -88,24 +87,18 @@ class RunRecord:
         m = rows["t"].shape[0]
         done = 0
         while done < m:
-            if not self._blocks or self._used == self.BLOCK_ROWS:
+            index, used = divmod(self.n, self.BLOCK_ROWS)
+            if index == len(self._blocks):
                 self._blocks.append({k: np.empty((self.BLOCK_ROWS, *v.shape[1:])) for k, v in rows.items()})
-                self._used = 0
-            block = self._blocks[-1]
-            take = min(m - done, self.BLOCK_ROWS - self._used)
+            take = min(m - done, self.BLOCK_ROWS - used)
             for k, v in rows.items():
-                block[k][self._used : self._used + take] = v[done : done + take]
-            self._used += take
+                self._blocks[index][k][used : used + take] = v[done : done + take]
             done += take
-        self.n += m
+            self.n += take
 
     def samples(self) -> dict[str, np.ndarray]:
         """The recorded samples (copies)."""
-        if not self._blocks:
-            return {k: np.empty((0,)) for k in self.KEYS}
-        last = len(self._blocks) - 1
-        return {k: np.concatenate([b[k][: self._used if i == last else self.BLOCK_ROWS] for i, b in enumerate(self._blocks)])
-                for k in self.KEYS}
+        return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in self.KEYS}
 
 
 class PlotRing:
