@@ -145,7 +145,7 @@ def hardware_release(request: Request, caller: CallerDep, session_id: HolderQuer
 
 @router.post("/hardware/run")
 def hardware_run(request: Request, scenario: Scenario, caller: CallerDep, session_id: HolderQuery = None) -> dict[str, Any]:
-    """Run a Scenario on the robots (the holder only; gains in hardware units, see robot.hardware.backend)."""
+    """Run a Scenario on the robots (the holder only; gains in hardware units, see sim.plants.robot_gains)."""
     hub = _hub(request)
     session = _named_session(request, caller, session_id)
     if session is None:

@@ -5,18 +5,18 @@ session) can take the robots. :class:`HardwareSessions` (one per server)
 then puts a :class:`HardwareSession` in its place in the SessionManager, with
 the same id, secret and results: the console, the REST API and the run store
 keep talking to "the session", and its run / pause / reset, gains, controller
-and references now drive :class:`~robot.hardware.backend.HardwareBackend`
-through :class:`~robot.hardware.backend.HardwareService`. Releasing the
+and references now drive :class:`~sim.plants.robot_loop.RobotLoop`
+through :class:`~sim.plants.lab_robots.LabRobots`. Releasing the
 robots (or having them taken over by the instructor, or closing the session)
 stops its run and hands the session back to its simulator.
 
 Differences from a simulated session, all refused with a message rather than
 ignored: the robots run in real time (speed 1x, no ``advance``), take no
 simulated disturbances or sensor noise, and do not run the model checks.
-Gains are in hardware units (:data:`~robot.hardware.backend.HARDWARE_GAINS`:
+Gains are in hardware units (:data:`~sim.plants.robot_gains.HARDWARE_GAINS`:
 PD, a velocity setpoint per axis, Kp in 1/s and Kd dimensionless; CTP,
 ``e'' + Kd e' + Kp e = 0``, Kp in 1/s² and Kd in 1/s) and are checked
-against the 25 Hz loop (:func:`~robot.hardware.backend.hardware_loop_radius`).
+against the 25 Hz loop (:func:`~sim.plants.robot_gains.hardware_loop_radius`).
 A run that ends (finished, stopped by pause, faulted, e-stopped) becomes a
 Trace in the run store, the trace kept up to the fault.
 """
@@ -34,11 +34,13 @@ import numpy as np
 
 from app.session import MAX_RUN_S, LiveSession, SessionError, SessionManager
 from app.store import StoreError
-from robot.hardware.backend import HARDWARE_GAINS, HardwareService, LoopConfig, hardware_loop_radius
 from robot.hardware.errors import HardwareError
 from robot.hardware.safety import HardwareBusyError
 from sim.axes import ACTUATORS, AXES
 from sim.metrics import axis_metrics, itae_increment
+from sim.plants.lab_robots import LabRobots
+from sim.plants.robot_gains import HARDWARE_GAINS, hardware_loop_radius
+from sim.plants.robot_loop import LoopConfig
 from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import trace_from_samples
 from sim.trace import Trace
@@ -110,7 +112,7 @@ class HardwareSession:
     """Its actions may wait on the robots (pause waits for the loop to stop, reset may reconnect):
     the API runs them in worker threads, never on its event loop."""
 
-    def __init__(self, live: LiveSession, service: HardwareService, hub: HardwareSessions) -> None:
+    def __init__(self, live: LiveSession, service: LabRobots, hub: HardwareSessions) -> None:
         self.live = live
         self.service = service
         self.hub = hub
@@ -295,7 +297,7 @@ class HardwareSession:
         raise SessionError("the model checks run on the simulator: release the robots first")
 
     def stability(self) -> dict[str, Any]:
-        """Whether the robots' loop holds the current gains (:func:`~robot.hardware.backend.hardware_loop_radius`)."""
+        """Whether the robots' loop holds the current gains (:func:`~sim.plants.robot_gains.hardware_loop_radius`)."""
         with self.lock:
             spec = self.scenario.controller
             rate = self.rate_hz
@@ -520,7 +522,7 @@ class HardwareSessions:
     the robots, is closed or loses them. One per server.
     """
 
-    def __init__(self, service: HardwareService, manager: SessionManager, watch_period: float = 0.5) -> None:
+    def __init__(self, service: LabRobots, manager: SessionManager, watch_period: float = 0.5) -> None:
         self.service = service
         self.manager = manager
         self.rate_hz = float((getattr(service, "config", None) or LoopConfig()).rate_hz)

@@ -180,10 +180,10 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     hardware = hub = None
     if app.state.hardware_spec:
         from app.hardware_session import HardwareSessions
-        from robot.hardware.backend import HardwareService
+        from sim.plants.lab_robots import LabRobots
 
         spec = app.state.hardware_spec
-        hardware = spec if isinstance(spec, HardwareService) else HardwareService(spec)
+        hardware = spec if isinstance(spec, LabRobots) else LabRobots(spec)
         hardware.start()
         hub = HardwareSessions(hardware, manager)
         hub.start()
@@ -255,7 +255,7 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     """The FastAPI app (REST under /, docs at /docs); serve with one worker.
 
     ``hardware``: ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
-    :class:`~robot.hardware.backend.HardwareService` connects the robots at start-up: sessions
+    :class:`~sim.plants.lab_robots.LabRobots` connects the robots at start-up: sessions
     can then take them (``/sessions/{id}/hardware``, ``/hardware``; default: none).
     """
     settings = settings or Settings.from_env()

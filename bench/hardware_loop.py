@@ -1,4 +1,4 @@
-"""Loop rate of the HardwareBackend against both emulators over pty at the real baud rates.
+"""Loop rate of the RobotLoop against both emulators over pty at the real baud rates.
 
 Katana at 57600 baud; Pioneer at 9600 (power-on) and after a HOSTBAUD switch to 38400.
 The emulators run in a child process (their own interpreter) and move like the
@@ -22,8 +22,10 @@ from typing import Any
 
 from _options import positive
 
-from robot.hardware.backend import HardwareBackend, LoopConfig, hardware_controller, open_drivers
+from robot.hardware.connect import open_drivers
 from robot.hardware.motion_sim import EmulatorProcess
+from sim.plants.robot_gains import hardware_controller
+from sim.plants.robot_loop import LoopConfig, RobotLoop
 from sim.scenario import Scenario
 
 
@@ -61,7 +63,7 @@ def main() -> int:
                 emu.place((0.0, 1.0, -1.5))
                 settle(0.3)
                 arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=9600, switch_baud=baud)
-                backend = HardwareBackend(scenario(kind, args.seconds), arm=arm, base=base,
+                backend = RobotLoop(scenario(kind, args.seconds), arm=arm, base=base,
                                           config=LoopConfig(rate_hz=args.rate))
                 backend.connect()
                 wall = time.perf_counter()

@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from robot.params import load_params
+from sim.axes import ARM_AXES, AXES
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 
-ARM_AXES = ("waist", "shoulder", "elbow")
-MM_AXES = ("base_linear", "base_angular", "waist", "shoulder", "elbow")
+MM_AXES = AXES["mobile_manipulator"]
 
 
 def wholebody_ctp_scenario(duration: float = 20.0) -> Scenario:

@@ -5,7 +5,7 @@ Each run: the robot starts at rest (base at the run frame's origin, arm at
 and :mod:`robot.vision.reference` turns it into the base's references (2 m
 from the object, heading -40 deg to it); the arm moves from its start pose
 to :data:`ARM_GOAL` (waist pointing at where the object will be, +40 deg)
-while the base turns and drives; then the :class:`~robot.hardware.backend.HardwareBackend`
+while the base turns and drives; then the :class:`~sim.plants.robot_loop.RobotLoop`
 runs the controller to the end and the run's Trace gives ITAE and settling
 time per axis (:mod:`sim.metrics`). Averages over the runs are written in
 the layout of the thesis's tables 4.1 (arm) and 4.2 (base), the thesis's
@@ -28,11 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from robot.hardware.backend import HardwareBackend, LoopConfig, hardware_controller
 from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import SafetyLimits
-from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_references, schedule
+from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_waypoints, schedule
+from sim.axes import ARM_AXES, BASE_AXES
+from sim.plants.robot_gains import hardware_controller
+from sim.plants.robot_loop import LoopConfig, RobotLoop
 from sim.scenario import ReferenceSpec, Scenario
 from sim.trace import Trace
 
@@ -40,8 +42,6 @@ ARM_START = (0.0, 1.0, -1.5)
 """rad: arm folded up, as carried"""
 ARM_GOAL = (math.radians(40.0), 0.3, -0.5)
 """rad: reaching out, waist turned to the object (which ends 40 deg to the left)"""
-ARM_AXES = ("waist", "shoulder", "elbow")
-BASE_AXES = ("base_linear", "base_angular")
 
 THESIS_TABLE_4_1 = {"waist": (7.8021, 7.8531, 17.6008, 17.1884), "shoulder": (2.7793, 2.8098, 10.8030, 10.7823),
                     "elbow": (3.8800, 3.9514, 13.8637, 13.7791)}
@@ -122,7 +122,7 @@ def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None)
     else:
         scale = min(1.0, max(0.2, (duration - 1.5 - nominal.t0) / (nominal.end - nominal.t0)))
         sched, length = schedule(goal, t0=0.5, time_scale=scale), duration
-    refs: dict[str, ReferenceSpec] = dict(base_references(goal, sched))
+    refs = {axis: ReferenceSpec(kind="waypoints", waypoints=w) for axis, w in base_waypoints(goal, sched).items()}
     arm_time = sched.turn1 + sched.drive
     for axis, target in zip(ARM_AXES, ARM_GOAL, strict=True):
         refs[axis] = ReferenceSpec(kind="min_jerk", target=target, t0=sched.t0, duration=arm_time)
@@ -141,7 +141,7 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
     detector = detector or RedDetector()
     runs: list[RunResult] = []
     rates: list[float] = []
-    backend: HardwareBackend | None = None
+    backend: RobotLoop | None = None
     for rep in range(repeats):
         for ctrl in controllers:
             if before_run is not None:
@@ -154,7 +154,7 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
             goal = base_goal(det, mount)
             scenario = lab_scenario(goal, ctrl, duration)
             if backend is None:
-                backend = HardwareBackend(scenario, arm=arm, base=base, config=config, limits=limits, holder="lab-protocol")
+                backend = RobotLoop(scenario, arm=arm, base=base, config=config, limits=limits, holder="lab-protocol")
                 backend.connect()
             else:
                 backend.load(scenario)
@@ -308,7 +308,7 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
                            log: Callable[[str], None]) -> LabReport:
     """The protocol on running emulators: ``pose()`` is the base's true (x, y, heading) for the
     synthetic camera, ``sleep`` waits in the emulators' time."""
-    from robot.hardware.backend import open_drivers
+    from robot.hardware.connect import open_drivers
     from robot.vision import RedSphere, SyntheticCamera
 
     arm, base = open_drivers(emu.arm_url, emu.base_url, base_baud=base_baud, switch_baud=switch_baud)
@@ -336,7 +336,7 @@ def run_hardware(arm_port: str, base_port: str, camera: str, *, repeats: int = 7
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol on the real robots: before each run the arm moves to ARM_START and, with
     ``confirm``, the operator puts the base at the start and presses Enter."""
-    from robot.hardware.backend import open_drivers
+    from robot.hardware.connect import open_drivers
     from robot.vision import CaptureSource
 
     source = CaptureSource(camera)

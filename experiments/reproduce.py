@@ -24,13 +24,15 @@ from typing import Any
 import numpy as np
 
 from experiments.thesis_values import GAINS, RESULTS
+from sim.axes import ARM_AXES
+from sim.axes import BASE_AXES as _BASE
 from sim.metrics import format_settling
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from sim.trace import Trace
 
-ARM_AXES = ("waist", "shoulder", "elbow")
-BASE_AXES = ("base_angular", "base_linear")
+BASE_AXES = _BASE[::-1]
+"""base_angular first: the order of the thesis's base tables"""
 DURATION = 20.0
 
 

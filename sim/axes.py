@@ -1,32 +1,5 @@
-"""Axis, actuator and body names of each model (the state layout, in one place)."""
+"""The model's axis, actuator and body names (defined in :mod:`robot.model.axes`), for the simulator's modules."""
 
-from __future__ import annotations
+from robot.model.axes import ACTUATORS, ARM_AXES, AXES, AXIS_UNITS, BASE_AXES, BODIES, MODELS
 
-AXES: dict[str, tuple[str, ...]] = {
-    "arm": ("waist", "shoulder", "elbow"),
-    "base": ("base_linear", "base_angular"),
-    "mobile_manipulator": ("base_linear", "base_angular", "waist", "shoulder", "elbow"),
-}
-"""Control axes in velocity order; positions are s (m), phi, th1, th2, th3 (rad)."""
-
-ACTUATORS: dict[str, tuple[str, ...]] = {
-    "arm": ("tau1", "tau2", "tau3"),
-    "base": ("tau_r", "tau_l"),
-    "mobile_manipulator": ("tau_r", "tau_l", "tau1", "tau2", "tau3"),
-}
-
-BODIES: dict[str, tuple[str, ...]] = {
-    "arm": ("waist_link", "shoulder_link", "elbow_link"),
-    "base": ("base_link",),
-    "mobile_manipulator": ("base_link", "waist_link", "shoulder_link", "elbow_link"),
-}
-
-AXIS_UNITS = {
-    "base_linear": "m",
-    "base_angular": "rad",
-    "waist": "rad",
-    "shoulder": "rad",
-    "elbow": "rad",
-}
-
-MODELS = tuple(AXES)
+__all__ = ["ACTUATORS", "ARM_AXES", "AXES", "AXIS_UNITS", "BASE_AXES", "BODIES", "MODELS"]

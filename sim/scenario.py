@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from sim.axes import ACTUATORS, AXES, BODIES
+from sim.axes import ACTUATORS, ARM_AXES, AXES, BODIES
 
 MAX_SAMPLES = 2_000_000
 """Largest number of trace samples a run may produce (duration x rate)."""
@@ -29,7 +29,6 @@ MAX_INTEGRATOR_STEPS = 20_000_000
 MIN_RTOL = 1e-10
 MIN_ATOL = 1e-14
 """Tightest ROS2 tolerances: below them the error test is round-off and the adaptive step collapses."""
-ARM_AXES = ("waist", "shoulder", "elbow")
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]

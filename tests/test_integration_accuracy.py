@@ -19,12 +19,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from robot.model import DynamicsModel, load_arm, load_mobile_manipulator
-from sim.axes import AXES
+from sim.axes import ARM_AXES, AXES
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from sim.trace import Trace
 
-ARM_AXES = ("waist", "shoulder", "elbow")
 PD_THESIS = {"waist": (6630.0, 5740.0), "shoulder": (18000.0, 800.0), "elbow": (51400.0, 1040.0)}
 CTP_THESIS = {"waist": (331500.0, 28700.0), "shoulder": (90000.0, 514000.0), "elbow": (8000.0, 5200.0)}
 STEP_TARGETS = {"waist": 0.5, "shoulder": 1.0, "elbow": -0.5}

@@ -16,11 +16,12 @@ from robot.vision import (
     SyntheticCamera,
     TargetLost,
     base_goal,
-    base_references,
+    base_waypoints,
     schedule,
 )
 from sim.build import encode_reference
 from sim.kernel.signals import reference_axis
+from sim.scenario import ReferenceSpec
 
 
 def truth(center: tuple[float, float, float], mount: tuple[float, float, float], pose=(0.0, 0.0, 0.0)):
@@ -104,7 +105,7 @@ def test_goal_is_2_m_short_of_the_object_at_minus_40_degrees() -> None:
     assert math.isclose(math.atan2(gy, gx), azimuth, abs_tol=math.radians(1.0))  # on the line of sight
     seen = math.atan2(center[1] - gy, center[0] - gx) - goal.heading
     assert math.isclose(math.degrees(seen), 40.0, abs_tol=1.0)  # object 40 deg to the left: base at -40 deg
-    refs = base_references(goal, schedule(goal))
+    refs = {a: ReferenceSpec(kind="waypoints", waypoints=w) for a, w in base_waypoints(goal, schedule(goal)).items()}
     sched = schedule(goal)
     end = sched.end + 1.0
     s_end = reference_axis(*encode_reference(refs["base_linear"], 0.0), end)[0]

@@ -76,6 +76,18 @@ shoulder -18.75..124.25 deg, elbow -127.3..122.7 deg.
 """
 
 
+def arm_joint_limits(configs: Sequence[MotorConfig] | None = None,
+                     joint_map: Sequence[JointMapping] = JOINT_MAP) -> tuple[tuple[float, float], ...]:
+    """(min, max) project angle of each mapped joint, rad (the motors' valid KNI angle ranges of the
+    Katana 300 configuration; ``arm.joint_limits`` in the params file are these, rounded inwards)."""
+    cfgs = {c.motor: c for c in (configs or kp.katana300_6m180())}
+    out = []
+    for jm in joint_map:
+        a, b = (jm.to_project(x) for x in cfgs[jm.motor].angle_limits)
+        out.append((min(a, b), max(a, b)))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class KatanaStats:
     """Exchange counters since connect."""

@@ -26,7 +26,6 @@ Katana's mechanical stoppers.
 from __future__ import annotations
 
 import contextlib
-import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,20 +34,9 @@ import numpy as np
 
 from robot.hardware.clock import Clock
 from robot.hardware.emulators.motion import ArmCommand, ArmState, BaseCommand, BaseState, trapezoid_step
-from robot.hardware.katana import JOINT_MAP, JointMapping
+from robot.hardware.katana import JOINT_MAP, JointMapping, arm_joint_limits
 from robot.hardware.katana_protocol import MotorConfig, katana300_6m180
 from robot.model import DynamicsModel, load_model
-
-
-def arm_joint_limits(configs: Sequence[MotorConfig] | None = None,
-                     joint_map: Sequence[JointMapping] = JOINT_MAP) -> tuple[tuple[float, float], ...]:
-    """(min, max) project angle of each mapped joint, rad (the motors' valid KNI angle ranges)."""
-    cfgs = {c.motor: c for c in (configs or katana300_6m180())}
-    out = []
-    for jm in joint_map:
-        a, b = (jm.to_project(x) for x in cfgs[jm.motor].angle_limits)
-        out.append((min(a, b), max(a, b)))
-    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -300,11 +288,6 @@ def kni_angles(project: Sequence[float], joint_map: Sequence[JointMapping] = JOI
     for jm, a in zip(joint_map, project, strict=True):
         out[jm.motor - 1] = jm.to_kni(a)
     return out
-
-
-def wrap_angle(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class EmulatedRobots:

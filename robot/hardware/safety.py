@@ -22,7 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot.hardware.errors import HardwareError
-from robot.hardware.motion_sim import arm_joint_limits
+from robot.params import load_params
+
+
+def params_joint_limits() -> tuple[tuple[float, float], ...]:
+    """(min, max) per arm joint th1..th3 from the params file (``arm.joint_limits``), rad."""
+    return tuple((float(lo), float(hi)) for lo, hi in load_params().arm.joint_limits)
 
 
 class HardwareBusyError(HardwareError):
@@ -42,7 +47,7 @@ class SafetyLimits:
         late_periods: the watchdog stops the robots when the loop is this many periods late.
     """
 
-    joint_range: tuple[tuple[float, float], ...] = field(default_factory=arm_joint_limits)
+    joint_range: tuple[tuple[float, float], ...] = field(default_factory=params_joint_limits)
     joint_margin: float = math.radians(2.0)
     joint_speed: tuple[float, ...] = (1.0, 0.8, 1.0)
     base_speed: float = 0.7

@@ -8,11 +8,9 @@ import numpy as np
 import pinocchio as pin
 
 from robot.description import build_urdf
+from robot.model.axes import ARM_AXES, BASE_AXES
 from robot.model.dynamics import DynamicsModel
 from robot.params import RobotParams, load_params
-
-ARM_AXES = ("waist", "shoulder", "elbow")
-BASE_AXES = ("base_linear", "base_angular")
 
 
 def _params(params: RobotParams | None, overrides: dict[str, Any] | None) -> RobotParams:

@@ -10,7 +10,7 @@ azimuth from the start and ``d = |o|``, the base ends on the line of sight
 with heading ``psi = theta + offset`` (offset -40 deg: turned 40 deg clockwise
 from facing the object, which then appears 40 deg to the left).
 
-References (:func:`base_references`), min-jerk waypoints so CTP sees a
+References (:func:`base_waypoints`), min-jerk waypoints so CTP sees a
 finite acceleration: heading ``phi`` turns 0 -> theta over ``T1``; then the
 path length ``s`` runs 0 -> ``L = d - standoff`` over ``T2`` (a straight
 drive along the line of sight, so the position reference is exact); then
@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from robot.vision.detect import Detection
-from sim.scenario import ReferenceSpec
 
 STANDOFF = 2.0
 """m, thesis 4.2"""
@@ -89,14 +88,15 @@ def schedule(goal: BaseGoal, t0: float = 1.0, speed: float = 0.25, turn_rate: fl
     return Schedule(t0, t1, t2, t3)
 
 
-def base_references(goal: BaseGoal, sched: Schedule) -> dict[str, ReferenceSpec]:
-    """``base_linear`` and ``base_angular`` references (run frame, start at s = 0, phi = 0)."""
+def base_waypoints(goal: BaseGoal, sched: Schedule) -> dict[str, list[tuple[float, float]]]:
+    """(t, value) waypoints of ``base_linear`` (m) and ``base_angular`` (rad), run frame, start at s = 0, phi = 0
+    (a scenario's ``waypoints`` references)."""
     a = sched.t0
     b = a + sched.turn1
     c = b + sched.drive
     d = c + sched.turn2
     th, psi = goal.line_of_sight, goal.heading
     return {
-        "base_angular": ReferenceSpec(kind="waypoints", waypoints=[(0.0, 0.0), (a, 0.0), (b, th), (c, th), (d, psi)]),
-        "base_linear": ReferenceSpec(kind="waypoints", waypoints=[(0.0, 0.0), (b, 0.0), (c, goal.path_length)]),
+        "base_angular": [(0.0, 0.0), (a, 0.0), (b, th), (c, th), (d, psi)],
+        "base_linear": [(0.0, 0.0), (b, 0.0), (c, goal.path_length)],
     }

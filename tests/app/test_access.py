@@ -217,10 +217,10 @@ def test_a_student_cannot_delete_even_the_runs_of_their_own_session(client: Test
 @pytest.fixture(scope="module")
 def robots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     """A server with the emulated robots (nothing is run on them here: only who may take them)."""
-    from robot.hardware.backend import HardwareService
+    from sim.plants.lab_robots import LabRobots
 
     settings = Settings(data_dir=tmp_path_factory.mktemp("robots"), console=False, instructor_token=TOKEN)
-    with TestClient(create_app(settings, hardware=HardwareService("emulated"))) as c:
+    with TestClient(create_app(settings, hardware=LabRobots("emulated"))) as c:
         yield c
 
 

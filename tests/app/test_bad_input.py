@@ -162,7 +162,7 @@ def test_largest_allowed_sizes_are_accepted() -> None:
 
 def test_joint_limits_are_the_arm_configuration() -> None:
     """arm.joint_limits in the params file are the Katana configuration's ranges, rounded inwards."""
-    from robot.hardware.motion_sim import arm_joint_limits
+    from robot.hardware.katana import arm_joint_limits
 
     params = load_params().arm.joint_limits
     for (lo, hi), (cfg_lo, cfg_hi) in zip(params, arm_joint_limits(), strict=True):

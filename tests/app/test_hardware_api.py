@@ -1,6 +1,6 @@
 """Sessions on the robots: take / release / takeover, PD and CTP runs, e-stop, faults, against the emulators.
 
-The REST and console tests run a server with ``hardware=HardwareService("emulated")`` (both
+The REST and console tests run a server with ``hardware=LabRobots("emulated")`` (both
 emulators in a child process over pty, real baud rates, the project's dynamics), in real
 time. Runs are short; the drivers get generous link timeouts (1 s) and the watchdog 50
 periods, so that a stalled machine cannot end a run there. The last tests run the same
@@ -26,9 +26,10 @@ from app.hardware_session import HardwareSession
 from app.server import Settings, create_app
 from app.session import LiveSession
 from robot.hardware.arcos import Command
-from robot.hardware.backend import HARDWARE_GAINS, HardwareService
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.safety import SafetyLimits
+from sim.plants.lab_robots import LabRobots
+from sim.plants.robot_gains import HARDWARE_GAINS
 from sim.scenario import Scenario
 
 TOKEN = "instructor-test-token-hw-0123"
@@ -50,7 +51,7 @@ def short_run(kind: str = "pd", duration: float = 1.6) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     # watchdog 2 s > the 1 s link timeouts: a cut link is reported as such, not as a loop late while it waits
-    service = HardwareService("emulated", limits=SafetyLimits(late_periods=50),
+    service = LabRobots("emulated", limits=SafetyLimits(late_periods=50),
                               driver_timeouts={"reply_timeout": 0.25, "arm_link_timeout": 1.0, "base_link_timeout": 1.0})
     settings = Settings(data_dir=tmp_path_factory.mktemp("hw"), viser_port=0, instructor_token=TOKEN)
     with TestClient(create_app(settings, hardware=service)) as c:
@@ -58,9 +59,9 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
 
 
 @pytest.fixture
-def robots_free(client: TestClient) -> Iterator[HardwareService]:
+def robots_free(client: TestClient) -> Iterator[LabRobots]:
     """The robots free before and after the test (and their links up)."""
-    service: HardwareService = client.app.state.hardware  # type: ignore[attr-defined]
+    service: LabRobots = client.app.state.hardware  # type: ignore[attr-defined]
     assert client.get("/hardware").json()["holder"] is None
     yield service
     service.emulators.restore_link("arm")
@@ -105,7 +106,7 @@ def test_without_robots_the_hardware_routes_answer_404(tmp_path: Path) -> None:
         assert r.status_code == 404 and "without robots" in r.json()["detail"]
 
 
-def test_take_release_and_takeover_needs_the_instructor(client: TestClient, robots_free: HardwareService) -> None:
+def test_take_release_and_takeover_needs_the_instructor(client: TestClient, robots_free: LabRobots) -> None:
     a, ha = new_session(client)
     b, hb = new_session(client)
     assert client.post(f"/sessions/{a}/hardware").status_code == 401
@@ -131,7 +132,7 @@ def test_take_release_and_takeover_needs_the_instructor(client: TestClient, robo
     assert client.get("/hardware").json()["holder"] is None
 
 
-def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, robots_free: HardwareService) -> None:
+def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, robots_free: LabRobots) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
     r = client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd"))
@@ -187,7 +188,7 @@ def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, r
     assert len(released["results"]) == 2  # the session keeps its hardware runs on the simulator
 
 
-def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robots_free: HardwareService) -> None:
+def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robots_free: LabRobots) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
     assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=4.0)).status_code == 200
@@ -217,7 +218,7 @@ def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robo
 
 
 def test_a_serial_fault_marks_the_session_faulted_and_keeps_its_trace(client: TestClient,
-                                                                    robots_free: HardwareService) -> None:
+                                                                    robots_free: LabRobots) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
     assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("ctp_decoupled", duration=6.0)).status_code == 200
@@ -243,7 +244,7 @@ def test_a_serial_fault_marks_the_session_faulted_and_keeps_its_trace(client: Te
 
 
 def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: TestClient,
-                                                                      robots_free: HardwareService) -> None:
+                                                                      robots_free: LabRobots) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
     assert client.delete(f"/sessions/{sid}", headers=h).status_code == 200
@@ -266,7 +267,7 @@ def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: Te
 
 
 # ----- the console's robot controls -------------------------------------------------------------------
-def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestClient, robots_free: HardwareService) -> None:
+def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestClient, robots_free: LabRobots) -> None:
     state_ = client.app.state  # type: ignore[attr-defined]
     server, console = state_.viser, state_.console
     tab = FakeBrowser(server.get_port())
@@ -316,7 +317,7 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
 # ----- the same session stack in simulated time: the limits checked exactly -----------------------------
 @pytest.fixture
 def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
-    """(clock, robots, hub, manager): HardwareService on ``sim://`` links to in-process emulators, one SimClock."""
+    """(clock, robots, hub, manager): LabRobots on ``sim://`` links to in-process emulators, one SimClock."""
     from app.hardware_session import HardwareSessions
     from app.session import SessionManager
     from app.store import RunStore
@@ -325,7 +326,7 @@ def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
 
     clock = SimClock(limit=600.0, stall_timeout=60.0)
     robots = EmulatedRobots(arm=(0.0, 1.0, -1.5), transport="sim", clock=clock).start()
-    service = HardwareService(f"{robots.arm_url},{robots.base_url}")  # the robots' own limits and timeouts
+    service = LabRobots(f"{robots.arm_url},{robots.base_url}")  # the robots' own limits and timeouts
     service.start()
     manager = SessionManager(RunStore(tmp_path / "runs.db"))  # no tick thread: the test ticks in clock time
     hub = HardwareSessions(service, manager)
@@ -382,7 +383,7 @@ def test_session_faults_within_200_ms_of_a_cut_link_and_keeps_its_trace(sim_lab:
     assert "link_lost" in hw.snapshot()["message"]
 
 
-def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, robots_free: HardwareService,
+def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, robots_free: LabRobots,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     """Actions on the robots may wait on them (a reconnect, a loop stopping): they run in a worker thread."""
     from app.hardware_session import HardwareSession

@@ -1,4 +1,4 @@
-"""HardwareBackend against both emulators in simulated time (the project's dynamics behind them).
+"""RobotLoop against both emulators in simulated time (the project's dynamics behind them).
 
 The loop, its watchdog, the drivers, the emulators and the serial lines (``sim://``
 links timing every byte at the real baud rates) all run on one SimClock: the clock
@@ -18,11 +18,13 @@ import numpy as np
 import pytest
 
 from robot.hardware.arcos import Command
-from robot.hardware.backend import HardwareBackend, hardware_controller, open_drivers
 from robot.hardware.clock import SimClock
+from robot.hardware.connect import open_drivers
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.motion_sim import EmulatedRobots
 from robot.hardware.safety import HardwareBusyError, HardwareLock, SafetyLimits
+from sim.plants.robot_gains import hardware_controller
+from sim.plants.robot_loop import RobotLoop
 from sim.scenario import Scenario
 
 SIMULATED_TIME = True
@@ -42,12 +44,12 @@ def move(kind: str, duration: float = 3.5) -> Scenario:
 
 
 @pytest.fixture
-def backend_factory(sim_robots: EmulatedRobots) -> Iterator[Callable[..., HardwareBackend]]:
-    made: list[HardwareBackend] = []
+def backend_factory(sim_robots: EmulatedRobots) -> Iterator[Callable[..., RobotLoop]]:
+    made: list[RobotLoop] = []
 
-    def make(scenario: Scenario, limits: SafetyLimits | None = None) -> HardwareBackend:
+    def make(scenario: Scenario, limits: SafetyLimits | None = None) -> RobotLoop:
         arm, base = open_drivers(sim_robots.arm_url, sim_robots.base_url, base_baud=9600)
-        backend = HardwareBackend(scenario, arm=arm, base=base, limits=limits)
+        backend = RobotLoop(scenario, arm=arm, base=base, limits=limits)
         backend.connect()
         made.append(backend)
         return backend
@@ -107,7 +109,7 @@ def test_the_same_run_gives_the_same_trace() -> None:
         robots = EmulatedRobots(arm=START, transport="sim", clock=clock).start()
         try:
             arm, base = open_drivers(robots.arm_url, robots.base_url, base_baud=9600)
-            backend = HardwareBackend(move("pd", duration=1.5), arm=arm, base=base)
+            backend = RobotLoop(move("pd", duration=1.5), arm=arm, base=base)
             backend.connect()
             traces.append(backend.run())
             backend.close()
@@ -203,7 +205,7 @@ def test_base_link_cut_faults_and_freezes_the_arm_within_200_ms(backend_factory,
     assert backend.trace().status == "faulted"
 
 
-def _hang(backend: HardwareBackend, clock: SimClock, after: float, seconds: float) -> dict[str, Any]:
+def _hang(backend: RobotLoop, clock: SimClock, after: float, seconds: float) -> dict[str, Any]:
     """Make the loop's computation take ``seconds`` of clock time once, in the first period after ``after`` s."""
     original = backend._reference
     seen: dict[str, Any] = {}

@@ -1,4 +1,4 @@
-"""HardwareBackend in wall-clock time against both emulators in a child process (pty, real baud rates).
+"""RobotLoop in wall-clock time against both emulators in a child process (pty, real baud rates).
 
 The same checks as in tests/hardware/test_backend.py, on the real clock: the loop
 holds its rate and reaches the target, and an e-stop acts within one period. A
@@ -16,10 +16,12 @@ import numpy as np
 import pytest
 
 from robot.hardware.arcos import Command
-from robot.hardware.backend import HardwareBackend, hardware_controller, open_drivers
+from robot.hardware.connect import open_drivers
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.motion_sim import EmulatorProcess
 from robot.hardware.safety import SafetyLimits
+from sim.plants.robot_gains import hardware_controller
+from sim.plants.robot_loop import RobotLoop
 from sim.scenario import Scenario
 
 pytestmark = [pytest.mark.realtime, pytest.mark.flaky(reruns=2, reruns_delay=1)]
@@ -49,15 +51,15 @@ def robots() -> Iterator[EmulatorProcess]:
 
 @pytest.fixture
 def backend_factory(robots: EmulatorProcess) -> Iterator:
-    made: list[HardwareBackend] = []
+    made: list[RobotLoop] = []
 
-    def make(kind: str, duration: float) -> HardwareBackend:
+    def make(kind: str, duration: float) -> RobotLoop:
         robots.restore_link("arm")
         robots.restore_link("base")
         robots.place(START)
         time.sleep(0.3)
         arm, base = open_drivers(robots.arm_url, robots.base_url, base_baud=9600)
-        backend = HardwareBackend(move(kind, duration), arm=arm, base=base, limits=TOLERANT)
+        backend = RobotLoop(move(kind, duration), arm=arm, base=base, limits=TOLERANT)
         backend.connect()
         made.append(backend)
         return backend

@@ -1,4 +1,4 @@
-"""HardwareBackend: a Scenario's controller run on the Katana and the Pioneer.
+"""RobotLoop: a Scenario's controller run on the Katana and the Pioneer.
 
 The same Scenario that drives the simulator drives the robots: references,
 controller kind and gains, duration. A fixed-rate loop in its own thread
@@ -34,7 +34,7 @@ LinkLostError, a measured joint out of range, the loop late by
 ``late_periods`` periods, seen by a watchdog thread) stop the base, freeze
 the arm, mark the backend ``faulted`` and keep the trace so far; the
 Pioneer's reader thread reports a lost link at once, between periods.
-:meth:`HardwareBackend.estop` does the same from any thread at once.
+:meth:`RobotLoop.estop` does the same from any thread at once.
 
 Time comes from a :class:`~robot.hardware.clock.Clock` (the drivers' by
 default: real time, or a :class:`~robot.hardware.clock.SimClock` behind
@@ -52,10 +52,10 @@ from typing import Any
 
 import numpy as np
 
+from robot.hardware.angles import wrap_angle
 from robot.hardware.clock import REAL_CLOCK, Clock
 from robot.hardware.errors import HardwareError, LinkLostError
 from robot.hardware.katana import KatanaDriver
-from robot.hardware.motion_sim import wrap_angle
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import Fault, HardwareLock, SafetyLimits
 from robot.model import load_model
@@ -66,43 +66,6 @@ from sim.kernel.signals import reference_axis
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import trace_from_samples
 from sim.trace import Trace
-
-ARM_AXES = ("waist", "shoulder", "elbow")
-BASE_AXES = ("base_linear", "base_angular")
-
-HARDWARE_GAINS: dict[str, dict[str, tuple[float, float]]] = {
-    "pd": {"base_linear": (1.5, 0.3), "base_angular": (2.5, 0.2),
-           "waist": (3.0, 0.3), "shoulder": (3.0, 0.3), "elbow": (3.0, 0.3)},
-    "ctp": {"base_linear": (4.0, 4.0), "base_angular": (9.0, 6.0),
-            "waist": (9.0, 6.0), "shoulder": (9.0, 6.0), "elbow": (9.0, 6.0)},
-}
-"""(Kp, Kd) a 25 Hz loop holds on the robots. PD: velocity setpoint gains (1/s, -);
-CTP: e'' + Kd e' + Kp e = 0 (1/s^2, 1/s), double poles at -2 or -3 1/s."""
-
-
-def hardware_controller(kind: str, model: str = "mobile_manipulator") -> ControllerSpec:
-    """A ControllerSpec with :data:`HARDWARE_GAINS` for ``kind`` (pd, ctp_decoupled, ctp_wholebody)."""
-    table = HARDWARE_GAINS["pd" if kind == "pd" else "ctp"]
-    gains = {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items() if a in AXES[model]}
-    return ControllerSpec.model_validate({"kind": kind, "gains": gains})
-
-
-def hardware_loop_radius(kind: str, kp: float, kd: float, rate_hz: float = 25.0) -> float:
-    """Spectral radius of one axis's loop on the robots, linearised, the servo one period behind.
-
-    PD (a velocity setpoint, integrated into the position target): ``q' = q + dt (Kp e + Kd de)``;
-    CTP (an acceleration, integrated twice): ``v' = v + dt (Kp e + Kd de)``, ``q' = q + dt v'``;
-    in both the measured position is the previous target and the rate the backward difference of
-    the measured positions. Below 1 the loop settles; Kp in 1/s (PD) or 1/s^2 (CTP), Kd in - or 1/s.
-    """
-    dt = 1.0 / rate_hz
-    if kind == "pd":  # x = [q_target, p, p_prev]
-        A = np.array([[1.0, -dt * kp - kd, kd], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    else:  # x = [q_target, v_target, p, p_prev]
-        acc = np.array([0.0, 0.0, -kp - kd / dt, kd / dt])
-        vel = np.array([0.0, 1.0, 0.0, 0.0]) + dt * acc
-        A = np.array([np.array([1.0, 0.0, 0.0, 0.0]) + dt * vel, vel, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
 @dataclass(frozen=True)
@@ -153,7 +116,7 @@ def _model_q(kind: str, p: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return np.concatenate((xy, p[1:2], p[2:5]))
 
 
-class HardwareBackend:
+class RobotLoop:
     """Runs a Scenario's controller on the robots; exposes the simulator-like surface a session drives.
 
     Args:
@@ -631,149 +594,3 @@ class HardwareBackend:
 
 class _JointLimitError(HardwareError):
     """A measured joint left its range."""
-
-
-def open_drivers(arm_port: str | None, base_port: str | None, *, base_baud: int = 9600,
-                 switch_baud: int | None = None, reply_timeout: float = 0.06, arm_link_timeout: float = 0.16,
-                 base_link_timeout: float = 0.18) -> tuple[KatanaDriver | None, PioneerDriver | None]:
-    """Drivers with loop-friendly timeouts (connected).
-
-    Katana: ``reply_timeout`` per reply (60 ms), link lost after ``arm_link_timeout`` of
-    silence (160 ms: one retry fits); Pioneer at ``base_baud`` (power-on 9600), optionally
-    switched to ``switch_baud`` (e.g. 38400; a robot left at that speed by an earlier
-    session is found there too), link lost after ``base_link_timeout`` without a byte
-    (180 ms; SIPs come every 100 ms). Times in s.
-    """
-    arm = base = None
-    try:
-        if arm_port:
-            arm = KatanaDriver(arm_port, reply_timeout=reply_timeout, link_timeout=arm_link_timeout)
-            arm.connect()
-        if base_port:
-            bauds = (base_baud, switch_baud) if switch_baud and switch_baud != base_baud else (base_baud,)
-            base = PioneerDriver(base_port, base_baud, baud_candidates=bauds, attempts_per_baud=2,
-                                 link_timeout=base_link_timeout, sync_timeout=0.5)
-            base.connect()
-            if switch_baud and switch_baud != base_baud and not base.set_baud(switch_baud):
-                raise HardwareError(f"the Pioneer did not answer at {switch_baud} baud")
-    except BaseException:
-        for d in (arm, base):
-            if d is not None:
-                with contextlib.suppress(Exception):
-                    d.close()
-        raise
-    return arm, base
-
-
-class HardwareService:
-    """The lab's robots behind a server: connected once, one holder and one run at a time.
-
-    Args:
-        spec: ``"emulated"`` (both emulators in a child process over pty) or ``"ARM_PORT,BASE_PORT"``.
-        base_baud, switch_baud: the Pioneer's power-on baud and the one to switch to (None: stay).
-        config, limits: loop settings and safety limits of every run.
-        driver_timeouts: :func:`open_drivers` timeouts (``reply_timeout``, ``arm_link_timeout``,
-            ``base_link_timeout``, s) instead of the defaults.
-    """
-
-    def __init__(self, spec: str, *, base_baud: int = 9600, switch_baud: int | None = 38400,
-                 config: LoopConfig | None = None, limits: SafetyLimits | None = None,
-                 driver_timeouts: dict[str, float] | None = None) -> None:
-        self.spec = spec
-        self.base_baud, self.switch_baud = base_baud, switch_baud
-        self.config = config or LoopConfig()
-        self.limits = limits or SafetyLimits()
-        self.driver_timeouts = dict(driver_timeouts or {})
-        self.lock = HardwareLock()
-        self.emulators: Any = None
-        self.arm: KatanaDriver | None = None
-        self.base: PioneerDriver | None = None
-        self.backend: HardwareBackend | None = None
-
-    def start(self) -> None:
-        """Start the emulators (if emulated) and connect both drivers."""
-        if self.spec == "emulated":
-            from robot.hardware.motion_sim import EmulatorProcess
-
-            self.emulators = EmulatorProcess(base_baud=self.base_baud)
-            ports = [self.emulators.arm_url, self.emulators.base_url]
-        else:
-            ports = self.spec.split(",")
-            if len(ports) != 2 or not all(ports):
-                raise ValueError("hardware: 'emulated' or ARM_PORT,BASE_PORT")
-        self.arm, self.base = open_drivers(ports[0], ports[1], base_baud=self.base_baud, switch_baud=self.switch_baud,
-                                           **self.driver_timeouts)
-
-    def run(self, holder: str, scenario: Scenario) -> None:
-        """Start ``scenario`` on the robots (``holder`` must hold the lock)."""
-        self.lock.check(holder)
-        if self.backend is not None and self.backend.running:
-            raise RuntimeError("a run is in progress; stop it first")
-        if self.backend is None:
-            self.backend = HardwareBackend(scenario, arm=self.arm, base=self.base, lock=self.lock, holder=holder,
-                                           config=self.config, limits=self.limits)
-            self.backend.connect()
-        else:
-            self.backend.holder = holder
-            self.backend.load(scenario)
-        self.backend.start()
-
-    def recover(self) -> list[str]:
-        """After a fault or an e-stop: reconnect the robots whose link was lost, switch the arm's
-        motors on where they stand and enable the base. Returns the robots reconnected."""
-        if self.backend is not None and self.backend.running:
-            raise RuntimeError("a run is in progress; stop it first")
-        again: list[str] = []
-        if self.arm is not None and self.arm.link_error is not None:
-            self.arm.connect()
-            again.append("Katana")
-        if self.base is not None and not self.base.connected:
-            self.base.close()
-            self.base.connect()
-            if self.switch_baud and self.base.baudrate != self.switch_baud and not self.base.set_baud(self.switch_baud):
-                raise HardwareError(f"the Pioneer did not answer at {self.switch_baud} baud")
-            again.append("Pioneer")
-        if self.backend is not None:
-            self.backend.connect()
-        return again
-
-    def stop(self, holder: str) -> None:
-        """End the current run (holder only)."""
-        self.lock.check(holder)
-        if self.backend is not None:
-            self.backend.stop()
-
-    def estop(self) -> None:
-        """Emergency stop: anyone may."""
-        if self.backend is not None:
-            self.backend.estop()
-        else:
-            if self.base is not None:
-                with contextlib.suppress(HardwareError):
-                    self.base.estop()
-            if self.arm is not None:
-                with contextlib.suppress(HardwareError):
-                    self.arm.motors_on([jm.motor for jm in self.arm.joint_map])
-
-    def status(self) -> dict[str, Any]:
-        """Holder, run status, fault, loop figures and the last metrics."""
-        b = self.backend
-        out: dict[str, Any] = {"hardware": self.spec, "holder": self.lock.holder, "status": "idle", "fault": None,
-                               "t": 0.0, "loop": None, "metrics": None}
-        if b is not None:
-            out.update(status=b.status, t=b.t, loop=b.loop_stats(),
-                       fault=None if b.fault is None else {"kind": b.fault.kind, "message": b.fault.message, "t": b.fault.t})
-            if not b.running and b.samples:
-                out["metrics"] = b.trace().metrics()["axes"]
-        return out
-
-    def close(self) -> None:
-        """Stop, close the drivers, end the emulators."""
-        if self.backend is not None:
-            self.backend.close()
-        for d in (self.arm, self.base):
-            if d is not None:
-                with contextlib.suppress(Exception):
-                    d.close()
-        if self.emulators is not None:
-            self.emulators.stop()
