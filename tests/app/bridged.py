@@ -1,5 +1,5 @@
 """A console's session source over a real pipe, both ends in this process: the console process's
-stand-ins (:class:`~app.console_remote.RemoteManager`) and the server's bridge, without the spawn."""
+stand-ins (:class:`~app.console.remote.RemoteManager`) and the server's bridge, without the spawn."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import multiprocessing as mp
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from app.console_link import LinkClient, LinkServer
-from app.console_remote import INLINE_CALLS, RemoteManager, SessionBridge
-from app.session import SessionManager
+from app.console.link import LinkClient, LinkServer
+from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
+from app.lab.session import SessionManager
 
 
 @contextmanager

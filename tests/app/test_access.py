@@ -100,12 +100,14 @@ def _listening_addresses(port: int) -> set[str]:
 
 @pytest.mark.parametrize("console_process", [True, False], ids=["console_process", "console_in_server"])
 def test_default_hosts_are_local(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, console_process: bool) -> None:
-    settings = Settings.from_env({})
+    for name in Settings.model_fields:
+        monkeypatch.delenv(f"MMLAB_{name.upper()}", raising=False)
+    settings = Settings.from_env()
     assert settings.host == "127.0.0.1" and settings.port == 8000 and settings.viser_port == 8080
     assert settings.data_dir == Path("data") and settings.max_sessions == 12 and settings.console_process
     import viser
 
-    from app import console_process as cp
+    from app.console import process as cp
 
     seen: dict[str, Any] = {}
     real_viser, real_process = viser.ViserServer, cp.ConsoleProcess
@@ -127,15 +129,18 @@ def test_default_hosts_are_local(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     assert seen["host"] == "127.0.0.1"
 
 
-def test_settings_from_env() -> None:
+def test_settings_from_env(monkeypatch: pytest.MonkeyPatch) -> None:
     env = {"MMLAB_HOST": "0.0.0.0", "MMLAB_PORT": "9000", "MMLAB_VISER_PORT": "0", "MMLAB_DATA_DIR": "/tmp/x",
            "MMLAB_INSTRUCTOR_TOKEN": TOKEN, "MMLAB_MAX_SESSIONS": "3", "MMLAB_CONSOLE": "false"}
-    s = Settings.from_env(env, port=9100)
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    s = Settings.from_env(port=9100)
     assert (s.host, s.port, s.viser_port, s.max_sessions, s.console) == ("0.0.0.0", 9100, 0, 3, False)
     assert s.instructor_token is not None and s.instructor_token.get_secret_value() == TOKEN
     assert TOKEN not in repr(s) and TOKEN not in str(s.model_dump())
     with pytest.raises(ValueError, match="MMLAB_PORT"):
-        Settings.from_env({"MMLAB_PORT": "eighty"})
+        monkeypatch.setenv("MMLAB_PORT", "eighty")
+        Settings.from_env()
 
 
 def test_credentials_never_in_responses_or_logs(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
@@ -262,7 +267,8 @@ def test_serve_binds_both_servers_to_localhost_by_default(tmp_path: Path, monkey
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     import uvicorn
 
-    from app import cli, console_process
+    from app import cli
+    from app.console import process as console_process
 
     for name in Settings.model_fields:
         monkeypatch.delenv(f"MMLAB_{name.upper()}", raising=False)

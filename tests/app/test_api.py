@@ -14,8 +14,8 @@ import pytest
 from fastapi.testclient import TestClient
 from scenarios import SHORT_ARM
 
+from app.lab.store import StoreError
 from app.server import Settings, create_app
-from app.store import StoreError
 
 TOKEN = "instructor-test-token-0123"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
@@ -57,7 +57,7 @@ def strict_json(text: str) -> Any:
 
 
 def test_responses_are_strict_json_with_non_finite_floats_as_null() -> None:
-    from app.api_errors import SafeJSONResponse
+    from app.api.errors import SafeJSONResponse
 
     content = {"itae": float("nan"), "torques": [float("inf"), 1.5, -float("inf")], "nested": {"t": (0.25, float("nan"))},
                "name": "\u00e9lbow", "n": 3, "ok": True, "none": None}
@@ -343,7 +343,7 @@ def test_diverged_session_still_answers(client: TestClient) -> None:
 
 
 def test_shutdown_cancels_queued_jobs() -> None:
-    from app.jobs import JobQueue, run_headless
+    from app.lab.jobs import JobQueue, run_headless
     from sim.scenario import Scenario
 
     queue = JobQueue(workers=1)

@@ -22,10 +22,10 @@ from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
 from polling import wait_for
 
-from app.console import ClientState, attach_console
+from app.console.tabs import ClientState, attach_console
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
 from app.server import Settings, create_app
-from app.session import SessionManager
-from app.store import RunStore
 from robot.params import load_params
 from sim.scenario import MAX_INTEGRATOR_STEPS, joint_limits
 
@@ -328,7 +328,7 @@ def test_console_applies_good_values_after_refusals(tab: ClientState) -> None:
 
 
 def test_forms_check_joint_limits_with_overrides() -> None:
-    from app import console_forms as forms
+    from app.console import forms
 
     wide = {**joint_limits(), "shoulder": (-1.0, 3.0)}
     specs = forms.reference_specs("step", ("shoulder",), {"shoulder": 2.5}, 0.0, 0.5, 0.1, 1.0, "", {}, limits=wide)

@@ -19,11 +19,11 @@ from bridged import bridged
 from fake_browser import FakeBrowser
 from polling import wait_for
 
-from app import console_forms as forms
-from app.console import ClientState, Console, attach_console
-from app.scene import pose_from_snapshot
-from app.session import LiveSession, SessionManager
-from app.store import RunStore
+from app.console import forms
+from app.console.scene import pose_from_snapshot
+from app.console.tabs import ClientState, Console, attach_console
+from app.lab.session import LiveSession, SessionManager
+from app.lab.store import RunStore
 from experiments.validation import VALIDATION_TESTS
 
 

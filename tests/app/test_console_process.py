@@ -17,9 +17,9 @@ from fake_browser import FakeBrowser
 from net import port_open
 from polling import wait_for
 
-from app.console_process import ConsoleProcess, ConsoleStartError
-from app.session import SessionManager
-from app.store import RunStore
+from app.console.process import ConsoleProcess, ConsoleStartError
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -120,8 +120,8 @@ def test_health_reports_a_dead_console_and_the_api_goes_on(tmp_path: Path) -> No
 def test_the_console_process_exits_when_the_server_is_killed(tmp_path: Path) -> None:
     script = (
         "import sys, time\n"
-        "from app.console_process import ConsoleProcess\n"
-        "from app.session import SessionManager\n"
+        "from app.console.process import ConsoleProcess\n"
+        "from app.lab.session import SessionManager\n"
         "console = ConsoleProcess(SessionManager(), port=0)\n"
         "print('PID', console.pid, flush=True)\n"
         "time.sleep(120)\n")

@@ -7,9 +7,9 @@ from collections.abc import Iterator
 import pytest
 from bridged import bridged
 
-from app.console_link import LinkClosedError
-from app.console_remote import RemoteManager, SessionBridge
-from app.session import SessionError, SessionLimitError, SessionManager
+from app.console.link import LinkClosedError
+from app.console.remote import RemoteManager, SessionBridge
+from app.lab.session import SessionError, SessionLimitError, SessionManager
 
 
 @pytest.fixture

@@ -12,10 +12,10 @@ import viser
 from bridged import bridged
 from test_console import FakeBrowser, click, wait_for
 
-from app.console import ClientState, attach_console
-from app.console_tuning import FOLDER_TITLE, TuningFolder
-from app.session import SessionManager
-from app.store import RunStore
+from app.console.tabs import ClientState, attach_console
+from app.console.tuning import FOLDER_TITLE, TuningFolder
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
 
 
 @pytest.fixture(params=["in_process", "over_a_pipe"])

@@ -159,7 +159,7 @@ def test_sigkill_mid_sweep_loses_nothing_finished_and_the_sweep_resumes(tmp_path
         assert client.post(f"/sweeps/{sweep_id}/resume").status_code == 409
         assert client.get(done["heatmap_url"]).content.startswith(b"\x89PNG")
 
-    from app.api_sweeps import SweepRequest, run_sweep
+    from app.lab.sweeps import SweepRequest, run_sweep
 
     reference = run_sweep(SweepRequest.model_validate(SWEEP).spec()).best()
     assert (best["kp"], best["kd"], best["itae"]) == (reference["kp"], reference["kd"], reference["itae"])
@@ -200,7 +200,7 @@ def test_sweep_cut_by_a_shutdown_is_listed_and_resumes_by_hand(lab_factory: Call
 
 def test_jobs_a_dead_process_left_running_are_reported_interrupted(lab_factory: Callable[..., TestClient],
                                                                      tmp_path: Path) -> None:
-    from app.store import RunStore
+    from app.lab.store import RunStore
 
     store = RunStore(tmp_path / "runs.db")
     now = time.time()

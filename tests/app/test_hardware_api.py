@@ -22,9 +22,9 @@ from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
 from polling import wait_for
 
-from app.hardware_session import HardwareSession
+from app.lab.robot_session import HardwareSession
+from app.lab.session import LiveSession
 from app.server import Settings, create_app
-from app.session import LiveSession
 from robot.hardware.arcos import Command
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.safety import SafetyLimits
@@ -318,9 +318,9 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
 @pytest.fixture
 def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
     """(clock, robots, hub, manager): LabRobots on ``sim://`` links to in-process emulators, one SimClock."""
-    from app.hardware_session import HardwareSessions
-    from app.session import SessionManager
-    from app.store import RunStore
+    from app.lab.robot_session import HardwareSessions
+    from app.lab.session import SessionManager
+    from app.lab.store import RunStore
     from robot.hardware.clock import SimClock
     from robot.hardware.motion_sim import EmulatedRobots
 
@@ -386,7 +386,7 @@ def test_session_faults_within_200_ms_of_a_cut_link_and_keeps_its_trace(sim_lab:
 def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, robots_free: LabRobots,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     """Actions on the robots may wait on them (a reconnect, a loop stopping): they run in a worker thread."""
-    from app.hardware_session import HardwareSession
+    from app.lab.robot_session import HardwareSession
 
     sid, headers = new_session(client)
     take(client, sid, headers)

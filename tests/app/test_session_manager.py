@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-import app.session as session_module
-from app.session import SessionLimitError, SessionManager
-from app.store import RunStore
+import app.lab.session as session_module
+from app.lab.session import SessionLimitError, SessionManager
+from app.lab.store import RunStore
 
 
 def test_lookups_do_not_wait_for_a_session_being_built(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

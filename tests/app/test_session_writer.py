@@ -15,8 +15,8 @@ from pathlib import Path
 
 from polling import wait_for
 
-from app.session import SessionManager
-from app.store import RunStore
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
 from sim.scenario import Scenario
 
 ARM = {

@@ -21,9 +21,9 @@ import pytest
 from fastapi.testclient import TestClient
 from scenarios import SHORT_ARM
 
-from app.jobs import run_headless
+from app.lab.jobs import run_headless
+from app.lab.store import RunStore, StoreError
 from app.server import Settings, create_app
-from app.store import RunStore, StoreError
 from experiments.sweep_store import SweepStore
 from sim.scenario import Scenario
 

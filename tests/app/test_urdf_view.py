@@ -16,8 +16,8 @@ import pytest
 import viser
 import viser.transforms as vtf
 
-from app.scene import RobotScene
-from app.urdf_view import axis_angle_quat, quat_mul
+from app.console.scene import RobotScene
+from app.console.urdf_view import axis_angle_quat, quat_mul
 from robot.model import load_model
 
 
@@ -72,7 +72,7 @@ def test_drawn_links_sit_at_the_model_body_placements(config: tuple[float, ...])
 def test_changes_below_the_drawing_tolerance_send_nothing_and_never_accumulate() -> None:
     """The browser gets a joint or base update only when it moved by DRAW_TOL since the last one sent,
     so the drawn robot is never further than DRAW_TOL from the simulated one."""
-    from app.scene import DRAW_TOL
+    from app.console.scene import DRAW_TOL
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:

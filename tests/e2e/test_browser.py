@@ -17,10 +17,10 @@ from typing import Any
 import pytest
 import viser
 
-from app.console import attach_console
-from app.console_process import ConsoleProcess
-from app.session import SessionManager
-from app.store import RunStore
+from app.console.process import ConsoleProcess
+from app.console.tabs import attach_console
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
 
 CHROMIUM = os.environ.get("MMLAB_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",

@@ -1,7 +1,7 @@
 """The console's robot controls (``mmlab serve --hardware ...``): take / release the robots, E-STOP.
 
 Every tab gets a "Robots" folder under its status line. "Take the robots"
-puts the tab's session on them (:meth:`~app.hardware_session.HardwareSessions.take`;
+puts the tab's session on them (:meth:`~app.lab.robot_session.HardwareSessions.take`;
 with the instructor token typed in, from another holder too); from then on the
 tab's run / pause / reset, controller, gains and references drive the robots
 and the gains read in hardware units. "Release" hands the session back to its
@@ -21,10 +21,10 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from app.console import ClientState, Console
-from app.console_forms import InputError
-from app.hardware_session import GAIN_UNITS, HardwareSession, HardwareSessions, family, hardware_gains
-from app.session import SessionError
+from app.console.forms import InputError
+from app.console.tabs import ClientState, Console
+from app.lab.robot_session import GAIN_UNITS, HardwareSession, HardwareSessions, family, hardware_gains
+from app.lab.session import SessionError
 from robot.hardware.safety import HardwareBusyError
 
 log = logging.getLogger(__name__)

@@ -3,7 +3,7 @@
 :func:`attach_console` hooks a :class:`Console` onto a running
 ``viser.ViserServer``: each connecting tab gets a session from the
 SessionManager (or a "lab is full" modal), its own GUI
-(:mod:`app.console_gui`) and 3D scene (:mod:`app.scene`); closing the tab
+(:mod:`app.console.gui`) and 3D scene (:mod:`app.console.scene`); closing the tab
 deletes the session. One publisher thread pushes scene updates at
 ``publish_hz`` and the status line and plot windows at ``plot_hz`` to every
 tab, and refreshes a tab's widgets when its session was changed elsewhere
@@ -23,10 +23,10 @@ from typing import Any, Protocol
 import numpy as np
 import viser
 
-from app import heap
-from app.console_gui import SessionGui, build_session_gui, show_lab_full
-from app.scene import TARGET_XY, CameraFollower, RobotScene
-from app.session import LiveSession, SessionLimitError
+from app.console.gui import SessionGui, build_session_gui, show_lab_full
+from app.console.scene import TARGET_XY, CameraFollower, RobotScene
+from app.lab import heap
+from app.lab.session import LiveSession, SessionLimitError
 
 log = logging.getLogger(__name__)
 
@@ -36,8 +36,8 @@ Frame = tuple[bool, dict[str, Any], "np.ndarray | None"]
 
 
 class SessionSource(Protocol):
-    """Where the console gets its sessions: a :class:`~app.session.SessionManager`, or its stand-in
-    in a console process of its own (:class:`~app.console_remote.RemoteManager`)."""
+    """Where the console gets its sessions: a :class:`~app.lab.session.SessionManager`, or its stand-in
+    in a console process of its own (:class:`~app.console.remote.RemoteManager`)."""
 
     def create(self, *, owner: str) -> Any: ...
 

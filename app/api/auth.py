@@ -21,7 +21,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
-from app.session import LiveSession
+from app.lab.session import LiveSession
 
 SECRET_HEADER = "X-Session-Secret"
 

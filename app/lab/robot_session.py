@@ -1,4 +1,4 @@
-"""Live sessions on the robots: the session interface of :mod:`app.session`, driven by the hardware.
+"""Live sessions on the robots: the session interface of :mod:`app.lab.session`, driven by the hardware.
 
 Under ``mmlab serve --hardware ...`` a session (a console tab or a REST
 session) can take the robots. :class:`HardwareSessions` (one per server)
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from app.session import MAX_RUN_S, LiveSession, SessionError, SessionManager
-from app.store import StoreError
+from app.lab.session import MAX_RUN_S, LiveSession, SessionError, SessionManager
+from app.lab.store import StoreError
 from robot.hardware.errors import HardwareError
 from robot.hardware.safety import HardwareBusyError
 from sim.axes import ACTUATORS, AXES
@@ -100,7 +100,7 @@ def hardware_scenario(scenario: Scenario, rate_hz: float) -> Scenario:
 
 
 class HardwareSession:
-    """A session whose runs drive the robots; the public surface of :class:`~app.session.LiveSession`.
+    """A session whose runs drive the robots; the public surface of :class:`~app.lab.session.LiveSession`.
 
     Args:
         live: the simulated session it stands in for (id, secret, owner, store and results are shared).

@@ -20,12 +20,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
 
-from app.api import ERRORS, CallerDep, SessionDep, _locked, _view
-from app.api_errors import FiniteJSONRoute
-from app.api_models import SessionView
-from app.auth import Caller, authorize_session
-from app.hardware_session import HardwareSession, HardwareSessions
-from app.session import SessionError
+from app.api.auth import Caller, authorize_session
+from app.api.dependencies import ERRORS, CallerDep, SessionDep, locked, view
+from app.api.errors import FiniteJSONRoute
+from app.api.models import SessionView
+from app.lab.robot_session import HardwareSession, HardwareSessions
+from app.lab.session import SessionError
 from sim.scenario import Scenario
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["hardware"])
@@ -92,7 +92,7 @@ def session_hardware(request: Request, session: SessionDep) -> dict[str, Any]:
 def take_hardware(request: Request, session: SessionDep, caller: CallerDep) -> SessionView:
     """Put the session on the robots (gains become hardware units); from another holder: instructor token."""
     hw = _call(lambda: _hub(request).take(session.id, instructor=caller.instructor))
-    return _view(request, hw)
+    return view(request, hw)
 
 
 @router.delete("/sessions/{session_id}/hardware", response_model=SessionView)
@@ -101,14 +101,14 @@ def release_hardware(request: Request, session: SessionDep) -> SessionView:
     live = _call(lambda: _hub(request).release(session.id))
     if live is None:
         raise HTTPException(404, f"no session {session.id!r}")
-    return _view(request, live)
+    return view(request, live)
 
 
 @router.post("/sessions/{session_id}/hardware/estop", response_model=SessionView)
 def session_estop(request: Request, session: SessionDep) -> SessionView:
     """Emergency stop: base stopped and arm frozen at once, whoever holds the robots."""
     _hub(request, upkeep=False).estop()
-    return _view(request, request.app.state.manager.get(session.id) or session)
+    return view(request, request.app.state.manager.get(session.id) or session)
 
 
 # ----- the robots ---------------------------------------------------------------------------------
@@ -159,7 +159,7 @@ def hardware_run(request: Request, scenario: Scenario, caller: CallerDep, sessio
             hw.load(scenario)
             hw.run()
 
-        with _locked(request, hw):
+        with locked(request, hw):
             _call(start)
     return hub.status()
 
@@ -173,7 +173,7 @@ def hardware_stop(request: Request, caller: CallerDep, session_id: HolderQuery =
         _call(lambda: hub.service.stop("instructor"))
     else:
         hw = _on_robots(request, session)
-        with _locked(request, hw):
+        with locked(request, hw):
             hw.pause()
     return hub.status()
 

@@ -1,7 +1,7 @@
 """The sessions of the server process, seen from the console process.
 
 :class:`SessionBridge` (server process) answers the console's calls on the real
-:class:`~app.session.SessionManager` and its sessions, and keeps the sessions the console
+:class:`~app.lab.session.SessionManager` and its sessions, and keeps the sessions the console
 created until the console deletes them (an expired session is still drawn, marked ended, as
 in one process). :class:`RemoteManager` and :class:`RemoteSession` (console process) stand
 in for them with the part of their interface the console uses; each read or action is one
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from app.console_link import LinkClient
-from app.session import LiveSession, SessionError, SessionManager
+from app.console.link import LinkClient
+from app.lab.session import LiveSession, SessionError, SessionManager
 
 SESSION_ACTIONS = frozenset({"snapshot", "plot_window", "current_trace", "set_gains", "set_controller", "set_reference",
                              "set_sensor", "set_speed", "apply_disturbance", "run", "pause", "reset", "start_test"})

@@ -23,8 +23,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from app.console_forms import InputError
-from app.session import SessionError, SessionLimitError
+from app.console.forms import InputError
+from app.lab.session import SessionError, SessionLimitError
 from sim.scenario import describe_validation_error
 
 log = logging.getLogger(__name__)

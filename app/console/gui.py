@@ -1,7 +1,7 @@
 """One browser tab's controls, plots and results, bound to one LiveSession.
 
 :func:`build_session_gui` takes anything with viser's ``gui`` API (a real
-``ClientHandle``); callbacks validate every value (:mod:`app.console_forms`),
+``ClientHandle``); callbacks validate every value (:mod:`app.console.forms`),
 call the session and report refusals in the message line, never raising.
 """
 
@@ -17,10 +17,10 @@ import numpy as np
 import viser
 from pydantic import ValidationError
 
-from app import console_forms as forms
-from app.console_forms import ALL_AXES, AXIS_LABEL, InputError
-from app.console_tuning import add_tuning_folder
-from app.session import LiveSession, SessionError
+from app.console import forms
+from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
+from app.console.tuning import add_tuning_folder
+from app.lab.session import LiveSession, SessionError
 from experiments.validation import VALIDATION_TESTS
 from sim.axes import AXES
 from sim.scenario import MAX_GAIN, describe_validation_error

@@ -25,8 +25,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app import heap
-from app.store import RunStore, StoreError
+from app.lab import heap
+from app.lab.store import RunStore, StoreError
 from sim.axes import AXES
 from sim.metrics import axis_metrics, itae_increment
 from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.session import SPEEDS, default_scenario
+from app.lab.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
 from sim.axes import AXES, AXIS_UNITS, BODIES
 from sim.metrics import format_settling

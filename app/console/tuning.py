@@ -1,10 +1,10 @@
 """The console's "Tuning (ITAE grid)" folder: sweep one axis's (Kp, Kd) and apply the best gains.
 
-The sweep is :func:`app.api_sweeps.run_sweep` on a background thread of its
+The sweep is :func:`app.api.sweeps.run_sweep` on a background thread of its
 own (never viser's event loop), one per tab at a time; the progress bar
 moves as chunks finish, and when it is done the last round's heat map, the
 best gains and their ITAE are shown. Values are checked as in the other
-folders (:mod:`app.console_forms`), refusals go to the tab's message line.
+folders (:mod:`app.console.forms`), refusals go to the tab's message line.
 """
 
 from __future__ import annotations
@@ -19,13 +19,13 @@ import numpy as np
 import viser
 from PIL import Image
 
-from app import console_forms as forms
-from app.api_sweeps import MAX_SWEEP_DURATION_S, MAX_SWEEP_POINTS, MAX_SWEEP_ROUNDS, SweepOutcome, SweepRequest, run_sweep
-from app.console_forms import AXIS_LABEL, InputError
+from app.console import forms
+from app.console.forms import AXIS_LABEL, InputError
+from app.lab.sweeps import MAX_SWEEP_DURATION_S, MAX_SWEEP_POINTS, MAX_SWEEP_ROUNDS, SweepOutcome, SweepRequest, run_sweep
 from experiments.tuning import GAIN_LIMIT, NOISE_COUNTS, TUNING_AXES, TuningSpec
 
 if TYPE_CHECKING:
-    from app.console_gui import SessionGui
+    from app.console.gui import SessionGui
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The 3D view of one session: robot, reference ghost, disturbance arrows, trail, target.
 
 The robot is the URDF the dynamics are built from (``build_urdf()``), drawn
-by :class:`~app.urdf_view.UrdfView` under a frame moved for the base pose.
+by :class:`~app.console.urdf_view.UrdfView` under a frame moved for the base pose.
 Handles are created once and only their properties change afterwards.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 import viser
 import yourdfpy
 
-from app.urdf_view import UrdfView
+from app.console.urdf_view import UrdfView
 from robot.description.urdf import build_urdf
 from robot.model import DynamicsModel, load_model
 from sim.build import body_com

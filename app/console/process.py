@@ -1,8 +1,8 @@
 """The console in a process of its own, so that drawing the tabs never holds up the REST API.
 
 The server process keeps the sessions; the console process runs the viser server and the
-console (:mod:`app.console`) on stand-ins for them (:mod:`app.console_remote`): every tab's frame
-in one call per publishing period, each action one call, over a pipe (:mod:`app.console_link`).
+console (:mod:`app.console.tabs`) on stand-ins for them (:mod:`app.console.remote`): every tab's frame
+in one call per publishing period, each action one call, over a pipe (:mod:`app.console.link`).
 The two share no interpreter lock: the console's publishing (about a third of a core with eight
 tabs) runs on the other core.
 
@@ -23,9 +23,9 @@ import threading
 from multiprocessing.connection import Connection
 from typing import Any
 
-from app.console_link import LinkClient, LinkServer
-from app.console_remote import INLINE_CALLS, RemoteManager, SessionBridge
-from app.session import SessionManager
+from app.console.link import LinkClient, LinkServer
+from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
+from app.lab.session import SessionManager
 
 log = logging.getLogger(__name__)
 
@@ -63,9 +63,9 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
     logging.basicConfig(level=log_level, format="%(levelname)s mmlab console: %(message)s")
     import viser
 
-    from app import heap
-    from app.console import attach_console
-    from app.pacing import paced
+    from app.console.tabs import attach_console
+    from app.lab import heap
+    from app.lab.pacing import paced
 
     stop = threading.Event()
     link = LinkClient(conn, on_message=lambda message: stop.set() if message[0] == "stop" else None)

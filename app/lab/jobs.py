@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
-from app.session import RunRecord
+from app.lab.session import RunRecord
 from sim.scenario import Scenario
 from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace
@@ -105,7 +105,7 @@ class Job:
 
 
 class JobJournal(Protocol):
-    """Where job status changes are written (:class:`app.store.RunStore`)."""
+    """Where job status changes are written (:class:`app.lab.store.RunStore`)."""
 
     def save_job(self, job: dict[str, Any]) -> None: ...
 

@@ -27,9 +27,9 @@ from fastapi.routing import APIRoute
 from pydantic import ValidationError
 from pydantic_core import to_json
 
-from app.jobs import JobQueueFullError
-from app.session import SessionError, SessionLimitError
-from app.store import StoreError
+from app.lab.jobs import JobQueueFullError
+from app.lab.session import SessionError, SessionLimitError
+from app.lab.store import StoreError
 
 log = logging.getLogger("mmlab.api")
 

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.session import MAX_RUN_S
+from app.lab.session import MAX_RUN_S
 from sim.scenario import ControllerSpec, Scenario
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation

@@ -1,0 +1,219 @@
+"""REST routes of live sessions: create, list, change, run, advance, close.
+
+Every session action calls the same :class:`~app.lab.session.LiveSession` the
+browser console shows, so a change made here appears live in that tab (the
+console refreshes on ``session.version``). Nothing here computes physics.
+Session locks are taken with a timeout (``Settings.lock_timeout``) and long
+advances are cut into short slices, so no request holds a session (or the
+tick thread) for long.
+
+The quick session actions (snapshot, gains, disturbances, run/pause, ...; all
+well under a millisecond) of a simulated session run on the event loop when
+the session's lock is free, which it is but for the ~1 ms of each tick; when
+it is busy, and always for a session on the robots (whose actions wait on
+them), they run in a worker thread instead, so the loop never blocks. Credentials and
+the session lookup are checked on the loop too: no thread hop per request.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, HTTPException, Path, Query, Request
+
+from app.api.dependencies import (
+    ADVANCE_SLICE_S,
+    ERRORS,
+    CallerDep,
+    SessionDep,
+    act,
+    act_async,
+    check_live,
+    console_url,
+    locked,
+    session_manager,
+    summary,
+    under_lock,
+    view,
+    view_held,
+)
+from app.api.errors import FiniteJSONRoute
+from app.api.models import (
+    AdvanceRequest,
+    ControllerChange,
+    DisturbanceApplied,
+    SessionCreate,
+    SessionCreated,
+    SessionSummary,
+    SessionView,
+    SpeedChange,
+    Stability,
+)
+from app.lab.session import MAX_RUN_S, SessionError
+from sim.axes import BODIES
+from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
+
+router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
+
+
+# ----- sessions ---------------------------------------------------------------
+@router.post("/sessions", response_model=SessionCreated, status_code=201, tags=["sessions"])
+def create_session(request: Request, caller: CallerDep, body: SessionCreate | None = None) -> SessionCreated:
+    """Open a live session (503 when the lab is full). Keep the secret: every action needs it."""
+    body = body or SessionCreate()
+    scenario = body.scenario
+    check_live(scenario)
+    if body.test is not None:
+        from experiments.validation import get_test
+
+        try:
+            scenario = get_test(body.test).scenario()
+        except KeyError as exc:
+            raise SessionError(f"test: {exc.args[0]}") from None
+    session = session_manager(request).create(scenario, owner="instructor" if caller.instructor else "api")
+    if body.test is not None:
+        session.load(session.scenario, test_name=body.test)
+    return SessionCreated(id=session.id, secret=session.secret, console_url=console_url(request),
+                          session=view(request, session))
+
+
+@router.get("/sessions", response_model=list[SessionSummary], tags=["sessions"])
+def list_sessions(request: Request, caller: CallerDep) -> list[dict[str, Any]]:
+    """Instructor: every session. Student: the sessions whose secrets they send."""
+    if caller.anonymous:
+        raise HTTPException(401, "send your session's X-Session-Secret (or the instructor token) to list sessions")
+    return [summary(s) for s in session_manager(request).list() if caller.opens(s)]
+
+
+@router.get("/sessions/{session_id}", response_model=SessionView, tags=["sessions"])
+async def get_session(request: Request, session: SessionDep) -> SessionView:
+    """Live snapshot and current configuration."""
+    return await under_lock(request, session, lambda: view_held(session))
+
+
+@router.delete("/sessions/{session_id}", tags=["sessions"])
+def delete_session(request: Request, session: SessionDep) -> dict[str, str]:
+    """Close the session (its browser tab shows it as expired)."""
+    with locked(request, session):
+        session_manager(request).delete(session.id)
+        session.pause()
+    return {"deleted": session.id}
+
+
+@router.put("/sessions/{session_id}/scenario", response_model=SessionView, tags=["sessions"])
+def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
+    """Replace the whole configuration and reset (a live run lasts at most 300 s).
+
+    In a worker thread: a model not used before is built here (tens of ms), not on the event loop."""
+    check_live(body)
+    return act(request, session, lambda: session.load(body))
+
+
+@router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
+async def set_controller(request: Request, body: ControllerChange, session: SessionDep) -> SessionView:
+    """Switch controller kind from the next control period on."""
+    return await act_async(request, session, lambda: session.set_controller(body.kind))
+
+
+@router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
+async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
+                    session: SessionDep) -> SessionView:
+    """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7)."""
+    return await act_async(request, session, lambda: session.set_gains(body))
+
+
+@router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
+async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
+                        session: SessionDep) -> SessionView:
+    """Replace one axis's reference (its times are run times, s)."""
+    if axis not in session.axes:
+        raise SessionError(f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from {', '.join(session.axes)}")
+    return await act_async(request, session, lambda: session.set_reference(axis, body))
+
+
+@router.put("/sessions/{session_id}/sensor", response_model=SessionView, tags=["sessions"])
+async def set_sensor(request: Request, body: SensorSpec, session: SessionDep) -> SessionView:
+    """Ideal sensors, or encoders with ``noise_counts`` of error."""
+    return await act_async(request, session, lambda: session.set_sensor(body))
+
+
+@router.put("/sessions/{session_id}/speed", response_model=SessionView, tags=["sessions"])
+async def set_speed(request: Request, body: SpeedChange, session: SessionDep) -> SessionView:
+    """Simulated seconds per wall second (0.25 to 4)."""
+    return await act_async(request, session, lambda: session.set_speed(body.speed))
+
+
+@router.post("/sessions/{session_id}/disturbances", response_model=DisturbanceApplied, tags=["sessions"])
+async def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionDep,
+                            start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
+                                                             description="Delay before the pulse starts (s)")] = 0.0
+                            ) -> DisturbanceApplied:
+    """Apply a pulse now (or ``start_in`` s from now); its width is ``t1 - t0`` (s)."""
+    model = session.scenario.model
+    if body.kind == "axis" and body.axis not in session.axes:
+        raise SessionError(f"axis: unknown axis {body.axis!r} for model '{model}'; choose from {', '.join(session.axes)}")
+    if body.kind == "body" and body.body not in BODIES[model]:
+        raise SessionError(f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
+    if body.t1 - body.t0 > MAX_RUN_S:
+        raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), longer than a live run ({MAX_RUN_S:g} s)")
+    def place() -> DisturbanceApplied:
+        placed = session.apply_disturbance(body, start_in)
+        return DisturbanceApplied(placed=placed.model_dump(), session=view_held(session))
+
+    return await under_lock(request, session, place)
+
+
+@router.post("/sessions/{session_id}/run", response_model=SessionView, tags=["sessions"])
+async def run_session(request: Request, session: SessionDep) -> SessionView:
+    """Start or resume at the session's speed (409 once finished: reset first)."""
+    return await act_async(request, session, session.run, conflict=True)
+
+
+@router.post("/sessions/{session_id}/pause", response_model=SessionView, tags=["sessions"])
+async def pause_session(request: Request, session: SessionDep) -> SessionView:
+    return await act_async(request, session, session.pause, conflict=True)
+
+
+@router.post("/sessions/{session_id}/reset", response_model=SessionView, tags=["sessions"])
+async def reset_session(request: Request, session: SessionDep) -> SessionView:
+    """Back to the initial state of the current configuration."""
+    return await act_async(request, session, session.reset, conflict=True)
+
+
+@router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
+def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: SessionDep) -> SessionView:
+    """Load a validation test (GET /validation-tests) and run it live."""
+    from experiments.validation import get_test
+
+    try:
+        get_test(name)
+    except KeyError as exc:
+        raise SessionError(f"name: {exc.args[0]}") from None
+    return act(request, session, lambda: session.start_test(name))
+
+
+@router.post("/sessions/{session_id}/advance", response_model=SessionView, tags=["sessions"])
+def advance_session(request: Request, body: AdvanceRequest, session: SessionDep) -> SessionView:
+    """Run ``seconds`` of simulated time now (for scripts); stops at the end of the run."""
+    remaining = body.seconds
+    while remaining > 1e-12:
+        step = min(ADVANCE_SLICE_S, remaining)
+        with locked(request, session):
+            if session.status in ("finished", "diverged"):
+                if remaining < body.seconds:
+                    break
+                raise HTTPException(409, f"the run has {session.status}; reset the session first")
+            try:
+                session.advance_now(step)
+            except SessionError as exc:
+                raise HTTPException(409, str(exc)) from None
+        remaining -= step
+        time.sleep(0)
+    return view(request, session)
+
+
+@router.get("/sessions/{session_id}/stability", response_model=Stability, tags=["sessions"])
+async def session_stability(request: Request, session: SessionDep) -> dict[str, Any]:
+    """Whether the discrete loop holds the current gains (linearised check, a warning not a proof)."""
+    return await under_lock(request, session, session.stability)

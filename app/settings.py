@@ -1,0 +1,81 @@
+"""The server's settings: one pydantic-settings class, every field read from ``MMLAB_<NAME>``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import Field, SecretStr, ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.lab.store import RunStore
+
+ENV_PREFIX = "MMLAB_"
+
+Port = Annotated[int, Field(ge=0, le=65535)]
+
+
+class Settings(BaseSettings):
+    """Server settings; each field ``name`` is read from the environment variable ``MMLAB_<NAME>``
+    (constructor arguments win over the environment)."""
+
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="forbid")
+
+    host: str = "127.0.0.1"
+    """Interface for both the REST API and the console (viser has no authentication: keep it local)."""
+    port: Port = 8000
+    """REST API port."""
+    viser_port: Port = 8080
+    """Console port (0 = any free port; a busy port is replaced by the next free one)."""
+    data_dir: Path = Path("data")
+    """Folder of the run store (``runs.db``, SQLite WAL)."""
+    instructor_token: SecretStr | None = None
+    """``Authorization: Bearer`` token for instructor actions; generated and printed once when unset."""
+    max_sessions: Annotated[int, Field(ge=1, le=500)] = 12
+    """Live sessions at once (12 keeps a 2-core machine in real time)."""
+    idle_timeout: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1800.0
+    """Seconds without a change after which a session is freed."""
+    tick_hz: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0
+    """Rate of the session tick thread (Hz)."""
+    lock_timeout: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
+    """Longest a request waits for a busy session (s) before 503."""
+    sync_max_samples: Annotated[int, Field(ge=0)] = 60_000
+    """POST /scenarios/run answers synchronously up to this many samples (duration x rate)."""
+    sync_timeout: Annotated[float, Field(gt=0.0, le=600.0)] = 20.0
+    """... and if the run ends within this many seconds; otherwise 202 with a job."""
+    job_workers: Annotated[int, Field(ge=1, le=16)] = 1
+    """Threads running headless scenarios."""
+    max_jobs: Annotated[int, Field(ge=1, le=1000)] = 16
+    """Jobs queued or running at once (503 beyond)."""
+    console: bool = True
+    """Start the viser console (False: REST only)."""
+    console_process: bool = True
+    """Run the console in a process of its own, so that drawing the tabs never holds up the REST API
+    (False: in the server's process; a server on the robots always keeps it there)."""
+    store_timeout: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 2.0
+    """Longest a read or write waits for a store another connection has locked (s) before 503."""
+    store_max_mb: Annotated[float | None, Field(gt=0.0, allow_inf_nan=False)] = None
+    """Size limit of runs.db (MB; unset: the disk's); saving beyond it fails as on a full disk (507)."""
+    resume_sweeps: bool = True
+    """Resume at start-up the sweeps a crash or a shutdown cut short (else: POST /sweeps/{id}/resume)."""
+    switch_interval: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
+    """Python's thread switch interval while serving (s): short, so the tick thread never waits long for the GIL."""
+
+    @classmethod
+    def from_env(cls, **overrides: Any) -> Settings:
+        """Defaults, then ``MMLAB_*`` variables, then ``overrides`` (None values ignored); a bad value raises
+        one ``ValueError`` naming its variable."""
+        try:
+            return cls(**{k: v for k, v in overrides.items() if v is not None})
+        except ValidationError as exc:
+            problems = "; ".join(f"{ENV_PREFIX}{'.'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors())
+            raise ValueError(f"bad settings: {problems}") from None
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "runs.db"
+
+    def open_store(self) -> RunStore:
+        """The run store these settings describe (raises :class:`StoreError`)."""
+        max_bytes = None if self.store_max_mb is None else int(self.store_max_mb * 1e6)
+        return RunStore(self.db_path, busy_timeout=self.store_timeout, max_bytes=max_bytes)
