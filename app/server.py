@@ -102,13 +102,13 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     manager.start()
     hardware = hub = None
     if app.state.hardware_spec:
-        from app.lab.robot_session import HardwareSessions
+        from app.lab.robot_session import RobotAccess
         from sim.plants.lab_robots import LabRobots
 
         spec = app.state.hardware_spec
         hardware = spec if isinstance(spec, LabRobots) else LabRobots(spec)
         hardware.start()
-        hub = HardwareSessions(hardware, manager)
+        hub = RobotAccess(hardware, manager)
         hub.start()
         log.info("hardware: %s (a session takes the robots: POST /sessions/{id}/hardware)", hardware.spec)
     app.state.hardware, app.state.hardware_sessions = hardware, hub

@@ -102,7 +102,7 @@ def check_live(scenario: Scenario | None) -> None:
 
 
 def summary(session: LiveSession) -> dict[str, Any]:
-    return {"id": session.id, "owner": session.owner, "status": session.status, "t": float(session.sim.t),
+    return {"id": session.id, "owner": session.owner, "status": session.status, "t": session.t,
             "duration": session.scenario.timing.duration, "model": session.scenario.model,
             "controller": session.scenario.controller.kind, "test": session.test_name, "speed": session.speed,
             "created": session.created, "last_active": session.last_active, "version": session.version,

@@ -24,7 +24,7 @@ from app.api.auth import Caller, authorize_session
 from app.api.dependencies import ERRORS, CallerDep, SessionDep, locked, view
 from app.api.errors import FiniteJSONRoute
 from app.api.models import SessionView
-from app.lab.robot_session import HardwareSession, HardwareSessions
+from app.lab.robot_session import RobotAccess, RobotSession
 from app.lab.session import SessionError
 from sim.scenario import Scenario
 
@@ -33,7 +33,7 @@ router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["hardwar
 HolderQuery = Annotated[str | None, Query(max_length=64, description="Session that holds the robots")]
 
 
-def _hub(request: Request, upkeep: bool = True) -> HardwareSessions:
+def _hub(request: Request, upkeep: bool = True) -> RobotAccess:
     """The server's coordinator of the robots (made on first use around ``app.state.hardware`` if needed);
     ``upkeep``: first hand back the robots of a session closed a moment ago (never before an e-stop)."""
     state = request.app.state
@@ -41,7 +41,7 @@ def _hub(request: Request, upkeep: bool = True) -> HardwareSessions:
     if hub is None:
         if getattr(state, "hardware", None) is None:
             raise HTTPException(404, "this server runs without robots (start it with 'mmlab serve --hardware ...')")
-        hub = state.hardware_sessions = HardwareSessions(state.hardware, state.manager)
+        hub = state.hardware_sessions = RobotAccess(state.hardware, state.manager)
     if upkeep:
         hub.check()
     return hub
@@ -59,10 +59,10 @@ def _call(action: Callable[[], Any]) -> Any:
         raise HTTPException(409, str(exc)) from None
 
 
-def _on_robots(request: Request, session: Any) -> HardwareSession:
+def _on_robots(request: Request, session: Any) -> RobotSession:
     """The session as it drives the robots (409 if it does not hold them)."""
     current = request.app.state.manager.get(session.id)
-    if not isinstance(current, HardwareSession) or not current.holds:
+    if not isinstance(current, RobotSession) or not current.holds:
         raise HTTPException(409, f"session {session.id} does not hold the robots: POST /sessions/{session.id}/hardware first")
     return current
 

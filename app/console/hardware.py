@@ -1,7 +1,7 @@
 """The console's robot controls (``mmlab serve --hardware ...``): take / release the robots, E-STOP.
 
 Every tab gets a "Robots" folder under its status line. "Take the robots"
-puts the tab's session on them (:meth:`~app.lab.robot_session.HardwareSessions.take`;
+puts the tab's session on them (:meth:`~app.lab.robot_session.RobotAccess.take`;
 with the instructor token typed in, from another holder too); from then on the
 tab's run / pause / reset, controller, gains and references drive the robots
 and the gains read in hardware units. "Release" hands the session back to its
@@ -23,7 +23,7 @@ from typing import Any
 
 from app.console.forms import InputError
 from app.console.tabs import ClientState, Console
-from app.lab.robot_session import GAIN_UNITS, HardwareSession, HardwareSessions, family, hardware_gains
+from app.lab.robot_session import GAIN_UNITS, RobotAccess, RobotSession, family, hardware_gains
 from app.lab.session import SessionError
 from robot.hardware.safety import HardwareBusyError
 
@@ -42,7 +42,7 @@ def _units_markdown(kind: str, rate_hz: float) -> str:
 class HardwareControls:
     """The "Robots" folder of one tab."""
 
-    def __init__(self, state: ClientState, hub: HardwareSessions, instructor_token: str | None) -> None:
+    def __init__(self, state: ClientState, hub: RobotAccess, instructor_token: str | None) -> None:
         self.state = state
         self.hub = hub
         self._token = instructor_token
@@ -93,7 +93,7 @@ class HardwareControls:
         self.state.gui.say("You drive the robots: Run starts a run from where they stand; gains are in hardware units.")
 
     def _on_release(self) -> None:
-        if not isinstance(self.state.session, HardwareSession):
+        if not isinstance(self.state.session, RobotSession):
             raise InputError("this tab does not hold the robots")
         self.hub.release(self.state.session.id)
         self.state.gui.refresh()
@@ -101,7 +101,7 @@ class HardwareControls:
 
     def _on_gains(self) -> None:
         session = self.state.session
-        if not isinstance(session, HardwareSession):
+        if not isinstance(session, RobotSession):
             raise InputError("take the robots first")
         session.set_gains(hardware_gains(session.scenario.controller.kind, session.scenario.model))
         self.state.gui.refresh()
@@ -125,7 +125,7 @@ class HardwareControls:
         session = self.state.session
         service = self.hub.service
         holder = service.lock.holder
-        mine = isinstance(session, HardwareSession) and session.holds
+        mine = isinstance(session, RobotSession) and session.holds
         b = service.backend
         parts = [f"**{'this tab drives the robots' if mine else 'robots free' if holder is None else 'robots held'}**"
                  + ("" if mine or holder is None else f" by {holder}")]
@@ -154,7 +154,7 @@ class HardwareControls:
 def _hardware_warning(gui: Any) -> None:
     """A tab on the robots: the warning line checks the robots' loop, not the simulator's."""
     session = gui.session
-    text = session.gain_warning() if isinstance(session, HardwareSession) else ""
+    text = session.gain_warning() if isinstance(session, RobotSession) else ""
     gui.warning_md.content = f"⚠️ **The robots' loop cannot hold these gains.** {text}" if text else ""
     gui.warning_md.visible = bool(text)
 
@@ -167,7 +167,7 @@ def rebind(state: ClientState, session: Any) -> None:
     tuning = getattr(gui, "tuning", None)
     if tuning is not None and hasattr(tuning, "session"):
         tuning.session = session
-    if isinstance(session, HardwareSession):
+    if isinstance(session, RobotSession):
         gui.update_warning = lambda: _hardware_warning(gui)
     else:
         gui.__dict__.pop("update_warning", None)
@@ -177,7 +177,7 @@ def rebind(state: ClientState, session: Any) -> None:
 class HardwareConsole:
     """The robot controls of every tab of a console, kept live."""
 
-    def __init__(self, console: Console, hub: HardwareSessions, instructor_token: str | None = None) -> None:
+    def __init__(self, console: Console, hub: RobotAccess, instructor_token: str | None = None) -> None:
         self.console = console
         self.hub = hub
         self.instructor_token = instructor_token
@@ -220,6 +220,6 @@ class HardwareConsole:
                     log.debug("robot status of client %s not updated", client_id, exc_info=True)
 
 
-def attach_hardware_controls(console: Console, hub: HardwareSessions, instructor_token: str | None = None) -> HardwareConsole:
+def attach_hardware_controls(console: Console, hub: RobotAccess, instructor_token: str | None = None) -> HardwareConsole:
     """Give every tab of ``console`` the robot controls of ``hub``."""
     return HardwareConsole(console, hub, instructor_token)

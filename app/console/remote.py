@@ -6,7 +6,8 @@ created until the console deletes them (an expired session is still drawn, marke
 in one process). :class:`RemoteManager` and :class:`RemoteSession` (console process) stand
 in for them with the part of their interface the console uses; each read or action is one
 call over the link, and the frames of all tabs (snapshot, plot window, whether the session is
-still managed) are one call per publishing period.
+still managed) are one call per publishing period. What may cross the link is the session
+interface :class:`~app.lab.protocol.LabSession` (its methods and attributes), nothing else.
 """
 
 from __future__ import annotations
@@ -17,13 +18,9 @@ from typing import Any
 import numpy as np
 
 from app.console.link import LinkClient
+from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES
 from app.lab.session import LiveSession, SessionError, SessionManager
 
-SESSION_ACTIONS = frozenset({"snapshot", "plot_window", "current_trace", "set_gains", "set_controller", "set_reference",
-                             "set_sensor", "set_speed", "apply_disturbance", "run", "pause", "reset", "start_test"})
-"""Session methods the console calls."""
-SESSION_VALUES = frozenset({"scenario", "results", "version", "speed", "axes", "test_name"})
-"""Session attributes the console reads."""
 INLINE_CALLS = frozenset({"frames", "get", "snapshot", "plot_window", *SESSION_VALUES})
 """Quick reads, answered in the link's receiver thread."""
 MANAGER = "manager"

@@ -1,8 +1,8 @@
 """Live sessions on the robots: the session interface of :mod:`app.lab.session`, driven by the hardware.
 
 Under ``mmlab serve --hardware ...`` a session (a console tab or a REST
-session) can take the robots. :class:`HardwareSessions` (one per server)
-then puts a :class:`HardwareSession` in its place in the SessionManager, with
+session) can take the robots. :class:`RobotAccess` (one per server)
+then puts a :class:`RobotSession` in its place in the SessionManager, with
 the same id, secret and results: the console, the REST API and the run store
 keep talking to "the session", and its run / pause / reset, gains, controller
 and references now drive :class:`~sim.plants.robot_loop.RobotLoop`
@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from app.lab.session import MAX_RUN_S, LiveSession, SessionError, SessionManager
+from app.lab.protocol import PlantPolicy, SessionError, merged_gains
+from app.lab.session import MAX_RUN_S, LiveSession, SessionManager
 from app.lab.store import StoreError
 from robot.hardware.errors import HardwareError
 from robot.hardware.safety import HardwareBusyError
@@ -82,6 +83,19 @@ def gain_problems(kind: str, gains: dict[str, Gains], rate_hz: float) -> list[st
     return out
 
 
+def robots_policy(rate_hz: float) -> PlantPolicy:
+    """What the robots allow: real time only, their own sensors, no simulated disturbances or model
+    checks; gains in hardware units (:data:`GAIN_UNITS`) that the ``rate_hz`` loop holds."""
+    return PlantPolicy(
+        "robots", real_time_only=True, disturbances=False, sensor_changes=False, model_checks=False,
+        gain_units=lambda kind: GAIN_UNITS[family(kind)],
+        gain_problems=lambda kind, gains: gain_problems(kind, gains, rate_hz),
+        refusals={"speed": "speed: the robots run in real time (1x)",
+                  "sensor": "sensor: the robots measure with their own encoders (no simulated noise)",
+                  "disturbances": "disturbances cannot be applied to the real robots",
+                  "model_checks": "the model checks run on the simulator: release the robots first"})
+
+
 OPEN_LOOP_REFUSED = "controller: the robots need feedback (PD or CTP); open loop would drive the arm along the model's free fall"
 
 
@@ -99,7 +113,7 @@ def hardware_scenario(scenario: Scenario, rate_hz: float) -> Scenario:
     return Scenario.model_validate(data)
 
 
-class HardwareSession:
+class RobotSession:
     """A session whose runs drive the robots; the public surface of :class:`~app.lab.session.LiveSession`.
 
     Args:
@@ -112,7 +126,7 @@ class HardwareSession:
     """Its actions may wait on the robots (pause waits for the loop to stop, reset may reconnect):
     the API runs them in worker threads, never on its event loop."""
 
-    def __init__(self, live: LiveSession, service: LabRobots, hub: HardwareSessions) -> None:
+    def __init__(self, live: LiveSession, service: LabRobots, hub: RobotAccess) -> None:
         self.live = live
         self.service = service
         self.hub = hub
@@ -130,6 +144,7 @@ class HardwareSession:
         self._on_finish: list[Callable[[Any, dict[str, Any]], None]] = []
         self._refresh_pending = False
         self.rate_hz = hub.rate_hz
+        self.policy = robots_policy(self.rate_hz)
         self.scenario = hardware_scenario(live.scenario, self.rate_hz)
         self._clear()
 
@@ -158,11 +173,6 @@ class HardwareSession:
     def t(self) -> float:
         """Run time of the last sample, s."""
         return self._t
-
-    @property
-    def sim(self) -> HardwareSession:
-        """What views read the run time from (``session.sim.t``): this session."""
-        return self
 
     @property
     def t_fail(self) -> float | None:
@@ -194,16 +204,14 @@ class HardwareSession:
     def load(self, scenario: Scenario, test_name: str | None = None) -> None:
         """Replace the configuration (gains in hardware units) and reset."""
         if test_name is not None:
-            raise SessionError("the model checks run on the simulator: release the robots first")
+            self.policy.refuse("model_checks")
         if scenario.timing.duration > MAX_RUN_S:
             raise SessionError(f"timing.duration: a live run lasts at most {MAX_RUN_S:.0f} s")
         if scenario.disturbances:
             raise SessionError("disturbances: the real robots take no simulated disturbances")
         if scenario.controller.kind == "none":
             raise SessionError(OPEN_LOOP_REFUSED)
-        problems = gain_problems(scenario.controller.kind, dict(scenario.controller.gains), self.rate_hz)
-        if problems:
-            raise SessionError("gains: " + "; ".join(problems))
+        self.policy.check_gains(scenario.controller.kind, dict(scenario.controller.gains))
         with self.lock:
             if self.status == "running":
                 raise SessionError("a run is in progress on the robots: pause (stop) it first")
@@ -253,16 +261,9 @@ class HardwareSession:
     def set_gains(self, gains: dict[str, Gains | dict[str, float]]) -> None:
         """Change the gains of some axes (hardware units; refused if the robots' loop cannot hold them)."""
         with self.lock:
-            parsed = {a: g if isinstance(g, Gains) else Gains.model_validate(g) for a, g in gains.items()}
-            for a in parsed:
-                if a not in self.axes:
-                    raise SessionError(f"gains: unknown axis '{a}' for model '{self.scenario.model}'")
-            problems = gain_problems(self.scenario.controller.kind, parsed, self.rate_hz)
-            if problems:
-                raise SessionError("gains: " + "; ".join(problems))
-            current = {a: g.model_dump() for a, g in self.scenario.controller.gains.items()}
-            current.update({a: g.model_dump() for a, g in parsed.items()})
-            spec = ControllerSpec.model_validate({**self.scenario.controller.model_dump(), "gains": current})
+            parsed, controller = merged_gains(self.scenario, self.axes, gains)
+            self.policy.check_gains(self.scenario.controller.kind, parsed)
+            spec = ControllerSpec.model_validate(controller)
             self.scenario = self.scenario.model_copy(update={"controller": spec})
             b = self._backend()
             if b is not None and b.running:
@@ -284,17 +285,18 @@ class HardwareSession:
             self._touch()
 
     def set_sensor(self, spec: SensorSpec) -> None:
-        raise SessionError("sensor: the robots measure with their own encoders (no simulated noise)")
+        self.policy.refuse("sensor")
 
     def set_speed(self, speed: float) -> None:
         if speed != 1.0:
-            raise SessionError("speed: the robots run in real time (1x)")
+            self.policy.refuse("speed")
 
     def apply_disturbance(self, spec: DisturbanceSpec, start_in: float = 0.0) -> DisturbanceSpec:
-        raise SessionError("disturbances cannot be applied to the real robots")
+        self.policy.refuse("disturbances")
+        raise AssertionError("unreachable")
 
     def start_test(self, name: str) -> None:
-        raise SessionError("the model checks run on the simulator: release the robots first")
+        self.policy.refuse("model_checks")
 
     def stability(self) -> dict[str, Any]:
         """Whether the robots' loop holds the current gains (:func:`~sim.plants.robot_gains.hardware_loop_radius`)."""
@@ -514,7 +516,7 @@ class HardwareSession:
             self._touch()
 
 
-class HardwareSessions:
+class RobotAccess:
     """Which session drives the robots: take, release, instructor takeover, e-stop.
 
     Keeps the SessionManager (and, through :meth:`on_swap` listeners, the console) pointing at the
@@ -529,7 +531,7 @@ class HardwareSessions:
         """The robots' loop rate, Hz."""
         self.watch_period = watch_period
         self._lock = threading.RLock()
-        self.current: HardwareSession | None = None
+        self.current: RobotSession | None = None
         self._listeners: list[Callable[[str, Any], None]] = []
         self.stopping = threading.Event()
         """Set when the server stops (helpers that keep views live end with it)."""
@@ -548,7 +550,7 @@ class HardwareSessions:
                     log.exception("hardware swap listener failed")
 
     # ----- take / release ------------------------------------------------------------------------------
-    def take(self, session_id: str, *, instructor: bool = False) -> HardwareSession:
+    def take(self, session_id: str, *, instructor: bool = False) -> RobotSession:
         """Put session ``session_id`` on the robots; taking them from another holder needs ``instructor``."""
         swaps: list[tuple[str, Any]] = []
         try:
@@ -557,7 +559,7 @@ class HardwareSessions:
                 if session is None:
                     raise KeyError(session_id)
                 holder = f"session:{session_id}"
-                if isinstance(session, HardwareSession) and session.holds:
+                if isinstance(session, RobotSession) and session.holds:
                     return session
                 other = self.service.lock.holder
                 if other not in (None, holder) and not instructor:
@@ -567,9 +569,9 @@ class HardwareSessions:
                 elif other not in (None, holder):  # held outside a session (instructor scripts)
                     self._stop_holder(other)
                 self.service.lock.claim(holder, instructor=instructor)
-                live = session.live if isinstance(session, HardwareSession) else session
+                live = session.live if isinstance(session, RobotSession) else session
                 live.pause()
-                hw = HardwareSession(live, self.service, self)
+                hw = RobotSession(live, self.service, self)
                 if not self.manager.replace(hw):
                     self.service.lock.release(holder)
                     raise KeyError(session_id)
@@ -586,7 +588,7 @@ class HardwareSessions:
         try:
             with self._lock:
                 session = self.manager.get(session_id)
-                if not isinstance(session, HardwareSession):
+                if not isinstance(session, RobotSession):
                     if session is None:
                         raise KeyError(session_id)
                     return session
@@ -616,7 +618,7 @@ class HardwareSessions:
         if b is not None and b.running and b.holder == holder:
             b.stop()
 
-    def _hand_back(self, hw: HardwareSession, reason: str) -> tuple[str, Any]:
+    def _hand_back(self, hw: RobotSession, reason: str) -> tuple[str, Any]:
         """(lock held) Stop ``hw``'s run, release the robots, put its simulated session back."""
         hw.end(reason)
         self.service.lock.release(hw.holder)

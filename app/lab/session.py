@@ -1,7 +1,9 @@
 """Live sessions: a Scenario executed at a real-time pace, changed while it runs.
 
-A :class:`LiveSession` owns one backend (the internal simulator here; the
-hardware backend plugs in behind the same methods), the session's current
+A :class:`LiveSession` owns the simulator as its plant (policy
+:data:`~app.lab.protocol.SIMULATOR`: every change allowed; the robots are the other plant,
+:class:`~app.lab.robot_session.RobotSession`, with the same interface
+:class:`~app.lab.protocol.LabSession`), the session's current
 configuration (a :class:`~sim.scenario.Scenario`), a rolling window for the
 live plots and the full-rate record of the current run. When a run reaches
 its duration it becomes a Trace, is checked (validation tests) and stored.
@@ -26,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from app.lab import heap
+from app.lab.protocol import SIMULATOR, SessionError, merged_gains
 from app.lab.store import RunStore, StoreError
 from sim.axes import AXES
 from sim.metrics import axis_metrics, itae_increment
@@ -43,10 +46,6 @@ TRAIL_POINTS = 400
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
 
 Status = Literal["ready", "running", "paused", "finished", "diverged"]
-
-
-class SessionError(ValueError):
-    """A request a session cannot honour (bad value, wrong state); the message says why."""
 
 
 def default_scenario() -> Scenario:
@@ -124,6 +123,8 @@ class PlotRing:
 class LiveSession:
     """One student's (or script's) robot: configuration, simulation, live data."""
 
+    policy = SIMULATOR
+    """What the simulator allows: everything."""
     actions_block = False
     """Its actions never wait on I/O (all in memory, well under a millisecond): the API may run them
     on its event loop."""
@@ -181,6 +182,11 @@ class LiveSession:
     def axes(self) -> tuple[str, ...]:
         return AXES[self.scenario.model]
 
+    @property
+    def t(self) -> float:
+        """Run time of the simulator, s."""
+        return float(self.sim.t)
+
     def _touch(self) -> None:
         self.version += 1
         self.last_active = time.time()
@@ -202,13 +208,7 @@ class LiveSession:
     def set_gains(self, gains: dict[str, Gains | dict[str, float]]) -> None:
         """Change gains of some axes (validated; unknown axes refused)."""
         with self.lock:
-            parsed = {a: g if isinstance(g, Gains) else Gains.model_validate(g) for a, g in gains.items()}
-            for a in parsed:
-                if a not in self.axes:
-                    raise SessionError(f"gains: unknown axis '{a}' for model '{self.scenario.model}'")
-            current = {a: g.model_dump() for a, g in self.scenario.controller.gains.items()}
-            current.update({a: g.model_dump() for a, g in parsed.items()})
-            controller = {**self.scenario.controller.model_dump(), "gains": current}
+            parsed, controller = merged_gains(self.scenario, self.axes, gains)
             self._update_scenario(controller=controller)
             for a, g in parsed.items():
                 self.sim.set_gains(a, g.kp, g.kd)

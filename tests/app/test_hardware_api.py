@@ -22,7 +22,7 @@ from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
 from polling import wait_for
 
-from app.lab.robot_session import HardwareSession
+from app.lab.robot_session import RobotSession
 from app.lab.session import LiveSession
 from app.server import Settings, create_app
 from robot.hardware.arcos import Command
@@ -280,7 +280,7 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
         assert controls.release_button.disabled and not controls.take_button.disabled
         controls.take_button.value = True  # a click
         session = tab_state.session
-        assert isinstance(session, HardwareSession) and state_.manager.get(sid) is session and gui.session is session
+        assert isinstance(session, RobotSession) and state_.manager.get(sid) is session and gui.session is session
         assert gui.gain_numbers["waist"]["kp"].value == 3.0 and "1/s" in controls.units_md.content
         assert controls.take_button.disabled and not controls.release_button.disabled
         gui.gain_numbers["waist"]["kp"].value = 1000.0  # the robots' loop cannot hold it
@@ -318,7 +318,7 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
 @pytest.fixture
 def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
     """(clock, robots, hub, manager): LabRobots on ``sim://`` links to in-process emulators, one SimClock."""
-    from app.lab.robot_session import HardwareSessions
+    from app.lab.robot_session import RobotAccess
     from app.lab.session import SessionManager
     from app.lab.store import RunStore
     from robot.hardware.clock import SimClock
@@ -329,7 +329,7 @@ def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
     service = LabRobots(f"{robots.arm_url},{robots.base_url}")  # the robots' own limits and timeouts
     service.start()
     manager = SessionManager(RunStore(tmp_path / "runs.db"))  # no tick thread: the test ticks in clock time
-    hub = HardwareSessions(service, manager)
+    hub = RobotAccess(service, manager)
     try:
         yield clock, robots, hub, manager
     finally:
@@ -386,17 +386,17 @@ def test_session_faults_within_200_ms_of_a_cut_link_and_keeps_its_trace(sim_lab:
 def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, robots_free: LabRobots,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     """Actions on the robots may wait on them (a reconnect, a loop stopping): they run in a worker thread."""
-    from app.lab.robot_session import HardwareSession
+    from app.lab.robot_session import RobotSession
 
     sid, headers = new_session(client)
     take(client, sid, headers)
-    real_reset = HardwareSession.reset
+    real_reset = RobotSession.reset
 
-    def slow_reset(self: HardwareSession) -> None:
+    def slow_reset(self: RobotSession) -> None:
         time.sleep(1.0)  # as a reconnect of the robots would
         real_reset(self)
 
-    monkeypatch.setattr(HardwareSession, "reset", slow_reset)
+    monkeypatch.setattr(RobotSession, "reset", slow_reset)
     answers: list[Any] = []
     resetting = threading.Thread(target=lambda: answers.append(client.post(f"/sessions/{sid}/reset", headers=headers)))
     resetting.start()
