@@ -12,10 +12,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from scenarios import SHORT_ARM
 
 from app.lab.store import StoreError
 from app.server import Settings, create_app
+from tests.app.support.scenarios import SHORT_ARM
 
 TOKEN = "instructor-test-token-0123"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}

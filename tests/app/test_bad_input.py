@@ -18,9 +18,7 @@ from typing import Any
 
 import pytest
 import viser
-from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
-from polling import wait_for
 
 from app.console.tabs import ClientState, attach_console
 from app.lab.session import SessionManager
@@ -28,6 +26,8 @@ from app.lab.store import RunStore
 from app.server import Settings, create_app
 from robot.params import load_params
 from sim.scenario import MAX_INTEGRATOR_STEPS, joint_limits
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.polling import wait_for
 
 TOKEN = "instructor-bad-input-token-2207"
 ARM = {"name": "bad-input-arm", "model": "arm",

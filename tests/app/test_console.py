@@ -15,9 +15,6 @@ from typing import Any
 import numpy as np
 import pytest
 import viser
-from bridged import bridged
-from fake_browser import FakeBrowser
-from polling import wait_for
 
 from app.console import forms
 from app.console.scene import pose_from_snapshot
@@ -25,6 +22,9 @@ from app.console.tabs import ClientState, Console, attach_console
 from app.lab.session import LiveSession, SessionManager
 from app.lab.store import RunStore
 from experiments.validation import VALIDATION_TESTS
+from tests.app.support.bridged import bridged
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.polling import wait_for
 
 
 @pytest.fixture(params=["in_process", "over_a_pipe"])

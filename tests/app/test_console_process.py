@@ -13,13 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from fake_browser import FakeBrowser
-from net import port_open
-from polling import wait_for
 
 from app.console.process import ConsoleProcess, ConsoleStartError
 from app.lab.session import SessionManager
 from app.lab.store import RunStore
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.net import port_open
+from tests.app.support.polling import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 

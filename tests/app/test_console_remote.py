@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from bridged import bridged
 
 from app.console.link import LinkClosedError
 from app.console.remote import RemoteManager, SessionBridge
 from app.lab.session import SessionError, SessionLimitError, SessionManager
+from tests.app.support.bridged import bridged
 
 
 @pytest.fixture

@@ -9,13 +9,15 @@ from typing import Any
 import numpy as np
 import pytest
 import viser
-from bridged import bridged
-from test_console import FakeBrowser, click, wait_for
 
 from app.console.tabs import ClientState, attach_console
 from app.console.tuning import FOLDER_TITLE, TuningFolder
 from app.lab.session import SessionManager
 from app.lab.store import RunStore
+from tests.app.support.bridged import bridged
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.polling import wait_for
+from tests.app.test_console import click
 
 
 @pytest.fixture(params=["in_process", "over_a_pipe"])

@@ -23,9 +23,9 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.testclient import TestClient
-from scenarios import SHORT_ARM
 
 from app.server import Settings, create_app
+from tests.app.support.scenarios import SHORT_ARM
 
 TOKEN = "crash-test-instructor-token"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}

@@ -18,9 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fake_browser import FakeBrowser
 from fastapi.testclient import TestClient
-from polling import wait_for
 
 from app.lab.robot_session import RobotSession
 from app.lab.session import LiveSession
@@ -31,6 +29,8 @@ from robot.hardware.safety import SafetyLimits
 from sim.plants.lab_robots import LabRobots
 from sim.plants.robot_gains import HARDWARE_GAINS
 from sim.scenario import Scenario
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.polling import wait_for
 
 TOKEN = "instructor-test-token-hw-0123"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}

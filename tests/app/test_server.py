@@ -14,9 +14,9 @@ from pathlib import Path
 
 import httpx
 import uvicorn
-from net import port_open
 
 from app.server import Settings, create_app
+from tests.app.support.net import port_open
 
 OUR_THREADS = ("mmlab-sessions", "mmlab-job", "mmlab-console")
 

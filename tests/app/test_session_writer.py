@@ -13,11 +13,10 @@ import sqlite3
 import time
 from pathlib import Path
 
-from polling import wait_for
-
 from app.lab.session import SessionManager
 from app.lab.store import RunStore
 from sim.scenario import Scenario
+from tests.app.support.polling import wait_for
 
 ARM = {
     "name": "arm", "model": "arm",

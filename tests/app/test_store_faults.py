@@ -19,13 +19,13 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from scenarios import SHORT_ARM
 
 from app.lab.jobs import run_headless
 from app.lab.store import RunStore, StoreError
 from app.server import Settings, create_app
 from experiments.sweep_store import SweepStore
 from sim.scenario import Scenario
+from tests.app.support.scenarios import SHORT_ARM
 
 TOKEN = "store-faults-instructor-token"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}

@@ -1,6 +1,6 @@
 """RobotLoop in wall-clock time against both emulators in a child process (pty, real baud rates).
 
-The same checks as in tests/hardware/test_backend.py, on the real clock: the loop
+The same checks as in tests/sim/plants/test_robot_loop.py, on the real clock: the loop
 holds its rate and reaches the target, and an e-stop acts within one period. A
 virtual machine can stall a process for ~0.2 s, which the 200 ms limits cannot
 tell from a fault: these run with ``make test-realtime`` (a failure retried twice).

@@ -4,7 +4,7 @@ The loop, its watchdog, the drivers, the emulators and the serial lines (``sim:/
 links timing every byte at the real baud rates) all run on one SimClock: the clock
 waits for every thread, so the 200 ms link limit, the watchdog's N late periods and
 the e-stop's one period are checked exactly in the clock's time, whatever the machine
-does. ``tests/hardware/test_backend_realtime.py`` runs a few of the same checks in
+does. ``tests/sim/plants/test_robot_loop_realtime.py`` runs a few of the same checks in
 wall-clock time (``make test-realtime``).
 """
 

@@ -9,11 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from robot.model import DynamicsModel, load_arm
-
-try:
-    import annex_closed_forms as annex
-except ModuleNotFoundError:  # tests/ imported as a package
-    from tests import annex_closed_forms as annex
+from tests.support import annex_closed_forms as annex
 
 TOL = 1e-9
 N_SAMPLES = 40

@@ -47,7 +47,7 @@ def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
     assert data["loop"]["mean_rate_hz"] == pytest.approx(25.0, abs=0.1)  # the 25 Hz grid, exactly in the clock's time
 
 
-@pytest.mark.realtime  # real time against emulators: see tests/hardware/test_backend_realtime.py
+@pytest.mark.realtime  # real time against emulators: see tests/sim/plants/test_robot_loop_realtime.py
 @pytest.mark.flaky(reruns=2, reruns_delay=1)
 def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> None:
     out = tmp_path / "lab"

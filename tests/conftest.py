@@ -70,7 +70,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     Modules on a simulated clock (``SIMULATED_TIME = True``) are deterministic and are not retried."""
     for item in items:
         simulated = getattr(getattr(item, "module", None), "SIMULATED_TIME", False)
-        if "tests/hardware/" in str(item.fspath).replace("\\", "/") and not simulated:
+        path = str(item.fspath).replace("\\", "/")
+        if any(d in path for d in ("tests/robot/hardware/", "tests/sim/plants/")) and not simulated:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
 
 
