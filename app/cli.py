@@ -94,6 +94,29 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0 if failed == 0 else EXIT_FAILED
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from robot.description import build_mjcf, build_urdf
+
+    text = build_mjcf(variant=args.variant) if args.format == "mjcf" else build_urdf(variant=args.variant, interop=args.interop)
+    try:
+        Path(args.out).write_text(text)
+    except OSError as exc:
+        raise UserError(f"--out {args.out}: {exc.strerror or exc}") from None
+    print(f"wrote {args.out} ({args.format}, {args.variant}{', interop inertias' if args.interop or args.format == 'mjcf' else ''})")
+    return 0
+
+
+def cmd_crosscheck(args: argparse.Namespace) -> int:
+    from experiments.crosscheck_mujoco import report
+
+    try:
+        text, ok = report(args.only or None)
+    except ImportError as exc:
+        raise UserError(str(exc)) from None
+    print(text)
+    return 0 if ok else EXIT_FAILED
+
+
 def cmd_schema(args: argparse.Namespace) -> int:
     from sim.scenario import scenario_json_schema
 
@@ -328,6 +351,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="report", help="output folder (default: report)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("export", help="write the robot as URDF or MJCF (MuJoCo) for other tools")
+    p.add_argument("--format", required=True, choices=("urdf", "mjcf"))
+    p.add_argument("--variant", default="mobile_manipulator", choices=("arm", "mobile_manipulator", "base"))
+    p.add_argument("--interop", action="store_true", help="URDF: rods of arm.interop_rod_radius (positive-definite inertias; MJCF always)")
+    p.add_argument("--out", required=True, help="file to write")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("crosscheck", help="the nine verification tests and a CTP run in another engine, side by side")
+    p.add_argument("engine", choices=("mujoco",))
+    p.add_argument("--only", nargs="*", help="run only these tests (and skip the interop and closed-loop parts)")
+    p.set_defaults(func=cmd_crosscheck)
 
     p = sub.add_parser("schema", help="print the Scenario JSON schema")
     p.add_argument("--out", help="write to this file instead")

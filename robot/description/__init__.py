@@ -1,5 +1,6 @@
-"""Robot description: URDF text generated from the parameter file."""
+"""Robot description: URDF and MJCF text generated from the parameter file."""
 
-from robot.description.urdf import ARM_JOINTS, BODY_NAMES, build_urdf
+from robot.description.mjcf import BASE_JOINTS, build_mjcf
+from robot.description.urdf import ARM_JOINTS, BODY_NAMES, VARIANTS, build_urdf, interop_params, rod_inertias
 
-__all__ = ["ARM_JOINTS", "BODY_NAMES", "build_urdf"]
+__all__ = ["ARM_JOINTS", "BASE_JOINTS", "BODY_NAMES", "VARIANTS", "build_mjcf", "build_urdf", "interop_params", "rod_inertias"]

@@ -12,8 +12,11 @@ Frames (all zero angles = arm stretched out horizontally along the base's +x):
   (th3 relative to link 2).
 * ``tool_link``: fixed at a3 along the elbow link.
 
-Inertias are exactly the thesis's thin rods: centre of mass at mid-length,
-m*l^2/12 across the rod, zero along it.
+Inertias are the thesis's thin rods: centre of mass at mid-length, m*l^2/12
+across the rod and ``m*r^2/2`` along it, with ``r = arm.rod_radius`` (0 in the
+parameter file: exactly the thesis). ``interop=True`` builds with
+``arm.interop_rod_radius`` instead (see :func:`interop_params`), the URDF that
+engines needing positive-definite inertias (MuJoCo, Gazebo) load.
 """
 
 from __future__ import annotations
@@ -27,12 +30,55 @@ ARM_JOINTS = ("waist", "shoulder", "elbow")
 BODY_NAMES = ("base_link", "waist_link", "shoulder_link", "elbow_link", "tool_link")
 
 Variant = Literal["mobile_manipulator", "arm", "base"]
+VARIANTS: tuple[str, ...] = ("mobile_manipulator", "arm", "base")
 
 _GREY = "0.35 0.35 0.38 1"
 _RED = "0.75 0.12 0.10 1"
 _BLACK = "0.08 0.08 0.08 1"
 _ORANGE = "0.95 0.55 0.10 1"
 _SILVER = "0.75 0.75 0.78 1"
+
+
+def interop_params(params: RobotParams | None = None) -> RobotParams:
+    """``params`` with the rods' radius set to ``arm.interop_rod_radius`` (unless already positive).
+
+    The only change: each link gains ``m r^2 / 2`` about its own axis, so its
+    inertia is positive definite and obeys the triangle inequality.
+    """
+    p = params or load_params()
+    if p.arm.rod_radius > 0.0:
+        return p
+    return p.model_copy(update={"arm": p.arm.model_copy(update={"rod_radius": p.arm.interop_rod_radius})})
+
+
+def rod_inertias(p: RobotParams) -> dict[str, tuple[float, float, float]]:
+    """Principal inertias (kg*m^2) of the arm links about their COM in link axes (x, y, z)."""
+    a = p.arm
+    r2 = a.rod_radius**2
+
+    def axial(m: float) -> float:
+        return m * r2 / 2.0
+
+    return {
+        "waist_link": (a.m1 * a.d1**2 / 12.0, a.m1 * a.d1**2 / 12.0, axial(a.m1)),
+        "shoulder_link": (axial(a.m2), a.m2 * a.a2**2 / 12.0, a.m2 * a.a2**2 / 12.0),
+        "elbow_link": (axial(a.m3), a.m3 * a.a3**2 / 12.0, a.m3 * a.a3**2 / 12.0),
+    }
+
+
+def link_coms(p: RobotParams) -> dict[str, tuple[float, float, float]]:
+    """Centre of mass of each arm link in its own frame (m): mid-length of the rod."""
+    a = p.arm
+    return {"waist_link": (0.0, 0.0, a.d1 / 2.0), "shoulder_link": (a.a2 / 2.0, 0.0, 0.0), "elbow_link": (a.a3 / 2.0, 0.0, 0.0)}
+
+
+def base_inertia(p: RobotParams) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:
+    """Mass (kg), COM (m, base frame) and principal inertias (kg*m^2) of the base: a uniform box, yaw inertia Jb."""
+    b = p.base
+    zc = b.chassis_bottom + b.chassis_height / 2.0
+    ixx = b.mass * (b.width**2 + b.chassis_height**2) / 12.0
+    iyy = b.mass * (b.length**2 + b.chassis_height**2) / 12.0
+    return b.mass, (0.0, 0.0, zc), (ixx, iyy, b.yaw_inertia)
 
 
 def _f(x: float) -> str:
@@ -75,10 +121,8 @@ def _base_link(p: RobotParams) -> str:
     b = p.base
     zc = b.chassis_bottom + b.chassis_height / 2.0
     chassis_w = b.track - b.wheel_width - 0.01
-    iz = b.yaw_inertia
-    ixx = b.mass * (b.width**2 + b.chassis_height**2) / 12.0
-    iyy = b.mass * (b.length**2 + b.chassis_height**2) / 12.0
-    body = _inertial(b.mass, (0.0, 0.0, zc), ixx, iyy, iz)
+    mass, com, (ixx, iyy, iz) = base_inertia(p)
+    body = _inertial(mass, com, ixx, iyy, iz)
     body += _visual("chassis", _box(b.length, chassis_w, b.chassis_height), (0.0, 0.0, zc), (0, 0, 0), _RED)
     top = b.chassis_bottom + b.chassis_height - 0.005
     body += _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, top), (0, 0, 0), _BLACK)
@@ -94,17 +138,18 @@ def _arm_links(p: RobotParams) -> str:
     a = p.arm
     r = a.visual_radius
     half_pi = 1.5707963267948966
+    inertia, com = rod_inertias(p), link_coms(p)
     out = '  <link name="waist_link">\n'
-    out += _inertial(a.m1, (0.0, 0.0, a.d1 / 2.0), a.m1 * a.d1**2 / 12.0, a.m1 * a.d1**2 / 12.0, 0.0)
+    out += _inertial(a.m1, com["waist_link"], *inertia["waist_link"])
     out += _visual("waist", _cylinder(2.0 * r, a.d1), (0.0, 0.0, a.d1 / 2.0), (0, 0, 0), _SILVER)
     out += "  </link>\n"
     out += '  <link name="shoulder_link">\n'
-    out += _inertial(a.m2, (a.a2 / 2.0, 0.0, 0.0), 0.0, a.m2 * a.a2**2 / 12.0, a.m2 * a.a2**2 / 12.0)
+    out += _inertial(a.m2, com["shoulder_link"], *inertia["shoulder_link"])
     out += _visual("upper_arm", _cylinder(r, a.a2), (a.a2 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
     out += _visual("shoulder_hub", _cylinder(1.3 * r, 2.4 * r), (0.0, 0.0, 0.0), (half_pi, 0, 0), _GREY)
     out += "  </link>\n"
     out += '  <link name="elbow_link">\n'
-    out += _inertial(a.m3, (a.a3 / 2.0, 0.0, 0.0), 0.0, a.m3 * a.a3**2 / 12.0, a.m3 * a.a3**2 / 12.0)
+    out += _inertial(a.m3, com["elbow_link"], *inertia["elbow_link"])
     out += _visual("forearm", _cylinder(0.8 * r, a.a3), (a.a3 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
     out += _visual("elbow_hub", _cylinder(1.1 * r, 2.2 * r), (0.0, 0.0, 0.0), (half_pi, 0, 0), _GREY)
     out += "  </link>\n"
@@ -144,13 +189,14 @@ def _arm_joints(p: RobotParams, root: str, mount: tuple[float, float, float]) ->
     )
 
 
-def build_urdf(params: RobotParams | None = None, variant: Variant = "mobile_manipulator") -> str:
+def build_urdf(params: RobotParams | None = None, variant: Variant = "mobile_manipulator", interop: bool = False) -> str:
     """URDF text for the whole robot, the arm on a fixed mount, or the base alone.
 
     The mobile manipulator's root is ``base_link``; its planar motion is not a
     URDF joint (pinocchio adds a planar root joint, the renderer moves a frame).
+    ``interop``: rods of radius ``arm.interop_rod_radius`` (:func:`interop_params`).
     """
-    p = params or load_params()
+    p = interop_params(params) if interop else (params or load_params())
     parts = ['<?xml version="1.0"?>\n', f'<robot name="mmlab_{variant}">\n']
     if variant == "mobile_manipulator":
         parts += [_base_link(p), _arm_links(p), _arm_joints(p, "base_link", tuple(p.arm.mount))]
@@ -159,6 +205,6 @@ def build_urdf(params: RobotParams | None = None, variant: Variant = "mobile_man
     elif variant == "base":
         parts += [_base_link(p)]
     else:
-        raise ValueError(f"unknown URDF variant {variant!r}")
+        raise ValueError(f"unknown URDF variant {variant!r}; choose one of {', '.join(VARIANTS)}")
     parts.append("</robot>\n")
     return "".join(parts)

@@ -60,6 +60,10 @@ class ArmParams(_Frozen):
     """(min, max) angle of waist, shoulder, elbow (rad, project angles)."""
     mount: list[float]
     visual_radius: float = _Length
+    rod_radius: float = Field(ge=0.0, le=MAX_LENGTH, allow_inf_nan=False)
+    """m: radius of the links' rods for their inertia about their own axis (m r^2/2); 0 = the thesis's thin rods."""
+    interop_rod_radius: float = _Length
+    """m: the rod radius of the exports for other engines, which refuse a zero principal inertia."""
 
     @field_validator("friction", "armature")
     @classmethod

@@ -32,6 +32,15 @@ arm:
   joint_limits: [[-3.025528, 3.025528], [-0.327249, 2.168571], [-2.221804, 2.141518]]
   mount: [0.0, 0.0, 0.277]       # m, waist origin in the base frame: centre of the Pioneer 3-AT top plate (height 0.277 m); the thesis puts the arm on the base axis
   visual_radius: 0.03            # m, drawn rod radius (rendering only)
+  # Inertia of each link about its own axis, m*r^2/2 for a rod of radius r;
+  # the across-axis terms stay m*l^2/12 whatever r. 0 is the thesis's thin rod.
+  rod_radius: 0.0                # m
+  # Other engines (MuJoCo, Gazebo) refuse a zero principal inertia. Their
+  # exports use this radius: the smallest change that makes every link's
+  # inertia positive definite (the triangle inequality holds for any r up to
+  # l/sqrt(3)); 1 mm adds 0.3-1.4e-6 kg*m^2 about the rod axes, which the nine
+  # verification tests never excite (tests/robot/test_interop_inertia.py).
+  interop_rod_radius: 0.001      # m
 
 base:
   # Pioneer 3-AT (annex A.3 for mass, track and wheel radii).
