@@ -39,7 +39,7 @@ arm:
   # exports use this radius: the smallest change that makes every link's
   # inertia positive definite (the triangle inequality holds for any r up to
   # l/sqrt(3)); 1 mm adds 0.3-1.4e-6 kg*m^2 about the rod axes, which the nine
-  # verification tests never excite (tests/robot/test_interop_inertia.py).
+  # verification tests never excite (tests/test_crosscheck_mujoco.py).
   interop_rod_radius: 0.001      # m
 
 base:
