@@ -173,3 +173,14 @@ def test_cli_export_unwritable_path_is_one_line(tmp_path: Path, capsys: pytest.C
     assert main(["export", "--format", "mjcf", "--out", str(tmp_path / "no" / "such" / "dir.xml")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--out" in err
+
+
+def test_a_rod_radius_breaking_the_triangle_inequality_is_refused_by_name() -> None:
+    from pydantic import ValidationError
+
+    shortest = load_params().arm.d1
+    load_params({"arm.rod_radius": 0.99 * shortest / np.sqrt(3.0)})
+    with pytest.raises(ValidationError, match="rod_radius"):
+        load_params({"arm.rod_radius": 1.01 * shortest / np.sqrt(3.0)})
+    with pytest.raises(ValidationError, match="rod_radius"):
+        interop_params(load_params({"arm.interop_rod_radius": 0.05}))

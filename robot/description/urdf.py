@@ -48,7 +48,8 @@ def interop_params(params: RobotParams | None = None) -> RobotParams:
     p = params or load_params()
     if p.arm.rod_radius > 0.0:
         return p
-    return p.model_copy(update={"arm": p.arm.model_copy(update={"rod_radius": p.arm.interop_rod_radius})})
+    arm = type(p.arm).model_validate({**p.arm.model_dump(), "rod_radius": p.arm.interop_rod_radius})  # validated
+    return p.model_copy(update={"arm": arm})
 
 
 def rod_inertias(p: RobotParams) -> dict[str, tuple[float, float, float]]:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 PARAMS_FILE = Path(__file__).with_name("mobile_manipulator.yaml")
 
@@ -64,6 +64,14 @@ class ArmParams(_Frozen):
     """m: radius of the links' rods for their inertia about their own axis (m r^2/2); 0 = the thesis's thin rods."""
     interop_rod_radius: float = _Length
     """m: the rod radius of the exports for other engines, which refuse a zero principal inertia."""
+
+    @model_validator(mode="after")
+    def _rods_physical(self) -> ArmParams:
+        shortest = min(self.d1, self.a2, self.a3)
+        if self.rod_radius > shortest / math.sqrt(3.0):  # m r^2/2 along the rod <= 2 m l^2/12 across it
+            raise ValueError(f"rod_radius: {self.rod_radius:g} m breaks the triangle inequality of the shortest link's "
+                             f"inertia (at most l/sqrt(3) = {shortest / math.sqrt(3.0):.4g} m)")
+        return self
 
     @field_validator("friction", "armature")
     @classmethod
