@@ -207,6 +207,23 @@ def closed_loop(scenario: Scenario | None = None) -> dict[str, float]:
             "largest_move_rad": float(np.abs(ours.position - ours.position[0]).max()), "samples": float(ours.t.size)}
 
 
+def side_slip_gap(duration: float = 10.0) -> dict[str, float]:
+    """Where the missing constraint shows: the base driven and turned at once (tau_r 1.5, tau_l 0.5 N*m).
+
+    mmlab's base follows its heading (a unicycle); MuJoCo's, without the
+    no-side-slip constraint, slides sideways. Returns the final positions'
+    distance (m) and MuJoCo's largest side speed (m/s).
+    """
+    sc = Scenario(name="drive_and_turn", model="base",
+                  controller=ControllerSpec(kind="none", open_loop_torques={"tau_r": 1.5, "tau_l": 0.5}),
+                  timing=TimingSpec(duration=duration, control="discrete", rate_hz=1000.0))
+    ours = Simulation(sc).run()
+    theirs = MujocoPlant(sc).run()
+    return {"final_position_distance_m": float(np.hypot(*(theirs.base_xy[-1] - ours.base_xy[-1]))),
+            "max_side_speed_mps": float(theirs.info["max_side_speed_mps"]),
+            "turn_rate_difference_radps": float(abs(theirs.velocity[-1, 1] - ours.velocity[-1, 1]))}
+
+
 def _tests(names: list[str] | None) -> tuple[ValidationTest, ...]:
     from experiments.validation import get_test
 
@@ -239,6 +256,12 @@ def report(names: list[str] | None = None, with_interop: bool = True) -> tuple[s
     ok &= worst <= SIDE_SPEED_MAX
     parts.append(f"No-side-slip (not expressible in MuJoCo): largest side speed in MuJoCo {worst:.2e} m/s "
                  f"(limit {SIDE_SPEED_MAX:g}): the constraint carries no force in these tests")
+    if not names:
+        gap = side_slip_gap()
+        parts.append(f"Outside the nine, driving and turning at once (tau_r 1.5, tau_l 0.5 N*m, 10 s): MuJoCo's base "
+                     f"slides sideways up to {gap['max_side_speed_mps']:.3f} m/s and ends {gap['final_position_distance_m']:.3f} m "
+                     f"from mmlab's (turn rates equal to {gap['turn_rate_difference_radps']:.1e} rad/s): "
+                     "what the missing constraint does")
     for test, (number, why) in REPORTED_ONLY.items():
         if names is None or test in names:
             parts.append(f"{test} {number} reported, not compared: {why}")

@@ -23,6 +23,7 @@ from experiments.crosscheck_mujoco import (
     interop_effect,
     interop_scenario,
     key_numbers,
+    side_slip_gap,
 )
 from experiments.validation import VALIDATION_TESTS, get_test
 from robot.params import load_params
@@ -104,3 +105,10 @@ def test_closed_loop_ctp_trajectories_agree() -> None:
     assert result["largest_move_rad"] > 0.5  # the joints really move
     assert result["max_tracking_error_rad"] > 1e-5  # and the discrete loop lags: a nontrivial trajectory
     assert result["max_joint_difference_rad"] <= CLOSED_LOOP_ATOL
+
+
+def test_the_missing_no_side_slip_constraint_shows_when_driving_and_turning() -> None:
+    """The stated limit of the MJCF, run: with a lateral acceleration needed, MuJoCo's base slides sideways."""
+    gap = side_slip_gap()
+    assert gap["max_side_speed_mps"] > 0.1 and gap["final_position_distance_m"] > 0.1
+    assert gap["turn_rate_difference_radps"] < 1e-9  # the yaw axis needs no constraint and agrees
