@@ -361,7 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("crosscheck", help="the nine verification tests and a CTP run in another engine, side by side")
     p.add_argument("engine", choices=("mujoco",))
-    p.add_argument("--only", nargs="*", help="run only these tests (and skip the interop and closed-loop parts)")
+    p.add_argument("--only", nargs="*", help="run only these tests (and skip the closed-loop and drive-and-turn runs)")
     p.set_defaults(func=cmd_crosscheck)
 
     p = sub.add_parser("schema", help="print the Scenario JSON schema")

@@ -112,3 +112,14 @@ def test_the_missing_no_side_slip_constraint_shows_when_driving_and_turning() ->
     gap = side_slip_gap()
     assert gap["max_side_speed_mps"] > 0.1 and gap["final_position_distance_m"] > 0.1
     assert gap["turn_rate_difference_radps"] < 1e-9  # the yaw axis needs no constraint and agrees
+
+
+def test_cli_crosscheck_prints_the_table_and_refuses_unknown_engines(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import main
+
+    assert main(["crosscheck", "mujoco", "--only", "v3_arm_elbow_pulse"]) == 0
+    out = capsys.readouterr().out
+    assert "mmlab vs MuJoCo" in out and "peak_elbow_deflection_rad" in out and " NO" not in out
+    with pytest.raises(SystemExit) as exc:
+        main(["crosscheck", "bullet"])
+    assert exc.value.code == 2 and "'mujoco'" in capsys.readouterr().err
