@@ -7,6 +7,7 @@ disturbances, sensors and the controller.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from functools import lru_cache
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from robot.model import DynamicsModel, load_model
+from robot.model import DynamicsModel, load_model, slip_model
 from robot.params import RobotParams, load_params, scaled_params
 from sim.axes import ACTUATORS, AXES, BODIES
 from sim.kernel.dynamics import workspace
@@ -30,10 +31,12 @@ from sim.kernel.signals import (
     REF_STEP,
     REF_WAYPOINTS,
 )
-from sim.kernel.tree import CompiledTree, compile_tree
+from sim.kernel.slip import pack_slip_tree
+from sim.kernel.tree import CompiledTree, compile_tree, pack_tree
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
 
 REF_COLUMNS = 1 + 2 * 64
+ARM_AXES = ("waist", "shoulder", "elbow")
 
 
 @lru_cache(maxsize=64)
@@ -48,6 +51,37 @@ def _model_cached(name: str, params_json: str, scale: float) -> tuple[DynamicsMo
 def model_and_tree(name: str, overrides: dict[str, Any] | None = None, scale: float = 1.0) -> tuple[DynamicsModel, CompiledTree]:
     """Load (cached) a model and its compiled tree."""
     return _model_cached(name, json.dumps(overrides or {}, sort_keys=True), float(scale))
+
+
+def base_model_of(scenario: Scenario) -> str:
+    """``"no_slip"`` or ``"slip"``: the scenario's ``base_model``, else the parameter file's ``base.model``."""
+    if scenario.model == "arm":
+        return "no_slip"
+    if scenario.base_model is not None:
+        return scenario.base_model
+    return load_params(scenario.params).base.model
+
+
+@lru_cache(maxsize=32)
+def _slip_tree_cached(name: str, params_json: str, arm_pose: tuple[float, ...]) -> CompiledTree:
+    model, t = _model_cached(name, params_json, 1.0)
+    tyres = slip_model(model, np.array([0.0, 0.0, 0.0, *arm_pose]))
+    armature = np.append(t.armature, 0.0)
+    friction = np.append(t.friction, 0.0)
+    packed = pack_tree(t.parent, t.rot, t.trans, t.axis, t.mass, t.moment, t.inertia, 2, armature, friction,
+                       t.gravity)
+    packed = pack_slip_tree(packed, tyres.mu, tyres.v_eps, tyres.contacts, tyres.loads)
+    return dataclasses.replace(t, has_base=2, armature=armature, friction=friction, packed=packed)
+
+
+def plant_model_and_tree(scenario: Scenario) -> tuple[DynamicsModel, CompiledTree]:
+    """The plant of a scenario: the (no-slip) model, for bodies and parameters, and the kernel tree that is
+    integrated, the slip base's (:mod:`sim.kernel.slip`, tyre loads at the initial arm pose) when chosen."""
+    model, tree = model_and_tree(scenario.model, scenario.params)
+    if base_model_of(scenario) != "slip":
+        return model, tree
+    pose = tuple(float(scenario.initial.positions.get(a, 0.0)) for a in AXES[scenario.model] if a in ARM_AXES)
+    return model, _slip_tree_cached(scenario.model, json.dumps(scenario.params or {}, sort_keys=True), pose)
 
 
 def sensor_quantum(model_name: str, params: RobotParams) -> np.ndarray:
@@ -159,6 +193,8 @@ def initial_state(scenario: Scenario) -> np.ndarray:
     y = p + v
     if "base_linear" in axes:
         y += [scenario.initial.x, scenario.initial.y]
+    if base_model_of(scenario) == "slip":
+        y += [0.0]  # lateral velocity (m/s), sim.kernel.slip
     return np.array(y, dtype=float)
 
 

@@ -194,6 +194,9 @@ class Scenario(_Spec):
     name: str = Field(default="scenario", max_length=200)
     description: str = Field(default="", max_length=4000)
     model: Literal["arm", "base", "mobile_manipulator"] = "mobile_manipulator"
+    base_model: Literal["no_slip", "slip"] | None = None
+    """Base dynamics: ``no_slip`` (the thesis's unicycle) or ``slip`` (skid-steer with lateral tyre
+    sliding; controllers keep the no-slip model); None = the parameter file's ``base.model``."""
     params: dict[str, Any] = Field(default_factory=dict)
     """Robot parameter overrides (dotted keys into the params file)."""
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
@@ -231,6 +234,8 @@ class Scenario(_Spec):
                 if n not in allowed:
                     raise ValueError(f"{where}: unknown {what} '{n}' for model '{self.model}'; choose from {', '.join(allowed)}")
 
+        if self.model == "arm" and self.base_model == "slip":
+            raise ValueError("base_model: 'slip' needs a model with a base (base or mobile_manipulator), not 'arm'")
         check(self.controller.gains, axes, "axis", "controller.gains")
         check(self.controller.torque_limits, actuators, "actuator", "controller.torque_limits")
         check(self.controller.open_loop_torques, actuators, "actuator", "controller.open_loop_torques")

@@ -18,7 +18,7 @@ from sim.build import (
     encode_disturbances,
     encode_references,
     initial_state,
-    model_and_tree,
+    plant_model_and_tree,
     sensor_setup,
     snap_reference_times,
     snap_to_grid,
@@ -48,12 +48,13 @@ class Simulation:
         self.scenario = scenario
         self.axes = AXES[scenario.model]
         self.actuators = ACTUATORS[scenario.model]
-        self.model, self.plant = model_and_tree(scenario.model, scenario.params)
+        self.model, self.plant = plant_model_and_tree(scenario)
         self.params = self.model.params
         self.wsp = workspace(self.plant.nb, self.plant.nv)
         locked = [a in scenario.locked for a in self.axes]
         self._locked_mask = np.array(locked, dtype=bool)
-        self._plant = with_locked_axes(self.plant.packed, np.array(locked)) if any(locked) else self.plant.packed
+        locked_plant = locked + [False] * (self.plant.nv - len(locked))  # the slip base's v_lat is never locked
+        self._plant = with_locked_axes(self.plant.packed, np.array(locked_plant)) if any(locked) else self.plant.packed
         self.y = initial_state(scenario)
         self.t = 0.0
         self.step_index = 0

@@ -12,9 +12,13 @@ slices of it):
 * generalized positions ``q = [x, y, phi, th1, th2, th3]`` (m, m, rad, rad...)
 * quasi-velocities ``v = [v, omega, th1_d, th2_d, th3_d]`` (m/s, rad/s, rad/s...)
 * actuator inputs ``u = [tau_r, tau_l, tau1, tau2, tau3]`` (N*m)
+
+The skid-steer base with wheel slip (:mod:`robot.model.slip_base`) appends the
+lateral velocity ``v_lat`` to ``v``.
 """
 
 from robot.model.dynamics import DynamicsModel
 from robot.model.loaders import load_arm, load_base, load_mobile_manipulator, load_model
+from robot.model.slip_base import SlipBaseModel, slip_model
 
-__all__ = ["DynamicsModel", "load_arm", "load_base", "load_mobile_manipulator", "load_model"]
+__all__ = ["DynamicsModel", "SlipBaseModel", "load_arm", "load_base", "load_mobile_manipulator", "load_model", "slip_model"]

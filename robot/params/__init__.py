@@ -12,7 +12,7 @@ import copy
 import math
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -106,6 +106,12 @@ class BaseParams(_Frozen):
     chassis_bottom: float = Field(ge=0.0, le=MAX_LENGTH, allow_inf_nan=False)
     wheelbase: float = _Length
     wheel_width: float = _Length
+    model: Literal["no_slip", "slip"] = "no_slip"
+    """Base dynamics: ``no_slip`` (unicycle, exact constraint) or ``slip`` (skid-steer, lateral tyre sliding)."""
+    tyre_friction: float = Field(ge=0.0, le=10.0, allow_inf_nan=False)
+    """Tyre-ground Coulomb coefficient mu of the slip model (dimensionless)."""
+    slip_speed: float = Field(gt=0.0, le=10.0, allow_inf_nan=False)
+    """Regularisation speed v_eps of the slip model's friction law (m/s)."""
 
 
 class RobotParams(_Frozen):

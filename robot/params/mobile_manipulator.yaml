@@ -57,5 +57,31 @@ base:
   # Drawing only (the dynamics use mass, Jb, track and radii).
   chassis_height: 0.18           # m
   chassis_bottom: 0.097          # m, so the top plate sits at 0.277 m
-  wheelbase: 0.268               # m, front to rear axle (Pioneer 3-AT)
+  wheelbase: 0.268               # m, front to rear axle (Pioneer 3-AT); also the slip model's contact points
   wheel_width: 0.095             # m
+
+  # Which base dynamics a run uses (a Scenario's base_model overrides it):
+  #   no_slip  the thesis's unicycle: the no-side-slip constraint is exact (default);
+  #   slip     skid-steer with lateral tyre sliding (see robot/model/slip_base.py).
+  model: no_slip
+  # Slip model (Kozlowski and Pazderski 2004's skid-steer dynamics): four
+  # wheel contact points on the ground at (+-wheelbase/2, +-track/2) in the
+  # base frame (Pioneer 3-AT wheelbase 0.268 m, track 0.381 m above); the
+  # wheels roll without longitudinal slip (the thesis's B matrix gives the
+  # traction, Cv and Cw the drive-train and rolling losses, as in the no-slip
+  # model), and slide sideways against Coulomb friction regularised as
+  #   F_lat = -mu * N_i * tanh(v_lat / v_eps),
+  # with N_i the static wheel loads of the whole robot (arm included) at the
+  # run's initial pose.
+  # mu: rubber tyre sliding on a dry, hard indoor floor, low end of the usual
+  # 0.5-0.8 range for rubber on concrete (not measured on this robot). The
+  # measurement that sets it: the smallest opposite wheel torque tau* at which
+  # the robot starts to turn in place, mu = tau* * L / (R * m * g * wheelbase/2)
+  # (3.22 N*m per wheel for the whole robot at mu = 0.5; check v10).
+  tyre_friction: 0.5             # mu (dimensionless)
+  # v_eps: the regularisation speed. Set by the integrator: the lateral
+  # sliding mode's time constant is v_eps/(mu*g) = 2 ms, twice the 1 kHz
+  # period, so classic RK4 (stable for h*|lambda| < 2.78) resolves it at one
+  # step per period (h*|lambda| ~ 0.5 laterally, ~ 0.7 in yaw); below tau* the
+  # base creeps at wheel slip speeds v_eps * atanh(tau/tau*).
+  slip_speed: 0.01               # m/s

@@ -4,7 +4,9 @@ Spatial vectors use pinocchio's order: motion ``[v; w]``, force ``[f; n]``,
 each in a body's own frame; a spatial inertia is (mass m, first moment
 h = m c, rotational inertia about the body origin), so ``I [v; w] =
 [m v - h x w; Ibar w + h x v]``. The root is either the fixed world (arm
-alone) or the planar base reduced to ``[v, omega]`` (no side slip); the base
+alone) or the planar base reduced to ``[v, omega]`` (no side slip; header
+``has_base = 1``) or with all three velocities free, ``[v, omega, arm...,
+v_lat]`` (``has_base = 2``, :mod:`sim.kernel.slip`); the base
 frame stays level, so gravity enters as an upward acceleration ``g`` of the
 root (the usual RNEA trick).
 
@@ -214,18 +216,21 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     o_a = o_gen + G_A * nv
     o_t = o_gen + G_TAU * nv
     o_arm = HEADER + BODY * (nb + 1)
-    off = 2 if has_base == 1 else 0
+    off = 2 if has_base >= 1 else 0
     vb, ab, fb = o_vel + 6 * nb, o_acc + 6 * nb, o_frc + 6 * nb
     for r in range(6):
         ws[vb + r] = 0.0
         ws[ab + r] = 0.0
         ws[fb + r] = 0.0
     ws[ab + 2] = g * gravity_on
-    if has_base == 1:
+    if has_base >= 1:
         ws[vb] = ws[o_v]
         ws[vb + 5] = ws[o_v + 1]
         ws[ab] = ws[o_a]
         ws[ab + 5] = ws[o_a + 1]
+    if has_base == 2:  # slipping base: lateral velocity last (sim.kernel.slip)
+        ws[vb + 1] = ws[o_v + nv - 1]
+        ws[ab + 1] = ws[o_a + nv - 1]
     for i in range(nb):
         b = HEADER + BODY * i
         qd = ws[o_v + off + i]
@@ -248,7 +253,7 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
         ws[ai + 4] = ws[ai + 4] + uy * qdd + c2[1]
         ws[ai + 5] = ws[ai + 5] + uz * qdd + c2[2]
         _inertia_force(tree, ws, i, ai, vi, o_frc + 6 * i, o_fext + 6 * i)
-    if has_base == 1:
+    if has_base >= 1:
         _inertia_force(tree, ws, nb, ab, vb, fb, o_fext + 6 * nb)
     for i in range(nb - 1, -1, -1):
         b = HEADER + BODY * i
@@ -264,9 +269,11 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
         ws[fp + 3] += qx
         ws[fp + 4] += qy
         ws[fp + 5] += qz
-    if has_base == 1:
+    if has_base >= 1:
         ws[o_t] = ws[fb]
         ws[o_t + 1] = ws[fb + 5]
+    if has_base == 2:
+        ws[o_t + nv - 1] = ws[fb + 1]
 
 
 @njit(**INNER)
@@ -275,7 +282,7 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
     o_arm = HEADER + BODY * (nb + 1)
-    off = 2 if has_base == 1 else 0
+    off = 2 if has_base >= 1 else 0
     for i in range(nb + 1):
         b = HEADER + BODY * i
         c = o_c + COMP * i
@@ -364,17 +371,27 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
             jj = off + j
             ws[o_M + jj * nv + ii] = val
             ws[o_M + ii * nv + jj] = val
-        if has_base == 1:
+        if has_base >= 1:
             ws[o_M + ii] = f0
             ws[o_M + ii * nv] = f0
             ws[o_M + nv + ii] = n2
             ws[o_M + ii * nv + 1] = n2
-    if has_base == 1:
+        if has_base == 2:
+            ws[o_M + (nv - 1) * nv + ii] = f1
+            ws[o_M + ii * nv + nv - 1] = f1
+    if has_base >= 1:
         cb = o_c + COMP * nb
         ws[o_M] = ws[cb]
         ws[o_M + nv + 1] = ws[cb + 4 + 8]
         ws[o_M + 1] = -ws[cb + 2]
         ws[o_M + nv] = -ws[cb + 2]
+        if has_base == 2:  # lateral row: m, coupling h_x with the yaw, none with vx
+            last = (nv - 1) * nv
+            ws[o_M + last + nv - 1] = ws[cb]
+            ws[o_M + last + 1] = ws[cb + 1]
+            ws[o_M + nv + nv - 1] = ws[cb + 1]
+            ws[o_M + last] = 0.0
+            ws[o_M + nv - 1] = 0.0
 
 
 @njit(**INNER)

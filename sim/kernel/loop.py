@@ -52,6 +52,7 @@ from sim.kernel.dynamics import (
     ws_layout,
 )
 from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
+from sim.kernel.slip import slip_plant_rate
 
 STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW = 0, 1, 2
 CTRL_OPEN, CTRL_PD, CTRL_CTP = 0, 1, 2
@@ -183,9 +184,9 @@ def plant_disturbances(tree: np.ndarray, ws: np.ndarray, dist: np.ndarray, t: fl
     """Disturbance inputs at time ``t`` (s) for the plant state in the workspace (see :func:`plant_rate`)."""
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     o_y = ws_layout(nb, nv)[9]
-    set_angles(tree, ws, ws[o_y:], 2 if has_base == 1 else 0)
+    set_angles(tree, ws, ws[o_y:], 2 if has_base >= 1 else 0)
     kinematics(tree, ws)
-    disturbance_forces(dist, t, tree, ws, ws[o_y + 1] if has_base == 1 else 0.0)
+    disturbance_forces(dist, t, tree, ws, ws[o_y + 1] if has_base >= 1 else 0.0)
 
 
 @njit(**INNER)
@@ -196,6 +197,8 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     fext block and row G_TD (kept zero, or set by :func:`plant_disturbances`).
     """
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    if has_base == 2:  # skid-steer base with lateral slip
+        return slip_plant_rate(tree, ws)
     _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
     o_fric = HEADER + BODY * (nb + 1) + nv
     off = 2 if has_base == 1 else 0
