@@ -1,4 +1,5 @@
-"""The thesis's nine open-loop verification tests (section 2.3), with checks.
+"""The thesis's nine open-loop verification tests (section 2.3), with checks, and
+beside them the slip base's turn in place (v10).
 
 Each test runs a shipped scenario and checks the behaviour the thesis
 describes against independent numbers: closed forms from the parameter file
@@ -213,6 +214,46 @@ def _check_base_turn(tr: Trace, p: RobotParams) -> tuple[list[Check], dict[str, 
     return checks, numbers
 
 
+def _check_slip_turn(tr: Trace, p: RobotParams) -> tuple[list[Check], dict[str, float]]:
+    """Turn in place on the slipping base: breakaway torque and terminal rate from the Coulomb moment.
+
+    Independent numbers: the four wheels' Coulomb moment mu sum N_i |x_i| =
+    mu m g (wheelbase/2) for equal front/rear loads (arm hanging on the base
+    axis), the B matrix's yaw moment L (tau_r/2Rr - tau_l/2Rl), and below
+    breakaway the regularised law's creep bound v_eps atanh(tau/tau*) / (wheelbase/2).
+    """
+    b = p.base
+    mass = b.mass + p.arm.m1 + p.arm.m2 + p.arm.m3
+    a = b.wheelbase / 2.0
+    coulomb = b.tyre_friction * mass * p.gravity * a
+    _, drive = _wheel_force(p, *_open_loop(tr))
+    yaw_per_torque = b.track / (2.0 * b.wheel_radius_right) + b.track / (2.0 * b.wheel_radius_left)
+    tau_star = coulomb / yaw_per_torque
+    w_inf = (drive - coulomb) / b.angular_friction
+    ang = tr.axis("base_angular")
+    w_end = float(tr.velocity[-1, ang])
+    tau_sim = (drive - b.angular_friction * w_end) / yaw_per_torque  # the breakaway torque the run implies
+    below = 0.9 * tau_star
+    controller = tr.scenario.controller.model_copy(update={"open_loop_torques": {"tau_r": below, "tau_l": -below}})
+    creep_run = Simulation(tr.scenario.model_copy(update={"controller": controller})).run()
+    creep = float(np.max(np.abs(creep_run.velocity[:, ang])))
+    creep_bound = b.slip_speed * math.atanh(0.9) / a
+    checks = [
+        Check("terminal turn rate = (L(tau_r/2Rr - tau_l/2Rl) - mu m g wheelbase/2)/Cw (rad/s)", w_end, w_inf,
+              1e-3 * abs(w_inf)),
+        Check("breakaway torque implied by the run = mu m g (wheelbase/2) R/L (N*m)", tau_sim, tau_star, 1e-3 * tau_star),
+        Check("at 0.9 of it the base only creeps: yaw rate within v_eps atanh(0.9)/(wheelbase/2) (rad/s)", creep,
+              creep_bound, 0.0, "max"),
+        Check("turns in place (m)", float(np.max(np.hypot(tr.base_xy[:, 0], tr.base_xy[:, 1]))), 1e-9, 0.0, "max"),
+        Check("turns counter-clockwise (rad)", float(tr.position[-1, ang] - tr.position[0, ang]), 1.0, 0.0, "min"),
+        _waist_still(tr),
+    ]
+    numbers = {"breakaway_torque_predicted_Nm": tau_star, "breakaway_torque_simulated_Nm": tau_sim,
+               "terminal_turn_rate_radps": w_end, "analytic_terminal_turn_rate_radps": w_inf,
+               "creep_rate_at_0.9_radps": creep, "creep_bound_radps": creep_bound}
+    return checks, numbers
+
+
 def _impulse_along_heading(tr: Trace) -> float:
     total = 0.0
     for d in tr.scenario.disturbances:
@@ -268,7 +309,9 @@ VALIDATION_TESTS: tuple[ValidationTest, ...] = (
     ValidationTest("v7_mm_arm_falls", "Falling arm moves the base", _check_mm),
     ValidationTest("v8_mm_push_arm", "Push on the arm link", _check_mm),
     ValidationTest("v9_mm_push_base", "Impulse on the base", _check_mm),
+    ValidationTest("v10_slip_turn", "Turn in place on a slipping base", _check_slip_turn),
 )
+"""The thesis's nine tests, then the slip base's turn in place (beside them)."""
 
 
 def get_test(name: str) -> ValidationTest:
@@ -288,6 +331,6 @@ def run_test(test: ValidationTest, scenario: Scenario | None = None) -> Validati
 
 
 def run_all(names: list[str] | None = None) -> list[ValidationResult]:
-    """Run the named tests (all nine by default)."""
+    """Run the named tests (all of them by default)."""
     tests = VALIDATION_TESTS if not names else tuple(get_test(n) for n in names)
     return [run_test(t) for t in tests]
