@@ -22,11 +22,13 @@ ARM_AXES = ("waist", "shoulder", "elbow")
 MM_AXES = ("base_linear", "base_angular", "waist", "shoulder", "elbow")
 
 
-def wholebody_ctp_scenario(duration: float = 20.0) -> Scenario:
-    """Whole-body CTP of the full robot at 1 kHz, encoder noise on (3 counts)."""
+def wholebody_ctp_scenario(duration: float = 20.0, base_model: str = "no_slip") -> Scenario:
+    """Whole-body CTP of the full robot at 1 kHz, encoder noise on (3 counts); ``base_model="slip"``: on the
+    slipping skid-steer base (the controller keeps the no-slip model)."""
     gains = {a: {"kp": 400.0, "kd": 40.0} for a in MM_AXES}
     return Scenario.model_validate({
-        "name": "bench_wholebody_ctp", "model": "mobile_manipulator",
+        "name": "bench_wholebody_ctp" if base_model == "no_slip" else "bench_wholebody_ctp_slip",
+        "model": "mobile_manipulator", "base_model": base_model,
         "controller": {"kind": "ctp_wholebody", "gains": gains},
         "reference": {a: {"kind": "min_jerk", "target": 0.5, "t0": 1.0, "duration": 2.0} for a in MM_AXES},
         "sensor": {"kind": "encoder", "noise_counts": 3, "seed": 1},
@@ -112,12 +114,15 @@ def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarr
 def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
     """All figures in one dict."""
     rtf_wb, wb_trace = realtime_factor(wholebody_ctp_scenario(), repeats)
+    rtf_slip, slip_trace = realtime_factor(wholebody_ctp_scenario(base_model="slip"), repeats)
     rtf_arm, arm_trace = realtime_factor(arm_pd_scenario(), repeats)
     result: dict[str, Any] = {
         "realtime_factor_wholebody_ctp": rtf_wb,
+        "realtime_factor_wholebody_ctp_slip": rtf_slip,
         "realtime_factor_arm_pd": rtf_arm,
         "speedup_vs_roboticstoolbox": None,
         "status_wholebody_ctp": wb_trace.status,
+        "status_wholebody_ctp_slip": slip_trace.status,
         "status_arm_pd": arm_trace.status,
     }
     try:

@@ -97,7 +97,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
-    nz = 2 * nv
+    nz = 2 * nv if ny <= 2 * nv + 2 else ny  # a slipping base's v_lat (last) feeds back: all columns
     y = y0.copy()
     sig = np.zeros((S_ROWS, max(nv, nu)))
     f0 = np.empty(ny)
