@@ -208,11 +208,11 @@ def test_bad_base_input_is_refused_naming_the_field() -> None:
         Scenario.model_validate({"base_model": "skid"})
     with pytest.raises(ValidationError, match="base_model"):
         Scenario.model_validate({"model": "arm", "base_model": "slip"})
-    with pytest.raises(ValidationError, match="base.tyre_friction"):
+    with pytest.raises(ValidationError, match=r"base\.tyre_friction"):
         Scenario.model_validate({"base_model": "slip", "params": {"base.tyre_friction": -0.2}})
-    with pytest.raises(ValidationError, match="base.slip_speed"):
+    with pytest.raises(ValidationError, match=r"base\.slip_speed"):
         Scenario.model_validate({"params": {"base.slip_speed": 0.0}})
-    with pytest.raises(ValidationError, match="base.model"):
+    with pytest.raises(ValidationError, match=r"base\.model"):
         Scenario.model_validate({"params": {"base.model": "tracks"}})
 
 
@@ -234,3 +234,17 @@ def test_mobile_manipulator_mass_matrix_is_the_full_planar_one() -> None:
     ref = slip_model(rigid)
     q = np.array([0.3, -0.2, 0.7, 0.4, 0.3, -0.6])
     np.testing.assert_allclose(ref.mass_matrix(q)[:5, :5], rigid.mass_matrix(q), rtol=0, atol=1e-14)
+
+
+def test_slip_costs_the_whole_body_ctp_its_perfect_model() -> None:
+    """On the no-slip plant the whole-body CTP's model is exact (e'' + Kd e' + Kp e = 0 from zero error: ITAE at
+    round-off); on the slipping plant the same controller meets forces its model lacks, and the base's turn
+    (where the tyres slide) pays most."""
+    from experiments.slip_study import run_cell, study_scenario
+
+    rigid = run_cell(study_scenario("ctp_wholebody", "no_slip", "continuous"))
+    slip = run_cell(study_scenario("ctp_wholebody", "slip", "continuous"))
+    assert rigid.status == slip.status == "finished"
+    assert max(rigid.itae.values()) < 1e-10 and rigid.max_lateral_speed == 0.0
+    assert slip.max_lateral_speed > 0.05
+    assert slip.itae["base_angular"] > 1e-5 and slip.itae["base_angular"] == max(slip.itae.values())
