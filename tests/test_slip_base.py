@@ -248,3 +248,29 @@ def test_slip_costs_the_whole_body_ctp_its_perfect_model() -> None:
     assert max(rigid.itae.values()) < 1e-10 and rigid.max_lateral_speed == 0.0
     assert slip.max_lateral_speed > 0.05
     assert slip.itae["base_angular"] > 1e-5 and slip.itae["base_angular"] == max(slip.itae.values())
+
+
+def test_one_rk4_step_per_period_resolves_the_friction_law() -> None:
+    """The regularisation keeps the tyre law non-stiff at 1 kHz: 1 and 8 RK4 steps per period agree."""
+    torques = {"tau_r": 6.0, "tau_l": -1.0}
+    coarse = Simulation(_scenario(torques=torques, duration=3.0)).advance(3000)["y"]
+    fine_sc = _scenario(torques=torques, duration=3.0)
+    fine_sc = fine_sc.model_copy(update={"timing": fine_sc.timing.model_copy(update={"substeps": 8})})
+    fine = Simulation(fine_sc).advance(3000)["y"]
+    assert np.max(np.abs(fine[:, -1])) > 0.05  # it does slide sideways
+    np.testing.assert_allclose(coarse, fine, rtol=0, atol=2e-6)
+
+
+def test_continuous_integrators_agree_on_the_slipping_plant() -> None:
+    """Whole-body CTP with the thesis's gains on the slipping plant: Radau IIA (fixed step) and ROS2 (adaptive)."""
+    from experiments.slip_study import study_scenario
+
+    base = study_scenario("ctp_wholebody", "slip", "continuous")
+    runs = []
+    for integrator in ("radau", "ros2"):
+        timing = base.timing.model_copy(update={"integrator": integrator, "duration": 3.0})
+        sim = Simulation(base.model_copy(update={"timing": timing}))
+        runs.append(sim.advance(3000)["y"])
+        assert sim.status == "running"
+    assert np.max(np.abs(runs[0][:, -1])) > 0.05
+    np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-6)

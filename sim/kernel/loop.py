@@ -465,7 +465,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
     nv = quantum.shape[0]
     ny = y0.shape[0]
     nu = U.shape[1]
-    nz = 2 * nv  # implicit part: positions and velocities (x, y never feed back)
+    nz = 2 * nv if ny <= 2 * nv + 2 else ny  # implicit part: positions and velocities (x, y never feed back; a slipping base's v_lat does)
     y = y0.copy()
     sig = np.zeros((S_ROWS, max(nv, nu)))
     f0 = np.empty(ny)
