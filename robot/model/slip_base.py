@@ -163,7 +163,9 @@ class SlipBaseModel:
         Turning in place about the base origin slides contact i sideways at
         ``wz x_i``; the Coulomb limit of the lateral moment is ``mu sum N_i |x_i|``,
         and the B matrix turns opposite torques +-tau into the yaw moment
-        ``tau (L/2Rr + L/2Rl)``.
+        ``tau (L/2Rr + L/2Rl)``. Exact for equal front and rear loads (the arm
+        on the base axis); with unequal loads the base breaks away earlier,
+        turning about a point shifted toward the heavier axle.
         """
         b = self.rigid.params.base
         yaw_per_torque = b.track / (2.0 * b.wheel_radius_right) + b.track / (2.0 * b.wheel_radius_left)
