@@ -309,17 +309,24 @@ VALIDATION_TESTS: tuple[ValidationTest, ...] = (
     ValidationTest("v7_mm_arm_falls", "Falling arm moves the base", _check_mm),
     ValidationTest("v8_mm_push_arm", "Push on the arm link", _check_mm),
     ValidationTest("v9_mm_push_base", "Impulse on the base", _check_mm),
+)
+"""The thesis's nine tests (the console's buttons, ``mmlab validate``, ``GET /validation-tests``)."""
+
+SLIP_TESTS: tuple[ValidationTest, ...] = (
     ValidationTest("v10_slip_turn", "Turn in place on a slipping base", _check_slip_turn),
 )
-"""The thesis's nine tests, then the slip base's turn in place (beside them)."""
+"""Beside the nine: checks of the slipping base (``base_model: slip``); by name through :func:`get_test`
+(``mmlab validate --only v10_slip_turn``, ``POST /sessions/{id}/tests/v10_slip_turn``)."""
+
+ALL_TESTS = VALIDATION_TESTS + SLIP_TESTS
 
 
 def get_test(name: str) -> ValidationTest:
     """Look a validation test up by name."""
-    for test in VALIDATION_TESTS:
+    for test in ALL_TESTS:
         if test.name == name:
             return test
-    raise KeyError(f"no validation test {name!r}; known: {', '.join(t.name for t in VALIDATION_TESTS)}")
+    raise KeyError(f"no validation test {name!r}; known: {', '.join(t.name for t in ALL_TESTS)}")
 
 
 def run_test(test: ValidationTest, scenario: Scenario | None = None) -> ValidationResult:
@@ -331,6 +338,6 @@ def run_test(test: ValidationTest, scenario: Scenario | None = None) -> Validati
 
 
 def run_all(names: list[str] | None = None) -> list[ValidationResult]:
-    """Run the named tests (all of them by default)."""
-    tests = VALIDATION_TESTS if not names else tuple(get_test(n) for n in names)
+    """Run the named tests (the nine and the slip base's by default)."""
+    tests = ALL_TESTS if not names else tuple(get_test(n) for n in names)
     return [run_test(t) for t in tests]

@@ -194,7 +194,7 @@ def test_cli_validate_subset(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert "v99_nothing" in _one_error_line(capsys)
 
 
-def test_cli_validate_all_ten_pass(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_validate_all_nine_pass(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "val"
     code = main(["validate", "--out", str(out)])
     printed = capsys.readouterr().out
@@ -202,9 +202,9 @@ def test_cli_validate_all_ten_pass(tmp_path: Path, capsys: pytest.CaptureFixture
     failed = {r["name"]: [c for c in r["checks"] if not c["passed"]] for r in report if not r["passed"]}
     assert code == 0 and not failed, failed
     assert [r["name"] for r in report] == [t.name for t in VALIDATION_TESTS]
-    assert len(report) == 10 and "10 passed, 0 failed" in printed  # the thesis's nine and the slip turn
+    assert len(report) == 9 and "9 passed, 0 failed" in printed
     assert all(r["checks"] for r in report)
-    assert len(list(out.glob("*.png"))) == 10
+    assert len(list(out.glob("*.png"))) == 9
 
 
 def test_cli_schema_prints_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

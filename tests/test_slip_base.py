@@ -274,3 +274,21 @@ def test_continuous_integrators_agree_on_the_slipping_plant() -> None:
         assert sim.status == "running"
     assert np.max(np.abs(runs[0][:, -1])) > 0.05
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-6)
+
+
+def test_v10_turn_in_place_check_passes_with_its_numbers() -> None:
+    from experiments.validation import get_test, run_test
+
+    result = run_test(get_test("v10_slip_turn"))
+    assert result.passed, [c.as_dict() for c in result.checks if not c.passed]
+    p = load_params()
+    tau_star = _breakaway_torque(p, p.base.mass + p.arm.m1 + p.arm.m2 + p.arm.m3)
+    assert result.numbers["breakaway_torque_predicted_Nm"] == pytest.approx(tau_star, rel=1e-12)
+    assert result.numbers["breakaway_torque_simulated_Nm"] == pytest.approx(tau_star, rel=1e-3)
+
+
+def test_cli_validate_only_v10(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from app.cli import main
+
+    assert main(["validate", "--out", str(tmp_path), "--only", "v10_slip_turn"]) == 0
+    assert "1 passed, 0 failed" in capsys.readouterr().out

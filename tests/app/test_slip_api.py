@@ -44,3 +44,12 @@ def test_a_run_on_the_slipping_base(client: TestClient) -> None:
 def test_bad_base_input_is_422_naming_the_field(client: TestClient, body: dict, field: str) -> None:
     r = client.post("/scenarios/run", json=body)
     assert r.status_code == 422 and field in r.text, r.text
+
+
+def test_a_session_runs_the_slip_turn_check(client: TestClient) -> None:
+    r = client.post("/sessions")
+    sid, secret = r.json()["id"], {"X-Session-Secret": r.json()["secret"]}
+    assert client.post(f"/sessions/{sid}/tests/v10_slip_turn", headers=secret).status_code == 200
+    view = client.post(f"/sessions/{sid}/advance", json={"seconds": 3.0}, headers=secret).json()
+    assert view["scenario"]["base_model"] == "slip"
+    assert view["snapshot"]["velocity"][1] > 1.0  # broke away and turns (terminal 1.92 rad/s)
