@@ -137,7 +137,9 @@ class DaskExecutor:
 
         futures = {self._client.submit(timed_chunk, problem, kp, kd, pure=False): i for i, (kp, kd) in enumerate(chunks)}
         try:
-            for fut in as_completed(futures):
+            # The client is not the default one (set_as_default=False): name its loop, or
+            # as_completed looks for a default client and finds none.
+            for fut in as_completed(futures, loop=self._client.loop):
                 rows, cpu = fut.result()
                 yield futures[fut], np.asarray(rows), float(cpu)
         finally:

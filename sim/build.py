@@ -24,6 +24,7 @@ from sim.kernel.signals import (
     DIST_BODY,
     DIST_COLUMNS,
     REF_EXPONENTIAL,
+    REF_FOURIER,
     REF_HOLD,
     REF_MINJERK,
     REF_RAMP,
@@ -86,6 +87,12 @@ def encode_reference(spec: ReferenceSpec | None, initial: float) -> tuple[int, n
     if spec.kind == "min_jerk":
         row[:4] = (spec.t0, y0, spec.target, spec.duration)
         return REF_MINJERK, row
+    if spec.kind == "fourier":
+        n = len(spec.sine)
+        row[:4] = (spec.t0, y0, 2.0 * np.pi / spec.period, n)
+        row[4 : 4 + n] = spec.sine
+        row[4 + n : 4 + 2 * n] = spec.cosine
+        return REF_FOURIER, row
     pts = spec.waypoints
     n = len(pts)
     row[0] = n
@@ -105,7 +112,7 @@ def snap_to_grid(times: np.ndarray | float, dt: float) -> np.ndarray:
 def snap_reference_times(kinds: np.ndarray, params: np.ndarray, dt: float) -> None:
     """Snap the switching times of encoded references (step/exponential t0, ramp t0 and t1) in place."""
     for i, kind in enumerate(kinds):
-        if kind in (REF_STEP, REF_EXPONENTIAL, REF_RAMP):
+        if kind in (REF_STEP, REF_EXPONENTIAL, REF_RAMP, REF_FOURIER):
             params[i, 0] = snap_to_grid(params[i, 0], dt)
         if kind == REF_RAMP:
             params[i, 3] = snap_to_grid(params[i, 3], dt)

@@ -30,6 +30,8 @@ MIN_RTOL = 1e-10
 MIN_ATOL = 1e-14
 """Tightest ROS2 tolerances: below them the error test is round-off and the adaptive step collapses."""
 ARM_AXES = ("waist", "shoulder", "elbow")
+MAX_HARMONICS = 20
+"""Most harmonics of a Fourier reference."""
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -70,7 +72,7 @@ class ControllerSpec(_Spec):
 class ReferenceSpec(_Spec):
     """Reference of one axis. ``start`` defaults to the axis's initial position."""
 
-    kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints"] = "step"
+    kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints", "fourier"] = "step"
     start: Finite | None = None
     target: Finite = 1.0
     t0: RunTime = 1.0
@@ -83,6 +85,12 @@ class ReferenceSpec(_Spec):
     t1: RunTime | None = None
     waypoints: list[tuple[RunTime, Finite]] = Field(default_factory=list, max_length=64)
     """(time s, position) pairs, times strictly increasing; min-jerk between them."""
+    period: TimeSpan = 10.0
+    """Fourier: base period (s) of the series."""
+    sine: list[Finite] = Field(default_factory=list, max_length=MAX_HARMONICS)
+    """Fourier: a_l, position amplitude of sin(l w (t - t0)) (rad or m), l = 1..L."""
+    cosine: list[Finite] = Field(default_factory=list, max_length=MAX_HARMONICS)
+    """Fourier: b_l, position amplitude of 1 - cos(l w (t - t0)); the series starts at ``start``."""
 
     @model_validator(mode="after")
     def _check(self) -> ReferenceSpec:
@@ -92,6 +100,8 @@ class ReferenceSpec(_Spec):
             times = [w[0] for w in self.waypoints]
             if any(b <= a for a, b in itertools.pairwise(times)) or times[0] < 0:
                 raise ValueError("waypoints: times must be >= 0 and strictly increasing")
+        if self.kind == "fourier" and (not self.sine or len(self.sine) != len(self.cosine)):
+            raise ValueError("fourier: give sine and cosine amplitudes, as many of each (at least one)")
         if self.kind == "ramp" and self.t1 is not None and self.t1 < self.t0:
             raise ValueError("t1 must not be before t0")
         return self
@@ -274,6 +284,10 @@ class Scenario(_Spec):
             elif spec.kind == "waypoints":
                 for i, (_, q) in enumerate(spec.waypoints):
                     check_joint_target(axis, q, f"reference.{axis}.waypoints.{i}", limits)
+            elif spec.kind == "fourier":
+                start = self.initial.positions.get(axis, 0.0) if spec.start is None else spec.start
+                for q in fourier_extremes(start, spec.period, spec.sine, spec.cosine):
+                    check_joint_target(axis, q, f"reference.{axis}.sine/cosine (the series' reach)", limits)
 
     # ----- io -----------------------------------------------------------
     @classmethod
@@ -321,6 +335,18 @@ def check_joint_target(axis: str, value: float, field: str, limits: dict[str, tu
     if not lo <= value <= hi:
         raise ValueError(f"{field}: {value:g} rad is outside the {axis} joint's range {lo:.4g} to {hi:.4g} rad "
                          "(arm.joint_limits)")
+
+
+def fourier_extremes(start: float, period: float, sine: list[float], cosine: list[float]) -> tuple[float, float]:
+    """Lowest and highest position of a Fourier reference over one period (sampled at 2000 points)."""
+    import numpy as np
+
+    s = np.linspace(0.0, period, 2001)
+    w = 2.0 * np.pi / period
+    q = np.full_like(s, start)
+    for k, (a, b) in enumerate(zip(sine, cosine, strict=True)):
+        q += a * np.sin((k + 1) * w * s) + b * (1.0 - np.cos((k + 1) * w * s))
+    return float(q.min()), float(q.max())
 
 
 def scenario_json_schema() -> dict[str, Any]:

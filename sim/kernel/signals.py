@@ -11,6 +11,8 @@ code   kind          params
 3      ramp          t0, y0, rate, t1      (rate from t0 to t1, then hold)
 4      min-jerk      t0, y0, y1, T         (quintic, zero v and a at both ends)
 5      waypoints     n, t_1..t_n, y_1..y_n (min-jerk between successive points)
+6      fourier       t0, y0, w, L, a_1..a_L, b_1..b_L
+                     (y0 + sum_l a_l sin(l w s) + b_l (1 - cos(l w s)), s = t - t0)
 =====  ============  =========================================================
 
 Disturbance rows: ``[kind, target, t0, t1, fx, fy, fz, nx, ny, nz, px, py, pz]``;
@@ -27,6 +29,7 @@ from numba import njit
 from sim.kernel.dynamics import B_PARENT, BODY, G_TD, H_NB, H_NV, HEADER, INNER, ws_layout
 
 REF_HOLD, REF_STEP, REF_EXPONENTIAL, REF_RAMP, REF_MINJERK, REF_WAYPOINTS = 0, 1, 2, 3, 4, 5
+REF_FOURIER = 6
 DIST_AXIS, DIST_BODY = 0, 1
 DIST_COLUMNS = 13
 
@@ -44,6 +47,23 @@ def _minjerk(t: float, t0: float, y0: float, y1: float, T: float) -> tuple[float
     p = y0 + d * (10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2)
     v = d / T * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)
     a = d / (T * T) * (60.0 * s - 180.0 * s2 + 120.0 * s3)
+    return p, v, a
+
+
+@njit(cache=True)
+def _fourier(t: float, prm: np.ndarray) -> tuple[float, float, float]:
+    t0, y0, w, n = prm[0], prm[1], prm[2], int(prm[3])
+    if t <= t0:
+        return y0, 0.0, 0.0
+    s = t - t0
+    p, v, a = y0, 0.0, 0.0
+    for k in range(n):
+        lw = (k + 1) * w
+        sn, cs = np.sin(lw * s), np.cos(lw * s)
+        ak, bk = prm[4 + k], prm[4 + n + k]
+        p += ak * sn + bk * (1.0 - cs)
+        v += lw * (ak * cs + bk * sn)
+        a += lw * lw * (bk * cs - ak * sn)
     return p, v, a
 
 
@@ -70,6 +90,8 @@ def reference_axis(kind: int, prm: np.ndarray, t: float) -> tuple[float, float, 
         return y0 + rate * (t - t0), rate, 0.0
     if kind == 4:
         return _minjerk(t, prm[0], prm[1], prm[2], prm[3])
+    if kind == 6:
+        return _fourier(t, prm)
     n = int(prm[0])
     if t <= prm[1]:
         return prm[1 + n], 0.0, 0.0

@@ -1,0 +1,102 @@
+"""Base identification: mass, yaw inertia Jb, Cv and Cw from wheel-torque runs.
+
+The thesis's base (eqs. 2.13-2.14, B matrix eq. 2.15):
+``m v' + Cv v = F``, ``F = tau_r/(2 Rr) + tau_l/(2 Rl)`` (half the physical
+traction, as the thesis writes it) and ``Jb w' + Cw w = tau``, ``tau = L
+(tau_r/(2 Rr) - tau_l/(2 Rl))``. Both are linear in (m, Cv) and (Jb, Cw):
+least squares on the filtered first-order responses of s and phi, stacked
+over the logs. The wheel radii and track are geometry, taken from the prior.
+With the arm on board (a mobile-manipulator log) the wheels move base and
+arm together: the arm's share of the linear mass and yaw inertia, from the
+prior model at the log's mean arm pose, is subtracted (the arm held still).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from experiments.identification.estimate import Estimate, condition_number, identifiable_columns
+from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask, lowpass
+from experiments.identification.logs import ARM_AXES, Log
+from robot.model import load_mobile_manipulator
+from robot.params import RobotParams, load_params
+
+MIN_SPEED = {"linear": 1e-2, "angular": 1e-2}
+"""A direction is unidentifiable when its speed never exceeds this (m/s, rad/s) in the logs."""
+
+
+@dataclass
+class BaseResult:
+    estimates: list[Estimate]
+    condition: dict[str, float | None]
+    residual_rms: dict[str, float | None]
+    notes: list[str] = field(default_factory=list)
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Per direction: (measured generalized force, model prediction) rows, for the residual plot."""
+
+    def overlay(self) -> dict:
+        keys = {"mass": "base.mass", "yaw_inertia": "base.yaw_inertia", "Cv": "base.linear_friction",
+                "Cw": "base.angular_friction"}
+        return {keys[e.name]: float(e.value) for e in self.estimates if e.identifiable and e.value is not None}
+
+
+def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: float = CUTOFF_HZ,
+                  truth: RobotParams | None = None) -> BaseResult:
+    """Identify (m, Cv) and (Jb, Cw) from logs with base positions and wheel torques."""
+    p = prior or load_params()
+    b = p.base
+    rows: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"linear": [], "angular": []}
+    arm_share = {"linear": [], "angular": []}
+    peak = {"linear": 0.0, "angular": 0.0}
+    mm = load_mobile_manipulator(p) if any(log.has_arm for log in logs) else None
+    for log in logs:
+        dt = float(np.mean(np.diff(log.t)))
+        pos = np.column_stack([log.positions["base_linear"], log.positions["base_angular"]])
+        _, vel, acc = derivatives(pos, dt, cutoff_hz)
+        tr, tl = log.torques["tau_r"], log.torques["tau_l"]
+        gen = np.column_stack([tr / (2 * b.wheel_radius_right) + tl / (2 * b.wheel_radius_left),
+                               b.track * (tr / (2 * b.wheel_radius_right) - tl / (2 * b.wheel_radius_left))])
+        gen = lowpass(gen, dt, cutoff_hz)
+        keep = edge_mask(len(log.t), dt)
+        for j, d in enumerate(("linear", "angular")):
+            rows[d].append((np.column_stack([acc[keep, j], vel[keep, j]]), gen[keep, j]))
+            peak[d] = max(peak[d], float(np.max(np.abs(vel[keep, j]))))
+        if log.has_arm and mm is not None:
+            q_arm = np.array([np.mean(log.positions[a]) for a in ARM_AXES])
+            M = mm.mass_matrix(np.array([0.0, 0.0, 0.0, *q_arm]))
+            arm_share["linear"].append(M[0, 0] - b.mass)
+            arm_share["angular"].append(M[1, 1] - b.yaw_inertia)
+    names = {"linear": ("mass", "Cv"), "angular": ("yaw_inertia", "Cw")}
+    true = {"mass": None, "Cv": None, "yaw_inertia": None, "Cw": None}
+    if truth is not None:
+        true = {"mass": truth.base.mass, "Cv": truth.base.linear_friction,
+                "yaw_inertia": truth.base.yaw_inertia, "Cw": truth.base.angular_friction}
+    estimates: list[Estimate] = []
+    cond: dict[str, float | None] = {}
+    rms: dict[str, float | None] = {}
+    notes = []
+    series = {}
+    for d in ("linear", "angular"):
+        A = np.concatenate([r[0] for r in rows[d]])
+        y = np.concatenate([r[1] for r in rows[d]])
+        if peak[d] < MIN_SPEED[d] or not identifiable_columns(A).all():
+            cond[d], rms[d] = None, None
+            why = (f"not identifiable: the base's {d} speed never exceeds {MIN_SPEED[d]:g} in these logs "
+                   "(a run that drives it is needed)")
+            estimates += [Estimate(n, None, None, False, true[n], why) for n in names[d]]
+            continue
+        theta, *_ = np.linalg.lstsq(A, y, rcond=None)
+        r = y - A @ theta
+        sigma2 = float(r @ r) / max(A.shape[0] - 2, 1)
+        se = np.sqrt(np.diag(sigma2 * np.linalg.inv(A.T @ A)))
+        share = float(np.mean(arm_share[d])) if arm_share[d] else 0.0
+        if share:
+            notes.append(f"{names[d][0]}: the arm's share {share:.4g} (prior model, mean arm pose) subtracted")
+        estimates.append(Estimate(names[d][0], float(theta[0]) - share, float(se[0]), True, true[names[d][0]]))
+        estimates.append(Estimate(names[d][1], float(theta[1]), float(se[1]), True, true[names[d][1]]))
+        cond[d] = condition_number(A)
+        rms[d] = float(np.sqrt(np.mean(r**2)))
+        series[d] = (y, A @ theta)
+    return BaseResult(estimates, cond, rms, notes, series)

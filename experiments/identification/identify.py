@@ -1,0 +1,127 @@
+"""Identify what a set of logs can tell: arm, base, or (positions only) the servo lag."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.identification.arm import ArmResult, identify_arm
+from experiments.identification.base import BaseResult, identify_base
+from experiments.identification.estimate import Estimate
+from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask
+from experiments.identification.logs import ARM_AXES, BASE_AXES, Log, LogError, read_log
+from robot.model import load_arm
+from robot.params import load_params
+
+NO_TORQUE = ("not identifiable: the log has no applied torques (a robot driven by position or velocity "
+             "targets, e.g. the real or emulated robots): inertias and friction need the torque")
+
+
+@dataclass
+class IdentificationResult:
+    """Everything identified from a set of logs."""
+
+    logs: list[str]
+    arm: ArmResult | None = None
+    base: BaseResult | None = None
+    unidentified: list[Estimate] = field(default_factory=list)
+    servo_lag: list[Estimate] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def overlay(self) -> dict[str, Any]:
+        """Params overrides (dotted keys) accepted by ``Scenario.params`` and ``controller.model_params``."""
+        out: dict[str, Any] = {}
+        if self.arm is not None:
+            out.update(self.arm.overlay(load_arm(overrides=self.prior_overrides)))
+        if self.base is not None:
+            out.update(self.base.overlay())
+        return out
+
+    prior_overrides: dict[str, Any] = field(default_factory=dict)
+
+    def estimates(self) -> list[Estimate]:
+        out: list[Estimate] = []
+        if self.arm is not None:
+            out += self.arm.physical
+        if self.base is not None:
+            out += self.base.estimates
+        return out + self.unidentified + self.servo_lag
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"logs": self.logs, "parameters": [e.as_dict() for e in self.estimates()],
+                             "overlay": self.overlay(), "notes": self.notes}
+        if self.arm is not None:
+            d["arm"] = {"condition_number": self.arm.condition_physical, "rows": self.arm.rows,
+                        "residual_rms": dict(zip(ARM_AXES, self.arm.residual_rms, strict=True)),
+                        "cutoff_hz": self.arm.cutoff_hz,
+                        "base_parameters": [e.as_dict() for e in self.arm.base],
+                        "base_parameters_condition_number": self.arm.condition_base, "notes": self.arm.notes}
+        if self.base is not None:
+            d["base"] = {"condition_number": self.base.condition, "residual_rms": self.base.residual_rms,
+                         "notes": self.base.notes}
+        return d
+
+
+def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, Any] | None = None,
+                  truth_overrides: dict[str, Any] | None = None, coulomb: bool = False,
+                  cutoff_hz: float = CUTOFF_HZ) -> IdentificationResult:
+    """Identify from logs (paths or :class:`Log`). ``truth_overrides``: the parameters a simulated log was
+    made with (``{}`` = the params file), put beside the estimates; ``None`` = truth unknown."""
+    if not sources:
+        raise LogError("no logs given")
+    logs = [s if isinstance(s, Log) else read_log(s) for s in sources]
+    prior_overrides = dict(prior_overrides or {})
+    prior = load_params(prior_overrides)
+    truth = load_params(truth_overrides) if truth_overrides is not None else None
+    res = IdentificationResult([lg.path for lg in logs], prior_overrides=prior_overrides)
+    arm_logs = [lg for lg in logs if lg.has_arm and lg.arm_torques_known()]
+    base_logs = [lg for lg in logs if lg.has_base and lg.base_torques_known()]
+    if arm_logs:
+        res.arm = identify_arm(arm_logs, load_arm(prior), coulomb, cutoff_hz,
+                               load_arm(truth) if truth is not None else None)
+    elif any(lg.has_arm for lg in logs):
+        res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
+                             for n in ("arm.m1", "arm.m2", "arm.m3", "arm.friction", "arm.armature")]
+    if base_logs:
+        res.base = identify_base(base_logs, prior, cutoff_hz, truth)
+    elif any(lg.has_base for lg in logs):
+        res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
+                             for n in ("base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction")]
+    position_only = [lg for lg in logs if lg not in arm_logs and lg not in base_logs]
+    if position_only:
+        res.servo_lag = servo_lag(position_only, cutoff_hz)
+        res.notes.append(f"{len(position_only)} log(s) without torques: only each axis's closed-loop lag "
+                         "(reference to measured position, first order) is identifiable from them")
+    return res
+
+
+def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
+    """First-order lag T (s) per axis of measured position behind the reference: q' = (r - q)/T, least squares."""
+    out = []
+    for axis in ARM_AXES + BASE_AXES:
+        xs, ys = [], []
+        for log in logs:
+            if axis not in log.positions or axis not in log.references:
+                continue
+            dt = float(np.mean(np.diff(log.t)))
+            qf, qd, _ = derivatives(log.positions[axis][:, None], dt, cutoff_hz)
+            keep = edge_mask(len(log.t), dt)
+            xs.append((log.references[axis][:, None] - qf)[keep, 0])
+            ys.append(qd[keep, 0])
+        if not xs:
+            continue
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        if np.max(np.abs(x)) < 1e-4 or np.max(np.abs(y)) < 1e-4:
+            out.append(Estimate(f"lag_{axis}", None, None, False, None, "not identifiable: the axis never moved"))
+            continue
+        k = float(x @ y / (x @ x))
+        r = y - k * x
+        se_k = float(np.sqrt((r @ r) / max(x.size - 1, 1) / (x @ x)))
+        if k <= 0:
+            out.append(Estimate(f"lag_{axis}", None, None, False, None, "not identifiable: no first-order lag fits"))
+            continue
+        out.append(Estimate(f"lag_{axis}", 1.0 / k, se_k / k**2, True, None, "s, reference to measured position"))
+    return out
