@@ -309,6 +309,125 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----- identification and robustness ------------------------------------------------------
+
+
+def _overrides_file(ref: str | None, what: str) -> dict | None:
+    """A params overlay YAML (dotted keys), ``default`` for the params file as is, or None."""
+    import yaml
+
+    if ref is None:
+        return None
+    if ref == "default":
+        return {}
+    try:
+        data = yaml.safe_load(Path(ref).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise UserError(f"{what}: cannot read {ref}: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{what}: {ref} must hold a mapping of dotted parameter keys")
+    return data
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from experiments.identification import identify_logs
+    from experiments.identification.logs import LogError
+    from experiments.identification.report import write_outputs
+
+    try:
+        res = identify_logs(args.logs, prior_overrides=_overrides_file(args.prior, "--prior"),
+                            truth_overrides=_overrides_file(args.truth, "--truth"), coulomb=args.coulomb,
+                            cutoff_hz=args.cutoff)
+    except LogError as exc:
+        raise UserError(str(exc)) from None
+    except KeyError as exc:
+        raise UserError(str(exc.args[0])) from None
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    written = write_outputs(res, args.out)
+    print(f"{'parameter':<22}{'identified':>14}{'std. error':>12}{'truth':>10}{'error %':>10}")
+    for e in res.estimates():
+        d = e.as_dict()
+        val = "not identifiable" if e.value is None else f"{e.value:.6g}"
+        se = "" if e.std_error is None else f"{e.std_error:.2g}"
+        truth = "" if e.truth is None else f"{e.truth:.5g}"
+        rel = "" if d["relative_error"] is None else f"{100 * d['relative_error']:+.3f}"
+        print(f"{e.name:<22}{val:>14}{se:>12}{truth:>10}{rel:>10}")
+    if res.arm is not None:
+        print(f"arm regressor condition number {res.arm.condition_physical:.4g} ({res.arm.rows} rows)")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def cmd_excitation(args: argparse.Namespace) -> int:
+    import yaml
+
+    from experiments.identification.excitation import excitation_scenario, optimise_excitation
+
+    try:
+        exc = optimise_excitation(harmonics=args.harmonics, period=args.period, seed=args.seed)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(yaml.safe_dump(excitation_scenario(exc, duration=args.duration), sort_keys=False))
+    print(f"condition number {exc.initial_condition:.4g} -> {exc.condition:.4g}; wrote {args.out}")
+    return 0
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from experiments.robustness import RobustnessSpec, robustness_bench, run_study
+
+    if args.bench:
+        r = robustness_bench(runs=args.bench_runs, scheduler=args.scheduler)
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"{r['runs']} whole-body CTP runs of {r['duration_s']:g} s at {r['rate_hz']:g} Hz: "
+                  f"{r['seconds']:.1f} s wall ({r['runs_per_s']:.1f} runs/s, {r['threads']} threads)")
+        return 0
+    try:
+        spec = RobustnessSpec(levels=tuple(args.levels), samples=args.samples, seed=args.seed,
+                              identified=_overrides_file(args.identified, "--identified"))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    written = run_study(spec, args.out, scheduler=args.scheduler, progress=not args.quiet)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def add_study_parsers(sub: argparse._SubParsersAction) -> None:
+    """``identify``, ``excitation`` and ``robustness`` subcommands."""
+    p = sub.add_parser("identify", help="identify the robot's parameters from logs (trace CSVs)")
+    p.add_argument("logs", nargs="+", help="trace CSVs (mmlab run / REST) or CSVs with t, positions and torques")
+    p.add_argument("--out", default="out/identify", help="output folder (default: out/identify)")
+    p.add_argument("--truth", help="the parameters a simulated log was made with: an overlay YAML or 'default'")
+    p.add_argument("--prior", help="overlay YAML of the prior (geometry and fallback values)")
+    p.add_argument("--coulomb", action="store_true", help="also identify Coulomb friction")
+    p.add_argument("--cutoff", type=float, default=8.0, help="zero-phase low-pass cut-off (Hz, default 8)")
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser("excitation", help="optimise a Fourier excitation trajectory and write its scenario")
+    p.add_argument("--out", default="out/identify_arm_excitation.yaml")
+    p.add_argument("--harmonics", type=int, default=5)
+    p.add_argument("--period", type=float, default=10.0, help="base period (s)")
+    p.add_argument("--duration", type=float, default=30.0, help="scenario length (s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_excitation)
+
+    p = sub.add_parser("robustness", help="Monte-Carlo over model errors: PD vs decoupled vs whole-body CTP")
+    p.add_argument("--out", default="out/robustness", help="output folder (default: out/robustness)")
+    p.add_argument("--levels", type=float, nargs="+", default=[5.0, 10.0, 20.0, 30.0], help="prior errors, +-%%")
+    p.add_argument("--samples", type=int, default=500, help="samples per level (default 500)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--identified", help="overlay YAML of an identified model (default: identify it first)")
+    p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port (default: this process)")
+    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--bench", action="store_true", help="time whole-body CTP runs batched over samples")
+    p.add_argument("--bench-runs", type=int, default=1000)
+    p.add_argument("--json", action="store_true", help="--bench: print one JSON object")
+    p.set_defaults(func=cmd_robustness)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mmlab", description="Mobile manipulator control lab")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -399,6 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--simulated-time", action="store_true",
                    help="emulated: run the emulators in this process on a simulated clock (deterministic, no real-time limits)")
     p.set_defaults(func=cmd_lab_protocol)
+    add_study_parsers(sub)
     return parser
 
 

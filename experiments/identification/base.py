@@ -37,9 +37,7 @@ class BaseResult:
     """Per direction: (measured generalized force, model prediction) rows, for the residual plot."""
 
     def overlay(self) -> dict:
-        keys = {"mass": "base.mass", "yaw_inertia": "base.yaw_inertia", "Cv": "base.linear_friction",
-                "Cw": "base.angular_friction"}
-        return {keys[e.name]: float(e.value) for e in self.estimates if e.identifiable and e.value is not None}
+        return {e.name: float(e.value) for e in self.estimates if e.identifiable and e.value is not None}
 
 
 def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: float = CUTOFF_HZ,
@@ -68,11 +66,11 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
             M = mm.mass_matrix(np.array([0.0, 0.0, 0.0, *q_arm]))
             arm_share["linear"].append(M[0, 0] - b.mass)
             arm_share["angular"].append(M[1, 1] - b.yaw_inertia)
-    names = {"linear": ("mass", "Cv"), "angular": ("yaw_inertia", "Cw")}
-    true = {"mass": None, "Cv": None, "yaw_inertia": None, "Cw": None}
+    names = {"linear": ("base.mass", "base.linear_friction"), "angular": ("base.yaw_inertia", "base.angular_friction")}
+    true: dict[str, float | None] = dict.fromkeys(names["linear"] + names["angular"])
     if truth is not None:
-        true = {"mass": truth.base.mass, "Cv": truth.base.linear_friction,
-                "yaw_inertia": truth.base.yaw_inertia, "Cw": truth.base.angular_friction}
+        true = {"base.mass": truth.base.mass, "base.linear_friction": truth.base.linear_friction,
+                "base.yaw_inertia": truth.base.yaw_inertia, "base.angular_friction": truth.base.angular_friction}
     estimates: list[Estimate] = []
     cond: dict[str, float | None] = {}
     rms: dict[str, float | None] = {}

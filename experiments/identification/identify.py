@@ -99,7 +99,11 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
 
 
 def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
-    """First-order lag T (s) per axis of measured position behind the reference: q' = (r - q)/T, least squares."""
+    """Lag d (s) per axis of the measured position behind the reference, r(t) - q(t) = d r'(t) (least squares).
+
+    The first-order term of q(t) = r(t - d); for a first-order servo q' = (r - q)/T it gives d = T at
+    low frequency. Needs the reference columns (``ref_<axis>``) and a reference that moves.
+    """
     out = []
     for axis in ARM_AXES + BASE_AXES:
         xs, ys = [], []
@@ -107,21 +111,19 @@ def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
             if axis not in log.positions or axis not in log.references:
                 continue
             dt = float(np.mean(np.diff(log.t)))
-            qf, qd, _ = derivatives(log.positions[axis][:, None], dt, cutoff_hz)
+            both = np.column_stack([log.references[axis], log.positions[axis]])
+            filt, vel, _ = derivatives(both, dt, cutoff_hz)
             keep = edge_mask(len(log.t), dt)
-            xs.append((log.references[axis][:, None] - qf)[keep, 0])
-            ys.append(qd[keep, 0])
+            xs.append(vel[keep, 0])
+            ys.append(filt[keep, 0] - filt[keep, 1])
         if not xs:
             continue
         x, y = np.concatenate(xs), np.concatenate(ys)
-        if np.max(np.abs(x)) < 1e-4 or np.max(np.abs(y)) < 1e-4:
-            out.append(Estimate(f"lag_{axis}", None, None, False, None, "not identifiable: the axis never moved"))
+        if np.max(np.abs(x)) < 1e-3:
+            out.append(Estimate(f"lag_{axis}", None, None, False, None, "not identifiable: the reference never moved"))
             continue
-        k = float(x @ y / (x @ x))
-        r = y - k * x
-        se_k = float(np.sqrt((r @ r) / max(x.size - 1, 1) / (x @ x)))
-        if k <= 0:
-            out.append(Estimate(f"lag_{axis}", None, None, False, None, "not identifiable: no first-order lag fits"))
-            continue
-        out.append(Estimate(f"lag_{axis}", 1.0 / k, se_k / k**2, True, None, "s, reference to measured position"))
+        d = float(x @ y / (x @ x))
+        r = y - d * x
+        se = float(np.sqrt((r @ r) / max(x.size - 1, 1) / (x @ x)))
+        out.append(Estimate(f"lag_{axis}", d, se, True, None, "s, measured position behind the reference"))
     return out
