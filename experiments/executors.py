@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import as_completed as as_completed_local
 from multiprocessing import get_context
 from typing import Any, Protocol
 
@@ -61,6 +62,8 @@ class SweepExecutor(Protocol):
 
     def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]: ...
 
+    def map(self, fn: Callable[..., Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]: ...
+
     def close(self) -> None: ...
 
 
@@ -68,6 +71,11 @@ class InlineExecutor:
     """Chunks one after the other in this process (numba threads use every core)."""
 
     name = "inline"
+
+    def map(self, fn: Callable[..., Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """``(index, fn(item))`` for each item, in order."""
+        for i, item in enumerate(items):
+            yield i, fn(item)
 
     def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]:
         for i, (kp, kd) in enumerate(chunks):
@@ -92,6 +100,16 @@ class ProcessExecutor:
         self.workers = max(1, workers or cores)
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
                                          initializer=_init_worker, initargs=(max(1, cores // self.workers),))
+
+    def map(self, fn: Callable[..., Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """``(index, fn(item))`` as the worker processes finish them (any order)."""
+        futures = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+        try:
+            for fut in as_completed_local(futures):
+                yield futures[fut], fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
 
     def run(self, problem: AxisTuningProblem, chunks: Sequence[Chunk]) -> Iterator[tuple[int, np.ndarray, float]]:
         pending: dict[Future[tuple[np.ndarray, float]], int] = {}
@@ -142,6 +160,18 @@ class DaskExecutor:
             for fut in as_completed(futures, loop=self._client.loop):
                 rows, cpu = fut.result()
                 yield futures[fut], np.asarray(rows), float(cpu)
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def map(self, fn: Callable[..., Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """``(index, fn(item))`` as the cluster's workers finish them (any order)."""
+        from distributed import as_completed
+
+        futures = {self._client.submit(fn, item, pure=False): i for i, item in enumerate(items)}
+        try:
+            for fut in as_completed(futures, loop=self._client.loop):
+                yield futures[fut], fut.result()
         finally:
             for fut in futures:
                 fut.cancel()

@@ -35,6 +35,8 @@ class BaseResult:
     notes: list[str] = field(default_factory=list)
     series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     """Per direction: (measured generalized force, model prediction) rows, for the residual plot."""
+    arm_share: dict[str, float] = field(default_factory=dict)
+    """The arm's share subtracted from the mass and yaw inertia (prior model), by parameter key."""
 
     def overlay(self) -> dict:
         return {e.name: float(e.value) for e in self.estimates if e.identifiable and e.value is not None}
@@ -46,9 +48,8 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
     p = prior or load_params()
     b = p.base
     rows: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"linear": [], "angular": []}
-    arm_share = {"linear": [], "angular": []}
+    shares: dict[str, list[float]] = {"linear": [], "angular": []}
     peak = {"linear": 0.0, "angular": 0.0}
-    mm = load_mobile_manipulator(p) if any(log.has_arm for log in logs) else None
     for log in logs:
         dt = float(np.mean(np.diff(log.t)))
         pos = np.column_stack([log.positions["base_linear"], log.positions["base_angular"]])
@@ -61,11 +62,10 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
         for j, d in enumerate(("linear", "angular")):
             rows[d].append((np.column_stack([acc[keep, j], vel[keep, j]]), gen[keep, j]))
             peak[d] = max(peak[d], float(np.max(np.abs(vel[keep, j]))))
-        if log.has_arm and mm is not None:
-            q_arm = np.array([np.mean(log.positions[a]) for a in ARM_AXES])
-            M = mm.mass_matrix(np.array([0.0, 0.0, 0.0, *q_arm]))
-            arm_share["linear"].append(M[0, 0] - b.mass)
-            arm_share["angular"].append(M[1, 1] - b.yaw_inertia)
+        if log.has_arm:
+            share = arm_share(p, np.array([np.mean(log.positions[a]) for a in ARM_AXES]))
+            shares["linear"].append(share["base.mass"])
+            shares["angular"].append(share["base.yaw_inertia"])
     names = {"linear": ("base.mass", "base.linear_friction"), "angular": ("base.yaw_inertia", "base.angular_friction")}
     true: dict[str, float | None] = dict.fromkeys(names["linear"] + names["angular"])
     if truth is not None:
@@ -76,6 +76,7 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
     rms: dict[str, float | None] = {}
     notes = []
     series = {}
+    share_key: dict[str, float] = {}
     for d in ("linear", "angular"):
         A = np.concatenate([r[0] for r in rows[d]])
         y = np.concatenate([r[1] for r in rows[d]])
@@ -89,7 +90,8 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
         r = y - A @ theta
         sigma2 = float(r @ r) / max(A.shape[0] - 2, 1)
         se = np.sqrt(np.diag(sigma2 * np.linalg.inv(A.T @ A)))
-        share = float(np.mean(arm_share[d])) if arm_share[d] else 0.0
+        share = float(np.mean(shares[d])) if shares[d] else 0.0
+        share_key[names[d][0]] = share
         if share:
             notes.append(f"{names[d][0]}: the arm's share {share:.4g} (prior model, mean arm pose) subtracted")
         estimates.append(Estimate(names[d][0], float(theta[0]) - share, float(se[0]), True, true[names[d][0]]))
@@ -97,4 +99,10 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
         cond[d] = condition_number(A)
         rms[d] = float(np.sqrt(np.mean(r**2)))
         series[d] = (y, A @ theta)
-    return BaseResult(estimates, cond, rms, notes, series)
+    return BaseResult(estimates, cond, rms, notes, series, share_key)
+
+
+def arm_share(params: RobotParams, arm_pose: np.ndarray) -> dict[str, float]:
+    """The arm's part of the mass and yaw inertia the wheels move (prior model ``params``, arm at ``arm_pose``)."""
+    M = load_mobile_manipulator(params).mass_matrix(np.array([0.0, 0.0, 0.0, *arm_pose]))
+    return {"base.mass": float(M[0, 0] - params.base.mass), "base.yaw_inertia": float(M[1, 1] - params.base.yaw_inertia)}

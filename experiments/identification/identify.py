@@ -77,7 +77,11 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
     prior = load_params(prior_overrides)
     truth = load_params(truth_overrides) if truth_overrides is not None else None
     res = IdentificationResult([lg.path for lg in logs], prior_overrides=prior_overrides)
-    arm_logs = [lg for lg in logs if lg.has_arm and lg.arm_torques_known()]
+    moving = [lg for lg in logs if lg.has_arm and lg.has_base and _base_moves(lg)]
+    arm_logs = [lg for lg in logs if lg.has_arm and lg.arm_torques_known() and lg not in moving]
+    if moving:
+        res.notes.append(f"{len(moving)} log(s) left out of the arm's identification: the base moves in them and the "
+                         "arm's regressor is for a fixed mount")
     base_logs = [lg for lg in logs if lg.has_base and lg.base_torques_known()]
     if arm_logs:
         res.arm = identify_arm(arm_logs, load_arm(prior), coulomb, cutoff_hz,
@@ -90,12 +94,20 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
     elif any(lg.has_base for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction")]
-    position_only = [lg for lg in logs if lg not in arm_logs and lg not in base_logs]
+    position_only = [lg for lg in logs if lg not in arm_logs and lg not in base_logs and lg not in moving]
     if position_only:
         res.servo_lag = servo_lag(position_only, cutoff_hz)
         res.notes.append(f"{len(position_only)} log(s) without torques: only each axis's closed-loop lag "
                          "(reference to measured position, first order) is identifiable from them")
     return res
+
+
+BASE_STILL = 1e-3
+"""m or rad: a base that moves less than this in a log counts as a fixed mount for the arm."""
+
+
+def _base_moves(log: Log) -> bool:
+    return any(float(np.ptp(log.positions[a])) > BASE_STILL for a in BASE_AXES)
 
 
 def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
