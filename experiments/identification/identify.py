@@ -67,12 +67,17 @@ class IdentificationResult:
 
 def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, Any] | None = None,
                   truth_overrides: dict[str, Any] | None = None, coulomb: bool = False,
-                  cutoff_hz: float = CUTOFF_HZ) -> IdentificationResult:
+                  cutoff_hz: float = CUTOFF_HZ, torques_applied: bool = True) -> IdentificationResult:
     """Identify from logs (paths or :class:`Log`). ``truth_overrides``: the parameters a simulated log was
-    made with (``{}`` = the params file), put beside the estimates; ``None`` = truth unknown."""
+    made with (``{}`` = the params file), put beside the estimates; ``None`` = truth unknown.
+    ``torques_applied=False``: the torque columns are not what the robot received (a run on the real or
+    emulated robots, where CTP's torque only feeds the model that makes position targets); they are ignored."""
     if not sources:
         raise LogError("no logs given")
     logs = [s if isinstance(s, Log) else read_log(s) for s in sources]
+    if not torques_applied:
+        for lg in logs:
+            lg.torques = {}
     prior_overrides = dict(prior_overrides or {})
     prior = load_params(prior_overrides)
     truth = load_params(truth_overrides) if truth_overrides is not None else None
