@@ -305,11 +305,13 @@ def run_study(spec: RobustnessSpec, out: str | Path, scheduler: str | None = Non
 
 def robustness_bench(runs: int = 1000, scheduler: str | None = None, threads: int | None = None) -> dict[str, Any]:
     """Time ``runs`` whole-body CTP coupled-manoeuvre runs (10 s, 1 kHz, noise, saturation), each with its own
-    prior error (20 %) and noise seed, batched over samples."""
+    prior error (20 %) and noise seed, batched over samples. ``cpu_seconds``: this process's CPU time (all
+    threads; with a scheduler, the cluster's is not counted); ``load_average_1min``: how busy the machine was."""
     dirs = directions(runs, 99)
     items = [scenario_for("coupled", "ctp_wholebody", perturbed(dirs[i], 20.0), seed=i) for i in range(runs)]
     run_chunk(items[:1])  # compile / load the kernel outside the timing
     start = time.perf_counter()
+    cpu0 = time.process_time()
     if scheduler:
         rows = execute([({"level": 20.0, "model": "prior", "controller": "ctp_wholebody", "manoeuvre": "coupled",
                           "sample": i}, it) for i, it in enumerate(items)], scheduler)
@@ -319,6 +321,7 @@ def robustness_bench(runs: int = 1000, scheduler: str | None = None, threads: in
         res: Sequence[RunSummary] = run_ensemble(scen, threads)
         finished = sum(r.status == "finished" for r in res)
     seconds = time.perf_counter() - start
-    return {"runs": runs, "seconds": seconds, "runs_per_s": runs / seconds, "duration_s": 10.0, "rate_hz": 1000.0,
+    cpu = time.process_time() - cpu0
+    return {"runs": runs, "seconds": seconds, "cpu_seconds": cpu, "runs_per_s": runs / seconds, "duration_s": 10.0, "rate_hz": 1000.0,
             "controller": "ctp_wholebody", "finished": finished, "threads": threads or os.cpu_count() or 1,
             "scheduler": scheduler, "load_average_1min": os.getloadavg()[0]}
