@@ -246,37 +246,62 @@ def test_calibration_sequence(katana_emulator: Factory, closers: Closers) -> Non
     assert a[0] == hx("41 00 00") and a[-1] == hx("41 00 01")
 
 
-def test_disconnect_pty_detected_within_200ms(katana_emulator: Factory, closers: Closers) -> None:
-    emu = calibrated_arm(katana_emulator, "pty", throttle=True)
+def _detect_pty_disconnect(factory: Factory, closers: Closers) -> tuple[float, float]:
+    """Cut the pty under a connected driver: (s to the LinkLostError, s for a later call to fail)."""
+    emu = calibrated_arm(factory, "pty", throttle=True)
     driver = connect(emu, closers)
     driver.read_joint_angles()
     emu.drop_link()
     t0 = time.monotonic()
     with pytest.raises(LinkLostError, match="Katana link lost"):
-        while time.monotonic() - t0 < 2.0:
+        while time.monotonic() - t0 < 10.0:
             driver.read_joint_angles()
-    assert time.monotonic() - t0 < 0.2
+    detected = time.monotonic() - t0
     t1 = time.monotonic()
     with pytest.raises(LinkLostError):
         driver.read_positions()
-    assert time.monotonic() - t1 < 0.01  # flagged: later calls fail at once
+    return detected, time.monotonic() - t1
 
 
-def test_disconnect_tcp_detected_within_200ms(katana_emulator: Factory, closers: Closers) -> None:
-    emu = calibrated_arm(katana_emulator, "tcp")
+def _detect_tcp_disconnect(factory: Factory, closers: Closers) -> float:
+    """Close the TCP client under a connected driver: s to the LinkLostError; then reconnect."""
+    emu = calibrated_arm(factory, "tcp")
     driver = connect(emu, closers)
     driver.read_joint_angles()
     emu.disconnect_client()
     t0 = time.monotonic()
     with pytest.raises(LinkLostError):
-        while time.monotonic() - t0 < 2.0:
+        while time.monotonic() - t0 < 10.0:
             driver.read_joint_angles()
-    assert time.monotonic() - t0 < 0.2
+    detected = time.monotonic() - t0
     assert driver.link_error is not None
     driver.connect()  # reconnecting clears the flag
     assert driver.read_positions() == emu.counters()
+    return detected
 
 
+def test_disconnect_pty_is_detected_and_flagged(katana_emulator: Factory, closers: Closers) -> None:
+    _detect_pty_disconnect(katana_emulator, closers)
+
+
+def test_disconnect_tcp_is_detected_and_reconnect_clears_it(katana_emulator: Factory, closers: Closers) -> None:
+    _detect_tcp_disconnect(katana_emulator, closers)
+
+
+# ----- deadlines in wall-clock time (make test-realtime): a loaded machine's stalls would trip them -----
+@pytest.mark.realtime
+def test_disconnect_pty_detected_within_200ms(katana_emulator: Factory, closers: Closers) -> None:
+    detected, later = _detect_pty_disconnect(katana_emulator, closers)
+    assert detected < 0.2
+    assert later < 0.01  # flagged: later calls fail at once
+
+
+@pytest.mark.realtime
+def test_disconnect_tcp_detected_within_200ms(katana_emulator: Factory, closers: Closers) -> None:
+    assert _detect_tcp_disconnect(katana_emulator, closers) < 0.2
+
+
+@pytest.mark.realtime
 def test_tcp_read_rate(katana_emulator: Factory, closers: Closers) -> None:
     emu = calibrated_arm(katana_emulator, "tcp")
     driver = connect(emu, closers)

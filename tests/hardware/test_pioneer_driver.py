@@ -115,6 +115,7 @@ def test_connect_reports_identity_config_and_disabled_motors(pioneer_emulator: F
     assert numbers[:5] == [0, 1, 2, 1, 0]  # SYNC0, SYNC1, SYNC2, OPEN, PULSE
 
 
+@pytest.mark.realtime  # a rate in wall-clock time: a stalled machine sends fewer SIPs in 0.6 s
 def test_sip_stream_runs_at_the_sip_cycle(pioneer_emulator: Factory, closers: Closers) -> None:
     emu = pioneer_emulator("pty", throttle=True)
     driver = connect(emu, closers, request_config=False)
@@ -232,36 +233,59 @@ def test_bad_packets_are_dropped_and_counted(pioneer_emulator: Factory, closers:
     assert driver.wait_for_state(newer_than=seq).seq > seq
 
 
-def test_disconnect_pty_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
-    emu = pioneer_emulator("pty", throttle=True)
+def _detect_pty_disconnect(factory: Factory, closers: Closers) -> float:
+    """Cut the pty under a connected driver: s to the link-lost callback; later calls must fail."""
+    emu = factory("pty", throttle=True)
     lost = threading.Event()
     driver = connect(emu, closers, default_timeouts=True, on_link_lost=lambda err: lost.set())
     driver.enable_motors()
     driver.wait_for_state()
     t0 = time.monotonic()
     emu.drop_link()
-    assert lost.wait(1.0)
-    assert time.monotonic() - t0 < 0.2
+    assert lost.wait(10.0)
+    detected = time.monotonic() - t0
     assert isinstance(driver.link_error, LinkLostError)
     assert "nothing received" in str(driver.link_error)
     with pytest.raises(LinkLostError, match="Pioneer link lost"):
         driver.set_velocity(0.1, 0.0)
     with pytest.raises(LinkLostError):
         driver.wait_for_state()
+    return detected
 
 
-def test_disconnect_tcp_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
-    emu = pioneer_emulator("tcp")
+def _detect_tcp_disconnect(factory: Factory, closers: Closers) -> float:
+    """Close the TCP client under a connected driver: s to the link-lost callback."""
+    emu = factory("tcp")
     lost = threading.Event()
     driver = connect(emu, closers, default_timeouts=True, on_link_lost=lambda err: lost.set())
     driver.wait_for_state()
     t0 = time.monotonic()
     emu.disconnect_client()
-    assert lost.wait(1.0)
-    assert time.monotonic() - t0 < 0.2
+    assert lost.wait(10.0)
+    detected = time.monotonic() - t0
     assert not driver.connected
     with pytest.raises(LinkLostError):
         driver.stop()
+    return detected
+
+
+def test_disconnect_pty_is_detected_and_flagged(pioneer_emulator: Factory, closers: Closers) -> None:
+    _detect_pty_disconnect(pioneer_emulator, closers)
+
+
+def test_disconnect_tcp_is_detected_and_flagged(pioneer_emulator: Factory, closers: Closers) -> None:
+    _detect_tcp_disconnect(pioneer_emulator, closers)
+
+
+# ----- deadlines and rates in wall-clock time (make test-realtime): a loaded machine's stalls would trip them -----
+@pytest.mark.realtime
+def test_disconnect_pty_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
+    assert _detect_pty_disconnect(pioneer_emulator, closers) < 0.2
+
+
+@pytest.mark.realtime
+def test_disconnect_tcp_detected_within_200ms(pioneer_emulator: Factory, closers: Closers) -> None:
+    assert _detect_tcp_disconnect(pioneer_emulator, closers) < 0.2
 
 
 def test_close_stops_robot_and_ends_session(pioneer_emulator: Factory, closers: Closers, transport: str) -> None:
@@ -319,6 +343,7 @@ def test_baud_cycling_finds_the_robot(pioneer_emulator: Factory, closers: Closer
     assert driver.identity is not None and driver.identity.subclass == "p3at-sh"
 
 
+@pytest.mark.realtime  # a duration in wall-clock time
 def test_throttled_bytes_take_wire_time(pioneer_emulator: Factory, closers: Closers) -> None:
     emu = pioneer_emulator("pty", throttle=True, name="MyP3AT")
     port = serial.serial_for_url(emu.url, baudrate=9600, timeout=0.01)
