@@ -18,7 +18,7 @@ def test_benchmark_scenarios_track_without_diverging(make) -> None:
 
 
 def test_toolbox_simulates_the_same_arm() -> None:
-    pytest.importorskip("roboticstoolbox")
+    """roboticstoolbox-python (in the test extra) is a second implementation of the arm's dynamics."""
     scenario = arm_pd_scenario(duration=1.0, noise=False)
     _, final = toolbox_arm_pd(scenario, 1.0)
     trace = run_scenario(scenario)

@@ -1,4 +1,7 @@
-"""End to end: the chapter-4 protocol on the emulated robots (short runs), in simulated and in real time."""
+"""End to end: the chapter-4 protocol on the emulated robots (short runs), in simulated and in real time.
+
+PD's ITAE per axis is checked against the ideal-servo loop on the run's own references
+(tests/servo_loop.py): within 10 % in simulated time (2-6 % measured), 25 % in real time."""
 
 from __future__ import annotations
 
@@ -10,19 +13,53 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from experiments.lab_protocol import ARM_AXES, ARM_START, lab_scenario
+from robot.vision.reference import BaseGoal
+from tests.servo_loop import pd_loop_itae, reference
 
 OBJECT = (2.6, 0.3, 0.3)
 
 
-def _check_report(out: Path) -> None:
+def expected_pd_itae(goal: dict, duration: float) -> dict[str, float]:
+    """ITAE per axis of the PD run to ``goal`` (the run's camera goal) under the ideal-servo loop."""
+    xy = goal["object_xy"]
+    base = BaseGoal(tuple(xy), math.atan2(xy[1], xy[0]), goal["distance"], tuple(goal["goal_xy"]),
+                    math.radians(goal["heading_deg"]), goal["path_length"])
+    scenario = lab_scenario(base, "pd", duration)
+    start = dict(zip(ARM_AXES, ARM_START, strict=True))
+    out = {}
+    for axis, spec in scenario.reference.items():
+        gains = scenario.controller.gains[axis]
+        ref = reference(spec, start.get(axis, 0.0))
+        out[axis] = pd_loop_itae(ref, gains.kp, gains.kd, duration, scenario.timing.rate_hz, start.get(axis, 0.0))
+    return out
+
+
+def still_itae(goal: dict, duration: float, axis: str) -> float:
+    """ITAE of ``axis`` had it stayed at its start: int t |r(t) - r(0)| dt (trapezoid, 1 ms)."""
+    xy = goal["object_xy"]
+    base = BaseGoal(tuple(xy), math.atan2(xy[1], xy[0]), goal["distance"], tuple(goal["goal_xy"]),
+                    math.radians(goal["heading_deg"]), goal["path_length"])
+    start = dict(zip(ARM_AXES, ARM_START, strict=True)).get(axis, 0.0)
+    ref = reference(lab_scenario(base, "pd", duration).reference[axis], start)
+    t = np.linspace(0.0, duration, int(duration * 1000) + 1)
+    f = t * np.abs(np.array([ref(x)[0] for x in t]) - start)
+    return float(np.sum((f[1:] + f[:-1]) * 0.5 * (t[1] - t[0])))
+
+
+def _check_report(out: Path, duration: float, rel: float) -> None:
     md = (out / "lab_protocol.md").read_text()
-    for thesis_value in ("7.80", "7.85", "2.78", "3.95", "4.49", "6.31", "11.65", "50.00", "1.47", "3.97"):
-        assert thesis_value in md
     data = json.loads((out / "lab_protocol.json").read_text())
     assert [r["status"] for r in data["runs"]] == ["finished", "finished"]
-    for ctrl in ("ctp_decoupled", "pd"):
-        for axis in ("waist", "shoulder", "elbow", "base_linear", "base_angular"):
-            assert data["averages"][ctrl][axis]["itae"] > 0.0
+    pd_run = next(r for r in data["runs"] if r["controller"] == "pd")
+    expected = expected_pd_itae(pd_run["goal"], duration)
+    for axis, itae in expected.items():
+        measured = data["averages"]["pd"][axis]["itae"]
+        assert measured == pytest.approx(itae, rel=rel), axis
+        assert f"| {measured:.3f} |" in md  # the report prints what the run computed
+    for axis in expected:  # CTP followed each reference: under 5 % of the ITAE of an axis left still (0.2-2 % measured)
+        ctp = data["averages"]["ctp_decoupled"][axis]["itae"]
+        assert 0.0 < ctp < 0.05 * still_itae(pd_run["goal"], duration, axis), axis
     # the camera's goal against the ground truth of the scene (the base starts at the origin, heading 0)
     azimuth = math.atan2(OBJECT[1], OBJECT[0])
     goal = np.array(OBJECT[:2]) - 2.0 * np.array([math.cos(azimuth), math.sin(azimuth)])
@@ -42,7 +79,7 @@ def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
                  "--object", ",".join(map(str, OBJECT)), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text
-    _check_report(out)
+    _check_report(out, 9.0, rel=0.1)
     data = json.loads((out / "lab_protocol.json").read_text())
     assert data["loop"]["mean_rate_hz"] == pytest.approx(25.0, abs=0.1)  # the 25 Hz grid, exactly in the clock's time
 
@@ -57,4 +94,4 @@ def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> N
                  "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text
-    _check_report(out)
+    _check_report(out, 9.0, rel=0.25)  # real time: late periods add to the error

@@ -256,23 +256,22 @@ def test_busy_session_answers_503_quickly(tmp_path: Path) -> None:
         def hold() -> None:
             with live.lock:
                 held.set()
-                release.wait(5.0)
+                release.wait(20.0)
 
         worker = threading.Thread(target=hold)
         worker.start()
         held.wait(2.0)
-        start = time.perf_counter()
         r = client.put(f"/sessions/{sid}/gains", json={"waist": {"kp": 1.0}}, headers=h)
-        waited = time.perf_counter() - start
+        answered_while_held = worker.is_alive()  # the lock is held until release, 5 s at the latest
         release.set()
         worker.join()
-        assert r.status_code == 503 and "busy" in r.json()["detail"] and waited < 1.0
+        assert r.status_code == 503 and "busy" in r.json()["detail"] and answered_while_held
         assert client.put(f"/sessions/{sid}/gains", json={"waist": {"kp": 1.0}}, headers=h).status_code == 200
 
 
 def test_request_waiting_for_a_busy_session_does_not_block_the_others(tmp_path: Path) -> None:
     """Quick actions run on the event loop only when the lock is free; a busy session is waited for in a worker."""
-    with lab(tmp_path, lock_timeout=5.0) as client:
+    with lab(tmp_path, lock_timeout=30.0) as client:
         busy, h_busy = new_session(client)
         other, h_other = new_session(client)
         live = client.app.state.manager.get(busy)
@@ -281,7 +280,7 @@ def test_request_waiting_for_a_busy_session_does_not_block_the_others(tmp_path: 
         def hold() -> None:
             with live.lock:
                 held.set()
-                release.wait(10.0)
+                release.wait(40.0)
 
         holder = threading.Thread(target=hold)
         holder.start()
@@ -291,16 +290,23 @@ def test_request_waiting_for_a_busy_session_does_not_block_the_others(tmp_path: 
             client.put(f"/sessions/{busy}/gains", json={"waist": {"kp": 7.0, "kd": 1.0}}, headers=h_busy)))
         waiter.start()
         time.sleep(0.3)  # the PUT is now waiting for the lock
-        start = time.perf_counter()
-        for _ in range(5):
-            assert client.get(f"/sessions/{other}", headers=h_other).status_code == 200
-            assert client.get("/health").status_code == 200
-        other_took = time.perf_counter() - start
-        assert not answers, "the PUT must still be waiting for the held lock"
+        codes: list[int] = []
+
+        def others() -> None:
+            for _ in range(5):
+                codes.append(client.get(f"/sessions/{other}", headers=h_other).status_code)
+                codes.append(client.get("/health").status_code)
+
+        asking = threading.Thread(target=others)
+        asking.start()
+        asking.join(8.0)  # requests queued behind the busy one would wait until release, after this
+        answered_while_busy = not asking.is_alive() and not answers
         release.set()
         holder.join()
-        waiter.join(5.0)
-        assert other_took < 1.0, f"other requests took {other_took:.2f} s while one session was busy"
+        asking.join(10.0)
+        waiter.join(10.0)
+        assert answered_while_busy, "other requests waited while one session was busy"
+        assert codes == [200] * 10
         assert answers and answers[0].status_code == 200, answers
         gains = answers[0].json()["scenario"]["controller"]["gains"]["waist"]
         assert (gains["kp"], gains["kd"]) == (7.0, 1.0)
@@ -350,9 +356,8 @@ def test_shutdown_cancels_queued_jobs() -> None:
     long_run = Scenario.model_validate({**SHORT_ARM, "timing": {"duration": 600.0}})
     jobs = [queue.submit("long", lambda job: {"trace": run_headless(long_run, None, job.cancel).status}) for _ in range(3)]
     time.sleep(0.1)
-    start = time.perf_counter()
     queue.shutdown()
-    assert time.perf_counter() - start < 2.0
+    # cancelled, not waited for: the 600 s run would have ended "done"
     assert [j.status for j in jobs] == ["cancelled"] * 3 and all(j.done.is_set() for j in jobs)
 
 

@@ -142,7 +142,6 @@ def test_the_console_process_exits_when_the_server_is_killed(tmp_path: Path) -> 
 
 
 def test_a_console_that_cannot_start_says_why(manager: SessionManager) -> None:
-    started = time.monotonic()
+    # refused, not timed out: a timeout says "did not start within 60 s"
     with pytest.raises(ConsoleStartError, match=r"could not serve 256\.0\.0\.1"):
         ConsoleProcess(manager, host="256.0.0.1", port=0, start_timeout=60.0)
-    assert time.monotonic() - started < 30.0  # refused, not timed out

@@ -29,7 +29,8 @@ from robot.hardware.arcos import Command
 from robot.hardware.backend import HARDWARE_GAINS, HardwareService
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.safety import SafetyLimits
-from sim.scenario import Scenario
+from sim.scenario import ReferenceSpec, Scenario
+from tests.servo_loop import pd_loop_itae, reference
 
 TOKEN = "instructor-test-token-hw-0123"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
@@ -71,6 +72,13 @@ def robots_free(client: TestClient) -> Iterator[HardwareService]:
     if service.backend is not None:
         service.backend.stop()
     service.recover()  # reconnect what a fault left disconnected
+
+
+def expected_pd_itae(axis: str, duration: float, start: float) -> float:
+    """ITAE of :func:`short_run`'s PD move on ``axis`` under the ideal-servo loop (tests/servo_loop.py)."""
+    kp, kd = HARDWARE_GAINS["pd"][axis]
+    ref = reference(ReferenceSpec(kind="min_jerk", target=TARGETS[axis], t0=0.2, duration=0.9), start)
+    return pd_loop_itae(ref, kp, kd, duration, 25.0, start)
 
 
 def new_session(client: TestClient) -> tuple[str, dict[str, str]]:
@@ -131,6 +139,7 @@ def test_take_release_and_takeover_needs_the_instructor(client: TestClient, robo
     assert client.get("/hardware").json()["holder"] is None
 
 
+@pytest.mark.realtime  # loop rate and sample count in wall-clock time; in clock time below
 def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, robots_free: HardwareService) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
@@ -177,16 +186,22 @@ def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, r
             assert pos[axis] == pytest.approx(TARGETS[axis], abs=0.06), (kind, axis)
         stored = client.get(f"/runs/{result['run_id']}").json()
         assert stored["status"] == "finished" and stored["session_id"] == sid and stored["controller"] == kind
-        assert stored["metrics"]["axes"]["waist"]["itae"] > 0.0
+        if kind == "pd":  # the ideal-servo loop from where the run started (real time adds late periods)
+            start = client.app.state.store.trace(result["run_id"]).position[0]  # type: ignore[attr-defined]
+            for i, axis in enumerate(stored["metrics"]["axes"]):
+                expected = expected_pd_itae(axis, 1.6, float(start[i]))
+                assert stored["metrics"]["axes"][axis]["itae"] == pytest.approx(expected, rel=0.25), axis
         csv = client.get(f"/runs/{result['run_id']}/csv").text.strip().splitlines()
         assert 0.5 * 1.6 * 25 < len(csv) - 1 <= 1.6 * 25 + 2  # real time: a stalled machine skips periods
         window = view["snapshot"]
-        assert len(window["itae"]) == 5 and all(x >= 0.0 for x in window["itae"])
+        # the live running ITAE (summed period by period) ends at the stored run's
+        assert window["itae"] == pytest.approx([stored["metrics"]["axes"][a]["itae"] for a in window["axes"]], rel=0.05)
     assert [r["controller"] for r in client.get(f"/sessions/{sid}", headers=h).json()["results"]] == ["pd", "ctp_decoupled"]
     released = client.delete(f"/sessions/{sid}/hardware", headers=h).json()
     assert len(released["results"]) == 2  # the session keeps its hardware runs on the simulator
 
 
+@pytest.mark.realtime  # the e-stop's timing in wall-clock time; in clock time below
 def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robots_free: HardwareService) -> None:
     sid, h = new_session(client)
     take(client, sid, h)
@@ -216,6 +231,7 @@ def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robo
     client.delete(f"/sessions/{sid}/hardware", headers=h)
 
 
+@pytest.mark.realtime  # the fault's time in wall-clock time; in clock time below
 def test_a_serial_fault_marks_the_session_faulted_and_keeps_its_trace(client: TestClient,
                                                                     robots_free: HardwareService) -> None:
     sid, h = new_session(client)
@@ -391,19 +407,41 @@ def test_a_slow_action_on_the_robots_does_not_block_the_api(client: TestClient, 
     take(client, sid, headers)
     real_reset = HardwareSession.reset
 
+    in_reset, release = threading.Event(), threading.Event()
+
     def slow_reset(self: HardwareSession) -> None:
-        time.sleep(1.0)  # as a reconnect of the robots would
+        in_reset.set()
+        release.wait(20.0)  # as a reconnect of the robots would
         real_reset(self)
 
     monkeypatch.setattr(HardwareSession, "reset", slow_reset)
     answers: list[Any] = []
     resetting = threading.Thread(target=lambda: answers.append(client.post(f"/sessions/{sid}/reset", headers=headers)))
     resetting.start()
-    time.sleep(0.2)
-    start = time.perf_counter()
+    assert in_reset.wait(10.0)
     assert client.get("/health").status_code == 200
-    took = time.perf_counter() - start
-    resetting.join(5.0)
-    assert took < 0.5, f"/health waited {took:.2f} s behind a reset on the robots"
+    answered_during_reset = not answers  # the reset waits for release, set only now
+    release.set()
+    resetting.join(20.0)
+    assert answered_during_reset, "/health waited behind a reset on the robots"
     assert answers and answers[0].status_code == 200, answers
     assert client.delete(f"/sessions/{sid}/hardware", headers=headers).status_code == 200
+
+
+def test_a_pd_run_on_the_robots_has_the_itae_of_the_ideal_servo_loop(sim_lab: tuple[Any, Any, Any, Any]) -> None:
+    """Small moves (no servo limit reached): the ITAE per axis within 10 % of the ideal-servo loop's
+    (the Katana's position servo and the Pioneer's acceleration add a little lag: 2-7 % measured)."""
+    clock, robots, hub, manager = sim_lab
+    robots.place((0.0, 0.0, 0.0))
+    hw = hub.take(manager.create().id)
+    hw.load(Scenario.model_validate(short_run("pd", 3.0)))
+    hw.run()
+    while hw.status == "running":
+        clock.sleep(0.01)
+        hw.tick(0.01)
+    assert hw.status == "finished", hw.snapshot()["message"]
+    result = hw.results[-1]
+    start = manager.store.trace(result["run_id"]).position[0]
+    for i, axis in enumerate(result["metrics"]):
+        expected = expected_pd_itae(axis, 3.0, float(start[i]))
+        assert result["metrics"][axis]["itae"] == pytest.approx(expected, rel=0.1), axis

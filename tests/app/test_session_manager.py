@@ -21,22 +21,27 @@ def test_lookups_do_not_wait_for_a_session_being_built(tmp_path: Path, monkeypat
     manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=3)
     first = manager.create()
     real_init = session_module.LiveSession.__init__
-    building = threading.Event()
+    building, release = threading.Event(), threading.Event()
 
     def slow_init(self: object, *args: object, **kwargs: object) -> None:
         building.set()
-        time.sleep(0.5)
+        release.wait(30.0)  # the build goes on until the lookup has answered
         real_init(self, *args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(session_module.LiveSession, "__init__", slow_init)
     maker = threading.Thread(target=manager.create)
     maker.start()
-    assert building.wait(2.0)
-    start = time.perf_counter()
-    assert manager.get(first.id) is first
-    took = time.perf_counter() - start
-    maker.join(5.0)
-    assert took < 0.1, f"get waited {took:.3f} s for a session being built"
+    assert building.wait(10.0)
+    found: list[object] = []
+    lookup = threading.Thread(target=lambda: found.append(manager.get(first.id)))
+    lookup.start()
+    lookup.join(20.0)  # a lookup waiting for the build's lock would wait until release, never set before
+    answered_during_build = not lookup.is_alive() and maker.is_alive()
+    release.set()
+    maker.join(10.0)
+    lookup.join(10.0)
+    assert answered_during_build, "get waited for a session being built"
+    assert found == [first]
     assert len(manager.list()) == 2
 
 

@@ -13,6 +13,7 @@ import sqlite3
 import time
 from pathlib import Path
 
+import pytest
 from polling import wait_for
 
 from app.session import SessionManager
@@ -27,7 +28,8 @@ ARM = {
 }
 
 
-def test_locked_store_does_not_stall_the_other_sessions(tmp_path: Path) -> None:
+def _other_session_while_the_store_is_locked(tmp_path: Path) -> tuple[float, float]:
+    """A short run saved against a locked store beside a long one: (sim s the long one advanced, wall s)."""
     store = RunStore(tmp_path / "runs.db", busy_timeout=1.0)
     manager = SessionManager(store)
     manager.start()
@@ -46,7 +48,6 @@ def test_locked_store_does_not_stall_the_other_sessions(tmp_path: Path) -> None:
         finally:
             lock.execute("ROLLBACK")
             lock.close()
-        assert advanced > 0.6 * wall, f"the other session advanced {advanced:.2f} s in {wall:.2f} s"
         assert wait_for(lambda: "not saved" in short.message), short.message
         assert "locked" in short.message
         short.reset()
@@ -56,3 +57,15 @@ def test_locked_store_does_not_stall_the_other_sessions(tmp_path: Path) -> None:
     finally:
         manager.stop()
         store.close()
+    return advanced, wall
+
+
+def test_locked_store_does_not_stall_the_other_sessions(tmp_path: Path) -> None:
+    advanced, wall = _other_session_while_the_store_is_locked(tmp_path)
+    assert advanced > 0.0, f"the other session stood still for {wall:.2f} s while a save waited"
+
+
+@pytest.mark.realtime  # a pace in wall-clock time: a loaded machine slows every session
+def test_locked_store_leaves_the_other_sessions_at_real_time_pace(tmp_path: Path) -> None:
+    advanced, wall = _other_session_while_the_store_is_locked(tmp_path)
+    assert advanced > 0.6 * wall, f"the other session advanced {advanced:.2f} s in {wall:.2f} s"
