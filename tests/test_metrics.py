@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from sim.metrics import SETTLING_BAND, axis_metrics, format_settling, overshoot_percent, running_itae, settling_time
+from sim.metrics import (
+    SETTLING_BAND,
+    axis_metrics,
+    format_settling,
+    itae_increment,
+    overshoot_percent,
+    running_itae,
+    settling_time,
+)
 
 DT = 1e-4
 
@@ -131,3 +139,20 @@ def test_no_overshoot_for_a_critically_damped_response() -> None:
     t = _grid(5.0)
     y = 1.0 - np.exp(-wn * t) * (1.0 + wn * t)
     assert overshoot_percent(y, 1.0, 1.0) == 0.0
+
+
+def test_indices_of_an_error_that_is_largest_at_the_end() -> None:
+    """e(t) = 1 + t on [0, 2]: t |e| = t + t^2 is 6 at the end, so the trapezoid rule (exact + h^2/3 for a
+    quadratic) and a right-endpoint sum (3 h more) are told apart. ITAE = 14/3, IAE = 4 (exact: linear),
+    ISE = 26/3 + h^2/3."""
+    t = _grid(2.0)
+    reference = 0.5 + 0.0 * t
+    position = reference - (1.0 + t)
+    m = axis_metrics(t, position, reference)
+    assert m["itae"] == pytest.approx(14.0 / 3.0 + DT**2 / 3.0, rel=1e-12)
+    assert m["iae"] == pytest.approx(4.0, rel=1e-12)
+    assert m["ise"] == pytest.approx(26.0 / 3.0 + DT**2 / 3.0, rel=1e-12)
+    error = (1.0 + t)[:, None]
+    assert running_itae(t, error)[-1, 0] == pytest.approx(14.0 / 3.0 + DT**2 / 3.0, rel=1e-12)
+    halves = itae_increment(t[:10001], error[:10001]) + itae_increment(t[10000:], error[10000:])  # chunks share a seam row
+    assert halves[0] == pytest.approx(14.0 / 3.0 + DT**2 / 3.0, rel=1e-12)

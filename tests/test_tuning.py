@@ -53,6 +53,31 @@ def test_ctp_exponential_itae_matches_closed_form() -> None:
     np.testing.assert_allclose(rows[:, 0], expected, rtol=1e-6)
 
 
+@pytest.mark.parametrize("duration", [0.05, 0.1])
+def test_ctp_itae_of_a_run_cut_short_matches_closed_form(duration: float) -> None:
+    """The run ends while the error is still large (e(T) 0.18-0.8), so t |e| does not vanish at the
+    end: the trapezoid rule and a right-endpoint sum differ by h/2 T e(T) (~1e-2 relative), a million
+    times the tolerance. Overdamped roots r1, r2 of s^2 + kd s + kp; e = (r2 e^(r1 t) - r1 e^(r2 t))/(r2 - r1),
+    int_0^T t e^(r t) dt = (e^(r T)(r T - 1) + 1)/r^2; trapezoid error (h^2/12)[f'(T) - f'(0)], f' = e + t e'."""
+    kp = np.array([400.0, 900.0, 1600.0])
+    kd = np.array([50.0, 100.0, 100.0])
+    disc = np.sqrt(kd**2 - 4.0 * kp)
+    r1, r2 = (-kd + disc) / 2.0, (-kd - disc) / 2.0
+
+    def integral(r: np.ndarray) -> np.ndarray:
+        return (np.exp(r * duration) * (r * duration - 1.0) + 1.0) / r**2
+
+    e_T = (r2 * np.exp(r1 * duration) - r1 * np.exp(r2 * duration)) / (r2 - r1)
+    de_T = r1 * r2 * (np.exp(r1 * duration) - np.exp(r2 * duration)) / (r2 - r1)
+    exact = (r2 * integral(r1) - r1 * integral(r2)) / (r2 - r1)
+    expected = exact + H**2 / 12.0 * (e_T + duration * de_T - 1.0)
+    assert np.all(e_T > 0.15)  # the premise: far from zero at the end
+    rows = evaluate_gains(_ctp(HOLD_ONE, duration), kp, kd)
+    np.testing.assert_allclose(rows[:, 0], expected, rtol=1e-6)
+    right_endpoint = expected + H / 2.0 * duration * e_T
+    assert np.all(np.abs(rows[:, 0] - right_endpoint) > 1e-3 * expected)
+
+
 def test_ctp_itae_falls_as_gains_grow() -> None:
     """Thesis 3.2.2: with CTP the ITAE keeps falling as the gains grow (critical damping, kd = 2 sqrt(kp))."""
     kp = np.array([100.0, 400.0, 1600.0, 6400.0, 25600.0])
