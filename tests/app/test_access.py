@@ -153,6 +153,7 @@ def test_credentials_never_in_responses_or_logs(tmp_path: Path, caplog: pytest.L
             c.get("/openapi.json"), c.get("/"),
         ):
             texts.append(r.text + str(dict(r.headers)))
+        assert c.delete("/runs/none", headers={"Authorization": f"Bearer {TOKEN}x"}).status_code == 403  # not 404
     blob = "\n".join(texts)
     assert TOKEN not in blob and secret not in blob
     assert secret in created.text and TOKEN not in created.text
@@ -324,13 +325,82 @@ def test_credentials_never_appear_in_any_answer_or_log(tmp_path: Path, caplog: p
         for method, template in routes:
             path = template.format(**ids)
             body = next((v for k, v in bodies.items() if template.endswith(k)), None)
+            anonymous = c.request(method, path, json=body).status_code
             for headers in (INSTRUCTOR, {"X-Session-Secret": secret}, {"Authorization": f"Bearer {TOKEN}x"},
                             {"X-Session-Secret": f"{other['secret']}, {secret}"}):
                 r = c.request(method, path, json=body, headers=headers)
                 assert r.status_code < 500, (method, path, r.text)
+                if headers.get("Authorization", "").endswith("x") and anonymous in (401, 403):
+                    assert r.status_code == 403, (method, path, r.text)  # a route that asks for credentials refuses it
                 answers.append(f"{method} {path} {r.status_code} {r.headers} {r.text}")
         answers += [c.get(p).text for p in ("/", "/docs", "/openapi.json", "/static/style.css")]
     blob = "\n".join(answers)
     assert TOKEN not in blob and secret not in blob and other["secret"] not in blob
     logs = caplog.text + "".join(f"{rec.getMessage()} {rec.args}" for rec in caplog.records)
     assert TOKEN not in logs and secret not in logs and other["secret"] not in logs
+
+
+# ----- near misses: a credential extended, truncated or with its case changed opens nothing --------------
+def near_misses(credential: str) -> dict[str, str]:
+    """The real credential with one character more, one less, and every letter's case swapped."""
+    out = {"extended": credential + "x", "truncated": credential[:-1], "case-changed": credential.swapcase()}
+    assert credential not in out.values()
+    return out
+
+
+SESSION_ROUTES: list[tuple[str, str, dict[str, Any] | None]] = [*ACTIONS, *MORE_ACTIONS,
+                                                                ("GET", "/hardware", None), ("POST", "/hardware", None),
+                                                                ("DELETE", "/hardware", None), ("POST", "/hardware/estop", None),
+                                                                ("POST", "/gains/from-sweep/none", None)]
+
+
+@pytest.mark.parametrize("miss", ["extended", "truncated", "case-changed"])
+def test_a_near_miss_of_the_secret_or_token_opens_no_session_route(client: TestClient, miss: str) -> None:
+    """Every session route: the session's own secret altered -> 403 (a secret, not the right one), the
+    instructor token altered -> 403 (not valid); the session is left as it was."""
+    sid, secret = session(client)
+    live = client.app.state.manager.get(sid)
+    bad_secret, bad_token = near_misses(secret)[miss], near_misses(TOKEN)[miss]
+    for method, suffix, body in SESSION_ROUTES:
+        version = live.version
+        r = client.request(method, f"/sessions/{sid}{suffix}", json=body, headers={"X-Session-Secret": bad_secret})
+        assert r.status_code == 403 and "does not open" in r.json()["detail"], (method, suffix, r.text)
+        r = client.request(method, f"/sessions/{sid}{suffix}", json=body, headers={"Authorization": f"Bearer {bad_token}"})
+        assert r.status_code == 403 and "not valid" in r.json()["detail"], (method, suffix, r.text)
+        assert live.version == version and client.app.state.manager.get(sid) is live, (method, suffix)
+    assert client.get(f"/sessions/{sid}", headers={"X-Session-Secret": secret}).status_code == 200  # the real one does
+
+
+@pytest.mark.parametrize("miss", ["extended", "truncated", "case-changed"])
+def test_a_near_miss_opens_no_listing_and_no_instructor_route(client: TestClient, miss: str) -> None:
+    sid, secret = session(client)
+    run_id = client.post("/scenarios/run", json=RUN).json()["run_id"]
+    bad_secret, bad_token = near_misses(secret)[miss], near_misses(TOKEN)[miss]
+    r = client.get("/sessions", headers={"X-Session-Secret": bad_secret})
+    assert r.status_code == 200 and r.json() == []  # a secret that opens nothing lists nothing
+    assert [s["id"] for s in client.get("/sessions", headers={"X-Session-Secret": secret}).json()] == [sid]
+    r = client.get("/sessions", headers={"Authorization": f"Bearer {bad_token}"})
+    assert r.status_code == 403 and "not valid" in r.json()["detail"]
+    r = client.delete(f"/runs/{run_id}", headers={"Authorization": f"Bearer {bad_token}"})
+    assert r.status_code == 403 and "not valid" in r.json()["detail"]
+    r = client.delete(f"/runs/{run_id}", headers={"X-Session-Secret": bad_secret})
+    assert r.status_code == 403 and "instructor" in r.json()["detail"]
+    assert client.get(f"/runs/{run_id}").status_code == 200
+
+
+@pytest.mark.parametrize("miss", ["extended", "truncated", "case-changed"])
+def test_a_near_miss_opens_no_robot_route(robots: TestClient, miss: str) -> None:
+    """The robots' own routes, by session (``?session_id=``) and for the instructor: 403 each, the robots stay free."""
+    c = robots
+    sid, secret = session(c)
+    bad_secret, bad_token = near_misses(secret)[miss], near_misses(TOKEN)[miss]
+    for action in ("claim", "release", "stop", "run"):
+        body = RUN if action == "run" else None
+        r = c.post(f"/hardware/{action}?session_id={sid}", json=body, headers={"X-Session-Secret": bad_secret})
+        assert r.status_code == 403, (action, r.text)
+        r = c.post(f"/hardware/{action}?session_id={sid}", json=body, headers={"Authorization": f"Bearer {bad_token}"})
+        assert r.status_code == 403 and "not valid" in r.json()["detail"], (action, r.text)
+    for action in ("claim", "release", "estop"):
+        r = c.post(f"/hardware/{action}", headers={"Authorization": f"Bearer {bad_token}"})
+        assert r.status_code == 403 and "not valid" in r.json()["detail"], (action, r.text)
+    assert c.get("/hardware").json()["holder"] is None
