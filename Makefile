@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-realtime lint bench validate clean
+.PHONY: run test test-realtime lint bench mutation validate clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 test-realtime: $(STAMP)
 	$(PY) -m pytest -q -m realtime
+
+# planted bugs in sim/metrics.py, robot/model, sim/kernel, app/auth.py, each run against its tests (a few minutes)
+mutation: $(STAMP)
+	$(PY) bench/mutation_check.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

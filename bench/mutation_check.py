@@ -1,0 +1,169 @@
+"""Planted bugs, each in a temporary copy of the tree, each run against the tests that should catch it.
+
+    python bench/mutation_check.py            # every mutant (`make mutation`); a few minutes
+    python bench/mutation_check.py --list     # the table
+    python bench/mutation_check.py --only A1,M2
+
+Each mutant replaces one exact piece of source text (it must occur exactly once in its file) in a
+fresh copy of the tree, runs its tests there (``pytest -x``: the first failure is enough), and is
+*caught* if they fail, *survived* if they pass. Prints one line per mutant and the figure
+"N planted, N caught"; exits 1 if any survived (or a mutant no longer applies). The numba cache is
+shared between mutants (the kernel's cache folder is keyed by its sources, so a kernel mutant
+compiles its own); the tree's copy keeps one path and the files' times, so unchanged code hits it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+# ----- the table: target files and the tests that should catch each planted bug -------------------------
+METRICS = "sim/metrics.py"
+MODEL = "robot/model/dynamics.py"
+KERNEL_DYNAMICS = "sim/kernel/dynamics.py"
+KERNEL_SIGNALS = "sim/kernel/signals.py"
+AUTH = "app/auth.py"
+
+METRICS_TESTS = ["tests/test_metrics.py"]
+MODEL_TESTS = ["tests/test_arm_model.py", "tests/test_base_model.py"]
+KERNEL_TESTS = ["tests/test_kernel_vs_pinocchio.py"]
+SIGNALS_TESTS = ["tests/test_sim_behaviour.py", "-k", "references_through_a_run"]
+AUTH_TESTS = ["tests/app/test_access.py", "-k", "near_miss_of_the_secret or listing or student_cannot_drive or instructor"]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One planted bug: in ``path``, the text ``old`` (exactly once) becomes ``new``."""
+
+    key: str
+    what: str
+    path: str
+    old: str
+    new: str
+    tests: list[str]
+
+
+MUTANTS = [
+    Mutant("M1", "ITAE/IAE/ISE by a right-endpoint sum", METRICS,
+           "return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))", "return float(np.sum(y[1:] * np.diff(t)))",
+           METRICS_TESTS),
+    Mutant("M2", "running ITAE by a right-endpoint sum", METRICS,
+           "out[1:] = np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)",
+           "out[1:] = np.cumsum(w[1:] * np.diff(t)[:, None], axis=0)", METRICS_TESTS),
+    Mutant("M3", "ITAE increment by a left-endpoint sum", METRICS,
+           "return np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)",
+           "return np.sum(w[:-1] * np.diff(t)[:, None], axis=0)", METRICS_TESTS),
+    Mutant("M4", "ISE of |e| instead of e^2", METRICS, '"ise": _trapezoid(e * e, t)', '"ise": _trapezoid(np.abs(e), t)',
+           METRICS_TESTS),
+    Mutant("M5", "settling band 5 % instead of 2 %", METRICS, "SETTLING_BAND = 0.02", "SETTLING_BAND = 0.05", METRICS_TESTS),
+    Mutant("R1", "mass matrix left upper-triangular", MODEL, "M = np.triu(M) + np.triu(M, 1).T",
+           "M = np.triu(M) + np.tril(M, -1)", MODEL_TESTS),
+    Mutant("R2", "friction pushes instead of resisting", MODEL, "rhs = tau - self.bias(q, v) - self.friction(v)",
+           "rhs = tau - self.bias(q, v) + self.friction(v)", MODEL_TESTS),
+    Mutant("R3", "unicycle rate with cos and sin swapped", MODEL, "[v[0] * np.cos(phi), v[0] * np.sin(phi), v[1]]",
+           "[v[0] * np.sin(phi), v[0] * np.cos(phi), v[1]]", MODEL_TESTS),
+    Mutant("R4", "inverse dynamics without friction", MODEL, "return self._T.T @ tau + self.friction(v)",
+           "return self._T.T @ tau", MODEL_TESTS),
+    Mutant("R5", "base yaw rate mapped onto side slip", MODEL, "T[2, 1] = 1.0  # wz <- omega", "T[1, 1] = 1.0  # wz <- omega",
+           MODEL_TESTS),
+    Mutant("K1", "joint rotation with one sign flipped", KERNEL_DYNAMICS, "j01 = ux * uy * t - uz * s",
+           "j01 = ux * uy * t + uz * s", KERNEL_TESTS),
+    Mutant("K2", "gravity pointing up", KERNEL_DYNAMICS, "ws[ab + 2] = g * gravity_on", "ws[ab + 2] = -g * gravity_on",
+           KERNEL_TESTS),
+    Mutant("K3", "min-jerk velocity not divided by the duration", KERNEL_SIGNALS,
+           "v = d / T * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)", "v = d * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)",
+           SIGNALS_TESTS),
+    Mutant("A1", "a secret or token with characters added accepted", AUTH,
+           'return secrets.compare_digest(a.encode("utf-8"), b.encode("utf-8"))',
+           'return secrets.compare_digest(a.encode("utf-8")[:len(b)], b.encode("utf-8"))', AUTH_TESTS),
+    Mutant("A2", "a secret or token cut short accepted", AUTH,
+           'return secrets.compare_digest(a.encode("utf-8"), b.encode("utf-8"))',
+           'return bool(a) and b.encode("utf-8").startswith(a.encode("utf-8"))', AUTH_TESTS),
+    Mutant("A3", "credentials compared without case", AUTH,
+           'return secrets.compare_digest(a.encode("utf-8"), b.encode("utf-8"))',
+           'return secrets.compare_digest(a.lower().encode("utf-8"), b.lower().encode("utf-8"))', AUTH_TESTS),
+    Mutant("A4", "instructor routes answer 403 to the anonymous", AUTH, "status = 401 if caller.anonymous else 403",
+           "status = 403", AUTH_TESTS),
+    Mutant("A5", "any secret opens any session", AUTH,
+           "return self.instructor or any(_same(s, session.secret) for s in self.secrets)",
+           "return self.instructor or bool(self.secrets)", AUTH_TESTS),
+]
+
+IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".ruff_cache", ".pytest_cache", "out", "*.egg-info")
+
+
+def apply(mutant: Mutant, tree: Path) -> None:
+    """Plant ``mutant`` in the copy at ``tree``; ValueError unless its text occurs exactly once."""
+    path = tree / mutant.path
+    text = path.read_text()
+    count = text.count(mutant.old)
+    if count != 1:
+        raise ValueError(f"{mutant.key}: {mutant.old!r} occurs {count} times in {mutant.path}, expected once")
+    path.write_text(text.replace(mutant.old, mutant.new))
+
+
+def fresh_copy(source: Path, tree: Path) -> None:
+    """A copy of ``source`` at ``tree`` (replacing it), file times kept."""
+    if tree.exists():
+        shutil.rmtree(tree)
+    shutil.copytree(source, tree, ignore=IGNORED)
+
+
+def run_tests(mutant: Mutant, tree: Path, cache: Path, timeout: float) -> tuple[str, float]:
+    """("caught" | "survived" | "timeout", seconds) for the mutant's tests in ``tree``."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "MMLAB_CACHE_DIR": str(cache)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *mutant.tests]
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "timeout", time.perf_counter() - start
+    took = time.perf_counter() - start
+    if done.returncode == 0:
+        return "survived", took
+    if done.returncode == 1:  # tests failed: the bug is seen
+        return "caught", took
+    return f"error (pytest exit {done.returncode}): {done.stdout[-300:]} {done.stderr[-300:]}", took
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Plant each listed bug in a copy of the tree and run its tests.")
+    parser.add_argument("--only", default="", help="comma-separated mutant keys (default: all)")
+    parser.add_argument("--list", action="store_true", help="print the table and exit")
+    parser.add_argument("--timeout", type=float, default=900.0, help="s per mutant's test run (default 900)")
+    args = parser.parse_args(argv)
+    chosen = [m for m in MUTANTS if not args.only or m.key in args.only.split(",")]
+    if args.list:
+        for m in chosen:
+            print(f"{m.key}  {m.path:26s} {m.what}  [{' '.join(m.tests)}]")
+        return 0
+    if not chosen:
+        parser.error(f"--only: no mutant among {args.only!r}")
+    source = Path(__file__).resolve().parent.parent
+    caught = 0
+    with tempfile.TemporaryDirectory(prefix="mmlab-mutation-") as work:
+        tree, cache = Path(work) / "tree", Path(work) / "numba"
+        for m in chosen:
+            fresh_copy(source, tree)
+            try:
+                apply(m, tree)
+            except ValueError as exc:
+                print(f"{m.key}  NOT APPLIED  {exc}", flush=True)
+                continue
+            outcome, took = run_tests(m, tree, cache, args.timeout)
+            caught += outcome == "caught"
+            print(f"{m.key}  {outcome:9s} {took:6.1f} s  {m.path}: {m.what}", flush=True)
+    print(f"mutation check: {len(chosen)} planted, {caught} caught, {len(chosen) - caught} not caught")
+    return 0 if caught == len(chosen) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
