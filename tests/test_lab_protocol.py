@@ -85,7 +85,7 @@ def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
 
 
 @pytest.mark.realtime  # real time against emulators: see tests/hardware/test_backend_realtime.py
-@pytest.mark.flaky(reruns=2, reruns_delay=1)
+@pytest.mark.flaky(reruns=2, reruns_delay=1)  # a whole protocol run over real links: a stall can fault it
 def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> None:
     out = tmp_path / "lab"
     # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
