@@ -221,7 +221,11 @@ def robots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     from robot.hardware.backend import HardwareService
 
     settings = Settings(data_dir=tmp_path_factory.mktemp("robots"), console=False, instructor_token=TOKEN)
-    with TestClient(create_app(settings, hardware=HardwareService("emulated"))) as c:
+    # generous driver timeouts (the robots' own: a reply in 60 ms, the link lost after 160 ms): a loaded
+    # machine's stalls must not fail the connection, and nothing here is timed
+    service = HardwareService("emulated", driver_timeouts={"reply_timeout": 1.0, "arm_link_timeout": 5.0,
+                                                           "base_link_timeout": 5.0})
+    with TestClient(create_app(settings, hardware=service)) as c:
         yield c
 
 
