@@ -61,10 +61,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _print_metrics(metrics: dict) -> None:
     from sim.metrics import format_settling
 
-    print(f"{'axis':<14}{'ITAE':>12}{'IAE':>12}{'ISE':>12}{'settling [s]':>14}{'overshoot %':>13}")
+    print(f"{'axis':<14}{'ITAE':>12}{'IAE':>12}{'ISE':>12}{'t_s final [s]':>15}{'t_s track [s]':>15}{'overshoot %':>13}")
     for axis, m in metrics["axes"].items():
         over = "-" if m["overshoot_percent"] is None else f"{m['overshoot_percent']:.2f}"
-        print(f"{axis:<14}{m['itae']:>12.4e}{m['iae']:>12.4e}{m['ise']:>12.4e}{format_settling(m['settling_time']):>14}{over:>13}")
+        print(f"{axis:<14}{m['itae']:>12.4e}{m['iae']:>12.4e}{m['ise']:>12.4e}{format_settling(m['settling_time']):>15}"
+              f"{format_settling(m.get('tracking_settling_time')):>15}{over:>13}")
+    print("t_s final: |q - r_final| within 2 % of the change from then on; t_s track: |r(t) - q(t)| within 2 %.")
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -288,23 +290,31 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    import time
+
     from tqdm import tqdm
 
-    from experiments.reproduce import run_reproduction, write_report
+    from experiments.reproduce import progress_steps, run_reproduction
+    from experiments.reproduce_report import write_report
 
     out = Path(args.out)
-    bar = tqdm(total=32, desc="reproduce", unit="run", disable=args.quiet)
+    bar = tqdm(total=progress_steps(args.quick), desc="reproduce", unit="run", disable=args.quiet)
 
     def step(label: str) -> None:
         bar.set_postfix_str(label)
         bar.update(1)
 
-    report, traces = run_reproduction(progress=step)
+    start = time.perf_counter()
+    report, traces = run_reproduction(progress=step, quick=args.quick, use_cache=not args.retune)
     bar.close()
     path = write_report(report, traces, out)
     print(path.read_text())
-    if report.failures:
-        print(f"{len(report.failures)} cell(s) where CTP does not beat PD although the thesis says it does", file=sys.stderr)
+    print(f"wrote {out}/report.md, report.json, tables_3_5_3_6.csv and figures in {time.perf_counter() - start:.0f} s")
+    for verdict in report.verdicts():
+        print(f"verdict: {verdict}")
+    if report.physics_failures:
+        for failure in report.physics_failures:
+            print(f"physics check failed: {failure}", file=sys.stderr)
         return EXIT_FAILED
     return 0
 
@@ -324,8 +334,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help="run only these tests")
     p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("reproduce", help="reproduce tables 3.5/3.6, the model-error and coupling studies")
+    p = sub.add_parser("reproduce", help="tables 3.5/3.6 under the thesis's and a fair protocol, every gap tested, "
+                                         "the model-error and coupling studies")
     p.add_argument("--out", default="report", help="output folder (default: report)")
+    p.add_argument("--quick", action="store_true",
+                   help="coarse fair tuning of 6 s runs, no studies, no chapter-4 run (about a minute)")
+    p.add_argument("--retune", action="store_true",
+                   help="tune the fair protocol's gains again instead of reading experiments/fair_gains.json")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
 

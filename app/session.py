@@ -420,6 +420,7 @@ class LiveSession:
                 "position": pos.tolist(), "velocity": y[nv : 2 * nv].tolist(), "reference": ref.tolist(),
                 "base_xy": xy.tolist(), "measured": (last["pm"] if last is not None else pos).tolist(),
                 "actuator": (last["u"] if last is not None else np.zeros(0)).tolist(),
+                "actuator_commanded": (last["uc"] if last is not None and "uc" in last else np.zeros(0)).tolist(),
                 "generalized_force": (last["tau"] if last is not None else np.zeros(nv)).tolist(),
                 "itae": self._itae.tolist(), "active_disturbances": active, "test": self.test_name,
                 "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,

@@ -1,30 +1,41 @@
-"""Reproduce tables 3.5 and 3.6 of the thesis, plus two studies it could not run.
+"""Reproduce tables 3.5 and 3.6 of the thesis under two protocols, plus two studies it could not run.
 
-* Tables 3.5/3.6: every axis alone (the others held still, as the thesis
-  tuned them), continuous control as the thesis simulated, 20 s; PD with the
-  thesis's gains and the step 0 -> 1 at t = 1 s, CTP with its hardware gains
-  and the steep exponential (tau = 0.1 s); without and with encoder noise
-  (3 counts; PD then uses the gains the thesis tuned with noise). The claim
-  checked: CTP's ITAE is lower than PD's in every cell.
+* ``thesis`` protocol, as the thesis wrote it: every axis alone (the others
+  held still, as the thesis tuned them), continuous control as the thesis
+  simulated, 20 s, no actuator limits; PD with the thesis's gains on the step
+  0 -> 1 at t = 1 s, CTP with its hardware gains on the steep exponential
+  (tau = 0.1 s); without and with 3-count encoder noise read as a difference
+  quotient (PD then uses the gains the thesis tuned with noise). Every cell
+  whose ITAE is more than 3x off the thesis's gets the hypotheses of
+  :mod:`experiments.gap_hypotheses` run.
+* ``fair`` protocol (:mod:`experiments.fair_protocol`): the same reference
+  for both controllers (the exponential and a minimum-jerk move), actuators
+  saturating at the robot's limits, discrete control at 1 kHz, sensors read
+  as on the robots, gains tuned under those conditions.
+* Sensor readings (thesis 3.4 read four ways), on the fair protocol with noise.
 * Robustness: CTP whose model's masses, inertias and friction are off by
-  -20 % and +20 % (the plant stays nominal).
+  -20 % and +20 % (the plant stays nominal), thesis protocol.
 * Coupling: decoupled CTP (arm model + base model, as on the thesis's
-  hardware) against whole-body CTP (the full coupled model) on a manoeuvre
-  where the base turns and drives while the arm moves.
+  hardware) against whole-body CTP on a manoeuvre where the base turns and
+  drives while the arm moves.
+
+Checks of the project's own physics (every run finished, every fair run's
+applied torque within its limit, the tuner's ITAE equal to the full
+simulator's for the same gains) go to ``Report.physics_failures``; where CTP
+does not beat PD is a verdict on the thesis's claim, not a failure.
 """
 
 from __future__ import annotations
 
-import csv
-import json
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from experiments import fair_protocol as fair
+from experiments.gap_hypotheses import explain, in_band, rerun_hypotheses, trace_hypotheses
 from experiments.thesis_values import GAINS, RESULTS
-from sim.metrics import format_settling
+from sim.build import robot_torque_limits
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from sim.trace import Trace
@@ -32,6 +43,14 @@ from sim.trace import Trace
 ARM_AXES = ("waist", "shoulder", "elbow")
 BASE_AXES = ("base_angular", "base_linear")
 DURATION = 20.0
+AXIS_ACTUATORS = {"waist": ("tau1",), "shoulder": ("tau2",), "elbow": ("tau3",),
+                  "base_angular": ("tau_r", "tau_l"), "base_linear": ("tau_r", "tau_l")}
+"""Actuators that drive each axis alone."""
+READINGS = ("difference_quotient", "position_only", "sampled", "robot")
+TUNER_TOLERANCE = 0.05
+"""Largest relative gap between the tuner's ITAE and the full simulator's for the same fair cell. The
+two are the same discrete scheme; they agree to round-off until a quantised reading rounds one count
+the other way, after which the noisy trajectories part slightly."""
 
 
 def axis_scenario(axis: str, controller: str, noise: bool, model_scale: float = 1.0, duration: float = DURATION) -> Scenario:
@@ -52,33 +71,247 @@ def axis_scenario(axis: str, controller: str, noise: bool, model_scale: float = 
     })
 
 
+def thesis_values(axis: str, controller: str, noise: bool) -> tuple[float, float | None]:
+    """(ITAE, settling time or None = N.E.) of one cell of tables 3.5/3.6."""
+    idx = (0 if controller == "pd" else 1) + (4 if noise else 0)
+    return RESULTS[axis][idx], RESULTS[axis][idx + 2]
+
+
 @dataclass
 class Cell:
-    """One axis x controller x noise result."""
+    """One axis x controller x noise (x reference) result of one protocol.
 
+    ITAE in rad*s (m*s for base_linear); settling times in s (None = N.E.);
+    torques in N*m (peak over the axis's actuators: commanded in the thesis
+    protocol, which has no limits, applied in the fair one).
+    """
+
+    protocol: str
     axis: str
     controller: str
     noise: bool
+    reference: str
     itae: float
     settling: float | None
+    tracking_settling: float | None
+    reference_settling: float | None
     status: str
+    peak_torque: float
+    peak_commanded: float
+    torque_limit: float
+    kp: float
+    kd: float
+    thesis_itae: float
+    thesis_settling: float | None
+    hypotheses: list[dict[str, Any]] = field(default_factory=list)
+    explanation: str = ""
+    explained_ratio: float | None = None
+
+    @property
+    def ratio(self) -> float | None:
+        """Ours / thesis's ITAE (None when ours is not finite)."""
+        return self.itae / self.thesis_itae if math.isfinite(self.itae) and self.thesis_itae > 0 else None
+
+    @property
+    def settling_is_reference(self) -> bool:
+        """True when the final-value settling time is the reference's own time to enter the band."""
+        return (self.settling is not None and self.reference_settling is not None
+                and abs(self.settling - self.reference_settling) <= 0.005)
+
+    def as_json(self) -> dict[str, Any]:
+        """The cell as report.json writes it."""
+        return {"axis": self.axis, "noise": self.noise, "controller": self.controller, "reference": self.reference,
+                "itae": _finite(self.itae), "thesis_itae": self.thesis_itae, "ratio": self.ratio,
+                "settling_s": self.settling, "tracking_settling_s": self.tracking_settling,
+                "thesis_settling_s": self.thesis_settling, "peak_torque": self.peak_torque,
+                "torque_limit": self.torque_limit, "explanation": self.explanation, "hypotheses": self.hypotheses,
+                "explained_ratio": self.explained_ratio}
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 @dataclass
 class Report:
-    cells: list[Cell] = field(default_factory=list)
+    """Both protocols, the readings appendix, the two studies and the checks."""
+
+    thesis: list[Cell] = field(default_factory=list)
+    fair: list[Cell] = field(default_factory=list)
+    fair_gains: dict[str, dict[str, Any]] = field(default_factory=dict)
+    readings: list[dict[str, Any]] = field(default_factory=list)
     robustness: list[dict[str, Any]] = field(default_factory=list)
     coupling: dict[str, Any] = field(default_factory=dict)
-    failures: list[str] = field(default_factory=list)
+    physics_failures: list[str] = field(default_factory=list)
+    lab_protocol: dict[str, Any] | None = None
+    lab_protocol_reason: str = ""
+    quick: bool = False
 
-    def cell(self, axis: str, controller: str, noise: bool) -> Cell:
-        return next(c for c in self.cells if c.axis == axis and c.controller == controller and c.noise == noise)
+    def cell(self, axis: str, controller: str, noise: bool, protocol: str = "thesis",
+             reference: str = "exponential") -> Cell:
+        """One cell (the thesis protocol's reference is fixed per controller)."""
+        cells = self.thesis if protocol == "thesis" else self.fair
+        return next(c for c in cells if c.axis == axis and c.controller == controller and c.noise == noise
+                    and (protocol == "thesis" or c.reference == reference))
+
+    def verdicts(self) -> list[str]:
+        """Where CTP beats PD, per protocol (and reference)."""
+        out = []
+        groups: list[tuple[str, str | None]] = [("thesis", None)] + [("fair", r) for r in fair.REFERENCES]
+        for protocol, ref in groups:
+            cells = self.thesis if protocol == "thesis" else self.fair
+            if not cells:
+                continue
+            wins, total, losses = 0, 0, []
+            for axis in (*ARM_AXES, *BASE_AXES):
+                for noise in (False, True):
+                    pd = self.cell(axis, "pd", noise, protocol, ref or "exponential")
+                    ctp = self.cell(axis, "ctp", noise, protocol, ref or "exponential")
+                    total += 1
+                    if ctp.itae < pd.itae:
+                        wins += 1
+                    else:
+                        losses.append(f"{axis}{' noise' if noise else ''} (CTP {ctp.itae:.3g} vs PD {pd.itae:.3g})")
+            label = protocol + (f", {ref}" if ref else "")
+            out.append(f"{label}: CTP's ITAE below PD's in {wins} of {total} cells"
+                       + (f"; not in {', '.join(losses)}" if losses else ""))
+        return out
+
+    @property
+    def failures(self) -> list[str]:
+        """Cells of the thesis protocol where CTP does not beat PD (a verdict on the thesis's claim)."""
+        return [v for v in self.verdicts() if v.startswith("thesis") and "; not in" in v]
 
 
-def _run_cell(axis: str, controller: str, noise: bool, duration: float) -> Cell:
-    tr = run_scenario(axis_scenario(axis, controller, noise, duration=duration))
-    m = tr.metrics()["axes"][axis]
-    return Cell(axis, controller, noise, m["itae"] if tr.status == "finished" else float("inf"), m["settling_time"], tr.status)
+def _axis_peaks(trace: Trace, axis: str) -> tuple[float, float]:
+    """(peak |applied|, peak |commanded|) torque over the actuators driving ``axis`` (N*m)."""
+    peaks = trace.peak_torques()
+    names = AXIS_ACTUATORS[axis]
+    return max(float(peaks[n]["applied"]) for n in names), max(float(peaks[n]["commanded"]) for n in names)
+
+
+def _axis_limit(axis: str) -> float:
+    model = "arm" if axis in ARM_AXES else "base"
+    from robot.params import load_params
+
+    limits = robot_torque_limits(model, load_params())
+    return min(limits[n] for n in AXIS_ACTUATORS[axis])
+
+
+def _cell_from_trace(protocol: str, axis: str, controller: str, noise: bool, reference: str, trace: Trace,
+                     kp: float, kd: float) -> Cell:
+    m = trace.metrics()["axes"][axis]
+    applied, commanded = _axis_peaks(trace, axis)
+    th_itae, th_settling = thesis_values(axis, controller, noise)
+    itae = m["itae"] if trace.status == "finished" else math.inf
+    return Cell(protocol, axis, controller, noise, reference, itae, m["settling_time"], m["tracking_settling_time"],
+                m["reference_settling_time"], trace.status, applied, commanded, _axis_limit(axis), kp, kd,
+                th_itae, th_settling)
+
+
+def _itae_of(dump: dict[str, Any], axis: str) -> float:
+    tr = run_scenario(Scenario.model_validate(dump))
+    return tr.metrics()["axes"][axis]["itae"] if tr.status == "finished" else math.inf
+
+
+def run_thesis_protocol(report: Report, duration: float, progress: Callable[[str], None] | None) -> None:
+    """Tables 3.5/3.6 as the thesis wrote them, with the hypotheses of every cell over 3x off."""
+    for axis in (*ARM_AXES, *BASE_AXES):
+        for noise in (False, True):
+            for controller in ("pd", "ctp"):
+                if progress:
+                    progress(f"thesis {axis} {controller}{' noise' if noise else ''}")
+                sc = axis_scenario(axis, controller, noise, duration=duration)
+                tr = run_scenario(sc)
+                kp, kd = sc.controller.gains[axis].kp, sc.controller.gains[axis].kd
+                ref = "step" if controller == "pd" else "exponential"
+                cell = _cell_from_trace("thesis", axis, controller, noise, ref, tr, kp, kd)
+                if not in_band(cell.ratio):
+                    dump = sc.model_dump(mode="json")
+                    cell.hypotheses = trace_hypotheses(tr, axis, cell.thesis_itae, cell.thesis_settling, 1.0, 1.0)
+                    cell.hypotheses += rerun_hypotheses(dump, axis, controller, noise, cell.thesis_itae,
+                                                        lambda d, a=axis: _itae_of(d, a))
+                    cell.explanation, cell.explained_ratio = explain(cell.ratio, cell.hypotheses)
+                report.thesis.append(cell)
+
+
+def run_fair_protocol(report: Report, grid: fair.TuningGrid, use_cache: bool,
+                      progress: Callable[[str], None] | None) -> None:
+    """Both controllers on both references, limits on, discrete 1 kHz, robot sensors, gains tuned so."""
+    report.fair_gains = fair.fair_gains(grid, use_cache=use_cache, progress=progress)
+    for axis in (*ARM_AXES, *BASE_AXES):
+        for reference in fair.REFERENCES:
+            for noise in (False, True):
+                for controller in ("pd", "ctp"):
+                    if progress:
+                        progress(f"fair {axis} {controller} {reference}{' noise' if noise else ''}")
+                    g = report.fair_gains[fair.gains_key(axis, controller, reference, noise)]
+                    sc = fair.fair_scenario(axis, controller, reference, noise, g["kp"], g["kd"], grid.duration)
+                    tr = run_scenario(sc)
+                    cell = _cell_from_trace("fair", axis, controller, noise, reference, tr, g["kp"], g["kd"])
+                    _check_fair_cell(report, cell, g)
+                    if not in_band(cell.ratio):
+                        dump = sc.model_dump(mode="json")
+                        dump["controller"]["robot_torque_limits"] = False
+                        free = _itae_of(dump, axis)
+                        th = report.cell(axis, controller, noise) if report.thesis else None
+                        cell.hypotheses = [{"name": "no actuator limits (same gains, same sensors)",
+                                            "ratio": free / cell.thesis_itae if math.isfinite(free) else None}]
+                        if th is not None:
+                            cell.hypotheses.append({"name": "the thesis protocol (continuous, no limits, its gains, "
+                                                            "its reference for this controller)", "ratio": th.ratio})
+                            if th.explained_ratio is not None:
+                                cell.hypotheses.append({"name": "the thesis protocol with the hypothesis that closes "
+                                                                f"its gap ({th.explanation.split(' brings')[0]})",
+                                                        "ratio": th.explained_ratio})
+                        cell.explanation, cell.explained_ratio = explain(cell.ratio, cell.hypotheses)
+                        if cell.explained_ratio is None:
+                            cell.explanation += (" The fair protocol changes limits, control rate, sensors, gains and "
+                                                 "reference together; with the actuators saturating, its ITAE is set "
+                                                 "by the torque available, which the thesis never limited.")
+                    report.fair.append(cell)
+
+
+def _check_fair_cell(report: Report, cell: Cell, gains: dict[str, Any]) -> None:
+    label = f"fair {cell.axis} {cell.controller} {cell.reference}{' noise' if cell.noise else ''}"
+    if cell.status != "finished":
+        report.physics_failures.append(f"{label}: the run {cell.status}")
+    if cell.peak_torque > cell.torque_limit * (1.0 + 1e-9):
+        report.physics_failures.append(f"{label}: applied torque {cell.peak_torque:.6g} N*m above the limit "
+                                       f"{cell.torque_limit:.6g} N*m")
+    tuned = gains.get("itae")
+    if tuned is not None and math.isfinite(cell.itae) and abs(cell.itae - tuned) > TUNER_TOLERANCE * abs(cell.itae):
+        report.physics_failures.append(f"{label}: the tuner's ITAE {tuned:.6g} differs from the full simulator's "
+                                       f"{cell.itae:.6g} for the same gains by more than {TUNER_TOLERANCE:.0%}")
+
+
+def run_readings(report: Report, duration: float, progress: Callable[[str], None] | None) -> None:
+    """Appendix: the four readings of 3.4 on the fair protocol (exponential, noise, fair gains)."""
+    for reading in READINGS:
+        for axis in (*ARM_AXES, *BASE_AXES):
+            row: dict[str, Any] = {"reading": reading, "protocol": "fair", "reference": "exponential", "axis": axis}
+            for controller in ("pd", "ctp"):
+                if progress:
+                    progress(f"reading {reading} {axis} {controller}")
+                g = report.fair_gains[fair.gains_key(axis, controller, "exponential", True)]
+                tr = run_scenario(fair.fair_scenario(axis, controller, "exponential", True, g["kp"], g["kd"], duration,
+                                                     reading=reading))
+                row[f"{controller}_itae"] = _finite(tr.metrics()["axes"][axis]["itae"]) if tr.status == "finished" else None
+            row["ctp_better"] = (row["ctp_itae"] is not None and row["pd_itae"] is not None
+                                 and row["ctp_itae"] < row["pd_itae"])
+            report.readings.append(row)
+    for reading in ("difference_quotient", "position_only"):  # the thesis protocol allows the continuous readings
+        for axis in (*ARM_AXES, *BASE_AXES):
+            row = {"reading": reading, "protocol": "thesis", "reference": "step (PD) / exponential (CTP)", "axis": axis}
+            for controller in ("pd", "ctp"):
+                if progress:
+                    progress(f"reading {reading} {axis} {controller} (thesis)")
+                dump = axis_scenario(axis, controller, True, duration=duration).model_dump(mode="json")
+                dump["sensor"]["reading"] = reading
+                row[f"{controller}_itae"] = _finite(_itae_of(dump, axis))
+            row["ctp_better"] = (row["ctp_itae"] is not None and row["pd_itae"] is not None
+                                 and row["ctp_itae"] < row["pd_itae"])
+            report.readings.append(row)
 
 
 def coupled_scenario(kind: str, duration: float = 10.0) -> Scenario:
@@ -98,22 +331,12 @@ def coupled_scenario(kind: str, duration: float = 10.0) -> Scenario:
     })
 
 
-def run_reproduction(duration: float = DURATION, progress: Any = None) -> tuple[Report, dict[str, Trace]]:
-    """All runs; ``progress`` (optional) is called with a label per run."""
-    report = Report()
-    traces: dict[str, Trace] = {}
+def run_studies(report: Report, traces: dict[str, Trace], duration: float,
+                progress: Callable[[str], None] | None) -> None:
+    """Model-error robustness and decoupled vs whole-body CTP (thesis protocol)."""
     for axis in (*ARM_AXES, *BASE_AXES):
-        for noise in (False, True):
-            for controller in ("pd", "ctp"):
-                if progress:
-                    progress(f"{axis} {controller}{' noise' if noise else ''}")
-                report.cells.append(_run_cell(axis, controller, noise, duration))
-            pd, ctp = report.cell(axis, "pd", noise), report.cell(axis, "ctp", noise)
-            if not ctp.itae < pd.itae:
-                report.failures.append(f"{axis}{' with noise' if noise else ''}: CTP ITAE {ctp.itae:.4g} "
-                                       f"is not below PD's {pd.itae:.4g}, though the thesis claims it is")
-    for axis in (*ARM_AXES, *BASE_AXES):
-        row: dict[str, Any] = {"axis": axis, "nominal": report.cell(axis, "ctp", False).itae, "pd": report.cell(axis, "pd", False).itae}
+        row: dict[str, Any] = {"axis": axis, "nominal": report.cell(axis, "ctp", False).itae,
+                               "pd": report.cell(axis, "pd", False).itae}
         for scale in (0.8, 1.2):
             if progress:
                 progress(f"{axis} ctp model x{scale}")
@@ -126,70 +349,73 @@ def run_reproduction(duration: float = DURATION, progress: Any = None) -> tuple[
         tr = run_scenario(coupled_scenario(kind))
         traces[kind] = tr
         report.coupling[kind] = {a: v["itae"] for a, v in tr.metrics()["axes"].items()} | {"status": tr.status}
+
+
+def run_reproduction(duration: float = DURATION, progress: Callable[[str], None] | None = None, quick: bool = False,
+                     use_cache: bool = True) -> tuple[Report, dict[str, Trace]]:
+    """Both protocols, the readings appendix and (unless ``quick``) the two studies.
+
+    ``quick``: a coarse fair tuning of 6 s runs (not cached) and no studies,
+    for tests and a first look; ``use_cache=False`` tunes the fair gains again.
+    """
+    report = Report(quick=quick)
+    traces: dict[str, Trace] = {}
+    run_thesis_protocol(report, duration, progress)
+    grid = fair.QUICK if quick else fair.FULL
+    run_fair_protocol(report, grid, use_cache and not quick, progress)
+    run_readings(report, grid.duration, progress)
+    if not quick:
+        run_studies(report, traces, duration, progress)
+    for c in report.thesis:
+        if c.status != "finished":
+            report.physics_failures.append(f"thesis {c.axis} {c.controller}{' noise' if c.noise else ''}: the run {c.status}")
+    if quick:
+        report.lab_protocol_reason = "quick run: the chapter-4 protocol on the emulators was not run"
+    else:
+        if progress:
+            progress("chapter-4 protocol on the emulators (simulated clock)")
+        run_lab_protocol(report)
     return report, traces
 
 
-def _fmt(x: float | None) -> str:
-    if x is None:
-        return "N.E."
-    if not np.isfinite(x):
-        return "diverged"
-    return f"{x:.3e}"
+LAB_REPEATS = 1
+"""Repeats of the chapter-4 protocol in the report (the thesis ran 7; `mmlab lab-protocol` does)."""
 
 
-def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:
-    """Markdown report, CSVs and PNG figures into ``out``."""
-    from experiments.figures import trace_figure
-    from experiments.reproduce_figures import itae_bars
+def run_lab_protocol(report: Report) -> None:
+    """Tables 4.1/4.2 from one repeat on the emulated robots, on the simulated clock."""
+    try:
+        from experiments.lab_protocol import THESIS_TABLE_4_1, THESIS_TABLE_4_2, run_emulated
 
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / "tables_3_5_3_6.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["axis", "controller", "noise", "itae", "settling_time", "status", "thesis_itae", "thesis_settling"])
-        for c in report.cells:
-            idx = (0 if c.controller == "pd" else 1) + (4 if c.noise else 0)
-            w.writerow([c.axis, c.controller, c.noise, c.itae, c.settling, c.status, RESULTS[c.axis][idx], RESULTS[c.axis][idx + 2]])
-    with (out / "robustness.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["axis", "pd", "ctp_nominal", "ctp_model_x0.8", "ctp_model_x1.2"])
-        for r in report.robustness:
-            w.writerow([r["axis"], r["pd"], r["nominal"], r["x0.8"], r["x1.2"]])
-    (out / "coupling.json").write_text(json.dumps(report.coupling, indent=2))
-    itae_bars(report, out / "itae_pd_vs_ctp.png")
-    for kind, tr in traces.items():
-        trace_figure(tr, out / f"coupled_{kind}.png", title=f"coupled manoeuvre, {kind}")
+        lab = run_emulated(repeats=LAB_REPEATS, simulated_time=True, log=lambda _line: None)
+    except Exception as exc:  # the emulators live in another layer; their failure must not hide the rest
+        report.lab_protocol_reason = f"the emulated chapter-4 protocol failed: {type(exc).__name__}: {exc}"
+        return
+    thesis = {**THESIS_TABLE_4_1, **THESIS_TABLE_4_2}
+    rows = []
+    for axis, (itae_ctp, itae_pd, t_ctp, t_pd) in thesis.items():
+        ours = {c: lab.average(c, axis) for c in ("ctp_decoupled", "pd")}
+        def ratio(x: float | None, ref: float) -> float | None:
+            return x / ref if x is not None else None
+        rows.append({"axis": axis, "itae_ctp": ours["ctp_decoupled"]["itae"], "itae_pd": ours["pd"]["itae"],
+                     "thesis_itae_ctp": itae_ctp, "thesis_itae_pd": itae_pd,
+                     "ratio_ctp": ratio(ours["ctp_decoupled"]["itae"], itae_ctp),
+                     "ratio_pd": ratio(ours["pd"]["itae"], itae_pd),
+                     "settling_ctp_s": ours["ctp_decoupled"]["settling_time"], "settling_pd_s": ours["pd"]["settling_time"],
+                     "thesis_settling_ctp_s": t_ctp, "thesis_settling_pd_s": t_pd})
+    report.lab_protocol = {"repeats": LAB_REPEATS, "hardware": "emulated, simulated clock", "tables": rows,
+                           "runs": [{"controller": r.controller, "repeat": r.repeat, "status": r.status,
+                                     "message": r.message} for r in lab.runs],
+                           "note": "the emulators are not yet faithful to the Katana's own position servo and the "
+                                   "Pioneer's acceleration limits, which made PD and CTP close on the real robots; "
+                                   "the gaps to tables 4.1/4.2 are not analysed here"}
 
-    lines = ["# Reproduction of tables 3.5 and 3.6", "",
-             "Each axis alone (the others held still), continuous control (fixed-step Radau IIA at 1 kHz), "
-             f"{DURATION:.0f} s runs; PD: step 0 -> 1 rad (m) at t = 1 s with the thesis's gains; CTP: exponential "
-             "(tau 0.1 s) with its hardware gains; noise: 3 encoder counts (PD with the noise-tuned gains). "
-             "Settling: 2 % band, N.E. = never. Thesis values beside ours.", ""]
-    for title, axes in (("Table 3.5 (arm, rad·s)", ARM_AXES), ("Table 3.6 (base; angular rad·s, linear m·s)", BASE_AXES)):
-        lines += [f"## {title}", "",
-                  "| axis | noise | ITAE PD | ITAE CTP | thesis PD | thesis CTP | t PD | t CTP | thesis t PD | thesis t CTP | CTP better |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for axis in axes:
-            for noise in (False, True):
-                pd, ctp = report.cell(axis, "pd", noise), report.cell(axis, "ctp", noise)
-                o = 4 if noise else 0
-                th = RESULTS[axis]
-                lines.append(f"| {axis} | {'yes' if noise else 'no'} | {_fmt(pd.itae)} | {_fmt(ctp.itae)} | {_fmt(th[o])} | "
-                             f"{_fmt(th[o + 1])} | {format_settling(pd.settling)} | {format_settling(ctp.settling)} | "
-                             f"{format_settling(th[o + 2])} | {format_settling(th[o + 3])} | {'yes' if ctp.itae < pd.itae else 'NO'} |")
-        lines.append("")
-    lines += ["## CTP with a wrong model (plant nominal)", "", "| axis | PD | CTP nominal | CTP model -20 % | CTP model +20 % |",
-              "|---|---|---|---|---|"]
-    for r in report.robustness:
-        lines.append(f"| {r['axis']} | {_fmt(r['pd'])} | {_fmt(r['nominal'])} | {_fmt(r['x0.8'])} | {_fmt(r['x1.2'])} |")
-    lines += ["", "## Decoupled vs whole-body CTP on a coupled manoeuvre", "",
-              "Base drives 1 m and turns 1.2 rad while the arm moves (min-jerk references), thesis CTP gains, "
-              "continuous control, 10 s.", "",
-              "| axis | ITAE decoupled | ITAE whole-body |", "|---|---|---|"]
-    for a in ("base_linear", "base_angular", *ARM_AXES):
-        lines.append(f"| {a} | {_fmt(report.coupling['ctp_decoupled'][a])} | {_fmt(report.coupling['ctp_wholebody'][a])} |")
-    lines += ["", "## Checks", ""]
-    lines += [f"- FAILED: {f}" for f in report.failures] or ["- CTP's ITAE is below PD's in every cell, as the thesis claims."]
-    lines += ["", "Figures: itae_pd_vs_ctp.png, coupled_ctp_decoupled.png, coupled_ctp_wholebody.png; data: *.csv, coupling.json."]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+
+def progress_steps(quick: bool) -> int:
+    """Number of progress calls :func:`run_reproduction` makes at most (for a progress bar)."""
+    fair_runs = 5 * 2 * 2 * 2
+    tuning = fair_runs  # at most: cached gains are not tuned again
+    readings = 4 * 5 * 2 + 2 * 5 * 2
+    studies = 0 if quick else 5 * 2 + 2 + 1
+    return 20 + tuning + fair_runs + readings + studies
+

@@ -16,21 +16,23 @@ if TYPE_CHECKING:
 
 
 def itae_bars(report: Report, path: Path) -> Path:
-    """ITAE of PD and CTP per axis (log scale), without and with noise."""
-    axes = [c.axis for c in report.cells if c.controller == "pd" and not c.noise]
-    fig, panels = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    """ITAE of PD and CTP per axis (log scale), without and with noise, thesis and fair (exponential) protocols."""
+    axes = [c.axis for c in report.thesis if c.controller == "pd" and not c.noise]
+    protocols = ["thesis"] + (["fair"] if report.fair else [])
+    fig, panels = plt.subplots(len(protocols), 2, figsize=(12, 4.2 * len(protocols)), sharey="row", squeeze=False)
     x = np.arange(len(axes))
-    for panel, noise in zip(panels, (False, True), strict=True):
-        pd = [report.cell(a, "pd", noise).itae for a in axes]
-        ctp = [report.cell(a, "ctp", noise).itae for a in axes]
-        panel.bar(x - 0.2, pd, 0.4, label="PD")
-        panel.bar(x + 0.2, ctp, 0.4, label="CTP")
-        panel.set_xticks(x, axes, rotation=20)
-        panel.set_yscale("log")
-        panel.set_title("with encoder noise" if noise else "without noise")
-        panel.grid(alpha=0.3, axis="y")
-    panels[0].set_ylabel("ITAE")
-    panels[0].legend()
+    for row, protocol in zip(panels, protocols, strict=True):
+        for panel, noise in zip(row, (False, True), strict=True):
+            pd = [report.cell(a, "pd", noise, protocol).itae for a in axes]
+            ctp = [report.cell(a, "ctp", noise, protocol).itae for a in axes]
+            panel.bar(x - 0.2, pd, 0.4, label="PD")
+            panel.bar(x + 0.2, ctp, 0.4, label="CTP")
+            panel.set_xticks(x, axes, rotation=20)
+            panel.set_yscale("log")
+            panel.set_title(f"{protocol} protocol, {'with encoder noise' if noise else 'without noise'}")
+            panel.grid(alpha=0.3, axis="y")
+        row[0].set_ylabel("ITAE")
+        row[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -87,6 +87,12 @@ class TuningSpec(BaseModel):
     """CTP's model = the plant's masses, inertias and friction times this (1 = perfect)."""
     reference: ReferenceSpec | None = None
     """None: the controller's default (see :func:`default_reference`)."""
+    control: Literal["continuous", "discrete"] = "continuous"
+    """``continuous``: controller inside the ODE (the thesis's simulations); ``discrete``: zero-order hold at rate_hz."""
+    robot_torque_limits: bool = False
+    """Saturate at the robot's actuator limits (params file); discrete only."""
+    reading: Literal["ideal", "difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
+    """Sensor reading (:class:`sim.scenario.SensorSpec`); other than ``difference_quotient`` discrete only."""
 
     @field_validator("kp_max", "kd_max")
     @classmethod
@@ -107,6 +113,10 @@ class TuningSpec(BaseModel):
 
     @model_validator(mode="after")
     def _samples(self) -> TuningSpec:
+        if self.control == "continuous" and self.robot_torque_limits:
+            raise ValueError("robot_torque_limits: actuator saturation is tuned with control 'discrete' only")
+        if self.control == "continuous" and self.reading != "difference_quotient":
+            raise ValueError(f"reading: '{self.reading}' is tuned with control 'discrete' only")
         n = round(self.duration * self.rate_hz)
         if n < 1 or n + 1 > MAX_SAMPLES:
             raise ValueError(f"duration x rate_hz = {n} steps; give between 1 and {MAX_SAMPLES - 1}")
@@ -121,7 +131,8 @@ class TuningSpec(BaseModel):
         """The batch simulator's problem for this spec."""
         return AxisTuningProblem(self.model, self.axis, self.controller, self.reference or default_reference(self.controller),
                                  duration=self.duration, rate_hz=self.rate_hz, noise_counts=self.noise_counts,
-                                 seed=self.seed, model_scale=self.model_scale)
+                                 seed=self.seed, model_scale=self.model_scale, control=self.control,
+                                 robot_torque_limits=self.robot_torque_limits, reading=self.reading)
 
 
 def describe_spec_error(exc: ValidationError) -> str:

@@ -192,6 +192,94 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
         out[j, 5] = t_fail
 
 
+@njit(cache=True, inline="always")
+def _law(ctrl: int, kp: float, kd: float, Ic: float, bc: float, gc: float, phase_c: float, r: float, rd: float,
+         rdd: float, thm: float, wm: float) -> float:
+    """PD or CTP torque from the measured angle and velocity (the CTP with its own model)."""
+    if ctrl == 0:
+        return kp * (r - thm) + kd * (rd - wm)
+    return Ic * (rdd + kd * (rd - wm) + kp * (r - thm)) + gc * np.cos(thm - phase_c) + bc * wm
+
+
+@njit(cache=True, parallel=True)
+def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.ndarray, model: np.ndarray,
+                                 ref_kind: int, ref_params: np.ndarray, th0: float, dt: float, n_steps: int,
+                                 noise: np.ndarray, sensor: np.ndarray, limit: float, out: np.ndarray) -> None:
+    """Discrete control at 1/dt with zero-order hold, as the full simulator's discrete mode on a locked axis.
+
+    The torque is computed from the sensor's sample at t_k, clipped to
+    +-``limit`` (the axis's generalized-force limit, inf = none) and held over
+    one RK4 step of dt. ``sensor`` = [mode (kernel SENSOR_* code), quantum,
+    period (control periods), reported-velocity quantum (0 = exact)]; see
+    :func:`sim.kernel.loop._measure_discrete`. ``noise`` (n_steps + 1) in
+    counts, row k = sample k. ``out[j]`` as :func:`simulate_axis_batch`.
+    """
+    I, b, al, be = plant[0], plant[1], plant[2], plant[3]
+    Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
+    g, phase = np.hypot(al, be), np.arctan2(be, al)
+    gc, phase_c = np.hypot(alc, bec), np.arctan2(bec, alc)
+    mode, q, period, vq = int(sensor[0]), sensor[1], int(sensor[2]), sensor[3]
+    for j in prange(kp.shape[0]):
+        p = kp[j]
+        d = kd[j]
+        th = th0
+        w = 0.0
+        have = False
+        pm_h = 0.0
+        vm_h = 0.0
+        itae = 0.0
+        iae = 0.0
+        ise = 0.0
+        e_prev = 0.0
+        diverged = 0.0
+        t_fail = 0.0
+        for k in range(n_steps + 1):
+            t = k * dt
+            if mode == 0:
+                thm, wm = th, w
+            elif have and k % period != 0:
+                thm, wm = pm_h, vm_h
+            else:
+                thm = q * (np.round(th / q) + noise[k])
+                if mode == 2:
+                    wm = w
+                elif vq > 0.0:
+                    wm = vq * np.round(w / vq)
+                else:
+                    wm = (thm - pm_h) / (period * dt) if have else 0.0
+                pm_h, vm_h, have = thm, wm, True
+            r, rd, rdd = reference_axis(ref_kind, ref_params, t)
+            e = r - th
+            if k > 0:
+                itae += 0.5 * ((t - dt) * abs(e_prev) + t * abs(e)) * dt
+                iae += 0.5 * (abs(e_prev) + abs(e)) * dt
+                ise += 0.5 * (e_prev * e_prev + e * e) * dt
+            e_prev = e
+            if k == n_steps:
+                break
+            tau = _law(ctrl, p, d, Ic, bc, gc, phase_c, r, rd, rdd, thm, wm)
+            tau = min(limit, max(-limit, tau))
+            a1 = (tau - b * w - g * np.cos(th - phase)) / I
+            th2, w2 = th + 0.5 * dt * w, w + 0.5 * dt * a1
+            a2 = (tau - b * w2 - g * np.cos(th2 - phase)) / I
+            th3, w3 = th + 0.5 * dt * w2, w + 0.5 * dt * a2
+            a3 = (tau - b * w3 - g * np.cos(th3 - phase)) / I
+            th4, w4 = th + dt * w3, w + dt * a3
+            a4 = (tau - b * w4 - g * np.cos(th4 - phase)) / I
+            th += dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+            w += dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            if not (np.isfinite(th) and np.isfinite(w)) or abs(th) > 1e4 or abs(w) > 1e4:
+                diverged = 1.0
+                t_fail = (k + 1) * dt
+                break
+        out[j, 0] = itae if diverged == 0.0 else np.inf
+        out[j, 1] = iae if diverged == 0.0 else np.inf
+        out[j, 2] = ise if diverged == 0.0 else np.inf
+        out[j, 3] = e_prev
+        out[j, 4] = diverged
+        out[j, 5] = t_fail
+
+
 @dataclass(frozen=True)
 class AxisTuningProblem:
     """Everything that fixes one axis's tuning runs except the gains."""
@@ -207,6 +295,13 @@ class AxisTuningProblem:
     model_scale: float = 1.0
     locked: tuple[float, ...] | None = None
     """Configuration (model q layout) the other axes are held at; zeros by default."""
+    control: str = "continuous"
+    """``continuous`` (controller inside the ODE) or ``discrete`` (zero-order hold at rate_hz)."""
+    robot_torque_limits: bool = False
+    """Discrete only: saturate at the robot's actuator limits (params file)."""
+    reading: str = "difference_quotient"
+    """Discrete only: ``ideal`` (exact state) or an encoder reading of :class:`sim.scenario.SensorSpec`
+    (quantised to whole counts, plus ``noise_counts`` of error)."""
 
 
 def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
@@ -236,6 +331,14 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     kp = np.ascontiguousarray(kp, dtype=float)
     kd = np.ascontiguousarray(kd, dtype=float)
     out = np.zeros((kp.shape[0], 6))
+    if problem.control == "discrete":
+        limit = axis_force_limit(problem.model_name, problem.axis, model) if problem.robot_torque_limits else np.inf
+        simulate_axis_batch_discrete(PD if problem.controller == "pd" else CTP, kp, kd,
+                                     np.array([pl.inertia, pl.friction, pl.alpha, pl.beta]),
+                                     np.array([ml.inertia, ml.friction, ml.alpha, ml.beta]),
+                                     int(kind), prm, th0, dt, n_steps, noise[1:], axis_sensor(problem, model, quantum),
+                                     limit, out)
+        return out
     simulate_axis_batch(PD if problem.controller == "pd" else CTP, kp, kd,
                         np.array([pl.inertia, pl.friction, pl.alpha, pl.beta]),
                         np.array([ml.inertia, ml.friction, ml.alpha, ml.beta]),
@@ -243,6 +346,35 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
                         graded_periods(np.array([kind]), prm[None, :], np.zeros((0, 13)), 0.0, dt, n_steps), GRADING, FINE_SUBSTEPS,
                         RADAU_A, RADAU_C, out)
     return out
+
+
+def axis_force_limit(model_name: str, axis: str, model: DynamicsModel) -> float:
+    """Largest generalized force on ``axis`` alone (N*m, N for base_linear) within every actuator's limit."""
+    from sim.build import robot_torque_limits
+
+    i = AXES[model_name].index(axis)
+    limits = robot_torque_limits(model_name, model.params)
+    _, tree = model_and_tree(model_name)
+    Binv = np.linalg.inv(tree.input_matrix)
+    return float(min(u / abs(Binv[j, i]) for j, u in enumerate(limits.values()) if abs(Binv[j, i]) > 1e-15))
+
+
+def axis_sensor(problem: AxisTuningProblem, model: DynamicsModel, quantum: float) -> np.ndarray:
+    """[kernel sensor mode, quantum, period in control periods, reported-velocity quantum] of one axis."""
+    from sim.build import SENSOR_MODES
+
+    if problem.reading == "ideal":
+        return np.array([0.0, quantum, 1.0, 0.0])
+    p = model.params
+    base_axis = problem.axis in ("base_linear", "base_angular")
+    period, vq = 1.0, 0.0
+    if problem.reading == "sampled" or (problem.reading == "robot" and not base_axis):
+        period = max(1.0, round(problem.rate_hz / p.arm.sensor_rate_hz))
+    elif problem.reading == "robot":
+        period = max(1.0, round(problem.rate_hz / p.base.report_rate_hz))
+        res = p.base.velocity_resolution
+        vq = res if problem.axis == "base_linear" else 2.0 * res / p.base.track
+    return np.array([float(SENSOR_MODES[problem.reading]), quantum, period, vq])
 
 
 def axis_noise(problem: AxisTuningProblem, rows: int, axis_index: int) -> np.ndarray:

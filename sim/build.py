@@ -18,7 +18,17 @@ from robot.model import DynamicsModel, load_model
 from robot.params import RobotParams, load_params, scaled_params
 from sim.axes import ACTUATORS, AXES, BODIES
 from sim.kernel.dynamics import workspace
-from sim.kernel.loop import CTRL_CTP, CTRL_OPEN, CTRL_PD, SENSOR_ENCODER, SENSOR_IDEAL
+from sim.kernel.loop import (
+    CTRL_CTP,
+    CTRL_OPEN,
+    CTRL_PD,
+    M_SETTINGS,
+    SENSOR_ENCODER,
+    SENSOR_IDEAL,
+    SENSOR_POSITION_ONLY,
+    SENSOR_ROBOT,
+    SENSOR_SAMPLED,
+)
 from sim.kernel.signals import (
     DIST_AXIS,
     DIST_BODY,
@@ -199,7 +209,8 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     kp = np.array([spec.gains[a].kp if a in spec.gains else 0.0 for a in axes])
     kd = np.array([spec.gains[a].kd if a in spec.gains else 0.0 for a in axes])
     u_open = np.array([spec.open_loop_torques.get(a, 0.0) for a in actuators])
-    u_max = np.array([spec.torque_limits.get(a, np.inf) for a in actuators])
+    robot = robot_torque_limits(scenario.model, load_params(scenario.params)) if spec.robot_torque_limits else {}
+    u_max = np.array([spec.torque_limits.get(a, robot.get(a, np.inf)) for a in actuators])
     B = plant.input_matrix
     ctrl_overrides = {**scenario.params, **spec.model_params}
     scale = spec.model_scale
@@ -214,7 +225,33 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     return ControllerArrays(kind, kp, kd, B, np.linalg.inv(B), u_open, u_max, tree1, off1, n1, tree2, off2, n2)
 
 
+def robot_torque_limits(model_name: str, params: RobotParams) -> dict[str, float]:
+    """Peak torque of every actuator of ``model_name`` from the params file (N*m)."""
+    arm = dict(zip(("tau1", "tau2", "tau3"), params.arm.torque_limits, strict=True))
+    per = {"tau_r": params.base.torque_limit, "tau_l": params.base.torque_limit, **arm}
+    return {a: float(per[a]) for a in ACTUATORS[model_name]}
+
+
+SENSOR_MODES = {"difference_quotient": SENSOR_ENCODER, "position_only": SENSOR_POSITION_ONLY,
+                "sampled": SENSOR_SAMPLED, "robot": SENSOR_ROBOT}
+
+
 def sensor_setup(scenario: Scenario, params: RobotParams) -> tuple[int, np.ndarray]:
     """(kernel sensor mode, one encoder count per axis)."""
-    mode = SENSOR_IDEAL if scenario.sensor.kind == "ideal" else SENSOR_ENCODER
+    mode = SENSOR_IDEAL if scenario.sensor.kind == "ideal" else SENSOR_MODES[scenario.sensor.reading]
     return mode, sensor_quantum(scenario.model, params)
+
+
+def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
+    """Initial discrete sensor memory (see :func:`sim.kernel.loop._measure_discrete`): nothing held yet,
+    then the arm and base sampling periods (in control periods, at least 1) and the base's reported
+    velocity resolution (linear m/s, angular rad/s)."""
+    nv = len(AXES[scenario.model])
+    memory = np.zeros(1 + 2 * nv + M_SETTINGS)
+    rate = scenario.timing.rate_hz
+    sensor = scenario.sensor
+    arm_hz = sensor.sample_hz if (sensor.reading == "sampled" and sensor.sample_hz is not None) else params.arm.sensor_rate_hz
+    b = params.base
+    memory[1 + 2 * nv:] = (max(1.0, round(rate / arm_hz)), max(1.0, round(rate / b.report_rate_hz)),
+                           b.velocity_resolution, 2.0 * b.velocity_resolution / b.track)
+    return memory

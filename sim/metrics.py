@@ -1,11 +1,20 @@
 """Performance indices of a run, per axis (thesis 3.1).
 
 ITAE = int t |e| dt, IAE = int |e| dt, ISE = int e^2 dt (trapezoid on the
-trace's samples, t from the start of the run). Settling time: the time after
-which |e| stays within 2 % of the reference's total change; ``None`` when the
-run ends outside the band (the thesis's "N.E."), and for axes whose reference
-does not move. Overshoot: the largest excursion past the final reference, in
-% of that change.
+trace's samples, t from the start of the run). Three settling times, all
+with a band of 2 % of the reference's total change and ``None`` when the run
+ends outside it (the thesis's "N.E.") or the reference does not move:
+
+* ``settling_time`` ("final-value settling"): after which the position stays
+  within the band of the *final* reference value. For a reference that
+  moves slowly into its end value this includes the reference's own travel:
+  the exponential 1 - exp(-(t - 1)/0.1) itself needs 1 + 0.1 ln 50 = 1.391 s.
+* ``tracking_settling_time``: after which the tracking error
+  |r(t) - q(t)| stays within the band (how soon the controller follows).
+* ``reference_settling_time``: when the reference itself enters the band of
+  its final value (what a perfect tracker's final-value settling would be).
+
+Overshoot: the largest excursion past the final reference, in % of that change.
 """
 
 from __future__ import annotations
@@ -71,6 +80,8 @@ def axis_metrics(t: np.ndarray, position: np.ndarray, reference: np.ndarray) -> 
         "iae": _trapezoid(np.abs(e), t),
         "ise": _trapezoid(e * e, t),
         "settling_time": settling_time(t, reference[-1] - position, change),
+        "tracking_settling_time": settling_time(t, e, change),
+        "reference_settling_time": settling_time(t, reference[-1] - reference, change),
         "overshoot_percent": overshoot_percent(position, float(reference[-1]), change),
         "final_error": float(e[-1]),
         "max_abs_error": float(np.max(np.abs(e))),

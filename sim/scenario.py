@@ -62,7 +62,10 @@ class ControllerSpec(_Spec):
     model_params: dict[str, Any] = Field(default_factory=dict)
     """Parameter overrides seen only by the CTP model (dotted keys)."""
     torque_limits: dict[str, Positive] = Field(default_factory=dict)
-    """Saturation per actuator (N*m); missing = none."""
+    """Saturation per actuator (N*m); missing = none (or the robot's, see ``robot_torque_limits``)."""
+    robot_torque_limits: bool = False
+    """Saturate every actuator at the robot's peak torque from the params file
+    (``arm.torque_limits``, ``base.torque_limit``); ``torque_limits`` entries override it."""
     open_loop_torques: dict[str, Finite] = Field(default_factory=dict)
     """Constant actuator torques (N*m) added to the controller's output."""
 
@@ -134,14 +137,42 @@ class InitialState(_Spec):
     y: Finite = 0.0
 
 
+SENSOR_READINGS = ("difference_quotient", "position_only", "sampled", "robot")
+"""Ways to read the thesis's 3.4 sensor error (see :class:`SensorSpec`)."""
+
+
 class SensorSpec(_Spec):
-    """``ideal``: exact state. ``encoder``: positions quantised at the encoder's
-    counts per revolution plus a uniform integer error in [-noise_counts,
-    noise_counts] counts, velocity by discrete derivative."""
+    """What the controller measures.
+
+    ``ideal``: the exact state. ``encoder``: a position error of up to
+    ``noise_counts`` encoder counts (uniform integer, thesis 3.4), read one of
+    four ways (``reading``):
+
+    * ``difference_quotient`` (default): the count error also enters the
+      velocity as its difference quotient over one control period. In
+      continuous control the position is the true one plus the count error
+      (no quantisation: the ODE needs a smooth measurement), the velocity the
+      true one plus the error's difference quotient; in discrete control the
+      position is quantised to whole counts plus the error and the velocity
+      is the difference quotient of that.
+    * ``position_only``: the error on the position only; the velocity is the
+      true one (continuous or discrete; discrete quantises the position).
+    * ``sampled`` (discrete only): the encoder is read at ``sample_hz`` (None =
+      the arm's ``arm.sensor_rate_hz``), held in between, velocity the
+      difference quotient over that period.
+    * ``robot`` (discrete only): as on the thesis's robots (4.1.1.2): arm
+      joints as ``sampled`` at ``arm.sensor_rate_hz``; the base's position
+      from its encoders and its velocity as the robot reports it, the true
+      wheel speeds rounded to ``base.velocity_resolution``, both refreshed at
+      ``base.report_rate_hz``.
+    """
 
     kind: Literal["ideal", "encoder"] = "ideal"
     noise_counts: Annotated[int, Field(ge=0, le=10_000)] = 3
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    reading: Literal["difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
+    sample_hz: Annotated[float, Field(gt=0.0, le=100_000.0, allow_inf_nan=False)] | None = None
+    """``sampled`` reading: the encoder's own rate (Hz); None = ``arm.sensor_rate_hz``."""
 
 
 class TimingSpec(_Spec):
@@ -249,6 +280,10 @@ class Scenario(_Spec):
             if d.t0 >= self.timing.duration:
                 raise ValueError(f"disturbances.{i}.t0: starts at {d.t0} s, after the run ends ({self.timing.duration} s)")
         self._targets_within_joint_limits()
+        if self.sensor.kind == "encoder" and self.sensor.reading in ("sampled", "robot") \
+                and self.timing.control != "discrete":
+            raise ValueError(f"sensor.reading: '{self.sensor.reading}' samples the sensor at its own rate and needs "
+                             "timing.control 'discrete'")
         if self.controller.model_params:
             from robot.params import load_params
 

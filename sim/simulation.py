@@ -19,6 +19,7 @@ from sim.build import (
     encode_references,
     initial_state,
     model_and_tree,
+    sensor_memory,
     sensor_setup,
     snap_reference_times,
     snap_to_grid,
@@ -64,7 +65,7 @@ class Simulation:
         self.set_disturbances(scenario.disturbances)
         self.sensor_mode, self.quantum = sensor_setup(scenario, self.params)
         self._noise_blocks: dict[int, np.ndarray] = {}
-        self._memory = np.zeros(len(self.axes) + 1)
+        self._memory = sensor_memory(scenario, self.params)
         self._stats = np.zeros(3)
         self.status = "running"
         self.t_fail: float | None = None
@@ -98,6 +99,8 @@ class Simulation:
         """Replace the sensor model from the next sample on."""
         self.scenario = self.scenario.model_copy(update={"sensor": spec})
         self.sensor_mode, self.quantum = sensor_setup(self.scenario, self.params)
+        held = 1 + 2 * len(self.axes)  # keep what the sensor holds, take the new reading's settings
+        self._memory[held:] = sensor_memory(self.scenario, self.params)[held:]
         self._noise_blocks.clear()
 
     def set_disturbances(self, specs: list[DisturbanceSpec]) -> None:
@@ -149,6 +152,7 @@ class Simulation:
         PM = np.zeros((rows, nv))
         TAU = np.zeros((rows, nv))
         U = np.zeros((rows, nu))
+        UC = np.zeros((rows, nu))
         timing = self.scenario.timing
         if self.status not in ("running",):
             raise RuntimeError(f"the simulation has {self.status}; reset it to run again")
@@ -157,7 +161,7 @@ class Simulation:
             status, t_fail, written = simulate_discrete(
                 self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U,
+                n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC,
             )
         else:
             if self.step_index == 0:  # row 0 repeats sample 0: no difference quotient before the start
@@ -173,13 +177,13 @@ class Simulation:
                     graded_periods(self.ref_kinds, self.ref_params, self._dist, self.t, self.dt, n_steps), GRADING,
                     FINE_SUBSTEPS,
                     RADAU_A, RADAU_C, NEWTON_TOL, NEWTON_MAX_ITER, P_MAX, V_MAX,
-                    T, Y, R, RD, PM, TAU, U, self._stats,
+                    T, Y, R, RD, PM, TAU, U, UC, self._stats,
                 )
             else:
                 status, t_fail, written = simulate_continuous(
                     self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                     self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                    n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
+                    n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, UC, self._stats,
                 )
         written = int(written)
         if status == STATUS_OK:
@@ -190,7 +194,7 @@ class Simulation:
             self.status = STATUS_NAMES[int(status)]
             self.t_fail = float(t_fail)
         sl = slice(0, written)
-        return {"t": T[sl], "y": Y[sl], "r": R[sl], "rd": RD[sl], "pm": PM[sl], "tau": TAU[sl], "u": U[sl]}
+        return {"t": T[sl], "y": Y[sl], "r": R[sl], "rd": RD[sl], "pm": PM[sl], "tau": TAU[sl], "u": U[sl], "uc": UC[sl]}
 
     def run(self) -> Trace:
         """Run the scenario from the current state to its end."""
@@ -220,7 +224,7 @@ def trace_from_samples(scenario: Scenario, out: dict[str, np.ndarray], status: s
         scenario=scenario, axes=axes, actuators=ACTUATORS[scenario.model], t=out["t"], position=y[:, :nv],
         velocity=y[:, nv : 2 * nv], base_xy=xy, reference=out["r"], reference_velocity=out["rd"],
         measured=out["pm"], generalized_force=out["tau"], actuator=out["u"], status=status, t_fail=t_fail,
-        wall_time=wall, info=info,
+        wall_time=wall, info=info, commanded=out.get("uc"),
     )
 
 

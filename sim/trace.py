@@ -21,8 +21,10 @@ class Trace:
     ``position`` holds the axis positions (s, phi, th1, th2, th3 for the
     mobile manipulator), ``velocity`` the quasi-velocities, ``base_xy`` the
     base's world position (zeros without a base), ``measured`` what the
-    sensors reported, ``generalized_force`` the applied control forces and
-    ``actuator`` the actuator torques (wheel and joint, N*m).
+    sensors reported, ``generalized_force`` the applied control forces,
+    ``actuator`` the applied actuator torques (wheel and joint, N*m, after
+    saturation) and ``commanded`` what the controller asked of them (before
+    saturation; None for traces recorded without it).
     """
 
     scenario: Scenario
@@ -41,6 +43,17 @@ class Trace:
     t_fail: float | None = None
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    commanded: np.ndarray | None = None
+
+    def peak_torques(self) -> dict[str, dict[str, float | bool]]:
+        """Per actuator: peak |commanded| and |applied| torque (N*m) and whether it saturated."""
+        out: dict[str, dict[str, float | bool]] = {}
+        for j, name in enumerate(self.actuators):
+            applied = float(np.max(np.abs(self.actuator[:, j]))) if self.t.size else 0.0
+            cmd = self.commanded if self.commanded is not None else self.actuator
+            commanded = float(np.max(np.abs(cmd[:, j]))) if self.t.size else 0.0
+            out[name] = {"commanded": commanded, "applied": applied, "saturated": commanded > applied * (1 + 1e-12)}
+        return out
 
     @property
     def error(self) -> np.ndarray:
@@ -68,6 +81,7 @@ class Trace:
             "samples": int(self.t.size),
             "wall_time": self.wall_time,
             "axes": per_axis,
+            "actuators": self.peak_torques(),
         }
 
     def columns(self) -> tuple[list[str], np.ndarray]:
@@ -82,6 +96,7 @@ class Trace:
             ("meas", self.measured, self.axes),
             ("force", self.generalized_force, self.axes),
             ("u", self.actuator, self.actuators),
+            *((("ucmd", self.commanded, self.actuators),) if self.commanded is not None else ()),
         ):
             names += [f"{label}_{c}" for c in cols]
             blocks.append(arr)

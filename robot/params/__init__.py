@@ -60,11 +60,23 @@ class ArmParams(_Frozen):
     """(min, max) angle of waist, shoulder, elbow (rad, project angles)."""
     mount: list[float]
     visual_radius: float = _Length
+    torque_limits: list[float]
+    """Peak joint torque of waist, shoulder, elbow (N*m); where the simulator saturates when asked."""
+    sensor_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
+    """Rate at which the arm's joint positions are read (Hz)."""
 
     @field_validator("friction", "armature")
     @classmethod
     def _triplet(cls, v: list[float], info: Any) -> list[float]:
         return _check_triplet(v, info.field_name)
+
+    @field_validator("torque_limits")
+    @classmethod
+    def _torque_limits(cls, v: list[float]) -> list[float]:
+        _check_triplet(v, "torque_limits", 0.0, MAX_MASS)
+        if min(v) <= 0.0:
+            raise ValueError(f"torque_limits must be positive (N*m); got {v}")
+        return v
 
     @field_validator("encoder_counts")
     @classmethod
@@ -106,6 +118,12 @@ class BaseParams(_Frozen):
     chassis_bottom: float = Field(ge=0.0, le=MAX_LENGTH, allow_inf_nan=False)
     wheelbase: float = _Length
     wheel_width: float = _Length
+    torque_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
+    """Peak torque of one side's wheels, tau_r or tau_l (N*m)."""
+    report_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
+    """Rate of the robot's state reports (Hz)."""
+    velocity_resolution: float = Field(gt=0.0, le=MAX_LENGTH, allow_inf_nan=False)
+    """Resolution of each wheel's reported speed (m/s)."""
 
 
 class RobotParams(_Frozen):

@@ -32,6 +32,24 @@ arm:
   joint_limits: [[-3.025528, 3.025528], [-0.327249, 2.168571], [-2.221804, 2.141518]]
   mount: [0.0, 0.0, 0.277]       # m, waist origin in the base frame: centre of the Pioneer 3-AT top plate (height 0.277 m); the thesis puts the arm on the base axis
   visual_radius: 0.03            # m, drawn rod radius (rendering only)
+  # Peak joint torques (N*m), where the simulator saturates when asked
+  # (controller.torque_limits). Not in the thesis. Estimate, motor side x
+  # gearing: torque = k_M x I_max x N x eta with the Faulhaber 2342-012CR
+  # DC motors of Katana 6M joints 1-3 (k_M ~ 13.4 mN*m/A, Faulhaber data
+  # sheet), I_max ~ 3 A (the Katana motor boards' current limit as we
+  # understand the Katana 6M-180 technical description; not verified),
+  # N = the joint's total reduction read from the encoder counts above
+  # (512 motor counts per motor revolution: 51200/512 = 100, 94976/512 =
+  # 185.5, 81408/512 = 159) and eta ~ 0.75 (harmonic drive). This gives
+  # 3.0, 5.6 and 4.8 N*m. Uncertain by perhaps a factor of 2 either way:
+  # the datasheet we cite from memory gives no joint torques. Check that
+  # passes: the shoulder limit exceeds the 5.1 N*m that holds the thesis's
+  # arm stretched out horizontally (m2 g a2/2 + m3 g (a2 + a3/2)).
+  torque_limits: [3.0, 5.6, 4.8]
+  # Rate at which the arm's positions are read on the robot (Hz). The
+  # thesis gives none; the Katana's serial link (57600 baud, one position
+  # query per motor, ~6 bytes each way) allows about 100 joint readings a second.
+  sensor_rate_hz: 100.0
 
 base:
   # Pioneer 3-AT (annex A.3 for mass, track and wheel radii).
@@ -59,3 +77,15 @@ base:
   chassis_bottom: 0.097          # m, so the top plate sits at 0.277 m
   wheelbase: 0.268               # m, front to rear axle (Pioneer 3-AT)
   wheel_width: 0.095             # m
+  # Peak torque of one side's wheels, tau_r or tau_l (N*m). Not in the
+  # thesis. From the robot's rated traction (Pioneer 3-AT operations
+  # manual: climbs a 35 % grade): 12 kg x 9.81 x sin(atan 0.35) = 38.9 N of
+  # traction, carried by both sides, so 38.9 x 0.111 / 2 = 2.16 N*m per side.
+  # The motors could give more at stall (two 12 V motors per side behind a
+  # 49.8:1 gearhead); the wheels' grip limits what reaches the ground, so
+  # the traction figure is the one used. Uncertain by perhaps +-50 %.
+  torque_limit: 2.16
+  # The robot reports its state (ARCOS server information packets) every
+  # 100 ms, wheel speeds as whole mm/s (Pioneer operations manual).
+  report_rate_hz: 10.0
+  velocity_resolution: 0.001     # m/s per wheel

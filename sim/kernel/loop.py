@@ -55,15 +55,23 @@ from sim.kernel.signals import clear_disturbances, disturbance_forces, reference
 
 STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW = 0, 1, 2
 CTRL_OPEN, CTRL_PD, CTRL_CTP = 0, 1, 2
-SENSOR_IDEAL, SENSOR_ENCODER = 0, 1
+SENSOR_IDEAL, SENSOR_ENCODER, SENSOR_POSITION_ONLY, SENSOR_SAMPLED, SENSOR_ROBOT = 0, 1, 2, 3, 4
+"""Sensor readings (see :class:`sim.scenario.SensorSpec`): exact; encoder with the difference quotient
+over one period in the velocity; encoder position with the true velocity; encoder sampled at its own
+rate with the derivative over that rate; as on the robots (arm sampled, base velocity as reported)."""
+# discrete sensor memory: have_previous, pm held (nv), vm held (nv), then the reading's settings
+M_HAVE, M_PM = 0, 1
+M_SETTINGS = 4
+"""Settings after the 1 + 2 nv state entries: arm period (steps), base period (steps),
+base linear velocity quantum (m/s), base angular velocity quantum (rad/s)."""
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 
 # packed controller vector: header, then Kp (nv), Kd (nv), u_open (nu), u_max (nu), B (nv x nu), Binv (nu x nv)
 C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU = range(7)
 C_HEADER = 8
 # rows of the signal matrix (each max(nv, nu) wide)
-S_R, S_RD, S_RDD, S_PM, S_VM, S_TAU, S_U = range(7)
-S_ROWS = 7
+S_R, S_RD, S_RDD, S_PM, S_VM, S_TAU, S_U, S_UC = range(8)
+S_ROWS = 8
 
 
 @njit(**INNER)
@@ -130,7 +138,8 @@ def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.nda
 @njit(**INNER)
 def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray, ws2: np.ndarray,
             sig: np.ndarray) -> None:
-    """Controller law -> actuator torques (row S_U, saturated) -> applied generalized forces (row S_TAU).
+    """Controller law -> commanded actuator torques (row S_UC) -> applied, saturated at ``u_max``
+    (row S_U) -> applied generalized forces (row S_TAU).
 
     Reads the reference and the measurement from the other rows of ``sig``.
     CTP: tau = M(q) (rdd + Kd de + Kp e) + C v + G + F v with the controller's
@@ -165,6 +174,7 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         s = cfg[o_open + i]
         for j in range(nv):
             s += cfg[o_Binv + i * nv + j] * sig[S_TAU, j]
+        sig[S_UC, i] = s
         u_max = cfg[o_max + i]
         if s > u_max:
             s = u_max
@@ -245,17 +255,51 @@ def _plant_io(tree: np.ndarray) -> tuple[int, int, int]:
 
 
 @njit(**INNER)
-def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, y: np.ndarray,
-                      have_prev: bool, pm_prev: np.ndarray, sig: np.ndarray) -> None:
+def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, step: float, dt: float,
+                      y: np.ndarray, has_base: int, memory: np.ndarray, commit: bool, sig: np.ndarray) -> None:
+    """Sample ``k`` (global period index ``step``) of the discrete sensor into rows S_PM, S_VM.
+
+    Encoder readings quantise the position and add ``noise[k]`` counts. A
+    sensor with its own period (``memory`` settings, in control periods) takes
+    a new sample only on multiples of it and holds it in between; its velocity
+    is the difference quotient over that period, or (base, robot reading) the
+    true velocity rounded to the robot's reported resolution. ``commit``: keep
+    this sample in ``memory`` (False for the last row of a chunk, which the
+    next chunk repeats).
+    """
     nv = quantum.shape[0]
+    have = memory[M_HAVE] > 0.5
+    o_set = 1 + 2 * nv
     for i in range(nv):
         if mode == SENSOR_IDEAL:
             sig[S_PM, i] = y[i]
             sig[S_VM, i] = y[nv + i]
+            continue
+        base_axis = has_base == 1 and i < 2
+        period = 1.0
+        if mode == SENSOR_SAMPLED or (mode == SENSOR_ROBOT and not base_axis):
+            period = memory[o_set]
+        elif mode == SENSOR_ROBOT:
+            period = memory[o_set + 1]
+        if have and step % period != 0.0:
+            pm = memory[M_PM + i]
+            vm = memory[M_PM + nv + i]
         else:
             pm = quantum[i] * (np.round(y[i] / quantum[i]) + noise[k, i])
-            sig[S_PM, i] = pm
-            sig[S_VM, i] = (pm - pm_prev[i]) / dt if have_prev else 0.0
+            if mode == SENSOR_POSITION_ONLY:
+                vm = y[nv + i]
+            elif mode == SENSOR_ROBOT and base_axis:
+                vq = memory[o_set + 2 + i]
+                vm = vq * np.round(y[nv + i] / vq) if vq > 0.0 else y[nv + i]
+            else:
+                vm = (pm - memory[M_PM + i]) / (period * dt) if have else 0.0
+        sig[S_PM, i] = pm
+        sig[S_VM, i] = vm
+        if commit:
+            memory[M_PM + i] = pm
+            memory[M_PM + nv + i] = vm
+    if commit and mode != SENSOR_IDEAL:
+        memory[M_HAVE] = 1.0
 
 
 @njit(**INNER)
@@ -265,9 +309,10 @@ def _measure_continuous(mode: int, quantum: np.ndarray, noise: np.ndarray, k: in
     for i in range(nv):
         pm = y[i]
         vm = y[nv + i]
-        if mode == SENSOR_ENCODER:
+        if mode != SENSOR_IDEAL:  # SENSOR_ENCODER or SENSOR_POSITION_ONLY (the others need discrete control)
             pm += quantum[i] * noise[k + 1, i]
-            vm += quantum[i] * (noise[k + 1, i] - noise[k, i]) / dt
+            if mode == SENSOR_ENCODER:
+                vm += quantum[i] * (noise[k + 1, i] - noise[k, i]) / dt
         sig[S_PM, i] = pm
         sig[S_VM, i] = vm
 
@@ -285,7 +330,7 @@ def _diverged(y: np.ndarray, nv: int, p_max: float, v_max: float) -> bool:
 
 @njit(**INNER)
 def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
-            Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray) -> None:
+            Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray, UC: np.ndarray) -> None:
     T[k] = t
     for i in range(y.shape[0]):
         Y[k, i] = y[i]
@@ -296,6 +341,7 @@ def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: 
         TAU[k, i] = sig[S_TAU, i]
     for i in range(U.shape[1]):
         U[k, i] = sig[S_U, i]
+        UC[k, i] = sig[S_UC, i]
 
 
 @njit(cache=True, nogil=True)
@@ -304,15 +350,16 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                       noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
                       n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray, Y: np.ndarray,
                       Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
-                      U: np.ndarray) -> tuple[int, float, int]:
+                      U: np.ndarray, UC: np.ndarray) -> tuple[int, float, int]:
     """Controller at 1/dt Hz with zero-order hold from ``t0``; returns (status, t_fail, samples written).
 
     ``plant``, ``ctrl``'s trees: packed trees; ``wsp``, ``ws1``, ``ws2``: their
     workspaces. Writes samples 0..n_steps (n_steps + 1 rows; the last one is
     the state at ``t0 + n_steps dt`` and its control). ``noise`` row k belongs
-    to sample k. ``memory = [have_previous, pm_previous (nv)]`` carries the
-    last measurement across calls (for the velocity derivative); it is updated
-    in place, and the state at the end is left in ``Y[n_steps]``.
+    to sample k. ``memory = [have_previous, pm held (nv), vm held (nv), settings]``
+    carries the last measurement across calls (see :func:`_measure_discrete`);
+    it is updated in place, and the state at the end is left in ``Y[n_steps]``.
+    ``U`` gets the applied (saturated) actuator torques, ``UC`` the commanded.
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
@@ -322,28 +369,18 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     nu = U.shape[1]
     y = y0.copy()
     sig = np.zeros((S_ROWS, max(nv, nu)))
-    pm_prev = np.empty(nv)
     kk = np.empty(4 * ny)
     o_y, o_dy, o_u = _plant_io(plant)
     n_dist = dist.shape[0]
     h = dt / n_sub
-    have_prev = memory[0] > 0.5
-    for i in range(nv):
-        pm_prev[i] = memory[1 + i]
+    has_base = int(plant[H_HAS_BASE])
     for k in range(n_steps + 1):
         t = (k0 + k) * dt
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
-        _measure_discrete(sensor_mode, quantum, noise, k, dt, y, have_prev, pm_prev, sig)
-        have_prev = True
-        if k < n_steps:
-            for i in range(nv):
-                pm_prev[i] = sig[S_PM, i]
-        memory[0] = 1.0
-        for i in range(nv):
-            memory[1 + i] = pm_prev[i]
+        _measure_discrete(sensor_mode, quantum, noise, k, k0 + k, dt, y, has_base, memory, k < n_steps, sig)
         reference_rows(ref_kinds, ref_params, t, sig, S_R)
         control(cfg, tree1, ws1, tree2, ws2, sig)
-        _record(k, t, y, sig, T, Y, Rr, Rd, PM, TAU, U)
+        _record(k, t, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
         if k == n_steps:
             break
         for i in range(nv):
@@ -448,7 +485,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
                         noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
                         rtol: float, atol: float, h_min: float, p_max: float, v_max: float, T: np.ndarray,
                         Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
-                        U: np.ndarray, stats: np.ndarray) -> tuple[int, float, int]:
+                        U: np.ndarray, UC: np.ndarray, stats: np.ndarray) -> tuple[int, float, int]:
     """Controller inside the ODE (ROS2, adaptive) from ``t0``; output every ``dt``.
 
     ``noise`` has n_steps + 2 rows: row k + 1 is the noise of sensor sample k,
@@ -487,7 +524,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
         _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
         reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
         control(cfg, tree1, ws1, tree2, ws2, sig)
-        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U)
+        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
         if k == n_steps:
             break
         t = t_k

@@ -81,7 +81,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
                               n_sub: int, graded: np.ndarray, grading: np.ndarray, fine: int, A: np.ndarray, c: np.ndarray,
                               newton_tol: float, newton_max: int,
                               p_max: float, v_max: float, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
-                              Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray,
+                              Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray, UC: np.ndarray,
                               stats: np.ndarray) -> tuple[int, float, int]:
     """Controller inside the ODE, Radau IIA steps of dt / n_sub from ``t0``; output every ``dt``.
 
@@ -89,7 +89,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     by the fractions in ``grading`` instead, those with ``graded[k] == 1``
     into ``fine`` equal steps (see :func:`sim.radau.graded_periods`). ``noise`` as for the ROS2 loop (row
     k + 1 = sample k). ``stats`` gets [steps, Newton iterations, Jacobian
-    evaluations] added.
+    evaluations] added. ``U``/``UC``: applied (saturated) and commanded actuator torques.
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
@@ -122,7 +122,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
         _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
         reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
         control(cfg, tree1, ws1, tree2, ws2, sig)
-        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U)
+        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
         if k == n_steps:
             break
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)

@@ -1,0 +1,181 @@
+"""Write the reproduction: report.md, report.json (both protocols), CSVs and figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from experiments.fair_protocol import FAIR_RATE_HZ, FAIR_READING, REFERENCES
+from experiments.reproduce import ARM_AXES, BASE_AXES, DURATION, Cell, Report
+from sim.metrics import format_settling
+from sim.trace import Trace
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "N.E."
+    if not math.isfinite(x):
+        return "diverged"
+    return f"{x:.3e}"
+
+
+def _ratio(x: float | None) -> str:
+    return "—" if x is None else f"x{x:.3g}"
+
+
+def _settling(c: Cell) -> str:
+    s = format_settling(c.settling)
+    return f"{s} (= ref)" if c.settling_is_reference else s
+
+
+def report_json(report: Report) -> dict[str, Any]:
+    """The report.json document."""
+    return {
+        "protocols": {
+            "thesis": {"description": "continuous control, no actuator limits, the thesis's gains; PD on the step, "
+                                      "CTP on the exponential (tau 0.1 s); noise read as a difference quotient",
+                       "cells": [c.as_json() for c in report.thesis]},
+            "fair": {"description": f"both controllers on the same reference, actuators saturating at the robot's "
+                                    f"limits, discrete control at {FAIR_RATE_HZ:g} Hz, sensors read '{FAIR_READING}', "
+                                    "gains tuned under these conditions",
+                     "quick": report.quick,
+                     "gains": {k: {kk: v[kk] for kk in ("kp", "kd", "itae", "interior")} for k, v in report.fair_gains.items()},
+                     "cells": [c.as_json() for c in report.fair]},
+        },
+        "readings": report.readings,
+        "lab_protocol": report.lab_protocol,
+        "lab_protocol_reason": report.lab_protocol_reason or None,
+        "verdicts": report.verdicts(),
+        "physics_failures": report.physics_failures,
+        "robustness": report.robustness,
+        "coupling": report.coupling,
+    }
+
+
+def _cell_table(cells: list[Cell], with_reference: bool) -> list[str]:
+    head = ("| axis | noise | ctrl | " + ("reference | " if with_reference else "")
+            + "Kp | Kd | ITAE | thesis ITAE | ratio | t_s final-value | t_s tracking | thesis t_s | "
+              "peak torque / limit (N·m) | gap explained by |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for c in cells:
+        expl = "" if not c.explanation else (c.explanation if len(c.explanation) < 160 else c.explanation[:157] + "...")
+        lines.append(
+            f"| {c.axis} | {'yes' if c.noise else 'no'} | {c.controller.upper()} | "
+            + (f"{c.reference} | " if with_reference else "")
+            + f"{c.kp:.4g} | {c.kd:.4g} | {_fmt(c.itae)} | {_fmt(c.thesis_itae)} | {_ratio(c.ratio)} | {_settling(c)} | "
+              f"{format_settling(c.tracking_settling)} | {format_settling(c.thesis_settling)} | "
+              f"{c.peak_torque:.3g} / {c.torque_limit:.3g} | {expl} |")
+    return lines
+
+
+def _hypothesis_section(cells: list[Cell]) -> list[str]:
+    lines = []
+    for c in cells:
+        if not c.hypotheses:
+            continue
+        label = f"{c.axis}, {c.controller.upper()}, {'noise' if c.noise else 'no noise'}" + (
+            f", {c.reference}" if c.protocol == "fair" else "")
+        lines += [f"**{label}** (ratio {_ratio(c.ratio)}): {c.explanation}", ""]
+        lines += [f"- {h['name']}: {_ratio(h['ratio'])}" for h in c.hypotheses]
+        lines.append("")
+    return lines
+
+
+def report_markdown(report: Report) -> str:
+    """report.md text."""
+    lines = ["# Reproduction of tables 3.5 and 3.6, two protocols", ""]
+    lines += ["## Verdicts", ""] + [f"- {v}" for v in report.verdicts()]
+    lines += [f"- FAILED physics check: {f}" for f in report.physics_failures] or ["- every check of the simulator's "
+              "own physics passed (runs finished, applied torque within the limits, tuner = full simulator)"]
+    lines += ["", "Settling times: *final-value* = after which |q - r_final| stays within 2 % of the change "
+              "(the thesis's); *tracking* = after which |r(t) - q(t)| stays within 2 % of the change. "
+              "'(= ref)' marks a final-value settling time equal to the reference's own time to enter the band "
+              "(1.391 s for the exponential, 1 + 0.1 ln 50): there it measures the reference, not the controller. "
+              "N.E. = never within the run. Ratio = ours / thesis's ITAE; a gap is a ratio outside [1/3, 3].", ""]
+    lines += ["## Protocol `thesis`: as the thesis wrote it", "",
+              f"Each axis alone (the others held still), continuous control (Radau IIA at 1 kHz), {DURATION:.0f} s, "
+              "no actuator limits (the limit column shows what the robot could give); PD on the step 0 -> 1 at 1 s "
+              "with the thesis's gains (the noise-tuned ones with noise), CTP on the exponential (tau 0.1 s) with "
+              "its hardware gains; noise: 3 counts, read as a difference quotient.", ""]
+    lines += _cell_table(report.thesis, with_reference=False) + [""]
+    lines += ["## Protocol `fair`: same reference, real actuators, discrete control, robot sensors", "",
+              f"Both controllers on the same reference ({', '.join(REFERENCES)}, 0 -> 1 from 1 s), actuators "
+              f"saturating at the params file's limits, discrete control at {FAIR_RATE_HZ:g} Hz with zero-order "
+              f"hold, sensors read '{FAIR_READING}' (encoders quantise; with noise +-3 counts), gains tuned under "
+              "exactly these conditions by the project's grid tuner"
+              + (" (QUICK: coarse grid, 6 s runs)" if report.quick else "") + ". Thesis values are those of the "
+              "same axis, controller and noise (the thesis ran no such protocol).", ""]
+    lines += _cell_table(report.fair, with_reference=True) + [""]
+    edge = [f"{k}: {v['interior']}" for k, v in report.fair_gains.items() if v.get("interior") != "interior"]
+    lines += ["Tuned optima: " + ("all interior to their boxes." if not edge else "; ".join(edge)), ""]
+    lines += ["## Gaps over 3x: the hypotheses run", ""]
+    lines += _hypothesis_section(report.thesis) + _hypothesis_section(report.fair)
+    lines += ["## Appendix: the sensor readings of 3.4", "",
+              "The thesis says only 'an error equivalent to 3 encoder counts per revolution on the sensor' (3.4). "
+              "Readings: difference_quotient (the error's difference quotient enters the velocity), position_only "
+              "(the velocity is exact), sampled (the encoder read at its own rate, derivative over that period), "
+              "robot (arm sampled at its sensor rate, base velocity as the Pioneer reports it). Fair rows use the "
+              "gains tuned for the fair protocol's reading; thesis rows the thesis's gains (continuous control "
+              "admits only the first two).", "",
+              "| protocol | reading | axis | ITAE PD | ITAE CTP | CTP better |", "|---|---|---|---|---|---|"]
+    for r in report.readings:
+        lines.append(f"| {r['protocol']} | {r['reading']} | {r['axis']} | {_fmt(r['pd_itae'])} | {_fmt(r['ctp_itae'])} | "
+                     f"{'yes' if r['ctp_better'] else 'NO'} |")
+    lines.append("")
+    if report.robustness:
+        lines += ["## CTP with a wrong model (plant nominal, thesis protocol)", "",
+                  "| axis | PD | CTP nominal | CTP model -20 % | CTP model +20 % |", "|---|---|---|---|---|"]
+        for r in report.robustness:
+            lines.append(f"| {r['axis']} | {_fmt(r['pd'])} | {_fmt(r['nominal'])} | {_fmt(r['x0.8'])} | {_fmt(r['x1.2'])} |")
+        lines.append("")
+    if report.coupling:
+        lines += ["## Decoupled vs whole-body CTP on a coupled manoeuvre", "",
+                  "Base drives 1 m and turns 1.2 rad while the arm moves (min-jerk references), thesis CTP gains, "
+                  "continuous control, 10 s.", "", "| axis | ITAE decoupled | ITAE whole-body |", "|---|---|---|"]
+        for a in ("base_linear", "base_angular", *ARM_AXES):
+            lines.append(f"| {a} | {_fmt(report.coupling['ctp_decoupled'][a])} | {_fmt(report.coupling['ctp_wholebody'][a])} |")
+        lines.append("")
+    lines += ["## Chapter 4 on the emulators", ""]
+    if report.lab_protocol is None:
+        lines += [f"Not in this report: {report.lab_protocol_reason}.", ""]
+    else:
+        lp = report.lab_protocol
+        lines += [f"{lp['repeats']} repeat(s), {lp['hardware']}. {lp['note']}.", "",
+                  "| axis | ITAE CTP | ITAE PD | thesis CTP | thesis PD | ratio CTP | ratio PD |", "|---|---|---|---|---|---|---|"]
+        for r in lp["tables"]:
+            lines.append(f"| {r['axis']} | {_fmt(r['itae_ctp'])} | {_fmt(r['itae_pd'])} | {r['thesis_itae_ctp']:.3g} | "
+                         f"{r['thesis_itae_pd']:.3g} | {_ratio(r['ratio_ctp'])} | {_ratio(r['ratio_pd'])} |")
+        lines.append("")
+    lines += ["Data: report.json, tables_3_5_3_6.csv; figures: itae_pd_vs_ctp.png"
+              + (", coupled_ctp_decoupled.png, coupled_ctp_wholebody.png" if report.coupling else "") + "."]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:
+    """report.md, report.json, the cells as CSV and the figures into ``out``; returns report.md's path."""
+    from experiments.figures import trace_figure
+    from experiments.reproduce_figures import itae_bars
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report_json(report), indent=1))
+    with (out / "tables_3_5_3_6.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["protocol", "axis", "controller", "noise", "reference", "kp", "kd", "itae", "thesis_itae", "ratio",
+                    "settling_time", "tracking_settling_time", "thesis_settling", "peak_applied_torque",
+                    "peak_commanded_torque", "torque_limit", "status", "explained_ratio"])
+        for c in (*report.thesis, *report.fair):
+            w.writerow([c.protocol, c.axis, c.controller, c.noise, c.reference, c.kp, c.kd, c.itae, c.thesis_itae,
+                        c.ratio, c.settling, c.tracking_settling, c.thesis_settling, c.peak_torque, c.peak_commanded,
+                        c.torque_limit, c.status, c.explained_ratio])
+    itae_bars(report, out / "itae_pd_vs_ctp.png")
+    for kind, tr in traces.items():
+        trace_figure(tr, out / f"coupled_{kind}.png", title=f"coupled manoeuvre, {kind}")
+    path = out / "report.md"
+    path.write_text(report_markdown(report))
+    return path
+
+
+__all__ = ["BASE_AXES", "report_json", "report_markdown", "write_report"]
