@@ -109,7 +109,10 @@ class ScenarioRunResult(BaseModel):
     run_id: str
     status: str
     t_fail: float | None
-    metrics: dict[str, Any]
+    metrics: dict[str, Any] = Field(description="Per axis: itae, iae, ise, settling_time (final-value: |q - r_final| within 2 % of "
+                                           "the change from then on), tracking_settling_time (|r(t) - q(t)| within 2 %), "
+                                           "reference_settling_time (the reference's own), overshoot_percent; per actuator "
+                                           "(actuators): peak commanded and applied torque (N*m), saturated")
     result_url: str
 
 
@@ -145,7 +148,10 @@ class RunSummaryOut(BaseModel):
     name: str
     status: str
     controller: str
-    metrics: dict[str, Any]
+    metrics: dict[str, Any] = Field(description="Per axis: itae, iae, ise, settling_time (final-value: |q - r_final| within 2 % of "
+                                           "the change from then on), tracking_settling_time (|r(t) - q(t)| within 2 %), "
+                                           "reference_settling_time (the reference's own), overshoot_percent; per actuator "
+                                           "(actuators): peak commanded and applied torque (N*m), saturated")
 
 
 class ValidationTestInfo(BaseModel):

@@ -76,8 +76,10 @@ def trace_hypotheses(trace: Trace, axis: str, thesis_itae: float, thesis_settlin
     out = [
         {"name": "printed formula: t |q_dot| instead of t |e|", "ratio": _ratio(itae_of_speed(trace.t, trace.velocity[:, i]), thesis_itae)},
         {"name": f"ITAE clock from the reference's switch (t0 = {t0:g} s)", "ratio": _ratio(itae_from(trace.t, e, t0), thesis_itae)},
-        {"name": "units slip: the thesis's error in degrees", "ratio": _ratio(_trapz_itae(trace, i), thesis_itae / DEGREES_PER_RADIAN)},
     ]
+    if axis != "base_linear":  # an angle only: the linear axis is in m
+        out.append({"name": "units slip: the thesis's error in degrees",
+                    "ratio": _ratio(_trapz_itae(trace, i), thesis_itae / DEGREES_PER_RADIAN)})
     bound = settling_bound(thesis_settling, t0, change)
     if bound is not None and thesis_itae < bound:
         ours = _trapz_itae(trace, i)
@@ -127,11 +129,12 @@ def explain(ratio: float | None, hypotheses: list[dict[str, Any]]) -> tuple[str,
     """(explanation sentence, explained ratio) for a cell; '' and None when its ratio is in the band."""
     if in_band(ratio):
         return "", None
+    shown = "n/a (ours diverged)" if ratio is None else f"x{ratio:.3g}"
     closing = [h for h in hypotheses if in_band(h["ratio"])]
     if not closing:
         tried = "; ".join(f"{h['name']} (x{h['ratio']:.3g})" if h["ratio"] is not None else h["name"] for h in hypotheses)
         return f"unexplained: none of the hypotheses run brings the ratio within [1/3, 3] ({tried}).", None
     best = min(closing, key=lambda h: abs(math.log(h["ratio"])))
-    return (f"{best['name']} brings the ratio from x{ratio:.3g} to x{best['ratio']:.3g}"
+    return (f"{best['name']} brings the ratio from {shown} to x{best['ratio']:.3g}"
             + (f" (also within the band: {', '.join(h['name'] for h in closing if h is not best)})" if len(closing) > 1 else "")
             + ".", best["ratio"])

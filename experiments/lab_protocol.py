@@ -159,25 +159,35 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
             else:
                 backend.load(scenario)
             trace = backend.run()
-            metrics = trace.metrics()["axes"]
+            metrics = trace.metrics()["axes"] if trace.t.size else {}  # a fault before the first sample leaves none
             stats = backend.loop_stats()
-            rates.append(stats["rate_hz"])
+            if trace.t.size and stats["rate_hz"] > 0.0:
+                rates.append(stats["rate_hz"])
             status = "finished" if backend.status == "finished" else backend.status
             msg = backend.fault.message if backend.fault else ""
+            if not metrics and status == "finished":
+                status = "no_samples"
             goal_d = {"object_xy": goal.object_xy, "distance": goal.distance, "bearing_deg": math.degrees(det.bearing),
                       "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length,
                       "final_xy": trace.base_xy[-1].tolist() if trace.t.size else None,
                       "final_heading_deg": math.degrees(trace.position[-1, 1]) if trace.t.size else None}
             runs.append(RunResult(ctrl, rep, status, metrics, goal_d, msg, trace))
+            itae = (", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES) if a in metrics)
+                    if metrics else "no samples")
             log(f"run {rep + 1} {CONTROLLER_LABELS.get(ctrl, ctrl)}: {status} at {stats['rate_hz']:.1f} Hz; ITAE "
-                + ", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES)) + (f"; {msg}" if msg else ""))
+                + itae + (f"; {msg}" if msg else ""))
             if backend.fault is not None and backend.fault.kind != "joint_limit":
                 log("stopping the protocol: the robots faulted")
                 backend.lock.release(backend.holder)
-                return LabReport(runs, tuple(controllers), {"rates_hz": rates})
+                return LabReport(runs, tuple(controllers), _loop_summary(rates))
     if backend is not None:
         backend.lock.release(backend.holder)
-    return LabReport(runs, tuple(controllers), {"rates_hz": rates, "mean_rate_hz": statistics.fmean(rates) if rates else 0.0})
+    return LabReport(runs, tuple(controllers), _loop_summary(rates))
+
+
+def _loop_summary(rates: list[float]) -> dict[str, Any]:
+    """Loop rates of the runs that produced samples; the mean is None when none did."""
+    return {"rates_hz": rates, "mean_rate_hz": statistics.fmean(rates) if rates else None}
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:
@@ -211,8 +221,10 @@ def tables_markdown(report: LabReport) -> str:
             a = report.average(c, axis)
             lines.append(f"| {axis} | {_fmt(a['itae'])} | {_fmt(a['settling_time'], 2)} |")
     lost = [r for r in report.runs if r.status != "finished"]
-    lines += ["", f"Settling: 2 % band of each axis's reference change, averaged over the runs that settled. "
-              f"Loop rate: {report.loop.get('mean_rate_hz', 0.0):.1f} Hz mean."]
+    mean_rate = report.loop.get("mean_rate_hz")
+    rate_text = f"{mean_rate:.1f} Hz mean over the runs that produced samples" if mean_rate else "n/a (no run produced samples)"
+    lines += ["", f"Settling: 2 % band of each axis's reference change (final-value settling), averaged over the runs "
+              f"that settled. Loop rate: {rate_text}."]
     if lost:
         lines.append(f"Runs not finished: {', '.join(f'{r.controller} #{r.repeat + 1} ({r.status})' for r in lost)}.")
     return "\n".join(lines) + "\n"

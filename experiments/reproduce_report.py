@@ -100,7 +100,7 @@ def report_markdown(report: Report) -> str:
               "no actuator limits (the limit column shows what the robot could give); PD on the step 0 -> 1 at 1 s "
               "with the thesis's gains (the noise-tuned ones with noise), CTP on the exponential (tau 0.1 s) with "
               "its hardware gains; noise: 3 counts, read as a difference quotient.", ""]
-    lines += _cell_table(report.thesis, with_reference=False) + [""]
+    lines += [*_cell_table(report.thesis, with_reference=False), ""]
     lines += ["## Protocol `fair`: same reference, real actuators, discrete control, robot sensors", "",
               f"Both controllers on the same reference ({', '.join(REFERENCES)}, 0 -> 1 from 1 s), actuators "
               f"saturating at the params file's limits, discrete control at {FAIR_RATE_HZ:g} Hz with zero-order "
@@ -108,7 +108,7 @@ def report_markdown(report: Report) -> str:
               "exactly these conditions by the project's grid tuner"
               + (" (QUICK: coarse grid, 6 s runs)" if report.quick else "") + ". Thesis values are those of the "
               "same axis, controller and noise (the thesis ran no such protocol).", ""]
-    lines += _cell_table(report.fair, with_reference=True) + [""]
+    lines += [*_cell_table(report.fair, with_reference=True), ""]
     edge = [f"{k}: {v['interior']}" for k, v in report.fair_gains.items() if v.get("interior") != "interior"]
     lines += ["Tuned optima: " + ("all interior to their boxes." if not edge else "; ".join(edge)), ""]
     lines += ["## Gaps over 3x: the hypotheses run", ""]
