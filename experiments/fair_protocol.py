@@ -57,7 +57,7 @@ class TuningGrid:
     """Grid sizes and run length of the fair tuning (``quick`` for tests and a fast look)."""
 
     points: int = 21
-    rounds: int = 3
+    rounds: int = 4
     duration: float = FAIR_DURATION
 
 
@@ -121,25 +121,28 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
                     if progress:
                         progress(f"tuning {key}")
                     res = tune_axis(spec)
+                    last = res.rounds[-1]
+                    cells = (float(last.kp[1] - last.kp[0]), float(last.kd[1] - last.kd[0]))
                     out[key] = {"kp": res.best_kp, "kd": res.best_kd, "itae": res.best_itae, "at_edge": res.at_edge,
-                                "interior": interior(res.best_kp, res.best_kd, spec), "spec": dumped}
+                                "interior": interior(res.best_kp, res.best_kd, spec, cells), "spec": dumped}
                     changed = True
     if changed and grid == FULL and use_cache:
         cache_file.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
     return out
 
 
-def interior(kp: float, kd: float, spec: TuningSpec) -> str:
-    """Where the optimum sits: 'interior', or which box edge it touches (and why that can be)."""
+def interior(kp: float, kd: float, spec: TuningSpec, cells: tuple[float, float] = (0.0, 0.0)) -> str:
+    """Where the optimum sits: 'interior', or which box edge it lies within one last-round grid cell
+    (``cells`` = its kp and kd spacing) of, and what that edge means."""
     edges = []
-    if kp >= spec.kp_max:
-        edges.append("kp at the box's top")
-    if kd >= spec.kd_max:
-        edges.append("kd at the box's top (past the discrete stability edge)")
-    if kp <= spec.kp_min:
-        edges.append("kp = 0")
-    if kd <= spec.kd_min:
-        edges.append("kd = 0")
+    if kp >= spec.kp_max - cells[0]:
+        edges.append("kp at the box's top (the tuner's gain cap)" if spec.kp_max >= GAIN_LIMIT else "kp at the box's top")
+    if kd >= spec.kd_max - cells[1]:
+        edges.append("kd at the box's top (past the linear discrete stability edge; saturation bounds the loop)")
+    if kp <= spec.kp_min + cells[0]:
+        edges.append("kp at 0 (position feedback not wanted)")
+    if kd <= spec.kd_min + cells[1]:
+        edges.append("kd at 0")
     return "interior" if not edges else "; ".join(edges)
 
 

@@ -48,9 +48,14 @@ AXIS_ACTUATORS = {"waist": ("tau1",), "shoulder": ("tau2",), "elbow": ("tau3",),
 """Actuators that drive each axis alone."""
 READINGS = ("difference_quotient", "position_only", "sampled", "robot")
 TUNER_TOLERANCE = 0.05
-"""Largest relative gap between the tuner's ITAE and the full simulator's for the same fair cell. The
-two are the same discrete scheme; they agree to round-off until a quantised reading rounds one count
-the other way, after which the noisy trajectories part slightly."""
+"""Largest relative gap between the tuner's ITAE and the full simulator's for the same clean fair cell.
+The two are the same discrete scheme; they agree to round-off until a quantised reading rounds one count
+the other way. With noise the sampled, quantised loop is chaotic (see ``PERTURBATION``), so noisy cells
+are not compared (tests compare the two run by run on readings that are not)."""
+FAIR_TIE = 0.005
+"""Fair cells whose ITAEs differ by less than this fraction are a tie (both controllers pinned at the limit)."""
+PERTURBATION = 1e-12
+"""rad or m added to the initial position to measure how sensitive a noisy fair cell's ITAE is."""
 
 
 def axis_scenario(axis: str, controller: str, noise: bool, model_scale: float = 1.0, duration: float = DURATION) -> Scenario:
@@ -106,6 +111,8 @@ class Cell:
     hypotheses: list[dict[str, Any]] = field(default_factory=list)
     explanation: str = ""
     explained_ratio: float | None = None
+    sensitivity: float = 0.0
+    """Relative change of the ITAE when the initial position moves by ``PERTURBATION`` (fair, noisy cells)."""
 
     @property
     def ratio(self) -> float | None:
@@ -125,7 +132,7 @@ class Cell:
                 "settling_s": self.settling, "tracking_settling_s": self.tracking_settling,
                 "thesis_settling_s": self.thesis_settling, "peak_torque": self.peak_torque,
                 "torque_limit": self.torque_limit, "explanation": self.explanation, "hypotheses": self.hypotheses,
-                "explained_ratio": self.explained_ratio}
+                "explained_ratio": self.explained_ratio, "itae_sensitivity": self.sensitivity}
 
 
 def _finite(x: float) -> float | None:
@@ -162,19 +169,26 @@ class Report:
             cells = self.thesis if protocol == "thesis" else self.fair
             if not cells:
                 continue
-            wins, total, losses = 0, 0, []
+            wins, total, losses, ties = 0, 0, [], []
             for axis in (*ARM_AXES, *BASE_AXES):
                 for noise in (False, True):
                     pd = self.cell(axis, "pd", noise, protocol, ref or "exponential")
                     ctp = self.cell(axis, "ctp", noise, protocol, ref or "exponential")
                     total += 1
-                    if ctp.itae < pd.itae:
+                    margin = 2.0 * max(pd.sensitivity, ctp.sensitivity)
+                    if protocol == "fair":
+                        margin = max(margin, FAIR_TIE)
+                    name = f"{axis}{' noise' if noise else ''} (CTP {ctp.itae:.3g} vs PD {pd.itae:.3g})"
+                    if abs(ctp.itae - pd.itae) <= margin * max(pd.itae, ctp.itae):
+                        ties.append(name)
+                    elif ctp.itae < pd.itae:
                         wins += 1
                     else:
-                        losses.append(f"{axis}{' noise' if noise else ''} (CTP {ctp.itae:.3g} vs PD {pd.itae:.3g})")
+                        losses.append(name)
             label = protocol + (f", {ref}" if ref else "")
             out.append(f"{label}: CTP's ITAE below PD's in {wins} of {total} cells"
-                       + (f"; not in {', '.join(losses)}" if losses else ""))
+                       + (f"; not in {', '.join(losses)}" if losses else "")
+                       + (f"; a tie (within 0.5 % or twice the measured chaotic spread) in {', '.join(ties)}" if ties else ""))
         return out
 
     @property
@@ -249,6 +263,10 @@ def run_fair_protocol(report: Report, grid: fair.TuningGrid, use_cache: bool,
                     sc = fair.fair_scenario(axis, controller, reference, noise, g["kp"], g["kd"], grid.duration)
                     tr = run_scenario(sc)
                     cell = _cell_from_trace("fair", axis, controller, noise, reference, tr, g["kp"], g["kd"])
+                    if noise:
+                        moved = sc.model_dump(mode="json")
+                        moved["initial"]["positions"][axis] = PERTURBATION
+                        cell.sensitivity = abs(_itae_of(moved, axis) - cell.itae) / cell.itae
                     _check_fair_cell(report, cell, g)
                     if not in_band(cell.ratio):
                         dump = sc.model_dump(mode="json")
@@ -280,7 +298,7 @@ def _check_fair_cell(report: Report, cell: Cell, gains: dict[str, Any]) -> None:
         report.physics_failures.append(f"{label}: applied torque {cell.peak_torque:.6g} N*m above the limit "
                                        f"{cell.torque_limit:.6g} N*m")
     tuned = gains.get("itae")
-    if tuned is not None and math.isfinite(cell.itae) and abs(cell.itae - tuned) > TUNER_TOLERANCE * abs(cell.itae):
+    if not cell.noise and tuned is not None and math.isfinite(cell.itae) and abs(cell.itae - tuned) > TUNER_TOLERANCE * abs(cell.itae):
         report.physics_failures.append(f"{label}: the tuner's ITAE {tuned:.6g} differs from the full simulator's "
                                        f"{cell.itae:.6g} for the same gains by more than {TUNER_TOLERANCE:.0%}")
 
