@@ -72,7 +72,8 @@ class RunRecord:
     Python objects, so a long run does not load the garbage collector, and no
     array is ever copied to grow, so a tick never stalls on a long run's record)."""
 
-    KEYS = ("t", "y", "r", "rd", "pm", "tau", "u")
+    KEYS = ("t", "y", "r", "rd", "pm", "tau", "u", "uc")
+    """Sample arrays kept; ``uc`` (commanded actuator torques) only where the backend gives it."""
     BLOCK_ROWS = 8192
     """Rows per block (8.2 s at 1 kHz)."""
 
@@ -83,7 +84,7 @@ class RunRecord:
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         """Append a chunk; a later chunk's first row repeats the previous end and is skipped."""
-        rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS}
+        rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS if k in chunk}
         m = rows["t"].shape[0]
         done = 0
         while done < m:
@@ -98,7 +99,8 @@ class RunRecord:
 
     def samples(self) -> dict[str, np.ndarray]:
         """The recorded samples (copies)."""
-        return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in self.KEYS}
+        keys = self._blocks[0].keys() if self._blocks else ("t",)
+        return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in keys}
 
 
 class PlotRing:

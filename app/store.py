@@ -82,7 +82,8 @@ class RunSummary:
 
 def _pack(trace: Trace) -> bytes:
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: getattr(trace, k) for k in _ARRAYS})
+    extra = {"commanded": trace.commanded} if trace.commanded is not None else {}
+    np.savez_compressed(buf, **{k: getattr(trace, k) for k in _ARRAYS}, **extra)
     return buf.getvalue()
 
 
@@ -185,7 +186,8 @@ class RunStore:
         from sim.axes import ACTUATORS, AXES
 
         return Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model], status=r[1],
-                     **{k: arrays[k] for k in _ARRAYS})
+                     **{k: arrays[k] for k in _ARRAYS},
+                     commanded=arrays["commanded"] if "commanded" in arrays.files else None)
 
     def delete(self, run_id: str) -> bool:
         """Remove a run; False if there was none."""

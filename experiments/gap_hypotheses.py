@@ -132,7 +132,8 @@ def explain(ratio: float | None, hypotheses: list[dict[str, Any]]) -> tuple[str,
     shown = "n/a (ours diverged)" if ratio is None else f"x{ratio:.3g}"
     closing = [h for h in hypotheses if in_band(h["ratio"])]
     if not closing:
-        tried = "; ".join(f"{h['name']} (x{h['ratio']:.3g})" if h["ratio"] is not None else h["name"] for h in hypotheses)
+        tried = "; ".join(f"{h['name']} (x{h['ratio']:.3g})" if h["ratio"] is not None else f"{h['name']} (diverged)"
+                          for h in hypotheses)
         return f"unexplained: none of the hypotheses run brings the ratio within [1/3, 3] ({tried}).", None
     best = min(closing, key=lambda h: abs(math.log(h["ratio"])))
     return (f"{best['name']} brings the ratio from {shown} to x{best['ratio']:.3g}"

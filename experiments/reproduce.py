@@ -47,15 +47,15 @@ AXIS_ACTUATORS = {"waist": ("tau1",), "shoulder": ("tau2",), "elbow": ("tau3",),
                   "base_angular": ("tau_r", "tau_l"), "base_linear": ("tau_r", "tau_l")}
 """Actuators that drive each axis alone."""
 READINGS = ("difference_quotient", "position_only", "sampled", "robot")
-TUNER_TOLERANCE = 0.05
-"""Largest relative gap between the tuner's ITAE and the full simulator's for the same clean fair cell.
-The two are the same discrete scheme; they agree to round-off until a quantised reading rounds one count
-the other way. With noise the sampled, quantised loop is chaotic (see ``PERTURBATION``), so noisy cells
-are not compared (tests compare the two run by run on readings that are not)."""
+TUNER_TOLERANCE = 1e-6
+"""Largest relative gap between the tuner's ITAE and the full simulator's for a fair cell's gains, limits
+and reference with an exact sensor. The two are the same discrete scheme; with quantised, sampled
+readings the loop is chaotic (one count rounded the other way parts the trajectories, see
+``Cell.sensitivity``), so the identity is checked where it is not."""
 FAIR_TIE = 0.005
 """Fair cells whose ITAEs differ by less than this fraction are a tie (both controllers pinned at the limit)."""
-PERTURBATION = 1e-12
-"""rad or m added to the initial position to measure how sensitive a noisy fair cell's ITAE is."""
+OFFSET_COUNTS = 0.37
+"""Clean fair cells: initial position moved by this many encoder counts to measure the ITAE's spread."""
 
 
 def axis_scenario(axis: str, controller: str, noise: bool, model_scale: float = 1.0, duration: float = DURATION) -> Scenario:
@@ -112,7 +112,8 @@ class Cell:
     explanation: str = ""
     explained_ratio: float | None = None
     sensitivity: float = 0.0
-    """Relative change of the ITAE when the initial position moves by ``PERTURBATION`` (fair, noisy cells)."""
+    """Fair cells: relative change of the ITAE with another noise seed (noisy cells) or the initial
+    position ``OFFSET_COUNTS`` of a count off (clean cells): the spread of a quantised, sampled loop."""
 
     @property
     def ratio(self) -> float | None:
@@ -263,11 +264,9 @@ def run_fair_protocol(report: Report, grid: fair.TuningGrid, use_cache: bool,
                     sc = fair.fair_scenario(axis, controller, reference, noise, g["kp"], g["kd"], grid.duration)
                     tr = run_scenario(sc)
                     cell = _cell_from_trace("fair", axis, controller, noise, reference, tr, g["kp"], g["kd"])
-                    if noise:
-                        moved = sc.model_dump(mode="json")
-                        moved["initial"]["positions"][axis] = PERTURBATION
-                        cell.sensitivity = abs(_itae_of(moved, axis) - cell.itae) / cell.itae
+                    cell.sensitivity = _spread(sc, axis, noise, cell.itae)
                     _check_fair_cell(report, cell, g)
+                    _check_tuner(report, sc, cell)
                     if not in_band(cell.ratio):
                         dump = sc.model_dump(mode="json")
                         dump["controller"]["robot_torque_limits"] = False
@@ -297,10 +296,39 @@ def _check_fair_cell(report: Report, cell: Cell, gains: dict[str, Any]) -> None:
     if cell.peak_torque > cell.torque_limit * (1.0 + 1e-9):
         report.physics_failures.append(f"{label}: applied torque {cell.peak_torque:.6g} N*m above the limit "
                                        f"{cell.torque_limit:.6g} N*m")
-    tuned = gains.get("itae")
-    if not cell.noise and tuned is not None and math.isfinite(cell.itae) and abs(cell.itae - tuned) > TUNER_TOLERANCE * abs(cell.itae):
-        report.physics_failures.append(f"{label}: the tuner's ITAE {tuned:.6g} differs from the full simulator's "
-                                       f"{cell.itae:.6g} for the same gains by more than {TUNER_TOLERANCE:.0%}")
+
+
+def _spread(sc: Scenario, axis: str, noise: bool, itae: float) -> float:
+    """Relative ITAE change with another noise draw (noisy) or a fraction of a count of initial offset (clean)."""
+    from sim.build import model_and_tree, sensor_quantum
+
+    moved = sc.model_dump(mode="json")
+    if noise:
+        moved["sensor"]["seed"] += 1
+    else:
+        model, _ = model_and_tree(sc.model)
+        quantum = sensor_quantum(sc.model, model.params)[sc.axes().index(axis)]
+        moved["initial"]["positions"][axis] = OFFSET_COUNTS * float(quantum)
+    return abs(_itae_of(moved, axis) - itae) / itae if math.isfinite(itae) and itae > 0 else 0.0
+
+
+def _check_tuner(report: Report, sc: Scenario, cell: Cell) -> None:
+    """The tuner's batch simulator against the full simulator for this cell's gains, exact sensor."""
+    import numpy as np
+
+    from sim.batch import AxisTuningProblem, evaluate_gains
+
+    exact = sc.model_dump(mode="json")
+    exact["sensor"] = {"kind": "ideal"}
+    full = _itae_of(exact, cell.axis)
+    problem = AxisTuningProblem(sc.model, cell.axis, cell.controller, sc.reference[cell.axis],
+                                duration=sc.timing.duration, rate_hz=sc.timing.rate_hz, control="discrete",
+                                robot_torque_limits=True, reading="ideal")
+    batch = float(evaluate_gains(problem, np.array([cell.kp]), np.array([cell.kd]))[0, 0])
+    if not (math.isfinite(full) and abs(batch - full) <= TUNER_TOLERANCE * abs(full)):
+        report.physics_failures.append(
+            f"fair {cell.axis} {cell.controller} {cell.reference}{' noise' if cell.noise else ''}: the tuner's ITAE "
+            f"{batch:.9g} differs from the full simulator's {full:.9g} (exact sensor, same gains and limits)")
 
 
 def run_readings(report: Report, duration: float, progress: Callable[[str], None] | None) -> None:

@@ -89,8 +89,8 @@ def report_markdown(report: Report) -> str:
     lines = ["# Reproduction of tables 3.5 and 3.6, two protocols", ""]
     lines += ["## Verdicts", ""] + [f"- {v}" for v in report.verdicts()]
     lines += [f"- FAILED physics check: {f}" for f in report.physics_failures] or ["- every check of the simulator's "
-              "own physics passed (runs finished, applied torque within the limits, tuner = full simulator on the "
-              "clean fair cells)"]
+              "own physics passed (runs finished, applied torque within the limits, the tuner's ITAE = the full "
+              "simulator's for every fair cell's gains and limits with an exact sensor)"]
     lines += ["", "Settling times: *final-value* = after which |q - r_final| stays within 2 % of the change "
               "(the thesis's); *tracking* = after which |r(t) - q(t)| stays within 2 % of the change. "
               "'(= ref)' marks a final-value settling time equal to the reference's own time to enter the band "
@@ -110,12 +110,12 @@ def report_markdown(report: Report) -> str:
               + (" (QUICK: coarse grid, 6 s runs)" if report.quick else "") + ". Thesis values are those of the "
               "same axis, controller and noise (the thesis ran no such protocol).", ""]
     lines += [*_cell_table(report.fair, with_reference=True), ""]
-    spread = [c.sensitivity for c in report.fair if c.noise]
+    spread = [c.sensitivity for c in report.fair]
     if spread:
-        lines += [f"Chaos in the noisy cells: moving the initial position by 1e-12 changes their ITAE by up to "
-                  f"{max(spread):.0%} (median {sorted(spread)[len(spread) // 2]:.0%}): quantised, sampled feedback with "
-                  "noise is sensitive to the last bit, and the t-weighting makes the late limit cycle count. "
-                  "Differences between PD and CTP within twice that spread (or 0.5 %) are called ties in the verdicts.", ""]
+        lines += [f"Spread: quantised, sampled feedback is chaotic (one count rounded the other way parts two runs). "
+                  f"Another noise seed (noisy cells) or an initial position {0.37:g} of a count off (clean cells) "
+                  f"changes a fair cell's ITAE by up to {max(spread):.0%} (median {sorted(spread)[len(spread) // 2]:.1%}). "
+                  "Differences between PD and CTP within twice their spread (or 0.5 %) are ties in the verdicts.", ""]
     edge = [f"{k}: {v['interior']}" for k, v in report.fair_gains.items() if v.get("interior") != "interior"]
     lines += ["Tuned optima: " + ("all interior to their boxes." if not edge else "; ".join(edge)), ""]
     lines += ["## Gaps over 3x: the hypotheses run", ""]

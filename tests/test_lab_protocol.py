@@ -58,3 +58,19 @@ def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> N
     text = capsys.readouterr().out
     assert code == 0, text
     _check_report(out)
+
+
+def test_report_of_runs_that_faulted_before_their_first_sample(tmp_path) -> None:
+    """No samples, no rates: the tables print N.E. and 'n/a', never a 0 Hz loop or an IndexError."""
+    from experiments.lab_protocol import LabReport, RunResult, _loop_summary, tables_markdown, write_report
+
+    runs = [RunResult("ctp_decoupled", 0, "fault", message="link lost before the first sample"),
+            RunResult("pd", 0, "fault", message="link lost before the first sample")]
+    report = LabReport(runs, ("ctp_decoupled", "pd"), _loop_summary([]))
+    md = tables_markdown(report)
+    assert "n/a" in md and "0.0 Hz" not in md
+    assert "ctp_decoupled #1 (fault)" in md
+    assert report.average("pd", "waist") == {"itae": None, "settling_time": None, "settled": 0, "runs": 0}
+    write_report(report, tmp_path)
+    assert json.loads((tmp_path / "lab_protocol.json").read_text())["loop"]["mean_rate_hz"] is None
+    assert _loop_summary([25.0, 24.0])["mean_rate_hz"] == pytest.approx(24.5)
