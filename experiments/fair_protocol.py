@@ -13,13 +13,16 @@ simulator of :mod:`sim.batch`), one axis at a time with the others held, as
 the thesis tuned.
 
 The tuning box of each axis follows from its inertia and the control period:
-a discrete PD loop holds only while Kd dt / I stays below about 2, a CTP loop
-while Kv dt does, so the box ends at 1.6 times those (a little past the
-stability edge, so an optimum inside it is a real one) and Kp at the gain
-that makes the loop critically damped at that Kd (Kd^2 / 4I), capped at the
-tuner's largest gain (1e6). Tuned gains are
+a discrete PD loop is linearly stable only while Kd dt / I stays below 2, a
+CTP loop while Kv dt does. Past that edge the saturation still bounds the
+loop, which then chatters between the limits at the loop rate: its ITAE can
+be low, but no engineer would run an actuator so. The box's Kd therefore ends
+at 0.9 times the edge, and Kp at the gain that makes the loop critically
+damped at that Kd (Kd^2 / 4I), capped at the tuner's largest gain (1e6). Tuned gains are
 cached in ``fair_gains.json`` beside this module, keyed by the tuning spec;
-a spec that changed is tuned again.
+a spec that changed is tuned again. The grid is geometric (the box spans
+five decades of Kp and four of Kd, from its top down), so low-gain optima
+are found as surely as high-gain ones.
 """
 
 from __future__ import annotations
@@ -48,8 +51,10 @@ REFERENCES: dict[str, dict[str, Any]] = {
 }
 """The two references both controllers are scored on (0 -> 1 rad or m from t = 1 s)."""
 GAINS_FILE = Path(__file__).with_name("fair_gains.json")
-STABILITY_MARGIN = 1.6
-"""The box's Kd ends at this times the discrete loop's stability edge (Kd dt / I = 2)."""
+KP_DECADES, KD_DECADES = 5, 4
+"""The box's bottom: its top divided by 10 to these powers (a log grid has no zero)."""
+STABILITY_MARGIN = 0.9
+"""The box's Kd ends at this times the discrete loop's linear stability edge (Kd dt / I = 2)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +89,8 @@ def tuning_spec(axis: str, controller: str, reference: str, noise: bool, grid: T
                 reading: str = FAIR_READING) -> TuningSpec:
     """The fair protocol's tuning spec of one cell."""
     kp_max, kd_max = gain_box(axis, controller)
-    return TuningSpec(axis=axis, controller=controller, kp_max=kp_max, kd_max=kd_max, kp_points=grid.points,
+    return TuningSpec(axis=axis, controller=controller, kp_min=kp_max / 10**KP_DECADES, kp_max=kp_max,
+                      kd_min=kd_max / 10**KD_DECADES, kd_max=kd_max, spacing="log", kp_points=grid.points,
                       kd_points=grid.points, rounds=grid.rounds, duration=grid.duration, rate_hz=FAIR_RATE_HZ,
                       noise_counts=NOISE_COUNTS if noise else 0, seed=SEED,
                       reference=ReferenceSpec.model_validate(REFERENCES[reference]), control="discrete",
@@ -122,27 +128,33 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
                         progress(f"tuning {key}")
                     res = tune_axis(spec)
                     last = res.rounds[-1]
-                    cells = (float(last.kp[1] - last.kp[0]), float(last.kd[1] - last.kd[0]))
                     out[key] = {"kp": res.best_kp, "kd": res.best_kd, "itae": res.best_itae, "at_edge": res.at_edge,
-                                "interior": interior(res.best_kp, res.best_kd, spec, cells), "spec": dumped}
+                                "interior": interior(res.best_kp, res.best_kd, spec, last.kp, last.kd), "spec": dumped}
                     changed = True
     if changed and grid == FULL and use_cache:
         cache_file.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
     return out
 
 
-def interior(kp: float, kd: float, spec: TuningSpec, cells: tuple[float, float] = (0.0, 0.0)) -> str:
-    """Where the optimum sits: 'interior', or which box edge it lies within one last-round grid cell
-    (``cells`` = its kp and kd spacing) of, and what that edge means."""
+def interior(kp: float, kd: float, spec: TuningSpec, kp_grid: np.ndarray | None = None,
+             kd_grid: np.ndarray | None = None) -> str:
+    """Where the optimum sits: 'interior', or which box edge it lies within one cell of the last
+    round's grid (``kp_grid``, ``kd_grid``) of, and what that edge means."""
+    def near(v: float, grid: np.ndarray | None, lo: float, hi: float) -> tuple[bool, bool]:
+        bottom = grid[1] - grid[0] if grid is not None and grid.size > 1 else 0.0
+        top = grid[-1] - grid[-2] if grid is not None and grid.size > 1 else 0.0
+        return v <= lo + bottom * (1 + 1e-9), v >= hi - top * (1 - 1e-9)
+    kp_low, kp_high = near(kp, kp_grid, spec.kp_min, spec.kp_max)
+    kd_low, kd_high = near(kd, kd_grid, spec.kd_min, spec.kd_max)
     edges = []
-    if kp >= spec.kp_max - cells[0]:
+    if kp_high:
         edges.append("kp at the box's top (the tuner's gain cap)" if spec.kp_max >= GAIN_LIMIT else "kp at the box's top")
-    if kd >= spec.kd_max - cells[1]:
-        edges.append("kd at the box's top (past the linear discrete stability edge; saturation bounds the loop)")
-    if kp <= spec.kp_min + cells[0]:
-        edges.append("kp at 0 (position feedback not wanted)")
-    if kd <= spec.kd_min + cells[1]:
-        edges.append("kd at 0")
+    if kd_high:
+        edges.append("kd at the box's top (0.9 x the discrete loop's stability edge: more would chatter)")
+    if kp_low:
+        edges.append("kp at the box's bottom (position feedback barely wanted)")
+    if kd_low:
+        edges.append("kd at the box's bottom (damping barely wanted)")
     return "interior" if not edges else "; ".join(edges)
 
 

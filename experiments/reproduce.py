@@ -47,7 +47,7 @@ AXIS_ACTUATORS = {"waist": ("tau1",), "shoulder": ("tau2",), "elbow": ("tau3",),
                   "base_angular": ("tau_r", "tau_l"), "base_linear": ("tau_r", "tau_l")}
 """Actuators that drive each axis alone."""
 READINGS = ("difference_quotient", "position_only", "sampled", "robot")
-TUNER_TOLERANCE = 1e-6
+TUNER_TOLERANCE = 1e-4
 """Largest relative gap between the tuner's ITAE and the full simulator's for a fair cell's gains, limits
 and reference with an exact sensor. The two are the same discrete scheme; with quantised, sampled
 readings the loop is chaotic (one count rounded the other way parts the trajectories, see

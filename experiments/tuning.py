@@ -93,6 +93,9 @@ class TuningSpec(BaseModel):
     """Saturate at the robot's actuator limits (params file); discrete only."""
     reading: Literal["ideal", "difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
     """Sensor reading (:class:`sim.scenario.SensorSpec`); other than ``difference_quotient`` discrete only."""
+    spacing: Literal["linear", "log"] = "linear"
+    """Grid spacing: ``linear`` (the thesis's), or ``log`` (geometric, for boxes spanning decades; the
+    windows then narrow by factors, and kp_min, kd_min must be positive)."""
 
     @field_validator("kp_max", "kd_max")
     @classmethod
@@ -113,6 +116,8 @@ class TuningSpec(BaseModel):
 
     @model_validator(mode="after")
     def _samples(self) -> TuningSpec:
+        if self.spacing == "log" and (self.kp_min <= 0.0 or self.kd_min <= 0.0):
+            raise ValueError("spacing: a log grid needs kp_min > 0 and kd_min > 0")
         if self.control == "continuous" and self.robot_torque_limits:
             raise ValueError("robot_torque_limits: actuator saturation is tuned with control 'discrete' only")
         if self.control == "continuous" and self.reading != "difference_quotient":
@@ -211,13 +216,20 @@ class SweepStoppedError(RuntimeError):
     """Raised when a sweep is stopped on purpose (``max_chunks``); finished chunks are stored."""
 
 
-def grid_axes(lo_kp: float, hi_kp: float, n_kp: int, lo_kd: float, hi_kd: float, n_kd: int) -> tuple[np.ndarray, np.ndarray]:
-    """Evenly spaced kp and kd values (inclusive ends)."""
-    return np.linspace(lo_kp, hi_kp, n_kp), np.linspace(lo_kd, hi_kd, n_kd)
+def grid_axes(lo_kp: float, hi_kp: float, n_kp: int, lo_kd: float, hi_kd: float, n_kd: int,
+              log: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Evenly (or, ``log``, geometrically) spaced kp and kd values (inclusive ends)."""
+    space = np.geomspace if log else np.linspace
+    return space(lo_kp, hi_kp, n_kp), space(lo_kd, hi_kd, n_kd)
 
 
-def narrowed(best: float, lo: float, hi: float, n: int, zoom: float, bounds: tuple[float, float]) -> tuple[float, float]:
-    """Next window around ``best``: ``zoom`` cells of the current grid each side, clipped to ``bounds`` (>= 0)."""
+def narrowed(best: float, lo: float, hi: float, n: int, zoom: float, bounds: tuple[float, float],
+             log: bool = False) -> tuple[float, float]:
+    """Next window around ``best``: ``zoom`` cells of the current grid each side (cells are ratios for
+    ``log``), clipped to ``bounds`` (>= 0)."""
+    if log:
+        factor = (hi / lo) ** (zoom / (n - 1))
+        return max(bounds[0], best / factor), min(bounds[1], best * factor)
     half = zoom * (hi - lo) / (n - 1)
     return max(bounds[0], best - half), min(bounds[1], best + half)
 
@@ -274,7 +286,8 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
     t0 = time.perf_counter()
     budget = max_chunks
     for r in range(spec.rounds):
-        kp_ax, kd_ax = grid_axes(lo_kp, hi_kp, spec.kp_points, lo_kd, hi_kd, spec.kd_points)
+        log = spec.spacing == "log"
+        kp_ax, kd_ax = grid_axes(lo_kp, hi_kp, spec.kp_points, lo_kd, hi_kd, spec.kd_points, log)
         KP, KD = np.meshgrid(kp_ax, kd_ax)
         if on_round is not None:
             on_round(r, KP.size)
@@ -296,8 +309,8 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
             result.best_itae, result.best_iae, result.best_ise = float(rows[j, 0]), float(rows[j, 1]), float(rows[j, 2])
         if not math.isfinite(result.best_itae):
             break  # every candidate diverged: nothing to narrow around
-        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom, (spec.kp_min, spec.kp_max))
-        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom, (spec.kd_min, spec.kd_max))
+        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom, (spec.kp_min, spec.kp_max), log)
+        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom, (spec.kd_min, spec.kd_max), log)
     result.wall_s = time.perf_counter() - t0
     if store is not None and sweep_id is not None:
         store.finish_sweep(sweep_id, {k: v for k, v in result.summary().items() if k != "spec"})
