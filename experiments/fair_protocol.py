@@ -19,8 +19,9 @@ loop, which then chatters between the limits at the loop rate: its ITAE can
 be low, but no engineer would run an actuator so. The box's Kd therefore ends
 at 0.9 times the edge, and Kp at the gain that makes the loop critically
 damped at that Kd (Kd^2 / 4I), capped at the tuner's largest gain (1e6). Tuned gains are
-cached in ``fair_gains.json`` beside this module, keyed by the tuning spec;
-a spec that changed is tuned again. The grid is geometric (the box spans
+cached in ``fair_gains.json`` beside this module, keyed by the tuning spec
+and the robot parameters; a cell whose spec or parameters changed is tuned
+again. The grid is geometric (the box spans
 five decades of Kp and four of Kd, from its top down), so low-gain optima
 are found as surely as high-gain ones.
 """
@@ -111,6 +112,7 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
     cached: dict[str, Any] = {}
     if use_cache and cache_file.exists():
         cached = json.loads(cache_file.read_text())
+    robot = params_fingerprint()
     out: dict[str, dict[str, Any]] = {}
     changed = False
     for axis in AXIS_MODEL:
@@ -121,7 +123,7 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
                     spec = tuning_spec(axis, controller, reference, noise, grid)
                     dumped = spec.model_dump(mode="json")
                     hit = cached.get(key)
-                    if hit is not None and hit.get("spec") == dumped:
+                    if hit is not None and hit.get("spec") == dumped and hit.get("params") == robot:
                         out[key] = hit
                         continue
                     if progress:
@@ -129,11 +131,21 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
                     res = tune_axis(spec)
                     last = res.rounds[-1]
                     out[key] = {"kp": res.best_kp, "kd": res.best_kd, "itae": res.best_itae, "at_edge": res.at_edge,
-                                "interior": interior(res.best_kp, res.best_kd, spec, last.kp, last.kd), "spec": dumped}
+                                "interior": interior(res.best_kp, res.best_kd, spec, last.kp, last.kd), "spec": dumped,
+                                "params": robot}
                     changed = True
     if changed and grid == FULL and use_cache:
         cache_file.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
     return out
+
+
+def params_fingerprint() -> str:
+    """SHA-256 of the robot parameters (a cached tuning is stale when a limit or a mass changes)."""
+    import hashlib
+
+    from robot.params import raw_params
+
+    return hashlib.sha256(json.dumps(raw_params(), sort_keys=True).encode()).hexdigest()
 
 
 def interior(kp: float, kd: float, spec: TuningSpec, kp_grid: np.ndarray | None = None,
