@@ -13,9 +13,10 @@ exponential) at t = 0 instead of 1 s; the other reference (PD on the
 exponential, CTP on the step); the noise on the position only (3.4 read
 without its difference quotient). And the thesis against itself: an error
 that decays monotonically and stays outside the 2 % band until the settling
-time T_s the thesis prints has ITAE >= 0.02 |change| (T_s^2 - t0^2) / 2;
-when the thesis's ITAE is below that bound its cell contradicts itself, and
-the hypothesis compares ours with the bound.
+time T_s the thesis prints has ITAE >= 0.02 |change| (T_s^2 - t0^2) / 2
+(for a step, where the final-value and the tracking error are one); when
+the thesis's ITAE is below that bound its cell contradicts itself, and the
+hypothesis compares ours with the bound.
 """
 
 from __future__ import annotations
@@ -69,8 +70,9 @@ def _ratio(ours: float, thesis: float) -> float | None:
 
 
 def trace_hypotheses(trace: Trace, axis: str, thesis_itae: float, thesis_settling: float | None,
-                     t0: float, change: float) -> list[dict[str, Any]]:
-    """Hypotheses computed from the cell's own trace (see module doc)."""
+                     t0: float, change: float, step: bool) -> list[dict[str, Any]]:
+    """Hypotheses computed from the cell's own trace (see module doc). ``step``: the reference is a
+    step, so the final-value settling time bounds the tracking error (for a moving reference it does not)."""
     i = trace.axis(axis)
     e = trace.error[:, i]
     out = [
@@ -80,7 +82,7 @@ def trace_hypotheses(trace: Trace, axis: str, thesis_itae: float, thesis_settlin
     if axis != "base_linear":  # an angle only: the linear axis is in m
         out.append({"name": "units slip: the thesis's error in degrees",
                     "ratio": _ratio(_trapz_itae(trace, i), thesis_itae / DEGREES_PER_RADIAN)})
-    bound = settling_bound(thesis_settling, t0, change)
+    bound = settling_bound(thesis_settling, t0, change) if step else None
     if bound is not None and thesis_itae < bound:
         ours = _trapz_itae(trace, i)
         out.append({"name": f"thesis inconsistent with itself: its settling time {thesis_settling:g} s implies "

@@ -243,7 +243,8 @@ def run_thesis_protocol(report: Report, duration: float, progress: Callable[[str
                 cell = _cell_from_trace("thesis", axis, controller, noise, ref, tr, kp, kd)
                 if not in_band(cell.ratio):
                     dump = sc.model_dump(mode="json")
-                    cell.hypotheses = trace_hypotheses(tr, axis, cell.thesis_itae, cell.thesis_settling, 1.0, 1.0)
+                    cell.hypotheses = trace_hypotheses(tr, axis, cell.thesis_itae, cell.thesis_settling, 1.0, 1.0,
+                                                      step=controller == "pd")
                     cell.hypotheses += rerun_hypotheses(dump, axis, controller, noise, cell.thesis_itae,
                                                         lambda d, a=axis: _itae_of(d, a))
                     cell.explanation, cell.explained_ratio = explain(cell.ratio, cell.hypotheses)
