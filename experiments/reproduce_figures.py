@@ -29,7 +29,8 @@ def itae_bars(report: Report, path: Path) -> Path:
             panel.bar(x + 0.2, ctp, 0.4, label="CTP")
             panel.set_xticks(x, axes, rotation=20)
             panel.set_yscale("log")
-            panel.set_title(f"{protocol} protocol, {'with encoder noise' if noise else 'without noise'}")
+            kind = "" if protocol == "thesis" else " (exponential)"
+            panel.set_title(f"{protocol} protocol{kind}, {'with encoder noise' if noise else 'without noise'}")
             panel.grid(alpha=0.3, axis="y")
         row[0].set_ylabel("ITAE")
         row[0].legend()
