@@ -87,6 +87,15 @@ class TuningSpec(BaseModel):
     """CTP's model = the plant's masses, inertias and friction times this (1 = perfect)."""
     reference: ReferenceSpec | None = None
     """None: the controller's default (see :func:`default_reference`)."""
+    control: Literal["continuous", "discrete"] = "continuous"
+    """``continuous``: controller inside the ODE (the thesis's simulations); ``discrete``: zero-order hold at rate_hz."""
+    robot_torque_limits: bool = False
+    """Saturate at the robot's actuator limits (params file); discrete only."""
+    reading: Literal["ideal", "difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
+    """Sensor reading (:class:`sim.scenario.SensorSpec`); other than ``difference_quotient`` discrete only."""
+    spacing: Literal["linear", "log"] = "linear"
+    """Grid spacing: ``linear`` (the thesis's), or ``log`` (geometric, for boxes spanning decades; the
+    windows then narrow by factors, and kp_min, kd_min must be positive)."""
 
     @field_validator("kp_max", "kd_max")
     @classmethod
@@ -107,6 +116,12 @@ class TuningSpec(BaseModel):
 
     @model_validator(mode="after")
     def _samples(self) -> TuningSpec:
+        if self.spacing == "log" and (self.kp_min <= 0.0 or self.kd_min <= 0.0):
+            raise ValueError("spacing: a log grid needs kp_min > 0 and kd_min > 0")
+        if self.control == "continuous" and self.robot_torque_limits:
+            raise ValueError("robot_torque_limits: actuator saturation is tuned with control 'discrete' only")
+        if self.control == "continuous" and self.reading != "difference_quotient":
+            raise ValueError(f"reading: '{self.reading}' is tuned with control 'discrete' only")
         n = round(self.duration * self.rate_hz)
         if n < 1 or n + 1 > MAX_SAMPLES:
             raise ValueError(f"duration x rate_hz = {n} steps; give between 1 and {MAX_SAMPLES - 1}")
@@ -121,7 +136,8 @@ class TuningSpec(BaseModel):
         """The batch simulator's problem for this spec."""
         return AxisTuningProblem(self.model, self.axis, self.controller, self.reference or default_reference(self.controller),
                                  duration=self.duration, rate_hz=self.rate_hz, noise_counts=self.noise_counts,
-                                 seed=self.seed, model_scale=self.model_scale)
+                                 seed=self.seed, model_scale=self.model_scale, control=self.control,
+                                 robot_torque_limits=self.robot_torque_limits, reading=self.reading)
 
 
 def describe_spec_error(exc: ValidationError) -> str:
@@ -200,13 +216,20 @@ class SweepStoppedError(RuntimeError):
     """Raised when a sweep is stopped on purpose (``max_chunks``); finished chunks are stored."""
 
 
-def grid_axes(lo_kp: float, hi_kp: float, n_kp: int, lo_kd: float, hi_kd: float, n_kd: int) -> tuple[np.ndarray, np.ndarray]:
-    """Evenly spaced kp and kd values (inclusive ends)."""
-    return np.linspace(lo_kp, hi_kp, n_kp), np.linspace(lo_kd, hi_kd, n_kd)
+def grid_axes(lo_kp: float, hi_kp: float, n_kp: int, lo_kd: float, hi_kd: float, n_kd: int,
+              log: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Evenly (or, ``log``, geometrically) spaced kp and kd values (inclusive ends)."""
+    space = np.geomspace if log else np.linspace
+    return space(lo_kp, hi_kp, n_kp), space(lo_kd, hi_kd, n_kd)
 
 
-def narrowed(best: float, lo: float, hi: float, n: int, zoom: float, bounds: tuple[float, float]) -> tuple[float, float]:
-    """Next window around ``best``: ``zoom`` cells of the current grid each side, clipped to ``bounds`` (>= 0)."""
+def narrowed(best: float, lo: float, hi: float, n: int, zoom: float, bounds: tuple[float, float],
+             log: bool = False) -> tuple[float, float]:
+    """Next window around ``best``: ``zoom`` cells of the current grid each side (cells are ratios for
+    ``log``), clipped to ``bounds`` (>= 0)."""
+    if log:
+        factor = (hi / lo) ** (zoom / (n - 1))
+        return max(bounds[0], best / factor), min(bounds[1], best * factor)
     half = zoom * (hi - lo) / (n - 1)
     return max(bounds[0], best - half), min(bounds[1], best + half)
 
@@ -263,7 +286,8 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
     t0 = time.perf_counter()
     budget = max_chunks
     for r in range(spec.rounds):
-        kp_ax, kd_ax = grid_axes(lo_kp, hi_kp, spec.kp_points, lo_kd, hi_kd, spec.kd_points)
+        log = spec.spacing == "log"
+        kp_ax, kd_ax = grid_axes(lo_kp, hi_kp, spec.kp_points, lo_kd, hi_kd, spec.kd_points, log)
         KP, KD = np.meshgrid(kp_ax, kd_ax)
         if on_round is not None:
             on_round(r, KP.size)
@@ -285,8 +309,8 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
             result.best_itae, result.best_iae, result.best_ise = float(rows[j, 0]), float(rows[j, 1]), float(rows[j, 2])
         if not math.isfinite(result.best_itae):
             break  # every candidate diverged: nothing to narrow around
-        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom, (spec.kp_min, spec.kp_max))
-        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom, (spec.kd_min, spec.kd_max))
+        lo_kp, hi_kp = narrowed(result.best_kp, kp_ax[0], kp_ax[-1], spec.kp_points, spec.zoom, (spec.kp_min, spec.kp_max), log)
+        lo_kd, hi_kd = narrowed(result.best_kd, kd_ax[0], kd_ax[-1], spec.kd_points, spec.zoom, (spec.kd_min, spec.kd_max), log)
     result.wall_s = time.perf_counter() - t0
     if store is not None and sweep_id is not None:
         store.finish_sweep(sweep_id, {k: v for k, v in result.summary().items() if k != "spec"})

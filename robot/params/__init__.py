@@ -72,11 +72,23 @@ class ArmParams(_Frozen):
             raise ValueError(f"rod_radius: {self.rod_radius:g} m breaks the triangle inequality of the shortest link's "
                              f"inertia (at most l/sqrt(3) = {shortest / math.sqrt(3.0):.4g} m)")
         return self
+    torque_limits: list[float]
+    """Peak joint torque of waist, shoulder, elbow (N*m); where the simulator saturates when asked."""
+    sensor_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
+    """Rate at which the arm's joint positions are read (Hz)."""
 
     @field_validator("friction", "armature")
     @classmethod
     def _triplet(cls, v: list[float], info: Any) -> list[float]:
         return _check_triplet(v, info.field_name)
+
+    @field_validator("torque_limits")
+    @classmethod
+    def _torque_limits(cls, v: list[float]) -> list[float]:
+        _check_triplet(v, "torque_limits", 0.0, MAX_MASS)
+        if min(v) <= 0.0:
+            raise ValueError(f"torque_limits must be positive (N*m); got {v}")
+        return v
 
     @field_validator("encoder_counts")
     @classmethod
@@ -124,6 +136,12 @@ class BaseParams(_Frozen):
     """Tyre-ground Coulomb coefficient mu of the slip model (dimensionless)."""
     slip_speed: float = Field(gt=0.0, le=10.0, allow_inf_nan=False)
     """Regularisation speed v_eps of the slip model's friction law (m/s)."""
+    torque_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
+    """Peak torque of one side's wheels, tau_r or tau_l (N*m)."""
+    report_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
+    """Rate of the robot's state reports (Hz)."""
+    velocity_resolution: float = Field(gt=0.0, le=MAX_LENGTH, allow_inf_nan=False)
+    """Resolution of each wheel's reported speed (m/s)."""
 
 
 class RobotParams(_Frozen):
