@@ -254,13 +254,18 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
 
 
 def cmd_lab_protocol(args: argparse.Namespace) -> int:
-    from experiments.lab_protocol import run_emulated, run_hardware, write_report
+    from experiments.lab_protocol import chapter4_summary, run_emulated, run_hardware, run_hypotheses, write_report, write_summary
 
     if args.repeats < 1:
         raise UserError("--repeats must be at least 1")
     if args.duration is not None and args.duration < 3.0:
         raise UserError("--duration must be at least 3 s")
     controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
+    if args.hypothesis_repeats < 0:
+        raise UserError("--hypothesis-repeats must be 0 or more")
+    variants = {}
+    if args.simulated_time and args.real_time:
+        raise UserError("--simulated-time and --real-time: choose one")
     if args.simulated_time and args.hardware != "emulated":
         raise UserError("--simulated-time: only with --hardware emulated (the real robots run in real time)")
     if args.hardware == "emulated":
@@ -271,7 +276,11 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
             raise UserError("--watchdog-periods must be at least 1")
         report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
                               switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods),
-                              simulated_time=args.simulated_time)
+                              simulated_time=not args.real_time)
+        if args.hypothesis_repeats:
+            variants = run_hypotheses(repeats=args.hypothesis_repeats, controllers=controllers, object_xyz=obj,
+                                      switch_baud=args.switch_baud or None, simulated_time=not args.real_time,
+                                      limits=SafetyLimits(late_periods=args.watchdog_periods))
     else:
         ports = args.hardware.split(",")
         if len(ports) != 2 or not all(ports):
@@ -283,7 +292,8 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
                               confirm=not args.yes)
     path = write_report(report, args.out)
     print(path.read_text())
-    print(f"wrote {args.out}/lab_protocol.md, lab_protocol.json, itae_average.png, run1_*.png")
+    print(write_summary(chapter4_summary(report, variants), args.out).read_text())
+    print(f"wrote {args.out}/lab_protocol.md, lab_protocol.json, chapter4.md, chapter4.json, itae_average.png, run1_*.png")
     return 0 if all(r.status == "finished" for r in report.runs) else EXIT_FAILED
 
 
@@ -397,7 +407,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="emulated: stop when the loop is this many periods late (default 5, as on the robots)")
     p.add_argument("--yes", action="store_true", help="real robots: do not wait for Enter before each run")
     p.add_argument("--simulated-time", action="store_true",
-                   help="emulated: run the emulators in this process on a simulated clock (deterministic, no real-time limits)")
+                   help="emulated (the default there): the emulators in this process on a simulated clock "
+                   "(deterministic; host stalls cannot trip the watchdog)")
+    p.add_argument("--hypothesis-repeats", type=int, default=1,
+                   help="emulated: runs per controller for each hypothesis tested on a gap over 3x (default 1; 0 = none)")
+    p.add_argument("--real-time", action="store_true",
+                   help="emulated: the emulators in a child process over pty, in real time")
     p.set_defaults(func=cmd_lab_protocol)
     return parser
 

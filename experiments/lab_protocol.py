@@ -34,7 +34,7 @@ from robot.hardware.safety import SafetyLimits
 from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_waypoints, schedule
 from sim.axes import ARM_AXES, BASE_AXES
 from sim.plants.robot_gains import hardware_controller
-from sim.plants.robot_loop import LoopConfig, RobotLoop
+from sim.plants.robot_loop import THESIS_LOOP, LoopConfig, RobotLoop
 from sim.scenario import ReferenceSpec, Scenario
 from sim.trace import Trace
 
@@ -48,6 +48,9 @@ THESIS_TABLE_4_1 = {"waist": (7.8021, 7.8531, 17.6008, 17.1884), "shoulder": (2.
 """Arm: (ITAE CTP, ITAE PD [rad s], settling CTP, settling PD [s])."""
 THESIS_TABLE_4_2 = {"base_linear": (4.49, 6.3094, 4.43, 4.9784), "base_angular": (11.6472, 50.0046, 1.4664, 3.9736)}
 """Base: (ITAE CTP, ITAE PD [m s or rad s], settling CTP, settling PD [s])."""
+
+SETPOINT_TAU = 0.1
+"""s: time constant of CTP's exponential set-point reference (as the simulations, thesis 3.3)"""
 
 CONTROLLER_LABELS = {"ctp_decoupled": "CTP", "pd": "PD", "ctp_wholebody": "CTP whole-body"}
 
@@ -110,22 +113,41 @@ def measure(read: Callable[[], Frame | None], detector: RedDetector, frames: int
     return sorted(found, key=lambda d: d.distance)[len(found) // 2]
 
 
-def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None) -> Scenario:
+def _setpoint(controller: str, target: float, t0: float) -> ReferenceSpec:
+    """The thesis's set-point references (3.2, 3.3): PD a step, CTP (finite second derivative) an exponential."""
+    if controller == "pd":
+        return ReferenceSpec(kind="step", target=target, t0=t0)
+    return ReferenceSpec(kind="exponential", target=target, t0=t0, tau=SETPOINT_TAU)
+
+
+def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None, *, arm_reference: str = "step",
+                 base_reference: str = "waypoints") -> Scenario:
     """The run's Scenario: camera references for the base, ARM_START -> ARM_GOAL for the arm.
 
     ``duration`` (s) shortens the motion to fit (phases scaled, 1.5 s left to settle);
-    default: the nominal schedule plus 3 s.
+    default: the nominal schedule plus 3 s. ``arm_reference``: ``"step"`` (the goal at
+    ``t0``: a step for PD, the exponential for CTP, as the thesis's tuning references) or
+    ``"min_jerk"`` (a planned move over the base's turn and drive); ``base_reference``:
+    ``"waypoints"`` (turn, drive, turn) or ``"step"`` (the camera's goal at once).
     """
+    if arm_reference not in ("step", "min_jerk") or base_reference not in ("waypoints", "step"):
+        raise ValueError(f"arm_reference {arm_reference!r} / base_reference {base_reference!r}: "
+                         "step or min_jerk / waypoints or step")
     nominal = schedule(goal, t0=0.5)
     if duration is None:
         sched, length = nominal, nominal.end + 3.0
     else:
         scale = min(1.0, max(0.2, (duration - 1.5 - nominal.t0) / (nominal.end - nominal.t0)))
         sched, length = schedule(goal, t0=0.5, time_scale=scale), duration
-    refs = {axis: ReferenceSpec(kind="waypoints", waypoints=w) for axis, w in base_waypoints(goal, sched).items()}
+    if base_reference == "step":
+        refs = {"base_linear": _setpoint(controller, goal.path_length, sched.t0),
+                "base_angular": _setpoint(controller, goal.heading, sched.t0)}
+    else:
+        refs = {axis: ReferenceSpec(kind="waypoints", waypoints=w) for axis, w in base_waypoints(goal, sched).items()}
     arm_time = sched.turn1 + sched.drive
     for axis, target in zip(ARM_AXES, ARM_GOAL, strict=True):
-        refs[axis] = ReferenceSpec(kind="min_jerk", target=target, t0=sched.t0, duration=arm_time)
+        refs[axis] = (_setpoint(controller, target, sched.t0) if arm_reference == "step"
+                      else ReferenceSpec(kind="min_jerk", target=target, t0=sched.t0, duration=arm_time))
     return Scenario(name=f"lab-{controller}", description="thesis ch. 4 protocol run", model="mobile_manipulator",
                     controller=hardware_controller(controller), reference=refs,
                     timing={"duration": length, "control": "discrete", "rate_hz": 25.0})
@@ -135,9 +157,13 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                  repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
                  before_run: Callable[[int, str], None] | None = None, detector: RedDetector | None = None,
                  mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
-                 config: LoopConfig | None = None, limits: SafetyLimits | None = None,
-                 log: Callable[[str], None] = print) -> LabReport:
-    """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator)."""
+                 config: LoopConfig | None = None, limits: SafetyLimits | None = None, arm_reference: str = "step",
+                 base_reference: str = "waypoints", log: Callable[[str], None] = print) -> LabReport:
+    """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator).
+
+    ``config`` defaults to :data:`~sim.plants.robot_loop.THESIS_LOOP` (the robots' own speed and
+    acceleration profiles); references as :func:`lab_scenario`."""
+    config = config or THESIS_LOOP
     detector = detector or RedDetector()
     runs: list[RunResult] = []
     rates: list[float] = []
@@ -152,7 +178,7 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                 log(f"run {rep + 1} {ctrl}: target lost ({det.reason}); skipped")
                 continue
             goal = base_goal(det, mount)
-            scenario = lab_scenario(goal, ctrl, duration)
+            scenario = lab_scenario(goal, ctrl, duration, arm_reference=arm_reference, base_reference=base_reference)
             if backend is None:
                 backend = RobotLoop(scenario, arm=arm, base=base, config=config, limits=limits, holder="lab-protocol")
                 backend.connect()
@@ -264,22 +290,26 @@ def _itae_figure(report: LabReport, path: Path) -> None:
 def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
                  object_xyz: Sequence[float] = (4.0, 1.2, 0.3), duration: float | None = None,
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
-                 limits: SafetyLimits | None = None, simulated_time: bool = False,
+                 limits: SafetyLimits | None = None, simulated_time: bool = True, config: LoopConfig | None = None,
+                 arm_reference: str = "step", base_reference: str = "waypoints",
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
     camera renders the red ball at ``object_xyz`` (m, world) from the robot's true pose.
 
-    ``simulated_time``: the emulators run in this process on ``sim://`` links and everything
-    (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
-    the same runs, deterministic whatever the machine does, usually faster than real time."""
+    ``simulated_time`` (default): the emulators run in this process on ``sim://`` links and
+    everything (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
+    the same runs, deterministic whatever the machine does (a host's scheduling stall cannot
+    trip the watchdog). False: the emulators in a child process over pty, in real time.
+    ``config``, ``arm_reference``, ``base_reference``: as :func:`run_protocol`."""
     import sys
 
     from robot.hardware.clock import SimClock
     from robot.hardware.motion_sim import EmulatedRobots, EmulatorProcess
 
     opts = {"repeats": repeats, "controllers": controllers, "object_xyz": object_xyz, "duration": duration,
-            "base_baud": base_baud, "switch_baud": switch_baud, "seed": seed, "limits": limits, "log": log}
+            "base_baud": base_baud, "switch_baud": switch_baud, "seed": seed, "limits": limits, "log": log,
+            "config": config, "arm_reference": arm_reference, "base_reference": base_reference}
     if simulated_time:
         clock = SimClock()  # this thread takes part until the runs end
         try:
@@ -305,7 +335,8 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
 def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[float], None], *, repeats: int,
                            controllers: Sequence[str], object_xyz: Sequence[float], duration: float | None,
                            base_baud: int, switch_baud: int | None, seed: int, limits: SafetyLimits | None,
-                           log: Callable[[str], None]) -> LabReport:
+                           log: Callable[[str], None], config: LoopConfig | None, arm_reference: str,
+                           base_reference: str) -> LabReport:
     """The protocol on running emulators: ``pose()`` is the base's true (x, y, heading) for the
     synthetic camera, ``sleep`` waits in the emulators' time."""
     from robot.hardware.connect import open_drivers
@@ -324,7 +355,8 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
 
     try:
         return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
-                            mount=camera.mount, duration=duration, limits=limits, log=log)
+                            mount=camera.mount, duration=duration, limits=limits, config=config,
+                            arm_reference=arm_reference, base_reference=base_reference, log=log)
     finally:
         arm.close()
         base.close()
@@ -356,3 +388,199 @@ def run_hardware(arm_port: str, base_port: str, camera: str, *, repeats: int = 7
         source.close()
         arm.close()
         base.close()
+
+
+# ----- tables 4.1/4.2 against the thesis, and the tested cause of every gap -------------------------------
+
+GAP = 3.0
+"""a cell whose ITAE ratio (ours / thesis) lies outside [1/GAP, GAP] needs a tested cause"""
+
+THESIS_RUN_LENGTH = 20.6
+"""s: the thesis's longest mean settling time (17.6 s, waist CTP) plus 3 s, for the run-length hypothesis"""
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """A candidate cause of a gap to the thesis, tested by running the protocol with it applied.
+
+    ``run``: :func:`run_emulated` overrides (a new set of runs); None: recomputed from the default
+    runs' traces (``time_origin`` s: ITAE with t counted from there)."""
+
+    name: str
+    description: str
+    run: dict[str, Any] | None = None
+    time_origin: float | None = None
+
+
+HYPOTHESES: tuple[Hypothesis, ...] = (
+    Hypothesis("servo profile off", "the robots' own profiles raised to the ROS driver's limits (Katana 180 counts/10 ms, "
+               "2 counts/(10 ms)^2; Pioneer 1 m/s^2, 300 deg/s^2), so the controllers, not the servos, shape the motion",
+               run={"config": LoopConfig()}),
+    Hypothesis("arm reference min-jerk", "the arm on a planned min-jerk move over the base's turn and drive instead of "
+               "the set-point (step for PD, exponential for CTP)", run={"arm_reference": "min_jerk"}),
+    Hypothesis("base reference set-point", "the base on the camera's goal at once (step for PD, exponential for CTP) "
+               "instead of the turn-drive-turn waypoints", run={"base_reference": "step"}),
+    Hypothesis("run length", f"each run {THESIS_RUN_LENGTH} s long (the thesis's longest settling time + 3 s)",
+               run={"duration": THESIS_RUN_LENGTH}),
+    Hypothesis("time origin at the motion start", "ITAE with t counted from the references' start (0.5 s), "
+               "not from the run's start", time_origin=0.5),
+)
+
+
+def _thesis(axis: str, controller: str) -> tuple[float, float]:
+    """(ITAE, settling s) of one cell of tables 4.1/4.2."""
+    row = {**THESIS_TABLE_4_1, **THESIS_TABLE_4_2}[axis]
+    return (row[0], row[2]) if controller != "pd" else (row[1], row[3])
+
+
+def _ratio(ours: float | None, thesis: float) -> float | None:
+    return None if ours is None or thesis == 0.0 else ours / thesis
+
+
+def _shifted_itae(report: LabReport, controller: str, axis: str, origin: float) -> float | None:
+    """Mean ITAE over the finished runs with t counted from ``origin`` (s); samples before it dropped."""
+    from sim.metrics import itae_increment
+
+    values = []
+    for r in report.runs:
+        if r.controller != controller or r.status != "finished" or r.trace is None:
+            continue
+        tr = r.trace
+        keep = tr.t >= origin
+        e = tr.error[keep][:, [tr.axis(axis)]]
+        values.append(float(itae_increment(tr.t[keep] - origin, e)[0]))
+    return statistics.fmean(values) if values else None
+
+
+def run_hypotheses(*, repeats: int = 1, controllers: Sequence[str] = ("ctp_decoupled", "pd"),
+                   hypotheses: Sequence[Hypothesis] = HYPOTHESES, log: Callable[[str], None] = print,
+                   **emulated: Any) -> dict[str, LabReport]:
+    """The protocol on the emulators once per hypothesis that needs runs (``emulated``: :func:`run_emulated` options)."""
+    out: dict[str, LabReport] = {}
+    for h in hypotheses:
+        if h.run is None:
+            continue
+        log(f"hypothesis {h.name!r}: {h.description}")
+        out[h.name] = run_emulated(**{"repeats": repeats, "controllers": controllers, "log": log, **emulated, **h.run})
+    return out
+
+
+def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = None,
+                     hypotheses: Sequence[Hypothesis] = HYPOTHESES) -> dict[str, Any]:
+    """Tables 4.1/4.2 beside the thesis's, a ratio in every cell, and for every cell whose ITAE ratio
+    is outside [1/3, 3] the hypotheses run for it with their ratios and the one that closes the gap
+    (``explained_ratio``; None and an explanation starting "unexplained" when none does).
+
+    ``variants``: the reports of :func:`run_hypotheses` by hypothesis name (missing: not run)."""
+    variants = variants or {}
+    cells: list[dict[str, Any]] = []
+    tables: dict[str, dict[str, Any]] = {"4.1": {}, "4.2": {}}
+    for axis in (*ARM_AXES, *BASE_AXES):
+        table = "4.1" if axis in ARM_AXES else "4.2"
+        row: dict[str, Any] = {}
+        for ctrl in ("ctp_decoupled", "pd"):
+            if ctrl not in report.controllers:
+                continue
+            avg = report.average(ctrl, axis)
+            thesis_itae, thesis_settling = _thesis(axis, ctrl)
+            ratio = _ratio(avg["itae"], thesis_itae)
+            cell: dict[str, Any] = {
+                "axis": axis, "controller": ctrl, "itae": avg["itae"], "thesis_itae": thesis_itae, "ratio": ratio,
+                "settling_s": avg["settling_time"], "thesis_settling_s": thesis_settling,
+                "settling_ratio": _ratio(avg["settling_time"], thesis_settling),
+                "runs": avg["runs"], "settled": avg["settled"],
+                "explanation": "", "hypotheses": [], "explained_ratio": None}
+            if ratio is None:
+                cell["explanation"] = "unexplained: no finished run"
+            elif 1.0 / GAP <= ratio <= GAP:
+                cell["explanation"] = f"within {GAP:g}x of the thesis"
+            else:
+                tried = []
+                for h in hypotheses:
+                    if h.time_origin is not None:
+                        value = _shifted_itae(report, ctrl, axis, h.time_origin)
+                    elif h.name in variants:
+                        value = variants[h.name].average(ctrl, axis)["itae"]
+                    else:
+                        continue
+                    tried.append({"name": h.name, "ratio": _ratio(value, thesis_itae)})
+                cell["hypotheses"] = tried
+                cell.update(_explain(ratio, tried))
+            row[ctrl] = cell
+            cells.append(cell)
+        if "ctp_decoupled" in row and "pd" in row:
+            a, b = row["pd"]["itae"], row["ctp_decoupled"]["itae"]
+            row["pd_over_ctp"] = None if a is None or not b else a / b
+            row["thesis_pd_over_ctp"] = row["pd"]["thesis_itae"] / row["ctp_decoupled"]["thesis_itae"]
+        tables[table][axis] = row
+    return {"tables": tables, "cells": cells, "gap_factor": GAP,
+            "hypotheses": [{"name": h.name, "description": h.description} for h in hypotheses]}
+
+
+def _explain(ratio: float, tried: list[dict[str, Any]]) -> dict[str, Any]:
+    """The hypothesis that brings the ratio inside [1/3, 3], nearest to 1; else "unexplained"."""
+    def distance(r: float | None) -> float:
+        return math.inf if r is None or r <= 0.0 else abs(math.log(r))
+
+    closing = [h for h in tried if h["ratio"] is not None and 1.0 / GAP <= h["ratio"] <= GAP]
+    if closing:
+        best = min(closing, key=lambda h: distance(h["ratio"]))
+        return {"explained_ratio": best["ratio"],
+                "explanation": f"{best['name']} closes the gap: ratio {ratio:.3g} -> {best['ratio']:.3g}"}
+    names = ", ".join(h["name"] for h in tried) or "none run"
+    nearest = min(tried, key=lambda h: distance(h["ratio"]), default=None)
+    near = f"; nearest {nearest['name']} at {nearest['ratio']:.3g}" if nearest and nearest["ratio"] is not None else ""
+    return {"explained_ratio": None, "explanation": f"unexplained: ratio {ratio:.3g}; tried {names}{near}"}
+
+
+def lab_protocol_results(*, repeats: int = 7, hypothesis_repeats: int = 1, log: Callable[[str], None] = print,
+                         **emulated: Any) -> dict[str, Any]:
+    """The protocol on the emulators (simulated clock), the hypotheses, and :func:`chapter4_summary`
+    (JSON-able; ``report`` holds the default runs' :meth:`LabReport.as_dict`)."""
+    report = run_emulated(repeats=repeats, log=log, **emulated)
+    variants = run_hypotheses(repeats=hypothesis_repeats, log=log, **emulated)
+    return {**chapter4_summary(report, variants), "report": report.as_dict()}
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    return "N.E." if x is None else f"{x:.{digits}g}"
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    """Tables 4.1/4.2 (ours, thesis, ratio per cell; PD/CTP per axis) and the causes of the gaps."""
+    lines: list[str] = []
+    heads = {"4.1": "Table 4.1: arm (ITAE rad·s, settling time s)", "4.2": "Table 4.2: base (ITAE m·s / rad·s, settling time s)"}
+    for table, rows in summary["tables"].items():
+        lines += [f"## {heads[table]}, ours / thesis = ratio", "",
+                  "| axis | ITAE CTP | ITAE PD | PD/CTP | t CTP | t PD |", "|---|---|---|---|---|---|"]
+        for axis, row in rows.items():
+            c, p = row.get("ctp_decoupled"), row.get("pd")
+
+            def itae(x: dict[str, Any] | None) -> str:
+                return "-" if x is None else f"{_g(x['itae'])} / {x['thesis_itae']:.3g} = {_g(x['ratio'], 2)}"
+
+            def settle(x: dict[str, Any] | None) -> str:
+                return "-" if x is None else f"{_g(x['settling_s'])} / {x['thesis_settling_s']:.3g} = {_g(x['settling_ratio'], 2)}"
+
+            ratio = f"{_g(row.get('pd_over_ctp'))} / {_g(row.get('thesis_pd_over_ctp'))}"
+            lines.append(f"| {axis} | {itae(c)} | {itae(p)} | {ratio} | {settle(c)} | {settle(p)} |")
+        lines.append("")
+    lines += [f"## Cells over {summary['gap_factor']:g}x: tested causes (ITAE ratio with the hypothesis applied)", ""]
+    for cell in summary["cells"]:
+        if not cell["hypotheses"] and cell["explanation"].startswith("within"):
+            continue
+        tried = ", ".join(f"{h['name']} {_g(h['ratio'], 2)}" for h in cell["hypotheses"])
+        lines.append(f"- {cell['axis']} {CONTROLLER_LABELS.get(cell['controller'], cell['controller'])}: "
+                     f"{cell['explanation']}" + (f" ({tried})" if tried else ""))
+    lines += ["", "Hypotheses: " + "; ".join(f"**{h['name']}**: {h['description']}" for h in summary["hypotheses"]), ""]
+    return "\n".join(lines)
+
+
+def write_summary(summary: dict[str, Any], out: str | Path) -> Path:
+    """chapter4.json (the summary) and chapter4.md (:func:`summary_markdown`) in ``out``; returns the .md path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "chapter4.json").write_text(json.dumps(summary, indent=2))
+    md = out / "chapter4.md"
+    md.write_text(summary_markdown(summary))
+    return md

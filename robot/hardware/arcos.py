@@ -15,6 +15,12 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
+DEFAULT_TRANS_ACCEL = 0.3
+"""m/s^2: P3-AT TRANSACCEL = TRANSDECEL when the client sends no SETA (300 mm/s^2: the ARCOS/MobileSim
+session default and MobileSim's p3at model; the factory FLASH value was not found, pioneer-arcos.md)"""
+DEFAULT_ROT_ACCEL = math.radians(100.0)
+"""rad/s^2: ROTACCEL = ROTDECEL when the client sends no SETRA (100 deg/s^2, same sources)"""
+
 HEADER = b"\xfa\xfb"
 ARGINT = 0x3B
 """Argument type byte: non-negative integer, 2 bytes LE."""

@@ -474,7 +474,11 @@ MOTOR3_ENCODERS_K400 = 47488
 
 
 def katana300_6m180(motor3_encoders_per_cycle: int = MOTOR3_ENCODERS_K300) -> tuple[MotorConfig, ...]:
-    """Motor table of ``configfiles300/katana6M180.cfg`` (address 24, type 300)."""
+    """Motor table of ``configfiles300/katana6M180.cfg`` (address 24, type 300).
+
+    Speed and acceleration limits are the file's ``maxpspeed_nmp``/``maxnspeed_nmp`` (30 counts/10 ms
+    on motor 1, 25 on the others) and ``maxaccel_nmp`` (1 count/(10 ms)^2), which KNI's init sends and
+    the emulated controller powers up with (katana-serial.md, section 5)."""
     d = math.radians
     return (
         MotorConfig(1, "base", 51200, 31000, d(6.65), d(346.7), +1, 5, +1, 30000, speed_limit=30),

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from robot.hardware import arcos
 from robot.hardware.angles import wrap_angle
 from robot.hardware.clock import REAL_CLOCK, Clock
 from robot.hardware.errors import HardwareError, LinkLostError
@@ -73,16 +74,25 @@ class LoopConfig:
     """How the loop runs and how the robots are set up at connect."""
 
     rate_hz: float = 25.0
-    arm_speed_counts: int = 180
-    """Katana speed limit, counts per 10 ms (ROS driver's value)"""
-    arm_accel_counts: int = 2
-    """Katana acceleration limit, counts per (10 ms)^2"""
-    base_accel: float = 1.0
-    """Pioneer SETA (both ways), m/s^2"""
-    base_rot_accel: float = math.radians(300.0)
-    """Pioneer SETRA (both ways), rad/s^2"""
+    arm_speed_counts: int | None = 180
+    """Katana speed limit, counts per 10 ms (ROS driver's value); None: the KNI configuration
+    file's per motor (:func:`robot.hardware.katana_protocol.katana300_6m180`), as KNI's init sets it"""
+    arm_accel_counts: int | None = 2
+    """Katana acceleration limit, counts per (10 ms)^2; None: the KNI configuration file's"""
+    base_accel: float | None = 1.0
+    """Pioneer SETA (both ways), m/s^2; None: leave the robot's FLASH values"""
+    base_rot_accel: float | None = math.radians(300.0)
+    """Pioneer SETRA (both ways), rad/s^2; None: leave the robot's FLASH values"""
     target_lead: float = 0.35
     """largest arm target - measured angle, rad"""
+
+
+THESIS_LOOP = LoopConfig(arm_speed_counts=None, arm_accel_counts=None, base_accel=None, base_rot_accel=None)
+"""The robots as the thesis drove them through KNI and ARIA (ch. 4): the Katana moves to each position
+target along its own trapezoidal profile at the KNI configuration file's limits (30 counts/10 ms on
+motor 1, 25 on motors 2-3, 1 count/(10 ms)^2: 0.37, 0.17, 0.19 rad/s and 1.2, 0.66, 0.77 rad/s^2), the
+Pioneer ramps VEL/RVEL at its own accelerations (:data:`robot.hardware.arcos.DEFAULT_TRANS_ACCEL`,
+:data:`~robot.hardware.arcos.DEFAULT_ROT_ACCEL`: 300 mm/s^2, 100 deg/s^2)."""
 
 
 class _Models:
@@ -227,13 +237,15 @@ class RobotLoop:
                 if self.arm.info is None:
                     self.arm.connect()
                 self.arm.motors_on([jm.motor for jm in self.arm.joint_map])
-                for jm in self.arm.joint_map:
-                    self.arm.set_speed_limit(jm.motor, cfg.arm_speed_counts)
-                    self.arm.set_accel_limit(jm.motor, cfg.arm_accel_counts)
+                for jm in self.arm.joint_map:  # None: the configuration file's values, as KNI's init sends them
+                    motor = self.arm.config(jm.motor)
+                    self.arm.set_speed_limit(jm.motor, cfg.arm_speed_counts or motor.speed_limit)
+                    self.arm.set_accel_limit(jm.motor, cfg.arm_accel_counts or motor.accel_limit)
             if self.base is not None:
                 if not self.base.connected:
                     self.base.connect()
-                self.base.set_accelerations(cfg.base_accel, cfg.base_accel, cfg.base_rot_accel, cfg.base_rot_accel)
+                if cfg.base_accel is not None or cfg.base_rot_accel is not None:
+                    self.base.set_accelerations(cfg.base_accel, cfg.base_accel, cfg.base_rot_accel, cfg.base_rot_accel)
                 self.base.enable_motors(True)
                 self.base.wait_for_state(timeout=1.0)
 
@@ -327,8 +339,8 @@ class RobotLoop:
         if self.arm is not None:
             cfg = self.config
             motors = [self.arm.config(jm.motor) for jm in self.arm.joint_map]
-            self._arm_amax = np.array([0.8 * m.counts_to_accel(cfg.arm_accel_counts) for m in motors])
-            self._arm_vmax = np.array([0.9 * m.counts_to_speed(cfg.arm_speed_counts) for m in motors])
+            self._arm_amax = np.array([0.8 * m.counts_to_accel(cfg.arm_accel_counts or m.accel_limit) for m in motors])
+            self._arm_vmax = np.array([0.9 * m.counts_to_speed(cfg.arm_speed_counts or m.speed_limit) for m in motors])
         self._t0 = self.clock.now()
         p, _v = self._measure(0.0)
         self._refs = [encode_reference(self.scenario.reference.get(a), float(p[i])) for i, a in enumerate(self.axes)]
@@ -427,7 +439,7 @@ class RobotLoop:
             if pd:
                 cmd = np.array([out[i], out[j]])
             else:
-                a_max = np.array([cfg.base_accel, cfg.base_rot_accel])
+                a_max = np.array([cfg.base_accel or arcos.DEFAULT_TRANS_ACCEL, cfg.base_rot_accel or arcos.DEFAULT_ROT_ACCEL])
                 cmd = self._base_cmd + dt * np.clip(np.array([out[i], out[j]]), -a_max, a_max)
             self._base_cmd = np.array(lim.clip_base(float(cmd[0]), float(cmd[1])))
         if "waist" in self.axes and self.arm is not None:

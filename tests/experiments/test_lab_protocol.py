@@ -53,7 +53,8 @@ def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> N
     out = tmp_path / "lab"
     # a virtual machine can stall a process for ~0.2 s (a bare sleep loop shows it): the watchdog itself is
     # tested in simulated time, here it must not end the protocol run
-    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9", "--watchdog-periods", "25",
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--real-time", "--duration", "9",
+                 "--watchdog-periods", "25",
                  "--object", ",".join(map(str, OBJECT)), "--switch-baud", "0", "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text

@@ -108,10 +108,10 @@ class PioneerEmulator(EmulatorBase):
         self.flash_limits = limits or Limits(
             trans_vel_max=self.params.max_velocity,
             rot_vel_max=self.params.max_rot_velocity,
-            trans_accel=0.3,
-            trans_decel=0.3,
-            rot_accel=math.radians(100.0),
-            rot_decel=math.radians(100.0),
+            trans_accel=arcos.DEFAULT_TRANS_ACCEL,
+            trans_decel=arcos.DEFAULT_TRANS_ACCEL,
+            rot_accel=arcos.DEFAULT_ROT_ACCEL,
+            rot_decel=arcos.DEFAULT_ROT_ACCEL,
         )
         self.framer = arcos.PacketFramer()
         self.commands: deque[tuple[float, ClientCommand]] = deque(maxlen=2000)
