@@ -499,6 +499,8 @@ def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = 
                 for h in hypotheses:
                     if h.time_origin is not None:
                         value = _shifted_itae(report, ctrl, axis, h.time_origin)
+                        if value is None:  # no trace kept: not tested
+                            continue
                     elif h.name in variants:
                         value = variants[h.name].average(ctrl, axis)["itae"]
                     else:

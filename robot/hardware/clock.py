@@ -137,8 +137,9 @@ class SimClock:
     Args:
         start: the clock's time at creation, s.
         limit: raise :class:`SimClockError` in every waiting thread rather than pass this time (s).
-        stall_timeout: raise it when a wait lasts this long in real time (a thread blocked outside
-            the clock), s.
+        stall_timeout: raise it when nothing moved (no clock time passed, no thread began or ended
+            a wait) for this long in real time (a thread blocked outside the clock), s. A thread may
+            wait longer than that, in real time, while others go on.
         attach: the creating thread takes part (time waits for it whenever it is not waiting itself).
 
     Threads made by :meth:`thread` take part from ``start()`` until they end. Threads that do
@@ -155,6 +156,8 @@ class SimClock:
         self._starting = 0
         self._waiters: list[_Waiter] = []
         self._error: str | None = None
+        self._moved = time.monotonic()
+        """real time of the last progress: time advanced, or a wait began or ended"""
         if attach:
             self.attach()
 
@@ -225,12 +228,12 @@ class SimClock:
         deadline = None if timeout is None else self._t + timeout
         w = _Waiter(threading.Condition(self._mutex), deadline, ready, hint, threading.get_ident() in self._members)
         self._waiters.append(w)
+        self._moved = time.monotonic()
         self._settle()
-        end = time.monotonic() + self.stall_timeout
         while w.result is None and self._error is None:
-            left = end - time.monotonic()
+            left = self._moved + self.stall_timeout - time.monotonic()
             if left <= 0.0:
-                self._fail(f"a thread waited {self.stall_timeout:g} s of real time at t = {self._t:.6f} s "
+                self._fail(f"nothing moved for {self.stall_timeout:g} s of real time at t = {self._t:.6f} s "
                            "(something blocks outside the clock)")
                 break
             w.cond.wait(left)
@@ -241,6 +244,7 @@ class SimClock:
         return w.result
 
     def _release(self, w: _Waiter, result: bool) -> None:
+        self._moved = time.monotonic()
         w.result = result
         self._waiters.remove(w)
         w.cond.notify()
@@ -270,6 +274,7 @@ class SimClock:
                 self._fail(f"time limit {self.limit:g} s reached")
                 return
             self._t = nxt
+            self._moved = time.monotonic()
 
     def _fail(self, message: str) -> None:
         if self._error is None:

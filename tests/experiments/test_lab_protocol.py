@@ -38,13 +38,34 @@ def _check_report(out: Path) -> None:
 def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
     """Deterministic: the loop's limits (watchdog at 5 late periods, 200 ms links) as on the robots."""
     out = tmp_path / "lab"
-    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--simulated-time", "--duration", "9",
+    code = main(["lab-protocol", "--repeats", "1", "--hardware", "emulated", "--duration", "9", "--hypothesis-repeats", "0",
                  "--object", ",".join(map(str, OBJECT)), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text
     _check_report(out)
     data = json.loads((out / "lab_protocol.json").read_text())
     assert data["loop"]["mean_rate_hz"] == pytest.approx(25.0, abs=0.1)  # the 25 Hz grid, exactly in the clock's time
+    summary = json.loads((out / "chapter4.json").read_text())
+    assert "| waist |" in text and "7.8 = " in text  # the tables with the thesis's value and a ratio in the cell
+    by = {(c["axis"], c["controller"]): c for c in summary["cells"]}
+    for axis in ("waist", "shoulder", "elbow"):
+        # both controllers end as position targets for the Katana's own trapezoidal servo at its
+        # configuration-file limits: on the same set-point move their ITAE is within a factor 2
+        pd, ctp = by[(axis, "pd")]["itae"], by[(axis, "ctp_decoupled")]["itae"]
+        assert 0.5 < pd / ctp < 2.0, (axis, pd, ctp)
+
+
+def test_without_the_servo_profiles_pd_and_ctp_part() -> None:
+    """The contrast: the Katana and the Pioneer at the ROS driver's fast limits and the arm on a planned
+    min-jerk move, CTP's feedforward tracks and PD's velocity setpoint lags: PD's ITAE is many times CTP's."""
+    from experiments.lab_protocol import run_emulated
+    from sim.plants.robot_loop import LoopConfig
+
+    report = run_emulated(repeats=1, object_xyz=OBJECT, duration=9.0, config=LoopConfig(), arm_reference="min_jerk",
+                          log=lambda _msg: None)
+    for axis in ("waist", "shoulder", "elbow"):
+        pd, ctp = report.average("pd", axis)["itae"], report.average("ctp_decoupled", axis)["itae"]
+        assert pd / ctp > 5.0, (axis, pd, ctp)
 
 
 @pytest.mark.realtime  # real time against emulators: see tests/sim/plants/test_robot_loop_realtime.py

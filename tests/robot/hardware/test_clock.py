@@ -108,6 +108,37 @@ def test_a_deadlock_is_reported_not_hung(sim_clock: SimClock) -> None:
         event.wait()
 
 
+def test_a_long_wait_is_no_stall_while_the_others_go_on() -> None:
+    """A loaded machine: the run takes longer in real time than ``stall_timeout``; one thread waits through it."""
+    c = SimClock(stall_timeout=0.3)
+    try:
+        event = c.event()
+        got: list[bool] = []
+        waiter = c.thread(lambda: got.append(event.wait()), "waiter")
+        waiter.start()
+        for _ in range(20):  # 1 s of real time, 0.2 s of clock time
+            c.sleep(0.01)
+            time.sleep(0.05)
+        event.set()
+        waiter.join()
+        assert got == [True] and c.now() == pytest.approx(0.2)
+    finally:
+        c.detach()
+
+
+def test_a_thread_blocked_outside_the_clock_is_reported() -> None:
+    c = SimClock(stall_timeout=0.3)
+    outside = threading.Event()
+    blocked = c.thread(lambda: outside.wait(5.0), "blocked")  # takes part, but blocks on a plain Event
+    try:
+        blocked.start()
+        with pytest.raises(SimClockError, match="nothing moved for 0.3 s"):
+            c.sleep(1.0)
+    finally:
+        outside.set()
+        c.detach()
+
+
 def test_the_time_limit_stops_a_runaway_wait() -> None:
     c = SimClock(limit=10.0)
     try:
