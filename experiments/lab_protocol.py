@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments import thesis_values
 from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import SafetyLimits
@@ -35,7 +36,7 @@ from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, ba
 from sim.axes import ARM_AXES, BASE_AXES
 from sim.plants.robot_gains import hardware_controller
 from sim.plants.robot_loop import THESIS_LOOP, LoopConfig, RobotLoop
-from sim.scenario import ReferenceSpec, Scenario
+from sim.scenario import ControllerSpec, ReferenceSpec, Scenario
 from sim.trace import Trace
 
 ARM_START = (0.0, 1.0, -1.5)
@@ -120,15 +121,24 @@ def _setpoint(controller: str, target: float, t0: float) -> ReferenceSpec:
     return ReferenceSpec(kind="exponential", target=target, t0=t0, tau=SETPOINT_TAU)
 
 
+def _controller(kind: str, gains: dict[str, dict[str, tuple[float, float]]] | None) -> ControllerSpec:
+    spec = hardware_controller(kind)
+    table = (gains or {}).get("pd" if kind == "pd" else "ctp")
+    if not table:
+        return spec
+    return ControllerSpec.model_validate({**spec.model_dump(), "gains": {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items()}})
+
+
 def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None, *, arm_reference: str = "step",
-                 base_reference: str = "waypoints") -> Scenario:
+                 base_reference: str = "waypoints", gains: dict[str, dict[str, tuple[float, float]]] | None = None) -> Scenario:
     """The run's Scenario: camera references for the base, ARM_START -> ARM_GOAL for the arm.
 
     ``duration`` (s) shortens the motion to fit (phases scaled, 1.5 s left to settle);
     default: the nominal schedule plus 3 s. ``arm_reference``: ``"step"`` (the goal at
     ``t0``: a step for PD, the exponential for CTP, as the thesis's tuning references) or
     ``"min_jerk"`` (a planned move over the base's turn and drive); ``base_reference``:
-    ``"waypoints"`` (turn, drive, turn) or ``"step"`` (the camera's goal at once).
+    ``"waypoints"`` (turn, drive, turn) or ``"step"`` (the camera's goal at once). ``gains``:
+    (Kp, Kd) per axis under ``"pd"`` / ``"ctp"`` instead of :data:`~sim.plants.robot_gains.HARDWARE_GAINS`.
     """
     if arm_reference not in ("step", "min_jerk") or base_reference not in ("waypoints", "step"):
         raise ValueError(f"arm_reference {arm_reference!r} / base_reference {base_reference!r}: "
@@ -149,7 +159,7 @@ def lab_scenario(goal: BaseGoal, controller: str, duration: float | None = None,
         refs[axis] = (_setpoint(controller, target, sched.t0) if arm_reference == "step"
                       else ReferenceSpec(kind="min_jerk", target=target, t0=sched.t0, duration=arm_time))
     return Scenario(name=f"lab-{controller}", description="thesis ch. 4 protocol run", model="mobile_manipulator",
-                    controller=hardware_controller(controller), reference=refs,
+                    controller=_controller(controller, gains), reference=refs,
                     timing={"duration": length, "control": "discrete", "rate_hz": 25.0})
 
 
@@ -158,7 +168,8 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                  before_run: Callable[[int, str], None] | None = None, detector: RedDetector | None = None,
                  mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
                  config: LoopConfig | None = None, limits: SafetyLimits | None = None, arm_reference: str = "step",
-                 base_reference: str = "waypoints", log: Callable[[str], None] = print) -> LabReport:
+                 base_reference: str = "waypoints", gains: dict[str, dict[str, tuple[float, float]]] | None = None,
+                 log: Callable[[str], None] = print) -> LabReport:
     """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator).
 
     ``config`` defaults to :data:`~sim.plants.robot_loop.THESIS_LOOP` (the robots' own speed and
@@ -178,7 +189,8 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                 log(f"run {rep + 1} {ctrl}: target lost ({det.reason}); skipped")
                 continue
             goal = base_goal(det, mount)
-            scenario = lab_scenario(goal, ctrl, duration, arm_reference=arm_reference, base_reference=base_reference)
+            scenario = lab_scenario(goal, ctrl, duration, arm_reference=arm_reference, base_reference=base_reference,
+                                    gains=gains)
             if backend is None:
                 backend = RobotLoop(scenario, arm=arm, base=base, config=config, limits=limits, holder="lab-protocol")
                 backend.connect()
@@ -292,6 +304,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
                  limits: SafetyLimits | None = None, simulated_time: bool = True, config: LoopConfig | None = None,
                  arm_reference: str = "step", base_reference: str = "waypoints",
+                 gains: dict[str, dict[str, tuple[float, float]]] | None = None,
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
@@ -301,7 +314,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     everything (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
     the same runs, deterministic whatever the machine does (a host's scheduling stall cannot
     trip the watchdog). False: the emulators in a child process over pty, in real time.
-    ``config``, ``arm_reference``, ``base_reference``: as :func:`run_protocol`."""
+    ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`."""
     import sys
 
     from robot.hardware.clock import SimClock
@@ -309,7 +322,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
 
     opts = {"repeats": repeats, "controllers": controllers, "object_xyz": object_xyz, "duration": duration,
             "base_baud": base_baud, "switch_baud": switch_baud, "seed": seed, "limits": limits, "log": log,
-            "config": config, "arm_reference": arm_reference, "base_reference": base_reference}
+            "config": config, "arm_reference": arm_reference, "base_reference": base_reference, "gains": gains}
     if simulated_time:
         clock = SimClock()  # this thread takes part until the runs end
         try:
@@ -336,7 +349,7 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
                            controllers: Sequence[str], object_xyz: Sequence[float], duration: float | None,
                            base_baud: int, switch_baud: int | None, seed: int, limits: SafetyLimits | None,
                            log: Callable[[str], None], config: LoopConfig | None, arm_reference: str,
-                           base_reference: str) -> LabReport:
+                           base_reference: str, gains: dict[str, dict[str, tuple[float, float]]] | None) -> LabReport:
     """The protocol on running emulators: ``pose()`` is the base's true (x, y, heading) for the
     synthetic camera, ``sleep`` waits in the emulators' time."""
     from robot.hardware.connect import open_drivers
@@ -356,7 +369,7 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
     try:
         return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
                             mount=camera.mount, duration=duration, limits=limits, config=config,
-                            arm_reference=arm_reference, base_reference=base_reference, log=log)
+                            arm_reference=arm_reference, base_reference=base_reference, gains=gains, log=log)
     finally:
         arm.close()
         base.close()
@@ -404,7 +417,8 @@ class Hypothesis:
     """A candidate cause of a gap to the thesis, tested by running the protocol with it applied.
 
     ``run``: :func:`run_emulated` overrides (a new set of runs); None: recomputed from the default
-    runs' traces (``time_origin`` s: ITAE with t counted from there)."""
+    runs' traces (``time_origin`` s: ITAE with t counted from there; NaN: from each cell's settling
+    time minus the thesis's)."""
 
     name: str
     description: str
@@ -422,8 +436,14 @@ HYPOTHESES: tuple[Hypothesis, ...] = (
                "instead of the turn-drive-turn waypoints", run={"base_reference": "step"}),
     Hypothesis("run length", f"each run {THESIS_RUN_LENGTH} s long (the thesis's longest settling time + 3 s)",
                run={"duration": THESIS_RUN_LENGTH}),
+    Hypothesis("gains units", "the thesis's gains as printed (PD tuned in simulation, N*m/rad and N*m*s/rad; CTP "
+               "tables 3.1/3.2) taken as the loop's gains (PD: 1/s and -; CTP: 1/s^2 and 1/s)",
+               run={"gains": {"pd": thesis_values.GAINS["pd"], "ctp": thesis_values.GAINS["ctp"]}}),
     Hypothesis("time origin at the motion start", "ITAE with t counted from the references' start (0.5 s), "
                "not from the run's start", time_origin=0.5),
+    Hypothesis("time origin from the thesis's settling time", "t counted from (thesis's settling time - ours) before "
+               "the run's start, the offset that makes the settling times agree: does the same offset close the ITAE?",
+               time_origin=math.nan),
 )
 
 
@@ -438,7 +458,8 @@ def _ratio(ours: float | None, thesis: float) -> float | None:
 
 
 def _shifted_itae(report: LabReport, controller: str, axis: str, origin: float) -> float | None:
-    """Mean ITAE over the finished runs with t counted from ``origin`` (s); samples before it dropped."""
+    """Mean ITAE over the finished runs with t counted from ``origin`` (s, negative: before the run's
+    start); samples before it dropped."""
     from sim.metrics import itae_increment
 
     values = []
@@ -446,7 +467,7 @@ def _shifted_itae(report: LabReport, controller: str, axis: str, origin: float) 
         if r.controller != controller or r.status != "finished" or r.trace is None:
             continue
         tr = r.trace
-        keep = tr.t >= origin
+        keep = tr.t >= max(origin, 0.0)
         e = tr.error[keep][:, [tr.axis(axis)]]
         values.append(float(itae_increment(tr.t[keep] - origin, e)[0]))
     return statistics.fmean(values) if values else None
@@ -498,7 +519,12 @@ def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = 
                 tried = []
                 for h in hypotheses:
                     if h.time_origin is not None:
-                        value = _shifted_itae(report, ctrl, axis, h.time_origin)
+                        origin = h.time_origin
+                        if math.isnan(origin):  # from the settling times: ours + offset = the thesis's
+                            if avg["settling_time"] is None:
+                                continue
+                            origin = avg["settling_time"] - thesis_settling
+                        value = _shifted_itae(report, ctrl, axis, origin)
                         if value is None:  # no trace kept: not tested
                             continue
                     elif h.name in variants:
