@@ -3,14 +3,19 @@
 Each run: the robot starts at rest (base at the run frame's origin, arm at
 :data:`ARM_START`); the camera finds the red object (median of a few frames)
 and :mod:`robot.vision.reference` turns it into the base's references (2 m
-from the object, heading -40 deg to it); the arm moves from its start pose
-to :data:`ARM_GOAL` (waist pointing at where the object will be, +40 deg)
-while the base turns and drives; then the :class:`~sim.plants.robot_loop.RobotLoop`
-runs the controller to the end and the run's Trace gives ITAE and settling
-time per axis (:mod:`sim.metrics`). Averages over the runs are written in
-the layout of the thesis's tables 4.1 (arm) and 4.2 (base), the thesis's
-values beside ours, with figures of the averaged running ITAE (figs.
-4.10-4.20) and of the first run of each controller.
+from the object, heading -40 deg to it); the arm is sent from its start pose
+to :data:`ARM_GOAL` (waist pointing at where the object will be, +40 deg) as
+a set-point while the base turns and drives; then the
+:class:`~sim.plants.robot_loop.RobotLoop` runs the controller to the end and
+the run's Trace gives ITAE and settling time per axis (:mod:`sim.metrics`).
+The robots run as the thesis drove them (:data:`~sim.plants.robot_loop.THESIS_LOOP`):
+both controllers end as position targets for the Katana, which moves along
+its own speed/acceleration profile, and as VEL/RVEL for the Pioneer, ramped
+at its own accelerations. Averages over the runs are written in the layout
+of the thesis's tables 4.1 (arm) and 4.2 (base), the thesis's values beside
+ours, with figures of the averaged running ITAE (figs. 4.10-4.20) and of the
+first run of each controller; :func:`chapter4_summary` adds the ratio of
+every cell and the tested cause of every gap over 3x.
 
 Settling times are averaged over the runs that settled ("N.E." if none did;
 the count is given).
