@@ -462,19 +462,19 @@ def _ratio(ours: float | None, thesis: float) -> float | None:
     return None if ours is None or thesis == 0.0 else ours / thesis
 
 
-def _shifted_itae(report: LabReport, controller: str, axis: str, origin: float) -> float | None:
-    """Mean ITAE over the finished runs with t counted from ``origin`` (s, negative: before the run's
-    start); samples before it dropped."""
+def itae_from(t: np.ndarray, error: np.ndarray, origin: float) -> float:
+    """ITAE of one axis (``error`` (N,) over run times ``t`` (N,), s) with t counted from ``origin``
+    (s; negative: before the run's start); samples before the origin dropped."""
     from sim.metrics import itae_increment
 
-    values = []
-    for r in report.runs:
-        if r.controller != controller or r.status != "finished" or r.trace is None:
-            continue
-        tr = r.trace
-        keep = tr.t >= max(origin, 0.0)
-        e = tr.error[keep][:, [tr.axis(axis)]]
-        values.append(float(itae_increment(tr.t[keep] - origin, e)[0]))
+    keep = t >= max(origin, 0.0)
+    return float(itae_increment(t[keep] - origin, error[keep][:, None])[0])
+
+
+def _shifted_itae(report: LabReport, controller: str, axis: str, origin: float) -> float | None:
+    """Mean :func:`itae_from` over the finished runs that kept their trace (None if none did)."""
+    values = [itae_from(r.trace.t, r.trace.error[:, r.trace.axis(axis)], origin) for r in report.runs
+              if r.controller == controller and r.status == "finished" and r.trace is not None]
     return statistics.fmean(values) if values else None
 
 

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
-from experiments.lab_protocol import HYPOTHESES, LabReport, RunResult, chapter4_summary, summary_markdown
+from experiments.lab_protocol import HYPOTHESES, LabReport, RunResult, chapter4_summary, itae_from, summary_markdown
 
 AXES = ("waist", "shoulder", "elbow", "base_linear", "base_angular")
 THESIS = {("waist", "ctp_decoupled"): (7.8021, 17.6008), ("waist", "pd"): (7.8531, 17.1884),
@@ -67,3 +68,12 @@ def test_a_controller_that_never_finished_is_not_explained_away() -> None:
     for cell in summary["cells"]:
         assert cell["itae"] is None and cell["ratio"] is None
         assert cell["explanation"].startswith("unexplained")
+
+
+def test_itae_from_another_time_origin_against_the_closed_form() -> None:
+    """A constant error E over [0, T]: counted from o < 0, ITAE = E ((T - o)^2 - o^2) / 2; from o > 0, E (T - o)^2 / 2."""
+    t = np.linspace(0.0, 10.0, 1001)
+    e = np.full_like(t, -0.1)
+    assert itae_from(t, e, 0.0) == pytest.approx(0.1 * 100 / 2)
+    assert itae_from(t, e, -5.0) == pytest.approx(0.1 * (15.0**2 - 5.0**2) / 2)
+    assert itae_from(t, e, 2.0) == pytest.approx(0.1 * 8.0**2 / 2)
