@@ -80,3 +80,11 @@ def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> N
     text = capsys.readouterr().out
     assert code == 0, text
     _check_report(out)
+
+
+@pytest.mark.parametrize(("args", "message"), [(["--hypothesis-repeats", "-1"], "--hypothesis-repeats"),
+                                               (["--simulated-time", "--real-time"], "choose one")])
+def test_bad_options_are_one_line_and_exit_2(args: list[str], message: str, capsys) -> None:
+    assert main(["lab-protocol", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
