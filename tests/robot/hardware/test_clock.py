@@ -132,7 +132,7 @@ def test_a_thread_blocked_outside_the_clock_is_reported() -> None:
     blocked = c.thread(lambda: outside.wait(5.0), "blocked")  # takes part, but blocks on a plain Event
     try:
         blocked.start()
-        with pytest.raises(SimClockError, match="nothing moved for 0.3 s"):
+        with pytest.raises(SimClockError, match=r"nothing moved for 0\.3 s"):
             c.sleep(1.0)
     finally:
         outside.set()
