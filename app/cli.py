@@ -263,7 +263,7 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
     controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
     if args.hypothesis_repeats < 0:
         raise UserError("--hypothesis-repeats must be 0 or more")
-    variants = {}
+    variants: dict = {}  # hypothesis name -> its runs
     if args.simulated_time and args.real_time:
         raise UserError("--simulated-time and --real-time: choose one")
     if args.simulated_time and args.hardware != "emulated":
@@ -279,7 +279,8 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
                               simulated_time=not args.real_time)
         if args.hypothesis_repeats:
             variants = run_hypotheses(repeats=args.hypothesis_repeats, controllers=controllers, object_xyz=obj,
-                                      switch_baud=args.switch_baud or None, simulated_time=not args.real_time,
+                                      duration=args.duration, switch_baud=args.switch_baud or None,
+                                      simulated_time=not args.real_time,
                                       limits=SafetyLimits(late_periods=args.watchdog_periods))
     else:
         ports = args.hardware.split(",")
