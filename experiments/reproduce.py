@@ -432,32 +432,17 @@ LAB_REPEATS = 1
 
 
 def run_lab_protocol(report: Report) -> None:
-    """Tables 4.1/4.2 from one repeat on the emulated robots, on the simulated clock."""
+    """Tables 4.1/4.2 on the emulated robots (simulated clock), a ratio in every cell and the tested
+    cause of every gap over 3x (:func:`experiments.lab_protocol.lab_protocol_results`)."""
     try:
-        from experiments.lab_protocol import THESIS_TABLE_4_1, THESIS_TABLE_4_2, run_emulated
+        from experiments.lab_protocol import lab_protocol_results
 
-        lab = run_emulated(repeats=LAB_REPEATS, simulated_time=True, log=lambda _line: None)
+        lab = lab_protocol_results(repeats=LAB_REPEATS, hypothesis_repeats=1, log=lambda _line: None)
     except Exception as exc:  # the emulators live in another layer; their failure must not hide the rest
         report.lab_protocol_reason = f"the emulated chapter-4 protocol failed: {type(exc).__name__}: {exc}"
         return
-    thesis = {**THESIS_TABLE_4_1, **THESIS_TABLE_4_2}
-    rows = []
-    for axis, (itae_ctp, itae_pd, t_ctp, t_pd) in thesis.items():
-        ours = {c: lab.average(c, axis) for c in ("ctp_decoupled", "pd")}
-        def ratio(x: float | None, ref: float) -> float | None:
-            return x / ref if x is not None else None
-        rows.append({"axis": axis, "itae_ctp": ours["ctp_decoupled"]["itae"], "itae_pd": ours["pd"]["itae"],
-                     "thesis_itae_ctp": itae_ctp, "thesis_itae_pd": itae_pd,
-                     "ratio_ctp": ratio(ours["ctp_decoupled"]["itae"], itae_ctp),
-                     "ratio_pd": ratio(ours["pd"]["itae"], itae_pd),
-                     "settling_ctp_s": ours["ctp_decoupled"]["settling_time"], "settling_pd_s": ours["pd"]["settling_time"],
-                     "thesis_settling_ctp_s": t_ctp, "thesis_settling_pd_s": t_pd})
-    report.lab_protocol = {"repeats": LAB_REPEATS, "hardware": "emulated, simulated clock", "tables": rows,
-                           "runs": [{"controller": r.controller, "repeat": r.repeat, "status": r.status,
-                                     "message": r.message} for r in lab.runs],
-                           "note": "the emulators are not yet faithful to the Katana's own position servo and the "
-                                   "Pioneer's acceleration limits, which made PD and CTP close on the real robots; "
-                                   "the gaps to tables 4.1/4.2 are not analysed here"}
+    lab.pop("report", None)  # the runs' samples: in `mmlab lab-protocol`'s own report
+    report.lab_protocol = {"repeats": LAB_REPEATS, "hardware": "emulated, simulated clock", **lab}
 
 
 def progress_steps(quick: bool) -> int:

@@ -149,13 +149,11 @@ def report_markdown(report: Report) -> str:
     if report.lab_protocol is None:
         lines += [f"Not in this report: {report.lab_protocol_reason}.", ""]
     else:
+        from experiments.lab_protocol import summary_markdown
+
         lp = report.lab_protocol
-        lines += [f"{lp['repeats']} repeat(s), {lp['hardware']}. {lp['note']}.", "",
-                  "| axis | ITAE CTP | ITAE PD | thesis CTP | thesis PD | ratio CTP | ratio PD |", "|---|---|---|---|---|---|---|"]
-        for r in lp["tables"]:
-            lines.append(f"| {r['axis']} | {_fmt(r['itae_ctp'])} | {_fmt(r['itae_pd'])} | {r['thesis_itae_ctp']:.3g} | "
-                         f"{r['thesis_itae_pd']:.3g} | {_ratio(r['ratio_ctp'])} | {_ratio(r['ratio_pd'])} |")
-        lines.append("")
+        lines += [f"{lp['repeats']} repeat(s) (the thesis ran 7: `mmlab lab-protocol --repeats 7`), {lp['hardware']}.", "",
+                  summary_markdown(lp).replace("## ", "### "), ""]
     lines += ["Data: report.json, tables_3_5_3_6.csv; figures: itae_pd_vs_ctp.png"
               + (", coupled_ctp_decoupled.png, coupled_ctp_wholebody.png" if report.coupling else "") + "."]
     return "\n".join(lines) + "\n"
