@@ -336,6 +336,10 @@ def status_markdown(snap: dict[str, Any]) -> str:
     return line
 
 
+OPEN_LOOP_NOTE = "open loop: no reference"
+"""What the error, ITAE and settling rows say for a run without a controller."""
+
+
 def _fmt(x: Any) -> str:
     if x is None:
         return "—"
@@ -358,8 +362,8 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
     ]
     for a in axes:
         label = AXIS_LABEL[a]
-        rows.append((f"{label} ITAE", [_fmt(r["metrics"][a]["itae"]) if a in r["metrics"] else "—" for _, r in shown]))
-        rows.append((f"{label} t<sub>s</sub> (s)", [format_settling(r["metrics"][a]["settling_time"]) if a in r["metrics"] else "—"
+        rows.append((f"{label} ITAE", [_metric_cell(r, a, lambda m: _fmt(m["itae"])) for _, r in shown]))
+        rows.append((f"{label} t<sub>s</sub> (s)", [_metric_cell(r, a, lambda m: format_settling(m["settling_time"]))
                                                      for _, r in shown]))
         rows.append((f"{label} Kp / Kd", [_gains_cell(r, a) for _, r in shown]))
     body = "".join(f"<tr><th style='text-align:left'>{k}</th>{''.join(f'<td>{v}</td>' for v in vals)}</tr>" for k, vals in rows)
@@ -367,6 +371,14 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
            " t<sub>s</sub>: 2 % settling, N.E. = never.</p>"
     style = "font-size:0.78em;border-collapse:collapse;width:100%"
     return f"<table style='{style}' border='1' cellpadding='3'><tr><th></th>{head}</tr>{body}</table>{note}"
+
+
+def _metric_cell(result: dict[str, Any], axis: str, show: Any) -> str:
+    if axis not in result["metrics"]:
+        return "—"
+    if result["controller"] == "none":
+        return f"<i>{OPEN_LOOP_NOTE}</i>"
+    return str(show(result["metrics"][axis]))
 
 
 def _test_cell(result: dict[str, Any]) -> str:
@@ -385,3 +397,31 @@ def _gains_cell(result: dict[str, Any], axis: str) -> str:
 
 def unit(axis: str) -> str:
     return AXIS_UNITS[axis]
+
+
+def csv_header(names: list[str], axes: tuple[str, ...]) -> list[str]:
+    """CSV column names with their SI units in brackets (``pos_waist [rad]``, ``u_tau1 [N·m]``)."""
+    def unit_of(name: str) -> str:
+        if name == "t":
+            return "s"
+        if name in ("x", "y"):
+            return "m"
+        label, _, col = name.partition("_")
+        if label == "u":
+            return "N·m"
+        base = AXIS_UNITS.get(col, "")
+        if label in ("pos", "ref", "meas"):
+            return base
+        if label in ("vel", "refvel"):
+            return f"{base}/s"
+        if label == "force":
+            return "N" if col == "base_linear" else "N·m"
+        return ""
+
+    return [f"{n} [{unit_of(n)}]" if unit_of(n) else n for n in names]
+
+
+def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
+    """The trace's CSV with :func:`csv_header` as its first line."""
+    head, sep, rest = text.partition("\n")
+    return ",".join(csv_header(head.split(","), axes)) + sep + rest

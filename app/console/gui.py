@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 AXIS_COLOURS = {"base_linear": "#1c7ed6", "base_angular": "#7048e8", "waist": "#e8590c", "shoulder": "#2b8a3e",
                 "elbow": "#c2255c"}
 RUN_ACTIONS = ("Run", "Pause", "Reset")
+BLANK = "\u00a0"
+"""The empty message line (a non-breaking space keeps its height)."""
 PLOT_HEIGHT = 150
 PLOT_PADDING = (12, 12, 0, 4)
 
@@ -63,6 +65,8 @@ class SessionGui:
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
+        self._said_in: str | None = None
+        self._open_loop: bool | None = None
         self._expired = False
         gui = client.gui
         gui.set_panel_label("mmlab · mobile manipulator lab")
@@ -82,7 +86,7 @@ class SessionGui:
     def _build_status(self, gui: Any) -> None:
         self.status_md = gui.add_markdown("…")
         self.warning_md = gui.add_markdown("", visible=False)
-        self.message_md = gui.add_markdown("", visible=False)
+        self.message_md = gui.add_markdown(BLANK)  # always there: the panel does not jump when a message appears
 
     def _build_run(self, gui: Any) -> None:
         with gui.add_folder("Run"):
@@ -176,6 +180,8 @@ class SessionGui:
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
+            self.open_loop_md = gui.add_markdown(f"*{forms.OPEN_LOOP_NOTE}: the controller is off, so there is no "
+                                                 "error or ITAE to plot.*", visible=False)
             for model, axes in AXES.items():
                 shown = model == "mobile_manipulator"
                 self.error_plots[model] = gui.add_uplot(
@@ -243,9 +249,9 @@ class SessionGui:
             self.refresh()
 
     def say(self, text: str, error: bool = False) -> None:
-        """Show a message line (errors also as a notification)."""
-        self.message_md.content = ("❗ " if error else "") + text
-        self.message_md.visible = bool(text)
+        """Show a message line (errors also as a notification); it is cleared when the session's state changes."""
+        self.message_md.content = ("❗ " if error else "") + text if text else BLANK
+        self._said_in = "" if text else None  # the state it belongs to: the next published one
         if error:
             self.client.add_notification("Not applied", text, color="red", auto_close_seconds=6.0)
 
@@ -261,8 +267,10 @@ class SessionGui:
             self.session.pause()
             self.say("Paused.")
         else:
+            had_check = self.session.test_name is not None
             self.session.reset()
-            self.say("Reset to the initial state.")
+            self.say("Reset: the check is unloaded and your controller and gains are back." if had_check
+                     else "Reset to the initial state.")
 
     def _on_speed(self) -> None:
         self.session.set_speed(forms.speed_value(self.speed.value))
@@ -276,14 +284,15 @@ class SessionGui:
         if trace.t.size < 2:
             raise InputError("nothing to download yet: run the simulation first")
         name = (self.session.test_name or trace.scenario.name).replace(" ", "_")
-        self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", trace.to_csv().encode())
+        text = forms.csv_with_units(trace.to_csv(), tuple(trace.axes))
+        self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", text.encode(), save_immediately=True)
         self.say(f"Sent {trace.t.size} samples as CSV.")
 
     def _on_test(self, name: str) -> None:
         self.session.start_test(name)
         self.refresh()
         title = next(t.title for t in VALIDATION_TESTS if t.name == name)
-        self.say(f"Running check: {title}.")
+        self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
 
     def _on_controller(self) -> None:
         self.session.set_controller(forms.controller_kind(self.controller.value))
@@ -391,14 +400,18 @@ class SessionGui:
             for axis in ALL_AXES:
                 self.gain_folders[axis].visible = axis in axes
                 self.axis_plots[axis].visible = axis in axes
-            for name in AXES:
-                self.error_plots[name].visible = self.itae_plots[name].visible = name == model
+            self._show_error_plots(model, bool(self._open_loop))
             options = tuple(forms.disturbance_targets(model))
             self.dist_target.options = options
             if self.dist_target.value not in options:
                 self.dist_target.value = options[0]
         self.layout_model = model
         self._plot_key = ()
+
+    def _show_error_plots(self, model: str, open_loop: bool) -> None:
+        for name in AXES:
+            self.error_plots[name].visible = self.itae_plots[name].visible = name == model and not open_loop
+        self.open_loop_md.visible = open_loop
 
     def update_warning(self) -> None:
         """Discrete-loop stability of the current gains, now and at the targets."""
@@ -427,6 +440,14 @@ class SessionGui:
         if text != self._status:
             self.status_md.content = text
             self._status = text
+        if self._said_in == "":
+            self._said_in = snap["status"]
+        elif self._said_in is not None and snap["status"] != self._said_in:
+            self.say("")  # the message was about the state before this one
+        open_loop = snap["controller"] == "none"
+        if open_loop != self._open_loop:
+            self._open_loop = open_loop
+            self._show_error_plots(self.layout_model or snap["model"], open_loop)
         n = len(self.session.results)
         if n != self.results_count:
             self.results_html.content = forms.results_html(self.session.results)

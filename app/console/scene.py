@@ -201,21 +201,30 @@ class RobotScene:
 
 
 class CameraFollower:
-    """Drags a client's camera along with the base (keeping the user's view angle and distance)."""
+    """Keeps the base in view: the camera looks at the base (offset as framed when following began),
+    with the user's view direction and distance.
 
-    def __init__(self, client: viser.ClientHandle) -> None:
+    Targets are absolute, from the snapshot: the client's camera state may be a frame or two old
+    (the browser echoes it back), so moving it by increments would lose part of the base's motion."""
+
+    def __init__(self, client: viser.ClientHandle, look_offset: tuple[float, float, float] = (0.5, -0.2, 0.3)) -> None:
         self.client = client
+        self.look_offset = np.asarray(look_offset, dtype=float)
+        """Where the camera looks, relative to the base (m, world axes); the console frames the start pose so."""
         self._last: tuple[float, float] | None = None
 
     def update(self, snap: dict[str, Any], enabled: bool) -> None:
         x, y, _, _ = pose_from_snapshot(snap)
-        if not enabled or self._last is None:
-            self._last = (x, y)
+        if not enabled:
+            self._last = None
             return
-        dx, dy = x - self._last[0], y - self._last[1]
-        if math.hypot(dx, dy) < 0.01:
+        if self._last is not None and math.hypot(x - self._last[0], y - self._last[1]) < 0.01:
             return
-        self.client.camera.position = np.asarray(self.client.camera.position) + np.array([dx, dy, 0.0])
+        camera = self.client.camera
+        view = np.asarray(camera.position, dtype=float) - np.asarray(camera.look_at, dtype=float)
+        target = np.array([x, y, 0.0]) + self.look_offset
+        camera.position = target + view  # viser drags look_at along; set it exactly after
+        camera.look_at = target
         self._last = (x, y)
 
 

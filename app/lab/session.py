@@ -145,6 +145,8 @@ class LiveSession:
         self.test_name: str | None = None
         self.results: list[dict[str, Any]] = []
         self.message = ""
+        self._student: Scenario | None = None
+        """The configuration a check replaced; Reset brings it back."""
         self._due = 0.0
         self.lag = 0.0
         self._on_finish: list[Callable[[LiveSession, dict[str, Any]], None]] = []
@@ -156,15 +158,33 @@ class LiveSession:
         with self.lock:
             if scenario.timing.duration > MAX_RUN_S:
                 raise SessionError(f"timing.duration: a live run lasts at most {MAX_RUN_S:.0f} s")
+            self._keep_interrupted()
             self.scenario = scenario
             self.test_name = test_name
-            self.reset()
+            self._student = None
+            self._restart()
 
     def reset(self) -> None:
-        """Back to the initial state of the current configuration; nothing runs."""
+        """Back to the initial state; nothing runs. A loaded check is unloaded and the
+        configuration it replaced (controller, gains, references) comes back."""
+        with self.lock:
+            self._keep_interrupted()
+            if self.test_name is not None and self._student is not None:
+                self.scenario, self.test_name, self._student = self._student, None, None
+            self._restart()
+
+    def _keep_interrupted(self) -> None:
+        """A run left before its end stays in the results, with status "interrupted" (not stored)."""
+        if getattr(self, "status", None) not in ("running", "paused") or self.sim.t <= 0.0:
+            return
+        trace = trace_from_samples(self.scenario, self.record.samples(), "interrupted", None, 0.0)
+        self.results.append(self._result(trace, check=False))
+
+    def _restart(self) -> None:
         with self.lock:
             self.sim = Simulation(self.scenario)
             self.status: Status = "ready"
+            self.message = ""
             self.record = RunRecord()
             n = len(self.axes)
             self._plot = PlotRing(int(PLOT_WINDOW_S * PLOT_RATE_HZ), 1 + 4 * n)
@@ -267,12 +287,14 @@ class LiveSession:
             if self.status in ("finished", "diverged"):
                 raise SessionError(f"the run has {self.status}; reset the session to run again")
             self.status = "running"
+            self.message = ""
             self._touch()
 
     def pause(self) -> None:
         with self.lock:
             if self.status == "running":
                 self.status = "paused"
+                self.message = ""
                 self._touch()
 
     def on_finish(self, callback: Callable[[LiveSession, dict[str, Any]], None]) -> None:
@@ -375,7 +397,7 @@ class LiveSession:
         for cb in list(self._on_finish):
             cb(self, result)
 
-    def _result(self, trace: Trace) -> dict[str, Any]:
+    def _result(self, trace: Trace, check: bool = True) -> dict[str, Any]:
         metrics = {a: axis_metrics(trace.t, trace.position[:, i], trace.reference[:, i]) for i, a in enumerate(trace.axes)}
         result: dict[str, Any] = {
             "name": self.test_name or self.scenario.name, "status": trace.status, "t_fail": trace.t_fail,
@@ -383,7 +405,7 @@ class LiveSession:
             "gains": {a: g.model_dump() for a, g in self.scenario.controller.gains.items()},
             "metrics": metrics, "run_id": None,
         }
-        if self.test_name:
+        if self.test_name and check:
             from experiments.validation import get_test
 
             checks, numbers = get_test(self.test_name).check(trace, self.sim.params)
@@ -400,7 +422,9 @@ class LiveSession:
         except KeyError as exc:
             raise SessionError(str(exc).strip("'\"")) from None
         with self.lock:
+            student = self._student if self.test_name is not None else self.scenario
             self.load(test.scenario(), test_name=name)
+            self._student = student
             self.run()
 
     # ----- views --------------------------------------------------------

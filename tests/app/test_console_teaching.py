@@ -1,0 +1,148 @@
+"""What the console tells a student is true: status and messages follow the state, a check gives the
+student's setup back, open-loop runs claim no tracking error, no run vanishes, downloads carry units,
+and the camera keeps the robot in view."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.console import forms
+from app.console.gui import BLANK
+from app.console.scene import CameraFollower
+from app.console.tabs import ClientState
+from app.lab.session import LiveSession
+from tests.app.support.polling import wait_for
+from tests.app.test_console import click, lab, session, tab  # noqa: F401  (fixtures)
+
+
+# ----- session: messages, checks, interrupted runs (no browser) ------------------------------
+def _student_session() -> LiveSession:
+    s = LiveSession("s1", "secret")
+    s.set_gains({"shoulder": {"kp": 150.0, "kd": 9.0}})
+    return s
+
+
+def test_finished_message_is_cleared_by_the_next_state_change() -> None:
+    s = _student_session()
+    s.load(s.scenario.model_copy(update={"timing": s.scenario.timing.model_copy(update={"duration": 0.2})}))
+    s.advance_now(0.3)
+    assert s.status == "finished" and "finished" in s.snapshot()["message"]
+    s.reset()
+    assert s.snapshot()["message"] == ""
+    s.advance_now(0.1)
+    s.run()
+    assert s.snapshot()["message"] == ""
+
+
+def test_a_check_keeps_the_students_setup_and_reset_brings_it_back() -> None:
+    s = _student_session()
+    s.start_test("v4_base_forward")
+    assert s.test_name == "v4_base_forward" and s.scenario.controller.kind == "none"
+    s.start_test("v1_arm_vertical")  # a second check still remembers the student's setup, not the first check's
+    s.reset()
+    assert s.test_name is None and s.status == "ready"
+    assert s.scenario.controller.kind == "pd" and s.scenario.controller.gains["shoulder"].kp == 150.0
+    assert s.scenario.model == "mobile_manipulator"
+    s.set_controller("ctp_decoupled")  # adding a controller after Reset is not judged by the unloaded check
+    s.advance_now(0.05)
+    s.reset()
+    assert not any(r.get("test") for r in s.results)
+
+
+def test_interrupted_runs_stay_in_the_results_with_their_status() -> None:
+    s = _student_session()
+    s.advance_now(0.2)
+    s.reset()
+    s.start_test("v4_base_forward")
+    s.advance_now(0.1)
+    s.load(s.scenario)
+    assert [r["status"] for r in s.results] == ["interrupted", "interrupted"]
+    assert s.results[1]["name"] == "v4_base_forward" and "test" not in s.results[1]
+    s.reset()  # nothing ran since: nothing more to keep
+    assert len(s.results) == 2
+
+
+# ----- forms: open loop, CSV units --------------------------------------------------------------
+def test_open_loop_results_show_no_itae_against_a_zero_reference() -> None:
+    run = {"name": "turn", "controller": "none", "status": "finished", "gains": {},
+           "metrics": {"base_angular": {"itae": 773.0, "settling_time": None}}}
+    html = forms.results_html([run])
+    assert "773" not in html and forms.OPEN_LOOP_NOTE in html
+
+
+def test_csv_header_names_every_unit() -> None:
+    names = ["t", "pos_base_linear", "vel_waist", "force_base_linear", "force_elbow", "u_tau1", "x", "meas_shoulder"]
+    assert forms.csv_header(names, ("base_linear", "waist")) == [
+        "t [s]", "pos_base_linear [m]", "vel_waist [rad/s]", "force_base_linear [N]", "force_elbow [N·m]", "u_tau1 [N·m]",
+        "x [m]", "meas_shoulder [rad]"]
+    text = forms.csv_with_units("t,pos_waist\n0.0,1.0\n", ("waist",))
+    assert list(csv.reader(io.StringIO(text))) == [["t [s]", "pos_waist [rad]"], ["0.0", "1.0"]]
+
+
+# ----- camera ------------------------------------------------------------------------------------
+class _LaggingCamera:
+    """A client's camera as the server sees it: what it reads back is the browser's echo of an older set."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[np.ndarray, np.ndarray]] = [(np.array([-0.9, -2.6, 1.6]), np.array([0.5, -0.2, 0.3]))]
+        self._position, self._look_at = self.sent[0]
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.sent[max(0, len(self.sent) - 3)][0]
+
+    @position.setter
+    def position(self, value: Any) -> None:
+        value = np.asarray(value, dtype=float)
+        self._look_at = self._look_at + (value - self._position)  # viser drags look_at along
+        self._position = value
+        self.sent.append((self._position, self._look_at))
+
+    @property
+    def look_at(self) -> np.ndarray:
+        return self.sent[max(0, len(self.sent) - 3)][1]
+
+    @look_at.setter
+    def look_at(self, value: Any) -> None:
+        self._look_at = np.asarray(value, dtype=float)
+        self.sent.append((self._position, self._look_at))
+
+
+class _Client:
+    def __init__(self) -> None:
+        self.camera = _LaggingCamera()
+
+
+def test_camera_follows_the_base_all_the_way_with_a_lagging_echo() -> None:
+    client = _Client()
+    follower = CameraFollower(client)  # type: ignore[arg-type]
+    snap = {"axes": ["base_linear", "base_angular"], "position": [0.0, 0.0], "base_xy": [0.0, 0.0]}
+    for x in np.linspace(0.0, 6.76, 200):  # 10 s of both wheels forward
+        follower.update({**snap, "position": [x, 0.0], "base_xy": [x, 0.0]}, True)
+    position, look_at = client.camera._position, client.camera._look_at
+    assert look_at[:2] == pytest.approx([6.76 + 0.5, -0.2], abs=0.02)
+    assert position - look_at == pytest.approx([-1.4, -2.4, 1.3], abs=0.02)  # the user's view angle and distance kept
+
+
+# ----- the tab: message line, Reset after a check, open-loop plots ------------------------------------------
+def test_the_message_line_follows_the_state_and_never_jumps(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    gui = tab.gui
+    assert gui.message_md.visible and gui.message_md.content == BLANK
+    gui.gain_numbers["shoulder"]["kp"].value = 150.0
+    gui.speed.value = "4x"
+    click(gui.test_buttons["v4_base_forward"])
+    assert "Running check" in gui.message_md.content and "Reset brings yours back" in gui.message_md.content
+    wait_for(lambda: gui.open_loop_md.visible and not gui.error_plot.visible, what="open-loop note instead of error plots")
+    wait_for(lambda: session.status == "finished", timeout=30.0, what="the check to finish")
+    wait_for(lambda: gui.message_md.content == BLANK, what="the check's message cleared")
+    assert gui.message_md.visible
+    click(gui.run_buttons, "Reset")
+    assert session.test_name is None and session.scenario.controller.gains["shoulder"].kp == 150.0
+    assert "your controller and gains are back" in gui.message_md.content
+    wait_for(lambda: gui.gain_numbers["shoulder"]["kp"].value == 150.0, what="gains shown again")
+    wait_for(lambda: gui.error_plot.visible and not gui.open_loop_md.visible, what="error plots back with a controller")
