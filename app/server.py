@@ -28,8 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
+from swagger_ui_bundle import swagger_ui_path
 
 from app.api.errors import SafeJSONResponse, install_error_handlers
 from app.api.hardware import router as hardware_router
@@ -168,10 +170,23 @@ def _landing(request: Request) -> HTMLResponse:
     text = page.read_text() if page.exists() else (
         "<!doctype html><title>mmlab</title><h1>mmlab</h1>"
         '<p><a href="{{console_url}}">console</a> &middot; <a href="/docs">API docs</a></p>')
-    for key, value in {"console_url": console_url or "#", "console_state": "" if port is not None else "off",
+    api_url = str(request.base_url).rstrip("/")
+    for key, value in {"api_url": api_url, "console_url": console_url or "#", "console_state": "" if port is not None else "off",
                        "viser_port": str(port) if port is not None else "off"}.items():
         text = text.replace("{{" + key + "}}", html.escape(value))
     return HTMLResponse(text)
+
+
+DOCS_ASSETS = "/docs-assets"
+"""Where Swagger UI's script and style are served from the installed ``swagger_ui_bundle`` (no CDN: lab
+networks are often offline)."""
+
+
+def _docs(request: Request) -> HTMLResponse:
+    return get_swagger_ui_html(openapi_url=request.app.openapi_url or "/openapi.json", title="mmlab · API docs",
+                               swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
+                               swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
+                               swagger_favicon_url=f"{DOCS_ASSETS}/favicon-32x32.png")
 
 
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
@@ -184,7 +199,7 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     settings = settings or Settings.from_env()
     app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "
                   "Student actions need the session's X-Session-Secret; instructor actions 'Authorization: Bearer <token>'.",
-                  lifespan=_lifespan, default_response_class=SafeJSONResponse)
+                  lifespan=_lifespan, default_response_class=SafeJSONResponse, docs_url=None, redoc_url=None)
     app.state.settings = settings
     app.state.hardware_spec = hardware
     app.state.hardware = None
@@ -198,6 +213,8 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     app.include_router(router)
     app.include_router(hardware_router)
     app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
+    app.add_api_route("/docs", _docs, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
+    app.mount(DOCS_ASSETS, StaticFiles(directory=Path(str(swagger_ui_path))), name="docs-assets")
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
     return app

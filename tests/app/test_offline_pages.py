@@ -1,0 +1,33 @@
+"""The server's pages work on an offline lab network and name the server they were served from."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from fastapi.testclient import TestClient
+
+from app.server import Settings, create_app
+
+
+def _client(tmp_path: Path, base_url: str = "http://testserver") -> TestClient:
+    return TestClient(create_app(Settings(data_dir=tmp_path, console=False)), base_url=base_url)
+
+
+def test_docs_load_every_asset_from_this_server(tmp_path: Path) -> None:
+    with _client(tmp_path) as client:
+        page = client.get("/docs")
+        assert page.status_code == 200
+        urls = re.findall(r"""(?:src|href)=["']([^"']+)["']""", page.text) + re.findall(r"url: *'([^']+)'", page.text)
+        assert urls and not [u for u in urls if u.startswith(("http:", "https:", "//"))], urls
+        for url in urls:
+            assert client.get(url).status_code == 200, url
+        assert client.get("/docs-assets/swagger-ui-bundle.js").headers["content-type"].startswith(
+            ("application/javascript", "text/javascript"))
+
+
+def test_landing_page_examples_use_the_servers_own_address(tmp_path: Path) -> None:
+    with _client(tmp_path, "http://127.0.0.1:8765") as client:
+        text = client.get("/").text
+        assert "localhost:8000" not in text and "curl -s -X POST http://127.0.0.1:8765/scenarios/run" in text
+    assert "pre-wrap" in (Path(__file__).resolve().parents[2] / "frontend_assets" / "style.css").read_text()
