@@ -146,6 +146,8 @@ class RunSummaryOut(BaseModel):
     status: str
     controller: str
     metrics: dict[str, Any]
+    check: dict[str, Any] | None = None
+    """A validation check's verdict (name, passed, numbers, checks) when the run was one; only on ``GET /runs/{id}``."""
 
 
 class ValidationTestInfo(BaseModel):

@@ -37,8 +37,12 @@ def _run_or_404(request: Request, run_id: str) -> Any:
 
 @router.get("/runs/{run_id}", response_model=RunSummaryOut, tags=["runs"])
 def get_run(request: Request, run_id: Annotated[str, Path(max_length=64)]) -> dict[str, Any]:
-    """One run's status and metrics (ITAE, IAE, ISE, settling time, overshoot per axis)."""
-    return _run_or_404(request, run_id).as_dict()
+    """One run's status and metrics (ITAE, IAE, ISE, settling time, overshoot per axis), and when the run
+    was a validation check, its verdict (``check``: name, passed, numbers, checks)."""
+    run = _run_or_404(request, run_id).as_dict()
+    events = run_store(request).events(run_id) or []
+    verdicts = [{k: v for k, v in e.items() if k not in ("t", "kind")} for e in events if e.get("kind") == "check"]
+    return {**run, "check": verdicts[-1] if verdicts else None}
 
 
 @router.get("/runs/{run_id}/csv", response_class=PlainTextResponse, tags=["runs"],

@@ -377,6 +377,8 @@ class LiveSession:
         self.message = f"run {self.status}" + (f" at t = {self.sim.t_fail:.3f} s" if self.sim.t_fail is not None else "")
         self.results.append(result)
         events = list(self.record.events)
+        if result.get("test"):  # the verdict goes with the stored run (GET /runs/{id} shows it)
+            events.append({"t": float(self.sim.t), "kind": "check", "name": self.test_name, **result["test"]})
         if self.store is not None and self.writer is not None and not self._save_inline:
             self.writer.submit(lambda: self._save(trace, events, result))
         else:

@@ -172,6 +172,14 @@ class RunStore:
             raise self._error(exc, "could not read the run store") from exc
         return None if r is None else RunSummary(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6]))
 
+    def events(self, run_id: str) -> list[dict[str, Any]] | None:
+        """The events recorded with a run (changes, a check's verdict, lab steps), or None if there is no run."""
+        try:
+            r = self._connect().execute("SELECT events FROM runs WHERE id = ?", (run_id,)).fetchone()
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not read the run store") from exc
+        return None if r is None else list(json.loads(r[0]))
+
     def trace(self, run_id: str) -> Trace | None:
         """The stored trace of a run, or None."""
         try:
