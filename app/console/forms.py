@@ -367,7 +367,7 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
                                                      for _, r in shown]))
         rows.append((f"{label} Kp / Kd", [_gains_cell(r, a) for _, r in shown]))
     body = "".join(f"<tr><th style='text-align:left'>{k}</th>{''.join(f'<td>{v}</td>' for v in vals)}</tr>" for k, vals in rows)
-    note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s (m·s for base linear)," \
+    note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s² (m·s² for base linear)," \
            " t<sub>s</sub>: 2 % settling, N.E. = never.</p>"
     style = "font-size:0.78em;border-collapse:collapse;width:100%"
     return f"<table style='{style}' border='1' cellpadding='3'><tr><th></th>{head}</tr>{body}</table>{note}"
@@ -425,3 +425,25 @@ def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
     """The trace's CSV with :func:`csv_header` as its first line."""
     head, sep, rest = text.partition("\n")
     return ",".join(csv_header(head.split(","), axes)) + sep + rest
+
+
+MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.01, "itae": 0.001}
+"""Smallest y span a live plot shows (its unit): a settled or flat signal gets readable, distinct ticks
+(0.49, 0.50, 0.51) instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
+
+
+def plot_range(lo: float, hi: float, min_span: float, current: tuple[float, float] | None) -> tuple[float, float] | None:
+    """A new y range when [lo, hi] leaves ``current`` or fills under a quarter of it, else None.
+
+    The range has 10 % margins and at least ``min_span``; it changes rarely, so the browser
+    redraws the axis only when the data needs it."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return None
+    if current is not None:
+        c_lo, c_hi = current
+        inside = c_lo <= lo and hi <= c_hi
+        if inside and max(hi - lo, min_span) >= 0.25 * (c_hi - c_lo):
+            return None
+    mid, half = 0.5 * (lo + hi), 0.5 * max(hi - lo, 0.0) * 1.2
+    half = max(half, 0.5 * min_span)
+    return (mid - half, mid + half)
