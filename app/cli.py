@@ -50,11 +50,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     (out / "scenario.yaml").write_text(scenario.dump_yaml())
     trace_figure(trace, out / "figure.png")
+    written = ["trace.csv", "metrics.json", "scenario.yaml", "figure.png"]
     if "base_linear" in trace.axes:
         base_path_figure(trace, out / "base_path.png")
+        written.append("base_path.png")
     print(f"{scenario.name}: {trace.status}" + (f" at t = {trace.t_fail:.6g} s" if trace.t_fail is not None else ""))
     _print_metrics(metrics)
-    print(f"wrote {out}/trace.csv, metrics.json, figure.png")
+    print(f"wrote {out}/" + ", ".join(written))
     return 0 if trace.status == "finished" else EXIT_FAILED
 
 
@@ -78,13 +80,14 @@ def cmd_validate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report = []
-    print(f"{'test':<22}{'':<36}{'result':>8}   key numbers")
+    width = max(len(t.title) for t in tests) + 2
+    print(f"{'test':<22}{'what it checks':<{width}}{'result':<8}key numbers")
     for test in tests:
         res = run_test(test)
         report.append(res.as_dict())
         trace_figure(res.trace, out / f"{test.name}.png", title=f"{test.name}: {test.title}")
         key = ", ".join(f"{k}={v:.4g}" for k, v in list(res.numbers.items())[:3])
-        print(f"{test.name:<22}{test.title:<36}{'PASS' if res.passed else 'FAIL':>8}   {key}")
+        print(f"{test.name:<22}{test.title:<{width}}{'PASS' if res.passed else 'FAIL':<8}{key}")
         for c in res.checks:
             if not c.passed:
                 print(f"    failed: {c.what}: {c.value:.6g} (expected {c.kind} {c.expected:.6g} ± {c.tolerance:.3g})")
@@ -132,8 +135,13 @@ def cmd_schema(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from experiments.library import load_named, scenario_names
 
+    import textwrap
+
     for name in scenario_names():
-        print(f"{name:<24}{load_named(name).description[:90]}")
+        lines = textwrap.wrap(" ".join(load_named(name).description.split()), 76) or [""]
+        print(f"{name:<24}{lines[0]}")
+        for line in lines[1:]:
+            print(f"{'':<24}{line}")
     return 0
 
 
@@ -338,57 +346,64 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("run", help="run a scenario (file or shipped name) and write trace, metrics and figure")
-    p.add_argument("scenario")
+    def command(name: str, help: str) -> argparse.ArgumentParser:  # noqa: A002  (argparse's own word)
+        """A subcommand whose --help page opens with what it does."""
+        return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
+
+    p = command("run", help="run a scenario (file or shipped name) and write trace, metrics and figure")
+    p.add_argument("scenario", help="a scenario file (YAML or JSON) or the name of a shipped scenario "
+                   "('mmlab scenarios' lists them)")
     p.add_argument("--out", default="out/run", help="output folder (default: out/run)")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("validate", help="run the thesis's nine model verification tests")
+    p = command("validate", help="run the thesis's nine model verification tests")
     p.add_argument("--out", default="out/validation", help="output folder (default: out/validation)")
     p.add_argument("--only", nargs="*", help="run only these tests")
     p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("reproduce", help="reproduce tables 3.5/3.6, the model-error and coupling studies")
+    p = command("reproduce", help="reproduce tables 3.5/3.6, the model-error and coupling studies")
     p.add_argument("--out", default="report", help="output folder (default: report)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("export", help="write the robot as URDF or MJCF (MuJoCo) for other tools")
-    p.add_argument("--format", required=True, choices=("urdf", "mjcf"))
-    p.add_argument("--variant", default="mobile_manipulator", choices=("arm", "mobile_manipulator", "base"))
+    p = command("export", help="write the robot as URDF or MJCF (MuJoCo) for other tools")
+    p.add_argument("--format", required=True, choices=("urdf", "mjcf"), help="file format")
+    p.add_argument("--variant", default="mobile_manipulator", choices=("arm", "mobile_manipulator", "base"),
+                   help="which robot (default: mobile_manipulator)")
     p.add_argument("--interop", action="store_true", help="URDF: rods of arm.interop_rod_radius (positive-definite inertias; MJCF always)")
     p.add_argument("--out", required=True, help="file to write")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("crosscheck", help="the nine verification tests and a CTP run in another engine, side by side")
-    p.add_argument("engine", choices=("mujoco",))
+    p = command("crosscheck", help="the nine verification tests and a CTP run in another engine, side by side")
+    p.add_argument("engine", choices=("mujoco",), help="the other engine")
     p.add_argument("--only", nargs="*", help="run only these tests (and skip the closed-loop and drive-and-turn runs)")
     p.set_defaults(func=cmd_crosscheck)
 
-    p = sub.add_parser("schema", help="print the Scenario JSON schema")
+    p = command("schema", help="print the Scenario JSON schema")
     p.add_argument("--out", help="write to this file instead")
     p.set_defaults(func=cmd_schema)
 
-    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p = command("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=cmd_scenarios)
 
-    p = sub.add_parser("bench", help="real-time factors and the Robotics Toolbox ratio")
+    p = command("bench", help="real-time factors and the Robotics Toolbox ratio")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--toolbox-seconds", type=float, default=2.0, help="simulated seconds for the toolbox run")
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (default 5)")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("tune", help="grid-tune (Kp, Kd) per axis by ITAE (thesis ch. 3); --bench, --compare")
+    p = command("tune", help="grid-tune (Kp, Kd) per axis by ITAE (thesis ch. 3); --bench, --compare")
     p.add_argument("--axis", nargs="+", default=["all"],
-                   choices=("all", "waist", "shoulder", "elbow", "base_angular", "base_linear"))
-    p.add_argument("--controller", choices=("pd", "ctp"), default="pd")
+                   choices=("all", "waist", "shoulder", "elbow", "base_angular", "base_linear"),
+                   help="axes to tune, one at a time (default all)")
+    p.add_argument("--controller", choices=("pd", "ctp"), default="pd", help="controller whose gains are tuned (default pd)")
     p.add_argument("--noise", action="store_true", help="encoder noise of 3 counts (thesis 3.4)")
     p.add_argument("--noise-counts", type=int, help="encoder noise in counts (overrides --noise)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--kp-min", type=float, default=0.0)
-    p.add_argument("--kp-max", type=float, default=10_000.0)
-    p.add_argument("--kd-min", type=float, default=0.0)
-    p.add_argument("--kd-max", type=float, default=10_000.0)
+    p.add_argument("--kp-min", type=float, default=0.0, help="lowest Kp of the first grid (default 0)")
+    p.add_argument("--kp-max", type=float, default=10_000.0, help="highest Kp of the first grid (default 10000)")
+    p.add_argument("--kd-min", type=float, default=0.0, help="lowest Kd of the first grid (default 0)")
+    p.add_argument("--kd-max", type=float, default=10_000.0, help="highest Kd of the first grid (default 10000)")
     p.add_argument("--points", type=int, default=50, help="grid points per gain and round (default 50)")
     p.add_argument("--rounds", type=int, default=3, help="first grid + narrowed grids (default 3)")
     p.add_argument("--zoom", type=float, default=2.0, help="next window half-width in cells of the current grid")
@@ -401,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inline", action="store_true", help="run in this process instead of worker processes")
     p.add_argument("--chunk", type=int, default=256, help="candidates per task")
     p.add_argument("--bench", action="store_true", help="time a grid of closed-loop runs (default 100 x 100, shoulder PD)")
-    p.add_argument("--bench-points", type=int, default=100)
+    p.add_argument("--bench-points", type=int, default=100, help="--bench: grid points per gain (default 100)")
     p.add_argument("--json", action="store_true", help="--bench: print one JSON object")
     p.add_argument("--compare", action="store_true", help="grid vs CMA-ES vs LQR table")
     p.add_argument("--cma-evals", type=int, default=3000, help="--compare: CMA-ES evaluations (locked axes)")
@@ -409,17 +424,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-coupled", action="store_true", help="--compare: skip the coupled-robot rows")
     p.set_defaults(func=cmd_tune)
 
-    p = sub.add_parser("serve", help="serve the REST API and the browser console (one process, two ports)")
+    p = command("serve", help="serve the REST API and the browser console (two ports; the console in a process "
+                "of its own, in this one on the robots)")
     p.add_argument("--host", help="interface for both (default 127.0.0.1; env MMLAB_HOST)")
     p.add_argument("--port", type=int, help="REST API port (default 8000; env MMLAB_PORT)")
     p.add_argument("--viser-port", type=int, help="console port (default 8080, 0 = any; env MMLAB_VISER_PORT)")
     p.add_argument("--data", help="data folder for runs.db (default ./data; env MMLAB_DATA_DIR)")
-    p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    p.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"),
+                   help="server log level (default info)")
     p.add_argument("--hardware", help="'emulated' (both emulators over pty) or ARM_PORT,BASE_PORT: "
                    "the /hardware endpoints drive the robots")
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("lab-protocol", help="thesis ch. 4: N runs to the camera goal with CTP and PD (tables 4.1/4.2)")
+    p = command("lab-protocol", help="thesis ch. 4: N runs to the camera goal with CTP and PD (tables 4.1/4.2)")
     p.add_argument("--repeats", type=int, default=7, help="runs per controller (default 7, as the thesis)")
     p.add_argument("--hardware", default="emulated", help="'emulated' (default) or ARM_PORT,BASE_PORT")
     p.add_argument("--out", default="out/lab_protocol", help="output folder (default: out/lab_protocol)")

@@ -61,8 +61,9 @@ REFERENCE_LABEL = {kind: label for label, kind in REFERENCE_SHAPES.items()}
 
 SPEED_LABELS: dict[str, float] = {f"{s:g}x": float(s) for s in SPEEDS}
 
-GAIN_LOG_MIN = -1.0
-"""Log slider floor; the slider at its floor means a gain of 0."""
+GAIN_LOG_MIN = 0.0
+"""Log slider floor: the slider at its left end reads 0 and means a gain of 0 (gains below 1 are typed in the
+number field under it; the slider then rests at its left end)."""
 GAIN_LOG_MAX = math.log10(MAX_GAIN)
 MAX_DISTURBANCE = 1000.0
 MAX_PULSE_S = 10.0
@@ -113,14 +114,14 @@ def slider_to_gain(position: Any, axis: str, which: str) -> float:
 
 
 def gain_to_slider(gain: float) -> float:
-    """Slider position (log10, 0.01 steps) showing ``gain``."""
-    if gain <= 10.0**GAIN_LOG_MIN:
+    """Slider position (log10, 0.01 steps) showing ``gain``; 0 (and any gain under 1) at the left end."""
+    if gain < 10.0**GAIN_LOG_MIN:
         return GAIN_LOG_MIN
     return round(min(math.log10(gain), GAIN_LOG_MAX), 2)
 
 
 def gain_marks() -> tuple[tuple[float, str], ...]:
-    return ((-1.0, "0"), (0.0, "1"), (2.0, "100"), (4.0, "10k"), (6.0, "1M"))
+    return ((0.0, "0"), (1.0, "10"), (2.0, "100"), (4.0, "10k"), (6.0, "1M"))
 
 
 # ----- choices ---------------------------------------------------------------

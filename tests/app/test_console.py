@@ -206,9 +206,9 @@ def test_api_changes_show_in_the_widgets(tab: ClientState, session: LiveSession)
 
 
 def test_forms_parse_and_refuse() -> None:
-    assert forms.slider_to_gain(-1.0, "waist", "kp") == 0.0
+    assert forms.slider_to_gain(0.0, "waist", "kp") == 0.0  # the slider's left end reads 0 and means 0
     assert forms.slider_to_gain(3.0, "waist", "kp") == 1000.0
-    assert forms.gain_to_slider(0.0) == forms.GAIN_LOG_MIN
+    assert forms.gain_to_slider(0.0) == forms.GAIN_LOG_MIN == 0.0 and forms.gain_marks()[0] == (0.0, "0")
     with pytest.raises(forms.InputError):
         forms.whole(3.5, "n", 0, 10)
     with pytest.raises(forms.InputError):
