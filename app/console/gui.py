@@ -19,6 +19,8 @@ from pydantic import ValidationError
 
 from app.console import forms
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
+from app.console.guide import PD_NOTE, START_HERE, check_guide
+from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
 from experiments.validation import VALIDATION_TESTS
@@ -81,6 +83,8 @@ class SessionGui:
         gui.set_panel_label("mmlab · mobile manipulator lab")
         gui.main_panel.set_width(380)
         self._build_status(gui)
+        with gui.add_folder("Start here", expand_by_default=False):
+            self.help_md = gui.add_markdown(START_HERE)
         self._build_run(gui)
         self._build_tests(gui)
         self._build_controller(gui)
@@ -111,6 +115,7 @@ class SessionGui:
     def _build_tests(self, gui: Any) -> None:
         self.test_buttons: dict[str, Any] = {}
         with gui.add_folder("Thesis model checks (2.3)"):
+            self.check_md = gui.add_markdown("", visible=False)
             for test in VALIDATION_TESTS:
                 button = gui.add_button(test.title, hint=f"loads and runs {test.name}")
                 button.on_click(self._handler(lambda name=test.name: self._on_test(name)))
@@ -123,6 +128,7 @@ class SessionGui:
         with gui.add_folder("Controller and gains"):
             self.controller = gui.add_dropdown("Controller", tuple(forms.CONTROLLERS), initial_value="PD")
             self.controller.on_update(self._handler(self._on_controller))
+            self.pd_note = gui.add_markdown(PD_NOTE)
             self.preset_buttons: dict[str, Any] = {}
             for name in (*forms.GAIN_PRESETS, "reset"):
                 label = "Reset gains" if name == "reset" else f"Preset: {name}"
@@ -201,6 +207,9 @@ class SessionGui:
                     _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE",
                     axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales((-0.0005, 0.0005)),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+        with self.panel.add_tab("Torques", viser.Icon.BOLT):
+            gui.add_markdown("**Motor torques** now, per actuator (N·m; wheels: each side's pair).")
+            self.torques = TorquePanel(gui)
         with self.panel.add_tab("Results", viser.Icon.TABLE):
             gui.add_markdown("**Finished runs** (newest on the right): compare PD and CTP side by side.")
             self.results_html = gui.add_html(forms.results_html([]))
@@ -280,6 +289,7 @@ class SessionGui:
         else:
             had_check = self.session.test_name is not None
             self.session.reset()
+            self.refresh()  # a check's Reset brings back another configuration (model, controller, gains)
             self.say("Reset: the check is unloaded and your controller and gains are back." if had_check
                      else "Reset to the initial state.")
 
@@ -306,7 +316,9 @@ class SessionGui:
         self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
 
     def _on_controller(self) -> None:
-        self.session.set_controller(forms.controller_kind(self.controller.value))
+        kind = forms.controller_kind(self.controller.value)
+        self.session.set_controller(kind)
+        self.pd_note.visible = kind == "pd"
         self.update_warning()
 
     def _on_preset(self, name: str) -> None:
@@ -380,6 +392,9 @@ class SessionGui:
             sc = self.session.scenario
             self._apply_layout(sc.model)
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
+            self.pd_note.visible = sc.controller.kind == "pd"
+            guide = check_guide(self.session.test_name)
+            self.check_md.content, self.check_md.visible = guide or BLANK, bool(guide)
             for axis in sc.axes():
                 g = sc.controller.gains.get(axis)
                 for which in ("kp", "kd"):
@@ -455,6 +470,7 @@ class SessionGui:
             self._said_in = snap["status"]
         elif self._said_in is not None and snap["status"] != self._said_in:
             self.say("")  # the message was about the state before this one
+        self.torques.update(snap["model"], snap)
         open_loop = snap["controller"] == "none"
         if open_loop != self._open_loop:
             self._open_loop = open_loop

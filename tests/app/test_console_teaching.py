@@ -137,6 +137,7 @@ def test_the_message_line_follows_the_state_and_never_jumps(tab: ClientState, se
     gui.speed.value = "4x"
     click(gui.test_buttons["v4_base_forward"])
     assert "Running check" in gui.message_md.content and "Reset brings yours back" in gui.message_md.content
+    assert gui.check_md.visible and "(τr/2Rr + τl/2Rl)/Cv" in gui.check_md.content and not gui.pd_note.visible
     wait_for(lambda: gui.open_loop_md.visible and not gui.error_plot.visible, what="open-loop note instead of error plots")
     wait_for(lambda: session.status == "finished", timeout=30.0, what="the check to finish")
     wait_for(lambda: gui.message_md.content == BLANK, what="the check's message cleared")
@@ -144,6 +145,8 @@ def test_the_message_line_follows_the_state_and_never_jumps(tab: ClientState, se
     click(gui.run_buttons, "Reset")
     assert session.test_name is None and session.scenario.controller.gains["shoulder"].kp == 150.0
     assert "your controller and gains are back" in gui.message_md.content
+    assert gui.layout_model == "mobile_manipulator" and gui.gain_folders["shoulder"].visible
+    assert gui.controller.value == "PD" and gui.pd_note.visible and not gui.check_md.visible
     wait_for(lambda: gui.gain_numbers["shoulder"]["kp"].value == 150.0, what="gains shown again")
     wait_for(lambda: gui.error_plot.visible and not gui.open_loop_md.visible, what="error plots back with a controller")
 
@@ -175,3 +178,25 @@ def test_live_plots_label_both_axes_and_fit_their_data(tab: ClientState, session
     wait_for(lambda: plot.scales["y"]["range"][1] >= 0.5, what="the shoulder plot to reach the 0.5 rad step")
     lo, hi = plot.scales["y"]["range"]
     assert lo <= 0.0 and hi - lo < 2.0 and len(set(_ticks(lo, hi))) == 5
+
+
+# ----- live views that explain ------------------------------------------------------------------------
+def test_torques_show_commanded_and_pick_up_applied_and_saturation() -> None:
+    from app.console.torque_panel import torque_html
+
+    snap = {"actuator": [1.0, 1.0, 0.0, -2.5, 0.25]}
+    text = torque_html("mobile_manipulator", snap)
+    assert "shoulder (τ2)" in text and "-2.50" in text and "applied (N·m)</th>" not in text and "actuator limits" in text
+    text = torque_html("mobile_manipulator", {**snap, "applied_torque": [1.0, 1.0, 0.0, -2.0, 0.25],
+                                              "saturated": [False, False, False, True, False]})
+    assert "applied (N·m)" in text and text.count("saturated") == 1 and "-2.00" in text
+
+
+def test_start_here_and_the_pd_offset_are_explained(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    gui = tab.gui
+    assert "Start here" in gui.help_md.content and "Reset" in gui.help_md.content
+    assert gui.pd_note.visible and "gravity" in gui.pd_note.content and "/ Kp" in gui.pd_note.content
+    gui.controller.value = "CTP whole-body"
+    assert not gui.pd_note.visible
+    click(gui.run_buttons, "Run")
+    wait_for(lambda: "shoulder (τ2)" in gui.torques.html.content, what="torque table")
