@@ -133,9 +133,9 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from experiments.library import load_named, scenario_names
-
     import textwrap
+
+    from experiments.library import load_named, scenario_names
 
     for name in scenario_names():
         lines = textwrap.wrap(" ".join(load_named(name).description.split()), 76) or [""]
@@ -346,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def command(name: str, help: str) -> argparse.ArgumentParser:  # noqa: A002  (argparse's own word)
+    def command(name: str, help: str) -> argparse.ArgumentParser:
         """A subcommand whose --help page opens with what it does."""
         return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
 

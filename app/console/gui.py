@@ -141,8 +141,10 @@ class SessionGui:
                     self.gain_sliders[axis], self.gain_numbers[axis] = {}, {}
                     for which in ("kp", "kd"):
                         name = which.capitalize()
-                        slider = gui.add_slider(f"{name} (log₁₀, 0 = off)", forms.GAIN_LOG_MIN, forms.GAIN_LOG_MAX, 0.01, forms.GAIN_LOG_MIN,
-                                                marks=forms.gain_marks(), hint="decades: 2 = 100, 4 = 10k; the left end is a gain of 0; type exact or sub-1 values below")
+                        slider = gui.add_slider(f"{name} (log₁₀, 0 = off)", forms.GAIN_LOG_MIN, forms.GAIN_LOG_MAX, 0.01,
+                                                forms.GAIN_LOG_MIN, marks=forms.gain_marks(),
+                                                hint="decades: 2 = 100, 4 = 10k; the left end is a gain of 0; "
+                                                     "type exact or sub-1 values below")
                         number = gui.add_number(name, 0.0, min=0.0, max=MAX_GAIN, step=0.001)
                         slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w)))
                         number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w)))
