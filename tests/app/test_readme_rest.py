@@ -1,0 +1,36 @@
+"""The README's "REST by example" lines, run as written against the app: every body is accepted."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+from tests.app.test_api import lab
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def _examples() -> list[list[str]]:
+    text = README.read_text()
+    section = text[text.index("### REST by example"):]
+    block = section[section.index("```sh") + 5 : section.index("```", section.index("```sh") + 5)]
+    return [shlex.split(line) for line in block.splitlines() if line.startswith("curl -s -X")]
+
+
+def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
+    examples = _examples()
+    assert len(examples) >= 18
+    with lab(tmp_path, console=False) as client:
+        created = client.post("/sessions", json={})
+        assert created.status_code == 201
+        sid, secret = created.json()["id"], created.json()["secret"]
+        for words in examples:
+            method, url = words[words.index("-X") + 1], words[words.index("-X") + 2]
+            path = url.replace("$API", "").replace("$SID", sid)
+            headers = {"X-Session-Secret": secret} if "$S" in words else {}
+            body = json.loads(words[words.index("-d") + 1]) if "-d" in words else None
+            answer = client.request(method, path, headers=headers, json=body)
+            assert answer.status_code < 300, f"{method} {path}: {answer.status_code} {answer.text[:300]}"
+            assert not re.search(r"\$[A-Z]", path)
