@@ -1,0 +1,94 @@
+"""REST routes of guided labs: list and read them, add or replace one (instructor), put a step's
+setup on a session, check a session's latest run against a step (a passed step is recorded with the
+session), and the steps a session finished."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, HTTPException, Path, Request
+
+from app.api.dependencies import ERRORS, InstructorDep, SessionDep, act, run_store
+from app.api.errors import FiniteJSONRoute
+from app.api.models import SessionView
+from app.lab.labs import Lab, LabBook, LabError, LabStep, apply_setup, evaluate, parse_lab
+
+router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
+LabName = Annotated[str, Path(max_length=64)]
+StepIndex = Annotated[int, Path(ge=1, le=50, description="step number, from 1")]
+
+
+def lab_book(request: Request) -> LabBook:
+    """The server's labs and finished steps (in the run store's file), made on first use."""
+    state = request.app.state
+    book = getattr(state, "labs", None)
+    if book is None:
+        book = state.labs = LabBook(run_store(request).path)
+    return book
+
+
+def _lab(request: Request, name: str) -> Lab:
+    lab = lab_book(request).get(name)
+    if lab is None:
+        raise HTTPException(404, f"no lab {name!r}; GET /labs lists them")
+    return lab
+
+
+def _step(lab: Lab, index: int) -> LabStep:
+    if index > len(lab.steps):
+        raise HTTPException(404, f"step: lab {lab.name!r} has {len(lab.steps)} steps, not {index}")
+    return lab.steps[index - 1]
+
+
+@router.get("/labs", tags=["labs"])
+def list_labs(request: Request) -> list[dict[str, Any]]:
+    """Every lab: name, title, summary and number of steps."""
+    return [{"name": lab.name, "title": lab.title, "summary": lab.summary, "steps": len(lab.steps)}
+            for lab in lab_book(request).labs().values()]
+
+
+@router.get("/labs/{name}", tags=["labs"])
+def get_lab(request: Request, name: LabName) -> dict[str, Any]:
+    """One lab in full (the same fields a lab file has)."""
+    return _lab(request, name).model_dump(mode="json")
+
+
+@router.put("/labs/{name}", tags=["labs"])
+def put_lab(request: Request, name: LabName, caller: InstructorDep,
+            body: Annotated[dict[str, Any], Body(examples=[{"title": "My lab", "steps": [
+                {"title": "Run PD", "text": "Press Run.", "check": {"kind": "finished", "controller": "pd"}}]}])]
+            ) -> dict[str, Any]:
+    """Add or replace a lab (instructor only); the body is a lab file's content as JSON, its name the path's.
+    A field that does not validate gets 422 naming it (``steps.0.check.axis: ...``)."""
+    if "name" in body and body["name"] != name:
+        raise HTTPException(422, f"name: the body names {body['name']!r}, the path {name!r}")
+    try:
+        lab = parse_lab({**body, "name": name})
+    except LabError as exc:
+        raise HTTPException(422, str(exc)) from None
+    replaced = lab_book(request).put(lab)
+    return {"name": lab.name, "steps": len(lab.steps), "replaced": replaced}
+
+
+@router.post("/sessions/{session_id}/labs/{name}/steps/{index}/setup", response_model=SessionView, tags=["labs"])
+def setup_step(request: Request, name: LabName, index: StepIndex, session: SessionDep) -> SessionView:
+    """Put a step's setup on the session (a check loaded and started, or controller, gains, references, sensor)."""
+    step = _step(_lab(request, name), index)
+    return act(request, session, lambda: apply_setup(session, step.setup))
+
+
+@router.post("/sessions/{session_id}/labs/{name}/steps/{index}/check", tags=["labs"])
+def check_step(request: Request, name: LabName, index: StepIndex, session: SessionDep) -> dict[str, Any]:
+    """Check the session's latest finished run against the step; a pass is recorded with the session."""
+    step = _step(_lab(request, name), index)
+    result = session.results[-1] if session.results else None
+    passed, why = evaluate(step.check, result)
+    if passed:
+        lab_book(request).record_step(session.id, name, index, result.get("run_id") if result else None, why)
+    return {"lab": name, "step": index, "passed": passed, "why": why, "recorded": passed}
+
+
+@router.get("/sessions/{session_id}/labs", tags=["labs"])
+def finished_steps(request: Request, session: SessionDep) -> list[dict[str, Any]]:
+    """The lab steps this session finished, oldest first."""
+    return lab_book(request).finished_steps(session.id)

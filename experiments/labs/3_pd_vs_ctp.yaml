@@ -1,0 +1,25 @@
+name: pd-vs-ctp
+title: "Lab 3 · PD against CTP, with noise and actuator limits (3.3-3.4)"
+summary: >-
+  Computed-torque control (CTP) cancels the model's gravity and inertia, so the same step needs far
+  less gain. Compare both on the shoulder, then add encoder noise.
+steps:
+  - title: CTP on the same step
+    text: >-
+      CTP decoupled with Kp = 100, Kd = 5, the gains that left PD far short: the model cancels gravity,
+      so the shoulder reaches its step and ITAE falls by about fifty times (0.18 against 9.6 rad·s²).
+    setup:
+      controller: ctp_decoupled
+      gains: {shoulder: {kp: 100, kd: 5}}
+      reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+    change: nothing; Run, then compare the two columns in Results
+    check: {kind: metric, axis: shoulder, metric: itae, at_most: 0.5, tolerance: 0.02, controller: ctp_decoupled}
+  - title: With encoder noise
+    text: >-
+      Quantised encoders with 3 counts of noise (thesis 3.4): CTP amplifies the noise through the
+      model, PD less so. Watch the Torques tab jitter. Actuator limits are set per actuator in the
+      scenario (controller.torque_limits, N·m) over REST: PUT /sessions/{id}/scenario.
+    setup:
+      sensor: {kind: encoder, noise_counts: 3}
+    change: try the preset "PD tuned with noise" against CTP
+    check: {kind: finished, controller: ctp_decoupled}
