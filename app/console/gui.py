@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from app.console import forms
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
+from app.console.lab_panel import LabPanel, LabSource
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
@@ -64,7 +65,7 @@ def _empty(n: int) -> tuple[np.ndarray, ...]:
 class SessionGui:
     """Widgets of one client; ``refresh`` pulls values from the session, ``publish`` pushes live data."""
 
-    def __init__(self, client: viser.ClientHandle, session: LiveSession) -> None:
+    def __init__(self, client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> None:
         self.client = client
         self.session = session
         self.lock = threading.RLock()
@@ -85,6 +86,7 @@ class SessionGui:
         self._build_status(gui)
         with gui.add_folder("Start here", expand_by_default=False):
             self.help_md = gui.add_markdown(START_HERE)
+        self.lab_panel = LabPanel(self, gui, labs) if labs is not None else None
         self._build_run(gui)
         self._build_tests(gui)
         self._build_controller(gui)
@@ -531,9 +533,9 @@ class SessionGui:
             plot.scales = _scales(new)
 
 
-def build_session_gui(client: viser.ClientHandle, session: LiveSession) -> SessionGui:
-    """Build one tab's GUI for ``session``."""
-    return SessionGui(client, session)
+def build_session_gui(client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> SessionGui:
+    """Build one tab's GUI for ``session`` (with a Lab folder when given the labs)."""
+    return SessionGui(client, session, labs)
 
 
 def show_lab_full(client: viser.ClientHandle, reason: str) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from app.console.link import LinkClient
+from app.lab.labs import Lab, LabBook
 from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES
 from app.lab.session import LiveSession, SessionError, SessionManager
 
@@ -26,6 +27,9 @@ INLINE_CALLS = frozenset({"frames", "get", "snapshot", "plot_window", *SESSION_V
 MANAGER = "manager"
 STORE = "store"
 FRAMES = "frames"
+LABS = "labs"
+LAB_CALLS = frozenset({"labs", "record_step"})
+"""What the console may ask of the lab book (:class:`~app.lab.labs.LabBook`)."""
 
 
 class SessionBridge:
@@ -35,6 +39,14 @@ class SessionBridge:
         self.manager = manager
         self._lock = threading.Lock()
         self._sessions: dict[str, LiveSession] = {}
+        self._labs: LabBook | None = None
+
+    def lab_book(self) -> LabBook:
+        """The labs and finished steps, in the run store's file (made on first use)."""
+        if self._labs is None:
+            store = self.manager.store
+            self._labs = LabBook(None if store is None else store.path)
+        return self._labs
 
     def session_ids(self) -> list[str]:
         """Ids of the sessions the console holds (one per tab)."""
@@ -57,6 +69,10 @@ class SessionBridge:
             return self.manager.store.trace(*args)
         if target == FRAMES:
             return self._frames(*args)
+        if target == LABS:
+            if name not in LAB_CALLS:
+                raise AttributeError(f"the lab book has no '{name}' for the console")
+            return getattr(self.lab_book(), name)(*args, **kwargs)
         session = self._session(target)
         if name in SESSION_ACTIONS:
             return getattr(session, name)(*args, **kwargs)
@@ -140,11 +156,26 @@ class RemoteSession:
         raise AttributeError(f"a console session has no '{name}'")
 
 
+class RemoteLabs:
+    """The server process's lab book, as the console's Lab folder uses it."""
+
+    def __init__(self, link: LinkClient) -> None:
+        self._link = link
+
+    def labs(self) -> dict[str, Lab]:
+        return self._link.call(LABS, "labs")
+
+    def record_step(self, session_id: str, lab: str, step: int, run_id: str | None, detail: str) -> None:
+        self._link.call(LABS, "record_step", session_id, lab, step, run_id, detail)
+
+
 class RemoteManager:
     """The session manager of the server process, as the console uses it."""
 
     def __init__(self, link: LinkClient) -> None:
         self._link = link
+        self.labs = RemoteLabs(link)
+        """The lab book of the server process."""
 
     def create(self, owner: str = "student") -> RemoteSession:
         return RemoteSession(self._link, self._link.call(MANAGER, "create", owner=owner))

@@ -26,6 +26,7 @@ import viser
 from app.console.gui import SessionGui, build_session_gui, show_lab_full
 from app.console.scene import TARGET_XY, CameraFollower, RobotScene
 from app.lab import heap
+from app.lab.labs import LabBook
 from app.lab.session import LiveSession, SessionLimitError
 
 log = logging.getLogger(__name__)
@@ -91,6 +92,7 @@ class Console:
         self.publish_hz = publish_hz
         self.plot_hz = plot_hz
         self.target_xy = target_xy
+        self.labs = lab_source(manager)
         self._states: dict[int, ClientState] = {}
         self._refused: set[int] = set()
         self._tab_hooks: list[Callable[[ClientState], None]] = []
@@ -116,7 +118,7 @@ class Console:
             client.camera.position = (-0.9, -2.6, 1.6)  # position first: it drags look_at along
             client.camera.look_at = (0.5, -0.2, 0.3)
             scene = RobotScene(client, target_xy=self.target_xy)
-            gui = build_session_gui(client, session)
+            gui = build_session_gui(client, session, self.labs)
         except Exception:
             log.exception("could not build the console for client %s", client.client_id)
             self.manager.delete(session.id)
@@ -212,6 +214,15 @@ class Console:
             with state.lock:
                 state.closed = True
             self.manager.delete(state.session.id)
+
+
+def lab_source(manager: Any) -> Any:
+    """The labs a console's Lab folders read: the stand-in's over the link, else a book in the manager's store file."""
+    remote = getattr(manager, "labs", None)
+    if remote is not None:
+        return remote
+    store = getattr(manager, "store", None)
+    return LabBook(None if store is None else store.path)
 
 
 def attach_console(server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0,

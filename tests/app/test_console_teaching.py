@@ -200,3 +200,25 @@ def test_start_here_and_the_pd_offset_are_explained(tab: ClientState, session: L
     assert not gui.pd_note.visible
     click(gui.run_buttons, "Run")
     wait_for(lambda: "shoulder (τ2)" in gui.torques.html.content, what="torque table")
+
+
+# ----- the Lab folder --------------------------------------------------------------------------------------
+def test_a_lab_step_loads_checks_and_is_recorded(lab: Any, tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from app.lab.labs import LabBook
+
+    panel = tab.gui.lab_panel
+    assert panel is not None and not panel.actions.visible
+    panel.choice.value = "Lab 1 · Trust the model: the thesis's checks (2.3)"
+    assert "Step 1 of 4" in panel.text.content and panel.actions.visible
+    click(panel.actions, "Check my result")
+    assert "Not yet" in panel.verdict.content and panel.step == 1
+    click(panel.actions, "Load this step")
+    assert session.test_name == "v1_arm_vertical"
+    session.advance_now(300.0)  # the run to its end at once (what the browser sees at 1x over 30 s)
+    assert session.status == "finished"
+    wait_for(lambda: tab.session.results, what="the tab to see the finished run")  # over a pipe: the next frame
+    click(panel.actions, "Check my result")
+    assert "Step passed" in panel.verdict.content and panel.step == 2 and panel.passed == {1}
+    assert "Step 2 of 4" in panel.text.content and panel.progress.value == 25.0
+    steps = LabBook(lab[1].store.path).finished_steps(session.id)
+    assert [(s["lab"], s["step"], s["run_id"]) for s in steps] == [("trust-the-model", 1, session.results[-1]["run_id"])]
