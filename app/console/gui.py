@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 AXIS_COLOURS = {"base_linear": "#1c7ed6", "base_angular": "#7048e8", "waist": "#e8590c", "shoulder": "#2b8a3e",
                 "elbow": "#c2255c"}
 RUN_ACTIONS = ("Run", "Pause", "Reset")
+FROZEN_MESSAGE = "🔒 Controls are frozen by the instructor: watch the robot; they come back when unfrozen."
 BLANK = "\u00a0"
 """The empty message line (a non-breaking space keeps its height)."""
 PLOT_HEIGHT = 150
@@ -79,6 +80,9 @@ class SessionGui:
         self._said_in: str | None = None
         self._open_loop: bool | None = None
         self._ranges: dict[int, tuple[float, float]] = {}
+        self.frozen = False
+        """Controls locked by the instructor (the class view): every change is refused with a message."""
+        self._lab_push = 0
         self._expired = False
         gui = client.gui
         gui.set_panel_label("mmlab · mobile manipulator lab")
@@ -250,6 +254,10 @@ class SessionGui:
             if getattr(self._quiet, "on", False):
                 return
             with self.lock:
+                if self.frozen:
+                    self.say(FROZEN_MESSAGE)
+                    self.refresh()
+                    return
                 self._run_safely(action, revert=guarded)
 
         return handle
@@ -491,6 +499,20 @@ class SessionGui:
         verdict = "" if not test else (" — check passed" if test["passed"] else " — check FAILED")
         self.client.add_notification(f"Run {result['status']}{verdict}", f"{result['name']}: see the Results tab.",
                                      color="green" if result["status"] == "finished" else "red", auto_close_seconds=6.0)
+
+    def apply_class(self, settings: dict[str, Any]) -> None:
+        """The class view's settings: freeze or unfreeze the controls, open a lab pushed to every tab."""
+        frozen = bool(settings.get("frozen"))
+        if frozen != self.frozen:
+            self.frozen = frozen
+            self.say(FROZEN_MESSAGE if frozen else "Controls are yours again.")
+        push, lab = int(settings.get("lab_push") or 0), settings.get("lab")
+        if push != self._lab_push:
+            self._lab_push = push
+            if lab and self.lab_panel is not None:
+                with self.lock:
+                    self.lab_panel.open(str(lab))
+                self.say(f"Your instructor opened a lab: {self.lab_panel.lab.title if self.lab_panel.lab else lab}.")
 
     def mark_expired(self) -> None:
         self._expired = True

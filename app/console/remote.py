@@ -28,7 +28,7 @@ MANAGER = "manager"
 STORE = "store"
 FRAMES = "frames"
 LABS = "labs"
-LAB_CALLS = frozenset({"labs", "record_step"})
+LAB_CALLS = frozenset({"labs", "record_step", "class_state"})
 """What the console may ask of the lab book (:class:`~app.lab.labs.LabBook`)."""
 
 
@@ -167,6 +167,9 @@ class RemoteLabs:
 
     def record_step(self, session_id: str, lab: str, step: int, run_id: str | None, detail: str) -> None:
         self._link.call(LABS, "record_step", session_id, lab, step, run_id, detail)
+
+    def class_state(self) -> dict[str, Any]:
+        return self._link.call(LABS, "class_state")
 
 
 class RemoteManager:

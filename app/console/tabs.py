@@ -32,6 +32,9 @@ from app.lab.session import LiveSession, SessionLimitError
 log = logging.getLogger(__name__)
 
 
+CLASS_POLL_HZ = 1.0
+"""How often the console reads the instructor's class settings (freeze, pushed lab)."""
+
 Frame = tuple[bool, dict[str, Any], "np.ndarray | None"]
 """What a tab draws of its session each frame: (still managed, snapshot, plot window or None)."""
 
@@ -176,9 +179,12 @@ class Console:
         period = 1.0 / self.publish_hz
         every = max(1, round(self.publish_hz / self.plot_hz))  # frames per plot frame
         frame = failed = 0
+        class_every = max(1, round(self.publish_hz / CLASS_POLL_HZ))
         while not self._stop.is_set():
             start = time.monotonic()
             states = self.clients()
+            if frame % class_every == 0 and states:
+                self._apply_class(states)
             wanted = [(state.session, (frame + state.client.client_id) % every == 0) for state in states]
             try:  # every tab's frame in one call (one trip to the server, for a console in a process of its own)
                 frames = self.manager.frames(wanted) if wanted else []
@@ -201,6 +207,19 @@ class Console:
                         log.exception("publishing to client %s failed", state.client.client_id)
             frame += 1
             self._stop.wait(max(0.0, period - (time.monotonic() - start)))
+
+    def _apply_class(self, states: list[ClientState]) -> None:
+        """The instructor's class settings (frozen controls, a pushed lab) onto every tab: one read a second."""
+        try:
+            settings = self.labs.class_state()
+        except Exception:
+            log.debug("class settings not read", exc_info=True)
+            return
+        for state in states:
+            try:
+                state.gui.apply_class(settings)
+            except Exception:
+                log.exception("class settings not applied to client %s", state.client.client_id)
 
     def stop(self) -> None:
         """Stop publishing and delete the sessions of the connected tabs."""

@@ -170,6 +170,7 @@ class LabBook:
     CREATE TABLE IF NOT EXISTS labs (name TEXT PRIMARY KEY, body TEXT NOT NULL, updated REAL NOT NULL);
     CREATE TABLE IF NOT EXISTS lab_steps (session_id TEXT NOT NULL, lab TEXT NOT NULL, step INTEGER NOT NULL,
         run_id TEXT, created REAL NOT NULL, detail TEXT NOT NULL);
+    CREATE TABLE IF NOT EXISTS class_state (key TEXT PRIMARY KEY, value TEXT NOT NULL);
     """
 
     def __init__(self, path: Path | str | None, folder: Path = LAB_DIR) -> None:
@@ -178,6 +179,7 @@ class LabBook:
         self._shipped = shipped_labs(folder)
         self._edited: dict[str, Lab] = {}
         self._steps: list[dict[str, Any]] = []
+        self._class: dict[str, Any] = {"frozen": False, "lab": None, "lab_push": 0}
         if self.path is not None:
             with self._db() as db:
                 db.executescript(self.SCHEMA)
@@ -221,6 +223,10 @@ class LabBook:
             db.execute("INSERT INTO lab_steps VALUES (?, ?, ?, ?, ?, ?)",
                        (session_id, lab, int(step), run_id, row["created"], json.dumps({"detail": detail})))
 
+    def class_state(self) -> dict[str, Any]:
+        """See :func:`class_state`."""
+        return class_state(self)
+
     def finished_steps(self, session_id: str | None = None) -> list[dict[str, Any]]:
         """Finished steps, oldest first (one session's when given)."""
         if self.path is None:
@@ -253,3 +259,34 @@ def apply_setup(session: Any, setup: StepSetup) -> None:
             session.set_reference(axis, spec)
     if setup.sensor is not None:
         session.set_sensor(setup.sensor)
+
+
+def _class_from_rows(rows: list[tuple[str, str]]) -> dict[str, Any]:
+    state: dict[str, Any] = {"frozen": False, "lab": None, "lab_push": 0}
+    state.update({k: json.loads(v) for k, v in rows})
+    return state
+
+
+def class_state(book: LabBook) -> dict[str, Any]:
+    """The instructor's settings for the whole class: ``frozen`` (controls locked), the ``lab`` pushed last
+    and ``lab_push`` (a counter: each push opens the lab again in every tab)."""
+    if book.path is None:
+        return dict(book._class)
+    with book._db() as db:
+        return _class_from_rows(db.execute("SELECT key, value FROM class_state").fetchall())
+
+
+def set_class_state(book: LabBook, **changes: Any) -> dict[str, Any]:
+    """Change the class settings (``frozen``, ``lab``; pushing a lab bumps ``lab_push``)."""
+    with book._lock:
+        state = class_state(book)
+        if "lab" in changes:
+            changes["lab_push"] = int(state["lab_push"]) + 1
+        state.update(changes)
+        if book.path is None:
+            book._class = state
+        else:
+            with book._db() as db:
+                db.executemany("INSERT OR REPLACE INTO class_state VALUES (?, ?)",
+                               [(k, json.dumps(v)) for k, v in state.items()])
+    return state

@@ -222,3 +222,24 @@ def test_a_lab_step_loads_checks_and_is_recorded(lab: Any, tab: ClientState, ses
     assert "Step 2 of 4" in panel.text.content and panel.progress.value == 25.0
     steps = LabBook(lab[1].store.path).finished_steps(session.id)
     assert [(s["lab"], s["step"], s["run_id"]) for s in steps] == [("trust-the-model", 1, session.results[-1]["run_id"])]
+
+
+# ----- the class view's settings reach the tab -----------------------------------------------------------
+def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from app.lab.labs import LabBook, set_class_state
+
+    book = LabBook(lab[1].store.path)
+    gui = tab.gui
+    set_class_state(book, frozen=True)
+    wait_for(lambda: gui.frozen, timeout=15.0, what="the tab frozen")
+    before = session.scenario.controller.gains["shoulder"].kp
+    gui.gain_numbers["shoulder"]["kp"].value = 999.0
+    assert session.scenario.controller.gains["shoulder"].kp == before and "frozen" in gui.message_md.content
+    click(gui.run_buttons, "Run")
+    assert session.status == "ready"
+    set_class_state(book, frozen=False, lab="pd-vs-ctp")
+    wait_for(lambda: not gui.frozen and "Step 1 of 2" in gui.lab_panel.text.content, timeout=15.0,
+             what="unfrozen, lab opened")
+    assert gui.lab_panel.lab.name == "pd-vs-ctp"
+    gui.gain_numbers["shoulder"]["kp"].value = 999.0
+    assert session.scenario.controller.gains["shoulder"].kp == 999.0

@@ -1,0 +1,43 @@
+"""The instructor's class view over REST: every session listed, pushes reach every session, freeze is
+kept, results export as CSV with units; all behind the instructor token."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from tests.app.test_api import INSTRUCTOR, lab, new_session
+
+
+def test_class_overview_push_freeze_and_export(tmp_path: Path) -> None:
+    with lab(tmp_path, console=False) as client:
+        ids = [new_session(client) for _ in range(3)]
+        assert client.get("/class").status_code == 401
+        assert client.get("/class", headers=ids[0][1]).status_code in (401, 403)
+        view = client.get("/class", headers=INSTRUCTOR).json()
+        assert sorted(s["id"] for s in view["sessions"]) == sorted(i for i, _ in ids) and view["frozen"] is False
+        assert all(s["status"] == "ready" and s["latest"] is None for s in view["sessions"])
+
+        pushed = client.post("/class/push", json={"test": "v4_base_forward"}, headers=INSTRUCTOR).json()
+        assert sorted(pushed["sessions"]) == sorted(i for i, _ in ids) and not pushed["refused"]
+        assert {s["test"] for s in client.get("/class", headers=INSTRUCTOR).json()["sessions"]} == {"v4_base_forward"}
+        sid, h = ids[0]
+        client.post(f"/sessions/{sid}/advance", json={"seconds": 300.0}, headers=h)
+        row = next(s for s in client.get("/class", headers=INSTRUCTOR).json()["sessions"] if s["id"] == sid)
+        assert row["latest"]["name"] == "v4_base_forward" and row["latest"]["passed"] is True
+
+        bad = client.post("/class/push", json={"lab": "trust-the-model", "test": "v1_arm_vertical"}, headers=INSTRUCTOR)
+        assert bad.status_code == 422 and "lab" in bad.json()["detail"]
+        assert client.post("/class/push", json={"lab": "nope"}, headers=INSTRUCTOR).status_code == 404
+        assert client.post("/class/push", json={"lab": "trust-the-model"}, headers=INSTRUCTOR).status_code == 200
+        assert client.post("/class/freeze", json={"frozen": True}, headers=INSTRUCTOR).json()["frozen"] is True
+        view = client.get("/class", headers=INSTRUCTOR).json()
+        assert view["frozen"] is True and view["lab"] == "trust-the-model" and view["lab_push"] == 1
+
+        text = client.get("/class/results.csv", headers=INSTRUCTOR).text
+        rows = list(csv.DictReader(io.StringIO(text)))
+        assert "itae [rad·s² (m·s² base linear)]" in rows[0] and "settling_time [s]" in rows[0]
+        assert {r["session"] for r in rows} == {sid} and {r["check_passed"] for r in rows} == {"pass"}
+        assert client.get("/class/results.csv").status_code == 401
+        assert "Class view" in client.get("/class/view").text
