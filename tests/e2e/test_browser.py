@@ -110,3 +110,77 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
                     assert lo == pytest.approx(t0, abs=0.05) and hi == pytest.approx(t1, abs=0.05), (t0, t1, lo, hi)
         finally:
             browser.close()
+
+
+# ----- the instructor's class view ---------------------------------------------------------------------------
+CLASS_TOKEN = "class-view-token-0123456789"
+
+
+@pytest.fixture
+def class_server(tmp_path: Path) -> Iterator[tuple[str, Any]]:
+    """(base URL, app) of the REST server (no console) served by uvicorn on a free port."""
+    import socket
+    import threading
+
+    import uvicorn
+
+    from app.server import Settings, create_app
+
+    app = create_app(Settings(data_dir=tmp_path, console=False, instructor_token=CLASS_TOKEN))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    _poll(lambda: server.started, 60.0, "uvicorn to start")
+    yield f"http://127.0.0.1:{port}", app
+    server.should_exit = True
+    thread.join(timeout=10.0)
+
+
+def test_class_view_in_chromium(class_server: tuple[str, Any]) -> None:
+    import httpx
+
+    base, app = class_server
+    sessions = [httpx.post(f"{base}/sessions", json={}, timeout=30.0).json() for _ in range(8)]
+    for s in sessions:
+        httpx.post(f"{base}/sessions/{s['id']}/run", headers={"X-Session-Secret": s["secret"]}, timeout=30.0)
+    with _playwright()() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(f"{base}/class/view", wait_until="domcontentloaded")
+            page.fill("#token", "wrong")
+            page.click("#connect")
+            _poll(lambda: "401" in page.inner_text("#problem") or "403" in page.inner_text("#problem"), 60.0,
+                  "the refusal of a wrong token")
+            page.fill("#token", CLASS_TOKEN)
+            page.click("#connect")
+            _poll(lambda: page.locator("#rows tr").count() == 8, 60.0, "eight session rows")
+            first = int(page.evaluate("document.body.dataset.updates || 0"))
+            t0 = time.monotonic()
+            time.sleep(4.0)  # a measured window, not a wait for a condition: the refresh rate over it
+            rate = (int(page.evaluate("document.body.dataset.updates")) - first) / (time.monotonic() - t0)
+            print(f"class view: 8 sessions, {rate:.1f} updates/s")
+            assert rate >= 2.0
+            times = page.locator("#rows tr td:nth-child(4)").all_inner_texts()
+            assert len(times) == 8 and any(float(x.split(" / ")[0]) > 0.0 for x in times)  # running sessions advance
+
+            page.select_option("#test", "v4_base_forward")
+            page.click("#push-test")
+            _poll(lambda: page.locator("#rows tr td:nth-child(6)").all_inner_texts() == ["v4_base_forward"] * 8, 60.0,
+                  "the check loaded in every session")
+            assert {s.test_name for s in app.state.manager.list()} == {"v4_base_forward"}
+            page.click("#freeze")
+            _poll(lambda: page.evaluate("document.body.dataset.frozen") == "true", 30.0, "frozen")
+            assert "FROZEN" in page.inner_text("#summary")
+            page.select_option("#lab", "pd-vs-ctp")
+            page.click("#push-lab")
+            _poll(lambda: "lab pushed: pd-vs-ctp" in page.inner_text("#summary"), 30.0, "the lab pushed")
+            with page.expect_download(timeout=60_000) as download:
+                page.click("#export")
+            text = Path(download.value.path()).read_text()
+            assert text.startswith("session,owner,run,name,status,controller,check_passed,run_id,axis,itae [")
+        finally:
+            browser.close()
