@@ -430,21 +430,13 @@ def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
 
 MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.01, "itae": 0.001}
 """Smallest y span a live plot shows (its unit): a settled or flat signal gets readable, distinct ticks
-(0.49, 0.50, 0.51) instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
+instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
 
 
-def plot_range(lo: float, hi: float, min_span: float, current: tuple[float, float] | None) -> tuple[float, float] | None:
-    """A new y range when [lo, hi] leaves ``current`` or fills under a quarter of it, else None.
-
-    The range has 10 % margins and at least ``min_span``; it changes rarely, so the browser
-    redraws the axis only when the data needs it."""
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return None
-    if current is not None:
-        c_lo, c_hi = current
-        inside = c_lo <= lo and hi <= c_hi
-        if inside and max(hi - lo, min_span) >= 0.25 * (c_hi - c_lo):
-            return None
-    mid, half = 0.5 * (lo + hi), 0.5 * max(hi - lo, 0.0) * 1.2
-    half = max(half, 0.5 * min_span)
-    return (mid - half, mid + half)
+def y_scale(min_span: float) -> dict[str, Any]:
+    """uPlot's y scale: auto range with 10 % padding and soft limits at ±min_span/2, which the range
+    always includes (uPlot's soft mode 1), so it spans at least ``min_span`` and includes 0. Set once
+    when the plot is made: the browser fits every update without a scale message."""
+    half = 0.5 * float(min_span)
+    return {"auto": True, "range": {"min": {"pad": 0.1, "soft": -half, "mode": 1},
+                                    "max": {"pad": 0.1, "soft": half, "mode": 1}}}

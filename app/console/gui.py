@@ -55,8 +55,8 @@ def _axes(y_label: str) -> tuple[dict[str, Any], ...]:
     return ({"label": "t (s)"}, {"label": y_label})
 
 
-def _scales(y_range: tuple[float, float]) -> dict[str, Any]:
-    return {"x": {"time": False}, "y": {"auto": False, "range": list(y_range)}}
+def _scales(min_span: float) -> dict[str, Any]:
+    return {"x": {"time": False}, "y": forms.y_scale(min_span)}
 
 
 def _empty(n: int) -> tuple[np.ndarray, ...]:
@@ -79,7 +79,6 @@ class SessionGui:
         self._status = ""
         self._said_in: str | None = None
         self._open_loop: bool | None = None
-        self._ranges: dict[int, tuple[float, float]] = {}
         self.frozen = False
         """Controls locked by the instructor (the class view): every change is refused with a message."""
         self._lab_push = 0
@@ -199,7 +198,7 @@ class SessionGui:
                 self.axis_plots[axis] = gui.add_uplot(
                     _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
                     title=f"{AXIS_LABEL[axis]}: position and reference", axes=_axes(f"{AXIS_LABEL[axis]} ({forms.unit(axis)})"),
-                    scales=_scales((-0.01, 0.01)), height=PLOT_HEIGHT, padding=PLOT_PADDING)
+                    scales=_scales(forms.MIN_PLOT_SPAN[forms.unit(axis)]), height=PLOT_HEIGHT, padding=PLOT_PADDING)
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
@@ -209,11 +208,11 @@ class SessionGui:
                 shown = model == "mobile_manipulator"
                 self.error_plots[model] = gui.add_uplot(
                     _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position",
-                    axes=_axes("error (rad; m for base linear)"), scales=_scales((-0.005, 0.005)),
+                    axes=_axes("error (rad; m for base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["error"]),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
                 self.itae_plots[model] = gui.add_uplot(
                     _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE",
-                    axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales((-0.0005, 0.0005)),
+                    axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["itae"]),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
         with self.panel.add_tab("Torques", viser.Icon.BOLT):
             gui.add_markdown("**Motor torques** now, per actuator (N·m; wheels: each side's pair).")
@@ -533,26 +532,11 @@ class SessionGui:
         with self.client.atomic():
             for axis in axes:
                 i = col[axis]
-                both = window[:, [1 + i, 1 + nv + i]]
-                self._fit(self.axis_plots[axis], both, forms.MIN_PLOT_SPAN[forms.unit(axis)])
                 self.axis_plots[axis].data = (t, np.ascontiguousarray(window[:, 1 + i]),
                                               np.ascontiguousarray(window[:, 1 + nv + i]))
-            self._fit(self.error_plot, window[:, 1 + 2 * nv : 1 + 3 * nv], forms.MIN_PLOT_SPAN["error"])
-            self._fit(self.itae_plot, window[:, 1 + 3 * nv : 1 + 4 * nv], forms.MIN_PLOT_SPAN["itae"])
             self.error_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 2 * nv + i]) for i in range(nv)))
             self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
 
-
-    def _fit(self, plot: Any, values: np.ndarray, min_span: float) -> None:
-        """Widen or narrow ``plot``'s y range when its data needs it (rarely: see :func:`forms.plot_range`)."""
-        finite = values[np.isfinite(values)]
-        if finite.size == 0:
-            return
-        current = self._ranges.get(id(plot))
-        new = forms.plot_range(float(finite.min()), float(finite.max()), min_span, current)
-        if new is not None:
-            self._ranges[id(plot)] = new
-            plot.scales = _scales(new)
 
 
 def build_session_gui(client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> SessionGui:

@@ -152,32 +152,14 @@ def test_the_message_line_follows_the_state_and_never_jumps(tab: ClientState, se
 
 
 # ----- plot axes -----------------------------------------------------------------------------------------
-def _ticks(lo: float, hi: float, n: int = 5) -> list[str]:
-    """Tick labels as uPlot writes them for a range (3 significant digits at most)."""
-    return [f"{v:.3g}" for v in np.linspace(lo, hi, n)]
-
-
-def test_a_settled_signal_gets_distinct_ticks_and_a_flat_one_no_0_to_100() -> None:
-    lo, hi = forms.plot_range(0.5 - 1e-5, 0.5 + 1e-5, forms.MIN_PLOT_SPAN["rad"], None)
-    assert hi - lo >= 0.02 and len(set(_ticks(lo, hi))) == 5
-    lo, hi = forms.plot_range(0.0, 0.0, forms.MIN_PLOT_SPAN["m"], None)
-    assert lo < 0.0 < hi and hi - lo < 1.0
-    current = forms.plot_range(-0.4, 0.6, 0.02, None)
-    assert forms.plot_range(-0.3, 0.5, 0.02, current) is None  # inside and filling it: the axis stays still
-    assert forms.plot_range(-0.3, 0.9, 0.02, current)[1] >= 0.9  # leaves it: widened
-    assert forms.plot_range(0.49, 0.5, 0.02, current)[1] - forms.plot_range(0.49, 0.5, 0.02, current)[0] < 0.1
-
-
-def test_live_plots_label_both_axes_and_fit_their_data(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+def test_live_plots_label_both_axes_and_keep_a_minimum_span(tab: ClientState) -> None:  # noqa: F811
     gui = tab.gui
     plot = gui.axis_plots["shoulder"]
     assert plot.axes[0]["label"] == "t (s)" and plot.axes[1]["label"] == "shoulder (rad)"
     assert gui.itae_plot.axes[1]["label"].startswith("ITAE (rad·s²")
-    click(gui.run_buttons, "Run")
-    wait_for(lambda: session.sim.t > 1.5, what="the step to start")
-    wait_for(lambda: plot.scales["y"]["range"][1] >= 0.5, what="the shoulder plot to reach the 0.5 rad step")
-    lo, hi = plot.scales["y"]["range"]
-    assert lo <= 0.0 and hi - lo < 2.0 and len(set(_ticks(lo, hi))) == 5
+    y = plot.scales["y"]["range"]
+    assert (y["min"]["soft"], y["max"]["soft"], y["min"]["mode"]) == (-0.01, 0.01, 1)  # at least 0.02 rad shown
+    assert gui.error_plot.scales["y"]["range"]["max"]["soft"] == forms.MIN_PLOT_SPAN["error"] / 2
 
 
 # ----- live views that explain ------------------------------------------------------------------------

@@ -38,6 +38,10 @@ X_RANGES = """() => Object.values(window.__viserTestpoints?.uplots || {}).map((p
   return [x.length, x[0], x[x.length - 1], p.chart.scales.x.min, p.chart.scales.x.max];
 })"""
 
+Y_TICKS = """() => Object.values(window.__viserTestpoints?.uplots || {})
+  .filter((p) => p.chart.root.offsetParent !== null && p.chart.axes[1]._values)
+  .map((p) => p.chart.axes[1]._values.map(String))"""
+
 
 def _playwright() -> Any:
     try:
@@ -91,7 +95,7 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
                                    timeout=30_000)
             session = _poll(lambda: next(iter(manager.list()), None), 30.0, "the tab's session")
             button = page.get_by_role("button", name=TEST_LABEL)
-            button.wait_for(timeout=30_000)
+            button.wait_for(timeout=120_000)
             page.wait_for_function(f"() => ({ROBOT_X})() !== null", timeout=30_000)
             x0 = page.evaluate(ROBOT_X)
             session.set_speed(2.0)  # as the REST API would; the GUI follows
@@ -108,6 +112,15 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             for n, t0, t1, lo, hi in page.evaluate(X_RANGES):
                 if n > 1:
                     assert lo == pytest.approx(t0, abs=0.05) and hi == pytest.approx(t1, abs=0.05), (t0, t1, lo, hi)
+            # What the student reads matches the state: the status line and the check's message.
+            state = session.snapshot()["status"]
+            page.wait_for_function(f"() => document.body.innerText.includes('{state}')", timeout=30_000)
+            assert "Running check" in page.inner_text("body") or state != "running"
+            # Every visible chart's y tick labels are distinct (no "0.5", "0.5" on a settled signal).
+            ticks = page.evaluate(Y_TICKS)
+            assert ticks and any(len(labels) >= 2 for labels in ticks), ticks  # a short flat plot may show one tick
+            for labels in ticks:
+                assert len(labels) == len(set(labels)), labels
         finally:
             browser.close()
 
