@@ -320,7 +320,7 @@ def test_credentials_never_appear_in_any_answer_or_log(tmp_path: Path, caplog: p
         job_id = c.post("/scenarios/run?background=true", json=RUN).json()["job_id"]
         sweep_id = c.post("/sweeps", json={"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}).json()["sweep_id"]
         ids = {"session_id": sid, "run_id": run_id, "job_id": job_id, "sweep_id": sweep_id, "axis": "waist",
-               "name": "v1_arm_vertical"}
+               "name": "v1_arm_vertical", "index": 1}
         bodies: dict[str, Any] = {"/gains": {"waist": {"kp": 1.0}}, "/speed": {"speed": 2.0}, "/advance": {"seconds": 0.1},
                                   "/controller": {"kind": "pd"}, "/sensor": {"kind": "ideal"}, "/scenario": RUN,
                                   "/scenarios/run": RUN, "/hardware/run": RUN, "/sweeps": {"axis": "elbow", "points": 2,
