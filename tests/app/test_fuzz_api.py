@@ -67,8 +67,10 @@ EXPLICIT: dict[str, list[dict[str, Any]]] = {
 }
 """Valid requests every positive run includes, so the handlers' success paths are fuzzed too."""
 TINY_SWEEP = {"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}
-NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume"}
-"""Besides the robots' routes (this server has none): only a sweep cut short resumes."""
+NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume", "PUT /labs/{name}", "POST /class/push"}
+"""Besides the robots' routes (this server has none): only a sweep cut short resumes; a whole lab or a push
+(instructor only, one of two fields) is not made up at random: their successes are tests/app/test_labs.py
+and tests/app/test_classroom.py."""
 SUPPRESSED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large]
 
 
@@ -150,7 +152,10 @@ def _aim(lab: Lab, case: Case, index: int) -> list[str]:
         if "axis" in path:
             path["axis"] = AXES["mobile_manipulator"][index % 5]
         if "name" in path:
-            path["name"] = "v4_base_forward" if case.operation.path.endswith("/tests/{name}") else "v1_arm_vertical"
+            path["name"] = ("v4_base_forward" if case.operation.path.endswith("/tests/{name}") else
+                            "trust-the-model" if "/labs/" in case.operation.path else "v1_arm_vertical")
+        if "index" in path:
+            path["index"] = 1 + index % 4
     credentials = [{"Authorization": f"Bearer {TOKEN}"}, {"X-Session-Secret": own.secret}, {},
                    {"X-Session-Secret": stranger.secret}, None]
     chosen = None if explicit else credentials[index % len(credentials)]
