@@ -152,6 +152,8 @@ class RunSummaryOut(BaseModel):
                                            "the change from then on), tracking_settling_time (|r(t) - q(t)| within 2 %), "
                                            "reference_settling_time (the reference's own), overshoot_percent; per actuator "
                                            "(actuators): peak commanded and applied torque (N*m), saturated")
+    check: dict[str, Any] | None = None
+    """A validation check's verdict (name, passed, numbers, checks) when the run was one; only on ``GET /runs/{id}``."""
 
 
 class ValidationTestInfo(BaseModel):

@@ -61,8 +61,9 @@ REFERENCE_LABEL = {kind: label for label, kind in REFERENCE_SHAPES.items()}
 
 SPEED_LABELS: dict[str, float] = {f"{s:g}x": float(s) for s in SPEEDS}
 
-GAIN_LOG_MIN = -1.0
-"""Log slider floor; the slider at its floor means a gain of 0."""
+GAIN_LOG_MIN = 0.0
+"""Log slider floor: the slider at its left end reads 0 and means a gain of 0 (gains below 1 are typed in the
+number field under it; the slider then rests at its left end)."""
 GAIN_LOG_MAX = math.log10(MAX_GAIN)
 MAX_DISTURBANCE = 1000.0
 MAX_PULSE_S = 10.0
@@ -113,14 +114,14 @@ def slider_to_gain(position: Any, axis: str, which: str) -> float:
 
 
 def gain_to_slider(gain: float) -> float:
-    """Slider position (log10, 0.01 steps) showing ``gain``."""
-    if gain <= 10.0**GAIN_LOG_MIN:
+    """Slider position (log10, 0.01 steps) showing ``gain``; 0 (and any gain under 1) at the left end."""
+    if gain < 10.0**GAIN_LOG_MIN:
         return GAIN_LOG_MIN
     return round(min(math.log10(gain), GAIN_LOG_MAX), 2)
 
 
 def gain_marks() -> tuple[tuple[float, str], ...]:
-    return ((-1.0, "0"), (0.0, "1"), (2.0, "100"), (4.0, "10k"), (6.0, "1M"))
+    return ((0.0, "0"), (1.0, "10"), (2.0, "100"), (4.0, "10k"), (6.0, "1M"))
 
 
 # ----- choices ---------------------------------------------------------------
@@ -336,6 +337,10 @@ def status_markdown(snap: dict[str, Any]) -> str:
     return line
 
 
+OPEN_LOOP_NOTE = "open loop: no reference"
+"""What the error, ITAE and settling rows say for a run without a controller."""
+
+
 def _fmt(x: Any) -> str:
     if x is None:
         return "—"
@@ -358,15 +363,23 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
     ]
     for a in axes:
         label = AXIS_LABEL[a]
-        rows.append((f"{label} ITAE", [_fmt(r["metrics"][a]["itae"]) if a in r["metrics"] else "—" for _, r in shown]))
-        rows.append((f"{label} t<sub>s</sub> (s)", [format_settling(r["metrics"][a]["settling_time"]) if a in r["metrics"] else "—"
+        rows.append((f"{label} ITAE", [_metric_cell(r, a, lambda m: _fmt(m["itae"])) for _, r in shown]))
+        rows.append((f"{label} t<sub>s</sub> (s)", [_metric_cell(r, a, lambda m: format_settling(m["settling_time"]))
                                                      for _, r in shown]))
         rows.append((f"{label} Kp / Kd", [_gains_cell(r, a) for _, r in shown]))
     body = "".join(f"<tr><th style='text-align:left'>{k}</th>{''.join(f'<td>{v}</td>' for v in vals)}</tr>" for k, vals in rows)
-    note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s (m·s for base linear)," \
+    note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s² (m·s² for base linear)," \
            " t<sub>s</sub>: 2 % settling, N.E. = never.</p>"
     style = "font-size:0.78em;border-collapse:collapse;width:100%"
     return f"<table style='{style}' border='1' cellpadding='3'><tr><th></th>{head}</tr>{body}</table>{note}"
+
+
+def _metric_cell(result: dict[str, Any], axis: str, show: Any) -> str:
+    if axis not in result["metrics"]:
+        return "—"
+    if result["controller"] == "none":
+        return f"<i>{OPEN_LOOP_NOTE}</i>"
+    return str(show(result["metrics"][axis]))
 
 
 def _test_cell(result: dict[str, Any]) -> str:
@@ -385,3 +398,45 @@ def _gains_cell(result: dict[str, Any], axis: str) -> str:
 
 def unit(axis: str) -> str:
     return AXIS_UNITS[axis]
+
+
+def csv_header(names: list[str], axes: tuple[str, ...]) -> list[str]:
+    """CSV column names with their SI units in brackets (``pos_waist [rad]``, ``u_tau1 [N·m]``)."""
+    def unit_of(name: str) -> str:
+        if name == "t":
+            return "s"
+        if name in ("x", "y"):
+            return "m"
+        label, _, col = name.partition("_")
+        if label == "u":
+            return "N·m"
+        base = AXIS_UNITS.get(col, "")
+        if label in ("pos", "ref", "meas"):
+            return base
+        if label in ("vel", "refvel"):
+            return f"{base}/s"
+        if label == "force":
+            return "N" if col == "base_linear" else "N·m"
+        return ""
+
+    return [f"{n} [{unit_of(n)}]" if unit_of(n) else n for n in names]
+
+
+def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
+    """The trace's CSV with :func:`csv_header` as its first line."""
+    head, sep, rest = text.partition("\n")
+    return ",".join(csv_header(head.split(","), axes)) + sep + rest
+
+
+MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.01, "itae": 0.001}
+"""Smallest y span a live plot shows (its unit): a settled or flat signal gets readable, distinct ticks
+instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
+
+
+def y_scale(min_span: float) -> dict[str, Any]:
+    """uPlot's y scale: auto range with 10 % padding and soft limits at ±min_span/2, which the range
+    always includes (uPlot's soft mode 1), so it spans at least ``min_span`` and includes 0. Set once
+    when the plot is made: the browser fits every update without a scale message."""
+    half = 0.5 * float(min_span)
+    return {"auto": True, "range": {"min": {"pad": 0.1, "soft": -half, "mode": 1},
+                                    "max": {"pad": 0.1, "soft": half, "mode": 1}}}

@@ -19,6 +19,9 @@ from pydantic import ValidationError
 
 from app.console import forms
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
+from app.console.guide import PD_NOTE, START_HERE, check_guide
+from app.console.lab_panel import LabPanel, LabSource
+from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
 from experiments.validation import VALIDATION_TESTS
@@ -30,6 +33,9 @@ log = logging.getLogger(__name__)
 AXIS_COLOURS = {"base_linear": "#1c7ed6", "base_angular": "#7048e8", "waist": "#e8590c", "shoulder": "#2b8a3e",
                 "elbow": "#c2255c"}
 RUN_ACTIONS = ("Run", "Pause", "Reset")
+FROZEN_MESSAGE = "🔒 Controls are frozen by the instructor: watch the robot; they come back when unfrozen."
+BLANK = "\u00a0"
+"""The empty message line (a non-breaking space keeps its height)."""
 PLOT_HEIGHT = 150
 PLOT_PADDING = (12, 12, 0, 4)
 
@@ -45,6 +51,14 @@ def _x_series() -> dict[str, Any]:
     return {"label": "t (s)"}
 
 
+def _axes(y_label: str) -> tuple[dict[str, Any], ...]:
+    return ({"label": "t (s)"}, {"label": y_label})
+
+
+def _scales(min_span: float) -> dict[str, Any]:
+    return {"x": {"time": False}, "y": forms.y_scale(min_span)}
+
+
 def _empty(n: int) -> tuple[np.ndarray, ...]:
     return tuple(np.zeros(1) for _ in range(n))
 
@@ -52,7 +66,7 @@ def _empty(n: int) -> tuple[np.ndarray, ...]:
 class SessionGui:
     """Widgets of one client; ``refresh`` pulls values from the session, ``publish`` pushes live data."""
 
-    def __init__(self, client: viser.ClientHandle, session: LiveSession) -> None:
+    def __init__(self, client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> None:
         self.client = client
         self.session = session
         self.lock = threading.RLock()
@@ -63,11 +77,19 @@ class SessionGui:
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
+        self._said_in: str | None = None
+        self._open_loop: bool | None = None
+        self.frozen = False
+        """Controls locked by the instructor (the class view): every change is refused with a message."""
+        self._lab_push = 0
         self._expired = False
         gui = client.gui
         gui.set_panel_label("mmlab · mobile manipulator lab")
         gui.main_panel.set_width(380)
         self._build_status(gui)
+        with gui.add_folder("Start here", expand_by_default=False):
+            self.help_md = gui.add_markdown(START_HERE)
+        self.lab_panel = LabPanel(self, gui, labs) if labs is not None else None
         self._build_run(gui)
         self._build_tests(gui)
         self._build_controller(gui)
@@ -82,7 +104,7 @@ class SessionGui:
     def _build_status(self, gui: Any) -> None:
         self.status_md = gui.add_markdown("…")
         self.warning_md = gui.add_markdown("", visible=False)
-        self.message_md = gui.add_markdown("", visible=False)
+        self.message_md = gui.add_markdown(BLANK)  # always there: the panel does not jump when a message appears
 
     def _build_run(self, gui: Any) -> None:
         with gui.add_folder("Run"):
@@ -98,6 +120,7 @@ class SessionGui:
     def _build_tests(self, gui: Any) -> None:
         self.test_buttons: dict[str, Any] = {}
         with gui.add_folder("Thesis model checks (2.3)"):
+            self.check_md = gui.add_markdown("", visible=False)
             for test in VALIDATION_TESTS:
                 button = gui.add_button(test.title, hint=f"loads and runs {test.name}")
                 button.on_click(self._handler(lambda name=test.name: self._on_test(name)))
@@ -110,6 +133,7 @@ class SessionGui:
         with gui.add_folder("Controller and gains"):
             self.controller = gui.add_dropdown("Controller", tuple(forms.CONTROLLERS), initial_value="PD")
             self.controller.on_update(self._handler(self._on_controller))
+            self.pd_note = gui.add_markdown(PD_NOTE)
             self.preset_buttons: dict[str, Any] = {}
             for name in (*forms.GAIN_PRESETS, "reset"):
                 label = "Reset gains" if name == "reset" else f"Preset: {name}"
@@ -122,8 +146,10 @@ class SessionGui:
                     self.gain_sliders[axis], self.gain_numbers[axis] = {}, {}
                     for which in ("kp", "kd"):
                         name = which.capitalize()
-                        slider = gui.add_slider(f"{name} (log₁₀)", forms.GAIN_LOG_MIN, forms.GAIN_LOG_MAX, 0.01, forms.GAIN_LOG_MIN,
-                                                marks=forms.gain_marks(), hint="drag for decades; type the exact value below")
+                        slider = gui.add_slider(f"{name} (log₁₀, 0 = off)", forms.GAIN_LOG_MIN, forms.GAIN_LOG_MAX, 0.01,
+                                                forms.GAIN_LOG_MIN, marks=forms.gain_marks(),
+                                                hint="decades: 2 = 100, 4 = 10k; the left end is a gain of 0; "
+                                                     "type exact or sub-1 values below")
                         number = gui.add_number(name, 0.0, min=0.0, max=MAX_GAIN, step=0.001)
                         slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w)))
                         number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w)))
@@ -171,19 +197,26 @@ class SessionGui:
                 colour = AXIS_COLOURS[axis]
                 self.axis_plots[axis] = gui.add_uplot(
                     _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
-                    title=f"{AXIS_LABEL[axis]} ({forms.unit(axis)})", scales={"x": {"time": False}}, height=PLOT_HEIGHT,
-                    padding=PLOT_PADDING)
+                    title=f"{AXIS_LABEL[axis]}: position and reference", axes=_axes(f"{AXIS_LABEL[axis]} ({forms.unit(axis)})"),
+                    scales=_scales(forms.MIN_PLOT_SPAN[forms.unit(axis)]), height=PLOT_HEIGHT, padding=PLOT_PADDING)
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
+            self.open_loop_md = gui.add_markdown(f"*{forms.OPEN_LOOP_NOTE}: the controller is off, so there is no "
+                                                 "error or ITAE to plot.*", visible=False)
             for model, axes in AXES.items():
                 shown = model == "mobile_manipulator"
                 self.error_plots[model] = gui.add_uplot(
                     _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position",
-                    scales={"x": {"time": False}}, height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
-                self.itae_plots[model] = gui.add_uplot(
-                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE", scales={"x": {"time": False}},
+                    axes=_axes("error (rad; m for base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["error"]),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+                self.itae_plots[model] = gui.add_uplot(
+                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE",
+                    axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["itae"]),
+                    height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+        with self.panel.add_tab("Torques", viser.Icon.BOLT):
+            gui.add_markdown("**Motor torques** now, per actuator (N·m; wheels: each side's pair).")
+            self.torques = TorquePanel(gui)
         with self.panel.add_tab("Results", viser.Icon.TABLE):
             gui.add_markdown("**Finished runs** (newest on the right): compare PD and CTP side by side.")
             self.results_html = gui.add_html(forms.results_html([]))
@@ -220,6 +253,10 @@ class SessionGui:
             if getattr(self._quiet, "on", False):
                 return
             with self.lock:
+                if self.frozen:
+                    self.say(FROZEN_MESSAGE)
+                    self.refresh()
+                    return
                 self._run_safely(action, revert=guarded)
 
         return handle
@@ -243,9 +280,9 @@ class SessionGui:
             self.refresh()
 
     def say(self, text: str, error: bool = False) -> None:
-        """Show a message line (errors also as a notification)."""
-        self.message_md.content = ("❗ " if error else "") + text
-        self.message_md.visible = bool(text)
+        """Show a message line (errors also as a notification); it is cleared when the session's state changes."""
+        self.message_md.content = ("❗ " if error else "") + text if text else BLANK
+        self._said_in = "" if text else None  # the state it belongs to: the next published one
         if error:
             self.client.add_notification("Not applied", text, color="red", auto_close_seconds=6.0)
 
@@ -261,8 +298,11 @@ class SessionGui:
             self.session.pause()
             self.say("Paused.")
         else:
+            had_check = self.session.test_name is not None
             self.session.reset()
-            self.say("Reset to the initial state.")
+            self.refresh()  # a check's Reset brings back another configuration (model, controller, gains)
+            self.say("Reset: the check is unloaded and your controller and gains are back." if had_check
+                     else "Reset to the initial state.")
 
     def _on_speed(self) -> None:
         self.session.set_speed(forms.speed_value(self.speed.value))
@@ -276,17 +316,20 @@ class SessionGui:
         if trace.t.size < 2:
             raise InputError("nothing to download yet: run the simulation first")
         name = (self.session.test_name or trace.scenario.name).replace(" ", "_")
-        self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", trace.to_csv().encode())
+        text = forms.csv_with_units(trace.to_csv(), tuple(trace.axes))
+        self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", text.encode(), save_immediately=True)
         self.say(f"Sent {trace.t.size} samples as CSV.")
 
     def _on_test(self, name: str) -> None:
         self.session.start_test(name)
         self.refresh()
         title = next(t.title for t in VALIDATION_TESTS if t.name == name)
-        self.say(f"Running check: {title}.")
+        self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
 
     def _on_controller(self) -> None:
-        self.session.set_controller(forms.controller_kind(self.controller.value))
+        kind = forms.controller_kind(self.controller.value)
+        self.session.set_controller(kind)
+        self.pd_note.visible = kind == "pd"
         self.update_warning()
 
     def _on_preset(self, name: str) -> None:
@@ -360,6 +403,9 @@ class SessionGui:
             sc = self.session.scenario
             self._apply_layout(sc.model)
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
+            self.pd_note.visible = sc.controller.kind == "pd"
+            guide = check_guide(self.session.test_name)
+            self.check_md.content, self.check_md.visible = guide or BLANK, bool(guide)
             for axis in sc.axes():
                 g = sc.controller.gains.get(axis)
                 for which in ("kp", "kd"):
@@ -391,14 +437,18 @@ class SessionGui:
             for axis in ALL_AXES:
                 self.gain_folders[axis].visible = axis in axes
                 self.axis_plots[axis].visible = axis in axes
-            for name in AXES:
-                self.error_plots[name].visible = self.itae_plots[name].visible = name == model
+            self._show_error_plots(model, bool(self._open_loop))
             options = tuple(forms.disturbance_targets(model))
             self.dist_target.options = options
             if self.dist_target.value not in options:
                 self.dist_target.value = options[0]
         self.layout_model = model
         self._plot_key = ()
+
+    def _show_error_plots(self, model: str, open_loop: bool) -> None:
+        for name in AXES:
+            self.error_plots[name].visible = self.itae_plots[name].visible = name == model and not open_loop
+        self.open_loop_md.visible = open_loop
 
     def update_warning(self) -> None:
         """Discrete-loop stability of the current gains, now and at the targets."""
@@ -427,6 +477,15 @@ class SessionGui:
         if text != self._status:
             self.status_md.content = text
             self._status = text
+        if self._said_in == "":
+            self._said_in = snap["status"]
+        elif self._said_in is not None and snap["status"] != self._said_in:
+            self.say("")  # the message was about the state before this one
+        self.torques.update(snap["model"], snap)
+        open_loop = snap["controller"] == "none"
+        if open_loop != self._open_loop:
+            self._open_loop = open_loop
+            self._show_error_plots(self.layout_model or snap["model"], open_loop)
         n = len(self.session.results)
         if n != self.results_count:
             self.results_html.content = forms.results_html(self.session.results)
@@ -439,6 +498,20 @@ class SessionGui:
         verdict = "" if not test else (" — check passed" if test["passed"] else " — check FAILED")
         self.client.add_notification(f"Run {result['status']}{verdict}", f"{result['name']}: see the Results tab.",
                                      color="green" if result["status"] == "finished" else "red", auto_close_seconds=6.0)
+
+    def apply_class(self, settings: dict[str, Any]) -> None:
+        """The class view's settings: freeze or unfreeze the controls, open a lab pushed to every tab."""
+        frozen = bool(settings.get("frozen"))
+        if frozen != self.frozen:
+            self.frozen = frozen
+            self.say(FROZEN_MESSAGE if frozen else "Controls are yours again.")
+        push, lab = int(settings.get("lab_push") or 0), settings.get("lab")
+        if push != self._lab_push:
+            self._lab_push = push
+            if lab and self.lab_panel is not None:
+                with self.lock:
+                    self.lab_panel.open(str(lab))
+                self.say(f"Your instructor opened a lab: {self.lab_panel.lab.title if self.lab_panel.lab else lab}.")
 
     def mark_expired(self) -> None:
         self._expired = True
@@ -465,9 +538,10 @@ class SessionGui:
             self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
 
 
-def build_session_gui(client: viser.ClientHandle, session: LiveSession) -> SessionGui:
-    """Build one tab's GUI for ``session``."""
-    return SessionGui(client, session)
+
+def build_session_gui(client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> SessionGui:
+    """Build one tab's GUI for ``session`` (with a Lab folder when given the labs)."""
+    return SessionGui(client, session, labs)
 
 
 def show_lab_full(client: viser.ClientHandle, reason: str) -> None:

@@ -26,10 +26,14 @@ import viser
 from app.console.gui import SessionGui, build_session_gui, show_lab_full
 from app.console.scene import TARGET_XY, CameraFollower, RobotScene
 from app.lab import heap
+from app.lab.labs import LabBook
 from app.lab.session import LiveSession, SessionLimitError
 
 log = logging.getLogger(__name__)
 
+
+CLASS_POLL_HZ = 1.0
+"""How often the console reads the instructor's class settings (freeze, pushed lab)."""
 
 Frame = tuple[bool, dict[str, Any], "np.ndarray | None"]
 """What a tab draws of its session each frame: (still managed, snapshot, plot window or None)."""
@@ -91,6 +95,7 @@ class Console:
         self.publish_hz = publish_hz
         self.plot_hz = plot_hz
         self.target_xy = target_xy
+        self.labs = lab_source(manager)
         self._states: dict[int, ClientState] = {}
         self._refused: set[int] = set()
         self._tab_hooks: list[Callable[[ClientState], None]] = []
@@ -116,7 +121,7 @@ class Console:
             client.camera.position = (-0.9, -2.6, 1.6)  # position first: it drags look_at along
             client.camera.look_at = (0.5, -0.2, 0.3)
             scene = RobotScene(client, target_xy=self.target_xy)
-            gui = build_session_gui(client, session)
+            gui = build_session_gui(client, session, self.labs)
         except Exception:
             log.exception("could not build the console for client %s", client.client_id)
             self.manager.delete(session.id)
@@ -174,9 +179,12 @@ class Console:
         period = 1.0 / self.publish_hz
         every = max(1, round(self.publish_hz / self.plot_hz))  # frames per plot frame
         frame = failed = 0
+        class_every = max(1, round(self.publish_hz / CLASS_POLL_HZ))
         while not self._stop.is_set():
             start = time.monotonic()
             states = self.clients()
+            if frame % class_every == 0 and states:
+                self._apply_class(states)
             wanted = [(state.session, (frame + state.client.client_id) % every == 0) for state in states]
             try:  # every tab's frame in one call (one trip to the server, for a console in a process of its own)
                 frames = self.manager.frames(wanted) if wanted else []
@@ -200,6 +208,19 @@ class Console:
             frame += 1
             self._stop.wait(max(0.0, period - (time.monotonic() - start)))
 
+    def _apply_class(self, states: list[ClientState]) -> None:
+        """The instructor's class settings (frozen controls, a pushed lab) onto every tab: one read a second."""
+        try:
+            settings = self.labs.class_state()
+        except Exception:
+            log.debug("class settings not read", exc_info=True)
+            return
+        for state in states:
+            try:
+                state.gui.apply_class(settings)
+            except Exception:
+                log.exception("class settings not applied to client %s", state.client.client_id)
+
     def stop(self) -> None:
         """Stop publishing and delete the sessions of the connected tabs."""
         self._stop.set()
@@ -212,6 +233,15 @@ class Console:
             with state.lock:
                 state.closed = True
             self.manager.delete(state.session.id)
+
+
+def lab_source(manager: Any) -> Any:
+    """The labs a console's Lab folders read: the stand-in's over the link, else a book in the manager's store file."""
+    remote = getattr(manager, "labs", None)
+    if remote is not None:
+        return remote
+    store = getattr(manager, "store", None)
+    return LabBook(None if store is None else store.path)
 
 
 def attach_console(server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0,
