@@ -1,10 +1,11 @@
 """One session interface over two plants: what a view (console, REST) may do with a session, and
 what the plant behind it allows.
 
-A session owns a *plant* and a :class:`PlantPolicy`. The plant is the simulator
-(:class:`sim.simulation.Simulation`, driven by :class:`~app.lab.session.LiveSession`) or the
-robots (:class:`sim.plants.robot_loop.RobotLoop` through :class:`sim.plants.lab_robots.LabRobots`,
-driven by :class:`~app.lab.robot_session.RobotSession`). Both plants take the same changes
+One session class, :class:`~app.lab.session.LiveSession`, owns a :class:`Plant` and its
+:class:`PlantPolicy`. The plant is the simulator (:class:`~app.lab.plants.sim_plant.SimPlant` over
+:class:`sim.simulation.Simulation`) or the robots (:class:`~app.lab.plants.robot_plant.RobotPlant`
+over :class:`sim.plants.robot_loop.RobotLoop` through :class:`sim.plants.lab_robots.LabRobots`; a
+session on the robots is built by :class:`~app.lab.robot_session.RobotSession`). Both plants take the same changes
 (``set_controller``, ``set_gains(axis, kp, kd)``, ``set_reference``, ``set_sensor``,
 ``set_disturbances``), give samples in the simulator's layout and end as a
 :class:`~sim.trace.Trace`; the policy says which changes the plant refuses and in which units its
@@ -23,12 +24,19 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
+from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.trace import Trace
+
+MAX_RUN_S = 300.0
+"""Longest live run, s."""
 
 
 class SessionError(ValueError):
     """A request a session cannot honour (bad value, wrong state); the message says why."""
+
+
+class SessionLimitError(SessionError):
+    """No room for another session."""
 
 
 class LabSession(Protocol):
@@ -98,6 +106,53 @@ class PlantPolicy:
         problems = self.gain_problems(kind, gains)
         if problems:
             raise SessionError("gains: " + "; ".join(problems))
+
+
+Chunk = dict[str, np.ndarray]
+"""Samples in the simulator's layout (``t``, ``y``, ``r``, ``rd``, ``pm``, ``tau``, ``u``, one row per
+sample); a later chunk's first row repeats the previous chunk's last."""
+
+
+class Plant(Protocol):
+    """What a session drives: the simulator (:class:`~app.lab.plants.sim_plant.SimPlant`) or the robots
+    (:class:`~app.lab.plants.robot_plant.RobotPlant`). The session keeps the configuration, the run
+    record, the live views and the results; the plant only moves and measures."""
+
+    policy: PlantPolicy
+    """What the plant allows."""
+    actions_block: bool
+    """Whether its actions may wait on I/O (the API then runs them in worker threads)."""
+    ended: tuple[str, ...]
+    """Statuses of a run that has ended (reset to run again)."""
+    plot_rows: int
+    """Rows of the live plots' window."""
+    t: float
+    """Run time of the last sample, s."""
+    t_fail: float | None
+    """Run time of a divergence or fault, s."""
+    lag: float
+    """How far the plant is behind its schedule, wall s."""
+    disturbances: list[DisturbanceSpec]
+    """Force pulses of the run (run times)."""
+
+    def prepare(self, scenario: Scenario, test_name: str | None, running: bool) -> Scenario: ...
+    def reset(self, scenario: Scenario, status: str) -> tuple[str, str | None]: ...
+    def first(self) -> Chunk | None: ...
+    def start(self, scenario: Scenario) -> str | None: ...
+    def halt(self) -> bool: ...
+    def advance(self, wall_dt: float, speed: float, scenario: Scenario) -> tuple[Chunk | None, str | None]: ...
+    def controller_for(self, scenario: Scenario, kind: str) -> tuple[ControllerSpec, str]: ...
+    def set_controller(self, spec: ControllerSpec) -> None: ...
+    def set_gains(self, axis: str, kp: float, kd: float) -> None: ...
+    def set_reference(self, axis: str, spec: ReferenceSpec) -> None: ...
+    def set_sensor(self, spec: SensorSpec) -> None: ...
+    def set_disturbances(self, disturbances: list[DisturbanceSpec]) -> None: ...
+    def finish(self, scenario: Scenario, samples: Chunk, status: str) -> Trace: ...
+    def end_message(self, status: str) -> str: ...
+    def result_extra(self) -> dict[str, Any]: ...
+    def snapshot_extra(self, status: str, scenario: Scenario) -> dict[str, Any]: ...
+    def current_trace(self, scenario: Scenario, samples: Chunk, status: str) -> Trace: ...
+    def stability(self, scenario: Scenario, status: str) -> dict[str, Any]: ...
 
 
 SIMULATOR = PlantPolicy("simulator")

@@ -1,24 +1,21 @@
 """Live sessions: a Scenario executed at a real-time pace, changed while it runs.
 
-A :class:`LiveSession` owns the simulator as its plant (policy
-:data:`~app.lab.protocol.SIMULATOR`: every change allowed; the robots are the other plant,
-:class:`~app.lab.robot_session.RobotSession`, with the same interface
-:class:`~app.lab.protocol.LabSession`), the session's current
-configuration (a :class:`~sim.scenario.Scenario`), a rolling window for the
-live plots and the full-rate record of the current run. When a run reaches
-its duration it becomes a Trace, is checked (validation tests) and stored.
-Views (console, REST) only call these methods and read :meth:`snapshot`;
-nothing here computes physics.
+:class:`LiveSession` is the one session class. It owns a plant (:class:`~app.lab.protocol.Plant`:
+the simulator, :class:`~app.lab.plants.sim_plant.SimPlant`, or the robots,
+:class:`~app.lab.plants.robot_plant.RobotPlant`) and the plant's policy, the session's current
+configuration (a :class:`~sim.scenario.Scenario`), a rolling window for the live plots and the
+full-rate record of the current run. Changes go through the policy to the plant; when a run ends
+the plant gives its Trace, which is checked (validation tests) and stored. Views (console, REST)
+only call the methods of :class:`~app.lab.protocol.LabSession` and read :meth:`snapshot`; nothing
+here computes physics.
 
-:class:`SessionManager` creates sessions (with a cap), frees idle ones, and
+:class:`~app.lab.session_manager.SessionManager` creates sessions (with a cap), frees idle ones, and
 ticks every running session from one thread.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
-import secrets
 import threading
 import time
 from collections import deque
@@ -27,25 +24,27 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.lab import heap
-from app.lab.protocol import SIMULATOR, SessionError, merged_gains
+from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
+from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
+from app.lab.run_record import PlotRing, RunRecord, RunWriter
 from app.lab.store import RunStore, StoreError
-from sim.axes import AXES
+from sim.axes import ACTUATORS, AXES
 from sim.metrics import axis_metrics, itae_increment
-from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
-from sim.simulation import Simulation, trace_from_samples
+from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
+from sim.simulation import Simulation
 from sim.trace import Trace
+
+__all__ = ["LIVE_RATE_HZ", "MAX_RUN_S", "PLOT_RATE_HZ", "PLOT_WINDOW_S", "SPEEDS", "TRAIL_POINTS", "LiveSession",
+           "PlotRing", "RunRecord", "RunWriter", "SessionError", "SessionLimitError",
+           "default_scenario"]
 
 log = logging.getLogger("mmlab.sessions")
 
 LIVE_RATE_HZ = 1000.0
-PLOT_RATE_HZ = 50.0
-PLOT_WINDOW_S = 10.0
-MAX_RUN_S = 300.0
 TRAIL_POINTS = 400
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
 
-Status = Literal["ready", "running", "paused", "finished", "diverged"]
+Status = Literal["ready", "running", "paused", "finished", "diverged", "stopped", "faulted", "estopped"]
 
 
 def default_scenario() -> Scenario:
@@ -66,71 +65,20 @@ def default_scenario() -> Scenario:
     })
 
 
-class RunRecord:
-    """Full-rate samples of the current run in fixed-size blocks (no per-chunk
-    Python objects, so a long run does not load the garbage collector, and no
-    array is ever copied to grow, so a tick never stalls on a long run's record)."""
-
-    KEYS = ("t", "y", "r", "rd", "pm", "tau", "u")
-    BLOCK_ROWS = 8192
-    """Rows per block (8.2 s at 1 kHz)."""
-
-    def __init__(self) -> None:
-        self._blocks: list[dict[str, np.ndarray]] = []
-        self.n = 0
-        self.events: list[dict[str, Any]] = []
-
-    def add(self, chunk: dict[str, np.ndarray]) -> None:
-        """Append a chunk; a later chunk's first row repeats the previous end and is skipped."""
-        rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS}
-        m = rows["t"].shape[0]
-        done = 0
-        while done < m:
-            index, used = divmod(self.n, self.BLOCK_ROWS)
-            if index == len(self._blocks):
-                self._blocks.append({k: np.empty((self.BLOCK_ROWS, *v.shape[1:])) for k, v in rows.items()})
-            take = min(m - done, self.BLOCK_ROWS - used)
-            for k, v in rows.items():
-                self._blocks[index][k][used : used + take] = v[done : done + take]
-            done += take
-            self.n += take
-
-    def samples(self) -> dict[str, np.ndarray]:
-        """The recorded samples (copies)."""
-        return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in self.KEYS}
-
-
-class PlotRing:
-    """The last ``capacity`` rows of the live plots in one preallocated array."""
-
-    def __init__(self, capacity: int, width: int) -> None:
-        self._rows = np.zeros((capacity, width))
-        self._next = 0
-        self.count = 0
-
-    def append(self, row: np.ndarray) -> None:
-        self._rows[self._next] = row
-        self._next = (self._next + 1) % self._rows.shape[0]
-        self.count = min(self.count + 1, self._rows.shape[0])
-
-    def window(self) -> np.ndarray:
-        """The rows, oldest first (a copy)."""
-        if self.count < self._rows.shape[0]:
-            return self._rows[: self.count].copy()
-        return np.concatenate((self._rows[self._next :], self._rows[: self._next]))
-
-
 class LiveSession:
-    """One student's (or script's) robot: configuration, simulation, live data."""
+    """One student's (or script's) robot: configuration, plant, live data.
 
-    policy = SIMULATOR
-    """What the simulator allows: everything."""
-    actions_block = False
-    """Its actions never wait on I/O (all in memory, well under a millisecond): the API may run them
-    on its event loop."""
+    Args:
+        plant: what the session drives; the simulator unless given.
+    """
 
     def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,
-                 owner: str = "student", writer: RunWriter | None = None) -> None:
+                 owner: str = "student", writer: RunWriter | None = None, plant: Plant | None = None) -> None:
+        self.plant: Plant = plant if plant is not None else SimPlant()
+        self.policy = self.plant.policy
+        """What the plant allows."""
+        self.actions_block = self.plant.actions_block
+        """Whether its actions may wait on I/O (the API then runs them in worker threads, never on its event loop)."""
         self.id = session_id
         self.writer = writer
         self._save_inline = False
@@ -145,8 +93,9 @@ class LiveSession:
         self.test_name: str | None = None
         self.results: list[dict[str, Any]] = []
         self.message = ""
-        self._due = 0.0
         self.lag = 0.0
+        self.status: Status = "ready"
+        self._refresh_pending = False
         self._on_finish: list[Callable[[LiveSession, dict[str, Any]], None]] = []
         self.load(scenario or default_scenario())
 
@@ -156,26 +105,32 @@ class LiveSession:
         with self.lock:
             if scenario.timing.duration > MAX_RUN_S:
                 raise SessionError(f"timing.duration: a live run lasts at most {MAX_RUN_S:.0f} s")
+            scenario = self.plant.prepare(scenario, test_name, self.status == "running")
             self.scenario = scenario
             self.test_name = test_name
             self.reset()
 
     def reset(self) -> None:
-        """Back to the initial state of the current configuration; nothing runs."""
+        """Back to the initial state of the current configuration; nothing runs (a run on the robots
+        is stopped and stored; after a fault or an e-stop they are reconnected)."""
         with self.lock:
-            self.sim = Simulation(self.scenario)
-            self.status: Status = "ready"
+            if self.status == "running":
+                self.pause()
+            status, message = self.plant.reset(self.scenario, self.status)
+            self.status = status
+            if message is not None:
+                self.message = message
             self.record = RunRecord()
             n = len(self.axes)
-            self._plot = PlotRing(int(PLOT_WINDOW_S * PLOT_RATE_HZ), 1 + 4 * n)
+            self._plot = PlotRing(self.plant.plot_rows, 1 + 4 * n)
             self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
             self._itae = np.zeros(n)
             self._last_sample: dict[str, np.ndarray] | None = None
             self._plot_next = 0.0
-            self._due = 0.0
             self.lag = 0.0
-            first = self.sim.advance(0)
-            self._ingest(first)
+            first = self.plant.first()
+            if first is not None:
+                self._ingest(first)
             self._touch()
 
     @property
@@ -184,12 +139,23 @@ class LiveSession:
 
     @property
     def t(self) -> float:
-        """Run time of the simulator, s."""
-        return float(self.sim.t)
+        """Run time of the last sample, s."""
+        return float(self.plant.t)
 
-    def _touch(self) -> None:
+    @property
+    def t_fail(self) -> float | None:
+        return self.plant.t_fail
+
+    @property
+    def sim(self) -> Simulation:
+        """The simulator (a session on the simulator only)."""
+        return self.plant.sim  # type: ignore[attr-defined]
+
+    def _touch(self, refresh_views: bool = False) -> None:
         self.version += 1
         self.last_active = time.time()
+        if refresh_views:
+            self._refresh_pending = True
 
     def _update_scenario(self, **changes: Any) -> None:
         data = self.scenario.model_dump()
@@ -197,21 +163,25 @@ class LiveSession:
         self.scenario = Scenario.model_validate(data)
 
     def set_controller(self, kind: str) -> None:
-        """Switch controller kind from the next control period on."""
+        """Switch controller kind from the next control period on (on the robots a change of family,
+        PD <-> CTP, loads that family's hardware gains)."""
         with self.lock:
-            spec = ControllerSpec.model_validate({**self.scenario.controller.model_dump(), "kind": kind})
+            spec, note = self.plant.controller_for(self.scenario, kind)
             self._update_scenario(controller=spec.model_dump())
-            self.sim.set_controller(self.scenario.controller)
+            self.plant.set_controller(self.scenario.controller)
             self._event("controller", controller=kind)
-            self._touch()
+            if note:
+                self.message = note
+            self._touch(refresh_views=bool(note))
 
     def set_gains(self, gains: dict[str, Gains | dict[str, float]]) -> None:
-        """Change gains of some axes (validated; unknown axes refused)."""
+        """Change gains of some axes (validated; unknown axes refused, and gains the plant's loop cannot hold)."""
         with self.lock:
             parsed, controller = merged_gains(self.scenario, self.axes, gains)
+            self.policy.check_gains(self.scenario.controller.kind, parsed)
             self._update_scenario(controller=controller)
             for a, g in parsed.items():
-                self.sim.set_gains(a, g.kp, g.kd)
+                self.plant.set_gains(a, g.kp, g.kd)
             self._event("gains", gains={a: g.model_dump() for a, g in parsed.items()})
             self._touch()
 
@@ -223,20 +193,26 @@ class LiveSession:
             refs = {a: r.model_dump() for a, r in self.scenario.reference.items()}
             refs[axis] = spec.model_dump()
             self._update_scenario(reference=refs)
-            self.sim.set_reference(axis, spec)
+            self.plant.set_reference(axis, spec)
             self._event("reference", axis=axis, spec=spec.model_dump())
             self._touch()
 
     def set_sensor(self, spec: SensorSpec) -> None:
         """Switch sensors (ideal / encoder with noise counts) from the next sample on."""
+        if not self.policy.sensor_changes:
+            self.policy.refuse("sensor")
         with self.lock:
             self._update_scenario(sensor=spec.model_dump())
-            self.sim.set_sensor(self.scenario.sensor)
+            self.plant.set_sensor(self.scenario.sensor)
             self._event("sensor", spec=spec.model_dump())
             self._touch()
 
     def set_speed(self, speed: float) -> None:
         """Simulated seconds per wall second (0.25 to 4)."""
+        if self.policy.real_time_only:
+            if speed != 1.0:
+                self.policy.refuse("speed")
+            return
         if not (isinstance(speed, int | float) and 0.25 <= float(speed) <= 4.0):
             raise SessionError("speed: must be between 0.25 and 4 (times real time)")
         with self.lock:
@@ -245,33 +221,45 @@ class LiveSession:
 
     def apply_disturbance(self, spec: DisturbanceSpec, start_in: float = 0.0) -> DisturbanceSpec:
         """Add a pulse starting ``start_in`` s from now; its [t0, t1) is shifted to run time."""
+        if not self.policy.disturbances:
+            self.policy.refuse("disturbances")
         if not (isinstance(start_in, int | float) and 0.0 <= float(start_in) <= MAX_RUN_S):
             raise SessionError(f"start_in: a pulse starts between now (0) and {MAX_RUN_S:.0f} s from now, not {start_in!r} s")
         with self.lock:
             width = spec.t1 - spec.t0
-            t0 = self.sim.t + float(start_in)
+            t0 = self.plant.t + float(start_in)
             placed = DisturbanceSpec.model_validate({**spec.model_dump(), "t0": t0, "t1": t0 + width})
             check = Scenario.model_validate({**self.scenario.model_dump(), "disturbances": [placed.model_dump()],
                                              "timing": {**self.scenario.timing.model_dump(), "duration": max(
                                                  self.scenario.timing.duration, t0 + width + 1.0)}})
             del check
-            self.sim.set_disturbances([*self.sim.disturbances, placed])
+            self.plant.set_disturbances([*self.plant.disturbances, placed])
             self._event("disturbance", spec=placed.model_dump())
             self._touch()
             return placed
 
     # ----- running ------------------------------------------------------
     def run(self) -> None:
-        """Start or resume."""
+        """Start or resume (on the robots: start a run from where they stand)."""
         with self.lock:
-            if self.status in ("finished", "diverged"):
-                raise SessionError(f"the run has {self.status}; reset the session to run again")
+            if self.status in self.plant.ended:
+                raise SessionError(f"the run has {'been ' if self.status == 'stopped' else ''}{self.status}; "
+                                   "reset the session to run again")
+            if self.status != "running":
+                note = self.plant.start(self.scenario)
+                if note:
+                    self.message = note
             self.status = "running"
             self._touch()
 
     def pause(self) -> None:
+        """Pause; on the robots stop the run (base stopped, arm frozen; it ends, reset to run again)."""
         with self.lock:
-            if self.status == "running":
+            if self.status != "running":
+                return
+            if self.plant.halt():
+                self._collect(0.0)
+            else:
                 self.status = "paused"
                 self._touch()
 
@@ -286,24 +274,26 @@ class LiveSession:
         when it has one, so a slow or locked store does not hold up the
         manager's other sessions (:meth:`advance_now` saves before it returns)."""
         with self.lock:
+            if self._refresh_pending:
+                self._refresh_pending = False
+                self.version += 1
             if self.status != "running":
                 return
-            dt = self.sim.dt
-            self._due += wall_dt * self.speed
-            remaining = self.scenario.timing.n_steps - self.sim.step_index
-            n = min(int(self._due / dt + 1e-9), remaining)
-            if n > 0:
-                self._due -= n * dt
-                chunk = self.sim.advance(n)
-                self._ingest(chunk)
-            self.lag = max(0.0, self._due - dt) / max(self.speed, 1e-9)
-            if self.sim.status != "running":
-                self._finish("diverged")
-            elif self.sim.step_index >= self.scenario.timing.n_steps:
-                self._finish("finished")
+            self._collect(wall_dt)
+
+    def _collect(self, wall_dt: float) -> None:
+        """The plant's new samples after ``wall_dt`` wall seconds; when its run has ended, the result."""
+        chunk, ended = self.plant.advance(wall_dt, self.speed, self.scenario)
+        if chunk is not None:
+            self._ingest(chunk)
+        self.lag = self.plant.lag
+        if ended is not None:
+            self._finish(ended)
 
     def advance_now(self, seconds: float) -> None:
         """Run ``seconds`` of simulated time at once (scripts and tests)."""
+        if self.policy.real_time_only:
+            self.policy.refuse("advance")
         with self.lock:
             if self.status in ("finished", "diverged"):
                 raise SessionError(f"the run has {self.status}; reset the session first")
@@ -344,15 +334,13 @@ class LiveSession:
         self._last_sample = {k: v[-1] for k, v in chunk.items()}
 
     def _event(self, kind: str, **data: Any) -> None:
-        self.record.events.append({"t": float(self.sim.t), "kind": kind, **data})
+        self.record.events.append({"t": float(self.plant.t), "kind": kind, **data})
 
     def _finish(self, status: str) -> None:
-        self.status = "diverged" if status == "diverged" else "finished"
-        samples = self.record.samples()
-        trace = trace_from_samples(self.scenario, samples, "diverged" if status == "diverged" else "finished",
-                                   self.sim.t_fail, 0.0)
+        self.status = status  # type: ignore[assignment]
+        trace = self.plant.finish(self.scenario, self.record.samples(), status)
+        self.message = self.plant.end_message(status)
         result = self._result(trace)
-        self.message = f"run {self.status}" + (f" at t = {self.sim.t_fail:.3f} s" if self.sim.t_fail is not None else "")
         self.results.append(result)
         events = list(self.record.events)
         if self.store is not None and self.writer is not None and not self._save_inline:
@@ -363,7 +351,7 @@ class LiveSession:
     def _save(self, trace: Trace, events: list[dict[str, Any]], result: dict[str, Any]) -> None:
         """Store the finished run (its id goes into ``result``), then tell the on_finish callbacks."""
         run_id, problem = None, ""
-        if self.store is not None:
+        if self.store is not None and trace.t.size:
             try:
                 run_id = self.store.add(trace, self.id, events)
             except StoreError as exc:
@@ -373,20 +361,24 @@ class LiveSession:
             self.message += problem
             self._touch()
         for cb in list(self._on_finish):
-            cb(self, result)
+            try:
+                cb(self, result)
+            except Exception:
+                log.exception("on_finish callback failed")
 
     def _result(self, trace: Trace) -> dict[str, Any]:
-        metrics = {a: axis_metrics(trace.t, trace.position[:, i], trace.reference[:, i]) for i, a in enumerate(trace.axes)}
+        metrics = ({a: axis_metrics(trace.t, trace.position[:, i], trace.reference[:, i]) for i, a in enumerate(trace.axes)}
+                   if trace.t.size >= 2 else {})
         result: dict[str, Any] = {
-            "name": self.test_name or self.scenario.name, "status": trace.status, "t_fail": trace.t_fail,
+            "name": self.test_name or self.scenario.name, "status": self.status, "t_fail": trace.t_fail,
             "controller": self.scenario.controller.kind,
             "gains": {a: g.model_dump() for a, g in self.scenario.controller.gains.items()},
-            "metrics": metrics, "run_id": None,
+            "metrics": metrics, "run_id": None, **self.plant.result_extra(),
         }
         if self.test_name:
             from experiments.validation import get_test
 
-            checks, numbers = get_test(self.test_name).check(trace, self.sim.params)
+            checks, numbers = get_test(self.test_name).check(trace, self.plant.params)  # type: ignore[attr-defined]
             result["test"] = {"passed": trace.status == "finished" and all(c.passed for c in checks),
                               "numbers": numbers, "checks": [c.as_dict() for c in checks]}
         return result
@@ -395,6 +387,8 @@ class LiveSession:
         """Load one of the thesis's validation tests and run it live."""
         from experiments.validation import get_test
 
+        if not self.policy.model_checks:
+            self.policy.refuse("model_checks")
         try:
             test = get_test(name)
         except KeyError as exc:
@@ -405,25 +399,34 @@ class LiveSession:
 
     # ----- views --------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
-        """Everything a view shows, as plain numbers (SI, radians)."""
+        """Everything a view shows, as plain numbers (SI, radians); on the robots also ``hardware``:
+        holder, fault, loop."""
         with self.lock:
-            last = self._last_sample
             nv = len(self.axes)
-            y = last["y"] if last is not None else np.zeros(2 * nv)
-            pos = y[:nv]
-            xy = y[2 * nv : 2 * nv + 2] if y.shape[0] > 2 * nv else np.zeros(2)
-            ref = last["r"] if last is not None else np.zeros(nv)
-            active = [d.model_dump() for d in self.sim.disturbances if d.t0 <= self.sim.t < d.t1]
+            last = self._last_sample
+            if last is not None:
+                y = last["y"]
+                pos, vel, ref = y[:nv], y[nv : 2 * nv], last["r"]
+                xy = y[2 * nv : 2 * nv + 2] if y.shape[0] > 2 * nv else np.zeros(2)
+                measured, actuator, force = last["pm"], last["u"], last["tau"]
+            else:  # the robots before their first sample: where the scenario starts
+                init = self.scenario.initial.positions
+                pos = np.array([init.get(a, 0.0) for a in self.axes])
+                vel, ref = np.zeros(nv), pos.copy()
+                xy = np.array([self.scenario.initial.x, self.scenario.initial.y])
+                measured, actuator, force = pos, np.zeros(len(ACTUATORS[self.scenario.model])), np.zeros(nv)
+            t = self.t
+            active = [d.model_dump() for d in self.plant.disturbances if d.t0 <= t < d.t1]
             return {
-                "id": self.id, "status": self.status, "t": float(self.sim.t), "duration": self.scenario.timing.duration,
+                "id": self.id, "status": self.status, "t": t, "duration": self.scenario.timing.duration,
                 "model": self.scenario.model, "axes": list(self.axes), "speed": self.speed, "lag": self.lag,
-                "position": pos.tolist(), "velocity": y[nv : 2 * nv].tolist(), "reference": ref.tolist(),
-                "base_xy": xy.tolist(), "measured": (last["pm"] if last is not None else pos).tolist(),
-                "actuator": (last["u"] if last is not None else np.zeros(0)).tolist(),
-                "generalized_force": (last["tau"] if last is not None else np.zeros(nv)).tolist(),
-                "itae": self._itae.tolist(), "active_disturbances": active, "test": self.test_name,
+                "position": np.asarray(pos).tolist(), "velocity": np.asarray(vel).tolist(),
+                "reference": np.asarray(ref).tolist(), "base_xy": np.asarray(xy).tolist(),
+                "measured": np.asarray(measured).tolist(), "actuator": np.asarray(actuator).tolist(),
+                "generalized_force": np.asarray(force).tolist(), "itae": self._itae.tolist(),
+                "active_disturbances": active, "test": self.test_name,
                 "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,
-                "trail": list(self._trail),
+                "trail": list(self._trail), **self.plant.snapshot_extra(self.status, self.scenario),
             }
 
     def plot_window(self) -> np.ndarray:
@@ -432,179 +435,23 @@ class LiveSession:
             return self._plot.window()
 
     def current_trace(self) -> Trace:
-        """The run so far as a Trace (for downloads)."""
+        """The run so far (or, on the robots, the last run) as a Trace (for downloads)."""
         with self.lock:
-            return trace_from_samples(self.scenario, self.record.samples(), self.status, self.sim.t_fail, 0.0)
+            return self.plant.current_trace(self.scenario, self.record.samples(), self.status)
 
     def stability(self) -> dict[str, Any]:
-        """Will the discrete loop hold the current gains? :func:`sim.stability.discrete_loop_stability`
-        linearised at the current configuration; not applicable to continuous control or no controller."""
-        from sim.stability import discrete_loop_stability
-
+        """Will the plant's loop hold the current gains? On the simulator
+        :func:`sim.stability.discrete_loop_stability` linearised at the current configuration (not
+        applicable to continuous control or no controller); on the robots
+        :func:`~sim.plants.robot_gains.hardware_loop_radius`."""
         with self.lock:
-            kind = self.scenario.controller.kind
-            timing = self.scenario.timing
-            out: dict[str, Any] = {"controller": kind, "control": timing.control, "rate_hz": timing.rate_hz,
-                                   "applicable": False, "stable": None, "spectral_radius": None}
-            if kind == "none":
-                return {**out, "message": "no feedback controller: nothing to check"}
-            if timing.control == "continuous":
-                return {**out, "message": "continuous control: the controller runs inside the integrator, no discrete-loop limit"}
-            nv = len(self.axes)
-            y = self.sim.y.copy()
-            q0 = np.concatenate((y[2 * nv : 2 * nv + 2], y[1:nv])) if "base_linear" in self.axes else y[:nv]
-            if not np.all(np.isfinite(q0)):
-                return {**out, "message": f"the run has {self.status} (the state is not finite): reset the session first"}
-            kp, kd = self.sim.ctrl.kp.copy(), self.sim.ctrl.kd.copy()
-            model, dt, encoder = self.sim.model, self.sim.dt, self.scenario.sensor.kind == "encoder"
-        report = discrete_loop_stability(model, q0, kp, kd, dt, "pd" if kind == "pd" else "ctp", encoder)
-        return {**out, "applicable": True, "stable": report.stable, "spectral_radius": report.spectral_radius,
-                "message": report.message()}
+            return self.plant.stability(self.scenario, self.status)
 
 
-class RunWriter:
-    """Saves finished runs from its own thread, in the order they finished."""
+def __getattr__(name: str) -> Any:
+    """``SessionManager`` from :mod:`app.lab.session_manager` (which imports this module)."""
+    if name == "SessionManager":
+        from app.lab.session_manager import SessionManager
 
-    def __init__(self) -> None:
-        self._queue: queue.Queue[Callable[[], None]] = queue.Queue()
-        self._thread = threading.Thread(target=self._loop, name="mmlab-run-writer", daemon=True)
-        self._thread.start()
-
-    def submit(self, job: Callable[[], None]) -> None:
-        self._queue.put(job)
-
-    def _loop(self) -> None:
-        while True:
-            job = self._queue.get()
-            try:
-                job()
-            except Exception:  # a failed save is reported by the job itself; never stop the writer
-                log.exception("saving a finished run failed")
-
-    def flush(self, timeout: float = 10.0) -> bool:
-        """Wait until what was queued so far is saved (False on timeout)."""
-        done = threading.Event()
-        self._queue.put(done.set)
-        return done.wait(timeout)
-
-
-class SessionLimitError(SessionError):
-    """No room for another session."""
-
-
-class SessionManager:
-    """Creates, finds and frees sessions; ticks the running ones from one thread."""
-
-    def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
-                 tick_hz: float = 100.0) -> None:
-        self.store = store
-        self.max_sessions = max_sessions
-        self.idle_timeout = idle_timeout
-        self.tick_hz = tick_hz
-        self._sessions: dict[str, LiveSession] = {}
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._writer = RunWriter()
-        self._building = 0
-        self.max_lag = 0.0
-
-    def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
-        """A new session; its place is reserved under the lock and it is built outside it (the first
-        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop)."""
-        with self._lock:
-            self._reap_locked()
-            if len(self._sessions) + self._building >= self.max_sessions:
-                raise SessionLimitError(
-                    f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
-            self._building += 1
-        try:
-            sid = secrets.token_hex(6)
-            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
-        except BaseException:
-            with self._lock:
-                self._building -= 1
-            raise
-        with self._lock:
-            self._building -= 1
-            self._sessions[sid] = session
-        heap.settle()
-        return session
-
-    def get(self, session_id: str) -> LiveSession | None:
-        with self._lock:
-            return self._sessions.get(session_id)
-
-    def frames(self, wanted: list[tuple[LiveSession, bool]]) -> list[tuple[bool, dict[str, Any], np.ndarray | None]]:
-        """What views draw of sessions each frame: for each (session, plots), (still managed here, its
-        snapshot, its plot window when ``plots``)."""
-        return [(self.get(s.id) is not None, s.snapshot(), s.plot_window() if plots else None) for s, plots in wanted]
-
-    def list(self) -> list[LiveSession]:
-        with self._lock:
-            return list(self._sessions.values())
-
-    def delete(self, session_id: str) -> bool:
-        with self._lock:
-            gone = self._sessions.pop(session_id, None) is not None
-        if gone:
-            heap.released()
-        return gone
-
-    def replace(self, session: Any) -> bool:
-        """Put ``session`` where the session with its id is (e.g. the same session on the robots); False if gone."""
-        with self._lock:
-            if session.id not in self._sessions:
-                return False
-            self._sessions[session.id] = session
-            return True
-
-    def _reap_locked(self) -> None:
-        now = time.time()
-        for sid, s in list(self._sessions.items()):
-            if now - s.last_active > self.idle_timeout:
-                del self._sessions[sid]
-                heap.released()
-
-    def start(self) -> None:
-        """Start the tick thread."""
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._loop, name="mmlab-sessions", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop ticking and save the runs that have finished."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        self._writer.flush()
-
-    def _loop(self) -> None:
-        period = 1.0 / self.tick_hz
-        last = time.perf_counter()
-        reap_at = time.time() + 60.0
-        compact_at = time.time() + 5.0
-        while not self._stop.is_set():
-            now = time.perf_counter()
-            wall_dt = min(now - last, 0.25)
-            last = now
-            for s in self.list():
-                try:
-                    s.tick(wall_dt)
-                except Exception as exc:  # a broken session must not stop the others
-                    with s.lock:
-                        s.status = "paused"
-                        s.message = f"stopped: {type(exc).__name__}: {exc}"
-                self.max_lag = max(self.max_lag, s.lag)
-            if time.time() > reap_at:
-                with self._lock:
-                    self._reap_locked()
-                reap_at = time.time() + 60.0
-            if time.time() > compact_at:
-                if not any(s.status == "running" for s in self.list()):
-                    heap.compact()  # a full collection only while no session runs
-                compact_at = time.time() + 5.0
-            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
+        return SessionManager
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,94 @@
+"""The record of a live run: its full-rate samples (:class:`RunRecord`), the live plots' window
+(:class:`PlotRing`) and the thread that saves finished runs (:class:`RunWriter`)."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("mmlab.sessions")
+
+
+class RunRecord:
+    """Full-rate samples of the current run in fixed-size blocks (no per-chunk
+    Python objects, so a long run does not load the garbage collector, and no
+    array is ever copied to grow, so a tick never stalls on a long run's record)."""
+
+    KEYS = ("t", "y", "r", "rd", "pm", "tau", "u")
+    BLOCK_ROWS = 8192
+    """Rows per block (8.2 s at 1 kHz)."""
+
+    def __init__(self) -> None:
+        self._blocks: list[dict[str, np.ndarray]] = []
+        self.n = 0
+        self.events: list[dict[str, Any]] = []
+
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
+        """Append a chunk; a later chunk's first row repeats the previous end and is skipped."""
+        rows = {k: chunk[k][1:] if self.n else chunk[k] for k in self.KEYS}
+        m = rows["t"].shape[0]
+        done = 0
+        while done < m:
+            index, used = divmod(self.n, self.BLOCK_ROWS)
+            if index == len(self._blocks):
+                self._blocks.append({k: np.empty((self.BLOCK_ROWS, *v.shape[1:])) for k, v in rows.items()})
+            take = min(m - done, self.BLOCK_ROWS - used)
+            for k, v in rows.items():
+                self._blocks[index][k][used : used + take] = v[done : done + take]
+            done += take
+            self.n += take
+
+    def samples(self) -> dict[str, np.ndarray]:
+        """The recorded samples (copies)."""
+        return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in self.KEYS}
+
+
+class PlotRing:
+    """The last ``capacity`` rows of the live plots in one preallocated array."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self._rows = np.zeros((capacity, width))
+        self._next = 0
+        self.count = 0
+
+    def append(self, row: np.ndarray) -> None:
+        self._rows[self._next] = row
+        self._next = (self._next + 1) % self._rows.shape[0]
+        self.count = min(self.count + 1, self._rows.shape[0])
+
+    def window(self) -> np.ndarray:
+        """The rows, oldest first (a copy)."""
+        if self.count < self._rows.shape[0]:
+            return self._rows[: self.count].copy()
+        return np.concatenate((self._rows[self._next :], self._rows[: self._next]))
+
+
+class RunWriter:
+    """Saves finished runs from its own thread, in the order they finished."""
+
+    def __init__(self) -> None:
+        self._queue: queue.Queue[Callable[[], None]] = queue.Queue()
+        self._thread = threading.Thread(target=self._loop, name="mmlab-run-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        self._queue.put(job)
+
+    def _loop(self) -> None:
+        while True:
+            job = self._queue.get()
+            try:
+                job()
+            except Exception:  # a failed save is reported by the job itself; never stop the writer
+                log.exception("saving a finished run failed")
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until what was queued so far is saved (False on timeout)."""
+        done = threading.Event()
+        self._queue.put(done.set)
+        return done.wait(timeout)
