@@ -1,15 +1,19 @@
-"""The record of a live run: its full-rate samples (:class:`RunRecord`), the live plots' window
-(:class:`PlotRing`) and the thread that saves finished runs (:class:`RunWriter`)."""
+"""The record of a live run: its full-rate samples (:class:`RunRecord`), what the live views draw
+of it (:class:`LiveView`, with the plots' window :class:`PlotRing`) and the thread that saves
+finished runs (:class:`RunWriter`)."""
 
 from __future__ import annotations
 
 import logging
 import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from sim.metrics import itae_increment
 
 log = logging.getLogger("mmlab.sessions")
 
@@ -92,3 +96,43 @@ class RunWriter:
         done = threading.Event()
         self._queue.put(done.set)
         return done.wait(timeout)
+
+
+class LiveView:
+    """What the live views draw of the current run: the plots' window (rows: t, positions,
+    references, errors, running ITAE; decimated to ``plot_rate_hz``), the running ITAE per axis, the
+    base's trail (x, y in m) and the last sample."""
+
+    def __init__(self, axes: tuple[str, ...], plot_rows: int, plot_rate_hz: float, trail_points: int) -> None:
+        self.axes = axes
+        n = len(axes)
+        self.plot = PlotRing(plot_rows, 1 + 4 * n)
+        self.trail: deque[tuple[float, float]] = deque(maxlen=trail_points)
+        self.itae = np.zeros(n)
+        self.last: dict[str, np.ndarray] | None = None
+        self._plot_next = 0.0
+        self._plot_step = 1.0 / plot_rate_hz
+
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
+        """Take a chunk (a later chunk's first row repeats the previous end)."""
+        nv = len(self.axes)
+        t = chunk["t"]
+        y = chunk["y"]
+        err = chunk["r"] - y[:, :nv]
+        self.itae += itae_increment(t, err)  # a later chunk's first row repeats the previous end
+        # decimated plot window: [t, pos(nv), ref(nv), err(nv), itae(nv)] (itae at the chunk end)
+        step = self._plot_step
+        idx = np.flatnonzero(t >= self._plot_next - 1e-12)
+        if idx.size:
+            picks = [idx[0]]
+            for i in idx[1:]:
+                if t[i] >= t[picks[-1]] + step - 1e-12:
+                    picks.append(i)
+            for i in picks:
+                self.plot.append(np.concatenate(([t[i]], y[i, :nv], chunk["r"][i], err[i], self.itae)))
+            self._plot_next = float(t[picks[-1]]) + step
+        if "base_linear" in self.axes:
+            xy = y[-1, 2 * nv : 2 * nv + 2]
+            if not self.trail or np.hypot(xy[0] - self.trail[-1][0], xy[1] - self.trail[-1][1]) > 0.01:
+                self.trail.append((float(xy[0]), float(xy[1])))
+        self.last = {k: v[-1] for k, v in chunk.items()}

@@ -18,7 +18,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -26,10 +25,10 @@ import numpy as np
 
 from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
 from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
-from app.lab.run_record import PlotRing, RunRecord, RunWriter
+from app.lab.run_record import LiveView, PlotRing, RunRecord, RunWriter
 from app.lab.store import RunStore, StoreError
 from sim.axes import ACTUATORS, AXES
-from sim.metrics import axis_metrics, itae_increment
+from sim.metrics import axis_metrics
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation
 from sim.trace import Trace
@@ -121,12 +120,7 @@ class LiveSession:
             if message is not None:
                 self.message = message
             self.record = RunRecord()
-            n = len(self.axes)
-            self._plot = PlotRing(self.plant.plot_rows, 1 + 4 * n)
-            self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
-            self._itae = np.zeros(n)
-            self._last_sample: dict[str, np.ndarray] | None = None
-            self._plot_next = 0.0
+            self.view = LiveView(self.axes, self.plant.plot_rows, PLOT_RATE_HZ, TRAIL_POINTS)
             self.lag = 0.0
             first = self.plant.first()
             if first is not None:
@@ -311,27 +305,7 @@ class LiveSession:
         if chunk["t"].size == 0:
             return
         self.record.add(chunk)
-        nv = len(self.axes)
-        t = chunk["t"]
-        y = chunk["y"]
-        err = chunk["r"] - y[:, :nv]
-        self._itae += itae_increment(t, err)  # a later chunk's first row repeats the previous end
-        # decimated plot window: [t, pos(nv), ref(nv), err(nv), itae(nv)] (itae at the chunk end)
-        step = 1.0 / PLOT_RATE_HZ
-        idx = np.flatnonzero(t >= self._plot_next - 1e-12)
-        if idx.size:
-            picks = [idx[0]]
-            for i in idx[1:]:
-                if t[i] >= t[picks[-1]] + step - 1e-12:
-                    picks.append(i)
-            for i in picks:
-                self._plot.append(np.concatenate(([t[i]], y[i, :nv], chunk["r"][i], err[i], self._itae)))
-            self._plot_next = float(t[picks[-1]]) + step
-        if "base_linear" in self.axes:
-            xy = y[-1, 2 * nv : 2 * nv + 2]
-            if not self._trail or np.hypot(xy[0] - self._trail[-1][0], xy[1] - self._trail[-1][1]) > 0.01:
-                self._trail.append((float(xy[0]), float(xy[1])))
-        self._last_sample = {k: v[-1] for k, v in chunk.items()}
+        self.view.add(chunk)
 
     def _event(self, kind: str, **data: Any) -> None:
         self.record.events.append({"t": float(self.plant.t), "kind": kind, **data})
@@ -403,7 +377,7 @@ class LiveSession:
         holder, fault, loop."""
         with self.lock:
             nv = len(self.axes)
-            last = self._last_sample
+            last = self.view.last
             if last is not None:
                 y = last["y"]
                 pos, vel, ref = y[:nv], y[nv : 2 * nv], last["r"]
@@ -423,16 +397,16 @@ class LiveSession:
                 "position": np.asarray(pos).tolist(), "velocity": np.asarray(vel).tolist(),
                 "reference": np.asarray(ref).tolist(), "base_xy": np.asarray(xy).tolist(),
                 "measured": np.asarray(measured).tolist(), "actuator": np.asarray(actuator).tolist(),
-                "generalized_force": np.asarray(force).tolist(), "itae": self._itae.tolist(),
+                "generalized_force": np.asarray(force).tolist(), "itae": self.view.itae.tolist(),
                 "active_disturbances": active, "test": self.test_name,
                 "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,
-                "trail": list(self._trail), **self.plant.snapshot_extra(self.status, self.scenario),
+                "trail": list(self.view.trail), **self.plant.snapshot_extra(self.status, self.scenario),
             }
 
     def plot_window(self) -> np.ndarray:
         """Rolling window (rows: t, positions, references, errors, running ITAE)."""
         with self.lock:
-            return self._plot.window()
+            return self.view.plot.window()
 
     def current_trace(self) -> Trace:
         """The run so far (or, on the robots, the last run) as a Trace (for downloads)."""

@@ -47,3 +47,62 @@ def test_the_robots_policy_refuses_what_the_simulator_allows() -> None:
         robots.check_gains("pd", {"waist": Gains(kp=500.0, kd=0.0)})
     robots.check_gains("pd", {"waist": Gains(kp=3.0, kd=0.3)})  # the robots' own defaults hold
     SIMULATOR.check_gains("pd", {"waist": Gains(kp=500.0, kd=0.0)})
+
+
+def test_one_session_class_drives_both_plants_and_each_plant_has_the_whole_plant_protocol() -> None:
+    from app.lab.plants.robot_plant import RobotPlant
+    from app.lab.plants.sim_plant import SimPlant
+    from app.lab.protocol import Plant
+
+    assert issubclass(RobotSession, LiveSession)
+    shared = {n for n, v in vars(LiveSession).items() if callable(v) and not n.startswith("__")}
+    assert not shared & set(vars(RobotSession)) - {"__init__"}, "the robots' session overrides no shared method"
+    wanted = {n for n, v in vars(Plant).items() if callable(v) and not n.startswith("_")} | set(Plant.__annotations__)
+    plant = SimPlant()
+    plant.reset(LiveSession("s", "x").scenario, "ready")
+    for cls, obj in ((SimPlant, plant), (RobotPlant, RobotPlant(_FakeRobots([]), 25.0, "session:s"))):
+        missing = {n for n in wanted if not hasattr(obj, n)}
+        assert not missing, f"{cls.__name__} lacks {sorted(missing)}"
+
+
+class _FakeLoop:
+    """A robots' loop that has finished a run of given samples (t, error on one axis)."""
+
+    def __init__(self, rows: list[tuple[float, float]]) -> None:
+        self.rows, self.running, self.status, self.fault = rows, False, "finished", None
+
+    def chunk(self, start: int) -> dict:
+        import numpy as np
+
+        rows = self.rows[start:]
+        t = np.array([r[0] for r in rows])
+        e = np.array([[r[1]] for r in rows])
+        zeros = np.zeros((len(rows), 1))
+        return {"t": t, "y": np.hstack((zeros, zeros)), "r": e, "rd": zeros, "pm": zeros, "tau": zeros, "u": zeros}
+
+
+class _FakeRobots:
+    def __init__(self, rows: list[tuple[float, float]]) -> None:
+        self.backend = _FakeLoop(rows)
+
+
+def test_the_robot_plant_joins_its_chunks_so_the_running_itae_is_the_integral_of_t_times_the_error() -> None:
+    from app.lab.plants.robot_plant import RobotPlant
+    from app.lab.run_record import LiveView, RunRecord
+
+    rows = [(0.04 * k, 1.0) for k in range(51)]  # e = 1 on [0, 2] s: ITAE = int t dt = 2 (trapezoid exact)
+    robots = _FakeRobots(rows[:20])
+    plant = RobotPlant(robots, 25.0, "session:s")
+    plant._active = True
+    view, record = LiveView(("waist",), plant.plot_rows, 50.0, 10), RunRecord()
+    robots.backend.running = True
+    for upto in (20, 37, 51):  # the loop's samples arrive in three reads
+        robots.backend.rows = rows[:upto]
+        robots.backend.running = upto < 51
+        chunk, ended = plant.advance(0.0, 1.0, None)
+        record.add(chunk)
+        view.add(chunk)
+    assert ended == "finished" and plant.t == pytest.approx(2.0)
+    assert view.itae[0] == pytest.approx(2.0, rel=1e-12)
+    assert record.n == 51 and list(record.samples()["t"]) == [r[0] for r in rows]
+    assert view.plot.count == 51  # every 25 Hz sample is a plot row (below the plots' 50 Hz)

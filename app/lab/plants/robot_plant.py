@@ -240,10 +240,9 @@ class RobotPlant:
     def halt(self) -> bool:
         """Stop the run: base stopped, arm frozen (the run ends; the next :meth:`advance` collects it)."""
         b = self.backend()
-        if b is None:
-            return False
-        b.stop()
-        b.wait(2.0)
+        if b is not None:
+            b.stop()
+            b.wait(2.0)
         return True
 
     def advance(self, wall_dt: float, speed: float, scenario: Scenario) -> tuple[Chunk | None, str | None]:
