@@ -239,7 +239,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
     app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
-                log_level=args.log_level)
+                log_level=args.log_level, timeout_graceful_shutdown=settings.shutdown_timeout)
     return 0
 
 

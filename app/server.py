@@ -11,6 +11,11 @@ console, jobs, sessions, viser. Run it with one uvicorn worker and no reload
 
 Settings come from ``MMLAB_*`` environment variables (see :class:`Settings`).
 
+Blocking requests run in a bounded pool of their own (:class:`~app.lab.admission.WorkPool`, 503 when
+full), apart from the quick reads; request bodies are bounded (:class:`~app.api.body_limit.BodyLimit`).
+On SIGTERM uvicorn waits ``shutdown_timeout`` s for open requests, then the lifespan ends: blocking
+requests stop at their next slice, running jobs end ``interrupted`` (journalled) at their next chunk.
+
 At start-up the job journal is read back: jobs a crash left ``queued`` or
 ``running`` are reported as ``interrupted``, and sweeps cut short resume
 (:func:`app.api.sweeps.restore_sweep`).
@@ -22,6 +27,7 @@ import gc
 import html
 import logging
 import secrets
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -31,9 +37,11 @@ from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.api.body_limit import BodyLimit
 from app.api.errors import SafeJSONResponse, install_error_handlers
 from app.api.hardware import router as hardware_router
 from app.api.routes import console_port, router
+from app.lab.admission import Gate, WorkPool
 from app.lab.jobs import JobQueue, job_from_record
 from app.lab.pacing import paced
 from app.lab.session import SessionManager
@@ -97,8 +105,13 @@ def _start_console_process(settings: Settings, manager: SessionManager) -> Any:
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
     store = settings.open_store()
-    manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz)
-    jobs = JobQueue(settings.job_workers, settings.max_jobs, journal=store)
+    manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz,
+                             max_per_client=settings.max_sessions_per_client, instructor_slots=settings.instructor_slots,
+                             fresh_timeout=settings.fresh_timeout, cpu_share=settings.sessions_cpu)
+    jobs = JobQueue(settings.job_workers, settings.max_jobs, journal=store, max_per_client=settings.max_jobs_per_client)
+    work = WorkPool(settings.work_workers, settings.work_queue)
+    app.state.work, app.state.downloads = work, Gate(settings.max_downloads, "downloads are streaming")
+    app.state.stopping.clear()
     manager.start()
     hardware = hub = None
     if app.state.hardware_spec:
@@ -143,6 +156,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         try:
             yield
         finally:
+            app.state.stopping.set()  # blocking requests stop at their next slice
             gc.unfreeze()
             if console is not None:
                 try:
@@ -150,6 +164,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
                 except Exception as exc:
                     log.error("console did not stop cleanly: %s: %s", type(exc).__name__, exc)
             jobs.shutdown()
+            work.shutdown()
             if hub is not None:
                 hub.stop()
             manager.stop()
@@ -194,7 +209,9 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     app.state.instructor_token = (settings.instructor_token.get_secret_value() if settings.instructor_token
                                   else secrets.token_urlsafe(24))
     app.state.viser_port = None
+    app.state.stopping = threading.Event()
     install_error_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_kb * 1024)
     app.include_router(router)
     app.include_router(hardware_router)
     app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)

@@ -43,10 +43,36 @@ class Settings(BaseSettings):
     """POST /scenarios/run answers synchronously up to this many samples (duration x rate)."""
     sync_timeout: Annotated[float, Field(gt=0.0, le=600.0)] = 20.0
     """... and if the run ends within this many seconds; otherwise 202 with a job."""
-    job_workers: Annotated[int, Field(ge=1, le=16)] = 1
-    """Threads running headless scenarios."""
+    job_workers: Annotated[int, Field(ge=1, le=16)] = 2
+    """Threads running headless scenarios and sweeps; one client runs on at most all but one of them."""
     max_jobs: Annotated[int, Field(ge=1, le=1000)] = 16
     """Jobs queued or running at once (503 beyond)."""
+    max_jobs_per_client: Annotated[int, Field(ge=1, le=1000)] = 4
+    """Jobs one client (its address; the instructor counts as one) may have queued or running (503 beyond)."""
+    job_cpu_s: Annotated[float, Field(gt=0.0, le=86_400.0, allow_inf_nan=False)] = 600.0
+    """CPU seconds one job may take: refused up front when its lower-bound estimate is over, else it ends
+    ``cancelled: over budget`` (its run so far kept) once spent, or early once its progress projects twice that."""
+    request_cpu_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
+    """CPU seconds one request may ask for (POST /sessions/{id}/advance): refused up front when over."""
+    work_workers: Annotated[int, Field(ge=1, le=64)] = 2
+    """Threads of the pool that runs blocking requests (advance, building sessions, loading scenarios)."""
+    work_queue: Annotated[int, Field(ge=0, le=1000)] = 8
+    """Blocking requests waiting for that pool beyond its threads; more get 503 with Retry-After."""
+    max_downloads: Annotated[int, Field(ge=1, le=100)] = 4
+    """Trace downloads (CSV, JSON) streaming at once; more get 503 with Retry-After."""
+    max_body_kb: Annotated[int, Field(ge=1, le=100_000)] = 1024
+    """Largest request body (KiB); a larger one gets 413."""
+    sessions_cpu: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.7
+    """Share of one core the live sessions' tick thread may spend computing; split fairly between the running
+    sessions, a session over its share runs slower than real time (its lag says by how much)."""
+    max_sessions_per_client: Annotated[int, Field(ge=1, le=500)] = 4
+    """Live sessions one client (its address) may open over REST; the instructor has no cap."""
+    instructor_slots: Annotated[int, Field(ge=0, le=100)] = 1
+    """Places of ``max_sessions`` only the instructor may take."""
+    fresh_timeout: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 120.0
+    """Seconds after which a session never changed since it was opened is freed."""
+    shutdown_timeout: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 3.0
+    """Seconds SIGTERM waits for open requests before the server stops (running jobs end ``interrupted``)."""
     console: bool = True
     """Start the viser console (False: REST only)."""
     console_process: bool = True

@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from sim.axes import ACTUATORS, ARM_AXES, AXES, BODIES
+from sim.strict import StrictNumbers
 
 MAX_SAMPLES = 2_000_000
 """Largest number of trace samples a run may produce (duration x rate)."""
@@ -40,7 +41,7 @@ TimeSpan = Annotated[float, Field(gt=0.0, le=MAX_DURATION, allow_inf_nan=False)]
 """A positive length of time (s)."""
 
 
-class _Spec(BaseModel):
+class _Spec(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
 
 
@@ -176,8 +177,8 @@ class TimingSpec(_Spec):
             raise ValueError("duration must cover at least one control period")
         if self.n_steps + 1 > MAX_SAMPLES:
             raise ValueError(
-                f"duration x rate_hz = {self.n_steps} samples, more than the limit of {MAX_SAMPLES}; "
-                "shorten the run or lower the rate"
+                f"duration x rate_hz = {self.n_steps} periods, {self.n_steps + 1} samples with both ends, more than "
+                f"the limit of {MAX_SAMPLES} samples; shorten the run or lower the rate"
             )
         if self.n_steps * self.substeps > MAX_INTEGRATOR_STEPS:
             raise ValueError(

@@ -24,7 +24,7 @@ from sim.build import (
     snap_to_grid,
 )
 from sim.kernel.dynamics import workspace
-from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, simulate_continuous, simulate_discrete
+from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, STATUS_STEP_CAP, simulate_continuous, simulate_discrete
 from sim.kernel.radau_loop import simulate_continuous_radau
 from sim.kernel.tree import with_locked_axes
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
@@ -133,12 +133,17 @@ class Simulation:
             out[:, self._locked_mask] = 0.0  # a locked axis is not part of the system: measured exactly
         return out
 
-    def advance(self, n_steps: int) -> dict[str, np.ndarray]:
+    def advance(self, n_steps: int, max_steps: int = 0) -> dict[str, np.ndarray]:
         """Simulate ``n_steps`` periods from the current state.
 
         Returns the samples at t, t + dt, ..., t + n_steps dt (n_steps + 1
         rows; the first repeats the end of the previous chunk). Stops early
         when the run diverges (``self.status`` says so).
+
+        ``max_steps`` (> 0) bounds the adaptive ``ros2`` integrator's steps in this call (the fixed-step
+        integrators' work is set by the periods and substeps): when reached, the call returns the
+        samples up to the last whole period and the simulation stays ``running`` from there
+        (``step_index`` says how far it got; a later call resumes exactly where one call would be).
         """
         nv, nu = len(self.axes), len(self.actuators)
         rows = n_steps + 1
@@ -179,13 +184,18 @@ class Simulation:
                 status, t_fail, written = simulate_continuous(
                     self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                     self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                    n_steps, timing.rtol, timing.atol, 1e-14, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U, self._stats,
+                    n_steps, timing.rtol, timing.atol, 1e-14, max_steps, P_MAX, V_MAX, T, Y, R, RD, PM, TAU, U,
+                    self._stats,
                 )
         written = int(written)
         if status == STATUS_OK:
             self.y = Y[n_steps].copy()
             self.t = float(T[n_steps])
             self.step_index += n_steps
+        elif status == STATUS_STEP_CAP:
+            self.y = Y[written - 1].copy()
+            self.t = float(T[written - 1])
+            self.step_index += written - 1
         else:
             self.status = STATUS_NAMES[int(status)]
             self.t_fail = float(t_fail)

@@ -72,23 +72,7 @@ class Trace:
 
     def columns(self) -> tuple[list[str], np.ndarray]:
         """Header and the table of all signals, for CSV."""
-        names = ["t"]
-        blocks = [self.t[:, None]]
-        for label, arr, cols in (
-            ("pos", self.position, self.axes),
-            ("vel", self.velocity, self.axes),
-            ("ref", self.reference, self.axes),
-            ("refvel", self.reference_velocity, self.axes),
-            ("meas", self.measured, self.axes),
-            ("force", self.generalized_force, self.axes),
-            ("u", self.actuator, self.actuators),
-        ):
-            names += [f"{label}_{c}" for c in cols]
-            blocks.append(arr)
-        if "base_linear" in self.axes:
-            names += ["x", "y"]
-            blocks.append(self.base_xy)
-        return names, np.hstack(blocks)
+        return signal_columns(self.axes, self.actuators, {k: getattr(self, k) for k in SIGNALS})
 
     def to_csv(self, path: str | Path | None = None) -> str:
         """Write (or return) the CSV text: one row per sample, SI units."""
@@ -102,3 +86,31 @@ class Trace:
         if path is not None:
             Path(path).write_text(text)
         return text
+
+
+SIGNALS = ("t", "position", "velocity", "reference", "reference_velocity", "measured", "generalized_force",
+           "actuator", "base_xy")
+"""The per-sample arrays of a Trace, in the order of its CSV columns."""
+
+
+def signal_columns(axes: tuple[str, ...], actuators: tuple[str, ...],
+                   arrays: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
+    """Header and table of the CSV columns from the arrays of :data:`SIGNALS` (any run of rows of them:
+    a whole trace, or one block of a stored one)."""
+    names = ["t"]
+    blocks = [arrays["t"].reshape(-1, 1)]
+    for label, key, cols in (
+        ("pos", "position", axes),
+        ("vel", "velocity", axes),
+        ("ref", "reference", axes),
+        ("refvel", "reference_velocity", axes),
+        ("meas", "measured", axes),
+        ("force", "generalized_force", axes),
+        ("u", "actuator", actuators),
+    ):
+        names += [f"{label}_{c}" for c in cols]
+        blocks.append(arrays[key])
+    if "base_linear" in axes:
+        names += ["x", "y"]
+        blocks.append(arrays["base_xy"])
+    return names, np.hstack(blocks)

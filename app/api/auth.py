@@ -29,9 +29,12 @@ _bearer = HTTPBearer(auto_error=False, description="Instructor token")
 _secret = APIKeyHeader(name=SECRET_HEADER, auto_error=False, description="The session's secret (from POST /sessions)")
 
 
-def _same(a: str, b: str) -> bool:
+def same_secret(a: str, b: str) -> bool:
     """Constant-time comparison of two credentials."""
     return secrets.compare_digest(a.encode("utf-8"), b.encode("utf-8"))
+
+
+_same = same_secret
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,8 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 
 CallerDep = Annotated[Caller, Depends(get_caller)]
 
+T = TypeVar("T")
+
 SessionId = Annotated[str, Path(max_length=64, description="Session id (from POST /sessions)")]
 
 
@@ -47,6 +49,19 @@ def session_manager(request: Request) -> SessionManager:
 
 def run_store(request: Request) -> RunStore:
     return request.app.state.store
+
+
+def client_key(request: Request, caller: Caller) -> str:
+    """Whom fair shares are counted for: the instructor as one client, anyone else by address."""
+    if caller.instructor:
+        return "instructor"
+    return f"addr:{request.client.host}" if request.client is not None else "addr:unknown"
+
+
+async def blocking(request: Request, call: Callable[[], T]) -> T:
+    """``call()`` in the server's bounded pool for blocking work (503 with Retry-After when it is full),
+    apart from the threads that serve the quick reads."""
+    return await request.app.state.work.run(call)
 
 
 def console_port(state: Any) -> int | None:
@@ -107,9 +122,6 @@ def summary(session: LiveSession) -> dict[str, Any]:
             "controller": session.scenario.controller.kind, "test": session.test_name, "speed": session.speed,
             "created": session.created, "last_active": session.last_active, "version": session.version,
             "message": session.message}
-
-
-T = TypeVar("T")
 
 
 async def under_lock(request: Request, session: LiveSession, call: Callable[[], T]) -> T:

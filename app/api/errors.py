@@ -6,8 +6,10 @@ naming the field or the reason, with the right status, never a stack trace.
   before validation (422);
 - validation errors (request or raised inside a handler) -> 422, one line
   per problem, ``field.path: message``; no input values echoed;
-- ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` -> 503,
-  except a full store (disk full or size limit) -> 507;
+- ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` / ``PoolBusyError`` -> 503
+  (with ``Retry-After``), except a full store (disk full or size limit) -> 507;
+  a body over the limit -> 413; work over its budget (``OverBudgetError``) -> 422;
+  405 names every method the path takes in ``Allow``;
   ``SessionError`` -> 422 (handlers turn state conflicts into 409);
 - responses replace non-finite floats by null (strict JSON).
 """
@@ -20,13 +22,19 @@ import math
 from collections.abc import Callable, Coroutine
 from typing import Any
 
+import anyio
 from fastapi import FastAPI, Request, Response
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from pydantic import ValidationError
 from pydantic_core import to_json
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
+from app.lab.admission import PoolBusyError
+from app.lab.budget import OverBudgetError
 from app.lab.jobs import JobQueueFullError
 from app.lab.session import SessionError, SessionLimitError
 from app.lab.store import StoreError
@@ -45,6 +53,20 @@ def error(status: int, detail: str, headers: dict[str, str] | None = None) -> Sa
     return SafeJSONResponse({"detail": detail}, status_code=status, headers=headers)
 
 
+OFF_LOOP_BYTES = 64 * 1024
+"""Bodies larger than this are parsed in a worker thread, not on the event loop."""
+
+
+class BodyTooLargeError(ValueError):
+    """The request body passed the server's limit (:mod:`app.api.body_limit`)."""
+
+
+def body_too_large_message(max_bytes: int, length: int | None) -> str:
+    size = f" ({length:,} bytes)" if length is not None else ""
+    return (f"body: the request body{size} is larger than the server's limit of {max_bytes:,} bytes "
+            "(MMLAB_MAX_BODY_KB); send less")
+
+
 class _NonFinite:
     pass
 
@@ -60,14 +82,20 @@ def _non_finite_path(node: Any, path: tuple[str, ...] = ()) -> tuple[str, ...] |
     return None
 
 
-def non_finite_field(body: bytes) -> str | None:
-    """Dotted path of the first NaN/Infinity (or overflowing number) in a JSON body, or None."""
+def parse_checked(body: bytes) -> tuple[Any, str | None, bool]:
+    """``(data, field, parsed)``: the JSON body, the dotted path of its first NaN/Infinity (or overflowing
+    number) or None, and whether it parsed at all (malformed bodies are left to FastAPI to report)."""
     try:
         data = json.loads(body, parse_constant=lambda _: _NonFinite())
     except (ValueError, RecursionError):
-        return None  # malformed: FastAPI reports it
+        return None, None, False
     path = _non_finite_path(data)
-    return None if path is None else (".".join(path) or "body")
+    return data, None if path is None else (".".join(path) or "body"), True
+
+
+def non_finite_field(body: bytes) -> str | None:
+    """Dotted path of the first NaN/Infinity (or overflowing number) in a JSON body, or None."""
+    return parse_checked(body)[1]
 
 
 class FiniteJSONRoute(APIRoute):
@@ -84,9 +112,14 @@ class FiniteJSONRoute(APIRoute):
                         body.decode("utf-8")
                     except UnicodeDecodeError as exc:
                         return error(422, f"body: malformed JSON (not UTF-8 text at byte {exc.start})")
-                    field = non_finite_field(body)
+                    if len(body) > OFF_LOOP_BYTES:
+                        data, field, parsed = await anyio.to_thread.run_sync(parse_checked, body)
+                    else:
+                        data, field, parsed = parse_checked(body)
                     if field is not None:
                         return error(422, f"{field}: must be a finite number (NaN and Infinity are not allowed)")
+                    if parsed:
+                        request._json = data  # FastAPI's own parse finds it done (no second pass on the loop)
             return await handler(request)
 
         return checked
@@ -138,6 +171,28 @@ def install_error_handlers(app: FastAPI) -> None:
         if exc.kind == "full":
             return error(507, f"not saved: {exc}")
         return error(503, f"store unavailable: {exc}", {"Retry-After": "5"})
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+        if exc.status_code == 405:  # Starlette names only the first route of the path: name every route's methods
+            allowed = sorted({m for route in request.app.router.routes
+                              if route.matches(request.scope)[0] != Match.NONE for m in getattr(route, "methods", ()) or ()})
+            if allowed:
+                return error(405, f"method {request.method} not allowed here; use {', '.join(allowed)}",
+                             {"Allow": ", ".join(allowed)})
+        return await http_exception_handler(request, exc)
+
+    @app.exception_handler(BodyTooLargeError)
+    async def _too_large(request: Request, exc: BodyTooLargeError) -> Response:
+        return error(413, str(exc), {"Connection": "close"})
+
+    @app.exception_handler(OverBudgetError)
+    async def _over_budget(request: Request, exc: OverBudgetError) -> Response:
+        return error(422, str(exc))
+
+    @app.exception_handler(PoolBusyError)
+    async def _busy(request: Request, exc: PoolBusyError) -> Response:
+        return error(503, str(exc), {"Retry-After": str(exc.retry_after)})
 
     @app.exception_handler(JobQueueFullError)
     async def _jobs(request: Request, exc: JobQueueFullError) -> Response:

@@ -13,12 +13,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.lab.session import MAX_RUN_S
 from sim.scenario import ControllerSpec, Scenario
+from sim.strict import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
 """The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody")."""
 
 
-class _Request(BaseModel):
+class _Request(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
 
 
@@ -114,11 +115,13 @@ class ScenarioRunResult(BaseModel):
 
 
 class JobAccepted(BaseModel):
-    """A headless run queued as a job; poll ``status_url``."""
+    """A headless run queued as a job; poll ``status_url``; ``secret`` (shown only here) cancels it:
+    ``DELETE /jobs/{id}`` with ``X-Job-Secret``."""
 
     job_id: str
     status: str
     status_url: str
+    secret: str
 
 
 class JobView(BaseModel):

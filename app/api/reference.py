@@ -48,8 +48,8 @@ def _package_version() -> str:
 
 
 @router.get("/health", response_model=Health, tags=["reference"])
-def health(request: Request) -> Health:
-    """Liveness, load and the console's real port."""
+async def health(request: Request) -> Health:
+    """Liveness, load and the console's real port (on the event loop: never behind a thread pool)."""
     state = request.app.state
     return Health(status="ok", version=_package_version(), sessions=len(state.manager.list()), max_sessions=state.manager.max_sessions,
                   jobs_pending=state.jobs.pending(), console=state.console is not None and bool(getattr(state.console, "alive", True)),

@@ -1,11 +1,18 @@
-"""REST routes of stored runs: list, summary, CSV, delete."""
+"""REST routes of stored runs: list, summary, CSV and JSON downloads (streamed), delete.
+
+A download reads the stored trace block by block straight from the store (:mod:`app.lab.downloads`), each
+block in a worker thread: the first bytes leave at once and memory stays that of one block, whatever the
+run's length; at most ``Settings.max_downloads`` stream at once (503 with Retry-After beyond).
+"""
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Annotated, Any
 
+import anyio
 from fastapi import APIRouter, HTTPException, Path, Query, Request
-from fastapi.responses import PlainTextResponse
+from fastapi.responses import StreamingResponse
 
 from app.api.dependencies import (
     ERRORS,
@@ -16,6 +23,8 @@ from app.api.errors import FiniteJSONRoute
 from app.api.models import (
     RunSummaryOut,
 )
+from app.lab.downloads import csv_chunks, json_chunks
+from app.lab.store import StoredTrace
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 
@@ -41,15 +50,47 @@ def get_run(request: Request, run_id: Annotated[str, Path(max_length=64)]) -> di
     return _run_or_404(request, run_id).as_dict()
 
 
-@router.get("/runs/{run_id}/csv", response_class=PlainTextResponse, tags=["runs"],
-            responses={200: {"content": {"text/csv": {}}, "description": "One row per sample, SI units"}})
-def get_run_csv(request: Request, run_id: Annotated[str, Path(max_length=64)]) -> PlainTextResponse:
-    """The full trace as CSV."""
-    trace = run_store(request).trace(run_id)
+async def _download(request: Request, run_id: str, chunks: Callable[[StoredTrace], Iterator[bytes]],
+                    media_type: str, filename: str) -> StreamingResponse:
+    gate = request.app.state.downloads
+    gate.enter()
+    try:
+        trace = await anyio.to_thread.run_sync(run_store(request).open_trace, run_id)
+    except BaseException:
+        gate.leave()
+        raise
     if trace is None:
+        gate.leave()
         raise HTTPException(404, f"no run {run_id!r}")
-    return PlainTextResponse(trace.to_csv(), media_type="text/csv",
-                             headers={"Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
+    parts = chunks(trace)
+
+    async def body() -> AsyncIterator[bytes]:
+        try:
+            while (chunk := await anyio.to_thread.run_sync(next, parts, None)) is not None:
+                yield chunk
+        finally:
+            parts.close()
+            trace.close()
+            gate.leave()
+
+    return StreamingResponse(body(), media_type=media_type,
+                             headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+@router.get("/runs/{run_id}/csv", response_class=StreamingResponse, tags=["runs"],
+            responses={200: {"content": {"text/csv": {}}, "description": "One row per sample, SI units"}})
+async def get_run_csv(request: Request, run_id: Annotated[str, Path(max_length=64)]) -> StreamingResponse:
+    """The full trace as CSV (streamed)."""
+    return await _download(request, run_id, csv_chunks, "text/csv", f"run-{run_id}.csv")
+
+
+@router.get("/runs/{run_id}/trace", response_class=StreamingResponse, tags=["runs"],
+            responses={200: {"content": {"application/json": {}},
+                             "description": "id, name, status, scenario, columns and rows (one per sample, SI units)"}})
+async def get_run_trace(request: Request, run_id: Annotated[str, Path(max_length=64)]) -> StreamingResponse:
+    """The full trace as JSON (streamed): ``columns`` names each value of the ``rows``."""
+    return await _download(request, run_id, lambda trace: json_chunks(trace, run_id), "application/json",
+                           f"run-{run_id}.json")
 
 
 @router.delete("/runs/{run_id}", tags=["runs"])

@@ -1,14 +1,26 @@
-"""REST routes of headless scenario runs and their jobs, and the shipped scenarios."""
+"""REST routes of headless scenario runs and their jobs, and the shipped scenarios.
+
+Every run is a job of the fair queue (:class:`~app.lab.jobs.JobQueue`, keyed by the client's address;
+the instructor counts as one client) with a CPU budget (``Settings.job_cpu_s``): a run whose lower-bound
+estimate is over it is refused up front (422), one that passes it while running ends ``cancelled: over
+budget`` with its run so far stored. A short run's request waits for it on the event loop (no thread
+held); ``DELETE /jobs/{id}`` cancels with the job's secret or the instructor token.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import time
 from collections.abc import Callable
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response
 
+from app.api.auth import same_secret
 from app.api.dependencies import (
     ERRORS,
+    CallerDep,
+    client_key,
     run_store,
 )
 from app.api.errors import FiniteJSONRoute, SafeJSONResponse
@@ -18,54 +30,109 @@ from app.api.models import (
     ScenarioInfo,
     ScenarioRunResult,
 )
-from app.lab.jobs import Job, run_headless
+from app.lab.budget import Deadline, check_up_front
+from app.lab.jobs import Job, RunOverBudgetError, run_headless
 from app.lab.store import RunStore, StoreError
 from sim.scenario import Scenario
+from sim.trace import Trace
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 
+JOB_SECRET_HEADER = "X-Job-Secret"
+
 
 # ----- headless scenarios -------------------------------------------------------
-def _scenario_job(store: RunStore, scenario: Scenario) -> Callable[[Job], dict[str, Any]]:
+def _outcome(store: RunStore, trace: Trace) -> dict[str, Any]:
+    run_id = store.add(trace, None, [])
+    return {"run_id": run_id, "status": trace.status, "t_fail": trace.t_fail, "metrics": trace.metrics(),
+            "result_url": f"/runs/{run_id}"}
+
+
+def _scenario_job(store: RunStore, scenario: Scenario, cpu_s: float) -> Callable[[Job], dict[str, Any]]:
     def work(job: Job) -> dict[str, Any]:
         def progress(fraction: float) -> None:
             job.progress = fraction
 
-        trace = run_headless(scenario, progress, job.cancel)
-        run_id = store.add(trace, None, [])
-        return {"run_id": run_id, "status": trace.status, "t_fail": trace.t_fail, "metrics": trace.metrics(),
-                "result_url": f"/runs/{run_id}"}
+        try:
+            trace = run_headless(scenario, progress, job.cancel, Deadline(cpu_s))
+        except RunOverBudgetError as exc:
+            exc.result = _outcome(store, exc.trace)  # the run so far is kept
+            exc.args = (f"{exc}; the run so far is stored: {exc.result['result_url']}",)
+            raise
+        return _outcome(store, trace)
 
     return work
 
 
+async def wait_done(job: Job, timeout: float) -> bool:
+    """Wait on the event loop (no thread held) up to ``timeout`` s for ``job`` to end."""
+    end = time.monotonic() + timeout
+    pause = 0.002
+    while not job.done.is_set():
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        await asyncio.sleep(min(pause, left))
+        pause = min(2 * pause, 0.05)
+    return True
+
+
 @router.post("/scenarios/run", response_model=ScenarioRunResult, tags=["scenarios"],
              responses={202: {"model": JobAccepted, "description": "Queued as a job"}})
-def run_scenario_endpoint(request: Request, scenario: Scenario, background: Annotated[
+async def run_scenario_endpoint(request: Request, scenario: Scenario, caller: CallerDep, background: Annotated[
         bool, Query(description="Always queue as a job")] = False) -> Response | ScenarioRunResult:
     """Run a Scenario headless. Short runs (duration x rate up to ``sync_max_samples``) answer
-    with metrics and run id; longer ones (or slower than ``sync_timeout`` s) answer 202 with a job."""
+    with metrics and run id; longer ones (or slower than ``sync_timeout`` s) answer 202 with a job
+    (its ``secret`` cancels it: ``DELETE /jobs/{id}``). A run clearly over the CPU budget is refused (422)."""
     settings = request.app.state.settings
-    job = request.app.state.jobs.submit(scenario.name, _scenario_job(run_store(request), scenario))
-    if not background and scenario.timing.n_steps <= settings.sync_max_samples and job.done.wait(settings.sync_timeout):
+    check_up_front(scenario, settings.job_cpu_s, "one job (MMLAB_JOB_CPU_S)")
+    job = request.app.state.jobs.submit(scenario.name, _scenario_job(run_store(request), scenario, settings.job_cpu_s),
+                                        client=client_key(request, caller))
+    if not background and scenario.timing.n_steps <= settings.sync_max_samples and await wait_done(job, settings.sync_timeout):
         if job.status == "done" and job.result is not None:
             return ScenarioRunResult(**job.result)
         if isinstance(job.exception, StoreError):
             raise job.exception  # 503 (locked) or 507 (full), see app.api.errors
-        raise HTTPException(422, f"the run failed: {job.error}")
-    accepted = JobAccepted(job_id=job.id, status=job.status, status_url=f"/jobs/{job.id}")
+        raise HTTPException(422, f"the run ended {job.status}: {job.error}")
+    accepted = JobAccepted(job_id=job.id, status=job.status, status_url=f"/jobs/{job.id}", secret=job.secret)
     return SafeJSONResponse(accepted.model_dump(), status_code=202, headers={"Location": accepted.status_url})
 
 
-@router.get("/jobs/{job_id}", response_model=JobView, tags=["scenarios"])
-def get_job(request: Request, job_id: Annotated[str, Path(max_length=64)]) -> JobView:
-    """Progress of a queued run; ``result_url`` once done."""
+def _job_or_404(request: Request, job_id: str) -> Job:
     job = request.app.state.jobs.get(job_id)
     if job is None:
         raise HTTPException(404, f"no job {job_id!r}")
+    return job
+
+
+def _view(job: Job) -> JobView:
     view = job.view()
     result = view.pop("result")
     return JobView(**view, result=result, result_url=result["result_url"] if result else None)
+
+
+@router.get("/jobs/{job_id}", response_model=JobView, tags=["scenarios"])
+async def get_job(request: Request, job_id: Annotated[str, Path(max_length=64)]) -> JobView:
+    """Progress of a queued run; ``result_url`` once done (or once cancelled over budget: the run so far)."""
+    return _view(_job_or_404(request, job_id))
+
+
+@router.delete("/jobs/{job_id}", response_model=JobView, tags=["scenarios"])
+async def cancel_job(request: Request, job_id: Annotated[str, Path(max_length=64)], caller: CallerDep,
+                     secret: Annotated[str | None, Header(alias=JOB_SECRET_HEADER, max_length=200,
+                                                          description="The job's secret (from its 202)")] = None
+                     ) -> JobView:
+    """Cancel a queued or running job (its secret in ``X-Job-Secret``, or the instructor token): a queued job
+    ends at once, a running one at its next chunk (``cancelled``); 409 if it has already ended."""
+    job = _job_or_404(request, job_id)
+    if not caller.instructor and not (secret and same_secret(secret, job.secret)):
+        if secret is None and caller.anonymous:
+            raise HTTPException(401, f"send the job's secret in the {JOB_SECRET_HEADER} header (or the instructor token)")
+        raise HTTPException(403, "this secret does not cancel that job")
+    if job.status not in ("queued", "running"):
+        raise HTTPException(409, f"job {job_id} has already ended ({job.status})")
+    request.app.state.jobs.cancel(job_id, "cancelled: by " + ("the instructor" if caller.instructor else "its owner"))
+    return _view(job)
 
 
 @router.get("/scenarios", response_model=list[ScenarioInfo], tags=["scenarios"])

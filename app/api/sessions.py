@@ -29,7 +29,9 @@ from app.api.dependencies import (
     SessionDep,
     act,
     act_async,
+    blocking,
     check_live,
+    client_key,
     console_url,
     locked,
     session_manager,
@@ -50,6 +52,7 @@ from app.api.models import (
     SpeedChange,
     Stability,
 )
+from app.lab.budget import check_up_front
 from app.lab.session import MAX_RUN_S, SessionError
 from sim.axes import BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
@@ -59,8 +62,9 @@ router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 
 # ----- sessions ---------------------------------------------------------------
 @router.post("/sessions", response_model=SessionCreated, status_code=201, tags=["sessions"])
-def create_session(request: Request, caller: CallerDep, body: SessionCreate | None = None) -> SessionCreated:
-    """Open a live session (503 when the lab is full). Keep the secret: every action needs it."""
+async def create_session(request: Request, caller: CallerDep, body: SessionCreate | None = None) -> SessionCreated:
+    """Open a live session (503 when the lab, or this client's share of it, is full). Keep the secret: every
+    action needs it. A session never changed is freed after ``fresh_timeout`` s."""
     body = body or SessionCreate()
     scenario = body.scenario
     check_live(scenario)
@@ -71,11 +75,18 @@ def create_session(request: Request, caller: CallerDep, body: SessionCreate | No
             scenario = get_test(body.test).scenario()
         except KeyError as exc:
             raise SessionError(f"test: {exc.args[0]}") from None
-    session = session_manager(request).create(scenario, owner="instructor" if caller.instructor else "api")
-    if body.test is not None:
-        session.load(session.scenario, test_name=body.test)
-    return SessionCreated(id=session.id, secret=session.secret, console_url=console_url(request),
-                          session=view(request, session))
+    manager = session_manager(request)
+    client = client_key(request, caller)
+
+    def build() -> SessionCreated:  # a model not built before takes tens of ms: in the work pool
+        session = manager.create(scenario, owner="instructor" if caller.instructor else "api", client=client,
+                                 instructor=caller.instructor)
+        if body.test is not None:
+            session.load(session.scenario, test_name=body.test)
+        return SessionCreated(id=session.id, secret=session.secret, console_url=console_url(request),
+                              session=view(request, session))
+
+    return await blocking(request, build)
 
 
 @router.get("/sessions", response_model=list[SessionSummary], tags=["sessions"])
@@ -102,12 +113,12 @@ def delete_session(request: Request, session: SessionDep) -> dict[str, str]:
 
 
 @router.put("/sessions/{session_id}/scenario", response_model=SessionView, tags=["sessions"])
-def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
+async def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
     """Replace the whole configuration and reset (a live run lasts at most 300 s).
 
-    In a worker thread: a model not used before is built here (tens of ms), not on the event loop."""
+    In the work pool: a model not used before is built here (tens of ms), not on the event loop."""
     check_live(body)
-    return act(request, session, lambda: session.load(body))
+    return await blocking(request, lambda: act(request, session, lambda: session.load(body)))
 
 
 @router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
@@ -182,7 +193,7 @@ async def reset_session(request: Request, session: SessionDep) -> SessionView:
 
 
 @router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
-def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: SessionDep) -> SessionView:
+async def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: SessionDep) -> SessionView:
     """Load a validation test (GET /validation-tests) and run it live."""
     from experiments.validation import get_test
 
@@ -190,27 +201,37 @@ def start_test(request: Request, name: Annotated[str, Path(max_length=100)], ses
         get_test(name)
     except KeyError as exc:
         raise SessionError(f"name: {exc.args[0]}") from None
-    return act(request, session, lambda: session.start_test(name))
+    return await blocking(request, lambda: act(request, session, lambda: session.start_test(name)))
 
 
 @router.post("/sessions/{session_id}/advance", response_model=SessionView, tags=["sessions"])
-def advance_session(request: Request, body: AdvanceRequest, session: SessionDep) -> SessionView:
-    """Run ``seconds`` of simulated time now (for scripts); stops at the end of the run."""
-    remaining = body.seconds
-    while remaining > 1e-12:
-        step = min(ADVANCE_SLICE_S, remaining)
-        with locked(request, session):
-            if session.status in ("finished", "diverged"):
-                if remaining < body.seconds:
-                    break
-                raise HTTPException(409, f"the run has {session.status}; reset the session first")
-            try:
-                session.advance_now(step)
-            except SessionError as exc:
-                raise HTTPException(409, str(exc)) from None
-        remaining -= step
-        time.sleep(0)
-    return view(request, session)
+async def advance_session(request: Request, body: AdvanceRequest, session: SessionDep) -> SessionView:
+    """Run ``seconds`` of simulated time now (for scripts); stops at the end of the run. In the work pool
+    (503 when it is full); refused (422) when even its lower-bound CPU estimate is over ``request_cpu_s``."""
+    settings = request.app.state.settings
+    check_up_front(session.scenario, settings.request_cpu_s, "one request (MMLAB_REQUEST_CPU_S)", simulated_s=body.seconds)
+    stopping = request.app.state.stopping
+
+    def run() -> SessionView:
+        remaining = body.seconds
+        while remaining > 1e-12:
+            if stopping.is_set():
+                raise HTTPException(503, "the server is shutting down", headers={"Retry-After": "10"})
+            step = min(ADVANCE_SLICE_S, remaining)
+            with locked(request, session):
+                if session.status in ("finished", "diverged"):
+                    if remaining < body.seconds:
+                        break
+                    raise HTTPException(409, f"the run has {session.status}; reset the session first")
+                try:
+                    session.advance_now(step)
+                except SessionError as exc:
+                    raise HTTPException(409, str(exc)) from None
+            remaining -= step
+            time.sleep(0)
+        return view(request, session)
+
+    return await blocking(request, run)
 
 
 @router.get("/sessions/{session_id}/stability", response_model=Stability, tags=["sessions"])

@@ -28,9 +28,10 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response
 from pydantic import BaseModel, Field, ValidationError
 
 from app.api.auth import Caller, authorize_session, get_caller
-from app.api.dependencies import act
+from app.api.dependencies import act, client_key
 from app.api.errors import FiniteJSONRoute, SafeJSONResponse
 from app.api.models import ErrorBody, SessionView
+from app.lab.budget import Deadline
 from app.lab.jobs import Job
 from app.lab.session import LiveSession
 from app.lab.sweeps import (
@@ -180,20 +181,25 @@ def _outcome(state: Any, job: Job, record: _Record) -> SweepOutcome | None:
         return record.outcome
 
 
-def _submit(state: Any, record: _Record, job_id: str | None = None) -> Job:
-    """Queue the sweep of ``record`` (``job_id``: resume that sweep under its id)."""
+def _submit(state: Any, record: _Record, job_id: str | None = None, client: str = "") -> Job:
+    """Queue the sweep of ``record`` for ``client`` (``job_id``: resume that sweep under its id); it ends
+    ``cancelled: over budget`` past ``Settings.job_cpu_s`` CPU s (its saved points resume)."""
     spec = record.request.spec()
+    cpu_s = state.settings.job_cpu_s
 
     def work(job: Job) -> None:
+        deadline = Deadline(cpu_s)
+
         def progress(fraction: float) -> None:
             job.progress = fraction
+            deadline.check(fraction)
 
         with _open_store(state) as store:
             record.outcome = run_sweep(spec, progress, job.cancel, store)
         # Nothing in job.result: GET /jobs/{id} shows only scenario results; GET /sweeps/{id} shows this one.
 
     job = state.jobs.submit(f"sweep {spec.axis} {spec.controller}", work, kind="sweep",
-                            params=record.request.model_dump(mode="json"), job_id=job_id)
+                            params=record.request.model_dump(mode="json"), job_id=job_id, client=client)
     records = _records_of(state)
     with _registry_lock:
         records.pop(job.id, None)
@@ -245,19 +251,19 @@ def _accepted(job: Job) -> Response:
 
 
 @router.post("/sweeps", status_code=202, response_model=SweepAccepted)
-def start_sweep(request: Request, body: SweepRequest) -> Response:
+def start_sweep(request: Request, body: SweepRequest, caller: Annotated[Caller, Depends(get_caller)]) -> Response:
     """Queue an ITAE grid sweep of one axis; poll ``status_url``."""
-    return _accepted(_submit(request.app.state, _Record(body)))
+    return _accepted(_submit(request.app.state, _Record(body), client=client_key(request, caller)))
 
 
 @router.post("/sweeps/{sweep_id}/resume", status_code=202, response_model=SweepAccepted)
-def resume_sweep(request: Request, sweep_id: SweepId) -> Response:
+def resume_sweep(request: Request, sweep_id: SweepId, caller: Annotated[Caller, Depends(get_caller)]) -> Response:
     """Queue an interrupted, cancelled or failed sweep again under its id; saved points are not recomputed."""
     job, record = _sweep(request, sweep_id)
     if job.status not in RESUMABLE:
         raise HTTPException(409, f"sweep {sweep_id} is {job.status}; only an interrupted, cancelled or failed sweep resumes")
     try:
-        resumed = _submit(request.app.state, record, job.id)
+        resumed = _submit(request.app.state, record, job.id, client=client_key(request, caller))
     except ValueError as exc:  # resumed by another request meanwhile
         raise HTTPException(409, f"sweep {sweep_id}: {exc}") from None
     return _accepted(resumed)

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from app.lab import heap
+from app.lab.cpu_share import fair_shares, smoothed
 from app.lab.protocol import SIMULATOR, SessionError, merged_gains
 from app.lab.store import RunStore, StoreError
 from sim.axes import AXES
@@ -44,6 +45,9 @@ PLOT_WINDOW_S = 10.0
 MAX_RUN_S = 300.0
 TRAIL_POINTS = 400
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+MAX_BACKLOG_S = 1.0
+"""Simulated seconds a session held back by its CPU share may fall behind and still catch up; beyond, it
+just runs slower than real time."""
 
 Status = Literal["ready", "running", "paused", "finished", "diverged"]
 
@@ -147,6 +151,12 @@ class LiveSession:
         self.message = ""
         self._due = 0.0
         self.lag = 0.0
+        self.throttled = False
+        """Whether the last tick was held to the session's CPU share (it runs slower than real time)."""
+        self.client: str | None = None
+        """Who opened it over REST (per-client caps), None for a console tab."""
+        self.fresh_version: int | None = None
+        """Its version when opened: still the same means never used (freed sooner)."""
         self._on_finish: list[Callable[[LiveSession, dict[str, Any]], None]] = []
         self.load(scenario or default_scenario())
 
@@ -279,8 +289,9 @@ class LiveSession:
         """Call ``callback(session, result)`` whenever a run ends."""
         self._on_finish.append(callback)
 
-    def tick(self, wall_dt: float) -> None:
-        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager).
+    def tick(self, wall_dt: float, max_steps: int | None = None) -> None:
+        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager), at most ``max_steps``
+        periods (the session's CPU share): what is left stays due, up to ``MAX_BACKLOG_S``, and shows as lag.
 
         A run that ends here is saved from the session's :class:`RunWriter`
         when it has one, so a slow or locked store does not hold up the
@@ -292,10 +303,14 @@ class LiveSession:
             self._due += wall_dt * self.speed
             remaining = self.scenario.timing.n_steps - self.sim.step_index
             n = min(int(self._due / dt + 1e-9), remaining)
+            self.throttled = max_steps is not None and n > max_steps
+            if self.throttled:
+                n = max_steps
             if n > 0:
                 self._due -= n * dt
                 chunk = self.sim.advance(n)
                 self._ingest(chunk)
+            self._due = min(self._due, MAX_BACKLOG_S)
             self.lag = max(0.0, self._due - dt) / max(self.speed, 1e-9)
             if self.sim.status != "running":
                 self._finish("diverged")
@@ -368,6 +383,7 @@ class LiveSession:
                 run_id = self.store.add(trace, self.id, events)
             except StoreError as exc:
                 problem = f"; not saved: {exc}"
+                log.warning("session %s: run %r not saved: %s", self.id, trace.scenario.name, exc)
         with self.lock:
             result["run_id"] = run_id
             self.message += problem
@@ -417,6 +433,7 @@ class LiveSession:
             return {
                 "id": self.id, "status": self.status, "t": float(self.sim.t), "duration": self.scenario.timing.duration,
                 "model": self.scenario.model, "axes": list(self.axes), "speed": self.speed, "lag": self.lag,
+                "throttled": self.throttled,
                 "position": pos.tolist(), "velocity": y[nv : 2 * nv].tolist(), "reference": ref.tolist(),
                 "base_xy": xy.tolist(), "measured": (last["pm"] if last is not None else pos).tolist(),
                 "actuator": (last["u"] if last is not None else np.zeros(0)).tolist(),
@@ -496,11 +513,23 @@ class SessionManager:
     """Creates, finds and frees sessions; ticks the running ones from one thread."""
 
     def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
-                 tick_hz: float = 100.0) -> None:
+                 tick_hz: float = 100.0, *, max_per_client: int | None = None, instructor_slots: int = 0,
+                 fresh_timeout: float | None = None, cpu_share: float = 1.0) -> None:
         self.store = store
         self.max_sessions = max_sessions
         self.idle_timeout = idle_timeout
         self.tick_hz = tick_hz
+        self.max_per_client = max_per_client
+        """Sessions one REST client may hold (None: no cap; the instructor has none)."""
+        self.instructor_slots = min(instructor_slots, max_sessions)
+        """Places of ``max_sessions`` only the instructor may take."""
+        self.fresh_timeout = fresh_timeout
+        """A REST session never changed since it was opened is freed after this many s (None: idle_timeout)."""
+        self.cpu_share = cpu_share
+        """Share of the tick thread's time the running sessions may compute, split fairly between them."""
+        self._cost: dict[str, float] = {}
+        self._clock = time.perf_counter
+        self._building_by: dict[str, int] = {}
         self._sessions: dict[str, LiveSession] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -509,27 +538,49 @@ class SessionManager:
         self._building = 0
         self.max_lag = 0.0
 
-    def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
+    def create(self, scenario: Scenario | None = None, owner: str = "student", client: str | None = None,
+               instructor: bool = False) -> LiveSession:
         """A new session; its place is reserved under the lock and it is built outside it (the first
-        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop)."""
+        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop).
+
+        ``client`` (a REST caller) is held to ``max_per_client``; only the ``instructor`` may take the last
+        ``instructor_slots`` places."""
         with self._lock:
             self._reap_locked()
-            if len(self._sessions) + self._building >= self.max_sessions:
-                raise SessionLimitError(
-                    f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+            self._check_room_locked(client, instructor)
             self._building += 1
+            if client is not None:
+                self._building_by[client] = self._building_by.get(client, 0) + 1
+        session = None
         try:
-            sid = secrets.token_hex(6)
-            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
-        except BaseException:
+            session = LiveSession(secrets.token_hex(6), secrets.token_urlsafe(18), self.store, scenario, owner,
+                                  self._writer)
+            session.client = client
+            session.fresh_version = session.version
+        finally:
             with self._lock:
                 self._building -= 1
-            raise
-        with self._lock:
-            self._building -= 1
-            self._sessions[sid] = session
+                if client is not None:
+                    self._building_by[client] -= 1
+                    if not self._building_by[client]:
+                        del self._building_by[client]
+                if session is not None:
+                    self._sessions[session.id] = session
         heap.settle()
         return session
+
+    def _check_room_locked(self, client: str | None, instructor: bool) -> None:
+        taken = len(self._sessions) + self._building
+        if taken >= self.max_sessions:
+            raise SessionLimitError(f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+        if not instructor and taken >= self.max_sessions - self.instructor_slots:
+            raise SessionLimitError(f"the lab is full: {taken} sessions are open and the last {self.instructor_slots} "
+                                    "place(s) are kept for the instructor; close one or try again later")
+        if client is not None and not instructor and self.max_per_client is not None:
+            mine = sum(s.client == client for s in self._sessions.values()) + self._building_by.get(client, 0)
+            if mine >= self.max_per_client:
+                raise SessionLimitError(f"you already have {mine} sessions open (the limit per client is "
+                                        f"{self.max_per_client}); close one (DELETE /sessions/{{id}})")
 
     def get(self, session_id: str) -> LiveSession | None:
         with self._lock:
@@ -561,9 +612,12 @@ class SessionManager:
 
     def _reap_locked(self) -> None:
         now = time.time()
+        fresh = self.idle_timeout if self.fresh_timeout is None else min(self.fresh_timeout, self.idle_timeout)
         for sid, s in list(self._sessions.items()):
-            if now - s.last_active > self.idle_timeout:
+            never_used = getattr(s, "client", None) is not None and s.version == getattr(s, "fresh_version", None)
+            if now - s.last_active > (fresh if never_used else self.idle_timeout):
                 del self._sessions[sid]
+                self._cost.pop(sid, None)
                 heap.released()
 
     def start(self) -> None:
@@ -582,6 +636,33 @@ class SessionManager:
             self._thread = None
         self._writer.flush()
 
+    def _tick_all(self, wall_dt: float) -> None:
+        """Tick every session once; the running simulated ones share ``cpu_share * wall_dt`` s of compute
+        (:func:`~app.lab.cpu_share.fair_shares` over what each one's due time costs at its measured cost)."""
+        sessions = self.list()
+        budgeted = [s for s in sessions if isinstance(s, LiveSession) and s.status == "running"]
+        demands = [self._cost.get(s.id, 0.0) * (s._due + wall_dt * s.speed) for s in budgeted]
+        shares = dict(zip([s.id for s in budgeted], fair_shares(demands, self.cpu_share * wall_dt), strict=True))
+        for s in sessions:
+            cost = self._cost.get(s.id)
+            max_steps = None
+            if s.id in shares and cost:
+                max_steps = max(1, int(shares[s.id] / cost / s.sim.dt))
+            t_sim, t_wall = s.t, self._clock()
+            try:
+                if max_steps is None:
+                    s.tick(wall_dt)
+                else:
+                    s.tick(wall_dt, max_steps)
+            except Exception as exc:  # a broken session must not stop the others
+                with s.lock:
+                    s.status = "paused"
+                    s.message = f"stopped: {type(exc).__name__}: {exc}"
+            advanced = s.t - t_sim
+            if s.id in shares and advanced > 0:
+                self._cost[s.id] = smoothed(cost, (self._clock() - t_wall) / advanced)
+            self.max_lag = max(self.max_lag, s.lag)
+
     def _loop(self) -> None:
         period = 1.0 / self.tick_hz
         last = time.perf_counter()
@@ -591,18 +672,11 @@ class SessionManager:
             now = time.perf_counter()
             wall_dt = min(now - last, 0.25)
             last = now
-            for s in self.list():
-                try:
-                    s.tick(wall_dt)
-                except Exception as exc:  # a broken session must not stop the others
-                    with s.lock:
-                        s.status = "paused"
-                        s.message = f"stopped: {type(exc).__name__}: {exc}"
-                self.max_lag = max(self.max_lag, s.lag)
+            self._tick_all(wall_dt)
             if time.time() > reap_at:
                 with self._lock:
                     self._reap_locked()
-                reap_at = time.time() + 60.0
+                reap_at = time.time() + min(60.0, (self.fresh_timeout or 240.0) / 4)
             if time.time() > compact_at:
                 if not any(s.status == "running" for s in self.list()):
                     heap.compact()  # a full collection only while no session runs

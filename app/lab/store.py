@@ -15,6 +15,8 @@ import sqlite3
 import threading
 import time
 import uuid
+import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,6 +63,94 @@ _JOB_FIELDS = ("id", "kind", "name", "status", "created", "started", "finished",
 __all__ = ["RunStore", "RunSummary", "StoreError"]
 
 _ARRAYS = ("t", "position", "velocity", "base_xy", "reference", "reference_velocity", "measured", "generalized_force", "actuator")
+
+
+class _BlobFile(io.RawIOBase):
+    """An SQLite blob as a seekable binary file (what ``zipfile`` needs), read in place."""
+
+    def __init__(self, blob: sqlite3.Blob) -> None:
+        self._blob = blob
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def readinto(self, buffer: Any) -> int:
+        data = self._blob.read(len(buffer))
+        buffer[: len(data)] = data
+        return len(data)
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        self._blob.seek(offset, whence)
+        return self._blob.tell()
+
+    def tell(self) -> int:
+        return self._blob.tell()
+
+
+class _ArrayReader:
+    """One ``.npy`` member of the stored archive, read a run of rows at a time (decompressed as it goes)."""
+
+    def __init__(self, archive: zipfile.ZipFile, name: str) -> None:
+        self._file = archive.open(f"{name}.npy")
+        version = np.lib.format.read_magic(self._file)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read_header(self._file)
+        if fortran and len(shape) > 1 and shape[1] > 1:
+            raise StoreError(f"stored array {name} is in Fortran order; it cannot be streamed")
+        self.rows = int(shape[0])
+        self._tail = tuple(shape[1:])
+        self._dtype = np.dtype(dtype)
+        self._row_bytes = int(np.prod(self._tail, dtype=np.int64)) * self._dtype.itemsize
+
+    def read(self, rows: int) -> np.ndarray:
+        data = self._file.read(rows * self._row_bytes)
+        return np.frombuffer(data, self._dtype).reshape(-1, *self._tail)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class StoredTrace:
+    """A stored run's trace read straight from its blob, ``rows`` samples at a time: memory stays that of
+    one block, whatever the run's length. Close it (or use ``with``) to free the connection."""
+
+    def __init__(self, db: sqlite3.Connection, blob: sqlite3.Blob, scenario: Scenario, status: str) -> None:
+        from sim.axes import ACTUATORS, AXES
+
+        self._db, self._blob = db, blob
+        self.scenario, self.status = scenario, status
+        self.axes, self.actuators = AXES[scenario.model], ACTUATORS[scenario.model]
+        self._archive = zipfile.ZipFile(io.BufferedReader(_BlobFile(blob), buffer_size=1 << 16))
+        self.rows = _ArrayReader(self._archive, "t").rows
+
+    def blocks(self, rows: int = 4096) -> Iterator[dict[str, np.ndarray]]:
+        """The trace's arrays (``_ARRAYS``), ``rows`` samples per block, in order."""
+        readers = {k: _ArrayReader(self._archive, k) for k in _ARRAYS}
+        try:
+            left = self.rows
+            while left > 0:
+                n = min(rows, left)
+                yield {k: r.read(n) for k, r in readers.items()}
+                left -= n
+        finally:
+            for r in readers.values():
+                r.close()
+
+    def close(self) -> None:
+        try:
+            self._archive.close()
+            self._blob.close()
+        finally:
+            self._db.close()
+
+    def __enter__(self) -> StoredTrace:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 @dataclass(frozen=True)
@@ -186,6 +276,23 @@ class RunStore:
 
         return Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model], status=r[1],
                      **{k: arrays[k] for k in _ARRAYS})
+
+    def open_trace(self, run_id: str) -> StoredTrace | None:
+        """A stored trace to read block by block (:class:`StoredTrace`), or None; close it when done."""
+        try:
+            db = sqlite3.connect(self.path, timeout=self.busy_timeout, check_same_thread=False)
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not read the run store") from exc
+        try:
+            r = db.execute("SELECT rowid, scenario, status FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if r is None:
+                db.close()
+                return None
+            blob = db.blobopen("runs", "trace", r[0], readonly=True)
+        except sqlite3.Error as exc:
+            db.close()
+            raise self._error(exc, "could not read the run store") from exc
+        return StoredTrace(db, blob, Scenario.model_validate_json(r[1]), r[2])
 
     def delete(self, run_id: str) -> bool:
         """Remove a run; False if there was none."""

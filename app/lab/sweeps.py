@@ -12,12 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from app.lab.jobs import JobCancelledError
 from experiments.executors import InlineExecutor
 from experiments.sweep_store import SweepStore
 from experiments.tuning import NOISE_COUNTS, Gain, TuningResult, TuningSpec, tune_axis
+from sim.strict import StrictNumbers
 
 MAX_SWEEP_POINTS = 100
 """Largest grid side (points x points per round) the server runs."""
@@ -38,7 +39,7 @@ AUTO_RESUME = ("interrupted", "cancelled")
 TuningAxis = TuningSpec.model_fields["axis"].annotation
 
 
-class SweepRequest(BaseModel):
+class SweepRequest(StrictNumbers):
     """One axis's ITAE grid: ``points`` x ``points`` gains over the ranges, narrowed ``rounds - 1`` times."""
 
     model_config = ConfigDict(extra="forbid")

@@ -53,7 +53,9 @@ from sim.kernel.dynamics import (
 )
 from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
 
-STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW = 0, 1, 2
+STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW, STATUS_STEP_CAP = 0, 1, 2, 3
+"""``STATUS_STEP_CAP``: the adaptive loop took ``max_steps`` steps in this call and stopped at the last whole
+output sample (its row is the new state: the caller resumes from it, the same run as one call)."""
 CTRL_OPEN, CTRL_PD, CTRL_CTP = 0, 1, 2
 SENSOR_IDEAL, SENSOR_ENCODER = 0, 1
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
@@ -446,15 +448,18 @@ def _finish(stats: np.ndarray, h: float, accepted: int, rejected: int) -> None:
 def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
                         ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
                         noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
-                        rtol: float, atol: float, h_min: float, p_max: float, v_max: float, T: np.ndarray,
-                        Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
-                        U: np.ndarray, stats: np.ndarray) -> tuple[int, float, int]:
+                        rtol: float, atol: float, h_min: float, max_steps: int, p_max: float, v_max: float,
+                        T: np.ndarray, Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray,
+                        TAU: np.ndarray, U: np.ndarray, stats: np.ndarray) -> tuple[int, float, int]:
     """Controller inside the ODE (ROS2, adaptive) from ``t0``; output every ``dt``.
 
     ``noise`` has n_steps + 2 rows: row k + 1 is the noise of sensor sample k,
     held over [t_k, t_k+1); row 0 is the sample before ``t0``. ``stats[0]``
     is the proposed step size (in: initial, out: last), ``stats[1:3]`` get
-    the accepted and rejected step counts.
+    the accepted and rejected step counts. ``max_steps`` (> 0) bounds the steps (accepted + rejected) of
+    this call: once reached, the call ends at the last output sample it recorded with
+    ``STATUS_STEP_CAP`` (rows 0..k written; the step size proposed at that sample is in ``stats[0]``),
+    so the caller can check a deadline and resume from row k; 0 means no bound.
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
@@ -493,7 +498,11 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
         t = t_k
         t_end = (k0 + k + 1) * dt
         t_left = np.nextafter(t_end, -np.inf)
+        h_start = h_prop
         while t < t_end:
+            if max_steps > 0 and accepted + rejected >= max_steps:
+                _finish(stats, h_start, accepted, rejected)
+                return STATUS_STEP_CAP, t_k, k + 1
             h = min(h_prop, t_end - t)
             ok = _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode,
                                    quantum, noise, k, dt, dist, min(t, t_left), y, sig, f0)
