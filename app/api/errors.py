@@ -31,7 +31,7 @@ from fastapi.routing import APIRoute
 from pydantic import ValidationError
 from pydantic_core import to_json
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
+from starlette.routing import compile_path
 
 from app.lab.admission import PoolBusyError
 from app.lab.budget import OverBudgetError
@@ -147,6 +147,19 @@ def describe_errors(errors: list[dict[str, Any]]) -> str:
     return "; ".join(lines)
 
 
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """Every method the API's documented routes take on ``path`` (from its OpenAPI paths, compiled once)."""
+    table = getattr(app.state, "method_table", None)
+    if table is None:
+        table = app.state.method_table = [
+            (compile_path(template)[0], {m.upper() for m in operations if m.upper() in _METHODS})
+            for template, operations in app.openapi()["paths"].items()]
+    return sorted({m for regex, methods in table if regex.match(path) for m in methods})
+
+
+_METHODS = {"GET", "PUT", "POST", "DELETE", "PATCH", "HEAD", "OPTIONS"}
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers above on ``app``."""
 
@@ -175,8 +188,7 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> Response:
         if exc.status_code == 405:  # Starlette names only the first route of the path: name every route's methods
-            allowed = sorted({m for route in request.app.router.routes
-                              if route.matches(request.scope)[0] != Match.NONE for m in getattr(route, "methods", ()) or ()})
+            allowed = allowed_methods(request.app, request.url.path)
             if allowed:
                 return error(405, f"method {request.method} not allowed here; use {', '.join(allowed)}",
                              {"Allow": ", ".join(allowed)})

@@ -24,7 +24,8 @@ INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
 @contextmanager
 def lab(data: Path, **settings: Any) -> Iterator[TestClient]:
     """A running app (lifespan entered) on ``data``."""
-    options: dict[str, Any] = {"data_dir": data, "viser_port": 0, "instructor_token": TOKEN, **settings}
+    options: dict[str, Any] = {"data_dir": data, "viser_port": 0, "instructor_token": TOKEN,
+                               "max_sessions_per_client": settings.get("max_sessions", 12), **settings}
     with TestClient(create_app(Settings(**options))) as client:
         yield client
 
@@ -233,9 +234,11 @@ def test_unknown_ids_are_404(client: TestClient) -> None:
 def test_full_lab_is_503(tmp_path: Path) -> None:
     with lab(tmp_path, max_sessions=2) as client:
         new_session(client)
-        new_session(client)
-        r = client.post("/sessions")
-        assert r.status_code == 503 and "full" in r.json()["detail"]
+        r = client.post("/sessions")  # the last place is the instructor's (MMLAB_INSTRUCTOR_SLOTS)
+        assert r.status_code == 503 and "kept for the instructor" in r.json()["detail"] and r.headers["retry-after"]
+        assert client.post("/sessions", headers=INSTRUCTOR).status_code == 201
+        r = client.post("/sessions", headers=INSTRUCTOR)
+        assert r.status_code == 503 and "the lab is full: 2 sessions are open" in r.json()["detail"]
 
 
 def test_store_error_is_503(client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -44,7 +44,8 @@ def with_(base: dict[str, Any], **changes: Any) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    settings = Settings(data_dir=tmp_path_factory.mktemp("bad"), console=False, instructor_token=TOKEN, max_sessions=100)
+    settings = Settings(data_dir=tmp_path_factory.mktemp("bad"), console=False, instructor_token=TOKEN, max_sessions=100,
+                        max_sessions_per_client=100)
     with TestClient(create_app(settings)) as client:
         yield client
 

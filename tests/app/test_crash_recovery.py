@@ -179,7 +179,7 @@ def test_sweep_cut_by_a_shutdown_is_listed_and_resumes_by_hand(lab_factory: Call
         _wait_for(lambda: client.get(f"/sweeps/{sweep_id}").json()["points_stored"] >= CHUNK, 30.0, "a chunk to be saved")
     with lab_factory(resume_sweeps=False) as client:
         view = client.get(f"/sweeps/{sweep_id}").json()
-        assert view["status"] == "cancelled" and view["resume_url"] == f"/sweeps/{sweep_id}/resume", view
+        assert view["status"] == "interrupted" and view["resume_url"] == f"/sweeps/{sweep_id}/resume", view
         stored = view["points_stored"]
         assert CHUNK <= stored < TOTAL and view["progress"] == pytest.approx(stored / TOTAL)
         assert client.get(f"/sweeps/{sweep_id}/heatmap.png").status_code == 409
@@ -216,3 +216,18 @@ def test_jobs_a_dead_process_left_running_are_reported_interrupted(lab_factory: 
     journal = RunStore(tmp_path / "runs.db")
     assert {j["id"]: j["status"] for j in journal.jobs()} == {"deadjob00001": "interrupted", "deadjob00002": "interrupted"}
     journal.close()
+
+
+def test_sigterm_during_a_running_job_exits_within_10_s_and_the_job_is_interrupted(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    long = {"name": "long", "model": "arm", "timing": {"duration": 2000.0, "rate_hz": 500.0}}
+    with serve(data) as (proc, client):
+        saved = client.post("/scenarios/run", json={**long, "name": "short", "timing": {"duration": 0.5}}).json()["run_id"]
+        job = client.post("/scenarios/run", json=long, params={"background": True}).json()["job_id"]
+        _wait_for(lambda: client.get(f"/jobs/{job}").json()["progress"] > 0, 60.0, "the job to run")
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=10.0)  # the target: out within 10 s (TimeoutExpired fails the test)
+    with serve(data) as (proc, client):
+        view = client.get(f"/jobs/{job}").json()
+        assert view["status"] == "interrupted" and view["error"].startswith("interrupted: the server shut down"), view
+        assert client.get(f"/runs/{saved}").status_code == 200  # nothing saved lost

@@ -109,7 +109,7 @@ class Lab:
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     options = Settings(data_dir=tmp_path_factory.mktemp("fuzz"), console=False, instructor_token=TOKEN,
-                       max_sessions=500, sync_timeout=1.0)
+                       max_sessions=500, max_sessions_per_client=500, max_jobs_per_client=1000, sync_timeout=1.0)
     app = create_app(options)
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)  # starts the app's lifespan, kept until shutdown
     try:

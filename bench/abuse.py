@@ -1,0 +1,271 @@
+"""Fair share under abuse: /health and a light client's latency while one client attacks a running server.
+
+Runs a server in this process (loopback, REST only) and, one at a time: the stiff adaptive job (whole-body
+CTP, gains 1e7, ROS2 at rtol 1e-10 over 3600 s) with another client's short run beside it; three 10 MB
+bodies; 2 sessions x 25 concurrent 300 s advances; 8 heavy live sessions at 4x beside a light one;
+two downloads of a 2,000,000-sample run at once. Prints /health p50/p99 during each, with the same
+probe on the idle server and a bare 10 ms sleep loop as the machine's baseline (measured in the same run:
+on a shared machine the figures move with its load). The attacker and the light client come from
+different loopback addresses (127.0.0.1 and 127.0.0.2), so the server sees two clients.
+
+    python bench/abuse.py [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench._harness import INSTRUCTOR, percentile, running_server  # noqa: E402
+
+LIGHT = "127.0.0.2"
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+class Probe:
+    """GET /health every 20 ms from the light client's address; latencies in s. Also the sleep-loop baseline."""
+
+    def __init__(self, base: str) -> None:
+        self.base = base
+        self.samples: list[float] = []
+        self.late: list[float] = []
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._health, daemon=True), threading.Thread(target=self._sleep, daemon=True)]
+
+    def _health(self) -> None:
+        transport = httpx.HTTPTransport(local_address=LIGHT)
+        with httpx.Client(base_url=self.base, transport=transport, timeout=60.0) as http:
+            while not self._stop.is_set():
+                t0 = time.perf_counter()
+                http.get("/health")
+                self.samples.append(time.perf_counter() - t0)
+                self._stop.wait(0.02)
+
+    def _sleep(self) -> None:
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            time.sleep(0.01)
+            now = time.perf_counter()
+            self.late.append(now - last - 0.01)
+            last = now
+
+    def __enter__(self) -> Probe:
+        for t in self._threads:
+            t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(60)
+
+    def line(self, name: str) -> str:
+        s = self.samples
+        return (f"{name:<34} /health p50 {1e3 * percentile(s, 50):6.1f} ms  p99 {1e3 * percentile(s, 99):7.1f} ms  "
+                f"max {1e3 * max(s, default=float('nan')):7.1f} ms  ({len(s)} probes; sleep-loop baseline p99 "
+                f"{1e3 * percentile(self.late, 99):5.1f} ms late)")
+
+
+def attack_job_scenario() -> dict[str, Any]:
+    from app.lab.session import default_scenario
+
+    data = default_scenario().model_dump(mode="json")
+    data["controller"] = {"kind": "ctp_wholebody", "gains": {a: {"kp": 1e7, "kd": 1e7} for a in data["controller"]["gains"]}}
+    data["sensor"] = {"kind": "encoder"}
+    data["timing"] = {"duration": 3600, "rate_hz": 500, "control": "continuous", "integrator": "ros2", "rtol": 1e-10, "atol": 1e-14}
+    return data
+
+
+SHORT = {"name": "short", "model": "arm", "timing": {"duration": 1.0}}
+
+
+def during(base: str, name: str, attack: Callable[[], str]) -> None:
+    with Probe(base) as probe:
+        extra = attack()
+    print(probe.line(name) + (f"\n    {extra}" if extra else ""), flush=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of the timed attacks (s)")
+    args = parser.parse_args()
+    with running_server(console=False, max_sessions=12) as (base, app):
+        attacker = httpx.Client(base_url=base, timeout=120.0)
+        light = httpx.Client(base_url=base, timeout=120.0, transport=httpx.HTTPTransport(local_address=LIGHT))
+        light.post("/scenarios/run", json=SHORT)  # the first run of a model builds it
+
+        during(base, "idle server (baseline)", lambda: time.sleep(args.seconds) or "")
+
+        def job_attack() -> str:
+            t0 = time.perf_counter()
+            job = attacker.post("/scenarios/run", json=attack_job_scenario(), params={"background": True}).json()
+            time.sleep(1.0)
+            s0 = time.perf_counter()
+            short = light.post("/scenarios/run", json=SHORT)
+            short_s = time.perf_counter() - s0
+            while (view := attacker.get(f"/jobs/{job['job_id']}").json())["status"] in ("queued", "running"):
+                time.sleep(0.2)
+            return (f"attack job: {view['status']} after {time.perf_counter() - t0:.1f} s ({view['error']}); "
+                    f"another client's 1 s run answered {short.status_code} in {short_s:.2f} s")
+
+        during(base, "1. the stiff adaptive job", job_attack)
+
+        def body_attack() -> str:
+            big = b'{"axis": "elbow", "pad": "' + b"x" * (10 * 1024 * 1024) + b'"}'
+            codes: list[int] = []
+
+            def send() -> None:
+                with httpx.Client(base_url=base, timeout=60.0) as c:
+                    codes.append(c.post("/sweeps", content=big, headers={"Content-Type": "application/json"}).status_code)
+
+            end = time.perf_counter() + args.seconds
+            while time.perf_counter() < end:
+                threads = [threading.Thread(target=send) for _ in range(3)]
+                for t in threads:
+                    t.start()
+                for t in threads:
+                    t.join()
+            return f"{len(codes)} bodies of 10 MB: statuses {sorted(set(codes))}"
+
+        during(base, "2. 3 x 10 MB bodies, repeated", body_attack)
+
+        def advance_attack() -> str:
+            ids = []
+            for _ in range(2):
+                r = attacker.post("/sessions").json()
+                timing = {"duration": 300.0, "control": "continuous", "integrator": "radau", "substeps": 10}
+                scenario = {**r["session"]["scenario"], "timing": timing}
+                h = {"X-Session-Secret": r["secret"]}
+                attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=h)
+                ids.append((r["id"], h))
+            codes: list[int] = []
+
+            def advance(sid: str, h: dict[str, str]) -> None:
+                with httpx.Client(base_url=base, timeout=600.0) as c:
+                    codes.append(c.post(f"/sessions/{sid}/advance", json={"seconds": 300}, headers=h).status_code)
+
+            threads = [threading.Thread(target=advance, args=ids[i % 2]) for i in range(50)]
+            for t in threads:
+                t.start()
+            time.sleep(args.seconds)
+            for sid, h in ids:
+                attacker.delete(f"/sessions/{sid}", headers=h)
+            app.state.stopping.set()  # the advances still running stop at their next slice
+            for t in threads:
+                t.join()
+            app.state.stopping.clear()
+            return f"50 advances of 300 s: statuses {dict(sorted((c, codes.count(c)) for c in set(codes)))}"
+
+        during(base, "4. 2 sessions x 25 advances", advance_attack)
+
+        def sessions_attack() -> str:
+            heavy = []
+            for _ in range(8):
+                r = attacker.post("/sessions", headers=INSTRUCTOR).json()
+                scenario = {**r["session"]["scenario"], "timing": {"duration": 300.0, "rate_hz": 1000.0, "substeps": 10}}
+                attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=INSTRUCTOR)
+                attacker.put(f"/sessions/{r['id']}/speed", json={"speed": 4.0}, headers=INSTRUCTOR)
+                heavy.append(r["id"])
+            r = light.post("/sessions").json()
+            light_session = app.state.manager.get(r["id"])
+            light.put(f"/sessions/{r['id']}/scenario", headers={"X-Session-Secret": r["secret"]},
+                      json={**r["session"]["scenario"], "timing": {"duration": 300.0}})
+            for sid in heavy:
+                attacker.post(f"/sessions/{sid}/run", headers=INSTRUCTOR)
+            start = time.perf_counter()
+            light.post(f"/sessions/{r['id']}/run", headers={"X-Session-Secret": r["secret"]})
+            lags, heavy_lags = [], []
+            end = start + args.seconds
+            while time.perf_counter() < end:
+                lags.append(time.perf_counter() - start - light_session.t)
+                heavy_lags.append(max(app.state.manager.get(s).lag for s in heavy))
+                time.sleep(0.02)
+            behind = [max(0.0, x) for x in lags]
+            for sid in [*heavy, r["id"]]:
+                attacker.delete(f"/sessions/{sid}", headers=INSTRUCTOR)
+            return (f"light session behind real time: p99 {1e3 * percentile(behind, 99):.1f} ms, max {1e3 * max(behind):.1f} ms "
+                    f"(target 100 ms); heavy sessions' reported lag up to {max(heavy_lags):.2f} s")
+
+        during(base, "5. 8 heavy live sessions at 4x", sessions_attack)
+
+        def download_attack() -> str:
+            from app.lab.session import default_scenario
+            from sim.axes import ACTUATORS, AXES
+            from sim.scenario import Scenario
+            from sim.trace import Trace
+
+            n = 2_000_000
+            scenario = Scenario.model_validate({**default_scenario().model_dump(), "timing": {"duration": 1999.999, "rate_hz": 1000.0}})
+            nv, nu = len(AXES[scenario.model]), len(ACTUATORS[scenario.model])
+            rng = np.random.default_rng(0)
+            trace = Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model],
+                          t=np.arange(n) * 1e-3, position=rng.standard_normal((n, nv)), velocity=rng.standard_normal((n, nv)),
+                          base_xy=rng.standard_normal((n, 2)), reference=rng.standard_normal((n, nv)),
+                          reference_velocity=rng.standard_normal((n, nv)), measured=rng.standard_normal((n, nv)),
+                          generalized_force=rng.standard_normal((n, nv)), actuator=rng.standard_normal((n, nu)))
+            run_id = app.state.store.add(trace)
+            del trace, rng
+            import gc
+
+            gc.collect()
+            before = rss_mb()
+            peak = [before]
+            first: list[float] = []
+            sizes: list[int] = []
+            stop = threading.Event()
+
+            def watch() -> None:
+                while not stop.is_set():
+                    peak[0] = max(peak[0], rss_mb())
+                    stop.wait(0.05)
+
+            def download(path: str) -> None:
+                t0 = time.perf_counter()
+                size = 0
+                with httpx.Client(base_url=base, timeout=600.0) as c, c.stream("GET", path) as r:
+                    for chunk in r.iter_bytes():
+                        if not size:
+                            first.append(time.perf_counter() - t0)
+                        size += len(chunk)
+                        if time.perf_counter() - t0 > args.seconds * 3:
+                            break  # enough to see memory and throughput
+                sizes.append(size)
+
+            watcher = threading.Thread(target=watch, daemon=True)
+            watcher.start()
+            t0 = time.perf_counter()
+            threads = [threading.Thread(target=download, args=(f"/runs/{run_id}/{kind}",)) for kind in ("csv", "trace")]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            wall = time.perf_counter() - t0
+            stop.set()
+            return (f"2 downloads of a 2,000,000-sample run (CSV, JSON): first byte after {max(first):.2f} s, "
+                    f"{sum(sizes) / 1e6 / wall:.1f} MB/s together ({sum(sizes) / 1e6:.0f} MB in {wall:.0f} s); process RSS "
+                    f"{before:.0f} MB before, peak {peak[0]:.0f} MB (server and this client; target < 1500 MB)")
+
+        during(base, "3. two 2M-sample downloads", download_attack)
+        attacker.close()
+        light.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
