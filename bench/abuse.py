@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._harness import INSTRUCTOR, percentile, running_server  # noqa: E402
+from bench._harness import INSTRUCTOR, percentile, running_server
 
 LIGHT = "127.0.0.2"
 
@@ -95,6 +95,21 @@ def attack_job_scenario() -> dict[str, Any]:
 SHORT = {"name": "short", "model": "arm", "timing": {"duration": 1.0}}
 
 
+def send_bodies(job: tuple[str, float]) -> list[int]:
+    """POST 10 MB bodies to /sweeps for ``seconds``, one after the other; their statuses."""
+    base, seconds = job
+    big = b'{"axis": "elbow", "pad": "' + b"x" * (10 * 1024 * 1024) + b'"}'
+    codes = []
+    end = time.perf_counter() + seconds
+    with httpx.Client(base_url=base, timeout=60.0) as c:
+        while time.perf_counter() < end:
+            try:
+                codes.append(c.post("/sweeps", content=big, headers={"Content-Type": "application/json"}).status_code)
+            except httpx.HTTPError:  # the connection closed mid-send (the server answered 413 and closed it)
+                codes.append(0)
+    return codes
+
+
 def during(base: str, name: str, attack: Callable[[], str]) -> None:
     with Probe(base) as probe:
         extra = attack()
@@ -104,6 +119,7 @@ def during(base: str, name: str, attack: Callable[[], str]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="length of the timed attacks (s)")
+    parser.add_argument("--only", nargs="*", type=int, help="run only these attacks (1 to 5; the idle baseline always)")
     args = parser.parse_args()
     with running_server(console=False, max_sessions=12) as (base, app):
         attacker = httpx.Client(base_url=base, timeout=120.0)
@@ -124,26 +140,20 @@ def main() -> int:
             return (f"attack job: {view['status']} after {time.perf_counter() - t0:.1f} s ({view['error']}); "
                     f"another client's 1 s run answered {short.status_code} in {short_s:.2f} s")
 
-        during(base, "1. the stiff adaptive job", job_attack)
+        if not args.only or 1 in args.only:
+            during(base, "1. the stiff adaptive job", job_attack)
 
         def body_attack() -> str:
-            big = b'{"axis": "elbow", "pad": "' + b"x" * (10 * 1024 * 1024) + b'"}'
-            codes: list[int] = []
+            import multiprocessing
 
-            def send() -> None:
-                with httpx.Client(base_url=base, timeout=60.0) as c:
-                    codes.append(c.post("/sweeps", content=big, headers={"Content-Type": "application/json"}).status_code)
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(3) as pool:  # the attacker in processes of its own: its sending is not this process's
+                codes = [c for batch in pool.map(send_bodies, [(base, args.seconds)] * 3) for c in batch]
+            counts = {c: codes.count(c) for c in sorted(set(codes))}
+            return f"{len(codes)} bodies of 10 MB from 3 processes: statuses {counts} (0: connection closed mid-send)"
 
-            end = time.perf_counter() + args.seconds
-            while time.perf_counter() < end:
-                threads = [threading.Thread(target=send) for _ in range(3)]
-                for t in threads:
-                    t.start()
-                for t in threads:
-                    t.join()
-            return f"{len(codes)} bodies of 10 MB: statuses {sorted(set(codes))}"
-
-        during(base, "2. 3 x 10 MB bodies, repeated", body_attack)
+        if not args.only or 2 in args.only:
+            during(base, "2. 10 MB bodies from 3 processes", body_attack)
 
         def advance_attack() -> str:
             ids = []
@@ -156,11 +166,13 @@ def main() -> int:
                 ids.append((r["id"], h))
             codes: list[int] = []
 
-            def advance(sid: str, h: dict[str, str]) -> None:
+            def advance(sid: str, h: dict[str, str], seconds: float) -> None:
                 with httpx.Client(base_url=base, timeout=600.0) as c:
-                    codes.append(c.post(f"/sessions/{sid}/advance", json={"seconds": 300}, headers=h).status_code)
+                    r = c.post(f"/sessions/{sid}/advance", json={"seconds": seconds}, headers=h)
+                    codes.append((seconds, r.status_code))
 
-            threads = [threading.Thread(target=advance, args=ids[i % 2]) for i in range(50)]
+            # the report's 300 s (over the request budget) and 100 s (under it: the work pool admits or says busy)
+            threads = [threading.Thread(target=advance, args=(*ids[i % 2], 300.0 if i % 4 < 2 else 100.0)) for i in range(50)]
             for t in threads:
                 t.start()
             time.sleep(args.seconds)
@@ -170,9 +182,11 @@ def main() -> int:
             for t in threads:
                 t.join()
             app.state.stopping.clear()
-            return f"50 advances of 300 s: statuses {dict(sorted((c, codes.count(c)) for c in set(codes)))}"
+            counts = {f"{seconds:g} s -> {code}": codes.count((seconds, code)) for seconds, code in sorted(set(codes))}
+            return f"50 advances: {counts} (200s cut short at the end of the attack)"
 
-        during(base, "4. 2 sessions x 25 advances", advance_attack)
+        if not args.only or 4 in args.only:
+            during(base, "4. 2 sessions x 25 advances", advance_attack)
 
         def sessions_attack() -> str:
             heavy = []
@@ -192,8 +206,11 @@ def main() -> int:
             light.post(f"/sessions/{r['id']}/run", headers={"X-Session-Secret": r["secret"]})
             lags, heavy_lags = [], []
             end = start + args.seconds
+            while light_session.t == 0.0 and time.perf_counter() < end:
+                time.sleep(0.001)
+            start, t_start = time.perf_counter(), light_session.t  # from its first tick on
             while time.perf_counter() < end:
-                lags.append(time.perf_counter() - start - light_session.t)
+                lags.append(time.perf_counter() - start - (light_session.t - t_start))
                 heavy_lags.append(max(app.state.manager.get(s).lag for s in heavy))
                 time.sleep(0.02)
             behind = [max(0.0, x) for x in lags]
@@ -202,7 +219,8 @@ def main() -> int:
             return (f"light session behind real time: p99 {1e3 * percentile(behind, 99):.1f} ms, max {1e3 * max(behind):.1f} ms "
                     f"(target 100 ms); heavy sessions' reported lag up to {max(heavy_lags):.2f} s")
 
-        during(base, "5. 8 heavy live sessions at 4x", sessions_attack)
+        if not args.only or 5 in args.only:
+            during(base, "5. 8 heavy live sessions at 4x", sessions_attack)
 
         def download_attack() -> str:
             from app.lab.session import default_scenario
@@ -261,7 +279,8 @@ def main() -> int:
                     f"{sum(sizes) / 1e6 / wall:.1f} MB/s together ({sum(sizes) / 1e6:.0f} MB in {wall:.0f} s); process RSS "
                     f"{before:.0f} MB before, peak {peak[0]:.0f} MB (server and this client; target < 1500 MB)")
 
-        during(base, "3. two 2M-sample downloads", download_attack)
+        if not args.only or 3 in args.only:
+            during(base, "3. two 2M-sample downloads", download_attack)
         attacker.close()
         light.close()
     return 0

@@ -150,6 +150,8 @@ class LiveSession:
         self.results: list[dict[str, Any]] = []
         self.message = ""
         self._due = 0.0
+        self._behind = 0.0
+        """Simulated s given up beyond ``MAX_BACKLOG_S`` (counted in ``lag``: how far behind real time the run is)."""
         self.lag = 0.0
         self.throttled = False
         """Whether the last tick was held to the session's CPU share (it runs slower than real time)."""
@@ -183,6 +185,7 @@ class LiveSession:
             self._last_sample: dict[str, np.ndarray] | None = None
             self._plot_next = 0.0
             self._due = 0.0
+            self._behind = 0.0
             self.lag = 0.0
             first = self.sim.advance(0)
             self._ingest(first)
@@ -291,7 +294,8 @@ class LiveSession:
 
     def tick(self, wall_dt: float, max_steps: int | None = None) -> None:
         """Advance by ``wall_dt * speed`` simulated seconds (called by the manager), at most ``max_steps``
-        periods (the session's CPU share): what is left stays due, up to ``MAX_BACKLOG_S``, and shows as lag.
+        periods (the session's CPU share): what is left stays due, up to ``MAX_BACKLOG_S``; the lag counts
+        all of it (how far the run is behind real time, in wall s).
 
         A run that ends here is saved from the session's :class:`RunWriter`
         when it has one, so a slow or locked store does not hold up the
@@ -310,8 +314,10 @@ class LiveSession:
                 self._due -= n * dt
                 chunk = self.sim.advance(n)
                 self._ingest(chunk)
-            self._due = min(self._due, MAX_BACKLOG_S)
-            self.lag = max(0.0, self._due - dt) / max(self.speed, 1e-9)
+            if self._due > MAX_BACKLOG_S:  # beyond catching up: the session runs slower than real time
+                self._behind += self._due - MAX_BACKLOG_S
+                self._due = MAX_BACKLOG_S
+            self.lag = (max(0.0, self._due - dt) + self._behind) / max(self.speed, 1e-9)
             if self.sim.status != "running":
                 self._finish("diverged")
             elif self.sim.step_index >= self.scenario.timing.n_steps:

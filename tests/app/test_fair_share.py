@@ -82,7 +82,7 @@ def test_deadline_hard_limit_and_projection_on_a_simulated_clock() -> None:
     with pytest.raises(OverBudgetError, match="projects"):
         deadline.check(0.01)  # 600 s projected
     clock.now = 100.5
-    with pytest.raises(OverBudgetError, match="100.5 CPU s spent"):
+    with pytest.raises(OverBudgetError, match=r"100\.5 CPU s spent"):
         deadline.check(0.99)
 
 
@@ -91,7 +91,7 @@ def test_up_front_estimate_refuses_only_the_clearly_over() -> None:
     check_up_front(short, 1.0)
     long = Scenario.model_validate({**SHORT_ARM, "timing": {"duration": 1000.0, "rate_hz": 1000.0, "substeps": 20}})
     assert estimate_cpu_s(long) == pytest.approx(1000 * 1000 * 20 * 1e-6)
-    with pytest.raises(OverBudgetError, match="timing.duration: this run needs at least 20 CPU s"):
+    with pytest.raises(OverBudgetError, match=r"timing\.duration: this run needs at least 20 CPU s"):
         check_up_front(long, 10.0)
     check_up_front(long, 10.0, simulated_s=100.0)  # a tenth of it is under
 
