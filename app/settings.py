@@ -54,8 +54,9 @@ class Settings(BaseSettings):
     ``cancelled: over budget`` (its run so far kept) once spent, or early once its progress projects twice that."""
     request_cpu_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
     """CPU seconds one request may ask for (POST /sessions/{id}/advance): refused up front when over."""
-    work_workers: Annotated[int, Field(ge=1, le=64)] = 2
-    """Threads of the pool that runs blocking requests (advance, building sessions, loading scenarios)."""
+    work_workers: Annotated[int, Field(ge=1, le=64)] = 1
+    """Threads of the pool that runs blocking requests (advance, building sessions, loading scenarios); one
+    leaves the other core of a 2-core machine to the live sessions and the API."""
     work_queue: Annotated[int, Field(ge=0, le=1000)] = 8
     """Blocking requests waiting for that pool beyond its threads; more get 503 with Retry-After."""
     max_downloads: Annotated[int, Field(ge=1, le=100)] = 4

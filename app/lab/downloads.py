@@ -25,16 +25,11 @@ def _number(x: float) -> str:
 
 
 def csv_chunks(trace: StoredTrace, rows: int = BLOCK_ROWS) -> Iterator[bytes]:
-    """The CSV text: the header first (at once), then one chunk per block of ``rows`` samples."""
-    header = True
+    """The CSV text: the header first (before any block is read), then one chunk per block of ``rows`` samples."""
+    yield (",".join(_names(trace)) + "\n").encode()
     for block in trace.blocks(rows):
-        names, table = signal_columns(trace.axes, trace.actuators, block)
-        lines = [",".join(names)] if header else []
-        header = False
-        lines += [",".join(map(repr, row)) for row in table.tolist()]
-        yield ("\n".join(lines) + "\n").encode()
-    if header:  # no samples: the header alone
-        yield (",".join(_names(trace)) + "\n").encode()
+        _, table = signal_columns(trace.axes, trace.actuators, block)
+        yield ("\n".join(",".join(map(repr, row)) for row in table.tolist()) + "\n").encode()
 
 
 def _names(trace: StoredTrace) -> list[str]:

@@ -535,6 +535,8 @@ class SessionManager:
         """Share of the tick thread's time the running sessions may compute, split fairly between them."""
         self._cost: dict[str, float] = {}
         self._clock = time.perf_counter
+        """What a session's tick costs is read on: wall time, so a machine that gives the tick thread less than
+        a core (other processes, the GIL) shows as dearer steps and the budget holds in real time."""
         self._building_by: dict[str, int] = {}
         self._sessions: dict[str, LiveSession] = {}
         self._lock = threading.Lock()
@@ -648,12 +650,13 @@ class SessionManager:
         sessions = self.list()
         budgeted = [s for s in sessions if isinstance(s, LiveSession) and s.status == "running"]
         demands = [self._cost.get(s.id, 0.0) * (s._due + wall_dt * s.speed) for s in budgeted]
-        shares = dict(zip([s.id for s in budgeted], fair_shares(demands, self.cpu_share * wall_dt), strict=True))
+        shares = fair_shares(demands, self.cpu_share * wall_dt)
+        held = {s.id: share for s, share, demand in zip(budgeted, shares, demands, strict=True) if demand > share * (1 + 1e-9)}
         for s in sessions:
             cost = self._cost.get(s.id)
             max_steps = None
-            if s.id in shares and cost:
-                max_steps = max(1, int(shares[s.id] / cost / s.sim.dt))
+            if s.id in held and cost:  # only a session asking more than its share is held to it
+                max_steps = max(1, int(held[s.id] / cost / s.sim.dt))
             t_sim, t_wall = s.t, self._clock()
             try:
                 if max_steps is None:
@@ -665,7 +668,7 @@ class SessionManager:
                     s.status = "paused"
                     s.message = f"stopped: {type(exc).__name__}: {exc}"
             advanced = s.t - t_sim
-            if s.id in shares and advanced > 0:
+            if isinstance(s, LiveSession) and s.status == "running" and advanced > 0:
                 self._cost[s.id] = smoothed(cost, (self._clock() - t_wall) / advanced)
             self.max_lag = max(self.max_lag, s.lag)
 
