@@ -345,7 +345,7 @@ def test_diverged_session_still_answers(client: TestClient) -> None:
     assert client.post(f"/sessions/{sid}/reset", headers=h).json()["status"] == "ready"
 
 
-def test_shutdown_cancels_queued_jobs() -> None:
+def test_shutdown_interrupts_queued_and_running_jobs() -> None:
     from app.lab.jobs import JobQueue, run_headless
     from sim.scenario import Scenario
 
@@ -356,7 +356,8 @@ def test_shutdown_cancels_queued_jobs() -> None:
     start = time.perf_counter()
     queue.shutdown()
     assert time.perf_counter() - start < 2.0
-    assert [j.status for j in jobs] == ["cancelled"] * 3 and all(j.done.is_set() for j in jobs)
+    assert [j.status for j in jobs] == ["interrupted"] * 3 and all(j.done.is_set() for j in jobs)
+    assert all(j.error.startswith("interrupted: the server shut down") for j in jobs)
 
 
 def test_long_scenario_runs_as_a_job(tmp_path: Path) -> None:
