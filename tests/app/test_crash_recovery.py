@@ -119,7 +119,7 @@ def test_sigkill_mid_sweep_loses_nothing_finished_and_the_sweep_resumes(tmp_path
         long_job = client.post("/scenarios/run", params={"background": True}, json=LONG_JOB)
         assert long_job.status_code == 202, long_job.text
         job_id = long_job.json()["job_id"]
-        sweep = client.post("/sweeps", json=SWEEP)
+        sweep = client.post("/sweeps", json=SWEEP, headers=INSTRUCTOR)  # another client: one client runs on one worker
         assert sweep.status_code == 202, sweep.text
         sweep_id = sweep.json()["sweep_id"]
         view = _wait_for(lambda: (v := client.get(f"/sweeps/{sweep_id}").json())["points_stored"] >= CHUNK and v, 30.0,

@@ -67,8 +67,9 @@ EXPLICIT: dict[str, list[dict[str, Any]]] = {
 }
 """Valid requests every positive run includes, so the handlers' success paths are fuzzed too."""
 TINY_SWEEP = {"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}
-NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume"}
-"""Besides the robots' routes (this server has none): only a sweep cut short resumes."""
+NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume", "DELETE /jobs/{job_id}"}
+"""Besides the robots' routes (this server has none): only a sweep cut short resumes, and a job is cancelled
+only with its own secret while it still runs (its success path: tests/app/test_fair_share.py)."""
 SUPPRESSED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large]
 
 

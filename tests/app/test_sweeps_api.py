@@ -18,7 +18,8 @@ TINY = {"axis": "shoulder", "controller": "pd", "points": 5, "rounds": 1, "durat
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    settings = Settings(data_dir=tmp_path_factory.mktemp("sweeps"), instructor_token=TOKEN, console=False)
+    settings = Settings(data_dir=tmp_path_factory.mktemp("sweeps"), instructor_token=TOKEN, console=False,
+                        max_sessions_per_client=100)
     with TestClient(create_app(settings)) as c:
         yield c
 
