@@ -27,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench._harness import INSTRUCTOR, percentile, running_server
+from bench._options import positive
 
 LIGHT = "127.0.0.2"
 
@@ -118,8 +119,9 @@ def during(base: str, name: str, attack: Callable[[], str]) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="length of the timed attacks (s)")
-    parser.add_argument("--only", nargs="*", type=int, help="run only these attacks (1 to 5; the idle baseline always)")
+    parser.add_argument("--seconds", type=positive(float, 600.0), default=10.0, help="length of the timed attacks (s)")
+    parser.add_argument("--only", nargs="*", type=int, choices=range(1, 6),
+                        help="run only these attacks (1 to 5; the idle baseline always)")
     args = parser.parse_args()
     with running_server(console=False, max_sessions=12) as (base, app):
         attacker = httpx.Client(base_url=base, timeout=120.0)

@@ -27,6 +27,8 @@ BENCH = Path(__file__).resolve().parents[2] / "bench"
     ("bad_input", ["--rounds", "0"], "--rounds"),
     ("hardware_loop", ["--rate", "nan"], "--rate"),
     ("hardware_loop", ["--seconds", "1e9"], "--seconds"),
+    ("abuse", ["--seconds", "nan"], "--seconds"),
+    ("abuse", ["--only", "7"], "--only"),
 ])
 def test_bench_refuses_bad_options(script: str, args: list[str], named: str) -> None:
     done = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), *args], capture_output=True, text=True, timeout=60)
