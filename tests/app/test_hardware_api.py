@@ -53,7 +53,7 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     # watchdog 2 s > the 1 s link timeouts: a cut link is reported as such, not as a loop late while it waits
     service = LabRobots("emulated", limits=SafetyLimits(late_periods=50),
                               driver_timeouts={"reply_timeout": 0.25, "arm_link_timeout": 1.0, "base_link_timeout": 1.0})
-    settings = Settings(data_dir=tmp_path_factory.mktemp("hw"), viser_port=0, instructor_token=TOKEN)
+    settings = Settings(data_dir=tmp_path_factory.mktemp("hw"), viser_port=0, instructor_token=TOKEN, max_sessions_per_client=100)
     with TestClient(create_app(settings, hardware=service)) as c:
         yield c
 
