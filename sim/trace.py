@@ -86,24 +86,10 @@ class Trace:
 
     def columns(self) -> tuple[list[str], np.ndarray]:
         """Header and the table of all signals, for CSV."""
-        names = ["t"]
-        blocks = [self.t[:, None]]
-        for label, arr, cols in (
-            ("pos", self.position, self.axes),
-            ("vel", self.velocity, self.axes),
-            ("ref", self.reference, self.axes),
-            ("refvel", self.reference_velocity, self.axes),
-            ("meas", self.measured, self.axes),
-            ("force", self.generalized_force, self.axes),
-            ("u", self.actuator, self.actuators),
-            *((("ucmd", self.commanded, self.actuators),) if self.commanded is not None else ()),
-        ):
-            names += [f"{label}_{c}" for c in cols]
-            blocks.append(arr)
-        if "base_linear" in self.axes:
-            names += ["x", "y"]
-            blocks.append(self.base_xy)
-        return names, np.hstack(blocks)
+        arrays = {k: getattr(self, k) for k in SIGNALS}
+        if self.commanded is not None:
+            arrays["commanded"] = self.commanded
+        return signal_columns(self.axes, self.actuators, arrays)
 
     def to_csv(self, path: str | Path | None = None) -> str:
         """Write (or return) the CSV text: one row per sample, SI units."""
@@ -117,3 +103,33 @@ class Trace:
         if path is not None:
             Path(path).write_text(text)
         return text
+
+
+SIGNALS = ("t", "position", "velocity", "reference", "reference_velocity", "measured", "generalized_force",
+           "actuator", "base_xy")
+"""The per-sample arrays of a Trace, in the order of its CSV columns."""
+
+
+def signal_columns(axes: tuple[str, ...], actuators: tuple[str, ...],
+                   arrays: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
+    """Header and table of the CSV columns from the arrays of :data:`SIGNALS` (any run of rows of them:
+    a whole trace, or one block of a stored one), and ``ucmd_*`` where ``arrays`` has ``commanded``
+    (the controller's torques before saturation)."""
+    names = ["t"]
+    blocks = [arrays["t"].reshape(-1, 1)]
+    for label, key, cols in (
+        ("pos", "position", axes),
+        ("vel", "velocity", axes),
+        ("ref", "reference", axes),
+        ("refvel", "reference_velocity", axes),
+        ("meas", "measured", axes),
+        ("force", "generalized_force", axes),
+        ("u", "actuator", actuators),
+        *((("ucmd", "commanded", actuators),) if arrays.get("commanded") is not None else ()),
+    ):
+        names += [f"{label}_{c}" for c in cols]
+        blocks.append(arrays[key])
+    if "base_linear" in axes:
+        names += ["x", "y"]
+        blocks.append(arrays["base_xy"])
+    return names, np.hstack(blocks)

@@ -96,6 +96,10 @@ class LiveSession:
         self.status: Status = "ready"
         self._refresh_pending = False
         self._on_finish: list[Callable[[LiveSession, dict[str, Any]], None]] = []
+        self.client: str | None = None
+        """Who opened it over REST (per-client caps), None for a console tab."""
+        self.fresh_version: int | None = None
+        """Its version when opened: still the same means never used (freed sooner)."""
         self._student: Scenario | None = None
         """The configuration a check replaced; Reset brings it back."""
         self.load(scenario or default_scenario())
@@ -152,6 +156,11 @@ class LiveSession:
     @property
     def axes(self) -> tuple[str, ...]:
         return AXES[self.scenario.model]
+
+    @property
+    def throttled(self) -> bool:
+        """Whether the last tick was held to the session's CPU share (it runs slower than real time)."""
+        return bool(getattr(self.plant, "throttled", False))
 
     @property
     def t(self) -> float:
@@ -285,8 +294,9 @@ class LiveSession:
         """Call ``callback(session, result)`` whenever a run ends."""
         self._on_finish.append(callback)
 
-    def tick(self, wall_dt: float) -> None:
-        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager).
+    def tick(self, wall_dt: float, max_steps: int | None = None) -> None:
+        """Advance by ``wall_dt * speed`` simulated seconds (called by the manager), at most ``max_steps``
+        control periods (the session's CPU share; the rest stays due, see the simulator plant).
 
         A run that ends here is saved from the session's :class:`RunWriter`
         when it has one, so a slow or locked store does not hold up the
@@ -297,11 +307,11 @@ class LiveSession:
                 self.version += 1
             if self.status != "running":
                 return
-            self._collect(wall_dt)
+            self._collect(wall_dt, max_steps)
 
-    def _collect(self, wall_dt: float) -> None:
+    def _collect(self, wall_dt: float, max_steps: int | None = None) -> None:
         """The plant's new samples after ``wall_dt`` wall seconds; when its run has ended, the result."""
-        chunk, ended = self.plant.advance(wall_dt, self.speed, self.scenario)
+        chunk, ended = self.plant.advance(wall_dt, self.speed, self.scenario, max_steps)
         if chunk is not None:
             self._ingest(chunk)
         self.lag = self.plant.lag
@@ -356,6 +366,7 @@ class LiveSession:
                 run_id = self.store.add(trace, self.id, events)
             except StoreError as exc:
                 problem = f"; not saved: {exc}"
+                log.warning("session %s: run %r not saved: %s", self.id, trace.scenario.name, exc)
         with self.lock:
             result["run_id"] = run_id
             self.message += problem
@@ -422,6 +433,7 @@ class LiveSession:
             return {
                 "id": self.id, "status": self.status, "t": t, "duration": self.scenario.timing.duration,
                 "model": self.scenario.model, "axes": list(self.axes), "speed": self.speed, "lag": self.lag,
+                "throttled": self.throttled,
                 "position": np.asarray(pos).tolist(), "velocity": np.asarray(vel).tolist(),
                 "reference": np.asarray(ref).tolist(), "base_xy": np.asarray(xy).tolist(),
                 "measured": np.asarray(measured).tolist(), "actuator": np.asarray(actuator).tolist(),

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from app.lab import heap
+from app.lab.cpu_share import fair_shares, smoothed
+from app.lab.plants.sim_plant import SimPlant
 from app.lab.protocol import SessionLimitError
 from app.lab.run_record import RunWriter
 from app.lab.session import LiveSession
@@ -24,11 +26,25 @@ class SessionManager:
     """Creates, finds and frees sessions; ticks the running ones from one thread."""
 
     def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
-                 tick_hz: float = 100.0) -> None:
+                 tick_hz: float = 100.0, *, max_per_client: int | None = None, instructor_slots: int = 0,
+                 fresh_timeout: float | None = None, cpu_share: float = 1.0) -> None:
         self.store = store
         self.max_sessions = max_sessions
         self.idle_timeout = idle_timeout
         self.tick_hz = tick_hz
+        self.max_per_client = max_per_client
+        """Sessions one REST client may hold (None: no cap; the instructor has none)."""
+        self.instructor_slots = min(instructor_slots, max_sessions)
+        """Places of ``max_sessions`` only the instructor may take."""
+        self.fresh_timeout = fresh_timeout
+        """A REST session never changed since it was opened is freed after this many s (None: idle_timeout)."""
+        self.cpu_share = cpu_share
+        """Share of the tick thread's time the running sessions may compute, split fairly between them."""
+        self._cost: dict[str, float] = {}
+        self._clock = time.perf_counter
+        """What a session's tick costs is read on: wall time, so a machine that gives the tick thread less than
+        a core (other processes, the GIL) shows as dearer steps and the budget holds in real time."""
+        self._building_by: dict[str, int] = {}
         self._sessions: dict[str, LiveSession] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -37,27 +53,49 @@ class SessionManager:
         self._building = 0
         self.max_lag = 0.0
 
-    def create(self, scenario: Scenario | None = None, owner: str = "student") -> LiveSession:
+    def create(self, scenario: Scenario | None = None, owner: str = "student", client: str | None = None,
+               instructor: bool = False) -> LiveSession:
         """A new session; its place is reserved under the lock and it is built outside it (the first
-        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop)."""
+        build of a model takes ~0.4 s, and :meth:`get` runs on the API's event loop).
+
+        ``client`` (a REST caller) is held to ``max_per_client``; only the ``instructor`` may take the last
+        ``instructor_slots`` places."""
         with self._lock:
             self._reap_locked()
-            if len(self._sessions) + self._building >= self.max_sessions:
-                raise SessionLimitError(
-                    f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+            self._check_room_locked(client, instructor)
             self._building += 1
+            if client is not None:
+                self._building_by[client] = self._building_by.get(client, 0) + 1
+        session = None
         try:
-            sid = secrets.token_hex(6)
-            session = LiveSession(sid, secrets.token_urlsafe(18), self.store, scenario, owner, self._writer)
-        except BaseException:
+            session = LiveSession(secrets.token_hex(6), secrets.token_urlsafe(18), self.store, scenario, owner,
+                                  self._writer)
+            session.client = client
+            session.fresh_version = session.version
+        finally:
             with self._lock:
                 self._building -= 1
-            raise
-        with self._lock:
-            self._building -= 1
-            self._sessions[sid] = session
+                if client is not None:
+                    self._building_by[client] -= 1
+                    if not self._building_by[client]:
+                        del self._building_by[client]
+                if session is not None:
+                    self._sessions[session.id] = session
         heap.settle()
         return session
+
+    def _check_room_locked(self, client: str | None, instructor: bool) -> None:
+        taken = len(self._sessions) + self._building
+        if taken >= self.max_sessions:
+            raise SessionLimitError(f"the lab is full: {self.max_sessions} sessions are open; close one or try again later")
+        if not instructor and taken >= self.max_sessions - self.instructor_slots:
+            raise SessionLimitError(f"the lab is full: {taken} sessions are open and the last {self.instructor_slots} "
+                                    "place(s) are kept for the instructor; close one or try again later")
+        if client is not None and not instructor and self.max_per_client is not None:
+            mine = sum(s.client == client for s in self._sessions.values()) + self._building_by.get(client, 0)
+            if mine >= self.max_per_client:
+                raise SessionLimitError(f"you already have {mine} sessions open (the limit per client is "
+                                        f"{self.max_per_client}); close one (DELETE /sessions/{{id}})")
 
     def get(self, session_id: str) -> LiveSession | None:
         with self._lock:
@@ -89,9 +127,12 @@ class SessionManager:
 
     def _reap_locked(self) -> None:
         now = time.time()
+        fresh = self.idle_timeout if self.fresh_timeout is None else min(self.fresh_timeout, self.idle_timeout)
         for sid, s in list(self._sessions.items()):
-            if now - s.last_active > self.idle_timeout:
+            never_used = getattr(s, "client", None) is not None and s.version == getattr(s, "fresh_version", None)
+            if now - s.last_active > (fresh if never_used else self.idle_timeout):
                 del self._sessions[sid]
+                self._cost.pop(sid, None)
                 heap.released()
 
     def start(self) -> None:
@@ -110,6 +151,34 @@ class SessionManager:
             self._thread = None
         self._writer.flush()
 
+    def _tick_all(self, wall_dt: float) -> None:
+        """Tick every session once; the running simulated ones share ``cpu_share * wall_dt`` s of compute
+        (:func:`~app.lab.cpu_share.fair_shares` over what each one's due time costs at its measured cost)."""
+        sessions = self.list()
+        budgeted = [s for s in sessions if isinstance(s.plant, SimPlant) and s.status == "running"]
+        demands = [self._cost.get(s.id, 0.0) * (s.plant.due + wall_dt * s.speed) for s in budgeted]
+        shares = fair_shares(demands, self.cpu_share * wall_dt)
+        held = {s.id: share for s, share, demand in zip(budgeted, shares, demands, strict=True) if demand > share * (1 + 1e-9)}
+        for s in sessions:
+            cost = self._cost.get(s.id)
+            max_steps = None
+            if s.id in held and cost:  # only a session asking more than its share is held to it
+                max_steps = max(1, int(held[s.id] / cost / s.sim.dt))
+            t_sim, t_wall = s.t, self._clock()
+            try:
+                if max_steps is None:
+                    s.tick(wall_dt)
+                else:
+                    s.tick(wall_dt, max_steps)
+            except Exception as exc:  # a broken session must not stop the others
+                with s.lock:
+                    s.status = "paused"
+                    s.message = f"stopped: {type(exc).__name__}: {exc}"
+            advanced = s.t - t_sim
+            if isinstance(s.plant, SimPlant) and s.status == "running" and advanced > 0:
+                self._cost[s.id] = smoothed(cost, (self._clock() - t_wall) / advanced)
+            self.max_lag = max(self.max_lag, s.lag)
+
     def _loop(self) -> None:
         period = 1.0 / self.tick_hz
         last = time.perf_counter()
@@ -119,18 +188,11 @@ class SessionManager:
             now = time.perf_counter()
             wall_dt = min(now - last, 0.25)
             last = now
-            for s in self.list():
-                try:
-                    s.tick(wall_dt)
-                except Exception as exc:  # a broken session must not stop the others
-                    with s.lock:
-                        s.status = "paused"
-                        s.message = f"stopped: {type(exc).__name__}: {exc}"
-                self.max_lag = max(self.max_lag, s.lag)
+            self._tick_all(wall_dt)
             if time.time() > reap_at:
                 with self._lock:
                     self._reap_locked()
-                reap_at = time.time() + 60.0
+                reap_at = time.time() + min(60.0, (self.fresh_timeout or 240.0) / 4)
             if time.time() > compact_at:
                 if not any(s.status == "running" for s in self.list()):
                     heap.compact()  # a full collection only while no session runs

@@ -67,10 +67,11 @@ EXPLICIT: dict[str, list[dict[str, Any]]] = {
 }
 """Valid requests every positive run includes, so the handlers' success paths are fuzzed too."""
 TINY_SWEEP = {"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}
-NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume", "PUT /labs/{name}", "POST /class/push"}
+NO_SUCCESS_EXPECTED = {"POST /sweeps/{sweep_id}/resume", "PUT /labs/{name}", "POST /class/push", "DELETE /jobs/{job_id}"}
 """Besides the robots' routes (this server has none): only a sweep cut short resumes; a whole lab or a push
-(instructor only, one of two fields) is not made up at random: their successes are tests/app/test_labs.py
-and tests/app/test_classroom.py."""
+(instructor only, one of two fields) is not made up at random; a job is cancelled only with its own secret
+while it still runs. Their successes: tests/app/test_labs.py, tests/app/test_classroom.py and
+tests/app/test_fair_share.py."""
 SUPPRESSED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large]
 
 
@@ -111,7 +112,7 @@ class Lab:
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     options = Settings(data_dir=tmp_path_factory.mktemp("fuzz"), console=False, instructor_token=TOKEN,
-                       max_sessions=500, sync_timeout=1.0)
+                       max_sessions=500, max_sessions_per_client=500, max_jobs_per_client=1000, sync_timeout=1.0)
     app = create_app(options)
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)  # starts the app's lifespan, kept until shutdown
     try:

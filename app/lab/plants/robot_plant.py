@@ -245,8 +245,10 @@ class RobotPlant:
             b.wait(2.0)
         return True
 
-    def advance(self, wall_dt: float, speed: float, scenario: Scenario) -> tuple[Chunk | None, str | None]:
-        """The loop's new samples (the previous chunk's last row first); its end status once its run ended."""
+    def advance(self, wall_dt: float, speed: float, scenario: Scenario,
+                max_steps: int | None = None) -> tuple[Chunk | None, str | None]:
+        """The loop's new samples (the previous chunk's last row first); its end status once its run ended.
+        The robots run in real time: ``max_steps`` does not apply."""
         b = self.backend()
         if b is None:
             if self._active:  # a service without a backend to read (nothing ran)

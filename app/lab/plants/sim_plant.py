@@ -14,6 +14,9 @@ from sim.trace import Trace
 
 PLOT_RATE_HZ = 50.0
 PLOT_WINDOW_S = 10.0
+MAX_BACKLOG_S = 1.0
+"""Simulated seconds a session held back by its CPU share may fall behind and still catch up; beyond, it
+just runs slower than real time."""
 
 
 class SimPlant:
@@ -30,6 +33,10 @@ class SimPlant:
     def __init__(self) -> None:
         self.sim: Simulation | None = None
         self._due = 0.0
+        self._behind = 0.0
+        """Simulated s given up beyond ``MAX_BACKLOG_S`` (counted in ``lag``)."""
+        self.throttled = False
+        """Whether the last advance was held to the session's CPU share."""
         self.lag = 0.0
 
     @property
@@ -45,6 +52,11 @@ class SimPlant:
     def disturbances(self) -> list[DisturbanceSpec]:
         return self.sim.disturbances
 
+    @property
+    def due(self) -> float:
+        """Simulated seconds due and not yet stepped (s)."""
+        return self._due
+
     def prepare(self, scenario: Scenario, test_name: str | None, running: bool) -> Scenario:
         return scenario
 
@@ -52,6 +64,8 @@ class SimPlant:
         """A new simulation of ``scenario`` at its initial state; its first sample is the next :meth:`advance`."""
         self.sim = Simulation(scenario)
         self._due = 0.0
+        self._behind = 0.0
+        self.throttled = False
         self.lag = 0.0
         return "ready", None
 
@@ -65,19 +79,28 @@ class SimPlant:
         """Pause: the run continues on the next :meth:`start`."""
         return False
 
-    def advance(self, wall_dt: float, speed: float, scenario: Scenario) -> tuple[Chunk | None, str | None]:
-        """Step by ``wall_dt * speed`` simulated seconds (whole control periods, the rest carried over):
-        (the new samples, ``diverged`` / ``finished`` when the run ended)."""
+    def advance(self, wall_dt: float, speed: float, scenario: Scenario,
+                max_steps: int | None = None) -> tuple[Chunk | None, str | None]:
+        """Step by ``wall_dt * speed`` simulated seconds (whole control periods, the rest carried over),
+        at most ``max_steps`` periods (the session's CPU share): what is left stays due, up to
+        ``MAX_BACKLOG_S``; ``lag`` counts all of it (wall s behind real time). Returns (the new samples,
+        ``diverged`` / ``finished`` when the run ended)."""
         sim = self.sim
         dt = sim.dt
         self._due += wall_dt * speed
         remaining = scenario.timing.n_steps - sim.step_index
         n = min(int(self._due / dt + 1e-9), remaining)
+        self.throttled = max_steps is not None and n > max_steps
+        if self.throttled:
+            n = max_steps
         chunk = None
         if n > 0:
             self._due -= n * dt
             chunk = sim.advance(n)
-        self.lag = max(0.0, self._due - dt) / max(speed, 1e-9)
+        if self._due > MAX_BACKLOG_S:  # beyond catching up: the session runs slower than real time
+            self._behind += self._due - MAX_BACKLOG_S
+            self._due = MAX_BACKLOG_S
+        self.lag = (max(0.0, self._due - dt) + self._behind) / max(speed, 1e-9)
         if sim.status != "running":
             return chunk, "diverged"
         if sim.step_index >= scenario.timing.n_steps:
