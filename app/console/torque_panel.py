@@ -1,5 +1,6 @@
-"""Torque per actuator, as the session's snapshot reports it: commanded, and applied with a saturation
-mark once the snapshot carries them (``applied_torque``, ``saturated``: one value per actuator).
+"""Torque per actuator, as the session's snapshot reports it: commanded (``actuator_commanded``), and
+applied with a saturation mark where the snapshot carries them (``applied_torque``, ``saturated``: one
+value per actuator; the simulator does, the robots take no torque).
 
 Redrawn only when a value shown changes (0.01 N·m), at the console's plot rate."""
 
@@ -17,7 +18,7 @@ ACTUATOR_LABEL = {"tau_r": "right wheels", "tau_l": "left wheels", "tau1": "wais
 def torque_html(model: str, snap: dict[str, Any]) -> str:
     """A table: actuator, commanded N·m, and applied N·m with ⚠ where it saturates (when reported)."""
     names = ACTUATORS[model]
-    commanded = list(snap.get("actuator") or [])
+    commanded = list(snap.get("actuator_commanded") or snap.get("actuator") or [])
     applied = snap.get("applied_torque")
     saturated = snap.get("saturated")
     if len(commanded) != len(names):

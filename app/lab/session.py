@@ -440,7 +440,7 @@ class LiveSession:
                 "generalized_force": np.asarray(force).tolist(), "itae": self.view.itae.tolist(),
                 "active_disturbances": active, "test": self.test_name,
                 "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,
-                "actuator_commanded": (last["uc"] if last is not None and "uc" in last else np.zeros(0)).tolist(),
+                **_torques(last, actuator),
                 "trail": list(self.view.trail), **self.plant.snapshot_extra(self.status, self.scenario),
             }
 
@@ -470,3 +470,14 @@ def __getattr__(name: str) -> Any:
 
         return SessionManager
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _torques(last: dict[str, np.ndarray] | None, applied: np.ndarray) -> dict[str, list[Any]]:
+    """What the controller commanded of each actuator, what it applied (N*m) and whether it saturated;
+    empty where the plant does not report commanded torques (the robots)."""
+    if last is None or "uc" not in last:
+        return {"actuator_commanded": []}
+    commanded = np.asarray(last["uc"], dtype=float)
+    applied = np.asarray(applied, dtype=float)
+    return {"actuator_commanded": commanded.tolist(), "applied_torque": applied.tolist(),
+            "saturated": (np.abs(commanded) > np.abs(applied) * (1.0 + 1e-9) + 1e-12).tolist()}
