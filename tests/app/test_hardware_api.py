@@ -277,7 +277,11 @@ def test_closing_a_session_frees_the_robots_and_the_instructor_routes(client: Te
         assert time.monotonic() < deadline
         time.sleep(0.05)
     status = client.get("/hardware").json()
-    assert status["status"] == "finished" and status["metrics"]["waist"]["itae"] >= 0.0
+    assert status["status"] == "finished"
+    trace = robots_free.backend.trace()  # type: ignore[union-attr]
+    waist = trace.axes.index("waist")  # the ideal-servo loop from where the run started (real time: 25 %)
+    expected = expected_pd_itae("waist", 1.0, float(trace.position[0, waist]))
+    assert status["metrics"]["waist"]["itae"] == pytest.approx(expected, rel=0.25)
     assert np.isfinite(status["loop"]["rate_hz"])
     assert client.post("/hardware/release", headers=INSTRUCTOR).json()["holder"] is None
 
