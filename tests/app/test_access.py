@@ -225,7 +225,8 @@ def robots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     """A server with the emulated robots (nothing is run on them here: only who may take them)."""
     from sim.plants.lab_robots import LabRobots
 
-    settings = Settings(data_dir=tmp_path_factory.mktemp("robots"), console=False, instructor_token=TOKEN)
+    settings = Settings(data_dir=tmp_path_factory.mktemp("robots"), console=False, instructor_token=TOKEN,
+                        max_sessions_per_client=100)  # every test here opens sessions as the one test client
     # generous driver timeouts (the robots' own: a reply in 60 ms, the link lost after 160 ms): a loaded
     # machine's stalls must not fail the connection, and nothing here is timed
     service = LabRobots("emulated", driver_timeouts={"reply_timeout": 1.0, "arm_link_timeout": 5.0,
