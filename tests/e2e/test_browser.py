@@ -139,7 +139,8 @@ def class_server(tmp_path: Path) -> Iterator[tuple[str, Any]]:
 
     from app.server import Settings, create_app
 
-    app = create_app(Settings(data_dir=tmp_path, console=False, instructor_token=CLASS_TOKEN))
+    app = create_app(Settings(data_dir=tmp_path, console=False, instructor_token=CLASS_TOKEN,
+                              max_sessions_per_client=100))  # a class of 8 from one address
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
