@@ -79,7 +79,8 @@ def test_a_console_process_that_dies_frees_its_sessions_and_comes_back(manager: 
         assert first_pid is not None
         os.kill(first_pid, signal.SIGKILL)
         wait_for(lambda: not manager.list(), what="the session freed")
-        assert "console process ended" in caplog.text
+        # the sessions are freed first, then the line is written
+        wait_for(lambda: "console process ended" in caplog.text, what="the log line of the ended console")
         again = manager.create()  # the manager is unharmed
         assert manager.get(again.id) is again
         manager.delete(again.id)
@@ -92,8 +93,9 @@ def test_a_console_process_that_dies_frees_its_sessions_and_comes_back(manager: 
         assert second_pid is not None
         os.kill(second_pid, signal.SIGKILL)  # no restarts left: the console stays off, the sessions are freed
         wait_for(lambda: not manager.list(), what="the session freed again")
-        time.sleep(2.0)
-        assert not console.alive and console.pid == second_pid and "browser console is off" in caplog.text
+        wait_for(lambda: "browser console is off" in caplog.text, what="the log line of the console left off")
+        time.sleep(2.0)  # and no restart follows
+        assert not console.alive and console.pid == second_pid
     finally:
         browser.close()
         console.stop()

@@ -117,8 +117,9 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             page.wait_for_function(f"() => document.body.innerText.includes('{state}')", timeout=30_000)
             assert "Running check" in page.inner_text("body") or state != "running"
             # Every visible chart's y tick labels are distinct (no "0.5", "0.5" on a settled signal).
+            # (a chart redraws its axes a frame after its data: wait until one has moved past a single tick)
+            page.wait_for_function(f"() => ({Y_TICKS})().some((labels) => labels.length >= 2)", timeout=30_000)
             ticks = page.evaluate(Y_TICKS)
-            assert ticks and any(len(labels) >= 2 for labels in ticks), ticks  # a short flat plot may show one tick
             for labels in ticks:
                 assert len(labels) == len(set(labels)), labels
         finally:
