@@ -42,7 +42,7 @@ from sim.kernel.signals import (
     REF_STEP,
     REF_WAYPOINTS,
 )
-from sim.kernel.slip import pack_slip_tree
+from sim.kernel.slip import pack_slip_tree, slip_rate
 from sim.kernel.tree import CompiledTree, compile_tree, pack_tree
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
 
@@ -73,6 +73,11 @@ def base_model_of(scenario: Scenario) -> str:
     return load_params(scenario.params).base.model
 
 
+def spins_wheels(scenario: Scenario) -> bool:
+    """Whether the scenario's plant is the slip base with wheel spin (``base.slip_longitudinal``)."""
+    return base_model_of(scenario) == "slip" and load_params(scenario.params).base.slip_longitudinal
+
+
 @lru_cache(maxsize=32)
 def _slip_tree_cached(name: str, params_json: str, arm_pose: tuple[float, ...]) -> CompiledTree:
     model, t = _model_cached(name, params_json, 1.0)
@@ -81,8 +86,48 @@ def _slip_tree_cached(name: str, params_json: str, arm_pose: tuple[float, ...]) 
     friction = np.append(t.friction, 0.0)
     packed = pack_tree(t.parent, t.rot, t.trans, t.axis, t.mass, t.moment, t.inertia, 2, armature, friction,
                        t.gravity)
-    packed = pack_slip_tree(packed, tyres.mu, tyres.v_eps, tyres.contacts, tyres.loads)
+    b = model.params.base
+    inertia = b.wheel_inertia if b.slip_longitudinal else 0.0
+    packed = pack_slip_tree(packed, tyres.mu, tyres.v_eps, tyres.contacts, tyres.loads, inertia,
+                            (b.wheel_radius_right, b.wheel_radius_left), b.track)
     return dataclasses.replace(t, has_base=2, armature=armature, friction=friction, packed=packed)
+
+
+RK4_STEP_BOUND = 2.2
+"""Largest h |lambda| an RK4 sub-step of the discrete loop may take on the plant's fastest mode (RK4 is stable
+below 2.785 on the negative real axis: a fifth of margin for the arm moving away from the initial pose)."""
+
+
+def plant_spectral_radius(tree: CompiledTree, y0: np.ndarray) -> float:
+    """Largest |eigenvalue| (1/s) of the slipping plant's Jacobian at state ``y0`` with no applied force.
+
+    Finite differences of the compiled rate (:func:`sim.kernel.slip.slip_rate`). At rest the wheels roll,
+    where the friction law is steepest (``mu N / v_eps``), so the wheel-slip modes are at their fastest.
+    """
+    ws = workspace(tree.nb, tree.nv)
+    tau = np.zeros(tree.nv - 1)
+    f0 = np.empty_like(y0)
+    fj = np.empty_like(y0)
+    slip_rate(tree.packed, ws, y0, tau, f0)
+    jac = np.empty((y0.shape[0], y0.shape[0]))
+    for j in range(y0.shape[0]):
+        yj = y0.copy()
+        step = 1e-7 * max(1.0, abs(y0[j]))
+        yj[j] += step
+        slip_rate(tree.packed, ws, yj, tau, fj)
+        jac[:, j] = (fj - f0) / step
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+
+def plant_substeps(scenario: Scenario) -> int:
+    """RK4 sub-steps per control period of the discrete loop: the scenario's, or more where spinning wheels
+    need them (``h |lambda| <= RK4_STEP_BOUND`` at the initial state, :func:`plant_spectral_radius`)."""
+    asked = scenario.timing.substeps
+    if not spins_wheels(scenario):
+        return asked
+    _, tree = plant_model_and_tree(scenario)
+    rate = plant_spectral_radius(tree, initial_state(scenario))
+    return max(asked, int(np.ceil(rate * scenario.timing.dt / RK4_STEP_BOUND)))
 
 
 def plant_model_and_tree(scenario: Scenario) -> tuple[DynamicsModel, CompiledTree]:
@@ -212,6 +257,11 @@ def initial_state(scenario: Scenario) -> np.ndarray:
         y += [scenario.initial.x, scenario.initial.y]
     if base_model_of(scenario) == "slip":
         y += [0.0]  # lateral velocity (m/s), sim.kernel.slip
+    if spins_wheels(scenario):  # wheel speeds (rad/s), rolling at the initial body velocity
+        b = load_params(scenario.params).base
+        forward, turn = (scenario.initial.velocities.get(a, 0.0) for a in ("base_linear", "base_angular"))
+        y += [(forward + 0.5 * b.track * turn) / b.wheel_radius_right,
+              (forward - 0.5 * b.track * turn) / b.wheel_radius_left]
     return np.array(y, dtype=float)
 
 

@@ -19,6 +19,7 @@ from sim.build import (
     encode_references,
     initial_state,
     plant_model_and_tree,
+    plant_substeps,
     sensor_memory,
     sensor_setup,
     snap_reference_times,
@@ -57,6 +58,8 @@ class Simulation:
         locked_plant = locked + [False] * (self.plant.nv - len(locked))  # the slip base's v_lat is never locked
         self._plant = with_locked_axes(self.plant.packed, np.array(locked_plant)) if any(locked) else self.plant.packed
         self.y = initial_state(scenario)
+        self.substeps = plant_substeps(scenario)
+        """RK4 sub-steps per period of the discrete loop (more than asked where spinning wheels need them)."""
         self.t = 0.0
         self.step_index = 0
         self.dt = scenario.timing.dt
@@ -167,7 +170,7 @@ class Simulation:
             status, t_fail, written = simulate_discrete(
                 self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                 self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                n_steps, timing.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC,
+                n_steps, self.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC,
             )
         else:
             if self.step_index == 0:  # row 0 repeats sample 0: no difference quotient before the start

@@ -136,6 +136,10 @@ class BaseParams(_Frozen):
     """Tyre-ground Coulomb coefficient mu of the slip model (dimensionless)."""
     slip_speed: float = Field(gt=0.0, le=10.0, allow_inf_nan=False)
     """Regularisation speed v_eps of the slip model's friction law (m/s)."""
+    slip_longitudinal: bool = False
+    """Slip model only: wheels spin (one state per side) and slide along as well as across (friction circle)."""
+    wheel_inertia: float = _Mass
+    """Spin inertia of one side's wheels and drive at the axle (kg*m^2), for ``slip_longitudinal``."""
     torque_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
     """Peak torque of one side's wheels, tau_r or tau_l (N*m)."""
     report_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)

@@ -89,7 +89,8 @@ base:
 
   # Which base dynamics a run uses (a Scenario's base_model overrides it):
   #   no_slip  the thesis's unicycle: the no-side-slip constraint is exact (default);
-  #   slip     skid-steer with lateral tyre sliding (see robot/model/slip_base.py).
+  #   slip     skid-steer with lateral tyre sliding (see robot/model/slip_base.py);
+  #            with slip_longitudinal: true also wheel spin (robot/model/slip_wheels.py).
   model: no_slip
   # Slip model (Kozlowski and Pazderski 2004's skid-steer dynamics): four
   # wheel contact points on the ground at (+-wheelbase/2, +-track/2) in the
@@ -112,6 +113,31 @@ base:
   # step per period (h*|lambda| ~ 0.5 laterally, ~ 0.7 in yaw); below tau* the
   # base creeps at wheel slip speeds v_eps * atanh(tau/tau*).
   slip_speed: 0.01               # m/s
+  # Longitudinal slip (an option of the slip model; off: the wheels roll).
+  # On, each side's wheels get a spin state driven by the side's motor
+  # torque, and every contact slides in both directions against the same
+  # regularised Coulomb law applied to its slip velocity vector (friction
+  # circle, isotropic): F_i = -mu N_i tanh(|s_i|/v_eps) s_i/|s_i|, with
+  # s_i = (vx - wz y_i - R w_side, vy + wz x_i). The contacts then carry the
+  # physical traction: straight ahead (tau_r + tau_l)/R, twice the thesis's
+  # B row (eq. 2.8's half); the yaw row is the thesis's. Controllers keep
+  # the thesis's model. Cv and Cw stay on the chassis as in the other models.
+  slip_longitudinal: false
+  # Spin inertia of one side's drive (kg*m^2, at the wheel axle): two wheels
+  # and two motors behind their 49.8:1 gearheads. Not measured; estimated:
+  # wheel and tyre about 0.6 kg as an annulus from 0.06 m to R = 0.111 m,
+  # m (r1^2 + r2^2)/2 = 0.0048 kg*m^2; a 40 mm-class 12 V brushed motor's
+  # rotor about 5e-6 kg*m^2 (catalogue order for that frame size), reflected
+  # through the gearhead 5e-6 * 49.8^2 = 0.0124 kg*m^2; per side
+  # 2 * (0.0048 + 0.0124) = 0.034. It adds 2 J/R^2 = 5.6 kg of equivalent
+  # mass straight ahead. Stiffness: the wheel-slip modes decay at about
+  # (mu/v_eps)(g + R^2 N_side/J), 1.6e3 1/s for the base alone and 2.2e3 1/s
+  # (Jacobian) for the whole robot with the arm hanging, h|lambda| = 2.18 at
+  # 1 kHz; the discrete loop's RK4 (stable below 2.785) takes as many
+  # sub-steps as keep h|lambda| <= 2.2 at the initial state (1 here, 2 with
+  # the arm stretched sideways; sim.build.plant_substeps), the continuous
+  # loops are implicit in them.
+  wheel_inertia: 0.034           # kg*m^2 per side
   # Peak torque of one side's wheels, tau_r or tau_l (N*m). Not in the
   # thesis. From the robot's rated traction (Pioneer 3-AT operations
   # manual: climbs a 35 % grade): 12 kg x 9.81 x sin(atan 0.35) = 38.9 N of

@@ -65,7 +65,7 @@ def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int,
     (nb + 1) x 13 composite inertias; M, L: nv x nv mass matrix and Cholesky
     factor (row-major); gen: GEN_ROWS x nv scratch (the G_* rows); Rw:
     (nb + 1) x 9 world rotations (disturbances); y, dy: plant state and its
-    rate (2 nv + 2 each).
+    rate (2 nv + 3 each: the slip base with wheel spin, :mod:`sim.kernel.slip`, fills all of them).
     """
     o_vel = 9 * nb
     o_acc = o_vel + 6 * (nb + 1)
@@ -77,8 +77,8 @@ def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int,
     o_gen = o_L + nv * nv
     o_rw = o_gen + GEN_ROWS * nv
     o_y = o_rw + 9 * (nb + 1)
-    o_dy = o_y + 2 * nv + 2
-    size = o_dy + 2 * nv + 2
+    o_dy = o_y + 2 * nv + 3
+    size = o_dy + 2 * nv + 3
     return o_vel, o_acc, o_frc, o_fext, o_comp, o_M, o_L, o_gen, o_rw, o_y, o_dy, size
 
 
@@ -427,6 +427,30 @@ def cholesky_solve(tree: np.ndarray, ws: np.ndarray) -> bool:
             s -= L[k * n + i] * x[k]
         x[i] = s / L[i * n + i]
     return True
+
+
+@njit(**INNER)
+def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
+    """Accelerations ``M^-1 rhs`` (row G_RHS -> row G_X) with the held axes still; False if M is not SPD.
+
+    Builds M (:func:`crba`, needs :func:`kinematics` first); an axis held by
+    the tree's locked-axis mask gets its row and column of M cleared, a unit
+    diagonal and a zero right-hand side, so its acceleration is exactly zero
+    (an ideal brake); then :func:`cholesky_solve`.
+    """
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    crba(tree, ws)
+    o_M = ws_layout(nb, nv)[5]
+    o_rhs = ws_layout(nb, nv)[7] + G_RHS * nv
+    o_lock = HEADER + BODY * (nb + 1) + 2 * nv
+    for i in range(nv):
+        if tree[o_lock + i] > 0.5:
+            for j in range(nv):
+                ws[o_M + i * nv + j] = 0.0
+                ws[o_M + j * nv + i] = 0.0
+            ws[o_M + i * nv + i] = 1.0
+            ws[o_rhs + i] = 0.0
+    return cholesky_solve(tree, ws)
 
 
 # ----- array-in, array-out entry points (tests, tools) --------------------

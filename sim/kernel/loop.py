@@ -44,8 +44,7 @@ from sim.kernel.dynamics import (
     H_NV,
     HEADER,
     INNER,
-    cholesky_solve,
-    crba,
+    held_accelerations,
     kinematics,
     rnea,
     set_angles,
@@ -230,17 +229,7 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     o_u = o_gen + G_U * nv
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
-    crba(tree, ws)
-    o_lock = o_fric + nv
-    for i in range(nv):
-        if tree[o_lock + i] > 0.5:  # held still: row and column of M cleared, v_dot = 0
-            o_M = ws_layout(nb, nv)[5]
-            for j in range(nv):
-                ws[o_M + i * nv + j] = 0.0
-                ws[o_M + j * nv + i] = 0.0
-            ws[o_M + i * nv + i] = 1.0
-            ws[o_rhs + i] = 0.0
-    ok = cholesky_solve(tree, ws)
+    ok = held_accelerations(tree, ws)
     o_x = o_gen + G_X * nv
     for i in range(nv):
         ws[o_dy + i] = ws[o_v + i]
