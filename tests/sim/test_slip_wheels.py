@@ -120,7 +120,7 @@ def test_mobile_manipulator_drives_straight_like_the_rolling_model() -> None:
     p = load_params()
     b = p.base
     tau, R, J = 0.5, b.wheel_radius_right, b.wheel_inertia
-    t, y = _run(_scenario(torques={"tau_r": tau, "tau_l": tau}, duration=6.0))
+    _, y = _run(_scenario(torques={"tau_r": tau, "tau_l": tau}, duration=6.0))
     rolling = Scenario.model_validate({
         "model": "mobile_manipulator", "base_model": "slip", "params": {"base.mass": b.mass + 2.0 * J / R**2},
         "initial": {"positions": HANG},
@@ -187,7 +187,7 @@ def test_energy_is_only_dissipated() -> None:
 
 def test_with_zero_torque_the_kinetic_energy_decays_monotonically() -> None:
     sc = _scenario("base", duration=3.0, velocities={"base_linear": 1.0, "base_angular": 2.0})
-    t, y = _run(sc)
+    _, y = _run(sc)
     rigid, _ = plant_model_and_tree(sc)
     ref = wheel_slip_model(rigid)
     ke = np.array([ref.kinetic_energy(*_split(row, 2)) for row in y])
@@ -277,7 +277,7 @@ def test_steady_turn_icrs_agree_with_the_force_balance() -> None:
     x_icr, y_icr = -vy / wz, vx / wz
     assert 0.0 < x_icr < a and y_icr > 0.0
     y_left, y_right = (vx - R * w_l) / wz, (vx - R * w_r) / wz
-    assert y_left > c and y_right < -c  # noqa: PT018
+    assert y_left > c and y_right < -c
     assert (y_left - y_right) / b.track > 1.0
 
 
