@@ -156,6 +156,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0
     print(f"whole-body CTP, full robot, 1 kHz, noise, metrics: {result['realtime_factor_wholebody_ctp']:8.1f} x real time")
     print(f"  the same on the slipping base (base_model slip):  {result['realtime_factor_wholebody_ctp_slip']:8.1f} x real time")
+    print(f"  ... with spinning wheels (base.slip_longitudinal): "
+          f"{result['realtime_factor_wholebody_ctp_slip_longitudinal']:7.1f} x real time")
     print(f"PD, arm alone, 1 kHz, noise, metrics:              {result['realtime_factor_arm_pd']:8.1f} x real time")
     if result["speedup_vs_roboticstoolbox"] is None:
         print(f"Robotics Toolbox comparison: {result.get('roboticstoolbox')}")

@@ -22,13 +22,16 @@ from sim.simulation import run_scenario
 MM_AXES = AXES["mobile_manipulator"]
 
 
-def wholebody_ctp_scenario(duration: float = 20.0, base_model: str = "no_slip") -> Scenario:
+def wholebody_ctp_scenario(duration: float = 20.0, base_model: str = "no_slip", spinning_wheels: bool = False) -> Scenario:
     """Whole-body CTP of the full robot at 1 kHz, encoder noise on (3 counts); ``base_model="slip"``: on the
-    slipping skid-steer base (the controller keeps the no-slip model)."""
+    slipping skid-steer base (the controller keeps the no-slip model), with ``spinning_wheels`` its
+    longitudinal option (``base.slip_longitudinal``)."""
     gains = {a: {"kp": 400.0, "kd": 40.0} for a in MM_AXES}
+    name = "bench_wholebody_ctp" if base_model == "no_slip" else "bench_wholebody_ctp_slip"
     return Scenario.model_validate({
-        "name": "bench_wholebody_ctp" if base_model == "no_slip" else "bench_wholebody_ctp_slip",
+        "name": name + ("_longitudinal" if spinning_wheels else ""),
         "model": "mobile_manipulator", "base_model": base_model,
+        "params": {"base.slip_longitudinal": True} if spinning_wheels else {},
         "controller": {"kind": "ctp_wholebody", "gains": gains},
         "reference": {a: {"kind": "min_jerk", "target": 0.5, "t0": 1.0, "duration": 2.0} for a in MM_AXES},
         "sensor": {"kind": "encoder", "noise_counts": 3, "seed": 1},
@@ -115,14 +118,17 @@ def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, A
     """All figures in one dict."""
     rtf_wb, wb_trace = realtime_factor(wholebody_ctp_scenario(), repeats)
     rtf_slip, slip_trace = realtime_factor(wholebody_ctp_scenario(base_model="slip"), repeats)
+    rtf_spin, spin_trace = realtime_factor(wholebody_ctp_scenario(base_model="slip", spinning_wheels=True), repeats)
     rtf_arm, arm_trace = realtime_factor(arm_pd_scenario(), repeats)
     result: dict[str, Any] = {
         "realtime_factor_wholebody_ctp": rtf_wb,
         "realtime_factor_wholebody_ctp_slip": rtf_slip,
+        "realtime_factor_wholebody_ctp_slip_longitudinal": rtf_spin,
         "realtime_factor_arm_pd": rtf_arm,
         "speedup_vs_roboticstoolbox": None,
         "status_wholebody_ctp": wb_trace.status,
         "status_wholebody_ctp_slip": slip_trace.status,
+        "status_wholebody_ctp_slip_longitudinal": spin_trace.status,
         "status_arm_pd": arm_trace.status,
     }
     try:

@@ -9,7 +9,11 @@ from experiments.benchmark import arm_pd_scenario, toolbox_arm_pd, wholebody_ctp
 from sim.simulation import run_scenario
 
 
-@pytest.mark.parametrize("make", [wholebody_ctp_scenario, arm_pd_scenario])
+def _spinning(duration: float):  # the slip figure's plant with spinning wheels
+    return wholebody_ctp_scenario(duration, base_model="slip", spinning_wheels=True)
+
+
+@pytest.mark.parametrize("make", [wholebody_ctp_scenario, arm_pd_scenario, _spinning])
 def test_benchmark_scenarios_track_without_diverging(make) -> None:
     trace = run_scenario(make(duration=5.0))
     assert trace.status == "finished"
