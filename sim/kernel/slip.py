@@ -1,4 +1,4 @@
-"""Compiled plant of the skid-steer base with lateral wheel slip (:mod:`robot.model.slip_base`).
+"""Compiled plant of the skid-steer base with wheel slip (:mod:`robot.model.slip_base`, :mod:`robot.model.slip_wheels`).
 
 The packed tree has ``has_base = 2``: velocities ``[v, omega, arm..., v_lat]``
 (the lateral velocity last, so the first ``nv - 1`` entries line up with the
