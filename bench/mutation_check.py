@@ -29,11 +29,13 @@ METRICS = "sim/metrics.py"
 MODEL = "robot/model/dynamics.py"
 KERNEL_DYNAMICS = "sim/kernel/dynamics.py"
 KERNEL_SIGNALS = "sim/kernel/signals.py"
+KERNEL_SLIP = "sim/kernel/slip.py"
 AUTH = "app/api/auth.py"
 
 METRICS_TESTS = ["tests/sim/test_metrics.py"]
 MODEL_TESTS = ["tests/robot/test_arm_model.py", "tests/robot/test_base_model.py"]
 KERNEL_TESTS = ["tests/sim/test_kernel_vs_pinocchio.py"]
+WHEEL_TESTS = ["tests/sim/test_slip_wheels.py", "-k", "pinocchio or above_the_grip or friction_circle"]
 SIGNALS_TESTS = ["tests/sim/test_sim_behaviour.py", "-k", "references_through_a_run"]
 AUTH_TESTS = ["tests/app/test_access.py", "-k", "near_miss_of_the_secret or listing or student_cannot_drive or instructor"]
 
@@ -77,6 +79,12 @@ MUTANTS = [
            "j01 = ux * uy * t + uz * s", KERNEL_TESTS),
     Mutant("K2", "gravity pointing up", KERNEL_DYNAMICS, "ws[ab + 2] = g * gravity_on", "ws[ab + 2] = -g * gravity_on",
            KERNEL_TESTS),
+    Mutant("W1", "spinning wheels: the left torque decoded with the right's yaw sign", KERNEL_SLIP,
+           "tau_l = r_l * (force - torque / track)", "tau_l = r_l * (force + torque / track)", WHEEL_TESTS),
+    Mutant("W2", "spinning wheels: the ground's pull on a wheel without its lever R", KERNEL_SLIP,
+           "return (tau_r - r_r * pull_r) / inertia", "return (tau_r - pull_r) / inertia", WHEEL_TESTS),
+    Mutant("W3", "spinning wheels: no yaw moment from the forces along the wheels", KERNEL_SLIP,
+           "ws[o_rhs + 1] += x * fy - y * fx", "ws[o_rhs + 1] += x * fy", WHEEL_TESTS),
     Mutant("K3", "min-jerk velocity not divided by the duration", KERNEL_SIGNALS,
            "v = d / T * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)", "v = d * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)",
            SIGNALS_TESTS),

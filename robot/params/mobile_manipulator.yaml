@@ -94,8 +94,8 @@ base:
   model: no_slip
   # Slip model (Kozlowski and Pazderski 2004's skid-steer dynamics): four
   # wheel contact points on the ground at (+-wheelbase/2, +-track/2) in the
-  # base frame (Pioneer 3-AT wheelbase 0.268 m, track 0.381 m above); the
-  # wheels roll without longitudinal slip (the thesis's B matrix gives the
+  # base frame (Pioneer 3-AT wheelbase 0.268 m, track 0.381 m above); unless
+  # slip_longitudinal is on, the wheels roll (the thesis's B matrix gives the
   # traction, Cv and Cw the drive-train and rolling losses, as in the no-slip
   # model), and slide sideways against Coulomb friction regularised as
   #   F_lat = -mu * N_i * tanh(v_lat / v_eps),
@@ -105,7 +105,9 @@ base:
   # 0.5-0.8 range for rubber on concrete (not measured on this robot). The
   # measurement that sets it: the smallest opposite wheel torque tau* at which
   # the robot starts to turn in place, mu = tau* * L / (R * m * g * wheelbase/2)
-  # (3.22 N*m per wheel for the whole robot at mu = 0.5; check v10).
+  # (3.22 N*m per wheel for the whole robot at mu = 0.5; check v10). With
+  # spinning wheels the friction circle gives tau* = mu m g R / sqrt((L/a)^2 + 4),
+  # 2.63 N*m (a = wheelbase/2), so mu = tau* sqrt((L/a)^2 + 4) / (m g R).
   tyre_friction: 0.5             # mu (dimensionless)
   # v_eps: the regularisation speed. Set by the integrator: the lateral
   # sliding mode's time constant is v_eps/(mu*g) = 2 ms, twice the 1 kHz
@@ -130,7 +132,8 @@ base:
   # rotor about 5e-6 kg*m^2 (catalogue order for that frame size), reflected
   # through the gearhead 5e-6 * 49.8^2 = 0.0124 kg*m^2; per side
   # 2 * (0.0048 + 0.0124) = 0.034. It adds 2 J/R^2 = 5.6 kg of equivalent
-  # mass straight ahead. Stiffness: the wheel-slip modes decay at about
+  # mass straight ahead. The measurement that sets it: a lifted side's
+  # wheels spun up by a known torque, J = tau / w_dot. Stiffness: the wheel-slip modes decay at about
   # (mu/v_eps)(g + R^2 N_side/J), 1.6e3 1/s for the base alone and 2.2e3 1/s
   # (Jacobian) for the whole robot with the arm hanging, h|lambda| = 2.18 at
   # 1 kHz; the discrete loop's RK4 (stable below 2.785) takes as many
