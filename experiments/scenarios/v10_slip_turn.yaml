@@ -8,6 +8,7 @@ description: >-
   four wheels plus Cw omega. The thesis's +1 / -1 N*m of test 6 only creeps.
 model: mobile_manipulator
 base_model: slip
+params: {base.slip_longitudinal: false}  # the rolling wheels' closed forms (spinning wheels: tests/sim/test_slip_wheels.py)
 initial:
   positions: {waist: 0.0, shoulder: -1.5707963267948966, elbow: 0.0}
 controller:
