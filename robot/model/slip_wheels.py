@@ -111,11 +111,6 @@ class WheelSlipModel:
         v = np.asarray(v, dtype=float)
         return 0.5 * float(v @ self.body.mass_matrix(q) @ v) + 0.5 * self.wheel_inertia * float(np.dot(w, w))
 
-    def rolling_wheel_speeds(self, v: FloatArray) -> FloatArray:
-        """(2,) wheel speeds (rad/s) that roll without slip at body velocity ``v``: ``(vx -+ wz L/2)/R``."""
-        half = 0.5 * self.body.rigid.params.base.track
-        return np.array([(v[0] + v[1] * half) / self.radii[0], (v[0] - v[1] * half) / self.radii[1]])
-
     def turn_in_place_torque(self) -> float:
         """Opposite wheel torque (N*m, tau_r = -tau_l) at which turning in place breaks away.
 
