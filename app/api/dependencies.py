@@ -21,6 +21,7 @@ from app.api.models import (
     ErrorBody,
     SessionView,
 )
+from app.lab.labs import LabBook
 from app.lab.session import LiveSession, SessionError, SessionManager
 from app.lab.store import RunStore
 from sim.scenario import Scenario
@@ -32,8 +33,10 @@ LIVE_MAX_STEPS_PER_S = 10_000
 thread runs every session in real time, so one heavy session must not stall the others."""
 
 ERRORS: dict[int | str, dict[str, Any]] = {
-    code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 503)
+    code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 423, 503)
 }
+FROZEN_MESSAGE = ("frozen: the class is frozen by the instructor; this session's controls come back when the "
+                  "instructor unfreezes the class (reading it stays allowed)")
 
 CallerDep = Annotated[Caller, Depends(get_caller)]
 
@@ -49,6 +52,21 @@ def session_manager(request: Request) -> SessionManager:
 
 def run_store(request: Request) -> RunStore:
     return request.app.state.store
+
+
+def lab_book(request: Request) -> LabBook:
+    """The server's labs, finished steps and class settings (in the run store's file), made on first use."""
+    state = request.app.state
+    book = getattr(state, "labs", None)
+    if book is None:
+        book = state.labs = LabBook(run_store(request).path)
+    return book
+
+
+def refuse_if_frozen(request: Request, caller: Caller) -> None:
+    """423 while the instructor has frozen the class, unless the caller is the instructor."""
+    if not caller.instructor and lab_book(request).frozen:
+        raise HTTPException(423, FROZEN_MESSAGE)
 
 
 def client_key(request: Request, caller: Caller) -> str:
@@ -98,7 +116,16 @@ async def current_session(request: Request, session_id: SessionId, caller: Calle
     return session
 
 
+async def changeable_session(request: Request, session: Annotated[LiveSession, Depends(current_session)],
+                             caller: CallerDep) -> LiveSession:
+    """:func:`current_session` for a request that changes it: 423 while the class is frozen (not for the instructor)."""
+    refuse_if_frozen(request, caller)
+    return session
+
+
 SessionDep = Annotated[LiveSession, Depends(current_session)]
+ChangeSessionDep = Annotated[LiveSession, Depends(changeable_session)]
+"""The session of a request that changes it (controller, gains, references, runs...): frozen with the class."""
 InstructorDep = Annotated[Caller, Depends(require_instructor)]
 
 

@@ -21,7 +21,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Query, Request
 
 from app.api.auth import Caller, authorize_session
-from app.api.dependencies import ERRORS, CallerDep, SessionDep, locked, view
+from app.api.dependencies import ERRORS, CallerDep, SessionDep, locked, refuse_if_frozen, view
 from app.api.errors import FiniteJSONRoute
 from app.api.models import SessionView
 from app.lab.robot_session import RobotAccess, RobotSession
@@ -91,13 +91,15 @@ def session_hardware(request: Request, session: SessionDep) -> dict[str, Any]:
 @router.post("/sessions/{session_id}/hardware", response_model=SessionView)
 def take_hardware(request: Request, session: SessionDep, caller: CallerDep) -> SessionView:
     """Put the session on the robots (gains become hardware units); from another holder: instructor token."""
+    refuse_if_frozen(request, caller)
     hw = _call(lambda: _hub(request).take(session.id, instructor=caller.instructor))
     return view(request, hw)
 
 
 @router.delete("/sessions/{session_id}/hardware", response_model=SessionView)
-def release_hardware(request: Request, session: SessionDep) -> SessionView:
+def release_hardware(request: Request, session: SessionDep, caller: CallerDep) -> SessionView:
     """Give the robots back (a run is stopped and stored first); the session returns to its simulator."""
+    refuse_if_frozen(request, caller)
     live = _call(lambda: _hub(request).release(session.id))
     if live is None:
         raise HTTPException(404, f"no session {session.id!r}")
@@ -123,6 +125,7 @@ def hardware_claim(request: Request, caller: CallerDep, session_id: HolderQuery 
     """Take the robots (for ``session_id``, or the instructor); from another holder: instructor token."""
     hub = _hub(request)
     session = _named_session(request, caller, session_id)
+    refuse_if_frozen(request, caller)
     if session is None:
         _call(lambda: hub.claim_for("instructor", instructor=True))
     else:
@@ -135,6 +138,7 @@ def hardware_release(request: Request, caller: CallerDep, session_id: HolderQuer
     """Give the robots back (a run of yours is stopped first)."""
     hub = _hub(request)
     session = _named_session(request, caller, session_id)
+    refuse_if_frozen(request, caller)
     if session is None:
         _call(lambda: hub.service.stop("instructor") if hub.service.lock.holder == "instructor" else None)
         hub.service.lock.release("instructor")
@@ -148,6 +152,7 @@ def hardware_run(request: Request, scenario: Scenario, caller: CallerDep, sessio
     """Run a Scenario on the robots (the holder only; gains in hardware units, see sim.plants.robot_gains)."""
     hub = _hub(request)
     session = _named_session(request, caller, session_id)
+    refuse_if_frozen(request, caller)
     if session is None:
         _call(lambda: hub.service.run("instructor", scenario))
     else:

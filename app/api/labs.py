@@ -8,23 +8,14 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, HTTPException, Path, Request
 
-from app.api.dependencies import ERRORS, InstructorDep, SessionDep, act, run_store
+from app.api.dependencies import ERRORS, ChangeSessionDep, InstructorDep, SessionDep, act, lab_book
 from app.api.errors import FiniteJSONRoute
 from app.api.models import SessionView
-from app.lab.labs import Lab, LabBook, LabError, LabStep, apply_setup, evaluate, parse_lab
+from app.lab.labs import Lab, LabError, LabStep, apply_setup, evaluate, parse_lab
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 LabName = Annotated[str, Path(max_length=64)]
 StepIndex = Annotated[int, Path(ge=1, le=50, description="step number, from 1")]
-
-
-def lab_book(request: Request) -> LabBook:
-    """The server's labs and finished steps (in the run store's file), made on first use."""
-    state = request.app.state
-    book = getattr(state, "labs", None)
-    if book is None:
-        book = state.labs = LabBook(run_store(request).path)
-    return book
 
 
 def _lab(request: Request, name: str) -> Lab:
@@ -71,14 +62,14 @@ def put_lab(request: Request, name: LabName, caller: InstructorDep,
 
 
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/setup", response_model=SessionView, tags=["labs"])
-def setup_step(request: Request, name: LabName, index: StepIndex, session: SessionDep) -> SessionView:
+def setup_step(request: Request, name: LabName, index: StepIndex, session: ChangeSessionDep) -> SessionView:
     """Put a step's setup on the session (a check loaded and started, or controller, gains, references, sensor)."""
     step = _step(_lab(request, name), index)
     return act(request, session, lambda: apply_setup(session, step.setup))
 
 
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/check", tags=["labs"])
-def check_step(request: Request, name: LabName, index: StepIndex, session: SessionDep) -> dict[str, Any]:
+def check_step(request: Request, name: LabName, index: StepIndex, session: ChangeSessionDep) -> dict[str, Any]:
     """Check the session's latest finished run against the step; a pass is recorded with the session."""
     step = _step(_lab(request, name), index)
     result = session.results[-1] if session.results else None

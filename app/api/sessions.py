@@ -26,6 +26,7 @@ from app.api.dependencies import (
     ADVANCE_SLICE_S,
     ERRORS,
     CallerDep,
+    ChangeSessionDep,
     SessionDep,
     act,
     act_async,
@@ -34,6 +35,7 @@ from app.api.dependencies import (
     client_key,
     console_url,
     locked,
+    refuse_if_frozen,
     session_manager,
     summary,
     under_lock,
@@ -53,6 +55,7 @@ from app.api.models import (
     Stability,
 )
 from app.lab.budget import check_up_front
+from app.lab.robot_session import RobotSession
 from app.lab.session import MAX_RUN_S, SessionError
 from sim.axes import BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
@@ -113,7 +116,7 @@ def delete_session(request: Request, session: SessionDep) -> dict[str, str]:
 
 
 @router.put("/sessions/{session_id}/scenario", response_model=SessionView, tags=["sessions"])
-async def load_scenario(request: Request, body: Scenario, session: SessionDep) -> SessionView:
+async def load_scenario(request: Request, body: Scenario, session: ChangeSessionDep) -> SessionView:
     """Replace the whole configuration and reset (a live run lasts at most 300 s).
 
     In the work pool: a model not used before is built here (tens of ms), not on the event loop."""
@@ -122,21 +125,21 @@ async def load_scenario(request: Request, body: Scenario, session: SessionDep) -
 
 
 @router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
-async def set_controller(request: Request, body: ControllerChange, session: SessionDep) -> SessionView:
+async def set_controller(request: Request, body: ControllerChange, session: ChangeSessionDep) -> SessionView:
     """Switch controller kind from the next control period on."""
     return await act_async(request, session, lambda: session.set_controller(body.kind))
 
 
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
 async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
-                    session: SessionDep) -> SessionView:
+                    session: ChangeSessionDep) -> SessionView:
     """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7)."""
     return await act_async(request, session, lambda: session.set_gains(body))
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
 async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
-                        session: SessionDep) -> SessionView:
+                        session: ChangeSessionDep) -> SessionView:
     """Replace one axis's reference (its times are run times, s)."""
     if axis not in session.axes:
         raise SessionError(f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from {', '.join(session.axes)}")
@@ -144,19 +147,19 @@ async def set_reference(request: Request, axis: Annotated[str, Path(max_length=4
 
 
 @router.put("/sessions/{session_id}/sensor", response_model=SessionView, tags=["sessions"])
-async def set_sensor(request: Request, body: SensorSpec, session: SessionDep) -> SessionView:
+async def set_sensor(request: Request, body: SensorSpec, session: ChangeSessionDep) -> SessionView:
     """Ideal sensors, or encoders with ``noise_counts`` of error."""
     return await act_async(request, session, lambda: session.set_sensor(body))
 
 
 @router.put("/sessions/{session_id}/speed", response_model=SessionView, tags=["sessions"])
-async def set_speed(request: Request, body: SpeedChange, session: SessionDep) -> SessionView:
+async def set_speed(request: Request, body: SpeedChange, session: ChangeSessionDep) -> SessionView:
     """Simulated seconds per wall second (0.25 to 4)."""
     return await act_async(request, session, lambda: session.set_speed(body.speed))
 
 
 @router.post("/sessions/{session_id}/disturbances", response_model=DisturbanceApplied, tags=["sessions"])
-async def apply_disturbance(request: Request, body: DisturbanceSpec, session: SessionDep,
+async def apply_disturbance(request: Request, body: DisturbanceSpec, session: ChangeSessionDep,
                             start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
                                                              description="Delay before the pulse starts (s)")] = 0.0
                             ) -> DisturbanceApplied:
@@ -176,24 +179,27 @@ async def apply_disturbance(request: Request, body: DisturbanceSpec, session: Se
 
 
 @router.post("/sessions/{session_id}/run", response_model=SessionView, tags=["sessions"])
-async def run_session(request: Request, session: SessionDep) -> SessionView:
+async def run_session(request: Request, session: ChangeSessionDep) -> SessionView:
     """Start or resume at the session's speed (409 once finished: reset first)."""
     return await act_async(request, session, session.run, conflict=True)
 
 
 @router.post("/sessions/{session_id}/pause", response_model=SessionView, tags=["sessions"])
-async def pause_session(request: Request, session: SessionDep) -> SessionView:
+async def pause_session(request: Request, session: SessionDep, caller: CallerDep) -> SessionView:
+    """Pause; on the robots stop the run (allowed while the class is frozen: it halts the robots)."""
+    if not isinstance(session, RobotSession):
+        refuse_if_frozen(request, caller)
     return await act_async(request, session, session.pause, conflict=True)
 
 
 @router.post("/sessions/{session_id}/reset", response_model=SessionView, tags=["sessions"])
-async def reset_session(request: Request, session: SessionDep) -> SessionView:
+async def reset_session(request: Request, session: ChangeSessionDep) -> SessionView:
     """Back to the initial state of the current configuration."""
     return await act_async(request, session, session.reset, conflict=True)
 
 
 @router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
-async def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: SessionDep) -> SessionView:
+async def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: ChangeSessionDep) -> SessionView:
     """Load a validation test (GET /validation-tests) and run it live."""
     from experiments.validation import get_test
 
@@ -205,7 +211,7 @@ async def start_test(request: Request, name: Annotated[str, Path(max_length=100)
 
 
 @router.post("/sessions/{session_id}/advance", response_model=SessionView, tags=["sessions"])
-async def advance_session(request: Request, body: AdvanceRequest, session: SessionDep) -> SessionView:
+async def advance_session(request: Request, body: AdvanceRequest, session: ChangeSessionDep) -> SessionView:
     """Run ``seconds`` of simulated time now (for scripts); stops at the end of the run. In the work pool
     (503 when it is full); refused (422) when even its lower-bound CPU estimate is over ``request_cpu_s``."""
     settings = request.app.state.settings

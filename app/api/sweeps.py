@@ -28,7 +28,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response
 from pydantic import BaseModel, Field, ValidationError
 
 from app.api.auth import Caller, authorize_session, get_caller
-from app.api.dependencies import act, client_key
+from app.api.dependencies import act, client_key, refuse_if_frozen
 from app.api.errors import FiniteJSONRoute, SafeJSONResponse
 from app.api.models import ErrorBody, SessionView
 from app.lab.budget import Deadline
@@ -301,6 +301,7 @@ def apply_sweep_gains(request: Request, session_id: Annotated[str, Path(max_leng
     if session is None:
         raise HTTPException(404, f"no session {session_id!r} (closed, or freed after being idle)")
     authorize_session(session, caller)
+    refuse_if_frozen(request, caller)
     job, record = _sweep(request, sweep_id)
     outcome = _outcome(request.app.state, job, record)
     if outcome is None:

@@ -183,6 +183,7 @@ class LabBook:
         if self.path is not None:
             with self._db() as db:
                 db.executescript(self.SCHEMA)
+                self._class = _class_from_rows(db.execute("SELECT key, value FROM class_state").fetchall())
 
     def _db(self) -> sqlite3.Connection:
         assert self.path is not None
@@ -226,6 +227,12 @@ class LabBook:
     def class_state(self) -> dict[str, Any]:
         """See :func:`class_state`."""
         return class_state(self)
+
+    @property
+    def frozen(self) -> bool:
+        """Whether the instructor has frozen the class (kept in memory: read on every request that changes a
+        session; this process alone writes it)."""
+        return bool(self._class["frozen"])
 
     def finished_steps(self, session_id: str | None = None) -> list[dict[str, Any]]:
         """Finished steps, oldest first (one session's when given)."""
@@ -283,9 +290,8 @@ def set_class_state(book: LabBook, **changes: Any) -> dict[str, Any]:
         if "lab" in changes:
             changes["lab_push"] = int(state["lab_push"]) + 1
         state.update(changes)
-        if book.path is None:
-            book._class = state
-        else:
+        book._class = state
+        if book.path is not None:
             with book._db() as db:
                 db.executemany("INSERT OR REPLACE INTO class_state VALUES (?, ?)",
                                [(k, json.dumps(v)) for k, v in state.items()])
