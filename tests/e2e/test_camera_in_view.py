@@ -9,6 +9,7 @@ jumped over at once and its last second plays live at 4x, so the camera follows 
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import pytest
@@ -48,6 +49,8 @@ def _in_view(v: dict[str, Any] | None) -> bool:
 @pytest.mark.parametrize("lab", ["console_process"], indirect=True)
 def test_the_robot_stays_in_view_for_every_check(lab: tuple[int, SessionManager]) -> None:  # noqa: F811
     sync_playwright = _playwright()
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     port, manager = lab
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
@@ -75,12 +78,10 @@ def test_the_robot_stays_in_view_for_every_check(lab: tuple[int, SessionManager]
                     session.run()
                 _poll(lambda: session.snapshot()["status"] == "finished", 30.0, f"{test.name} to finish")
                 snap = session.snapshot()
-                try:
+                with contextlib.suppress(PlaywrightTimeout):  # not in view after 10 s: reported below with the numbers
                     page.wait_for_function(f"() => {{ const v = ({IN_VIEW})(); return v && Math.abs(v.ndc[0]) <= 0.95 && "
                                            "Math.abs(v.ndc[1]) <= 0.95 && v.ndc[2] > -1 && v.ndc[2] < 1 && v.onCanvas; }",
                                            timeout=10_000)
-                except Exception:
-                    pass  # reported below with the numbers
                 view = page.evaluate(IN_VIEW)
                 report.append((test.name, snap.get("base_xy"), view))
                 assert _in_view(view), (test.name, snap.get("base_xy"), str(view))
