@@ -21,6 +21,7 @@ from app.console import forms
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
 from app.console.lab_panel import LabPanel, LabSource
+from app.console.model_panel import add_model_folder
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
@@ -93,6 +94,7 @@ class SessionGui:
         self._build_run(gui)
         self._build_tests(gui)
         self._build_controller(gui)
+        self.model_folder = add_model_folder(self, gui)
         self._build_reference(gui)
         self._build_sensor(gui)
         self._build_disturbance(gui)
@@ -422,6 +424,7 @@ class SessionGui:
             self.noise_on.value = sc.sensor.kind == "encoder"
             self.noise_counts.value = float(sc.sensor.noise_counts)
             self.speed.value = forms.speed_label(self.session.speed)
+            self.model_folder.refresh()
             key = (type(self.session).__name__, sc.model_dump_json(include={"model", "params", "controller", "sensor",
                                                                              "timing", "reference"}))
             if key != self._warning_key:  # the check linearises the loop twice: only when its inputs changed
