@@ -18,7 +18,7 @@ steps:
     text: >-
       Quantised encoders with 3 counts of noise (thesis 3.4): CTP amplifies the noise through the
       model, PD less so. Watch the Torques tab jitter. Actuator limits are set per actuator in the
-      scenario (controller.torque_limits, N·m) over REST: PUT /sessions/{id}/scenario.
+      console's "Model error and actuator limits" folder (or controller.torque_limits, N·m, over REST).
     setup:
       sensor: {kind: encoder, noise_counts: 3}
     change: try the preset "PD tuned with noise" against CTP
