@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import threading
 import time
@@ -62,6 +63,20 @@ def main() -> int:
         http.post(f"/sessions/{sid}/run", headers=headers)
         time.sleep(0.5)
         latencies, round_trips, missed = [], [], 0
+        late: list[float] = []
+        done = threading.Event()
+
+        def probe() -> None:
+            """Baseline in the same run: how late does a bare 10 ms sleep wake up on this machine?"""
+            last = time.perf_counter()
+            while not done.is_set():
+                time.sleep(0.01)
+                now = time.perf_counter()
+                late.append(now - last - 0.01)
+                last = now
+
+        prober = threading.Thread(target=probe, daemon=True)
+        prober.start()
         for k in range(args.trials):
             kp_new = GAINS[(k + 1) % 2]
             with guard:
@@ -85,6 +100,8 @@ def main() -> int:
             else:
                 latencies.append(max(0.0, seen - sent))
             time.sleep(args.gap)
+        done.set()
+        prober.join()
         status = http.get(f"/sessions/{sid}", headers=headers).json()["status"]
 
     ms = sorted(1e3 * x for x in latencies)
@@ -96,6 +113,9 @@ def main() -> int:
     print(f"gain change -> first sample with the new torque ({len(ms)} of {args.trials} seen, {missed} missed; session {status})")
     print(f"  latency  median {pct(ms, 50):6.1f} ms   p95 {pct(ms, 95):6.1f} ms   max {pct(ms, 100):6.1f} ms   (target <= 50 ms)")
     print(f"  REST PUT round trip median {pct(rt, 50):6.1f} ms   max {pct(rt, 100):6.1f} ms")
+    lt = sorted(1e3 * x for x in late)
+    print(f"  machine baseline: a bare 10 ms sleep loop in the same process woke up p99 {pct(lt, 99):.1f} ms, "
+          f"max {pct(lt, 100):.1f} ms late (load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     ok = missed == 0 and ms and pct(ms, 100) <= 50.0
     print("  PASS" if ok else "  FAIL")
     return 0 if ok else 1
