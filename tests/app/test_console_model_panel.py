@@ -81,3 +81,13 @@ def test_a_loaded_check_is_not_changed(tab: ClientState, session: LiveSession) -
     wait_for(lambda: tab.gui.seen_version == session.version, what="the tab to see the check")
     click(tab.gui.model_folder.apply)
     assert "Reset first" in tab.gui.message_md.content and session.test_name == "v4_base_forward"
+
+
+def test_a_frozen_tab_changes_nothing(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from app.console.gui import FROZEN_MESSAGE
+
+    tab.gui.apply_class({"frozen": True})
+    folder = tab.gui.model_folder
+    folder.scale.value = 1.2
+    click(folder.apply)
+    assert tab.gui.message_md.content == FROZEN_MESSAGE and session.scenario.controller.model_scale == 1.0
