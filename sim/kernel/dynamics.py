@@ -32,6 +32,14 @@ from numba import njit
 
 INNER = {"cache": True, "error_model": "numpy", "no_cpython_wrapper": True}
 """Options of the kernel's internal functions (not callable from Python; no division checks)."""
+INLINE = {**INNER, "forceinline": True}
+"""Options of the bodies behind the kernel's entry points: always inlined by LLVM, so a call with
+literal tree sizes (:data:`SHAPES`) is compiled for exactly that tree (loops unrolled, offsets folded;
+the same arithmetic in the same order, so the same results bit for bit)."""
+
+SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
+"""Tree sizes (nb, nv, has_base) with code of their own: the arm alone, the mobile manipulator with
+the no-slip base, the base alone. Any other tree runs the general code."""
 
 # ----- packed tree --------------------------------------------------------
 H_NB, H_NV, H_HAS_BASE, H_GRAVITY = range(4)
@@ -56,7 +64,7 @@ def packed_size(nb: int, nv: int) -> int:
     return HEADER + BODY * (nb + 1) + 3 * nv
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int, int, int, int]:
     """Offsets into a workspace: (vel, acc, frc, fext, comp, M, L, gen, Rw, y, dy, size).
 
@@ -102,7 +110,7 @@ def set_angles(tree: np.ndarray, ws: np.ndarray, q: np.ndarray, q_off: int) -> N
         ws[o_q + i] = q[q_off + i]
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _cross(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> tuple[float, float, float]:
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
@@ -110,7 +118,12 @@ def _cross(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> 
 @njit(**INNER)
 def kinematics(tree: np.ndarray, ws: np.ndarray) -> None:
     """Child-in-parent rotation of every body for the arm angles (rad) in the workspace row G_Q."""
-    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    kinematics_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]))
+
+
+@njit(**INLINE)
+def kinematics_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> None:
+    """:func:`kinematics` for a tree of ``nb`` bodies and ``nv`` velocities."""
     o_q = ws_layout(nb, nv)[7] + G_Q * nv
     for i in range(nb):
         b = HEADER + BODY * i
@@ -136,7 +149,7 @@ def kinematics(tree: np.ndarray, ws: np.ndarray) -> None:
             ws[o + 2] = a0 * j02 + a1 * j12 + a2 * j22
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _motion_to_child(tree: np.ndarray, ws: np.ndarray, i: int, src: int, dst: int) -> None:
     """ws[dst:dst+6] = X_i ws[src:src+6]: w_c = R' w, v_c = R' (v + w x p)."""
     b = HEADER + BODY * i + B_TRANS
@@ -150,7 +163,7 @@ def _motion_to_child(tree: np.ndarray, ws: np.ndarray, i: int, src: int, dst: in
         ws[dst + 3 + r] = R0 * wx + R1 * wy + R2 * wz
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _force_to_parent(tree: np.ndarray, ws: np.ndarray, i: int, f0: float, f1: float, f2: float, n0: float, n1: float,
                      n2: float) -> tuple[float, float, float, float, float, float]:
     """X_i' [f; n]: f_p = R f, n_p = R n + p x f_p."""
@@ -209,7 +222,12 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     from the fext block; writes the result to row G_TAU. Needs
     :func:`kinematics` for the current angles first.
     """
-    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]))
+
+
+@njit(**INLINE)
+def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int, has_base: int) -> None:
+    """:func:`rnea` for a tree of the given sizes."""
     g = tree[H_GRAVITY]
     o_vel, o_acc, o_frc, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
     o_v = o_gen + G_V * nv
@@ -279,7 +297,12 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
 @njit(**INNER)
 def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
-    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]))
+
+
+@njit(**INLINE)
+def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> None:
+    """:func:`crba` for a tree of the given sizes."""
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
     o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base >= 1 else 0
@@ -397,7 +420,12 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
 @njit(**INNER)
 def cholesky_solve(tree: np.ndarray, ws: np.ndarray) -> bool:
     """Solve ``M x = rhs`` (M block, row G_RHS -> row G_X) by Cholesky; False if M is not SPD."""
-    nb, n = int(tree[H_NB]), int(tree[H_NV])
+    return cholesky_solve_n(ws, int(tree[H_NB]), int(tree[H_NV]))
+
+
+@njit(**INLINE)
+def cholesky_solve_n(ws: np.ndarray, nb: int, n: int) -> bool:
+    """:func:`cholesky_solve` for a tree of ``nb`` bodies and ``n`` velocities."""
     _, _, _, _, _, o_M, o_L, o_gen, _, _, _, _ = ws_layout(nb, n)
     M = ws[o_M : o_M + n * n]
     L = ws[o_L : o_L + n * n]

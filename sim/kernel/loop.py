@@ -43,11 +43,13 @@ from sim.kernel.dynamics import (
     H_NB,
     H_NV,
     HEADER,
+    INLINE,
     INNER,
-    cholesky_solve,
-    crba,
+    cholesky_solve_n,
+    crba_n,
     kinematics,
-    rnea,
+    kinematics_n,
+    rnea_n,
     set_angles,
     ws_layout,
 )
@@ -103,10 +105,10 @@ def pack_controller(ctrl: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return cfg, tree1, tree2
 
 
-@njit(**INNER)
-def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+@njit(**INLINE)
+def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                nv_t: int, has_base: int) -> None:
     """Measured angles, velocities and the CTP's desired accelerations (rdd + Kd de + Kp e) into the workspace."""
-    nb, nv_t, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv_t)
     nv = int(cfg[C_NV])
     o_kp = C_HEADER
@@ -126,16 +128,40 @@ def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndar
         ws[o_a + i] = sig[S_RDD, j] + cfg[o_kd + j] * (sig[S_RD, j] - vm) + cfg[o_kp + j] * (sig[S_R, j] - sig[S_PM, j])
 
 
-@njit(**INNER)
-def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.ndarray) -> None:
+@njit(**INLINE)
+def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.ndarray, nb: int, nv_t: int) -> None:
     """tau[off:off+n] = RNEA result + F v (the tree's own friction)."""
-    nb, nv_t = int(tree[H_NB]), int(tree[H_NV])
     o_gen = ws_layout(nb, nv_t)[7]
     o_fric = HEADER + BODY * (nb + 1) + nv_t
     o_v = o_gen + G_V * nv_t
     o_t = o_gen + G_TAU * nv_t
     for i in range(n):
         sig[S_TAU, off + i] = ws[o_t + i] + tree[o_fric + i] * ws[o_v + i]
+
+
+@njit(**INLINE)
+def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                 nv: int, has_base: int) -> None:
+    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+    kinematics_n(tree, ws, nb, nv)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base)
+    _ctp_outputs(tree, ws, off, n, sig, nb, nv)
+
+
+@njit(**INNER)
+def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+    """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
+
+    Trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` run code compiled for them."""
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    if nb == 3 and nv == 5 and has_base == 1:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1)
+    elif nb == 3 and nv == 3 and has_base == 0:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 3, 0)
+    elif nb == 0 and nv == 2 and has_base == 1:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 0, 2, 1)
+    else:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, nb, nv, has_base)
 
 
 @njit(**INNER)
@@ -162,17 +188,10 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         for i in range(nv):
             sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
     elif kind == CTRL_CTP:
-        off1, n1 = int(cfg[C_OFF1]), int(cfg[C_N1])
-        _ctp_inputs(tree1, ws1, off1, n1, cfg, sig)
-        kinematics(tree1, ws1)
-        rnea(tree1, ws1, 1.0)
-        _ctp_outputs(tree1, ws1, off1, n1, sig)
+        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig)
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
-            _ctp_inputs(tree2, ws2, off2, n2, cfg, sig)
-            kinematics(tree2, ws2)
-            rnea(tree2, ws2, 1.0)
-            _ctp_outputs(tree2, ws2, off2, n2, sig)
+            _ctp_model(tree2, ws2, off2, n2, cfg, sig)
     for i in range(nu):
         s = cfg[o_open + i]
         for j in range(nv):
@@ -211,26 +230,38 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
+    if nb == 3 and nv == 5 and has_base == 1:  # the sizes of sim.kernel.dynamics.SHAPES: code of their own
+        return _plant_rate_n(tree, ws, 3, 5, 1)
+    if nb == 3 and nv == 3 and has_base == 0:
+        return _plant_rate_n(tree, ws, 3, 3, 0)
+    if nb == 0 and nv == 2 and has_base == 1:
+        return _plant_rate_n(tree, ws, 0, 2, 1)
+    return _plant_rate_n(tree, ws, nb, nv, has_base)
+
+
+@njit(**INLINE)
+def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
+    """:func:`plant_rate` of a no-slip tree of the given sizes."""
     _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
     o_fric = HEADER + BODY * (nb + 1) + nv
     off = 2 if has_base == 1 else 0
     o_q = o_gen + G_Q * nv
     for i in range(nb):
         ws[o_q + i] = ws[o_y + off + i]
-    kinematics(tree, ws)
+    kinematics_n(tree, ws, nb, nv)
     o_v = o_gen + G_V * nv
     o_a = o_gen + G_A * nv
     for i in range(nv):
         ws[o_v + i] = ws[o_y + nv + i]
         ws[o_a + i] = 0.0
-    rnea(tree, ws, 1.0)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base)
     o_h = o_gen + G_TAU * nv
     o_td = o_gen + G_TD * nv
     o_rhs = o_gen + G_RHS * nv
     o_u = o_gen + G_U * nv
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
-    crba(tree, ws)
+    crba_n(tree, ws, nb, nv, has_base)
     o_lock = o_fric + nv
     for i in range(nv):
         if tree[o_lock + i] > 0.5:  # held still: row and column of M cleared, v_dot = 0
@@ -240,7 +271,7 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
                 ws[o_M + j * nv + i] = 0.0
             ws[o_M + i * nv + i] = 1.0
             ws[o_rhs + i] = 0.0
-    ok = cholesky_solve(tree, ws)
+    ok = cholesky_solve_n(ws, nb, nv)
     o_x = o_gen + G_X * nv
     for i in range(nv):
         ws[o_dy + i] = ws[o_v + i]
