@@ -38,8 +38,9 @@ literal tree sizes (:data:`SHAPES`) is compiled for exactly that tree (loops unr
 the same arithmetic in the same order, so the same results bit for bit)."""
 
 SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
-"""Tree sizes (nb, nv, has_base) with code of their own: the arm alone, the mobile manipulator with
-the no-slip base, the base alone. Any other tree runs the general code."""
+"""Tree sizes (nb, nv, has_base) with code of their own when the bodies form one chain from the root
+(body i's parent is i - 1): the arm alone, the mobile manipulator with the no-slip base, the base
+alone (see :func:`shape_of`). Any other tree runs the general code."""
 
 # ----- packed tree --------------------------------------------------------
 H_NB, H_NV, H_HAS_BASE, H_GRAVITY = range(4)
@@ -93,6 +94,30 @@ def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int,
 def workspace(nb: int, nv: int) -> np.ndarray:
     """Work vector for one tree (see :func:`ws_layout`)."""
     return np.zeros(ws_layout.py_func(nb, nv)[-1])
+
+
+@njit(**INNER)
+def shape_of(tree: np.ndarray) -> int:
+    """1 + the index in :data:`SHAPES` of a chain tree of those sizes, else 0."""
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    for i in range(nb):
+        if int(tree[HEADER + BODY * i + B_PARENT]) != (i - 1 if i > 0 else nb):
+            return 0
+    if nb == 3 and nv == 3 and has_base == 0:
+        return 1
+    if nb == 3 and nv == 5 and has_base == 1:
+        return 2
+    if nb == 0 and nv == 2 and has_base == 1:
+        return 3
+    return 0
+
+
+@njit(**INLINE)
+def parent_of(tree: np.ndarray, i: int, nb: int, chain: bool) -> int:
+    """Parent body of body ``i`` (nb: the root); ``chain``: the tree is known to be one chain."""
+    if chain:
+        return i - 1 if i > 0 else nb
+    return int(tree[HEADER + BODY * i + B_PARENT])
 
 
 @njit(**INNER)
@@ -222,12 +247,13 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     from the fext block; writes the result to row G_TAU. Needs
     :func:`kinematics` for the current angles first.
     """
-    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]))
+    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
 
 
 @njit(**INLINE)
-def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int, has_base: int) -> None:
-    """:func:`rnea` for a tree of the given sizes."""
+def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int, has_base: int,
+           chain: bool) -> None:
+    """:func:`rnea` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
     g = tree[H_GRAVITY]
     o_vel, o_acc, o_frc, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
     o_v = o_gen + G_V * nv
@@ -254,7 +280,7 @@ def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int
         qd = ws[o_v + off + i]
         qdd = ws[o_a + off + i]
         ux, uy, uz = tree[b + B_AXIS], tree[b + B_AXIS + 1], tree[b + B_AXIS + 2]
-        pr = int(tree[b + B_PARENT])
+        pr = parent_of(tree, i, nb, chain)
         vi, ai = o_vel + 6 * i, o_acc + 6 * i
         _motion_to_child(tree, ws, i, o_vel + 6 * pr, vi)
         ws[vi + 3] += ux * qd
@@ -279,7 +305,7 @@ def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int
         f0, f1, f2, n0, n1, n2 = ws[fi], ws[fi + 1], ws[fi + 2], ws[fi + 3], ws[fi + 4], ws[fi + 5]
         ws[o_t + off + i] = (tree[b + B_AXIS] * n0 + tree[b + B_AXIS + 1] * n1 + tree[b + B_AXIS + 2] * n2
                              + tree[o_arm + off + i] * ws[o_a + off + i])
-        fp = o_frc + 6 * int(tree[b + B_PARENT])
+        fp = o_frc + 6 * parent_of(tree, i, nb, chain)
         px, py, pz, qx, qy, qz = _force_to_parent(tree, ws, i, f0, f1, f2, n0, n1, n2)
         ws[fp] += px
         ws[fp + 1] += py
@@ -297,12 +323,12 @@ def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int
 @njit(**INNER)
 def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
-    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]))
+    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
 
 
 @njit(**INLINE)
-def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> None:
-    """:func:`crba` for a tree of the given sizes."""
+def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> None:
+    """:func:`crba` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
     o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base >= 1 else 0
@@ -317,7 +343,7 @@ def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) ->
     for i in range(nb - 1, -1, -1):
         b = HEADER + BODY * i
         ci = o_c + COMP * i
-        cp = o_c + COMP * int(tree[b + B_PARENT])
+        cp = o_c + COMP * parent_of(tree, i, nb, chain)
         o = 9 * i
         R00, R01, R02 = ws[o], ws[o + 1], ws[o + 2]
         R10, R11, R12 = ws[o + 3], ws[o + 4], ws[o + 5]
@@ -385,7 +411,7 @@ def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) ->
         j = i
         while True:
             f0, f1, f2, n0, n1, n2 = _force_to_parent(tree, ws, j, f0, f1, f2, n0, n1, n2)
-            pj = int(tree[HEADER + BODY * j + B_PARENT])
+            pj = parent_of(tree, j, nb, chain)
             if pj == nb:
                 break
             j = pj
@@ -425,35 +451,34 @@ def cholesky_solve(tree: np.ndarray, ws: np.ndarray) -> bool:
 
 @njit(**INLINE)
 def cholesky_solve_n(ws: np.ndarray, nb: int, n: int) -> bool:
-    """:func:`cholesky_solve` for a tree of ``nb`` bodies and ``n`` velocities."""
-    _, _, _, _, _, o_M, o_L, o_gen, _, _, _, _ = ws_layout(nb, n)
-    M = ws[o_M : o_M + n * n]
-    L = ws[o_L : o_L + n * n]
-    b = ws[o_gen + G_RHS * n : o_gen + (G_RHS + 1) * n]
-    x = ws[o_gen + G_X * n : o_gen + (G_X + 1) * n]
+    """:func:`cholesky_solve` for a tree of ``nb`` bodies and ``n`` velocities (indices into ``ws``, no views:
+    a view costs two reference-count updates)."""
+    _, _, _, _, _, M, L, o_gen, _, _, _, _ = ws_layout(nb, n)
+    b = o_gen + G_RHS * n
+    x = o_gen + G_X * n
     for i in range(n):
         ri = i * n
         for j in range(i + 1):
             rj = j * n
-            s = M[ri + j]
+            s = ws[M + ri + j]
             for k in range(j):
-                s -= L[ri + k] * L[rj + k]
+                s -= ws[L + ri + k] * ws[L + rj + k]
             if i == j:
                 if not s > 0.0:
                     return False
-                L[ri + i] = np.sqrt(s)
+                ws[L + ri + i] = np.sqrt(s)
             else:
-                L[ri + j] = s / L[rj + j]
+                ws[L + ri + j] = s / ws[L + rj + j]
     for i in range(n):
-        s = b[i]
+        s = ws[b + i]
         for k in range(i):
-            s -= L[i * n + k] * x[k]
-        x[i] = s / L[i * n + i]
+            s -= ws[L + i * n + k] * ws[x + k]
+        ws[x + i] = s / ws[L + i * n + i]
     for i in range(n - 1, -1, -1):
-        s = x[i]
+        s = ws[x + i]
         for k in range(i + 1, n):
-            s -= L[k * n + i] * x[k]
-        x[i] = s / L[i * n + i]
+            s -= ws[L + k * n + i] * ws[x + k]
+        ws[x + i] = s / ws[L + i * n + i]
     return True
 
 

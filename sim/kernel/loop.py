@@ -51,6 +51,7 @@ from sim.kernel.dynamics import (
     kinematics_n,
     rnea_n,
     set_angles,
+    shape_of,
     ws_layout,
 )
 from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
@@ -141,10 +142,10 @@ def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.nda
 
 @njit(**INLINE)
 def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
-                 nv: int, has_base: int) -> None:
+                 nv: int, has_base: int, chain: bool) -> None:
     _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
     kinematics_n(tree, ws, nb, nv)
-    rnea_n(tree, ws, 1.0, nb, nv, has_base)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base, chain)
     _ctp_outputs(tree, ws, off, n, sig, nb, nv)
 
 
@@ -153,15 +154,15 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
     """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
 
     Trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` run code compiled for them."""
-    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
-    if nb == 3 and nv == 5 and has_base == 1:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1)
-    elif nb == 3 and nv == 3 and has_base == 0:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 3, 0)
-    elif nb == 0 and nv == 2 and has_base == 1:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 0, 2, 1)
+    shape = shape_of(tree)
+    if shape == 2:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+    elif shape == 1:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
+    elif shape == 3:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 0, 2, 1, True)
     else:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+        _ctp_model_n(tree, ws, off, n, cfg, sig, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
 
 
 @njit(**INNER)
@@ -230,17 +231,18 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
-    if nb == 3 and nv == 5 and has_base == 1:  # the sizes of sim.kernel.dynamics.SHAPES: code of their own
-        return _plant_rate_n(tree, ws, 3, 5, 1)
-    if nb == 3 and nv == 3 and has_base == 0:
-        return _plant_rate_n(tree, ws, 3, 3, 0)
-    if nb == 0 and nv == 2 and has_base == 1:
-        return _plant_rate_n(tree, ws, 0, 2, 1)
-    return _plant_rate_n(tree, ws, nb, nv, has_base)
+    shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
+    if shape == 2:
+        return _plant_rate_n(tree, ws, 3, 5, 1, True)
+    if shape == 1:
+        return _plant_rate_n(tree, ws, 3, 3, 0, True)
+    if shape == 3:
+        return _plant_rate_n(tree, ws, 0, 2, 1, True)
+    return _plant_rate_n(tree, ws, nb, nv, has_base, False)
 
 
 @njit(**INLINE)
-def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
+def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> bool:
     """:func:`plant_rate` of a no-slip tree of the given sizes."""
     _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
     o_fric = HEADER + BODY * (nb + 1) + nv
@@ -254,14 +256,14 @@ def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: 
     for i in range(nv):
         ws[o_v + i] = ws[o_y + nv + i]
         ws[o_a + i] = 0.0
-    rnea_n(tree, ws, 1.0, nb, nv, has_base)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base, chain)
     o_h = o_gen + G_TAU * nv
     o_td = o_gen + G_TD * nv
     o_rhs = o_gen + G_RHS * nv
     o_u = o_gen + G_U * nv
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
-    crba_n(tree, ws, nb, nv, has_base)
+    crba_n(tree, ws, nb, nv, has_base, chain)
     o_lock = o_fric + nv
     for i in range(nv):
         if tree[o_lock + i] > 0.5:  # held still: row and column of M cleared, v_dot = 0
