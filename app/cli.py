@@ -163,6 +163,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(f"vs Robotics Toolbox (arm PD, ideal sensors): {result['speedup_vs_roboticstoolbox']:8.1f} x faster "
               f"(toolbox {result['realtime_factor_roboticstoolbox_arm_pd_ideal']:.2f} x real time, "
               f"final states differ by {result['max_state_difference_vs_roboticstoolbox']:.2e})")
+    print(f"machine baseline (fixed compiled workload, same run): {1e3 * result['machine_baseline_s']:.1f} ms")
     return 0
 
 
@@ -436,7 +437,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             print(json.dumps(r))
         else:
             print(f"{r['runs']} whole-body CTP runs of {r['duration_s']:g} s at {r['rate_hz']:g} Hz: "
-                  f"{r['seconds']:.1f} s wall ({r['runs_per_s']:.1f} runs/s, {r['threads']} threads)")
+                  f"{r['seconds']:.1f} s wall ({r['runs_per_s']:.1f} runs/s, {r['threads']} threads); machine baseline "
+                  f"(fixed compiled workload on as many threads) {1e3 * r['machine_baseline_s']:.1f} ms")
         return 0
     try:
         spec = RobustnessSpec(levels=tuple(args.levels), samples=args.samples, seed=args.seed,

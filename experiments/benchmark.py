@@ -112,7 +112,11 @@ def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarr
 
 
 def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
-    """All figures in one dict."""
+    """All figures in one dict. ``machine_baseline_s``: a fixed compiled workload's time in the same run
+    (:mod:`experiments.machine_baseline`; it grows with the machine's load, not with the code)."""
+    from experiments.machine_baseline import machine_baseline
+
+    baseline = machine_baseline(1)
     rtf_wb, wb_trace = realtime_factor(wholebody_ctp_scenario(), repeats)
     rtf_slip, slip_trace = realtime_factor(wholebody_ctp_scenario(base_model="slip"), repeats)
     rtf_arm, arm_trace = realtime_factor(arm_pd_scenario(), repeats)
@@ -124,6 +128,7 @@ def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, A
         "status_wholebody_ctp": wb_trace.status,
         "status_wholebody_ctp_slip": slip_trace.status,
         "status_arm_pd": arm_trace.status,
+        "machine_baseline_s": baseline,
     }
     try:
         import roboticstoolbox  # noqa: F401

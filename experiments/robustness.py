@@ -306,10 +306,16 @@ def run_study(spec: RobustnessSpec, out: str | Path, scheduler: str | None = Non
 def robustness_bench(runs: int = 1000, scheduler: str | None = None, threads: int | None = None) -> dict[str, Any]:
     """Time ``runs`` whole-body CTP coupled-manoeuvre runs (10 s, 1 kHz, noise, saturation), each with its own
     prior error (20 %) and noise seed, batched over samples. ``cpu_seconds``: this process's CPU time (all
-    threads; with a scheduler, the cluster's is not counted); ``load_average_1min``: how busy the machine was."""
+    threads; with a scheduler, the cluster's is not counted); ``load_average_1min``: how busy the machine was;
+    ``machine_baseline_s``: a fixed compiled workload on as many threads, timed just before the runs
+    (:mod:`experiments.machine_baseline`: it moves with the machine, never with the code)."""
+    from experiments.machine_baseline import machine_baseline
+
     dirs = directions(runs, 99)
     items = [scenario_for("coupled", "ctp_wholebody", perturbed(dirs[i], 20.0), seed=i) for i in range(runs)]
     run_chunk(items[:1])  # compile / load the kernel outside the timing
+    n_threads = threads or os.cpu_count() or 1
+    baseline = machine_baseline(n_threads)
     start = time.perf_counter()
     cpu0 = time.process_time()
     if scheduler:
@@ -323,5 +329,5 @@ def robustness_bench(runs: int = 1000, scheduler: str | None = None, threads: in
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu0
     return {"runs": runs, "seconds": seconds, "cpu_seconds": cpu, "runs_per_s": runs / seconds, "duration_s": 10.0, "rate_hz": 1000.0,
-            "controller": "ctp_wholebody", "finished": finished, "threads": threads or os.cpu_count() or 1,
-            "scheduler": scheduler, "load_average_1min": os.getloadavg()[0]}
+            "controller": "ctp_wholebody", "finished": finished, "threads": n_threads,
+            "scheduler": scheduler, "load_average_1min": os.getloadavg()[0], "machine_baseline_s": baseline}
