@@ -50,15 +50,24 @@ def arm_pd_scenario(duration: float = 20.0, noise: bool = True) -> Scenario:
 
 def realtime_factor(scenario: Scenario, repeats: int = 5) -> tuple[float, Any]:
     """Simulated seconds per wall second (best of ``repeats``, metrics included), after a warm-up."""
+    rtf, _, trace = realtime_factors(scenario, repeats)
+    return rtf, trace
+
+
+def realtime_factors(scenario: Scenario, repeats: int = 5) -> tuple[float, float, Any]:
+    """(simulated seconds per wall second, per CPU second of this process, last trace); best of ``repeats``
+    each, metrics included, after a warm-up. The CPU figure hardly moves when other processes share the
+    cores; the wall figure is the one a user sees."""
     trace = run_scenario(scenario)
     trace.metrics()
-    best = math.inf
+    best, best_cpu = math.inf, math.inf
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         trace = run_scenario(scenario)
         trace.metrics()
         best = min(best, time.perf_counter() - start)
-    return scenario.timing.duration / best, trace
+        best_cpu = min(best_cpu, time.process_time() - cpu)
+    return scenario.timing.duration / best, scenario.timing.duration / max(best_cpu, 1e-9), trace
 
 
 def _toolbox_arm():
@@ -113,22 +122,26 @@ def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarr
 
 def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
     """All figures in one dict. ``machine_baseline_s``: a fixed compiled workload's time in the same run
-    (:mod:`experiments.machine_baseline`; it grows with the machine's load, not with the code)."""
+    (:mod:`experiments.machine_baseline`, best of before and after the runs; it grows with the machine's
+    load, not with the code). ``cpu_realtime_factor_*``: the same runs per CPU second."""
     from experiments.machine_baseline import machine_baseline
 
     baseline = machine_baseline(1)
-    rtf_wb, wb_trace = realtime_factor(wholebody_ctp_scenario(), repeats)
-    rtf_slip, slip_trace = realtime_factor(wholebody_ctp_scenario(base_model="slip"), repeats)
-    rtf_arm, arm_trace = realtime_factor(arm_pd_scenario(), repeats)
+    rtf_wb, cpu_wb, wb_trace = realtime_factors(wholebody_ctp_scenario(), repeats)
+    rtf_slip, cpu_slip, slip_trace = realtime_factors(wholebody_ctp_scenario(base_model="slip"), repeats)
+    rtf_arm, cpu_arm, arm_trace = realtime_factors(arm_pd_scenario(), repeats)
     result: dict[str, Any] = {
         "realtime_factor_wholebody_ctp": rtf_wb,
         "realtime_factor_wholebody_ctp_slip": rtf_slip,
         "realtime_factor_arm_pd": rtf_arm,
+        "cpu_realtime_factor_wholebody_ctp": cpu_wb,
+        "cpu_realtime_factor_wholebody_ctp_slip": cpu_slip,
+        "cpu_realtime_factor_arm_pd": cpu_arm,
         "speedup_vs_roboticstoolbox": None,
         "status_wholebody_ctp": wb_trace.status,
         "status_wholebody_ctp_slip": slip_trace.status,
         "status_arm_pd": arm_trace.status,
-        "machine_baseline_s": baseline,
+        "machine_baseline_s": min(baseline, machine_baseline(1)),
     }
     try:
         import roboticstoolbox  # noqa: F401
