@@ -163,6 +163,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(f"vs Robotics Toolbox (arm PD, ideal sensors): {result['speedup_vs_roboticstoolbox']:8.1f} x faster "
               f"(toolbox {result['realtime_factor_roboticstoolbox_arm_pd_ideal']:.2f} x real time, "
               f"final states differ by {result['max_state_difference_vs_roboticstoolbox']:.2e})")
+    print(f"per CPU second of this process: whole-body CTP {result['cpu_realtime_factor_wholebody_ctp']:.1f} x, slipping "
+          f"base {result['cpu_realtime_factor_wholebody_ctp_slip']:.1f} x, arm PD {result['cpu_realtime_factor_arm_pd']:.1f} x")
     print(f"machine baseline (fixed compiled workload, same run): {1e3 * result['machine_baseline_s']:.1f} ms")
     return 0
 

@@ -319,7 +319,7 @@ def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
             period = memory[o_set]
         elif mode == SENSOR_ROBOT:
             period = memory[o_set + 1]
-        if have and step % period != 0.0:
+        if have and period != 1.0 and step % period != 0.0:  # (step is a whole number: every period-1 step samples)
             pm = memory[M_PM + i]
             vm = memory[M_PM + nv + i]
         else:
