@@ -32,6 +32,15 @@ from numba import njit
 
 INNER = {"cache": True, "error_model": "numpy", "no_cpython_wrapper": True}
 """Options of the kernel's internal functions (not callable from Python; no division checks)."""
+INLINE = {**INNER, "forceinline": True}
+"""Options of the bodies behind the kernel's entry points: always inlined by LLVM, so a call with
+literal tree sizes (:data:`SHAPES`) is compiled for exactly that tree (loops unrolled, offsets folded;
+the same arithmetic in the same order, so the same results bit for bit)."""
+
+SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
+"""Tree sizes (nb, nv, has_base) with code of their own when the bodies form one chain from the root
+(body i's parent is i - 1): the arm alone, the mobile manipulator with the no-slip base, the base
+alone (see :func:`shape_of`). Any other tree runs the general code."""
 
 # ----- packed tree --------------------------------------------------------
 H_NB, H_NV, H_HAS_BASE, H_GRAVITY = range(4)
@@ -56,7 +65,7 @@ def packed_size(nb: int, nv: int) -> int:
     return HEADER + BODY * (nb + 1) + 3 * nv
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def ws_layout(nb: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int, int, int, int]:
     """Offsets into a workspace: (vel, acc, frc, fext, comp, M, L, gen, Rw, y, dy, size).
 
@@ -88,6 +97,30 @@ def workspace(nb: int, nv: int) -> np.ndarray:
 
 
 @njit(**INNER)
+def shape_of(tree: np.ndarray) -> int:
+    """1 + the index in :data:`SHAPES` of a chain tree of those sizes, else 0."""
+    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    for i in range(nb):
+        if int(tree[HEADER + BODY * i + B_PARENT]) != (i - 1 if i > 0 else nb):
+            return 0
+    if nb == 3 and nv == 3 and has_base == 0:
+        return 1
+    if nb == 3 and nv == 5 and has_base == 1:
+        return 2
+    if nb == 0 and nv == 2 and has_base == 1:
+        return 3
+    return 0
+
+
+@njit(**INLINE)
+def parent_of(tree: np.ndarray, i: int, nb: int, chain: bool) -> int:
+    """Parent body of body ``i`` (nb: the root); ``chain``: the tree is known to be one chain."""
+    if chain:
+        return i - 1 if i > 0 else nb
+    return int(tree[HEADER + BODY * i + B_PARENT])
+
+
+@njit(**INNER)
 def tree_dims(tree: np.ndarray) -> tuple[int, int, int]:
     """(nb, nv, has_base) of a packed tree."""
     return int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
@@ -102,7 +135,7 @@ def set_angles(tree: np.ndarray, ws: np.ndarray, q: np.ndarray, q_off: int) -> N
         ws[o_q + i] = q[q_off + i]
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _cross(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> tuple[float, float, float]:
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
@@ -110,7 +143,12 @@ def _cross(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> 
 @njit(**INNER)
 def kinematics(tree: np.ndarray, ws: np.ndarray) -> None:
     """Child-in-parent rotation of every body for the arm angles (rad) in the workspace row G_Q."""
-    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    kinematics_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]))
+
+
+@njit(**INLINE)
+def kinematics_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> None:
+    """:func:`kinematics` for a tree of ``nb`` bodies and ``nv`` velocities."""
     o_q = ws_layout(nb, nv)[7] + G_Q * nv
     for i in range(nb):
         b = HEADER + BODY * i
@@ -136,7 +174,7 @@ def kinematics(tree: np.ndarray, ws: np.ndarray) -> None:
             ws[o + 2] = a0 * j02 + a1 * j12 + a2 * j22
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _motion_to_child(tree: np.ndarray, ws: np.ndarray, i: int, src: int, dst: int) -> None:
     """ws[dst:dst+6] = X_i ws[src:src+6]: w_c = R' w, v_c = R' (v + w x p)."""
     b = HEADER + BODY * i + B_TRANS
@@ -150,7 +188,7 @@ def _motion_to_child(tree: np.ndarray, ws: np.ndarray, i: int, src: int, dst: in
         ws[dst + 3 + r] = R0 * wx + R1 * wy + R2 * wz
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _force_to_parent(tree: np.ndarray, ws: np.ndarray, i: int, f0: float, f1: float, f2: float, n0: float, n1: float,
                      n2: float) -> tuple[float, float, float, float, float, float]:
     """X_i' [f; n]: f_p = R f, n_p = R n + p x f_p."""
@@ -209,7 +247,13 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     from the fext block; writes the result to row G_TAU. Needs
     :func:`kinematics` for the current angles first.
     """
-    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+
+
+@njit(**INLINE)
+def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int, has_base: int,
+           chain: bool) -> None:
+    """:func:`rnea` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
     g = tree[H_GRAVITY]
     o_vel, o_acc, o_frc, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv)
     o_v = o_gen + G_V * nv
@@ -236,7 +280,7 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
         qd = ws[o_v + off + i]
         qdd = ws[o_a + off + i]
         ux, uy, uz = tree[b + B_AXIS], tree[b + B_AXIS + 1], tree[b + B_AXIS + 2]
-        pr = int(tree[b + B_PARENT])
+        pr = parent_of(tree, i, nb, chain)
         vi, ai = o_vel + 6 * i, o_acc + 6 * i
         _motion_to_child(tree, ws, i, o_vel + 6 * pr, vi)
         ws[vi + 3] += ux * qd
@@ -261,7 +305,7 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
         f0, f1, f2, n0, n1, n2 = ws[fi], ws[fi + 1], ws[fi + 2], ws[fi + 3], ws[fi + 4], ws[fi + 5]
         ws[o_t + off + i] = (tree[b + B_AXIS] * n0 + tree[b + B_AXIS + 1] * n1 + tree[b + B_AXIS + 2] * n2
                              + tree[o_arm + off + i] * ws[o_a + off + i])
-        fp = o_frc + 6 * int(tree[b + B_PARENT])
+        fp = o_frc + 6 * parent_of(tree, i, nb, chain)
         px, py, pz, qx, qy, qz = _force_to_parent(tree, ws, i, f0, f1, f2, n0, n1, n2)
         ws[fp] += px
         ws[fp + 1] += py
@@ -279,7 +323,12 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
 @njit(**INNER)
 def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
-    nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
+    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+
+
+@njit(**INLINE)
+def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> None:
+    """:func:`crba` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
     o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base >= 1 else 0
@@ -294,7 +343,7 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     for i in range(nb - 1, -1, -1):
         b = HEADER + BODY * i
         ci = o_c + COMP * i
-        cp = o_c + COMP * int(tree[b + B_PARENT])
+        cp = o_c + COMP * parent_of(tree, i, nb, chain)
         o = 9 * i
         R00, R01, R02 = ws[o], ws[o + 1], ws[o + 2]
         R10, R11, R12 = ws[o + 3], ws[o + 4], ws[o + 5]
@@ -362,7 +411,7 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
         j = i
         while True:
             f0, f1, f2, n0, n1, n2 = _force_to_parent(tree, ws, j, f0, f1, f2, n0, n1, n2)
-            pj = int(tree[HEADER + BODY * j + B_PARENT])
+            pj = parent_of(tree, j, nb, chain)
             if pj == nb:
                 break
             j = pj
@@ -397,35 +446,39 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
 @njit(**INNER)
 def cholesky_solve(tree: np.ndarray, ws: np.ndarray) -> bool:
     """Solve ``M x = rhs`` (M block, row G_RHS -> row G_X) by Cholesky; False if M is not SPD."""
-    nb, n = int(tree[H_NB]), int(tree[H_NV])
-    _, _, _, _, _, o_M, o_L, o_gen, _, _, _, _ = ws_layout(nb, n)
-    M = ws[o_M : o_M + n * n]
-    L = ws[o_L : o_L + n * n]
-    b = ws[o_gen + G_RHS * n : o_gen + (G_RHS + 1) * n]
-    x = ws[o_gen + G_X * n : o_gen + (G_X + 1) * n]
+    return cholesky_solve_n(ws, int(tree[H_NB]), int(tree[H_NV]))
+
+
+@njit(**INLINE)
+def cholesky_solve_n(ws: np.ndarray, nb: int, n: int) -> bool:
+    """:func:`cholesky_solve` for a tree of ``nb`` bodies and ``n`` velocities (indices into ``ws``, no views:
+    a view costs two reference-count updates)."""
+    _, _, _, _, _, M, L, o_gen, _, _, _, _ = ws_layout(nb, n)
+    b = o_gen + G_RHS * n
+    x = o_gen + G_X * n
     for i in range(n):
         ri = i * n
         for j in range(i + 1):
             rj = j * n
-            s = M[ri + j]
+            s = ws[M + ri + j]
             for k in range(j):
-                s -= L[ri + k] * L[rj + k]
+                s -= ws[L + ri + k] * ws[L + rj + k]
             if i == j:
                 if not s > 0.0:
                     return False
-                L[ri + i] = np.sqrt(s)
+                ws[L + ri + i] = np.sqrt(s)
             else:
-                L[ri + j] = s / L[rj + j]
+                ws[L + ri + j] = s / ws[L + rj + j]
     for i in range(n):
-        s = b[i]
+        s = ws[b + i]
         for k in range(i):
-            s -= L[i * n + k] * x[k]
-        x[i] = s / L[i * n + i]
+            s -= ws[L + i * n + k] * ws[x + k]
+        ws[x + i] = s / ws[L + i * n + i]
     for i in range(n - 1, -1, -1):
-        s = x[i]
+        s = ws[x + i]
         for k in range(i + 1, n):
-            s -= L[k * n + i] * x[k]
-        x[i] = s / L[i * n + i]
+            s -= ws[L + k * n + i] * ws[x + k]
+        ws[x + i] = s / ws[L + i * n + i]
     return True
 
 
@@ -438,8 +491,13 @@ def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
     diagonal and a zero right-hand side, so its acceleration is exactly zero
     (an ideal brake); then :func:`cholesky_solve`.
     """
-    nb, nv = int(tree[H_NB]), int(tree[H_NV])
-    crba(tree, ws)
+    return held_accelerations_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+
+
+@njit(**INLINE)
+def held_accelerations_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> bool:
+    """:func:`held_accelerations` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
+    crba_n(tree, ws, nb, nv, has_base, chain)
     o_M = ws_layout(nb, nv)[5]
     o_rhs = ws_layout(nb, nv)[7] + G_RHS * nv
     o_lock = HEADER + BODY * (nb + 1) + 2 * nv
@@ -450,7 +508,7 @@ def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
                 ws[o_M + j * nv + i] = 0.0
             ws[o_M + i * nv + i] = 1.0
             ws[o_rhs + i] = 0.0
-    return cholesky_solve(tree, ws)
+    return cholesky_solve_n(ws, nb, nv)
 
 
 # ----- array-in, array-out entry points (tests, tools) --------------------

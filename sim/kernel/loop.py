@@ -43,11 +43,14 @@ from sim.kernel.dynamics import (
     H_NB,
     H_NV,
     HEADER,
+    INLINE,
     INNER,
-    held_accelerations,
+    held_accelerations_n,
     kinematics,
-    rnea,
+    kinematics_n,
+    rnea_n,
     set_angles,
+    shape_of,
     ws_layout,
 )
 from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
@@ -102,10 +105,10 @@ def pack_controller(ctrl: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return cfg, tree1, tree2
 
 
-@njit(**INNER)
-def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+@njit(**INLINE)
+def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                nv_t: int, has_base: int) -> None:
     """Measured angles, velocities and the CTP's desired accelerations (rdd + Kd de + Kp e) into the workspace."""
-    nb, nv_t, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     _, _, _, o_fext, _, _, _, o_gen, _, _, _, _ = ws_layout(nb, nv_t)
     nv = int(cfg[C_NV])
     o_kp = C_HEADER
@@ -125,16 +128,40 @@ def _ctp_inputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndar
         ws[o_a + i] = sig[S_RDD, j] + cfg[o_kd + j] * (sig[S_RD, j] - vm) + cfg[o_kp + j] * (sig[S_R, j] - sig[S_PM, j])
 
 
-@njit(**INNER)
-def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.ndarray) -> None:
+@njit(**INLINE)
+def _ctp_outputs(tree: np.ndarray, ws: np.ndarray, off: int, n: int, sig: np.ndarray, nb: int, nv_t: int) -> None:
     """tau[off:off+n] = RNEA result + F v (the tree's own friction)."""
-    nb, nv_t = int(tree[H_NB]), int(tree[H_NV])
     o_gen = ws_layout(nb, nv_t)[7]
     o_fric = HEADER + BODY * (nb + 1) + nv_t
     o_v = o_gen + G_V * nv_t
     o_t = o_gen + G_TAU * nv_t
     for i in range(n):
         sig[S_TAU, off + i] = ws[o_t + i] + tree[o_fric + i] * ws[o_v + i]
+
+
+@njit(**INLINE)
+def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                 nv: int, has_base: int, chain: bool) -> None:
+    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+    kinematics_n(tree, ws, nb, nv)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base, chain)
+    _ctp_outputs(tree, ws, off, n, sig, nb, nv)
+
+
+@njit(**INNER)
+def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+    """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
+
+    Trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` run code compiled for them."""
+    shape = shape_of(tree)
+    if shape == 2:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+    elif shape == 1:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
+    elif shape == 3:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, 0, 2, 1, True)
+    else:
+        _ctp_model_n(tree, ws, off, n, cfg, sig, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
 
 
 @njit(**INNER)
@@ -161,17 +188,10 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         for i in range(nv):
             sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
     elif kind == CTRL_CTP:
-        off1, n1 = int(cfg[C_OFF1]), int(cfg[C_N1])
-        _ctp_inputs(tree1, ws1, off1, n1, cfg, sig)
-        kinematics(tree1, ws1)
-        rnea(tree1, ws1, 1.0)
-        _ctp_outputs(tree1, ws1, off1, n1, sig)
+        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig)
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
-            _ctp_inputs(tree2, ws2, off2, n2, cfg, sig)
-            kinematics(tree2, ws2)
-            rnea(tree2, ws2, 1.0)
-            _ctp_outputs(tree2, ws2, off2, n2, sig)
+            _ctp_model(tree2, ws2, off2, n2, cfg, sig)
     for i in range(nu):
         s = cfg[o_open + i]
         for j in range(nv):
@@ -210,26 +230,39 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
+    shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
+    if shape == 2:
+        return _plant_rate_n(tree, ws, 3, 5, 1, True)
+    if shape == 1:
+        return _plant_rate_n(tree, ws, 3, 3, 0, True)
+    if shape == 3:
+        return _plant_rate_n(tree, ws, 0, 2, 1, True)
+    return _plant_rate_n(tree, ws, nb, nv, has_base, False)
+
+
+@njit(**INLINE)
+def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> bool:
+    """:func:`plant_rate` of a no-slip tree of the given sizes."""
     _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
     o_fric = HEADER + BODY * (nb + 1) + nv
     off = 2 if has_base == 1 else 0
     o_q = o_gen + G_Q * nv
     for i in range(nb):
         ws[o_q + i] = ws[o_y + off + i]
-    kinematics(tree, ws)
+    kinematics_n(tree, ws, nb, nv)
     o_v = o_gen + G_V * nv
     o_a = o_gen + G_A * nv
     for i in range(nv):
         ws[o_v + i] = ws[o_y + nv + i]
         ws[o_a + i] = 0.0
-    rnea(tree, ws, 1.0)
+    rnea_n(tree, ws, 1.0, nb, nv, has_base, chain)
     o_h = o_gen + G_TAU * nv
     o_td = o_gen + G_TD * nv
     o_rhs = o_gen + G_RHS * nv
     o_u = o_gen + G_U * nv
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
-    ok = held_accelerations(tree, ws)
+    ok = held_accelerations_n(tree, ws, nb, nv, has_base, chain)
     o_x = o_gen + G_X * nv
     for i in range(nv):
         ws[o_dy + i] = ws[o_v + i]
@@ -275,7 +308,7 @@ def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
             period = memory[o_set]
         elif mode == SENSOR_ROBOT:
             period = memory[o_set + 1]
-        if have and step % period != 0.0:
+        if have and period != 1.0 and step % period != 0.0:  # (step is a whole number: every period-1 step samples)
             pm = memory[M_PM + i]
             vm = memory[M_PM + nv + i]
         else:
