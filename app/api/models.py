@@ -7,7 +7,7 @@ and radians throughout.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -38,6 +38,11 @@ class SessionCreate(_Request):
 
 class ControllerChange(_Request):
     kind: ControllerKind  # type: ignore[valid-type]
+
+
+class BaseModelChange(_Request):
+    base_model: Literal["no_slip", "slip"] = Field(
+        description="Base dynamics of the next run: the no-side-slip unicycle or the slipping skid-steer")
 
 
 class SpeedChange(_Request):

@@ -31,10 +31,11 @@ def scenario_schema() -> dict[str, Any]:
 
 @router.get("/validation-tests", response_model=list[ValidationTestInfo], tags=["reference"])
 def validation_tests() -> list[dict[str, str]]:
-    """The thesis's nine model verification tests (names for POST /sessions/{id}/tests/{name})."""
-    from experiments.validation import VALIDATION_TESTS
+    """The thesis's nine model verification tests and the slipping base's (v10), names for
+    POST /sessions/{id}/tests/{name}."""
+    from experiments.validation import ALL_TESTS
 
-    return [{"name": t.name, "title": t.title} for t in VALIDATION_TESTS]
+    return [{"name": t.name, "title": t.title} for t in ALL_TESTS]
 
 
 @functools.lru_cache(maxsize=1)

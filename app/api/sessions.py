@@ -43,6 +43,7 @@ from app.api.dependencies import (
 from app.api.errors import FiniteJSONRoute
 from app.api.models import (
     AdvanceRequest,
+    BaseModelChange,
     ControllerChange,
     DisturbanceApplied,
     SessionCreate,
@@ -147,6 +148,12 @@ async def set_reference(request: Request, axis: Annotated[str, Path(max_length=4
 async def set_sensor(request: Request, body: SensorSpec, session: SessionDep) -> SessionView:
     """Ideal sensors, or encoders with ``noise_counts`` of error."""
     return await act_async(request, session, lambda: session.set_sensor(body))
+
+
+@router.put("/sessions/{session_id}/base-model", response_model=SessionView, tags=["sessions"])
+async def set_base_model(request: Request, body: BaseModelChange, session: SessionDep) -> SessionView:
+    """Base dynamics of the next run (``no_slip`` or ``slip``): at once before a run, else from the next reset."""
+    return await act_async(request, session, lambda: session.set_base_model(body.base_model))
 
 
 @router.put("/sessions/{session_id}/speed", response_model=SessionView, tags=["sessions"])

@@ -18,13 +18,14 @@ import viser
 from pydantic import ValidationError
 
 from app.console import forms
+from app.console.base_model_panel import BaseModelControls, add_slip_checks
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
 from app.console.lab_panel import LabPanel, LabSource
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
-from experiments.validation import VALIDATION_TESTS
+from experiments.validation import ALL_TESTS, VALIDATION_TESTS
 from sim.axes import AXES
 from sim.scenario import MAX_GAIN, describe_validation_error
 
@@ -92,6 +93,7 @@ class SessionGui:
         self.lab_panel = LabPanel(self, gui, labs) if labs is not None else None
         self._build_run(gui)
         self._build_tests(gui)
+        self.base_model = BaseModelControls(self, gui)
         self._build_controller(gui)
         self._build_reference(gui)
         self._build_sensor(gui)
@@ -125,6 +127,7 @@ class SessionGui:
                 button = gui.add_button(test.title, hint=f"loads and runs {test.name}")
                 button.on_click(self._handler(lambda name=test.name: self._on_test(name)))
                 self.test_buttons[test.name] = button
+            add_slip_checks(self, gui)
 
     def _build_controller(self, gui: Any) -> None:
         self.gain_folders: dict[str, Any] = {}
@@ -323,7 +326,7 @@ class SessionGui:
     def _on_test(self, name: str) -> None:
         self.session.start_test(name)
         self.refresh()
-        title = next(t.title for t in VALIDATION_TESTS if t.name == name)
+        title = next(t.title for t in ALL_TESTS if t.name == name)
         self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
 
     def _on_controller(self) -> None:
@@ -402,6 +405,7 @@ class SessionGui:
             self.seen_version = self.session.version
             sc = self.session.scenario
             self._apply_layout(sc.model)
+            self.base_model.refresh()
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
             self.pd_note.visible = sc.controller.kind == "pd"
             guide = check_guide(self.session.test_name)

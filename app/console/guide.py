@@ -45,6 +45,10 @@ CHECK_GUIDE: dict[str, str] = {
                        "(within 2e-4 m + 0.1 %), at rest."),
     "v9_mm_push_base": ("1 N along the heading from 3.0 to 3.1 s (0.1 N·s): the base slides by impulse / Cv (within "
                         "2e-4 m + 0.1 %) and stops; shoulder and elbow are disturbed briefly (> 1e-4 rad)."),
+    "v10_slip_turn": ("On the slipping base, ±4 N·m on the wheels, 1.24 × the breakaway torque μ m g (wheelbase/2) "
+                      "R/L: the base breaks away and turns in place at the rate where the drive moment equals the "
+                      "four wheels' Coulomb moment plus Cω ω (within 0.1 %); at 0.9 of the breakaway torque it only "
+                      "creeps."),
 }
 
 

@@ -68,6 +68,7 @@ class LabSession(Protocol):
     def pause(self) -> None: ...
     def reset(self) -> None: ...
     def start_test(self, name: str) -> None: ...
+    def set_base_model(self, name: str) -> None: ...
 
 
 SESSION_ACTIONS = frozenset(n for n, v in vars(LabSession).items() if callable(v) and not n.startswith("_"))
@@ -90,12 +91,14 @@ class PlantPolicy:
     """The sensor model (ideal, encoder noise) may be changed."""
     model_checks: bool = True
     """The thesis's validation tests may run."""
+    base_models: bool = True
+    """The base dynamics (``no_slip`` / ``slip``) may be chosen."""
     gain_units: Callable[[str], tuple[str, str]] = field(default=lambda kind: ("model units", "model units"))
     """(Kp, Kd) units of a controller kind."""
     gain_problems: Callable[[str, dict[str, Gains]], list[str]] = field(default=lambda kind, gains: [])
     """Why the plant's loop cannot hold these gains of a controller kind (empty: it can), one line per axis."""
     refusals: dict[str, str] = field(default_factory=dict)
-    """Message per refused change (``speed``, ``sensor``, ``disturbances``, ``model_checks``)."""
+    """Message per refused change (``speed``, ``sensor``, ``disturbances``, ``model_checks``, ``base_model``)."""
 
     def refuse(self, what: str) -> None:
         """Raise the plant's refusal of ``what`` as a :class:`SessionError`."""

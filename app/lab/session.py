@@ -28,6 +28,7 @@ from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, 
 from app.lab.run_record import LiveView, PlotRing, RunRecord, RunWriter
 from app.lab.store import RunStore, StoreError
 from sim.axes import ACTUATORS, AXES
+from sim.build import base_model_of
 from sim.metrics import axis_metrics
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation
@@ -42,6 +43,9 @@ log = logging.getLogger("mmlab.sessions")
 LIVE_RATE_HZ = 1000.0
 TRAIL_POINTS = 400
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+BASE_MODELS = ("no_slip", "slip")
+"""The base dynamics a session can run (``Scenario.base_model``)."""
 
 Status = Literal["ready", "running", "paused", "finished", "diverged", "stopped", "faulted", "estopped"]
 
@@ -102,6 +106,7 @@ class LiveSession:
         """Its version when opened: still the same means never used (freed sooner)."""
         self._student: Scenario | None = None
         """The configuration a check replaced; Reset brings it back."""
+        self._base_model: tuple[Scenario | None, str] = (None, "no_slip")
         self.load(scenario or default_scenario())
 
     # ----- configuration ------------------------------------------------
@@ -410,6 +415,40 @@ class LiveSession:
             self._student = student
             self.run()
 
+    def set_base_model(self, name: str) -> None:
+        """Base dynamics of the session's next run: ``no_slip`` (the thesis's unicycle) or ``slip`` (the
+        skid-steer with lateral tyre sliding; the controllers keep the no-slip model). Before a run it
+        applies at once; during or after one, from the next Reset; with a check loaded, to the
+        configuration Reset brings back (the check keeps its own)."""
+        if not self.policy.base_models:
+            self.policy.refuse("base_model")
+        if name not in BASE_MODELS:
+            raise SessionError(f"base_model: must be one of {', '.join(BASE_MODELS)}, not {name!r}")
+        with self.lock:
+            target = self._student if self.test_name is not None and self._student is not None else self.scenario
+            if name == "slip" and target.model == "arm":
+                raise SessionError("base_model: 'slip' needs a model with a base (base or mobile_manipulator), not 'arm'")
+            changed = Scenario.model_validate({**target.model_dump(), "base_model": name})
+            if target is self._student:
+                self._student = changed
+                self.message = "base model set for your configuration: Reset unloads the check and uses it"
+            else:
+                self.scenario = changed
+                if self.status == "ready" and self.t == 0.0:
+                    self._restart()
+                else:
+                    self.message = f"base model '{name}' applies from the next run: Reset to start it"
+            self._event("base_model", base_model=name)
+            self._touch(refresh_views=True)
+
+    @property
+    def base_model(self) -> str:
+        """The base dynamics of the current configuration (``no_slip`` or ``slip``)."""
+        scenario, name = self._base_model
+        if scenario is not self.scenario:
+            scenario, name = self._base_model = (self.scenario, base_model_of(self.scenario))
+        return name
+
     # ----- views --------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
         """Everything a view shows, as plain numbers (SI, radians); on the robots also ``hardware``:
@@ -439,7 +478,8 @@ class LiveSession:
                 "measured": np.asarray(measured).tolist(), "actuator": np.asarray(actuator).tolist(),
                 "generalized_force": np.asarray(force).tolist(), "itae": self.view.itae.tolist(),
                 "active_disturbances": active, "test": self.test_name,
-                "controller": self.scenario.controller.kind, "version": self.version, "message": self.message,
+                "controller": self.scenario.controller.kind, "base_model": self.base_model,
+                "version": self.version, "message": self.message,
                 **_torques(last, actuator),
                 "trail": list(self.view.trail), **self.plant.snapshot_extra(self.status, self.scenario),
             }

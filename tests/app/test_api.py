@@ -74,7 +74,7 @@ def test_reference_endpoints(client: TestClient) -> None:
     assert health["viser_port"] and health["viser_port"] > 0
     assert "properties" in client.get("/schema/scenario").json()
     tests = client.get("/validation-tests").json()
-    assert len(tests) == 9 and {"name", "title"} <= set(tests[0])
+    assert len(tests) == 10 and {"name", "title"} <= set(tests[0]) and tests[-1]["name"] == "v10_slip_turn"
     names = [s["name"] for s in client.get("/scenarios").json()]
     assert "v1_arm_vertical" in names
     assert client.get("/scenarios/v1_arm_vertical").json()["model"] == "arm"

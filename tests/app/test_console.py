@@ -21,7 +21,7 @@ from app.console.scene import pose_from_snapshot
 from app.console.tabs import ClientState, Console, attach_console
 from app.lab.session import LiveSession, SessionManager
 from app.lab.store import RunStore
-from experiments.validation import VALIDATION_TESTS
+from experiments.validation import ALL_TESTS
 from tests.app.support.bridged import bridged
 from tests.app.support.fake_browser import FakeBrowser
 from tests.app.support.polling import wait_for
@@ -179,7 +179,7 @@ def test_run_pause_reset_and_live_publishing(tab: ClientState, session: LiveSess
 
 def test_validation_test_button_runs_and_fills_results(tab: ClientState, session: LiveSession) -> None:
     gui = tab.gui
-    assert [b.label for b in gui.test_buttons.values()] == [t.title for t in VALIDATION_TESTS]
+    assert [b.label for b in gui.test_buttons.values()] == [t.title for t in ALL_TESTS]  # the nine, then v10
     gui.speed.value = "4x"
     click(gui.test_buttons["v4_base_forward"])
     assert session.test_name == "v4_base_forward" and session.status == "running"

@@ -64,13 +64,15 @@ def robots_policy(rate_hz: float) -> PlantPolicy:
     checks; gains in hardware units (:data:`GAIN_UNITS`) that the ``rate_hz`` loop holds."""
     return PlantPolicy(
         "robots", real_time_only=True, disturbances=False, sensor_changes=False, model_checks=False,
+        base_models=False,
         gain_units=lambda kind: GAIN_UNITS[family(kind)],
         gain_problems=lambda kind, gains: gain_problems(kind, gains, rate_hz),
         refusals={"speed": "speed: the robots run in real time (1x)",
                   "advance": "the robots run in real time: POST /run, then poll GET /sessions/{id}",
                   "sensor": "sensor: the robots measure with their own encoders (no simulated noise)",
                   "disturbances": "disturbances cannot be applied to the real robots",
-                  "model_checks": "the model checks run on the simulator: release the robots first"})
+                  "model_checks": "the model checks run on the simulator: release the robots first",
+                  "base_model": "base_model: the robots are the real base; choose a base model on the simulator"})
 
 
 OPEN_LOOP_REFUSED = "controller: the robots need feedback (PD or CTP); open loop would drive the arm along the model's free fall"
