@@ -297,6 +297,8 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
     controllers = ("ctp_decoupled", "pd", "ctp_wholebody") if args.wholebody else ("ctp_decoupled", "pd")
     if args.hypothesis_repeats < 0:
         raise UserError("--hypothesis-repeats must be 0 or more")
+    if args.base_model not in ("no_slip", "slip"):
+        raise UserError(f"--base-model: 'no_slip' or 'slip', not {args.base_model!r}")
     variants: dict = {}  # hypothesis name -> its runs
     if args.simulated_time and args.real_time:
         raise UserError("--simulated-time and --real-time: choose one")
@@ -310,13 +312,15 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
             raise UserError("--watchdog-periods must be at least 1")
         report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
                               switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods),
-                              simulated_time=not args.real_time)
+                              simulated_time=not args.real_time, base_model=args.base_model)
         if args.hypothesis_repeats:
             variants = run_hypotheses(repeats=args.hypothesis_repeats, controllers=controllers, object_xyz=obj,
                                       duration=args.duration, switch_baud=args.switch_baud or None,
-                                      simulated_time=not args.real_time,
+                                      simulated_time=not args.real_time, base_model=args.base_model,
                                       limits=SafetyLimits(late_periods=args.watchdog_periods))
     else:
+        if args.base_model != "no_slip":
+            raise UserError("--base-model: only with --hardware emulated (the real base slips as it does)")
         ports = args.hardware.split(",")
         if len(ports) != 2 or not all(ports):
             raise UserError("--hardware: 'emulated' or ARM_PORT,BASE_PORT")
@@ -606,6 +610,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="emulated: runs per controller for each hypothesis tested on a gap over 3x (default 1; 0 = none)")
     p.add_argument("--real-time", action="store_true",
                    help="emulated: the emulators in a child process over pty, in real time")
+    p.add_argument("--base-model", default="no_slip",
+                   help="emulated: the base without side slip (default) or the slipping skid-steer (its odometry "
+                   "still from the wheels, the camera on the true pose)")
     p.set_defaults(func=cmd_lab_protocol)
     add_study_parsers(sub)
     return parser

@@ -321,7 +321,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
                  limits: SafetyLimits | None = None, simulated_time: bool = True, config: LoopConfig | None = None,
                  arm_reference: str = "step", base_reference: str = "waypoints",
-                 gains: dict[str, dict[str, tuple[float, float]]] | None = None,
+                 gains: dict[str, dict[str, tuple[float, float]]] | None = None, base_model: str = "no_slip",
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
@@ -331,7 +331,9 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     everything (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
     the same runs, deterministic whatever the machine does (a host's scheduling stall cannot
     trip the watchdog). False: the emulators in a child process over pty, in real time.
-    ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`."""
+    ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`. ``base_model``:
+    the emulated base's dynamics, ``no_slip`` or ``slip`` (the skid-steer whose wheels slide sideways:
+    the Pioneer still reports its wheel odometry, the camera sees the true pose)."""
     import sys
 
     from robot.hardware.clock import SimClock
@@ -343,7 +345,8 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     if simulated_time:
         clock = SimClock()  # this thread takes part until the runs end
         try:
-            with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock) as robots:
+            with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock,
+                                base_model=base_model) as robots:
                 def pose() -> tuple[float, float, float]:
                     s = robots.plant.base_state
                     return (s.x, s.y, s.theta)
@@ -356,7 +359,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     previous = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # drivers and the loop share this interpreter: switch often
     try:
-        with EmulatorProcess(arm=ARM_START, base_baud=base_baud) as process:
+        with EmulatorProcess(arm=ARM_START, base_baud=base_baud, base_model=base_model) as process:
             return _protocol_on_emulators(process, lambda: process.state()["pose"], time.sleep, **opts)  # type: ignore[arg-type]
     finally:
         sys.setswitchinterval(previous)
@@ -456,6 +459,11 @@ HYPOTHESES: tuple[Hypothesis, ...] = (
     Hypothesis("gains units", "the thesis's gains as printed (PD tuned in simulation, N*m/rad and N*m*s/rad; CTP "
                "tables 3.1/3.2) taken as the loop's gains (PD: 1/s and -; CTP: 1/s^2 and 1/s)",
                run={"gains": {"pd": thesis_values.GAINS["pd"], "ctp": thesis_values.GAINS["ctp"]}}),
+    Hypothesis("wheel slip", "the base as the skid-steer it is (base_model slip: the wheels slide sideways under "
+               "Coulomb friction, mu and slip speed from the parameter file), its servo turning against the four "
+               "wheels' friction moment; the odometry the controllers read still integrates the wheel speeds, so "
+               "the sliding shows in the lag of the turn, not in a heading the odometry misses",
+               run={"base_model": "slip"}),
     Hypothesis("time origin at the motion start", "ITAE with t counted from the references' start (0.5 s), "
                "not from the run's start", time_origin=0.5),
     Hypothesis("time origin from the thesis's settling time", "t counted from (thesis's settling time - ours) before "

@@ -15,12 +15,22 @@ into the emulators:
   tracked by a stiff PI velocity servo producing the generalized base
   force ``[F, tau]`` (the wheel torques follow from the model's ``B``).
 
+The base is the no-side-slip unicycle, or with ``base_model="slip"`` the
+skid-steer of :mod:`robot.model.slip_base` (planar joint with the lateral
+velocity free, Coulomb tyre friction at the four wheels, regularised by
+``tanh``): the servo still tracks the wheels' (v, omega), and the turn must
+overcome the wheels' lateral friction moment. On either model the Pioneer
+reports the *wheel odometry* of the nominal track (the wheel speeds, integrated
+along the odometry's own heading; a slipping base's lateral sliding never
+reaches it), while :attr:`RobotPlant.base_state` is the true pose a camera sees.
+
 When both adapters share one plant the arm and base are coupled through the
 whole-body model (the falling arm pushes the base, the accelerating base
 swings the arm). Integration: fixed substeps (2 ms), linearly implicit in
 the servo and friction terms (stable for any servo stiffness, also where the
-waist inertia is tiny), gravity and Coriolis explicit; joints stop at the
-Katana's mechanical stoppers.
+waist inertia is tiny) and in the tyre forces (their Jacobian in the
+velocities: the ``tanh`` law is stiff near zero sliding speed), gravity and
+Coriolis explicit; joints stop at the Katana's mechanical stoppers.
 """
 
 from __future__ import annotations
@@ -36,7 +46,11 @@ from robot.hardware.clock import Clock
 from robot.hardware.emulators.motion import ArmCommand, ArmState, BaseCommand, BaseState, trapezoid_step
 from robot.hardware.katana import JOINT_MAP, JointMapping, arm_joint_limits
 from robot.hardware.katana_protocol import MotorConfig, katana300_6m180
-from robot.model import DynamicsModel, load_model
+from robot.model import DynamicsModel, SlipBaseModel, load_model, slip_model
+from robot.model.slip_base import lateral_forces
+
+BASE_MODELS = ("no_slip", "slip")
+"""The emulated base's dynamics (as ``Scenario.base_model``)."""
 
 
 @dataclass(frozen=True)
@@ -65,12 +79,22 @@ class RobotPlant:
         gains: firmware servo gains.
         substep: integration step, s.
         sag_when_off: unpowered arm joints fall under gravity instead of being held.
+        base_model: ``"no_slip"`` (unicycle) or ``"slip"`` (skid-steer with lateral tyre sliding; the
+            tyre loads are the static loads at each :meth:`reset`'s arm pose).
     """
 
     def __init__(self, model: str = "mobile_manipulator", *, params: dict | None = None,
                  arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0),
-                 gains: ServoGains | None = None, substep: float = 0.002, sag_when_off: bool = False) -> None:
+                 gains: ServoGains | None = None, substep: float = 0.002, sag_when_off: bool = False,
+                 base_model: str = "no_slip") -> None:
+        if base_model not in BASE_MODELS:
+            raise ValueError(f"base_model: must be one of {', '.join(BASE_MODELS)}, not {base_model!r}")
         self.model: DynamicsModel = load_model(model, overrides=params or None)
+        if base_model == "slip" and not self.model.has_base:
+            raise ValueError("base_model: 'slip' needs a model with a base")
+        self.base_model = base_model
+        self.slip: SlipBaseModel | None = None
+        """The slipping base's model (None on the no-slip base)."""
         self.gains = gains or ServoGains()
         self.substep = substep
         self.sag_when_off = sag_when_off
@@ -92,11 +116,14 @@ class RobotPlant:
         with self.lock:
             m = self.model
             self.q = np.zeros(m.nq)
-            self.v = np.zeros(m.nv)
             if m.has_base:
                 self.q[:3] = pose
             if m.has_arm:
                 self.q[self._qa] = arm
+            if self.base_model == "slip":
+                self.slip = slip_model(m, self.q)
+            self.v = np.zeros(m.nv + (1 if self.slip is not None else 0))
+            self.odometry_pose = self.q[:3].copy()
             n = 3 if m.has_arm else 0
             self.arm_target = self.q[self._qa].copy()
             self.arm_set = self.arm_target.copy()
@@ -127,6 +154,21 @@ class RobotPlant:
                 return BaseState()
             return BaseState(float(self.q[0]), float(self.q[1]), float(self.q[2]), float(self.v[0]), float(self.v[1]))
 
+    @property
+    def wheel_odometry(self) -> BaseState:
+        """What the Pioneer's encoders give: the wheel speeds' (v, omega) on the nominal track, integrated
+        along the odometry's heading (the true pose on the no-slip base, where nothing slides)."""
+        with self.lock:
+            if self.slip is None:
+                return self.base_state
+            x, y, th = self.odometry_pose
+            return BaseState(float(x), float(y), float(th), float(self.v[0]), float(self.v[1]))
+
+    @property
+    def lateral_velocity(self) -> float:
+        """Sideways sliding speed of the base origin, m/s (0 on the no-slip base)."""
+        with self.lock:
+            return float(self.v[-1]) if self.slip is not None else 0.0
     # -- commands ------------------------------------------------------------
     def command_arm(self, target: Sequence[float], powered: Sequence[bool], vmax: Sequence[float],
                     amax: Sequence[float]) -> None:
@@ -154,11 +196,20 @@ class RobotPlant:
     def _substep(self, h: float) -> None:
         m, g = self.model, self.gains
         q, v = self.q, self.v
-        nv = m.nv
-        M = m.mass_matrix(q)
-        rhs = -m.bias(q, v) - self._friction * v
+        slip = self.slip
+        if slip is None:
+            nv = m.nv
+            M = m.mass_matrix(q)
+            rhs = -m.bias(q, v) - self._friction * v
+            D = self._friction.copy()
+            tyres = np.zeros((nv, nv))
+        else:
+            nv = slip.nv
+            M = slip.mass_matrix(q)
+            rhs = slip.tyre_forces(v) - slip.bias(q, v) - slip.viscous(v)
+            D = np.append(self._friction, 0.0)
+            tyres = tyre_damping(slip, v)
         K = np.zeros(nv)
-        D = self._friction.copy()
         locked = np.zeros(nv, dtype=bool)
         if m.has_base:
             bw = g.base_bandwidth * np.array([M[0, 0], M[1, 1]])
@@ -181,7 +232,7 @@ class RobotPlant:
                 rhs[i] += g.arm_kp * (self.arm_set[k] - qa[k] - h * v[i]) + g.arm_kd * (self.arm_set_v[k] - v[i])
                 K[i] += g.arm_kp
                 D[i] += g.arm_kd
-        A = M + np.diag(h * D + h * h * K)
+        A = M + np.diag(h * D + h * h * K) + h * tyres
         if locked.any():
             A[locked, :] = 0.0
             A[:, locked] = 0.0
@@ -190,7 +241,12 @@ class RobotPlant:
             v[locked] = 0.0
         a = np.linalg.solve(A, rhs)
         v += h * a
-        q += h * m.configuration_rate(q, v)
+        if slip is None:
+            q += h * m.configuration_rate(q, v)
+        else:
+            q += h * slip.configuration_rate(q, v)
+            th = self.odometry_pose[2]
+            self.odometry_pose += h * np.array([v[0] * np.cos(th), v[0] * np.sin(th), v[1]])
         if m.has_arm:
             ia = np.arange(nv)[self._va]
             qa = q[self._qa]
@@ -200,6 +256,18 @@ class RobotPlant:
                     qa[k] = min(max(qa[k], lo), hi)
                     v[i] = 0.0
             q[self._qa] = qa
+
+
+def tyre_damping(slip: SlipBaseModel, v: np.ndarray) -> np.ndarray:
+    """``-d(tyre forces)/dv`` (nv x nv, positive semi-definite): the linearisation of the ``tanh`` law,
+    ``dF_i/ds_i = -mu N_i sech^2(s_i/v_eps)/v_eps``, on (omega, v_lat) through ``s_i = v_lat + omega x_i``."""
+    slide, _ = lateral_forces(v[0], v[1], v[-1], slip.contacts, slip.loads, slip.mu, slip.v_eps)
+    k = slip.mu * slip.loads / (slip.v_eps * np.cosh(slide / slip.v_eps) ** 2)
+    x = slip.contacts[:, 0]
+    out = np.zeros((slip.nv, slip.nv))
+    out[1, 1], out[1, -1] = np.sum(k * x * x), np.sum(k * x)
+    out[-1, 1], out[-1, -1] = out[1, -1], np.sum(k)
+    return out
 
 
 class SimArm:
@@ -261,14 +329,14 @@ class SimArm:
 
 
 class SimBase:
-    """Pioneer motion model over a :class:`RobotPlant` (world pose, body velocities)."""
+    """Pioneer motion model over a :class:`RobotPlant`: its wheel odometry (the true pose where nothing slides)."""
 
     def __init__(self, plant: RobotPlant) -> None:
         if not plant.model.has_base:
             raise ValueError("the plant has no base")
         self.plant = plant
         self._t = plant.t
-        self._state = plant.base_state
+        self._state = plant.wheel_odometry
 
     @property
     def state(self) -> BaseState:
@@ -278,7 +346,7 @@ class SimBase:
         self.plant.command_base(command.v, command.omega)
         self._t += dt
         self.plant.advance_to(self._t)
-        self._state = self.plant.base_state
+        self._state = self.plant.wheel_odometry
         return self._state
 
 
@@ -360,7 +428,8 @@ def _client_main(address: str, key_hex: str, kwargs_json: str) -> None:
 
     conn = Client(address, "AF_UNIX", authkey=bytes.fromhex(key_hex))
     kwargs = json.loads(kwargs_json)
-    _serve(conn, {"arm": tuple(kwargs["arm"]), "pose": tuple(kwargs["pose"]), "base_baud": kwargs["base_baud"]})
+    _serve(conn, {"arm": tuple(kwargs["arm"]), "pose": tuple(kwargs["pose"]), "base_baud": kwargs["base_baud"],
+                  "base_model": kwargs.get("base_model", "no_slip")})
 
 
 def _serve(conn: object, kwargs: dict) -> None:
@@ -413,7 +482,7 @@ class EmulatorProcess:
     """
 
     def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
-                 base_baud: int = 9600, startup_timeout: float = 90.0) -> None:
+                 base_baud: int = 9600, startup_timeout: float = 90.0, base_model: str = "no_slip") -> None:
         import json
         import os
         import secrets
@@ -427,7 +496,7 @@ class EmulatorProcess:
         key = secrets.token_bytes(16)
         listener = Listener(address, "AF_UNIX", authkey=key)
         self._lock = threading.Lock()
-        kwargs = json.dumps({"arm": list(arm), "pose": list(pose), "base_baud": base_baud})
+        kwargs = json.dumps({"arm": list(arm), "pose": list(pose), "base_baud": base_baud, "base_model": base_model})
         code = f"from robot.hardware.motion_sim import _client_main; _client_main({address!r}, {key.hex()!r}, {kwargs!r})"
         self.process = subprocess.Popen([sys.executable, "-c", code])
         try:

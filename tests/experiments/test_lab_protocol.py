@@ -161,7 +161,8 @@ def test_report_of_runs_that_faulted_before_their_first_sample(tmp_path) -> None
 
 
 @pytest.mark.parametrize(("args", "message"), [(["--hypothesis-repeats", "-1"], "--hypothesis-repeats"),
-                                               (["--simulated-time", "--real-time"], "choose one")])
+                                               (["--simulated-time", "--real-time"], "choose one"),
+                                               (["--base-model", "skid"], "--base-model")])
 def test_bad_options_are_one_line_and_exit_2(args: list[str], message: str, capsys) -> None:
     assert main(["lab-protocol", *args]) == 2
     err = capsys.readouterr().err
