@@ -174,8 +174,11 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                  mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
                  config: LoopConfig | None = None, limits: SafetyLimits | None = None, arm_reference: str = "step",
                  base_reference: str = "waypoints", gains: dict[str, dict[str, tuple[float, float]]] | None = None,
+                 true_pose: Callable[[], tuple[float, float, float]] | None = None,
                  log: Callable[[str], None] = print) -> LabReport:
     """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator).
+    ``true_pose``: the base's (x, y, heading) as a camera sees it in the run's frame (emulators); each run then
+    records where it truly ended beside where its odometry says (``camera_final_xy``).
 
     ``config`` defaults to :data:`~sim.plants.robot_loop.THESIS_LOOP` (the robots' own speed and
     acceleration profiles); references as :func:`lab_scenario`."""
@@ -214,6 +217,9 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                       "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length,
                       "final_xy": trace.base_xy[-1].tolist() if trace.t.size else None,
                       "final_heading_deg": math.degrees(trace.position[-1, 1]) if trace.t.size else None}
+            if true_pose is not None:
+                x, y, heading = true_pose()
+                goal_d.update({"camera_final_xy": [x, y], "camera_final_heading_deg": math.degrees(heading)})
             runs.append(RunResult(ctrl, rep, status, metrics, goal_d, msg, trace))
             itae = (", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES) if a in metrics)
                     if metrics else "no samples")
@@ -268,6 +274,13 @@ def tables_markdown(report: LabReport) -> str:
     rate_text = f"{mean_rate:.1f} Hz mean over the runs that produced samples" if mean_rate else "n/a (no run produced samples)"
     lines += ["", f"Settling: 2 % band of each axis's reference change (final-value settling), averaged over the runs "
               f"that settled. Loop rate: {rate_text}."]
+    seen = [r for r in report.runs if r.goal and r.goal.get("camera_final_xy") and r.goal.get("final_xy")]
+    if seen:
+        gap = statistics.fmean(math.dist(r.goal["camera_final_xy"], r.goal["final_xy"]) for r in seen if r.goal)
+        turn = statistics.fmean(abs(r.goal["camera_final_heading_deg"] - r.goal["final_heading_deg"])
+                                for r in seen if r.goal)
+        lines.append(f"Odometry against the camera's true pose at the end of a run: {gap:.3f} m and {turn:.2f} deg apart "
+                     f"(mean of {len(seen)} runs).")
     if lost:
         lines.append(f"Runs not finished: {', '.join(f'{r.controller} #{r.repeat + 1} ({r.status})' for r in lost)}.")
     return "\n".join(lines) + "\n"
@@ -389,7 +402,8 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
     try:
         return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
                             mount=camera.mount, duration=duration, limits=limits, config=config,
-                            arm_reference=arm_reference, base_reference=base_reference, gains=gains, log=log)
+                            arm_reference=arm_reference, base_reference=base_reference, gains=gains,
+                            true_pose=pose, log=log)
     finally:
         arm.close()
         base.close()

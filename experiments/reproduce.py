@@ -363,8 +363,9 @@ def run_readings(report: Report, duration: float, progress: Callable[[str], None
             report.readings.append(row)
 
 
-def coupled_scenario(kind: str, duration: float = 10.0) -> Scenario:
-    """Base turns and drives while the arm moves: the thesis's CTP hardware gains."""
+def coupled_scenario(kind: str, duration: float = 10.0, base_model: str | None = None) -> Scenario:
+    """Base turns and drives while the arm moves: the thesis's CTP hardware gains. ``base_model``: the
+    plant's base, ``no_slip`` or ``slip`` (None: the parameter file's); the CTPs keep the no-slip model."""
     gains = {a: {"kp": kp, "kd": kd} for a, (kp, kd) in GAINS["ctp"].items()}
     ref = {
         "base_linear": {"kind": "min_jerk", "target": 1.0, "t0": 0.5, "duration": 3.0},
@@ -374,7 +375,7 @@ def coupled_scenario(kind: str, duration: float = 10.0) -> Scenario:
         "elbow": {"kind": "min_jerk", "target": -0.9, "t0": 1.0, "duration": 1.5},
     }
     return Scenario.model_validate({
-        "name": f"coupled_{kind}", "model": "mobile_manipulator",
+        "name": f"coupled_{kind}", "model": "mobile_manipulator", "base_model": base_model,
         "controller": {"kind": kind, "gains": gains}, "reference": ref,
         "timing": {"duration": duration, "control": "continuous", "rate_hz": 1000.0},
     })

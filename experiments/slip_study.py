@@ -58,13 +58,13 @@ class Cell:
 
 def study_scenario(controller: str, plant: str, timing: str) -> Scenario:
     """The coupled manoeuvre for one controller, plant and timing."""
-    base = coupled_scenario("ctp_wholebody")
+    base = coupled_scenario("ctp_wholebody", base_model=plant)
     family = "pd" if controller == "pd" else "ctp"
     table = GAINS[family] if timing == "continuous" else DISCRETE_GAINS[family]
     gains = {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items()}
     spec = base.controller.model_copy(update={"kind": controller, "gains": {}})
     data = base.model_dump(mode="json")
-    data.update({"name": f"slip_study_{controller}_{plant}_{timing}", "base_model": plant,
+    data.update({"name": f"slip_study_{controller}_{plant}_{timing}",
                  "controller": {**spec.model_dump(mode="json"), "gains": gains},
                  "timing": {**data["timing"], "control": timing}})
     return Scenario.model_validate(data)
