@@ -165,6 +165,13 @@ class RobotPlant:
             return BaseState(float(x), float(y), float(th), float(self.v[0]), float(self.v[1]))
 
     @property
+    def base_servo_hold(self) -> np.ndarray:
+        """The base servo's integral term ``[F (N), tau (N*m)]``: in a steady motion, the generalized force
+        it holds against the losses (and on the slipping base the tyres' friction)."""
+        with self.lock:
+            return self._base_int.copy()
+
+    @property
     def lateral_velocity(self) -> float:
         """Sideways sliding speed of the base origin, m/s (0 on the no-slip base)."""
         with self.lock:

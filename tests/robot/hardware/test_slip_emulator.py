@@ -40,11 +40,11 @@ def test_turning_in_place_the_servo_holds_the_four_wheels_coulomb_moment() -> No
     mass = b.mass + p.arm.m1 + p.arm.m2 + p.arm.m3
     moment = b.tyre_friction * mass * p.gravity * b.wheelbase / 2.0 + b.angular_friction * omega
     assert plant.base_state.omega == pytest.approx(omega, rel=1e-4)
-    assert plant._base_int[1] == pytest.approx(moment, rel=2e-3)
+    assert plant.base_servo_hold[1] == pytest.approx(moment, rel=2e-3)
     rigid = RobotPlant(arm=HANGING)
     rigid.command_base(0.0, omega)
     rigid.advance_to(6.0)
-    assert rigid._base_int[1] == pytest.approx(b.angular_friction * omega, rel=2e-3)
+    assert rigid.base_servo_hold[1] == pytest.approx(b.angular_friction * omega, rel=2e-3)
 
 
 def test_odometry_misses_the_sideways_slide_the_camera_sees() -> None:
