@@ -46,6 +46,7 @@ class BaseModelControls:
                                              initial_value=BASE_MODEL_LABEL["no_slip"])
             self.note = gui.add_markdown(BASE_MODEL_NOTE)
         self.dropdown.on_update(owner._handler(self._on_change))
+        self._shown: tuple[str, bool] = (BASE_MODEL_LABEL["no_slip"], True)
 
     def _on_change(self) -> None:
         name = base_model_value(self.dropdown.value)
@@ -54,7 +55,12 @@ class BaseModelControls:
         self.owner.say(session.snapshot()["message"] or f"Base model: {BASE_MODEL_LABEL[name]}.")
 
     def refresh(self) -> None:
-        """Show the session's base model (call with the owner's callbacks quiet); hidden for the arm alone."""
+        """Show the session's base model (call with the owner's callbacks quiet); hidden for the arm alone.
+        Only a change is sent to the browser: a refresh follows every change of the session."""
         snap = self.owner.session.snapshot()
-        self.dropdown.value = BASE_MODEL_LABEL[snap["base_model"]]
-        self.dropdown.visible = self.note.visible = snap["model"] != "arm"
+        shown = (BASE_MODEL_LABEL[snap["base_model"]], snap["model"] != "arm")
+        if shown == self._shown:
+            return
+        self._shown = shown
+        self.dropdown.value = shown[0]
+        self.dropdown.visible = self.note.visible = shown[1]

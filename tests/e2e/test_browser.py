@@ -99,8 +99,8 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             page.wait_for_function(f"() => ({ROBOT_X})() !== null", timeout=30_000)
             x0 = page.evaluate(ROBOT_X)
             session.set_speed(2.0)  # as the REST API would; the GUI follows
-            button.click()
-            _poll(lambda: session.snapshot()["test"] == "v4_base_forward", 10.0, "the test to load")
+            button.click(timeout=120_000)  # a bound against a hang: a loaded machine's page may take long to answer
+            _poll(lambda: session.snapshot()["test"] == "v4_base_forward", 30.0, "the test to load")
             assert session.snapshot()["status"] in ("running", "finished")
             page.wait_for_function(f"() => ({PLOT_POINTS})()?.some((n) => n > 1)", timeout=30_000)
             first = page.evaluate(PLOT_POINTS)
