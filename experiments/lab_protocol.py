@@ -174,8 +174,11 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                  mount: Sequence[float] = (0.15, 0.0, 0.35), duration: float | None = None,
                  config: LoopConfig | None = None, limits: SafetyLimits | None = None, arm_reference: str = "step",
                  base_reference: str = "waypoints", gains: dict[str, dict[str, tuple[float, float]]] | None = None,
+                 true_pose: Callable[[], tuple[float, float, float]] | None = None,
                  log: Callable[[str], None] = print) -> LabReport:
     """Run the protocol; ``before_run(repeat, controller)`` puts the robot at its start (operator or emulator).
+    ``true_pose``: the base's (x, y, heading) as a camera sees it in the run's frame (emulators); each run then
+    records where it truly ended beside where its odometry says (``camera_final_xy``).
 
     ``config`` defaults to :data:`~sim.plants.robot_loop.THESIS_LOOP` (the robots' own speed and
     acceleration profiles); references as :func:`lab_scenario`."""
@@ -214,6 +217,9 @@ def run_protocol(arm: KatanaDriver, base: PioneerDriver, read_frame: Callable[[]
                       "goal_xy": goal.position, "heading_deg": math.degrees(goal.heading), "path_length": goal.path_length,
                       "final_xy": trace.base_xy[-1].tolist() if trace.t.size else None,
                       "final_heading_deg": math.degrees(trace.position[-1, 1]) if trace.t.size else None}
+            if true_pose is not None:
+                x, y, heading = true_pose()
+                goal_d.update({"camera_final_xy": [x, y], "camera_final_heading_deg": math.degrees(heading)})
             runs.append(RunResult(ctrl, rep, status, metrics, goal_d, msg, trace))
             itae = (", ".join(f"{a} {metrics[a]['itae']:.3f}" for a in (*ARM_AXES, *BASE_AXES) if a in metrics)
                     if metrics else "no samples")
@@ -268,6 +274,13 @@ def tables_markdown(report: LabReport) -> str:
     rate_text = f"{mean_rate:.1f} Hz mean over the runs that produced samples" if mean_rate else "n/a (no run produced samples)"
     lines += ["", f"Settling: 2 % band of each axis's reference change (final-value settling), averaged over the runs "
               f"that settled. Loop rate: {rate_text}."]
+    seen = [r for r in report.runs if r.goal and r.goal.get("camera_final_xy") and r.goal.get("final_xy")]
+    if seen:
+        gap = statistics.fmean(math.dist(r.goal["camera_final_xy"], r.goal["final_xy"]) for r in seen if r.goal)
+        turn = statistics.fmean(abs(r.goal["camera_final_heading_deg"] - r.goal["final_heading_deg"])
+                                for r in seen if r.goal)
+        lines.append(f"Odometry against the camera's true pose at the end of a run: {gap:.3f} m and {turn:.2f} deg apart "
+                     f"(mean of {len(seen)} runs).")
     if lost:
         lines.append(f"Runs not finished: {', '.join(f'{r.controller} #{r.repeat + 1} ({r.status})' for r in lost)}.")
     return "\n".join(lines) + "\n"
@@ -321,7 +334,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                  base_baud: int = 9600, switch_baud: int | None = 38400, seed: int = 0,
                  limits: SafetyLimits | None = None, simulated_time: bool = True, config: LoopConfig | None = None,
                  arm_reference: str = "step", base_reference: str = "waypoints",
-                 gains: dict[str, dict[str, tuple[float, float]]] | None = None,
+                 gains: dict[str, dict[str, tuple[float, float]]] | None = None, base_model: str = "no_slip",
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
@@ -331,7 +344,9 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     everything (loop, watchdog, drivers, wire, physics) on one :class:`~robot.hardware.clock.SimClock`:
     the same runs, deterministic whatever the machine does (a host's scheduling stall cannot
     trip the watchdog). False: the emulators in a child process over pty, in real time.
-    ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`."""
+    ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`. ``base_model``:
+    the emulated base's dynamics, ``no_slip`` or ``slip`` (the skid-steer whose wheels slide sideways:
+    the Pioneer still reports its wheel odometry, the camera sees the true pose)."""
     import sys
 
     from robot.hardware.clock import SimClock
@@ -343,7 +358,8 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     if simulated_time:
         clock = SimClock()  # this thread takes part until the runs end
         try:
-            with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock) as robots:
+            with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock,
+                                base_model=base_model) as robots:
                 def pose() -> tuple[float, float, float]:
                     s = robots.plant.base_state
                     return (s.x, s.y, s.theta)
@@ -356,7 +372,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     previous = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # drivers and the loop share this interpreter: switch often
     try:
-        with EmulatorProcess(arm=ARM_START, base_baud=base_baud) as process:
+        with EmulatorProcess(arm=ARM_START, base_baud=base_baud, base_model=base_model) as process:
             return _protocol_on_emulators(process, lambda: process.state()["pose"], time.sleep, **opts)  # type: ignore[arg-type]
     finally:
         sys.setswitchinterval(previous)
@@ -386,7 +402,8 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
     try:
         return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
                             mount=camera.mount, duration=duration, limits=limits, config=config,
-                            arm_reference=arm_reference, base_reference=base_reference, gains=gains, log=log)
+                            arm_reference=arm_reference, base_reference=base_reference, gains=gains,
+                            true_pose=pose, log=log)
     finally:
         arm.close()
         base.close()
@@ -456,6 +473,11 @@ HYPOTHESES: tuple[Hypothesis, ...] = (
     Hypothesis("gains units", "the thesis's gains as printed (PD tuned in simulation, N*m/rad and N*m*s/rad; CTP "
                "tables 3.1/3.2) taken as the loop's gains (PD: 1/s and -; CTP: 1/s^2 and 1/s)",
                run={"gains": {"pd": thesis_values.GAINS["pd"], "ctp": thesis_values.GAINS["ctp"]}}),
+    Hypothesis("wheel slip", "the base as the skid-steer it is (base_model slip: the wheels slide sideways under "
+               "Coulomb friction, mu and slip speed from the parameter file), its servo turning against the four "
+               "wheels' friction moment; the odometry the controllers read still integrates the wheel speeds, so "
+               "the sliding shows in the lag of the turn, not in a heading the odometry misses",
+               run={"base_model": "slip"}),
     Hypothesis("time origin at the motion start", "ITAE with t counted from the references' start (0.5 s), "
                "not from the run's start", time_origin=0.5),
     Hypothesis("time origin from the thesis's settling time", "t counted from (thesis's settling time - ours) before "

@@ -64,7 +64,7 @@ class Cell:
 
 def study_scenario(controller: str, plant: str, timing: str) -> Scenario:
     """The coupled manoeuvre for one controller, plant and timing."""
-    base = coupled_scenario("ctp_wholebody")
+    base = coupled_scenario("ctp_wholebody", base_model="slip" if plant in SLIPPING else plant)
     family = "pd" if controller == "pd" else "ctp"
     table = GAINS[family] if timing == "continuous" else DISCRETE_GAINS[family]
     gains = {a: {"kp": kp, "kd": kd} for a, (kp, kd) in table.items()}
@@ -72,7 +72,7 @@ def study_scenario(controller: str, plant: str, timing: str) -> Scenario:
     data = base.model_dump(mode="json")
     if plant == "slip_wheels":
         data["params"] = {**data.get("params", {}), "base.slip_longitudinal": True}
-    data.update({"name": f"slip_study_{controller}_{plant}_{timing}", "base_model": "slip" if plant in SLIPPING else plant,
+    data.update({"name": f"slip_study_{controller}_{plant}_{timing}",
                  "controller": {**spec.model_dump(mode="json"), "gains": gains},
                  "timing": {**data["timing"], "control": timing}})
     return Scenario.model_validate(data)
