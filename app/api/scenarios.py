@@ -108,7 +108,9 @@ def _job_or_404(request: Request, job_id: str) -> Job:
 def _view(job: Job) -> JobView:
     view = job.view()
     result = view.pop("result")
-    return JobView(**view, result=result, result_url=result["result_url"] if result else None)
+    url = result.get("result_url") if result else None
+    # other kinds of job (an identification) show their result at their result_url
+    return JobView(**view, result=result if job.kind == "scenario" else None, result_url=url)
 
 
 @router.get("/jobs/{job_id}", response_model=JobView, tags=["scenarios"])

@@ -10,10 +10,15 @@ Positions are taken from ``meas_`` first, as a real robot only has those.
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from sim.trace import Trace
 
 ARM_AXES = ("waist", "shoulder", "elbow")
 ARM_ACTUATORS = ("tau1", "tau2", "tau3")
@@ -69,18 +74,32 @@ def read_log(path: str | Path) -> Log:
     """Read and check one CSV log (:class:`LogError` naming the file and the problem)."""
     path = Path(path)
     try:
-        with path.open() as fh:
-            header = fh.readline().strip().split(",")
-        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, ndmin=2)
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    return parse_log_csv(text, str(path))
+
+
+def parse_log_csv(text: str, where: str = "log") -> Log:
+    """Check and read the text of one CSV log (header line, then numeric rows); ``where`` names it in errors."""
+    header_line, _, body = text.lstrip("\ufeff").partition("\n")
+    header = [h.strip() for h in header_line.strip().split(",")]
+    if not body.strip():
+        raise LogError(f"{where}: no data rows under the header")
+    try:
+        data = np.genfromtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2)
     except ValueError as exc:
-        raise LogError(f"{path}: not a numeric CSV: {exc}") from None
-    header = [h.strip() for h in header]
+        raise LogError(f"{where}: not a numeric CSV: {exc}") from None
     if data.size == 0 or data.shape[1] != len(header):
-        raise LogError(f"{path}: no data rows under the header (or rows of the wrong width)")
+        raise LogError(f"{where}: no data rows under the header (or rows of the wrong width)")
     cols = {name: data[:, i] for i, name in enumerate(header)}
-    return log_from_columns(cols, str(path))
+    return log_from_columns(cols, where)
+
+
+def log_from_trace(trace: Trace, where: str = "run") -> Log:
+    """A stored or simulated run as a :class:`Log` (the columns of its CSV)."""
+    names, table = trace.columns()
+    return log_from_columns({n: np.asarray(table[:, i], dtype=float) for i, n in enumerate(names)}, where)
 
 
 def log_from_columns(cols: dict[str, np.ndarray], where: str = "log") -> Log:

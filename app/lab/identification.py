@@ -1,0 +1,144 @@
+"""Identification as a job: what one asks for (:class:`IdentifyRequest`, bounded), the logs it names checked up
+front (:func:`gather_logs`), and the job's work (:func:`identify_job`), which calls
+:mod:`experiments.identification` and keeps its report as the job's result (journaled, so it outlives a
+restart). Shared by the REST routes (:mod:`app.api.identify`) and the console's "Identify model" panel."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.lab.jobs import Job, JobCancelledError
+from app.lab.store import RunStore
+from experiments.identification import identify_logs
+from experiments.identification.filtering import CUTOFF_HZ
+from experiments.identification.logs import Log, LogError, log_from_trace, parse_log_csv
+from experiments.identification.report import report_markdown
+
+MAX_LOGS = 20
+"""Most logs (runs and CSVs together) one identification takes."""
+MAX_SAMPLES = 600_000
+"""Most samples of all its logs together (10 min at 1 kHz): the solve is one call that cannot stop midway,
+so its size is bounded up front (a few CPU s at this size)."""
+KIND = "identify"
+"""The jobs' kind in the queue and the journal."""
+
+
+class CsvLog(BaseModel):
+    """An uploaded log: the text of a CSV with ``t``, positions and torques (see ``mmlab identify``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: Annotated[str, Field(min_length=1, max_length=100)] = "upload.csv"
+    text: Annotated[str, Field(min_length=1, description="CSV text: a header line, then one row per sample")]
+
+
+class IdentifyRequest(BaseModel):
+    """Stored runs of a session (``runs``, with ``session_id``) and/or uploaded CSVs to identify from."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    session_id: Annotated[str | None, Field(max_length=64, description="The session whose runs are named")] = None
+    runs: Annotated[list[Annotated[str, Field(min_length=1, max_length=64)]], Field(
+        max_length=MAX_LOGS, description="Run ids of the session's stored runs (GET /runs?session_id=...)")] = []
+    csv: Annotated[list[CsvLog], Field(max_length=MAX_LOGS)] = []
+    coulomb: bool = Field(default=False, description="Also identify Coulomb friction")
+    cutoff_hz: Annotated[float, Field(gt=0.1, le=200.0, allow_inf_nan=False)] = Field(
+        default=CUTOFF_HZ, description="Cut-off of the zero-phase low-pass filter (Hz)")
+    robot_log: bool = Field(default=False, description=(
+        "The runs were on the real or emulated robots: their torques were never applied (only the servo lag "
+        "is identified)"))
+
+    @model_validator(mode="after")
+    def _some_logs(self) -> IdentifyRequest:
+        if not self.runs and not self.csv:
+            raise ValueError("runs: name at least one stored run (or upload a log in csv)")
+        if len(self.runs) + len(self.csv) > MAX_LOGS:
+            raise ValueError(f"runs: at most {MAX_LOGS} logs (runs and csv together)")
+        if self.runs and self.session_id is None:
+            raise ValueError("session_id: needed to name stored runs (they must be that session's)")
+        return self
+
+
+class IdentifyInputError(ValueError):
+    """A request that names logs which cannot be used; ``status`` is the HTTP status to answer with."""
+
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+@dataclass
+class Gathered:
+    """The checked logs of a request, and the truth when every log is a simulated run of one robot."""
+
+    logs: list[Log]
+    truth: dict[str, Any] | None
+
+
+def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Gathered:
+    """Read and check every log of ``body``: the runs from ``store`` (each must belong to session ``owner``;
+    ``None``: any session, for the instructor) and the CSVs. Raises :class:`IdentifyInputError` naming the
+    field and what is wrong."""
+    logs: list[Log] = []
+    truths: list[str] = []
+    for i, run_id in enumerate(body.runs):
+        summary = store.get(run_id)
+        if summary is None:
+            raise IdentifyInputError(404, f"runs.{i}: no stored run {run_id!r}")
+        if owner is not None and summary.session_id != owner:
+            raise IdentifyInputError(403, f"runs.{i}: run {run_id} is not a run of session {owner}")
+        trace = store.trace(run_id)
+        if trace is None:
+            raise IdentifyInputError(404, f"runs.{i}: no stored run {run_id!r}")
+        try:
+            logs.append(log_from_trace(trace, f"runs.{i} (run {run_id})"))
+        except LogError as exc:
+            raise IdentifyInputError(422, str(exc)) from None
+        truths.append(yaml.safe_dump(trace.scenario.params, sort_keys=True))
+    for i, up in enumerate(body.csv):
+        try:
+            logs.append(parse_log_csv(up.text, f"csv.{i} ({up.name})"))
+        except LogError as exc:
+            raise IdentifyInputError(422, str(exc)) from None
+    samples = sum(lg.t.size for lg in logs)
+    if samples > MAX_SAMPLES:
+        raise IdentifyInputError(422, f"runs: {samples} samples in all, more than the server's limit of {MAX_SAMPLES}; "
+                                      "name fewer or shorter logs (or run 'mmlab identify' locally)")
+    known = not body.csv and not body.robot_log and len(set(truths)) == 1
+    return Gathered(logs, yaml.safe_load(truths[0]) if known else None)
+
+
+def identify_job(body: IdentifyRequest, gathered: Gathered) -> Callable[[Job], dict[str, Any]]:
+    """The job's work: identify, and return the report (JSON-ready) as its result."""
+
+    def work(job: Job) -> dict[str, Any]:
+        if job.cancel.is_set():
+            raise JobCancelledError("cancelled")
+        try:
+            res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=body.coulomb,
+                                cutoff_hz=body.cutoff_hz, torques_applied=not body.robot_log)
+        except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
+            raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
+        report = res.as_dict()
+        return {"result_url": f"/identify/{job.id}", "params_url": f"/identify/{job.id}/params.yaml",
+                "identification": report, "report_md": report_markdown(res),
+                "condition_number": report.get("arm", {}).get("condition_number"),
+                "not_identifiable": [p["name"] for p in report["parameters"] if not p["identifiable"]]}
+
+    return work
+
+
+def overlay_yaml(result: dict[str, Any]) -> str:
+    """The params overlay of a finished identification's result, as the YAML ``mmlab identify`` writes."""
+    return ("# Identified parameters (dotted keys into robot/params/mobile_manipulator.yaml)\n"
+            + yaml.safe_dump(result["identification"]["overlay"], sort_keys=True))
+
+
+def model_overlay(result: dict[str, Any]) -> dict[str, Any]:
+    """The overlay of a finished identification's result (dotted keys), for ``controller.model_params``."""
+    return dict(result["identification"]["overlay"])
