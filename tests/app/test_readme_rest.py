@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import time
 from pathlib import Path
+
+from fastapi.testclient import TestClient
 
 from tests.app.test_api import lab
 
@@ -19,6 +22,17 @@ def _examples() -> list[list[str]]:
     return [shlex.split(line) for line in block.splitlines() if line.startswith("curl -s -X")]
 
 
+def _latest_run(client: TestClient, sid: str, timeout: float = 20.0) -> str:
+    """The session's newest stored run (saves run on the session's writer thread: wait for it)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        runs = client.get(f"/runs?session_id={sid}").json()
+        if runs:
+            return runs[0]["id"]
+        time.sleep(0.05)
+    raise AssertionError(f"session {sid} stored no run")
+
+
 def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
     examples = _examples()
     assert len(examples) >= 18
@@ -30,7 +44,10 @@ def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
             method, url = words[words.index("-X") + 1], words[words.index("-X") + 2]
             path = url.replace("$API", "").replace("$SID", sid)
             headers = {"X-Session-Secret": secret} if "$S" in words else {}
-            body = json.loads(words[words.index("-d") + 1]) if "-d" in words else None
+            text = words[words.index("-d") + 1] if "-d" in words else None
+            if text is not None and "$RUN" in text:  # the session's latest run (the line before sets RUN)
+                text = text.replace("$RUN", _latest_run(client, sid))
+            body = json.loads(text.replace("$SID", sid)) if text is not None else None
             answer = client.request(method, path, headers=headers, json=body)
             assert answer.status_code < 300, f"{method} {path}: {answer.status_code} {answer.text[:300]}"
             assert not re.search(r"\$[A-Z]", path)
