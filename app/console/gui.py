@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from app.console import forms
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
+from app.console.identify_panel import add_identify_panel
 from app.console.lab_panel import LabPanel, LabSource
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
@@ -97,6 +98,7 @@ class SessionGui:
         self._build_sensor(gui)
         self._build_disturbance(gui)
         self.tuning = add_tuning_folder(self, gui)
+        self.identify = add_identify_panel(self, gui)
         self._build_side_panel(gui)
         self.refresh()
 
@@ -400,6 +402,7 @@ class SessionGui:
         """Show the session's configuration in every widget (callbacks stay silent)."""
         with self.lock, self.quietly():
             self.seen_version = self.session.version
+            self.identify.update_runs()
             sc = self.session.scenario
             self._apply_layout(sc.model)
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Protocol
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -18,6 +18,7 @@ from experiments.identification import identify_logs
 from experiments.identification.filtering import CUTOFF_HZ
 from experiments.identification.logs import Log, LogError, log_from_trace, parse_log_csv
 from experiments.identification.report import report_markdown
+from sim.trace import Trace
 
 MAX_LOGS = 20
 """Most logs (runs and CSVs together) one identification takes."""
@@ -92,14 +93,9 @@ def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Ga
             raise IdentifyInputError(404, f"runs.{i}: no stored run {run_id!r}")
         if owner is not None and summary.session_id != owner:
             raise IdentifyInputError(403, f"runs.{i}: run {run_id} is not a run of session {owner}")
-        trace = store.trace(run_id)
-        if trace is None:
-            raise IdentifyInputError(404, f"runs.{i}: no stored run {run_id!r}")
-        try:
-            logs.append(log_from_trace(trace, f"runs.{i} (run {run_id})"))
-        except LogError as exc:
-            raise IdentifyInputError(422, str(exc)) from None
-        truths.append(yaml.safe_dump(trace.scenario.params, sort_keys=True))
+        log, params = run_log(store, run_id, f"runs.{i}")
+        logs.append(log)
+        truths.append(yaml.safe_dump(params, sort_keys=True))
     for i, up in enumerate(body.csv):
         try:
             logs.append(parse_log_csv(up.text, f"csv.{i} ({up.name})"))
@@ -113,22 +109,47 @@ def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Ga
     return Gathered(logs, yaml.safe_load(truths[0]) if known else None)
 
 
+class TraceSource(Protocol):
+    """Where stored traces are read: the run store, or the console process's stand-in for it."""
+
+    def trace(self, run_id: str) -> Trace | None: ...
+
+
+def run_log(store: TraceSource, run_id: str, where: str) -> tuple[Log, dict[str, Any]]:
+    """A stored run as a checked log, with the robot parameters it was simulated with; raises
+    :class:`IdentifyInputError` naming ``where``."""
+    trace = store.trace(run_id)
+    if trace is None:
+        raise IdentifyInputError(404, f"{where}: no stored run {run_id!r}")
+    try:
+        return log_from_trace(trace, f"{where} (run {run_id})"), dict(trace.scenario.params)
+    except LogError as exc:
+        raise IdentifyInputError(422, str(exc)) from None
+
+
+def identify(gathered: Gathered, coulomb: bool = False, cutoff_hz: float = CUTOFF_HZ,
+             robot_log: bool = False) -> dict[str, Any]:
+    """Identify from checked logs: the report (JSON-ready: ``identification``, ``report_md``,
+    ``condition_number``, ``not_identifiable``). A failure is a ``ValueError`` saying why."""
+    try:
+        res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=coulomb, cutoff_hz=cutoff_hz,
+                            torques_applied=not robot_log)
+    except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
+        raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
+    report = res.as_dict()
+    return {"identification": report, "report_md": report_markdown(res),
+            "condition_number": report.get("arm", {}).get("condition_number"),
+            "not_identifiable": [p["name"] for p in report["parameters"] if not p["identifiable"]]}
+
+
 def identify_job(body: IdentifyRequest, gathered: Gathered) -> Callable[[Job], dict[str, Any]]:
-    """The job's work: identify, and return the report (JSON-ready) as its result."""
+    """The job's work: identify, and return the report (JSON-ready) as its result, with its URLs."""
 
     def work(job: Job) -> dict[str, Any]:
         if job.cancel.is_set():
             raise JobCancelledError("cancelled")
-        try:
-            res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=body.coulomb,
-                                cutoff_hz=body.cutoff_hz, torques_applied=not body.robot_log)
-        except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
-            raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
-        report = res.as_dict()
-        return {"result_url": f"/identify/{job.id}", "params_url": f"/identify/{job.id}/params.yaml",
-                "identification": report, "report_md": report_markdown(res),
-                "condition_number": report.get("arm", {}).get("condition_number"),
-                "not_identifiable": [p["name"] for p in report["parameters"] if not p["identifiable"]]}
+        out = identify(gathered, body.coulomb, body.cutoff_hz, body.robot_log)
+        return {"result_url": f"/identify/{job.id}", "params_url": f"/identify/{job.id}/params.yaml", **out}
 
     return work
 

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import ValidationError
 
 from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
 from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
@@ -186,6 +187,29 @@ class LiveSession:
         data = self.scenario.model_dump()
         data.update(changes)
         self.scenario = Scenario.model_validate(data)
+
+    def stored_runs(self) -> list[dict[str, Any]]:
+        """The session's ended runs that are in the run store, oldest first: index (in ``results``), name,
+        status and run id."""
+        with self.lock:
+            return [{"index": i, "name": r.get("name"), "status": r.get("status"), "run_id": r["run_id"]}
+                    for i, r in enumerate(self.results) if r.get("run_id")]
+
+    def set_model_params(self, params: dict[str, Any]) -> None:
+        """Use ``params`` (dotted keys into the params file, e.g. an identified overlay) as the CTP's model,
+        ``controller.model_params``; the session is reset to its initial state with it (a model is built once
+        per run). The plant (the simulated robot) is unchanged."""
+        with self.lock:
+            if self.test_name is not None:
+                raise SessionError(f"a model check ({self.test_name}) is loaded: Reset unloads it, then use the model")
+            data = self.scenario.model_dump()
+            data["controller"]["model_params"] = dict(params)
+            try:
+                scenario = Scenario.model_validate(data)
+            except ValidationError as exc:
+                raise SessionError(exc.errors()[0]["msg"]) from None
+            self.load(scenario)
+            self._event("model_params", keys=sorted(params))
 
     def set_controller(self, kind: str) -> None:
         """Switch controller kind from the next control period on (on the robots a change of family,

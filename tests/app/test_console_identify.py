@@ -1,0 +1,84 @@
+"""The console's "Identify model" folder driven through its handles, on a real viser server and client, with
+the session in this process and over a pipe (a console process): a stored run of the session identified,
+its table shown, and the identified model made the session's CTP model.
+
+The truth is the params file's annex A.1 numbers (m2 0.633 kg, m3 1.300 kg), typed here."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import ExitStack
+from typing import Any
+
+import pytest
+import viser
+
+from app.console.identify_panel import ALL_RUNS, FOLDER_TITLE, NO_RUNS, IdentifyPanel
+from app.console.tabs import ClientState, attach_console
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
+from experiments.library import load_named
+from tests.app.support.bridged import bridged
+from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.polling import wait_for
+from tests.app.test_console import click
+
+M2, M3 = 0.633, 1.300
+
+
+@pytest.fixture(params=["in_process", "over_a_pipe"])
+def tab(request: pytest.FixtureRequest, tmp_path: Any) -> Iterator[tuple[ClientState, SessionManager]]:
+    """A tab of the console on the session manager, or on its stand-in over a pipe (a console process)."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
+    manager.start()
+    with ExitStack() as stack:
+        source = manager if request.param == "in_process" else stack.enter_context(bridged(manager))[0]
+        console = attach_console(server, source, publish_hz=20.0, plot_hz=10.0)
+        browser = FakeBrowser(server.get_port())
+        client_id = next(iter(wait_for(server.get_clients, what="client")))
+        state = wait_for(lambda: console.client_state(client_id), what="console state")
+        yield state, manager
+        state.gui.identify.wait(60.0)
+        console.stop()
+        browser.close()
+    manager.stop()
+    server.stop()
+
+
+def excitation_run(manager: SessionManager, session_id: str, duration: float = 8.0) -> str:
+    """Finish a shortened identify_arm_excitation run in the session (stored in the run store); its run id."""
+    live = manager.get(session_id)
+    sc = load_named("identify_arm_excitation")
+    live.load(sc.model_copy(update={"timing": sc.timing.model_copy(update={"duration": duration})}))
+    live.advance_now(duration + 0.01)
+    return wait_for(lambda: live.results and live.results[-1].get("run_id"), what="stored run")
+
+
+def test_identify_a_stored_run_and_use_it_as_the_ctp_model(tab: tuple[ClientState, SessionManager]) -> None:
+    state, manager = tab
+    gui, session = state.gui, state.session
+    panel: IdentifyPanel = gui.identify
+    assert panel.folder.label == FOLDER_TITLE
+    assert panel.runs.value == NO_RUNS and panel.use.disabled
+    click(panel.start)  # nothing stored yet: refused, naming the field
+    assert "runs:" in gui.message_md.content and not panel.running
+    run_id = excitation_run(manager, session.id)
+    click(panel.refresh_runs)
+    assert ALL_RUNS in panel.runs.options and any(run_id in o for o in panel.runs.options)
+    click(panel.runs, next(o for o in panel.runs.options if run_id in o))
+    click(panel.start)
+    assert "Identification started" in gui.message_md.content
+    assert panel.wait(60.0), "the identification did not finish"
+    assert panel.error is None, panel.error
+    est = {p["name"]: p for p in panel.result["identification"]["parameters"]}
+    assert abs(est["arm.m2"]["value"] - M2) / M2 < 0.05 and abs(est["arm.m3"]["value"] - M3) / M3 < 0.05
+    table = panel.table_md.content
+    assert panel.table_md.visible and "| arm.m2 |" in table and "not identifiable" in table  # arm.m1: on its axis
+    assert "condition number" in table and not panel.use.disabled
+    assert session.scenario.controller.model_params == {}
+    click(panel.use)
+    model = session.scenario.controller.model_params
+    assert model["arm.m2"] == est["arm.m2"]["value"] and "arm.m1" not in model
+    assert session.scenario.params == {}  # the simulated robot is unchanged: only the controller's model
+    assert "CTP's model" in gui.message_md.content
