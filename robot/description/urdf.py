@@ -68,9 +68,11 @@ def rod_inertias(p: RobotParams) -> dict[str, tuple[float, float, float]]:
 
 
 def link_coms(p: RobotParams) -> dict[str, tuple[float, float, float]]:
-    """Centre of mass of each arm link in its own frame (m): mid-length of the rod."""
+    """Centre of mass of each arm link in its own frame (m): ``arm.com_fraction`` of the way along the rod
+    (mid-length by default)."""
     a = p.arm
-    return {"waist_link": (0.0, 0.0, a.d1 / 2.0), "shoulder_link": (a.a2 / 2.0, 0.0, 0.0), "elbow_link": (a.a3 / 2.0, 0.0, 0.0)}
+    c1, c2, c3 = a.com_fraction
+    return {"waist_link": (0.0, 0.0, c1 * a.d1), "shoulder_link": (c2 * a.a2, 0.0, 0.0), "elbow_link": (c3 * a.a3, 0.0, 0.0)}
 
 
 def base_inertia(p: RobotParams) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:

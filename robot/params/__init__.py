@@ -64,6 +64,9 @@ class ArmParams(_Frozen):
     """m: radius of the links' rods for their inertia about their own axis (m r^2/2); 0 = the thesis's thin rods."""
     interop_rod_radius: float = _Length
     """m: the rod radius of the exports for other engines, which refuse a zero principal inertia."""
+    com_fraction: list[float] = Field(default_factory=lambda: [0.5, 0.5, 0.5])
+    """Where each link's centre of mass lies along it, as a fraction of its length from its joint (waist,
+    shoulder, elbow; 0.5 = mid-length, the thesis's uniform rods). The inertia about the COM stays the rod's."""
 
     @model_validator(mode="after")
     def _rods_physical(self) -> ArmParams:
@@ -81,6 +84,11 @@ class ArmParams(_Frozen):
     @classmethod
     def _triplet(cls, v: list[float], info: Any) -> list[float]:
         return _check_triplet(v, info.field_name)
+
+    @field_validator("com_fraction")
+    @classmethod
+    def _com_fraction(cls, v: list[float]) -> list[float]:
+        return _check_triplet(v, "com_fraction", 0.0, 1.0)
 
     @field_validator("torque_limits")
     @classmethod

@@ -20,6 +20,11 @@ arm:
   # vertical; 1e-3 kg*m^2 (order of a geared DC motor's reflected rotor
   # inertia) keeps M invertible there. Shoulder and elbow stay the thesis's.
   armature: [1.0e-3, 0.0, 0.0]   # kg*m^2
+  # Centre of mass of each link along it, as a fraction of its length from its
+  # joint (waist along d1, shoulder along a2, elbow along a3): 0.5 = the thesis's
+  # uniform rods (annex A.1: s1 = -d1/2, s2 = -a2/2, s3 = -a3/2). The inertia
+  # about the COM stays m*l^2/12; studies of model error move the COM here.
+  com_fraction: [0.5, 0.5, 0.5]
   # Encoder counts per joint revolution (Katana 300 config katana6M180.cfg,
   # motors 1-3; see shared hardware fact sheet).
   encoder_counts: [51200, 94976, 81408]
