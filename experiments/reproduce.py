@@ -18,6 +18,10 @@
 * Coupling: decoupled CTP (arm model + base model, as on the thesis's
   hardware) against whole-body CTP on a manoeuvre where the base turns and
   drives while the arm moves.
+* Monte-Carlo (a reduced :mod:`experiments.robustness`): ``MONTE_CARLO_SAMPLES``
+  random priors at +-``MONTE_CARLO_LEVEL`` % error (masses, inertias, friction,
+  COMs), PD, decoupled and whole-body CTP, discrete 1 kHz with noise and
+  saturation, with the prior and with the identified model.
 
 Checks of the project's own physics (every run finished, every fair run's
 applied torque within its limit, the tuner's ITAE equal to the full
@@ -151,6 +155,8 @@ class Report:
     fair_gains: dict[str, dict[str, Any]] = field(default_factory=dict)
     readings: list[dict[str, Any]] = field(default_factory=list)
     robustness: list[dict[str, Any]] = field(default_factory=list)
+    monte_carlo: dict[str, Any] | None = None
+    """The reduced Monte-Carlo study (``run_monte_carlo``); None in a quick run."""
     coupling: dict[str, Any] = field(default_factory=dict)
     physics_failures: list[str] = field(default_factory=list)
     lab_protocol: dict[str, Any] | None = None
@@ -400,9 +406,47 @@ def run_studies(report: Report, traces: dict[str, Trace], duration: float,
         report.coupling[kind] = {a: v["itae"] for a, v in tr.metrics()["axes"].items()} | {"status": tr.status}
 
 
+MONTE_CARLO_SAMPLES = 20
+"""Samples of the reduced Monte-Carlo in the report (``mmlab robustness`` runs 500 per level)."""
+MONTE_CARLO_LEVEL = 20.0
+"""Its prior error, +-% (the issue's target level)."""
+
+
+def run_monte_carlo(report: Report, progress: Callable[[str], None] | None,
+                    samples: int = MONTE_CARLO_SAMPLES, level: float = MONTE_CARLO_LEVEL) -> None:
+    """The robustness study of :mod:`experiments.robustness` at one level and ``samples`` samples: the robot
+    identified from its simulated logs first, then every run (3 manoeuvres x (PD, 2 CTPs perfect, 2 CTPs with
+    the prior, 2 with the identified model)); median and 5-95 % of the total ITAE, fraction diverged."""
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from experiments import robustness as rb
+
+    spec = rb.RobustnessSpec(levels=(level,), samples=samples, seed=0)
+    if progress:
+        progress("Monte-Carlo: identifying the robot from its simulated logs")
+    with tempfile.TemporaryDirectory(prefix="mmlab-mc-") as tmp:
+        ident = rb.identify_robot(Path(tmp))
+    runs = rb.plan(spec, ident)
+    if progress:
+        progress(f"Monte-Carlo: {len(runs)} runs")
+    start = time.perf_counter()
+    rows = rb.execute(runs)
+    summary = rb.summarise(rows)
+    report.monte_carlo = {"samples": samples, "level_percent": level, "runs": len(rows),
+                          "wall_s": time.perf_counter() - start, "perturbed": list(rb.PERTURBED),
+                          "actuator_limits": rb.actuator_limits(), "identified_overlay": ident.overlay,
+                          "summary": summary, "conclusions": rb.conclusions(summary, level)}
+    for r in rows:
+        if r["status"] not in ("finished", "diverged"):
+            report.physics_failures.append(f"Monte-Carlo {r['manoeuvre']} {r['controller']} sample {r['sample']}: "
+                                           f"the run {r['status']}")
+
+
 def run_reproduction(duration: float = DURATION, progress: Callable[[str], None] | None = None, quick: bool = False,
                      use_cache: bool = True) -> tuple[Report, dict[str, Trace]]:
-    """Both protocols, the readings appendix and (unless ``quick``) the two studies.
+    """Both protocols, the readings appendix and (unless ``quick``) the studies and the reduced Monte-Carlo.
 
     ``quick``: a coarse fair tuning of 6 s runs (not cached) and no studies,
     for tests and a first look; ``use_cache=False`` tunes the fair gains again.
@@ -415,6 +459,7 @@ def run_reproduction(duration: float = DURATION, progress: Callable[[str], None]
     run_readings(report, grid.duration, progress)
     if not quick:
         run_studies(report, traces, duration, progress)
+        run_monte_carlo(report, progress)
     for c in report.thesis:
         if c.status != "finished":
             report.physics_failures.append(f"thesis {c.axis} {c.controller}{' noise' if c.noise else ''}: the run {c.status}")
@@ -450,6 +495,6 @@ def progress_steps(quick: bool) -> int:
     fair_runs = 5 * 2 * 2 * 2
     tuning = fair_runs  # at most: cached gains are not tuned again
     readings = 4 * 5 * 2 + 2 * 5 * 2
-    studies = 0 if quick else 5 * 2 + 2 + 1
+    studies = 0 if quick else 5 * 2 + 2 + 1 + 2
     return 20 + tuning + fair_runs + readings + studies
 

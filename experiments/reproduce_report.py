@@ -52,6 +52,7 @@ def report_json(report: Report) -> dict[str, Any]:
         "physics_failures": report.physics_failures,
         "robustness": report.robustness,
         "coupling": report.coupling,
+        "monte_carlo": report.monte_carlo,
     }
 
 
@@ -145,6 +146,7 @@ def report_markdown(report: Report) -> str:
         for a in ("base_linear", "base_angular", *ARM_AXES):
             lines.append(f"| {a} | {_fmt(report.coupling['ctp_decoupled'][a])} | {_fmt(report.coupling['ctp_wholebody'][a])} |")
         lines.append("")
+    lines += _monte_carlo_section(report.monte_carlo)
     lines += ["## Chapter 4 on the emulators", ""]
     if report.lab_protocol is None:
         lines += [f"Not in this report: {report.lab_protocol_reason}.", ""]
@@ -157,6 +159,33 @@ def report_markdown(report: Report) -> str:
     lines += ["Data: report.json, tables_3_5_3_6.csv; figures: itae_pd_vs_ctp.png"
               + (", coupled_ctp_decoupled.png, coupled_ctp_wholebody.png" if report.coupling else "") + "."]
     return "\n".join(lines) + "\n"
+
+
+def _monte_carlo_section(mc: dict[str, Any] | None) -> list[str]:
+    """The reduced Monte-Carlo: median (5-95 %) total ITAE and fraction diverged per manoeuvre and controller."""
+    lines = ["## Monte-Carlo over model errors (reduced)", ""]
+    if mc is None:
+        return [*lines, "Not in a quick run (`mmlab robustness` runs the full study).", ""]
+    lines += [f"{mc['samples']} random priors at +-{mc['level_percent']:g} % error on {', '.join(mc['perturbed'])} "
+              f"({mc['runs']} runs, {mc['wall_s']:.0f} s); discrete 1 kHz, 3-count encoders, saturation at "
+              + ", ".join(f"{k} {v:g}" for k, v in mc["actuator_limits"].items()) + " N*m; CTP gains Kp 400, Kd 40. "
+              "\"identified\": the prior refined by identification from simulated logs of the robot (what it cannot "
+              "tell keeps the prior's error). Total ITAE of the axes (rad*s and m*s): median (5-95 %); "
+              "`mmlab robustness` runs 500 samples at 5, 10, 20 and 30 %.", "",
+              "| manoeuvre | controller | model | median | 5-95 % | diverged |", "|---|---|---|---|---|---|"]
+    for s in mc["summary"]:
+        lines.append(f"| {s['manoeuvre']} | {s['controller']} | {s['model']} | {_fmt(s['itae_median'])} | "
+                     f"{_fmt(s['itae_p05'])}-{_fmt(s['itae_p95'])} | {100 * s['diverged_fraction']:.0f} % |")
+    lines.append("")
+    for man, row in mc["conclusions"].items():
+        if not isinstance(row, dict):
+            continue
+        parts = [f"{model}: whole-body {row[model]['wholebody_gain_percent']:+.0f} % vs decoupled"
+                 for model in ("perfect", "prior", "identified") if model in row]
+        if "wholebody_identified_vs_perfect_percent" in row:
+            parts.append(f"whole-body identified vs perfect {row['wholebody_identified_vs_perfect_percent']:+.1f} %")
+        lines.append(f"* {man}: " + "; ".join(parts))
+    return [*lines, ""]
 
 
 def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:

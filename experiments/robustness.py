@@ -2,15 +2,18 @@
 
 The robot (plant) is the params file. The controllers' model is the prior a
 student would have: every inertial and friction number of the params file
-off by a uniform error in [-X %, +X %] (``PERTURBED``; the link COMs and
-lengths are geometry of the URDF and stay exact). Each sample i draws one
+off by a uniform error in [-X %, +X %] (``PERTURBED``), and so is where the
+shoulder's and the elbow's COM lie along their links (``arm.com_fraction``,
+mid-length in the params file: +-X % of it moves the COM by up to 0.15 of the
+link at 30 %; the waist's COM lies on the waist axis, where it changes no
+torque, and the lengths are geometry of the URDF: both stay exact). Each sample i draws one
 direction u_i in [-1, 1]^k and uses X u_i at every level X (common random
 numbers), and its own encoder-noise seed. PD uses no model, so its runs do
 not depend on X (run once per sample). "identified": the same prior, then
 every parameter the identification of :mod:`experiments.identification`
 can tell (from logs of the robot: the arm excitation and two wheel-torque
-runs of the base) replaces the prior's; what it cannot tell
-(arm.m1) keeps the prior's error. Discrete control at 1 kHz, zero-order
+runs of the base, COMs included: ``com=True``) replaces the prior's; what it
+cannot tell (arm.m1) keeps the prior's error. Discrete control at 1 kHz, zero-order
 hold, 3-count encoders, actuator saturation (``actuator_limits``).
 
 Manoeuvres: (a) the thesis's single-axis steps (exponential, tau = 0.1 s,
@@ -48,7 +51,8 @@ DEFAULT_ACTUATOR_LIMITS = {"tau_r": 10.0, "tau_l": 10.0, "tau1": 8.0, "tau2": 8.
 """N*m, used while the params file has no actuator limits: wheels 10 N*m (90 N of base force with the
 thesis's B), the arm's as for the excitation (above the shoulder's 5.1 N*m of gravity stretched out)."""
 PERTURBED = ("arm.m1", "arm.m2", "arm.m3", "arm.friction.0", "arm.friction.1", "arm.friction.2", "arm.armature.0",
-             "base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction")
+             "base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction",
+             "arm.com_fraction.1", "arm.com_fraction.2")
 """Parameters given a relative error (list entries by index)."""
 ARM_HOLD = {"waist": 0.0, "shoulder": 0.9, "elbow": -0.6}
 """rad: the arm's pose in the single-axis base step."""
@@ -154,7 +158,7 @@ def identify_robot(out: Path) -> IdentifiedRobot:
     """Identify the robot from freshly simulated logs (see :func:`identification_logs`)."""
     from experiments.identification import identify_logs
 
-    res = identify_logs(identification_logs(out), truth_overrides={})
+    res = identify_logs(identification_logs(out), truth_overrides={}, com=True)
     return IdentifiedRobot(res.overlay(), res.as_dict())
 
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from experiments.identification.com import SEPARATE_SE, fit_coms
 from experiments.identification.estimate import Estimate, bounded_wls, condition_number, identifiable_columns
 from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask, lowpass
 from experiments.identification.logs import ARM_ACTUATORS, ARM_AXES, Log
@@ -47,6 +48,9 @@ class ArmResult:
     samples: ArmData
     predicted: np.ndarray
     notes: list[str] = field(default_factory=list)
+    com_overlay: dict = field(default_factory=dict)
+    """With the COMs identified: ``arm.com_fraction`` and, for a link told only by its first moment, the
+    (mass, COM) pair of the fit, which has that moment (the model needs both numbers)."""
 
     def overlay(self, prior: DynamicsModel) -> dict:
         """Params overrides (dotted keys) of what was identified; the rest keeps the prior's values."""
@@ -55,6 +59,7 @@ class ArmResult:
         for key in ("arm.m1", "arm.m2", "arm.m3"):
             if est[key].identifiable:
                 out[key] = float(est[key].value)  # type: ignore[arg-type]
+        out.update(self.com_overlay)
         for kind, key in (("friction", "arm.friction"), ("armature", "arm.armature")):
             prior_vals = list(getattr(prior.params.arm, kind))
             vals = [float(est[f"{kind}_{j}"].value) if est[f"{kind}_{j}"].identifiable else float(prior_vals[i])  # type: ignore[arg-type]
@@ -81,12 +86,15 @@ def arm_samples(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> ArmData:
 
 
 def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: bool = False,
-                 cutoff_hz: float = CUTOFF_HZ, truth: DynamicsModel | None = None) -> ArmResult:
+                 cutoff_hz: float = CUTOFF_HZ, truth: DynamicsModel | None = None, com: bool = False) -> ArmResult:
     """Identify the arm from logs with arm positions and torques.
 
-    ``prior`` gives the geometry (link lengths, COM positions: the rods of the
-    params file) and the fallback values; ``truth``, when known (a simulated
-    log), is put beside the estimates.
+    ``prior`` gives the geometry (link lengths, and the COM positions unless
+    ``com``: the rods of the params file) and the fallback values; ``truth``,
+    when known (a simulated log), is put beside the estimates. ``com``: also
+    identify where the shoulder's and the elbow's COM lie along their links
+    (:mod:`experiments.identification.com`); without it a COM error of the
+    prior stays in the identified model, its masses absorbing part of it.
     """
     prior = prior or load_arm()
     data = arm_samples(logs, cutoff_hz)
@@ -102,18 +110,61 @@ def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: b
     ok = identifiable_columns(A)
     lower = np.zeros(int(ok.sum()))
     theta, se, w = bounded_wls(A[:, ok], b, groups, lower)
+    com_estimates: list[Estimate] = []
+    apart: list[int] = []
+    """Links whose mass is told only with its COM (their first moment)."""
+    if com:
+        fit = fit_coms(Y, b, w, prior, ok, coulomb)
+        prior = fit.model
+        G = physical_map(prior, coulomb)
+        A = (Y @ G).reshape(-1, G.shape[1])
+        ok = identifiable_columns(A)
+        theta, se, w = bounded_wls(A[:, ok], b, groups, np.zeros(int(ok.sum())))
+        lengths = (prior.params.arm.a2, prior.params.arm.a3)
+        for k, joint in enumerate(("shoulder", "elbow")):
+            link = k + 1
+            t_val = None if truth is None else float(truth.params.arm.com_fraction[link])
+            se_c = fit.std_errors[k]
+            if se_c is not None and se_c <= SEPARATE_SE:
+                com_estimates.append(Estimate(f"com_{joint}", fit.fractions[k], se_c, True, t_val,
+                                              "fraction of the link's length from its joint"))
+            else:
+                apart.append(link)
+                com_estimates.append(Estimate(f"com_{joint}", None, None, False, t_val, (
+                    f"not identifiable apart from arm.m{link + 1}: only their first moment is (its inertia about the "
+                    "joint mixes with the rotor's armature); the overlay keeps a pair with that moment")))
+            m_true = None if truth is None else float(getattr(truth.params.arm, f"m{link + 1}")) * float(t_val) * lengths[k]
+            com_estimates.append(Estimate(f"first_moment_{joint}", fit.first_moments[k], fit.first_moment_errors[k],
+                                          fit.first_moment_errors[k] is not None, m_true,
+                                          "kg*m, mass times the COM's distance from the joint"))
+        notes.append("COMs of the shoulder and the elbow identified along their links (variable projection); "
+                     "the waist's lies on its axis and stays the prior's")
+    else:
+        notes.append("COMs taken from the prior (arm.com_fraction); the first moments m*c show in the base "
+                     "parameters (mcx_*); identify them with com=True (--com)")
     truth_phys = _physical_truth(truth, coulomb) if truth is not None else None
     physical = []
     k = 0
     for i, name in enumerate(names):
         t_val = None if truth_phys is None else float(truth_phys[i])
-        if ok[i]:
+        if ok[i] and name in (f"arm.m{j + 1}" for j in apart):
+            physical.append(Estimate(name, None, None, False, t_val, (
+                "not identifiable apart from its COM: see first_moment_*; the overlay keeps a pair with that moment")))
+            k += 1
+        elif ok[i]:
             at_bound = theta[k] <= 1e-12
             physical.append(Estimate(name, float(theta[k]), float(se[k]), True, t_val,
                                      "at its bound (>= 0)" if at_bound else ""))
             k += 1
         else:
             physical.append(Estimate(name, None, None, False, t_val, _why_unidentifiable(name)))
+    physical += com_estimates
+    com_overlay: dict = {}
+    if com:
+        com_overlay["arm.com_fraction"] = [float(c) for c in prior.params.arm.com_fraction]
+        for link in apart:
+            col = int(np.sum(ok[:link]))
+            com_overlay[f"arm.m{link + 1}"] = float(theta[col])
     pred = (A[:, ok] @ theta).reshape(n, 3)
     resid = data.tau - pred
     cond_phys = condition_number(A[:, ok] * w[:, None])
@@ -134,7 +185,8 @@ def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: b
     notes.append(f"{len(bp.independent)} base parameters of {len(std_names)} standard ones; "
                  f"{len(bp.unidentifiable)} standard parameters have no effect at all")
     return ArmResult(physical, base, cond_phys, condition_number(Yb), n * 3,
-                     [float(np.sqrt(np.mean(resid[:, j] ** 2))) for j in range(3)], cutoff_hz, data, pred, notes)
+                     [float(np.sqrt(np.mean(resid[:, j] ** 2))) for j in range(3)], cutoff_hz, data, pred, notes,
+                     com_overlay)
 
 
 def _physical_truth(model: DynamicsModel, coulomb: bool) -> np.ndarray:

@@ -67,11 +67,12 @@ class IdentificationResult:
 
 def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, Any] | None = None,
                   truth_overrides: dict[str, Any] | None = None, coulomb: bool = False,
-                  cutoff_hz: float = CUTOFF_HZ, torques_applied: bool = True) -> IdentificationResult:
+                  cutoff_hz: float = CUTOFF_HZ, torques_applied: bool = True, com: bool = False) -> IdentificationResult:
     """Identify from logs (paths or :class:`Log`). ``truth_overrides``: the parameters a simulated log was
     made with (``{}`` = the params file), put beside the estimates; ``None`` = truth unknown.
     ``torques_applied=False``: the torque columns are not what the robot received (a run on the real or
-    emulated robots, where CTP's torque only feeds the model that makes position targets); they are ignored."""
+    emulated robots, where CTP's torque only feeds the model that makes position targets); they are ignored.
+    ``com``: also identify the shoulder's and the elbow's COM along their links."""
     if not sources:
         raise LogError("no logs given")
     logs = [s if isinstance(s, Log) else read_log(s) for s in sources]
@@ -90,7 +91,7 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
     base_logs = [lg for lg in logs if lg.has_base and lg.base_torques_known()]
     if arm_logs:
         res.arm = identify_arm(arm_logs, load_arm(prior), coulomb, cutoff_hz,
-                               load_arm(truth) if truth is not None else None)
+                               load_arm(truth) if truth is not None else None, com=com)
     elif any(lg.has_arm for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("arm.m1", "arm.m2", "arm.m3", "arm.friction", "arm.armature")]
