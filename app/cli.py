@@ -390,7 +390,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     try:
         res = identify_logs(args.logs, prior_overrides=_overrides_file(args.prior, "--prior"),
                             truth_overrides=_overrides_file(args.truth, "--truth"), coulomb=args.coulomb,
-                            cutoff_hz=args.cutoff, torques_applied=not args.robot_log)
+                            cutoff_hz=args.cutoff, torques_applied=not args.robot_log, com=args.com)
     except LogError as exc:
         raise UserError(str(exc)) from None
     except KeyError as exc:
@@ -457,6 +457,8 @@ def add_study_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--truth", help="the parameters a simulated log was made with: an overlay YAML or 'default'")
     p.add_argument("--prior", help="overlay YAML of the prior (geometry and fallback values)")
     p.add_argument("--coulomb", action="store_true", help="also identify Coulomb friction")
+    p.add_argument("--com", action="store_true",
+                   help="also identify where the shoulder's and elbow's COM lie along their links (slower)")
     p.add_argument("--cutoff", type=float, default=8.0, help="zero-phase low-pass cut-off (Hz, default 8)")
     p.add_argument("--robot-log", action="store_true",
                    help="logs of the real or emulated robots: their torque columns were never applied (ignored)")

@@ -69,6 +69,8 @@ class IdentifyPanel:
             self.refresh_runs.on_click(owner._handler(self.update_runs, guarded=False))
             self.robot_log = gui.add_checkbox("Runs on the robots (torques not applied)", False,
                                               hint="only each axis's lag behind the reference is identified")
+            self.com = gui.add_checkbox("Also the COMs along the links (slower)", False,
+                                        hint="where the shoulder's and the elbow's centre of mass lie")
             self.start = gui.add_button("Identify", icon=viser.Icon.PLAYER_PLAY)
             self.start.on_click(owner._handler(self._on_start, guarded=False))
             self.table_md = gui.add_markdown("", visible=False)
@@ -118,18 +120,18 @@ class IdentifyPanel:
         self.use.disabled = True
         self.table_md.content = f"Identifying from {len(ids)} run(s)…"
         self.table_md.visible = True
-        self._thread = threading.Thread(target=self._identify, args=(ids, robot), daemon=True,
+        self._thread = threading.Thread(target=self._identify, args=(ids, robot, bool(self.com.value)), daemon=True,
                                         name=f"mmlab-identify-{self.session.id}")
         self._thread.start()
         self.owner.say(f"Identification started on {len(ids)} run(s).")
 
-    def _identify(self, ids: list[str], robot: bool) -> None:
+    def _identify(self, ids: list[str], robot: bool, com: bool = False) -> None:
         """Background thread: read the runs, identify, show the table."""
         try:
             read = [run_log(self.session.store, rid, f"run {i + 1}") for i, rid in enumerate(ids)]
             truths = {repr(sorted(params.items())) for _, params in read}
             truth = read[0][1] if len(truths) == 1 and not robot else None
-            result = identify(Gathered([lg for lg, _ in read], truth), robot_log=robot)
+            result = identify(Gathered([lg for lg, _ in read], truth), robot_log=robot, com=com)
         except (IdentifyInputError, ValueError) as exc:
             self._failed(str(exc))
             return

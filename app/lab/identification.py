@@ -48,6 +48,8 @@ class IdentifyRequest(BaseModel):
         max_length=MAX_LOGS, description="Run ids of the session's stored runs (GET /runs?session_id=...)")] = []
     csv: Annotated[list[CsvLog], Field(max_length=MAX_LOGS)] = []
     coulomb: bool = Field(default=False, description="Also identify Coulomb friction")
+    com: bool = Field(default=False, description="Also identify where the shoulder's and elbow's COM lie along "
+                                                 "their links (slower: a few tens of CPU s)")
     cutoff_hz: Annotated[float, Field(gt=0.1, le=200.0, allow_inf_nan=False)] = Field(
         default=CUTOFF_HZ, description="Cut-off of the zero-phase low-pass filter (Hz)")
     robot_log: bool = Field(default=False, description=(
@@ -128,12 +130,12 @@ def run_log(store: TraceSource, run_id: str, where: str) -> tuple[Log, dict[str,
 
 
 def identify(gathered: Gathered, coulomb: bool = False, cutoff_hz: float = CUTOFF_HZ,
-             robot_log: bool = False) -> dict[str, Any]:
+             robot_log: bool = False, com: bool = False) -> dict[str, Any]:
     """Identify from checked logs: the report (JSON-ready: ``identification``, ``report_md``,
     ``condition_number``, ``not_identifiable``). A failure is a ``ValueError`` saying why."""
     try:
         res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=coulomb, cutoff_hz=cutoff_hz,
-                            torques_applied=not robot_log)
+                            torques_applied=not robot_log, com=com)
     except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
         raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
     report = res.as_dict()
@@ -148,7 +150,7 @@ def identify_job(body: IdentifyRequest, gathered: Gathered) -> Callable[[Job], d
     def work(job: Job) -> dict[str, Any]:
         if job.cancel.is_set():
             raise JobCancelledError("cancelled")
-        out = identify(gathered, body.coulomb, body.cutoff_hz, body.robot_log)
+        out = identify(gathered, body.coulomb, body.cutoff_hz, body.robot_log, body.com)
         return {"result_url": f"/identify/{job.id}", "params_url": f"/identify/{job.id}/params.yaml", **out}
 
     return work

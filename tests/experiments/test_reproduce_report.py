@@ -30,7 +30,7 @@ def test_reproduce_exits_0_and_prints_verdicts(report) -> None:
 
 
 def test_report_json_schema(report) -> None:
-    _, data, _ = report
+    _, data, md = report
     assert set(data["protocols"]) == {"thesis", "fair"}
     thesis, fair = data["protocols"]["thesis"]["cells"], data["protocols"]["fair"]["cells"]
     assert len(thesis) == 5 * 2 * 2 and len(fair) == 5 * 2 * 2 * 2
@@ -40,6 +40,8 @@ def test_report_json_schema(report) -> None:
     assert "lab_protocol" in data
     if data["lab_protocol"] is None:
         assert data["lab_protocol_reason"]
+    assert data["monte_carlo"] is None  # the reduced Monte-Carlo is not in a quick run, and says so
+    assert "## Monte-Carlo over model errors (reduced)" in md and "Not in a quick run" in md
 
 
 def test_every_fair_run_stays_within_its_actuator_limit(report) -> None:
