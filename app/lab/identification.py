@@ -5,6 +5,7 @@ restart). Shared by the REST routes (:mod:`app.api.identify`) and the console's 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, Protocol
@@ -138,10 +139,21 @@ def identify(gathered: Gathered, coulomb: bool = False, cutoff_hz: float = CUTOF
                             torques_applied=not robot_log, com=com)
     except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
         raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
-    report = res.as_dict()
+    report = _finite(res.as_dict())
     return {"identification": report, "report_md": report_markdown(res),
             "condition_number": report.get("arm", {}).get("condition_number"),
             "not_identifiable": [p["name"] for p in report["parameters"] if not p["identifiable"]]}
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float (an infinite condition number, say) as None: JSON-ready."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
 
 
 def identify_job(body: IdentifyRequest, gathered: Gathered) -> Callable[[Job], dict[str, Any]]:

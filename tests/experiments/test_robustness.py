@@ -27,6 +27,10 @@ def test_prior_errors_are_the_asked_fraction_of_the_file_values() -> None:
             assert prior[key] == pytest.approx(true * (1.0 + 0.2 * u[i, k]), rel=1e-12)
         for j in range(3):
             assert prior["arm.friction"][j] == pytest.approx(0.42 * (1.0 + 0.2 * u[i, PERTURBED.index(f"arm.friction.{j}")]))
+        # the shoulder's and the elbow's COM move along their links (mid-length in the file); the waist's stays
+        assert prior["arm.com_fraction"][0] == 0.5
+        for j in (1, 2):
+            assert prior["arm.com_fraction"][j] == pytest.approx(0.5 * (1.0 + 0.2 * u[i, PERTURBED.index(f"arm.com_fraction.{j}")]))
         Scenario.model_validate(scenario_for("coupled", "ctp_wholebody", prior, seed=i))  # a valid CTP model
 
 
