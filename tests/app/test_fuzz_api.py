@@ -52,6 +52,9 @@ REAL = "<real>"
 SHORT_ARM = {"name": "fuzz-arm", "model": "arm", "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100.0, "kd": 5.0}}},
              "reference": {"shoulder": {"kind": "step", "target": 0.5, "t0": 0.1}}, "timing": {"duration": 0.5}}
 STIFF_ARM = {**SHORT_ARM, "name": "fuzz-stiff", "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 1e7, "kd": 1e7}}}}
+TINY_LOG = "t,base_linear,base_angular,tau_r,tau_l\n" + "".join(
+    f"{0.005 * k!r},{0.01 * (0.005 * k) ** 2!r},0.0,1.0,1.0\n" for k in range(250))
+"""A log POST /identify accepts: 250 samples over 1.245 s of a base under 1 N*m on both wheels."""
 EXPLICIT: dict[str, list[dict[str, Any]]] = {
     "POST /sessions/{session_id}/disturbances": [
         {"body": {"kind": "axis", "axis": "waist", "magnitude": 2.0, "t0": 0.0, "t1": 0.1}},
@@ -64,6 +67,7 @@ EXPLICIT: dict[str, list[dict[str, Any]]] = {
     "POST /sessions/{session_id}/advance": [{"body": {"seconds": 0.3}}],
     "POST /sessions": [{"body": {"scenario": SHORT_ARM}}, {"body": {"test": "v6_base_turn"}}],
     "POST /scenarios/run": [{"body": SHORT_ARM}, {"body": STIFF_ARM}],
+    "POST /identify": [{"body": {"csv": [{"name": "tiny.csv", "text": TINY_LOG}]}}],
 }
 """Valid requests every positive run includes, so the handlers' success paths are fuzzed too."""
 TINY_SWEEP = {"axis": "elbow", "points": 2, "rounds": 1, "duration": 0.05}
@@ -83,6 +87,7 @@ class Lab:
     schema: Any
     client: Any
     sweep_id: str
+    identify_id: str
     statuses: Counter[tuple[str, int]] = field(default_factory=Counter)
     seconds: defaultdict[str, float] = field(default_factory=lambda: defaultdict(float))
     explicit_ok: int = 0
@@ -124,7 +129,11 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
             assert time.monotonic() < deadline, f"the set-up sweep did not finish: {state}"
             time.sleep(0.05)
         client.post("/scenarios/run", json=TINY_RUN)
-        yield Lab(app, schema, client, sweep_id)
+        identify_id = client.post("/identify", json={"csv": [{"name": "tiny.csv", "text": TINY_LOG}]}).json()["job_id"]
+        while client.get(f"/identify/{identify_id}").json()["status"] in ("queued", "running"):
+            assert time.monotonic() < deadline, "the set-up identification did not finish"
+            time.sleep(0.05)
+        yield Lab(app, schema, client, sweep_id, identify_id)
     finally:
         shutdown_lifespans()
 
@@ -147,7 +156,7 @@ def _aim(lab: Lab, case: Case, index: int) -> list[str]:
         if "run_id" in path:
             path["run_id"] = lab.run_id()
         if "job_id" in path:
-            path["job_id"] = lab.job_id(index)
+            path["job_id"] = lab.identify_id if case.operation.path.startswith("/identify") else lab.job_id(index)
         if "sweep_id" in path:
             path["sweep_id"] = lab.sweep_id
         if "axis" in path:
