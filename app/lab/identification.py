@@ -8,24 +8,29 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, Protocol
+from typing import TYPE_CHECKING, Annotated, Any, Protocol
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.lab.jobs import Job, JobCancelledError
 from app.lab.store import RunStore
-from experiments.identification import identify_logs
-from experiments.identification.filtering import CUTOFF_HZ
-from experiments.identification.logs import Log, LogError, log_from_trace, parse_log_csv
-from experiments.identification.report import report_markdown
 from sim.trace import Trace
+
+if TYPE_CHECKING:
+    from experiments.identification.logs import Log
+
+# experiments.identification (scipy, pinocchio's regressor) is imported when an identification is asked for:
+# the server starts without scipy, whose own BLAS must be limited before it loads (app.server).
 
 MAX_LOGS = 20
 """Most logs (runs and CSVs together) one identification takes."""
 MAX_SAMPLES = 600_000
 """Most samples of all its logs together (10 min at 1 kHz): the solve is one call that cannot stop midway,
 so its size is bounded up front (a few CPU s at this size)."""
+MAX_SAMPLES_COM = 120_000
+"""... and with the COMs identified (``com``), whose search solves the fit again about a hundred times
+(about 20 CPU s for 30,000 samples)."""
 KIND = "identify"
 """The jobs' kind in the queue and the journal."""
 
@@ -51,8 +56,8 @@ class IdentifyRequest(BaseModel):
     coulomb: bool = Field(default=False, description="Also identify Coulomb friction")
     com: bool = Field(default=False, description="Also identify where the shoulder's and elbow's COM lie along "
                                                  "their links (slower: a few tens of CPU s)")
-    cutoff_hz: Annotated[float, Field(gt=0.1, le=200.0, allow_inf_nan=False)] = Field(
-        default=CUTOFF_HZ, description="Cut-off of the zero-phase low-pass filter (Hz)")
+    cutoff_hz: Annotated[float | None, Field(gt=0.1, le=200.0, allow_inf_nan=False)] = Field(
+        default=None, description="Cut-off of the zero-phase low-pass filter (Hz); null: the identification's (8 Hz)")
     robot_log: bool = Field(default=False, description=(
         "The runs were on the real or emulated robots: their torques were never applied (only the servo lag "
         "is identified)"))
@@ -88,6 +93,8 @@ def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Ga
     """Read and check every log of ``body``: the runs from ``store`` (each must belong to session ``owner``;
     ``None``: any session, for the instructor) and the CSVs. Raises :class:`IdentifyInputError` naming the
     field and what is wrong."""
+    from experiments.identification.logs import LogError, parse_log_csv
+
     logs: list[Log] = []
     truths: list[str] = []
     for i, run_id in enumerate(body.runs):
@@ -108,6 +115,9 @@ def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Ga
     if samples > MAX_SAMPLES:
         raise IdentifyInputError(422, f"runs: {samples} samples in all, more than the server's limit of {MAX_SAMPLES}; "
                                       "name fewer or shorter logs (or run 'mmlab identify' locally)")
+    if body.com and samples > MAX_SAMPLES_COM:
+        raise IdentifyInputError(422, f"com: {samples} samples in all, more than the server's limit of {MAX_SAMPLES_COM} "
+                                      "with the COMs identified; name fewer or shorter logs (or run 'mmlab identify --com')")
     known = not body.csv and not body.robot_log and len(set(truths)) == 1
     return Gathered(logs, yaml.safe_load(truths[0]) if known else None)
 
@@ -121,6 +131,8 @@ class TraceSource(Protocol):
 def run_log(store: TraceSource, run_id: str, where: str) -> tuple[Log, dict[str, Any]]:
     """A stored run as a checked log, with the robot parameters it was simulated with; raises
     :class:`IdentifyInputError` naming ``where``."""
+    from experiments.identification.logs import LogError, log_from_trace
+
     trace = store.trace(run_id)
     if trace is None:
         raise IdentifyInputError(404, f"{where}: no stored run {run_id!r}")
@@ -130,12 +142,19 @@ def run_log(store: TraceSource, run_id: str, where: str) -> tuple[Log, dict[str,
         raise IdentifyInputError(422, str(exc)) from None
 
 
-def identify(gathered: Gathered, coulomb: bool = False, cutoff_hz: float = CUTOFF_HZ,
+def identify(gathered: Gathered, coulomb: bool = False, cutoff_hz: float | None = None,
              robot_log: bool = False, com: bool = False) -> dict[str, Any]:
     """Identify from checked logs: the report (JSON-ready: ``identification``, ``report_md``,
-    ``condition_number``, ``not_identifiable``). A failure is a ``ValueError`` saying why."""
+    ``condition_number``, ``not_identifiable``); ``cutoff_hz`` None: the identification's default.
+    A failure is a ``ValueError`` saying why."""
+    from experiments.identification import identify_logs
+    from experiments.identification.filtering import CUTOFF_HZ
+    from experiments.identification.logs import LogError
+    from experiments.identification.report import report_markdown
+
     try:
-        res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=coulomb, cutoff_hz=cutoff_hz,
+        res = identify_logs(gathered.logs, truth_overrides=gathered.truth, coulomb=coulomb,
+                            cutoff_hz=CUTOFF_HZ if cutoff_hz is None else cutoff_hz,
                             torques_applied=not robot_log, com=com)
     except (LogError, KeyError) as exc:  # e.g. a cut-off above the logs' Nyquist frequency
         raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
