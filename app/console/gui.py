@@ -21,6 +21,7 @@ from app.console import forms
 from app.console.base_model_panel import BaseModelControls, add_slip_checks
 from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
+from app.console.identify_panel import add_identify_panel
 from app.console.lab_panel import LabPanel, LabSource
 from app.console.model_panel import add_model_folder
 from app.console.torque_panel import TorquePanel
@@ -101,6 +102,7 @@ class SessionGui:
         self._build_sensor(gui)
         self._build_disturbance(gui)
         self.tuning = add_tuning_folder(self, gui)
+        self.identify = add_identify_panel(self, gui)
         self._build_side_panel(gui)
         self.refresh()
 
@@ -405,6 +407,7 @@ class SessionGui:
         """Show the session's configuration in every widget (callbacks stay silent)."""
         with self.lock, self.quietly():
             self.seen_version = self.session.version
+            self.identify.update_runs()
             sc = self.session.scenario
             self._apply_layout(sc.model)
             self.base_model.refresh()
