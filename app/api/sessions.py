@@ -154,7 +154,7 @@ async def set_sensor(request: Request, body: SensorSpec, session: ChangeSessionD
 
 
 @router.put("/sessions/{session_id}/base-model", response_model=SessionView, tags=["sessions"])
-async def set_base_model(request: Request, body: BaseModelChange, session: SessionDep) -> SessionView:
+async def set_base_model(request: Request, body: BaseModelChange, session: ChangeSessionDep) -> SessionView:
     """Base dynamics of the next run (``no_slip`` or ``slip``): at once before a run, else from the next reset."""
     return await act_async(request, session, lambda: session.set_base_model(body.base_model))
 

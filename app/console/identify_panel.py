@@ -2,7 +2,8 @@
 show them, and use them as the CTP's model (``controller.model_params``) of the session.
 
 The identification (:func:`app.lab.identification.identify`, which calls :mod:`experiments.identification`)
-runs on a background thread of its own, one per tab at a time, never on viser's event loop; the traces
+runs on a background thread, one at a time in the whole console (:data:`ONE_AT_A_TIME`: a second tab is
+told to wait), never on viser's event loop, within the REST route's sample limits; the traces
 come from the run store (over the link in a console process of its own). Refusals go to the tab's
 message line.
 """
@@ -16,12 +17,14 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from app.console.forms import InputError
-from app.lab.identification import Gathered, IdentifyInputError, identify, model_overlay, run_log
+from app.lab.identification import Gathered, IdentifyInputError, check_size, identify, model_overlay, run_log
 
 if TYPE_CHECKING:
     from app.console.gui import SessionGui
 
 log = logging.getLogger(__name__)
+ONE_AT_A_TIME = threading.Semaphore(1)
+"""At most one identification runs in the console process (they are CPU-bound and outside the job queue)."""
 
 FOLDER_TITLE = "Identify model"
 ALL_RUNS = "All stored runs"
@@ -115,20 +118,33 @@ class IdentifyPanel:
         if self.running:
             raise InputError("an identification is already running in this tab; wait for it to finish")
         ids = self.chosen()
+        if not ONE_AT_A_TIME.acquire(blocking=False):
+            raise InputError("another tab is identifying a model right now; try again in a few seconds")
         robot = bool(self.robot_log.value)
         self.result = self.error = None
         self.use.disabled = True
         self.table_md.content = f"Identifying from {len(ids)} run(s)…"
         self.table_md.visible = True
-        self._thread = threading.Thread(target=self._identify, args=(ids, robot, bool(self.com.value)), daemon=True,
-                                        name=f"mmlab-identify-{self.session.id}")
-        self._thread.start()
+        self._thread = threading.Thread(target=self._identify_once, args=(ids, robot, bool(self.com.value)),
+                                        daemon=True, name=f"mmlab-identify-{self.session.id}")
+        try:
+            self._thread.start()
+        except BaseException:
+            ONE_AT_A_TIME.release()
+            raise
         self.owner.say(f"Identification started on {len(ids)} run(s).")
+
+    def _identify_once(self, ids: list[str], robot: bool, com: bool) -> None:
+        try:
+            self._identify(ids, robot, com)
+        finally:
+            ONE_AT_A_TIME.release()
 
     def _identify(self, ids: list[str], robot: bool, com: bool = False) -> None:
         """Background thread: read the runs, identify, show the table."""
         try:
             read = [run_log(self.session.store, rid, f"run {i + 1}") for i, rid in enumerate(ids)]
+            check_size([lg for lg, _ in read], com)
             truths = {repr(sorted(params.items())) for _, params in read}
             truth = read[0][1] if len(truths) == 1 and not robot else None
             result = identify(Gathered([lg for lg, _ in read], truth), robot_log=robot, com=com)

@@ -111,15 +111,20 @@ def gather_logs(body: IdentifyRequest, store: RunStore, owner: str | None) -> Ga
             logs.append(parse_log_csv(up.text, f"csv.{i} ({up.name})"))
         except LogError as exc:
             raise IdentifyInputError(422, str(exc)) from None
+    check_size(logs, body.com)
+    known = not body.csv and not body.robot_log and len(set(truths)) == 1
+    return Gathered(logs, yaml.safe_load(truths[0]) if known else None)
+
+
+def check_size(logs: list[Log], com: bool) -> None:
+    """Bound one identification's work: :class:`IdentifyInputError` (422) over the server's sample limits."""
     samples = sum(lg.t.size for lg in logs)
     if samples > MAX_SAMPLES:
         raise IdentifyInputError(422, f"runs: {samples} samples in all, more than the server's limit of {MAX_SAMPLES}; "
                                       "name fewer or shorter logs (or run 'mmlab identify' locally)")
-    if body.com and samples > MAX_SAMPLES_COM:
+    if com and samples > MAX_SAMPLES_COM:
         raise IdentifyInputError(422, f"com: {samples} samples in all, more than the server's limit of {MAX_SAMPLES_COM} "
                                       "with the COMs identified; name fewer or shorter logs (or run 'mmlab identify --com')")
-    known = not body.csv and not body.robot_log and len(set(truths)) == 1
-    return Gathered(logs, yaml.safe_load(truths[0]) if known else None)
 
 
 class TraceSource(Protocol):

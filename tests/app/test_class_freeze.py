@@ -7,8 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fastapi.routing import APIRoute
-
 from tests.app.test_api import INSTRUCTOR, lab, new_session
 
 SCENARIO = {"name": "frozen-arm", "model": "arm", "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100, "kd": 5}}},
@@ -26,6 +24,7 @@ CHANGES: list[tuple[str, str, dict[str, Any] | None]] = [
     ("POST", "/sessions/{sid}/reset", None),
     ("POST", "/sessions/{sid}/tests/v4_base_forward", None),
     ("PUT", "/sessions/{sid}/scenario", SCENARIO),
+    ("PUT", "/sessions/{sid}/base-model", {"base_model": "slip"}),
     ("POST", "/sessions/{sid}/labs/trust-the-model/steps/1/setup", None),
     ("POST", "/sessions/{sid}/labs/trust-the-model/steps/1/check", None),
     ("POST", "/sessions/{sid}/gains/from-sweep/no-such-sweep", None),
@@ -36,11 +35,11 @@ ALLOWED_WHILE_FROZEN = {("DELETE", "/sessions/{session_id}"), ("POST", "/session
 """Leaving one's session and the emergency stop stay open to everyone."""
 
 
-def _matches(route: APIRoute, method: str, path: str) -> bool:
-    if method not in route.methods:
+def _matches(route: tuple[str, str], method: str, path: str) -> bool:
+    if method != route[0]:
         return False
     concrete = path.replace("{sid}", "S").strip("/").split("/")
-    template = route.path.strip("/").split("/")
+    template = route[1].strip("/").split("/")
     return len(concrete) == len(template) and all(t.startswith("{") or t == c for t, c in zip(template, concrete, strict=True))
 
 
@@ -86,7 +85,9 @@ def test_the_freeze_outlives_a_restart(tmp_path: Path) -> None:
 def test_every_route_that_changes_a_session_is_covered(tmp_path: Path) -> None:
     """A new route that changes a session must be in CHANGES (so frozen) or knowingly left open."""
     with lab(tmp_path, console=False) as client:
-        routes = [r for r in client.app.routes if isinstance(r, APIRoute) and r.path.startswith("/sessions/{session_id}")]
-    changing = {(m, r.path) for r in routes for m in r.methods if m not in ("GET", "HEAD")}
-    covered = {(m, r.path) for m, p, _ in CHANGES for r in routes if _matches(r, m, p)}
+        paths = client.app.openapi()["paths"]  # every route of every included router
+    changing = {(m.upper(), path) for path, ops in paths.items() if path.startswith("/sessions/{session_id}")
+                for m in ops if m.upper() not in ("GET", "HEAD")}
+    assert ("PUT", "/sessions/{session_id}/controller") in changing  # the routes were found
+    covered = {r for m, p, _ in CHANGES for r in changing if _matches(r, m, p)}
     assert changing - covered - ALLOWED_WHILE_FROZEN == set()

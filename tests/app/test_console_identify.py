@@ -82,3 +82,25 @@ def test_identify_a_stored_run_and_use_it_as_the_ctp_model(tab: tuple[ClientStat
     assert model["arm.m2"] == est["arm.m2"]["value"] and "arm.m1" not in model
     assert session.scenario.params == {}  # the simulated robot is unchanged: only the controller's model
     assert "CTP's model" in gui.message_md.content
+
+
+def test_a_second_identification_waits_for_the_first(tab: tuple[ClientState, SessionManager]) -> None:
+    """One identification at a time in the whole console: another tab's start is refused while one runs."""
+    from app.console import identify_panel
+
+    state, manager = tab
+    gui, panel = state.gui, state.gui.identify
+    run_id = excitation_run(manager, state.session.id, duration=2.0)
+    click(panel.refresh_runs)
+    click(panel.runs, next(o for o in panel.runs.options if run_id in o))
+    assert identify_panel.ONE_AT_A_TIME.acquire(blocking=False)  # as if another tab were identifying
+    try:
+        click(panel.start)
+        assert "another tab is identifying" in gui.message_md.content and not panel.running
+    finally:
+        identify_panel.ONE_AT_A_TIME.release()
+    click(panel.start)
+    assert "Identification started" in gui.message_md.content
+    assert panel.wait(60.0) and panel.error is None, panel.error
+    assert identify_panel.ONE_AT_A_TIME.acquire(blocking=False)  # released when the run ended
+    identify_panel.ONE_AT_A_TIME.release()
