@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim.kernel.closed_form import arm_bias_and_mass, arm_inverse_dynamics, is_arm, is_mm, mm_bias_and_mass, mm_inverse_dynamics
 from sim.kernel.dynamics import (
     BODY,
     G_A,
@@ -45,6 +46,7 @@ from sim.kernel.dynamics import (
     HEADER,
     INLINE,
     INNER,
+    cholesky_solve_n,
     held_accelerations_n,
     kinematics,
     kinematics_n,
@@ -148,11 +150,32 @@ def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.nda
     _ctp_outputs(tree, ws, off, n, sig, nb, nv)
 
 
+@njit(**INLINE)
+def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                      nv: int, has_base: int) -> None:
+    """:func:`_ctp_model_n` with the closed-form inverse dynamics of :mod:`sim.kernel.closed_form`."""
+    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+    o_gen = ws_layout(nb, nv)[7]
+    o_q, o_v, o_a, o_t = o_gen + G_Q * nv, o_gen + G_V * nv, o_gen + G_A * nv, o_gen + G_TAU * nv
+    if has_base == 1:
+        mm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    else:
+        arm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    _ctp_outputs(tree, ws, off, n, sig, nb, nv)
+
+
 @njit(**INNER)
 def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
     """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
 
-    Trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` run code compiled for them."""
+    Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`), other trees of the
+    sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
+    if is_mm(tree):
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1)
+        return
+    if is_arm(tree):
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0)
+        return
     shape = shape_of(tree)
     if shape == 2:
         _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
@@ -230,6 +253,10 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
+    if is_mm(tree) and _closed_form_applies(tree, ws, 3, 5):
+        return _plant_rate_closed(tree, ws, 3, 5, 1)
+    if is_arm(tree) and _closed_form_applies(tree, ws, 3, 3):
+        return _plant_rate_closed(tree, ws, 3, 3, 0)
     shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
     if shape == 2:
         return _plant_rate_n(tree, ws, 3, 5, 1, True)
@@ -238,6 +265,54 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     if shape == 3:
         return _plant_rate_n(tree, ws, 0, 2, 1, True)
     return _plant_rate_n(tree, ws, nb, nv, has_base, False)
+
+
+@njit(**INLINE)
+def _closed_form_applies(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> bool:
+    """No held axis and no external wrench (the closed form has neither)."""
+    o_lock = HEADER + BODY * (nb + 1) + 2 * nv
+    for i in range(nv):
+        if tree[o_lock + i] > 0.5:
+            return False
+    o_fext = ws_layout(nb, nv)[3]
+    for i in range(6 * (nb + 1)):
+        if ws[o_fext + i] != 0.0:
+            return False
+    return True
+
+
+@njit(**INLINE)
+def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
+    """:func:`plant_rate` by the closed form of :mod:`sim.kernel.closed_form` (same layout, same results to
+    round-off)."""
+    _, _, _, _, _, o_M, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    o_fric = HEADER + BODY * (nb + 1) + nv
+    off = 2 if has_base == 1 else 0
+    o_q = o_gen + G_Q * nv
+    o_v = o_gen + G_V * nv
+    for i in range(nb):
+        ws[o_q + i] = ws[o_y + off + i]
+    for i in range(nv):
+        ws[o_v + i] = ws[o_y + nv + i]
+    o_h = o_gen + G_TAU * nv
+    if has_base == 1:
+        mm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    else:
+        arm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    o_td = o_gen + G_TD * nv
+    o_rhs = o_gen + G_RHS * nv
+    o_u = o_gen + G_U * nv
+    for i in range(nv):
+        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+    ok = cholesky_solve_n(ws, nb, nv)
+    o_x = o_gen + G_X * nv
+    for i in range(nv):
+        ws[o_dy + i] = ws[o_v + i]
+        ws[o_dy + nv + i] = ws[o_x + i]
+    if has_base == 1:
+        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
+        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
+    return ok
 
 
 @njit(**INLINE)
@@ -643,3 +718,46 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
                 return STATUS_DIVERGED, t, k + 1
     _finish(stats, h_prop, accepted, rejected)
     return STATUS_OK, 0.0, n_steps + 1
+
+
+@njit(cache=True)
+def closed_form_rate(tree: np.ndarray, ws: np.ndarray, y: np.ndarray, u: np.ndarray, dy: np.ndarray) -> int:
+    """Plant state rate ``dy`` for state ``y`` and applied generalized forces ``u`` (for tests); returns 1 when
+    the closed form ran, 0 when the tree took the general code, -1 when M is not SPD."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    _, _, _, o_fext, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    for i in range(6 * (nb + 1)):
+        ws[o_fext + i] = 0.0
+    for i in range(nv):
+        ws[o_gen + G_U * nv + i] = u[i]
+        ws[o_gen + G_TD * nv + i] = 0.0
+    for i in range(y.shape[0]):
+        ws[o_y + i] = y[i]
+    used = 1 if (is_arm(tree) or is_mm(tree)) and _closed_form_applies(tree, ws, nb, nv) else 0
+    ok = plant_rate(tree, ws)
+    for i in range(dy.shape[0]):
+        dy[i] = ws[o_dy + i]
+    return used if ok else -1
+
+
+@njit(cache=True)
+def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.ndarray, v: np.ndarray,
+                                 a: np.ndarray, tau: np.ndarray) -> bool:
+    """``tau = M a + C v + G`` by the CTP's closed form (for tests); False when the tree has no closed form."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    o_gen = ws_layout(nb, nv)[7]
+    o_q, o_v, o_a, o_t = o_gen + G_Q * nv, o_gen + G_V * nv, o_gen + G_A * nv, o_gen + G_TAU * nv
+    for i in range(nb):
+        ws[o_q + i] = q_arm[i]
+    for i in range(nv):
+        ws[o_v + i] = v[i]
+        ws[o_a + i] = a[i]
+    if is_mm(tree):
+        mm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    elif is_arm(tree):
+        arm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    else:
+        return False
+    for i in range(nv):
+        tau[i] = ws[o_t + i]
+    return True
