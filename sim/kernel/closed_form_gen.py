@@ -141,7 +141,7 @@ class _Tree:
 def _emit_function(name: str, doc: str, args: str, tree: _Tree, inputs: list[str], outputs: list[tuple[str, sp.Expr]]) -> str:
     """Straight-line numba source computing ``outputs`` (target, expression) from the tree and the inputs."""
     used = set().union(*(e.free_symbols for _, e in outputs))
-    replacements, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("t"), optimizations="basic")
+    replacements, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("t"), optimizations=None)
     lines = ["", "", "@njit(**INLINE)", f"def {name}({args}) -> None:", f'    """{doc}"""']
     for s, index in tree.loads:
         if s in used:

@@ -482,6 +482,43 @@ def cholesky_solve_n(ws: np.ndarray, nb: int, n: int) -> bool:
     return True
 
 
+@njit(**INLINE)
+def ldlt_solve_n(ws: np.ndarray, nb: int, n: int) -> bool:
+    """:func:`cholesky_solve_n` by ``M = L D L'`` (unit L, in the L block below the diagonal; 1/D on its
+    diagonal): no square roots and one division per row, so with literal sizes it is straight-line code of
+    multiplications. The same solution to round-off; False if M is not positive definite."""
+    _, _, _, _, _, M, L, o_gen, _, _, _, _ = ws_layout(nb, n)
+    b = o_gen + G_RHS * n
+    x = o_gen + G_X * n
+    for i in range(n):
+        ri = i * n
+        for j in range(i):
+            rj = j * n
+            s = ws[M + ri + j]
+            for k in range(j):  # w_ij = M_ij - sum_k w_ik l_jk, w_ik = l_ik d_k
+                s -= ws[L + ri + k] * ws[L + rj + k]
+            ws[L + ri + j] = s
+        d = ws[M + ri + i]
+        for k in range(i):
+            lk = ws[L + ri + k] * ws[L + k * n + k]  # l_ik = w_ik / d_k
+            d -= lk * ws[L + ri + k]
+            ws[L + ri + k] = lk
+        if not d > 0.0:
+            return False
+        ws[L + ri + i] = 1.0 / d
+    for i in range(n):
+        s = ws[b + i]
+        for k in range(i):
+            s -= ws[L + i * n + k] * ws[x + k]
+        ws[x + i] = s
+    for i in range(n - 1, -1, -1):
+        s = ws[x + i] * ws[L + i * n + i]
+        for k in range(i + 1, n):
+            s -= ws[L + k * n + i] * ws[x + k]
+        ws[x + i] = s
+    return True
+
+
 @njit(**INNER)
 def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
     """Accelerations ``M^-1 rhs`` (row G_RHS -> row G_X) with the held axes still; False if M is not SPD.

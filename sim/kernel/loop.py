@@ -46,10 +46,10 @@ from sim.kernel.dynamics import (
     HEADER,
     INLINE,
     INNER,
-    cholesky_solve_n,
     held_accelerations_n,
     kinematics,
     kinematics_n,
+    ldlt_solve_n,
     rnea_n,
     set_angles,
     shape_of,
@@ -281,6 +281,17 @@ def _closed_form_applies(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> 
     return True
 
 
+@njit(**INNER)
+def _closed_form_kind(tree: np.ndarray, ws: np.ndarray) -> int:
+    """1: the arm's closed form applies to this plant tree (with no external wrench), 2: the mobile
+    manipulator's, 0: neither (the general code)."""
+    if is_arm(tree) and _closed_form_applies(tree, ws, 3, 3):
+        return 1
+    if is_mm(tree) and _closed_form_applies(tree, ws, 3, 5):
+        return 2
+    return 0
+
+
 @njit(**INLINE)
 def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
     """:func:`plant_rate` by the closed form of :mod:`sim.kernel.closed_form` (same layout, same results to
@@ -304,7 +315,7 @@ def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_b
     o_u = o_gen + G_U * nv
     for i in range(nv):
         ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
-    ok = cholesky_solve_n(ws, nb, nv)
+    ok = ldlt_solve_n(ws, nb, nv)
     o_x = o_gen + G_X * nv
     for i in range(nv):
         ws[o_dy + i] = ws[o_v + i]
@@ -476,6 +487,7 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     n_dist = dist.shape[0]
     h = dt / n_sub
     has_base = int(plant[H_HAS_BASE])
+    closed = _closed_form_kind(plant, wsp)
     for k in range(n_steps + 1):
         t = (k0 + k) * dt
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
@@ -496,7 +508,13 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                     wsp[o_y + i] = y[i] if stage == 0 else y[i] + c * h * kk[(stage - 1) * ny + i]
                 if n_dist > 0:  # pulses switch at sample times only: never past this period's end
                     plant_disturbances(plant, wsp, dist, min(ts + c * h, t_left))
-                ok &= plant_rate(plant, wsp)
+                    ok &= plant_rate(plant, wsp)
+                elif closed == 1:  # no disturbance: the fext block stays zero, the closed form applies
+                    ok &= _plant_rate_closed(plant, wsp, 3, 3, 0)
+                elif closed == 2:
+                    ok &= _plant_rate_closed(plant, wsp, 3, 5, 1)
+                else:
+                    ok &= plant_rate(plant, wsp)
                 for i in range(ny):
                     kk[stage * ny + i] = wsp[o_dy + i]
             for i in range(ny):
