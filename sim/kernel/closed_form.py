@@ -294,6 +294,165 @@ def arm_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o
 
 
 @njit(**INLINE)
+def is_arm_sparse(tree: np.ndarray) -> bool:
+    """True when ``tree`` has the ``arm`` structure (sizes, one chain, joint rotations and axes, and the zeros of the sparse variant)."""
+    if tree[0] != 3.0 or tree[1] != 3.0 or tree[2] != 0.0:
+        return False
+    if tree[4] != 3.0:
+        return False
+    if tree[36] != 0.0:
+        return False
+    if tree[68] != 1.0:
+        return False
+    return tree[5] == 1.0 and tree[6] == 0.0 and tree[7] == 0.0 and tree[8] == 0.0 and tree[9] == 1.0 and tree[10] == 0.0 and tree[11] == 0.0 and tree[12] == 0.0 and tree[13] == 1.0 and tree[37] == 1.0 and tree[38] == 0.0 and tree[39] == 0.0 and tree[40] == 0.0 and tree[41] == 1.0 and tree[42] == 0.0 and tree[43] == 0.0 and tree[44] == 0.0 and tree[45] == 1.0 and tree[69] == 1.0 and tree[70] == 0.0 and tree[71] == 0.0 and tree[72] == 0.0 and tree[73] == 1.0 and tree[74] == 0.0 and tree[75] == 0.0 and tree[76] == 0.0 and tree[77] == 1.0 and tree[17] == 0.0 and tree[18] == 0.0 and tree[19] == 1.0 and tree[49] == 0.0 and tree[50] == -1.0 and tree[51] == 0.0 and tree[81] == 0.0 and tree[82] == -1.0 and tree[83] == 0.0 and tree[46] == 0.0 and tree[47] == 0.0 and tree[79] == 0.0 and tree[80] == 0.0 and tree[21] == 0.0 and tree[22] == 0.0 and tree[54] == 0.0 and tree[55] == 0.0 and tree[86] == 0.0 and tree[87] == 0.0 and tree[25] == 0.0 and tree[26] == 0.0 and tree[27] == 0.0 and tree[29] == 0.0 and tree[30] == 0.0 and tree[31] == 0.0 and tree[57] == 0.0 and tree[58] == 0.0 and tree[59] == 0.0 and tree[61] == 0.0 and tree[62] == 0.0 and tree[63] == 0.0 and tree[89] == 0.0 and tree[90] == 0.0 and tree[91] == 0.0 and tree[93] == 0.0 and tree[94] == 0.0 and tree[95] == 0.0
+
+@njit(**INLINE)
+def arm_sparse_bias_and_mass(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_h: int, o_M: int) -> None:
+    """Bias ``C v + G`` (row at o_h) and mass matrix (block at o_M) of the ``arm_sparse`` structure at the angles at o_q and velocities at o_v."""
+    p2x = tree[78]
+    m2 = tree[84]
+    h1x = tree[53]
+    h2x = tree[85]
+    I0_8 = tree[32]
+    I1_0 = tree[56]
+    I1_4 = tree[60]
+    I1_8 = tree[64]
+    I2_0 = tree[88]
+    I2_4 = tree[92]
+    I2_8 = tree[96]
+    arm0 = tree[132]
+    arm1 = tree[133]
+    arm2 = tree[134]
+    g = tree[3]
+    c1 = np.cos(ws[o_q + 1])
+    s1 = np.sin(ws[o_q + 1])
+    c2 = np.cos(ws[o_q + 2])
+    s2 = np.sin(ws[o_q + 2])
+    v0 = ws[o_v + 0]
+    v1 = ws[o_v + 1]
+    v2 = ws[o_v + 2]
+    t0 = v0*v1
+    t1 = c1*t0
+    t2 = I1_8*c1
+    t3 = s1*t0
+    t4 = c1*s2
+    t5 = t4*v0
+    t6 = t5*v1
+    t7 = m2*p2x**2
+    t8 = -v1 - v2
+    t9 = c2*s1
+    t10 = t9*v0
+    t11 = t10 + t5
+    t12 = I2_0*t11
+    t13 = c1*p2x
+    t14 = m2*t13
+    t15 = c1*c2
+    t16 = t15*v0
+    t17 = s1*s2
+    t18 = t17*v0
+    t19 = t16 - t18
+    t20 = h2x*t19 + t14*v0
+    t21 = c2*p2x
+    t22 = h2x*t21
+    t23 = I2_4*t8 - t22*v1
+    t24 = -t10*v1 - t11*v2 - t6
+    t25 = I2_8*t24 - h2x*p2x*t3 + p2x*s2*t20*v1 + t11*t23 - t12*t8 - t6*t7
+    t26 = m2*p2x
+    t27 = c2*t26
+    t28 = -h2x*t8 + t27*v1
+    t29 = h2x*t13
+    t30 = I2_8*t19 + t29*v0
+    t31 = I2_0*(t16*v1 - t18*v1 + t19*v2) + t13*t28*v0 - t19*t23 - t20*t21*v1 + t30*t8
+    t32 = I1_0*s1
+    t33 = s2*t26*v1
+    t34 = p2x*s2
+    t35 = v1*v2
+    t36 = c1*c2*g - g*t17 - t34*t35
+    t37 = v0**2
+    t38 = -c2*s2*t7*v1**2 + h2x*t36 + t11*t30 - t12*t19 + t28*t34*v1
+    t39 = I2_0*(t4 + t9)
+    t40 = t15 - t17
+    t41 = I2_8*t40 + t29
+    t42 = I2_4 + t22
+    ws[o_h + 0] = c1*(-I1_4*t3 - I1_8*t3 + c2*t25 + p2x*(h2x*t24 - t11*t28 + t19*t33 - t26*t3) + s2*t31 + t0*t32) + s1*(I1_0*t1 + I1_4*t1 + c2*t31 - s2*t25 - t0*t2)
+    ws[o_h + 1] = c1*g*h1x - c1*t32*t37 + p2x*(c2*(m2*t36 + t11*t20 - t33*t8) + s2*(m2*(g*t4 + g*t9 + t21*t35) - t19*t20 + t28*t8)) + s1*t2*t37 + t38
+    ws[o_h + 2] = t38
+    ws[o_M + 0] = I0_8 + arm0 + c1*(c2*t41 + p2x*(h2x*t40 + t14) + s2*t39 + t2) + s1*(c2*t39 - s2*t41 + t32)
+    ws[o_M + 1] = 0
+    ws[o_M + 2] = 0
+    ws[o_M + 4] = I1_4 + arm1 + p2x*(c2*(h2x + t27) + s2**2*t26) + t42
+    ws[o_M + 5] = t42
+    ws[o_M + 8] = I2_4 + arm2
+    ws[o_M + 3] = ws[o_M + 1]
+    ws[o_M + 6] = ws[o_M + 2]
+    ws[o_M + 7] = ws[o_M + 5]
+
+@njit(**INLINE)
+def arm_sparse_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_a: int, o_t: int) -> None:
+    """``M a + C v + G`` (row at o_t) of the ``arm_sparse`` structure at the angles at o_q, velocities at o_v and accelerations at o_a."""
+    p2x = tree[78]
+    m2 = tree[84]
+    h1x = tree[53]
+    h2x = tree[85]
+    I0_8 = tree[32]
+    I1_0 = tree[56]
+    I1_4 = tree[60]
+    I1_8 = tree[64]
+    I2_0 = tree[88]
+    I2_4 = tree[92]
+    I2_8 = tree[96]
+    arm0 = tree[132]
+    arm1 = tree[133]
+    arm2 = tree[134]
+    g = tree[3]
+    c1 = np.cos(ws[o_q + 1])
+    s1 = np.sin(ws[o_q + 1])
+    c2 = np.cos(ws[o_q + 2])
+    s2 = np.sin(ws[o_q + 2])
+    v0 = ws[o_v + 0]
+    v1 = ws[o_v + 1]
+    v2 = ws[o_v + 2]
+    a0 = ws[o_a + 0]
+    a1 = ws[o_a + 1]
+    a2 = ws[o_a + 2]
+    t0 = v0*v1
+    t1 = c1*t0
+    t2 = a0*s1 + t1
+    t3 = m2*p2x**2*s2
+    t4 = s1*t0
+    t5 = a0*c1 - t4
+    t6 = p2x*t5
+    t7 = -v1 - v2
+    t8 = c1*v0
+    t9 = s1*v0
+    t10 = c2*t9 + s2*t8
+    t11 = I2_0*t10
+    t12 = p2x*t8
+    t13 = c2*t8 - s2*t9
+    t14 = h2x*t13 + m2*t12
+    t15 = p2x*v1
+    t16 = s2*t15
+    t17 = c2*t15
+    t18 = I2_4*t7 - h2x*t17
+    t19 = c2*t5 - s2*t2 - t10*v2
+    t20 = I2_8*t19 + h2x*t6 - t1*t3 + t10*t18 - t11*t7 + t14*t16
+    t21 = -h2x*t7 + m2*t17
+    t22 = I2_8*t13 + h2x*t12
+    t23 = I2_0*(c2*t2 + s2*t5 + t13*v2) + t12*t21 - t13*t18 - t14*t17 + t22*t7
+    t24 = m2*t16
+    t25 = -a1 - a2
+    t26 = g*s1
+    t27 = c1*g
+    t28 = a1*p2x + t27
+    t29 = c2*t28 - s2*t26 - t16*v2
+    t30 = c1*s1*v0**2
+    t31 = -I2_4*t25 - c2*t3*v1**2 + h2x*t29 + t10*t22 - t11*t13 + t16*t21
+    ws[o_t + 0] = I0_8*a0 + a0*arm0 + c1*(I1_0*t4 - I1_4*t4 + I1_8*t5 + c2*t20 + p2x*(h2x*t19 + m2*t6 - t10*t21 + t13*t24) + s2*t23) + s1*(I1_0*t2 + I1_4*t1 - I1_8*t1 + c2*t23 - s2*t20)
+    ws[o_t + 1] = -I1_0*t30 + I1_4*a1 + I1_8*t30 + a1*arm1 + h1x*t27 + p2x*(c2*(-h2x*t25 + m2*t29 + t10*t14 - t24*t7) + s2*(m2*(c2*t26 + s2*t28 + t17*v2) - t13*t14 + t21*t7)) + t31
+    ws[o_t + 2] = a2*arm2 + t31
+
+
+@njit(**INLINE)
 def is_mm(tree: np.ndarray) -> bool:
     """True when ``tree`` has the ``mm`` structure (sizes, one chain, joint rotations and axes)."""
     if tree[0] != 3.0 or tree[1] != 5.0 or tree[2] != 1.0:
@@ -709,3 +868,286 @@ def mm_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_
     ws[o_t + 2] = a2*arm0 + t73
     ws[o_t + 3] = -I1_3*t14 + I1_4*a3 - I1_5*t11 + a3*arm1 + c1*t16*t20 + h1x*t45 - h1z*t60 + p2x*t58 - p2z*t66 + s1*t16*t17 + s1*t72*t8 - t15*t64 - t74
     ws[o_t + 4] = a4*arm2 - t74
+
+
+@njit(**INLINE)
+def is_mm_sparse(tree: np.ndarray) -> bool:
+    """True when ``tree`` has the ``mm`` structure (sizes, one chain, joint rotations and axes, and the zeros of the sparse variant)."""
+    if tree[0] != 3.0 or tree[1] != 5.0 or tree[2] != 1.0:
+        return False
+    if tree[4] != 3.0:
+        return False
+    if tree[36] != 0.0:
+        return False
+    if tree[68] != 1.0:
+        return False
+    return tree[5] == 1.0 and tree[6] == 0.0 and tree[7] == 0.0 and tree[8] == 0.0 and tree[9] == 1.0 and tree[10] == 0.0 and tree[11] == 0.0 and tree[12] == 0.0 and tree[13] == 1.0 and tree[37] == 1.0 and tree[38] == 0.0 and tree[39] == 0.0 and tree[40] == 0.0 and tree[41] == 1.0 and tree[42] == 0.0 and tree[43] == 0.0 and tree[44] == 0.0 and tree[45] == 1.0 and tree[69] == 1.0 and tree[70] == 0.0 and tree[71] == 0.0 and tree[72] == 0.0 and tree[73] == 1.0 and tree[74] == 0.0 and tree[75] == 0.0 and tree[76] == 0.0 and tree[77] == 1.0 and tree[17] == 0.0 and tree[18] == 0.0 and tree[19] == 1.0 and tree[49] == 0.0 and tree[50] == -1.0 and tree[51] == 0.0 and tree[81] == 0.0 and tree[82] == -1.0 and tree[83] == 0.0 and tree[46] == 0.0 and tree[47] == 0.0 and tree[79] == 0.0 and tree[80] == 0.0 and tree[21] == 0.0 and tree[22] == 0.0 and tree[54] == 0.0 and tree[55] == 0.0 and tree[86] == 0.0 and tree[87] == 0.0 and tree[117] == 0.0 and tree[118] == 0.0 and tree[25] == 0.0 and tree[26] == 0.0 and tree[27] == 0.0 and tree[29] == 0.0 and tree[30] == 0.0 and tree[31] == 0.0 and tree[57] == 0.0 and tree[58] == 0.0 and tree[59] == 0.0 and tree[61] == 0.0 and tree[62] == 0.0 and tree[63] == 0.0 and tree[89] == 0.0 and tree[90] == 0.0 and tree[91] == 0.0 and tree[93] == 0.0 and tree[94] == 0.0 and tree[95] == 0.0 and tree[121] == 0.0 and tree[122] == 0.0 and tree[123] == 0.0 and tree[125] == 0.0 and tree[126] == 0.0 and tree[127] == 0.0
+
+@njit(**INLINE)
+def mm_sparse_bias_and_mass(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_h: int, o_M: int) -> None:
+    """Bias ``C v + G`` (row at o_h) and mass matrix (block at o_M) of the ``mm_sparse`` structure at the angles at o_q and velocities at o_v."""
+    p0x = tree[14]
+    p0y = tree[15]
+    p2x = tree[78]
+    m0 = tree[20]
+    m1 = tree[52]
+    m2 = tree[84]
+    m3 = tree[116]
+    h1x = tree[53]
+    h2x = tree[85]
+    I0_8 = tree[32]
+    I1_0 = tree[56]
+    I1_4 = tree[60]
+    I1_8 = tree[64]
+    I2_0 = tree[88]
+    I2_4 = tree[92]
+    I2_8 = tree[96]
+    I3_8 = tree[128]
+    arm0 = tree[134]
+    arm1 = tree[135]
+    arm2 = tree[136]
+    g = tree[3]
+    c0 = np.cos(ws[o_q + 0])
+    s0 = np.sin(ws[o_q + 0])
+    c1 = np.cos(ws[o_q + 1])
+    s1 = np.sin(ws[o_q + 1])
+    c2 = np.cos(ws[o_q + 2])
+    s2 = np.sin(ws[o_q + 2])
+    v0 = ws[o_v + 0]
+    v1 = ws[o_v + 1]
+    v2 = ws[o_v + 2]
+    v3 = ws[o_v + 3]
+    v4 = ws[o_v + 4]
+    t0 = -p0y*v1 + v0
+    t1 = c0*t0 + p0x*s0*v1
+    t2 = v1 + v2
+    t3 = m0*t2
+    t4 = t1*v2
+    t5 = h1x*v3
+    t6 = s1*t1
+    t7 = -m1*t6 + t5
+    t8 = s1*t2
+    t9 = p2x*v3
+    t10 = -t4 - t8*t9
+    t11 = c1*s2
+    t12 = t11*t2
+    t13 = c2*s1
+    t14 = t13*t2
+    t15 = t12 + t14
+    t16 = -t12*v3 - t14*v3 - t15*v4
+    t17 = c1*c2
+    t18 = t17*t2
+    t19 = s1*s2
+    t20 = t19*t2
+    t21 = t18 - t20
+    t22 = -t6 + t9
+    t23 = s2*t22 + t1*t17
+    t24 = m2*t23
+    t25 = -v3 - v4
+    t26 = c2*t22 - t1*t11
+    t27 = -h2x*t25 + m2*t26
+    t28 = h2x*t16 + m2*t10 - t15*t27 + t21*t24
+    t29 = c1**2*m1*t1*t2 - m0*t4 - m1*t4 + t1*t3 + t28 - t5*t8 - t7*t8
+    t30 = c0*p0x
+    t31 = -s0*t0 + t30*v1
+    t32 = t31*v2
+    t33 = c1*t1
+    t34 = t33*v3
+    t35 = c1*g - s1*t32 - t34
+    t36 = c1*h1x
+    t37 = m1*t31
+    t38 = t2*t36 + t37
+    t39 = t2*t38
+    t40 = c1*p2x
+    t41 = t2*t40 + t31
+    t42 = m2*t41
+    t43 = h2x*t21 + t42
+    t44 = c1*t32 + g*s1 - t6*v3
+    t45 = c2*t35 - s2*t44 - t23*v4
+    t46 = m2*t45 + t15*t43 - t24*t25
+    t47 = m2*(c2*t44 + s2*t35 + t26*v4) - t21*t43 + t25*t27
+    t48 = c2*t46 + s2*t47
+    t49 = c1*(-c1*t39 + c2*t47 + m1*t44 - s2*t46 - t7*v3) + m0*t32 - s1*(m1*t34 + m1*t35 + s1*t39 + t48) - t3*t31
+    t50 = c0*t49 - s0*t29
+    t51 = c1*t2
+    t52 = I1_8*c1
+    t53 = h1x*t31 + t2*t52
+    t54 = -I1_4*v3 + h1x*s1*t1
+    t55 = I2_0*t15
+    t56 = I2_4*t25 - h2x*t26
+    t57 = I2_8*t16 + h2x*t10 + t15*t56 - t23*t42 + t23*t43 - t25*t55
+    t58 = I2_8*t21 + h2x*t41
+    t59 = I2_0*(t18*v3 - t20*v3 + t21*v4) - t21*t56 + t25*t58 - t26*t43 + t27*t41
+    t60 = I1_0*s1
+    t61 = c1*(-I1_8*t8*v3 + c2*t57 - h1x*t4 + p2x*t28 + s2*t59 + t2*t60*v3 - t33*t37 + t33*t38 + t54*t8) + s1*(I1_0*t51*v3 + c2*t59 - s2*t57 + t31*t7 + t38*t6 - t51*t54 - t53*v3)
+    t62 = h2x*t45 - m2*t23*t26 + t15*t58 - t21*t55 + t23*t27
+    t63 = c0*m1
+    t64 = c0*t17 - c0*t19
+    t65 = c2*m2
+    t66 = -c0*t11 - c0*t13
+    t67 = m2*s2
+    t68 = p0y*s0
+    t69 = t30 + t68
+    t70 = t17 - t19
+    t71 = h2x*t70
+    t72 = t40 + t69
+    t73 = m2*t72 + t71
+    t74 = m0*t69 + m1*t69 + t36 + t73
+    t75 = c0*p0y
+    t76 = p0x*s0 - t75
+    t77 = m1*t76
+    t78 = t17*t76 - t19*t76
+    t79 = -t11*t76 - t13*t76
+    t80 = c1*(c1*t77 + t65*t78 - t67*t79) + m0*t76 - s1*(-s1*t77 + t65*t79 + t67*t78)
+    t81 = c0*t80 - s0*t74
+    t82 = m2*t40 + t71
+    t83 = t36 + t82
+    t84 = p2x*t65
+    t85 = h2x + t84
+    t86 = c2*t85 + m2*p2x*s2**2
+    t87 = c1*(s2*t84 - s2*t85) - s1*(h1x + t86)
+    t88 = -h2x*t11 - h2x*t13
+    t89 = I2_8*t70
+    t90 = h2x*t72 + t89
+    t91 = I2_0*(t11 + t13)
+    t92 = c2*t91 + t60
+    t93 = s2*t91 + t52
+    t94 = h2x*t40 + t89
+    t95 = I0_8 + c1*(c2*t94 + p2x*t82 + t93) + s1*(-s2*t94 + t92)
+    t96 = I2_4 + c2*h2x*p2x
+    ws[o_h + 0] = t50
+    ws[o_h + 1] = p0x*(c0*t29 + s0*t49) - p0y*t50 + t61
+    ws[o_h + 2] = t61
+    ws[o_h + 3] = c1*m1*s1*t1**2 - c1*t2**2*t60 + h1x*t35 + p2x*t48 + t33*t7 + t53*t8 + t62
+    ws[o_h + 4] = t62
+    ws[o_M + 0] = c0*(c0*m0 + c1*(c1*t63 + t64*t65 - t66*t67) - s1*(-s1*t63 + t64*t67 + t65*t66)) + m3 - s0*(-m0*s0 - m1*s0 - m2*s0)
+    ws[o_M + 1] = t81
+    ws[o_M + 2] = -s0*t83
+    ws[o_M + 3] = c0*t87
+    ws[o_M + 4] = c0*t88
+    ws[o_M + 6] = I0_8 + I3_8 + c1*(c2*t90 + h1x*t69 + p2x*t73 + t93) + p0x*(c0*t74 + s0*t80) - p0y*t81 + s1*(-s2*t90 + t92)
+    ws[o_M + 7] = t30*t83 + t68*t83 + t95
+    ws[o_M + 8] = p0x*s0*t87 - t75*t87
+    ws[o_M + 9] = p0x*s0*t88 - t75*t88
+    ws[o_M + 12] = arm0 + t95
+    ws[o_M + 13] = 0
+    ws[o_M + 14] = 0
+    ws[o_M + 18] = I1_4 + arm1 + p2x*t86 + t96
+    ws[o_M + 19] = t96
+    ws[o_M + 24] = I2_4 + arm2
+    ws[o_M + 5] = ws[o_M + 1]
+    ws[o_M + 10] = ws[o_M + 2]
+    ws[o_M + 15] = ws[o_M + 3]
+    ws[o_M + 20] = ws[o_M + 4]
+    ws[o_M + 11] = ws[o_M + 7]
+    ws[o_M + 16] = ws[o_M + 8]
+    ws[o_M + 21] = ws[o_M + 9]
+    ws[o_M + 17] = ws[o_M + 13]
+    ws[o_M + 22] = ws[o_M + 14]
+    ws[o_M + 23] = ws[o_M + 19]
+
+@njit(**INLINE)
+def mm_sparse_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_a: int, o_t: int) -> None:
+    """``M a + C v + G`` (row at o_t) of the ``mm_sparse`` structure at the angles at o_q, velocities at o_v and accelerations at o_a."""
+    p0x = tree[14]
+    p0y = tree[15]
+    p2x = tree[78]
+    m0 = tree[20]
+    m1 = tree[52]
+    m2 = tree[84]
+    m3 = tree[116]
+    h1x = tree[53]
+    h2x = tree[85]
+    I0_8 = tree[32]
+    I1_0 = tree[56]
+    I1_4 = tree[60]
+    I1_8 = tree[64]
+    I2_0 = tree[88]
+    I2_4 = tree[92]
+    I2_8 = tree[96]
+    I3_8 = tree[128]
+    arm0 = tree[134]
+    arm1 = tree[135]
+    arm2 = tree[136]
+    g = tree[3]
+    c0 = np.cos(ws[o_q + 0])
+    s0 = np.sin(ws[o_q + 0])
+    c1 = np.cos(ws[o_q + 1])
+    s1 = np.sin(ws[o_q + 1])
+    c2 = np.cos(ws[o_q + 2])
+    s2 = np.sin(ws[o_q + 2])
+    v0 = ws[o_v + 0]
+    v1 = ws[o_v + 1]
+    v2 = ws[o_v + 2]
+    v3 = ws[o_v + 3]
+    v4 = ws[o_v + 4]
+    a0 = ws[o_a + 0]
+    a1 = ws[o_a + 1]
+    a2 = ws[o_a + 2]
+    a3 = ws[o_a + 3]
+    a4 = ws[o_a + 4]
+    t0 = a1 + a2
+    t1 = v1 + v2
+    t2 = s1*t1
+    t3 = t2*v3
+    t4 = c1*t0 - t3
+    t5 = a0 - a1*p0y
+    t6 = s0*t5
+    t7 = p0x*v1
+    t8 = -p0y*v1 + v0
+    t9 = c0*t8 + s0*t7
+    t10 = t9*v2
+    t11 = a1*c0*p0x - t10 - t6
+    t12 = m0*t1
+    t13 = s1*t9
+    t14 = h1x*v3 - m1*t13
+    t15 = a1*p0x
+    t16 = c0*t15 + p2x*t4 - t10 - t6
+    t17 = c1*t1
+    t18 = s1*t0 + t17*v3
+    t19 = c2*t2 + s2*t17
+    t20 = c2*t4 - s2*t18 - t19*v4
+    t21 = c2*t17 - s2*t2
+    t22 = c1*t9
+    t23 = p2x*v3 - t13
+    t24 = c2*t22 + s2*t23
+    t25 = m2*t24
+    t26 = -v3 - v4
+    t27 = c2*t23 - s2*t22
+    t28 = -h2x*t26 + m2*t27
+    t29 = h2x*t20 + m2*t16 - t19*t28 + t21*t25
+    t30 = c1**2*m1*t1*t9 + h1x*t4 + m0*t11 + m1*t11 + t12*t9 - t14*t2 + t29
+    t31 = c0*t7 - s0*t8
+    t32 = c0*t5 + s0*t15 + t31*v2
+    t33 = t22*v3
+    t34 = s1*t32
+    t35 = c1*g - t33 - t34
+    t36 = m1*t31
+    t37 = h1x*t17 + t36
+    t38 = -a3 - a4
+    t39 = p2x*t17 + t31
+    t40 = m2*t39
+    t41 = h2x*t21 + t40
+    t42 = c1*t32 + g*s1 - t13*v3
+    t43 = a3*p2x + c1*g - t33 - t34
+    t44 = c2*t43 - s2*t42 - t24*v4
+    t45 = -h2x*t38 + m2*t44 + t19*t41 - t25*t26
+    t46 = m2*(c2*t42 + s2*t43 + t27*v4) - t21*t41 + t26*t28
+    t47 = c2*t45 + s2*t46
+    t48 = c1*(c2*t46 + m1*t42 - s2*t45 - t14*v3 - t17*t37) + m0*t32 - s1*(a3*h1x + m1*t33 + m1*t35 + t2*t37 + t47) - t12*t31
+    t49 = c0*t48 - s0*t30
+    t50 = -I1_4*v3 + h1x*s1*t9
+    t51 = I2_8*t21 + h2x*t39
+    t52 = I2_4*t26 - h2x*t27
+    t53 = I2_0*(c2*t18 + s2*t4 + t21*v4) - t21*t52 + t26*t51 - t27*t41 + t28*t39
+    t54 = I2_0*t19
+    t55 = I2_8*t20 + h2x*t16 + t19*t52 - t24*t40 + t24*t41 - t26*t54
+    t56 = I1_8*t17 + h1x*t31
+    t57 = I0_8*t0 + c1*(I1_0*t3 + I1_8*t4 + c2*t55 + h1x*t11 + p2x*t29 + s2*t53 + t2*t50 - t22*t36 + t22*t37) + s1*(I1_0*t18 + c2*t53 - s2*t55 + t13*t37 + t14*t31 - t17*t50 - t56*v3)
+    t58 = c1*s1
+    t59 = -I2_4*t38 + h2x*t44 - m2*t24*t27 + t19*t51 - t21*t54 + t24*t28
+    ws[o_t + 0] = a0*m3 + t49
+    ws[o_t + 1] = I3_8*a1 + p0x*(c0*t30 + s0*t48) - p0y*t49 + t57
+    ws[o_t + 2] = a2*arm0 + t57
+    ws[o_t + 3] = -I1_0*t1**2*t58 + I1_4*a3 + a3*arm1 + h1x*t35 + m1*t58*t9**2 + p2x*t47 + t14*t22 + t2*t56 + t59
+    ws[o_t + 4] = a4*arm2 + t59

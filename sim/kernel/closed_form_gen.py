@@ -15,6 +15,12 @@ carried out symbolically with cos/sin of each angle as symbols: the mass matrix 
 accelerations (no velocity, no gravity), the bias ``C v + G`` its response at zero acceleration. The
 products with the structural zeros vanish, common subexpressions are shared (``sympy.cse``), and the
 result is printed as straight-line numba code.
+
+Each structure comes in two variants: the full one, and a *sparse* one that also takes as exact zeros the
+entries that are zero in the nominal robot among the off-diagonal inertias, the first moments and the
+in-arm joint offsets (a third of the operations). The sparse one runs when the tree has those zeros (masses,
+lengths, centres of mass along the links, rod radii, mount, armatures and gravity may take any value); the
+full one otherwise.
 """
 
 from __future__ import annotations
@@ -162,9 +168,28 @@ def _angles(tree: _Tree) -> list[str]:
     return out
 
 
-def _generate_structure(name: str, packed: np.ndarray) -> str:
+def _sparse_zeros(tree: _Tree, packed: np.ndarray) -> dict[sp.Symbol, int]:
+    """The symbols taken as exact zeros by the sparse variant: those entries that are 0 in the nominal tree
+    among the off-diagonal inertias, the first moments and the placements of the links after the first."""
+    out = {}
+    for s, index in tree.loads:
+        name = str(s)
+        off_diagonal = name.startswith("I") and name[-1] not in "048"
+        link_offset = name.startswith("p") and name[1] != "0"
+        if packed[index] == 0.0 and (off_diagonal or link_offset or name.startswith("h")):
+            out[s] = index
+    return out
+
+
+def _generate_structure(name: str, packed: np.ndarray, sparse: bool) -> str:
     tree = _Tree(packed)
     nv = tree.nv
+    zeros_at = _sparse_zeros(tree, packed) if sparse else {}
+    fixed = {s: sp.S.Zero for s in zeros_at}
+    base_name = name
+    if sparse:
+        name += "_sparse"
+        tree.structure += [(index, 0.0) for index in zeros_at.values()]
     qd = sp.symbols(f"v0:{nv}")
     qdd = sp.symbols(f"a0:{nv}")
     zeros = [sp.S.Zero] * nv
@@ -176,7 +201,7 @@ def _generate_structure(name: str, packed: np.ndarray) -> str:
         unit = [sp.S.One if k == j else sp.S.Zero for k in range(nv)]
         mass_cols.append(tree.rnea(zeros, unit, sp.S.Zero))
     mass = [(f"ws[o_M + {i * nv + j}]", mass_cols[j][i]) for i in range(nv) for j in range(i, nv)]
-    outputs = [(f"ws[o_h + {i}]", e) for i, e in enumerate(bias)] + mass
+    outputs = [(t, e.xreplace(fixed)) for t, e in [(f"ws[o_h + {i}]", e) for i, e in enumerate(bias)] + mass]
     body = _emit_function(
         f"{name}_bias_and_mass", f"Bias ``C v + G`` (row at o_h) and mass matrix (block at o_M) of the ``{name}`` "
         "structure at the angles at o_q and velocities at o_v.",
@@ -190,10 +215,11 @@ def _generate_structure(name: str, packed: np.ndarray) -> str:
         f"{name}_inverse_dynamics", f"``M a + C v + G`` (row at o_t) of the ``{name}`` structure at the angles at o_q, "
         "velocities at o_v and accelerations at o_a.",
         "tree: np.ndarray, ws: np.ndarray, o_q: int, o_v: int, o_a: int, o_t: int", tree,
-        _angles(tree) + inputs_v + inputs_a, [(f"ws[o_t + {i}]", e) for i, e in enumerate(tau)])
+        _angles(tree) + inputs_v + inputs_a, [(f"ws[o_t + {i}]", e.xreplace(fixed)) for i, e in enumerate(tau)])
     checks = [f"tree[{k}] == {v!r}" for k, v in tree.structure]
+    what = "sizes, one chain, joint rotations and axes" + (", and the zeros of the sparse variant" if sparse else "")
     match = ["", "", "@njit(**INLINE)", f"def is_{name}(tree: np.ndarray) -> bool:",
-             f'    """True when ``tree`` has the ``{name}`` structure (sizes, one chain, joint rotations and axes)."""',
+             f'    """True when ``tree`` has the ``{base_name}`` structure ({what})."""',
              f"    if tree[0] != {float(tree.nb)!r} or tree[1] != {float(tree.nv)!r} or tree[2] != {float(tree.has_base)!r}:",
              "        return False"]
     for i in range(tree.nb):
@@ -220,7 +246,8 @@ def generate() -> str:
              "",
              "from sim.kernel.dynamics import INLINE"]
     for name, packed in _structures():
-        parts.append(_generate_structure(name, packed))
+        for sparse in (False, True):
+            parts.append(_generate_structure(name, packed, sparse))
     return "\n".join(parts) + "\n"
 
 

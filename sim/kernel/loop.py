@@ -29,7 +29,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim.kernel.closed_form import arm_bias_and_mass, arm_inverse_dynamics, is_arm, is_mm, mm_bias_and_mass, mm_inverse_dynamics
+from sim.kernel.closed_form import (
+    arm_bias_and_mass,
+    arm_inverse_dynamics,
+    arm_sparse_bias_and_mass,
+    arm_sparse_inverse_dynamics,
+    is_arm,
+    is_arm_sparse,
+    is_mm,
+    is_mm_sparse,
+    mm_bias_and_mass,
+    mm_inverse_dynamics,
+    mm_sparse_bias_and_mass,
+    mm_sparse_inverse_dynamics,
+)
 from sim.kernel.dynamics import (
     BODY,
     G_A,
@@ -151,16 +164,26 @@ def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.nda
 
 
 @njit(**INLINE)
-def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
-                      nv: int, has_base: int) -> None:
-    """:func:`_ctp_model_n` with the closed-form inverse dynamics of :mod:`sim.kernel.closed_form`."""
-    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
-    o_gen = ws_layout(nb, nv)[7]
+def _closed_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, nv: int, has_base: int, sparse: bool) -> None:
+    """Row G_TAU = M a + C v + G from rows G_Q, G_V, G_A by the closed form (``has_base``, ``sparse``: which)."""
+    o_gen = ws_layout(3, nv)[7]
     o_q, o_v, o_a, o_t = o_gen + G_Q * nv, o_gen + G_V * nv, o_gen + G_A * nv, o_gen + G_TAU * nv
-    if has_base == 1:
+    if has_base == 1 and sparse:
+        mm_sparse_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    elif has_base == 1:
         mm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    elif sparse:
+        arm_sparse_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
     else:
         arm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+
+
+@njit(**INLINE)
+def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                      nv: int, has_base: int, sparse: bool) -> None:
+    """:func:`_ctp_model_n` with the closed-form inverse dynamics of :mod:`sim.kernel.closed_form`."""
+    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+    _closed_inverse_dynamics(tree, ws, nv, has_base, sparse)
     _ctp_outputs(tree, ws, off, n, sig, nb, nv)
 
 
@@ -170,11 +193,17 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
 
     Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`), other trees of the
     sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
+    if is_mm_sparse(tree):
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+        return
     if is_mm(tree):
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, False)
+        return
+    if is_arm_sparse(tree):
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
         return
     if is_arm(tree):
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, False)
         return
     shape = shape_of(tree)
     if shape == 2:
@@ -253,10 +282,9 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
-    if is_mm(tree) and _closed_form_applies(tree, ws, 3, 5):
-        return _plant_rate_closed(tree, ws, 3, 5, 1)
-    if is_arm(tree) and _closed_form_applies(tree, ws, 3, 3):
-        return _plant_rate_closed(tree, ws, 3, 3, 0)
+    closed = _closed_form_kind(tree, ws)
+    if closed > 0:
+        return _plant_rate_closed_kind(tree, ws, closed)
     shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
     if shape == 2:
         return _plant_rate_n(tree, ws, 3, 5, 1, True)
@@ -283,17 +311,29 @@ def _closed_form_applies(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> 
 
 @njit(**INNER)
 def _closed_form_kind(tree: np.ndarray, ws: np.ndarray) -> int:
-    """1: the arm's closed form applies to this plant tree (with no external wrench), 2: the mobile
-    manipulator's, 0: neither (the general code)."""
+    """Which closed form applies to this plant tree with the external wrenches now in ``ws``: 1 the arm's,
+    2 the mobile manipulator's, 3 and 4 their sparse variants, 0 none (the general code)."""
     if is_arm(tree) and _closed_form_applies(tree, ws, 3, 3):
-        return 1
+        return 3 if is_arm_sparse(tree) else 1
     if is_mm(tree) and _closed_form_applies(tree, ws, 3, 5):
-        return 2
+        return 4 if is_mm_sparse(tree) else 2
     return 0
 
 
 @njit(**INLINE)
-def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
+def _plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bool:
+    """:func:`_plant_rate_closed` for a kind of :func:`_closed_form_kind` (> 0)."""
+    if closed == 1:
+        return _plant_rate_closed(tree, ws, 3, 3, 0, False)
+    if closed == 2:
+        return _plant_rate_closed(tree, ws, 3, 5, 1, False)
+    if closed == 3:
+        return _plant_rate_closed(tree, ws, 3, 3, 0, True)
+    return _plant_rate_closed(tree, ws, 3, 5, 1, True)
+
+
+@njit(**INLINE)
+def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, sparse: bool) -> bool:
     """:func:`plant_rate` by the closed form of :mod:`sim.kernel.closed_form` (same layout, same results to
     round-off)."""
     _, _, _, _, _, o_M, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
@@ -306,8 +346,12 @@ def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_b
     for i in range(nv):
         ws[o_v + i] = ws[o_y + nv + i]
     o_h = o_gen + G_TAU * nv
-    if has_base == 1:
+    if has_base == 1 and sparse:
+        mm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    elif has_base == 1:
         mm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    elif sparse:
+        arm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
     else:
         arm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
     o_td = o_gen + G_TD * nv
@@ -509,10 +553,8 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                 if n_dist > 0:  # pulses switch at sample times only: never past this period's end
                     plant_disturbances(plant, wsp, dist, min(ts + c * h, t_left))
                     ok &= plant_rate(plant, wsp)
-                elif closed == 1:  # no disturbance: the fext block stays zero, the closed form applies
-                    ok &= _plant_rate_closed(plant, wsp, 3, 3, 0)
-                elif closed == 2:
-                    ok &= _plant_rate_closed(plant, wsp, 3, 5, 1)
+                elif closed > 0:  # no disturbance: the fext block stays zero, the closed form applies
+                    ok &= _plant_rate_closed_kind(plant, wsp, closed)
                 else:
                     ok &= plant_rate(plant, wsp)
                 for i in range(ny):
@@ -740,8 +782,8 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
 
 @njit(cache=True)
 def closed_form_rate(tree: np.ndarray, ws: np.ndarray, y: np.ndarray, u: np.ndarray, dy: np.ndarray) -> int:
-    """Plant state rate ``dy`` for state ``y`` and applied generalized forces ``u`` (for tests); returns 1 when
-    the closed form ran, 0 when the tree took the general code, -1 when M is not SPD."""
+    """Plant state rate ``dy`` for state ``y`` and applied generalized forces ``u`` (for tests); returns the
+    closed form that ran (:func:`_closed_form_kind`; 0: the general code), -1 when M is not SPD."""
     nb, nv = int(tree[H_NB]), int(tree[H_NV])
     _, _, _, o_fext, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
     for i in range(6 * (nb + 1)):
@@ -751,7 +793,7 @@ def closed_form_rate(tree: np.ndarray, ws: np.ndarray, y: np.ndarray, u: np.ndar
         ws[o_gen + G_TD * nv + i] = 0.0
     for i in range(y.shape[0]):
         ws[o_y + i] = y[i]
-    used = 1 if (is_arm(tree) or is_mm(tree)) and _closed_form_applies(tree, ws, nb, nv) else 0
+    used = _closed_form_kind(tree, ws)
     ok = plant_rate(tree, ws)
     for i in range(dy.shape[0]):
         dy[i] = ws[o_dy + i]
@@ -770,10 +812,14 @@ def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.nda
     for i in range(nv):
         ws[o_v + i] = v[i]
         ws[o_a + i] = a[i]
-    if is_mm(tree):
-        mm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    if is_mm_sparse(tree):
+        _closed_inverse_dynamics(tree, ws, 5, 1, True)
+    elif is_mm(tree):
+        _closed_inverse_dynamics(tree, ws, 5, 1, False)
+    elif is_arm_sparse(tree):
+        _closed_inverse_dynamics(tree, ws, 3, 0, True)
     elif is_arm(tree):
-        arm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+        _closed_inverse_dynamics(tree, ws, 3, 0, False)
     else:
         return False
     for i in range(nv):

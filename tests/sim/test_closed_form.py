@@ -68,13 +68,23 @@ def test_closed_form_matches_pinocchio(name: str, robot: int) -> None:
         v = rng.uniform(-3.0, 3.0, nv)
         a = rng.uniform(-10.0, 10.0, nv)
         u = rng.uniform(-5.0, 5.0, len(model.actuator_names))
-        used, dy = _rate(tree.packed, nb, nv, model.has_base, q_kernel, v, tree.input_matrix @ u)
-        assert used == 1, "the closed form did not run on this robot's tree"
-        _close(dy[nv : 2 * nv], model.forward_dynamics(q_model, v, u), TOL, f"{name} forward dynamics")
-        _close(dy[:nv], v, 0.0, "position rate")
-        tau = np.zeros(nv)
-        assert closed_form_inverse_dynamics(tree.packed, workspace(nb, nv), q_arm, v, a, tau)
-        _close(tau, model.inverse_dynamics(q_model, v, a) - model.friction(v), TOL, f"{name} inverse dynamics")
+        for packed, kinds in ((tree.packed, (3, 4)), (_full(tree.packed), (1, 2))):  # sparse and full variants
+            used, dy = _rate(packed, nb, nv, model.has_base, q_kernel, v, tree.input_matrix @ u)
+            assert used in kinds, f"closed form {used} ran on this robot's tree, not one of {kinds}"
+            _close(dy[nv : 2 * nv], model.forward_dynamics(q_model, v, u), TOL, f"{name} forward dynamics ({used})")
+            _close(dy[:nv], v, 0.0, "position rate")
+            tau = np.zeros(nv)
+            assert closed_form_inverse_dynamics(packed, workspace(nb, nv), q_arm, v, a, tau)
+            _close(tau, model.inverse_dynamics(q_model, v, a) - model.friction(v), TOL,
+                   f"{name} inverse dynamics ({used})")
+
+
+def _full(packed: np.ndarray) -> np.ndarray:
+    """The same tree with one zero off-diagonal inertia marked off by 1e-300: the full closed form runs."""
+    out = packed.copy()
+    assert out[HEADER + B_INERTIA + 1] == 0.0
+    out[HEADER + B_INERTIA + 1] = 1e-300
+    return out
 
 
 def _general(packed: np.ndarray) -> np.ndarray:
@@ -90,27 +100,35 @@ def test_closed_form_matches_general_kernel_for_any_inertias(name: str) -> None:
     rng = np.random.default_rng(11 + len(name))
     tree = compile_tree(LOADERS[name]())
     nb, nv = tree.nb, tree.nv
-    for _ in range(20):
+    for k in range(20):
         packed = tree.packed.copy()
+        sparse = k % 2 == 1  # keep the nominal zeros (the sparse variant) or fill every entry (the full one)
         for i in range(nb + (1 if tree.has_base else 0)):
             b = HEADER + BODY * i
             m = rng.uniform(0.2, 5.0)
             c = rng.uniform(-0.2, 0.2, 3)
             A = rng.normal(size=(3, 3))
             I_com = 0.01 * (A @ A.T + 0.1 * np.eye(3))
+            if sparse:
+                c = np.where(tree.packed[b + B_MOMENT : b + B_MOMENT + 3] != 0.0, c, 0.0)
+                I_com = np.diag(np.diag(I_com))
             I_o = I_com + m * (c @ c * np.eye(3) - np.outer(c, c))
             packed[b + B_MASS] = m
             packed[b + B_MOMENT : b + B_MOMENT + 3] = m * c
             packed[b + B_INERTIA : b + B_INERTIA + 9] = I_o.ravel()
             if i < nb:
-                packed[b + B_TRANS : b + B_TRANS + 3] = rng.uniform(-0.3, 0.3, 3)
+                p = rng.uniform(-0.3, 0.3, 3)
+                if sparse and i > 0:
+                    p = np.where(tree.packed[b + B_TRANS : b + B_TRANS + 3] != 0.0, p, 0.0)
+                packed[b + B_TRANS : b + B_TRANS + 3] = p
         q = np.concatenate(([0.0, rng.uniform(-np.pi, np.pi)], rng.uniform(-np.pi, np.pi, nb)))[-nv:]
         v = rng.uniform(-3.0, 3.0, nv)
         a = rng.uniform(-10.0, 10.0, nv)
         u = rng.uniform(-5.0, 5.0, nv)
         used, dy = _rate(packed, nb, nv, tree.has_base, q, v, u)
         used_general, dy_general = _rate(_general(packed), nb, nv, tree.has_base, q, v, u)
-        assert (used, used_general) == (1, 0)
+        assert used_general == 0
+        assert used in ((3, 4) if sparse else (1, 2)), f"closed form {used} ran"
         _close(dy, dy_general, 1e-12, f"{name} rate")
         tau = np.zeros(nv)
         assert closed_form_inverse_dynamics(packed, workspace(nb, nv), q[-nb:], v, a, tau)
