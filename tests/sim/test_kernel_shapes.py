@@ -1,4 +1,7 @@
-"""The kernel's code compiled for the lab's tree sizes (``SHAPES``) computes what the general code does, bit for bit."""
+"""The kernel's code compiled for the lab's tree sizes (``SHAPES``) computes what the general code does, bit for bit.
+
+(The plant rate takes the closed form of :mod:`sim.kernel.closed_form` first where one applies, equal to round-off:
+``tests/sim/test_closed_form.py``; here the sized bodies are called as :func:`plant_rate` calls them otherwise.)"""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from numba import njit
 
 from sim.build import model_and_tree
 from sim.kernel.dynamics import G_U, SHAPES, shape_of, workspace, ws_layout
-from sim.kernel.loop import _plant_rate_n, plant_rate
+from sim.kernel.loop import _plant_rate_n
 
 
 @njit(cache=False)
@@ -19,7 +22,13 @@ def _general_rate(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: 
 
 @njit(cache=False)
 def _rate(tree: np.ndarray, ws: np.ndarray) -> bool:
-    return plant_rate(tree, ws)
+    """The plant rate through the code compiled for the tree's sizes (literal sizes, known chain)."""
+    shape = shape_of(tree)
+    if shape == 2:
+        return _plant_rate_n(tree, ws, 3, 5, 1, True)
+    if shape == 1:
+        return _plant_rate_n(tree, ws, 3, 3, 0, True)
+    return _plant_rate_n(tree, ws, 0, 2, 1, True)
 
 
 @njit(cache=False)
