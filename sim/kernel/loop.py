@@ -87,11 +87,27 @@ base linear velocity quantum (m/s), base angular velocity quantum (rad/s)."""
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 
 # packed controller vector: header, then Kp (nv), Kd (nv), u_open (nu), u_max (nu), B (nv x nu), Binv (nu x nv)
-C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU = range(7)
+C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU, C_MODELS = range(8)
+"""``C_MODELS``: the closed forms of the controller's model trees, ``kind1 + 8 kind2`` (:func:`_model_kind`)."""
 C_HEADER = 8
 # rows of the signal matrix (each max(nv, nu) wide)
 S_R, S_RD, S_RDD, S_PM, S_VM, S_TAU, S_U, S_UC = range(8)
 S_ROWS = 8
+
+
+@njit(**INNER)
+def _model_kind(tree: np.ndarray) -> int:
+    """The closed form of :mod:`sim.kernel.closed_form` a controller model tree has: 1 the arm's, 2 the mobile
+    manipulator's, 3 and 4 their sparse variants, 0 none (the general code)."""
+    if is_mm_sparse(tree):
+        return 4
+    if is_mm(tree):
+        return 2
+    if is_arm_sparse(tree):
+        return 3
+    if is_arm(tree):
+        return 1
+    return 0
 
 
 @njit(**INNER)
@@ -101,6 +117,7 @@ def pack_controller(ctrl: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     nv, nu = B.shape[0], B.shape[1]
     cfg = np.zeros(C_HEADER + 2 * nv + 2 * nu + 2 * nv * nu)
     cfg[C_KIND], cfg[C_OFF1], cfg[C_N1], cfg[C_OFF2], cfg[C_N2], cfg[C_NV], cfg[C_NU] = kind, off1, n1, off2, n2, nv, nu
+    cfg[C_MODELS] = _model_kind(tree1) + 8 * _model_kind(tree2)
     o = C_HEADER
     for i in range(nv):
         cfg[o + i] = Kp[i]
@@ -188,21 +205,22 @@ def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: n
 
 
 @njit(**INNER)
-def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray,
+               closed: int) -> None:
     """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
 
-    Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`), other trees of the
-    sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
-    if is_mm_sparse(tree):
+    Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`; ``closed``, from
+    :func:`_model_kind`), other trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
+    if closed == 4:
         _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
         return
-    if is_mm(tree):
+    if closed == 2:
         _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, False)
         return
-    if is_arm_sparse(tree):
+    if closed == 3:
         _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
         return
-    if is_arm(tree):
+    if closed == 1:
         _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, False)
         return
     shape = shape_of(tree)
@@ -240,10 +258,11 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         for i in range(nv):
             sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
     elif kind == CTRL_CTP:
-        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig)
+        models = int(cfg[C_MODELS])
+        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig, models % 8)
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
-            _ctp_model(tree2, ws2, off2, n2, cfg, sig)
+            _ctp_model(tree2, ws2, off2, n2, cfg, sig, models // 8)
     for i in range(nu):
         s = cfg[o_open + i]
         for j in range(nv):
