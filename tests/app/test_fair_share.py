@@ -107,7 +107,8 @@ def test_the_stiff_adaptive_run_ends_over_budget_with_its_partial_trace() -> Non
 def test_a_short_run_over_a_tiny_budget_keeps_what_it_simulated() -> None:
     scenario = Scenario.model_validate({**SHORT_ARM, "timing": {"duration": 5.0, "rate_hz": 1000.0}})
     with pytest.raises(RunOverBudgetError) as caught:
-        run_headless(scenario, deadline=Deadline(1.0, clock=FakeClock(step=0.3), project_after_s=100.0))
+        # every reading moves the clock past the limit: the first chunk's check trips, however fast the kernel
+        run_headless(scenario, deadline=Deadline(1.0, clock=FakeClock(step=1.1), project_after_s=100.0))
     trace = caught.value.trace
     assert 1 < trace.t.size < scenario.timing.n_steps + 1
     assert trace.t[-1] == pytest.approx((trace.t.size - 1) * scenario.timing.dt)  # a contiguous prefix of the run
