@@ -29,6 +29,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim.kernel.closed_form import (
+    arm_bias_and_mass,
+    arm_inverse_dynamics,
+    arm_sparse_bias_and_mass,
+    arm_sparse_inverse_dynamics,
+    is_arm,
+    is_arm_sparse,
+    is_mm,
+    is_mm_sparse,
+    mm_bias_and_mass,
+    mm_inverse_dynamics,
+    mm_sparse_bias_and_mass,
+    mm_sparse_inverse_dynamics,
+)
 from sim.kernel.dynamics import (
     BODY,
     G_A,
@@ -48,6 +62,7 @@ from sim.kernel.dynamics import (
     held_accelerations_n,
     kinematics,
     kinematics_n,
+    ldlt_solve_n,
     rnea_n,
     set_angles,
     shape_of,
@@ -72,11 +87,27 @@ base linear velocity quantum (m/s), base angular velocity quantum (rad/s)."""
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 
 # packed controller vector: header, then Kp (nv), Kd (nv), u_open (nu), u_max (nu), B (nv x nu), Binv (nu x nv)
-C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU = range(7)
+C_KIND, C_OFF1, C_N1, C_OFF2, C_N2, C_NV, C_NU, C_MODELS = range(8)
+"""``C_MODELS``: the closed forms of the controller's model trees, ``kind1 + 8 kind2`` (:func:`_model_kind`)."""
 C_HEADER = 8
 # rows of the signal matrix (each max(nv, nu) wide)
 S_R, S_RD, S_RDD, S_PM, S_VM, S_TAU, S_U, S_UC = range(8)
 S_ROWS = 8
+
+
+@njit(**INNER)
+def _model_kind(tree: np.ndarray) -> int:
+    """The closed form of :mod:`sim.kernel.closed_form` a controller model tree has: 1 the arm's, 2 the mobile
+    manipulator's, 3 and 4 their sparse variants, 0 none (the general code)."""
+    if is_mm_sparse(tree):
+        return 4
+    if is_mm(tree):
+        return 2
+    if is_arm_sparse(tree):
+        return 3
+    if is_arm(tree):
+        return 1
+    return 0
 
 
 @njit(**INNER)
@@ -86,6 +117,7 @@ def pack_controller(ctrl: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     nv, nu = B.shape[0], B.shape[1]
     cfg = np.zeros(C_HEADER + 2 * nv + 2 * nu + 2 * nv * nu)
     cfg[C_KIND], cfg[C_OFF1], cfg[C_N1], cfg[C_OFF2], cfg[C_N2], cfg[C_NV], cfg[C_NU] = kind, off1, n1, off2, n2, nv, nu
+    cfg[C_MODELS] = _model_kind(tree1) + 8 * _model_kind(tree2)
     o = C_HEADER
     for i in range(nv):
         cfg[o + i] = Kp[i]
@@ -148,11 +180,49 @@ def _ctp_model_n(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.nda
     _ctp_outputs(tree, ws, off, n, sig, nb, nv)
 
 
+@njit(**INLINE)
+def _closed_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, nv: int, has_base: int, sparse: bool) -> None:
+    """Row G_TAU = M a + C v + G from rows G_Q, G_V, G_A by the closed form (``has_base``, ``sparse``: which)."""
+    o_gen = ws_layout(3, nv)[7]
+    o_q, o_v, o_a, o_t = o_gen + G_Q * nv, o_gen + G_V * nv, o_gen + G_A * nv, o_gen + G_TAU * nv
+    if has_base == 1 and sparse:
+        mm_sparse_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    elif has_base == 1:
+        mm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    elif sparse:
+        arm_sparse_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+    else:
+        arm_inverse_dynamics(tree, ws, o_q, o_v, o_a, o_t)
+
+
+@njit(**INLINE)
+def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray, nb: int,
+                      nv: int, has_base: int, sparse: bool) -> None:
+    """:func:`_ctp_model_n` with the closed-form inverse dynamics of :mod:`sim.kernel.closed_form`."""
+    _ctp_inputs(tree, ws, off, n, cfg, sig, nb, nv, has_base)
+    _closed_inverse_dynamics(tree, ws, nv, has_base, sparse)
+    _ctp_outputs(tree, ws, off, n, sig, nb, nv)
+
+
 @njit(**INNER)
-def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray) -> None:
+def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray,
+               closed: int) -> None:
     """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
 
-    Trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` run code compiled for them."""
+    Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`; ``closed``, from
+    :func:`_model_kind`), other trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
+    if closed == 4:
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+        return
+    if closed == 2:
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, False)
+        return
+    if closed == 3:
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
+        return
+    if closed == 1:
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, False)
+        return
     shape = shape_of(tree)
     if shape == 2:
         _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
@@ -188,10 +258,11 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         for i in range(nv):
             sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
     elif kind == CTRL_CTP:
-        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig)
+        models = int(cfg[C_MODELS])
+        _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig, models % 8)
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
-            _ctp_model(tree2, ws2, off2, n2, cfg, sig)
+            _ctp_model(tree2, ws2, off2, n2, cfg, sig, models // 8)
     for i in range(nu):
         s = cfg[o_open + i]
         for j in range(nv):
@@ -230,6 +301,9 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     nb, nv, has_base = int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE])
     if has_base == 2:  # skid-steer base with lateral slip
         return slip_plant_rate(tree, ws)
+    closed = _closed_form_kind(tree, ws)
+    if closed > 0:
+        return _plant_rate_closed_kind(tree, ws, closed)
     shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
     if shape == 2:
         return _plant_rate_n(tree, ws, 3, 5, 1, True)
@@ -238,6 +312,81 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     if shape == 3:
         return _plant_rate_n(tree, ws, 0, 2, 1, True)
     return _plant_rate_n(tree, ws, nb, nv, has_base, False)
+
+
+@njit(**INLINE)
+def _closed_form_applies(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> bool:
+    """No held axis and no external wrench (the closed form has neither)."""
+    o_lock = HEADER + BODY * (nb + 1) + 2 * nv
+    for i in range(nv):
+        if tree[o_lock + i] > 0.5:
+            return False
+    o_fext = ws_layout(nb, nv)[3]
+    for i in range(6 * (nb + 1)):
+        if ws[o_fext + i] != 0.0:
+            return False
+    return True
+
+
+@njit(**INNER)
+def _closed_form_kind(tree: np.ndarray, ws: np.ndarray) -> int:
+    """Which closed form applies to this plant tree with the external wrenches now in ``ws``: 1 the arm's,
+    2 the mobile manipulator's, 3 and 4 their sparse variants, 0 none (the general code)."""
+    if is_arm(tree) and _closed_form_applies(tree, ws, 3, 3):
+        return 3 if is_arm_sparse(tree) else 1
+    if is_mm(tree) and _closed_form_applies(tree, ws, 3, 5):
+        return 4 if is_mm_sparse(tree) else 2
+    return 0
+
+
+@njit(**INLINE)
+def _plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bool:
+    """:func:`_plant_rate_closed` for a kind of :func:`_closed_form_kind` (> 0)."""
+    if closed == 1:
+        return _plant_rate_closed(tree, ws, 3, 3, 0, False)
+    if closed == 2:
+        return _plant_rate_closed(tree, ws, 3, 5, 1, False)
+    if closed == 3:
+        return _plant_rate_closed(tree, ws, 3, 3, 0, True)
+    return _plant_rate_closed(tree, ws, 3, 5, 1, True)
+
+
+@njit(**INLINE)
+def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, sparse: bool) -> bool:
+    """:func:`plant_rate` by the closed form of :mod:`sim.kernel.closed_form` (same layout, same results to
+    round-off)."""
+    _, _, _, _, _, o_M, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    o_fric = HEADER + BODY * (nb + 1) + nv
+    off = 2 if has_base == 1 else 0
+    o_q = o_gen + G_Q * nv
+    o_v = o_gen + G_V * nv
+    for i in range(nb):
+        ws[o_q + i] = ws[o_y + off + i]
+    for i in range(nv):
+        ws[o_v + i] = ws[o_y + nv + i]
+    o_h = o_gen + G_TAU * nv
+    if has_base == 1 and sparse:
+        mm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    elif has_base == 1:
+        mm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    elif sparse:
+        arm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    else:
+        arm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
+    o_td = o_gen + G_TD * nv
+    o_rhs = o_gen + G_RHS * nv
+    o_u = o_gen + G_U * nv
+    for i in range(nv):
+        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+    ok = ldlt_solve_n(ws, nb, nv)
+    o_x = o_gen + G_X * nv
+    for i in range(nv):
+        ws[o_dy + i] = ws[o_v + i]
+        ws[o_dy + nv + i] = ws[o_x + i]
+    if has_base == 1:
+        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
+        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
+    return ok
 
 
 @njit(**INLINE)
@@ -401,6 +550,7 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     n_dist = dist.shape[0]
     h = dt / n_sub
     has_base = int(plant[H_HAS_BASE])
+    closed = _closed_form_kind(plant, wsp)
     for k in range(n_steps + 1):
         t = (k0 + k) * dt
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
@@ -421,7 +571,11 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                     wsp[o_y + i] = y[i] if stage == 0 else y[i] + c * h * kk[(stage - 1) * ny + i]
                 if n_dist > 0:  # pulses switch at sample times only: never past this period's end
                     plant_disturbances(plant, wsp, dist, min(ts + c * h, t_left))
-                ok &= plant_rate(plant, wsp)
+                    ok &= plant_rate(plant, wsp)
+                elif closed > 0:  # no disturbance: the fext block stays zero, the closed form applies
+                    ok &= _plant_rate_closed_kind(plant, wsp, closed)
+                else:
+                    ok &= plant_rate(plant, wsp)
                 for i in range(ny):
                     kk[stage * ny + i] = wsp[o_dy + i]
             for i in range(ny):
@@ -643,3 +797,50 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
                 return STATUS_DIVERGED, t, k + 1
     _finish(stats, h_prop, accepted, rejected)
     return STATUS_OK, 0.0, n_steps + 1
+
+
+@njit(cache=True)
+def closed_form_rate(tree: np.ndarray, ws: np.ndarray, y: np.ndarray, u: np.ndarray, dy: np.ndarray) -> int:
+    """Plant state rate ``dy`` for state ``y`` and applied generalized forces ``u`` (for tests); returns the
+    closed form that ran (:func:`_closed_form_kind`; 0: the general code), -1 when M is not SPD."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    _, _, _, o_fext, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    for i in range(6 * (nb + 1)):
+        ws[o_fext + i] = 0.0
+    for i in range(nv):
+        ws[o_gen + G_U * nv + i] = u[i]
+        ws[o_gen + G_TD * nv + i] = 0.0
+    for i in range(y.shape[0]):
+        ws[o_y + i] = y[i]
+    used = _closed_form_kind(tree, ws)
+    ok = plant_rate(tree, ws)
+    for i in range(dy.shape[0]):
+        dy[i] = ws[o_dy + i]
+    return used if ok else -1
+
+
+@njit(cache=True)
+def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.ndarray, v: np.ndarray,
+                                 a: np.ndarray, tau: np.ndarray) -> bool:
+    """``tau = M a + C v + G`` by the CTP's closed form (for tests); False when the tree has no closed form."""
+    nb, nv = int(tree[H_NB]), int(tree[H_NV])
+    o_gen = ws_layout(nb, nv)[7]
+    o_q, o_v, o_a, o_t = o_gen + G_Q * nv, o_gen + G_V * nv, o_gen + G_A * nv, o_gen + G_TAU * nv
+    for i in range(nb):
+        ws[o_q + i] = q_arm[i]
+    for i in range(nv):
+        ws[o_v + i] = v[i]
+        ws[o_a + i] = a[i]
+    if is_mm_sparse(tree):
+        _closed_inverse_dynamics(tree, ws, 5, 1, True)
+    elif is_mm(tree):
+        _closed_inverse_dynamics(tree, ws, 5, 1, False)
+    elif is_arm_sparse(tree):
+        _closed_inverse_dynamics(tree, ws, 3, 0, True)
+    elif is_arm(tree):
+        _closed_inverse_dynamics(tree, ws, 3, 0, False)
+    else:
+        return False
+    for i in range(nv):
+        tau[i] = ws[o_t + i]
+    return True
