@@ -42,6 +42,8 @@ class StepSetup(_Strict):
     gains: dict[str, Gains] = Field(default_factory=dict)
     reference: dict[str, ReferenceSpec] = Field(default_factory=dict)
     sensor: SensorSpec | None = None
+    robot_torque_limits: bool | None = Field(
+        default=None, description="saturate every actuator at the robot's own peak torque (params file) or not")
 
     @model_validator(mode="after")
     def _known(self) -> StepSetup:
@@ -266,6 +268,10 @@ def apply_setup(session: Any, setup: StepSetup) -> None:
             session.set_reference(axis, spec)
     if setup.sensor is not None:
         session.set_sensor(setup.sensor)
+    if setup.robot_torque_limits is not None:
+        sc = session.scenario
+        limited = sc.controller.model_copy(update={"robot_torque_limits": setup.robot_torque_limits})
+        session.load(sc.model_copy(update={"controller": limited}))
 
 
 def _class_from_rows(rows: list[tuple[str, str]]) -> dict[str, Any]:

@@ -220,7 +220,7 @@ def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, sessi
     click(gui.run_buttons, "Run")
     assert session.status == "ready"
     set_class_state(book, frozen=False, lab="pd-vs-ctp")
-    wait_for(lambda: not gui.frozen and "Step 1 of 2" in gui.lab_panel.text.content, timeout=15.0,
+    wait_for(lambda: not gui.frozen and "Step 1 of 3" in gui.lab_panel.text.content, timeout=15.0,
              what="unfrozen, lab opened")
     assert gui.lab_panel.lab.name == "pd-vs-ctp"
     gui.gain_numbers["shoulder"]["kp"].value = 999.0
