@@ -120,5 +120,6 @@ class LabPanel:
         self.progress.value = 100.0 * len(self.passed) / len(lab.steps)
         done = " ✅" if self.step in self.passed else ""
         change = f"  \n**You change:** {step.change}" if step.change else ""
+        complete = f"  \n**Lab complete: all {len(lab.steps)} steps passed.**" if len(self.passed) == len(lab.steps) else ""
         self.text.content = (f"**Step {self.step} of {len(lab.steps)} · {step.title}**{done}  \n{step.text}{change}  \n"
-                             f"*Passed {len(self.passed)} of {len(lab.steps)} steps.*")
+                             f"*Passed {len(self.passed)} of {len(lab.steps)} steps.*{complete}")

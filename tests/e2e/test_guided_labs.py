@@ -1,0 +1,117 @@
+"""The console's "Lab (guided)" folder in a real browser (Playwright, Debian's headless Chromium): every step of
+the four shipped labs worked through on a fresh server as a student would.
+
+Chromium opens each lab from the dropdown, shows each step's text, and its "Load this step" and "Check my result"
+buttons are clicked; the page must then say the step passed and the progress count must advance, and the run
+store must hold the finished steps under the tab's session. Two parts are driven on the tab's session in the
+server instead of through the page, to keep the file short on a small machine: the step's "change" (the gains
+or the CTP model scale the step names, set as the Gains and "Model error and actuator limits" folders set them)
+and the run to its end (``advance_now``, the simulated seconds at once, as the other browser tests run checks).
+Lab 2's heat map is ``mmlab tune`` outside the console; its step is run at the valley's gains it names.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import viser
+
+from app.console.tabs import attach_console
+from app.lab.labs import LabBook, shipped_labs
+from app.lab.session import SessionManager
+from app.lab.store import RunStore
+from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll
+
+pytestmark = pytest.mark.slow
+
+LABS = shipped_labs()
+
+
+def _change(session: Any, lab: str, step: int) -> None:
+    """The step's "change" as its text names it (none for the others)."""
+    if (lab, step) == ("tune-pd-by-itae", 2):
+        session.set_gains({"shoulder": {"kp": 1000.0, "kd": 30.0}})
+    elif (lab, step) == ("pd-vs-ctp", 3):
+        elbow = session.scenario.controller.gains["elbow"]
+        assert elbow.kd == 2.0  # the step starts from the lightly damped elbow
+        session.set_gains({"elbow": {"kp": elbow.kp, "kd": 14.0}})
+    elif (lab, step) == ("model-error-and-wholebody", 2):
+        sc = session.scenario
+        session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update={"model_scale": 1.2})}))
+    else:
+        return
+    session.reset()
+
+
+def _run_to_end(session: Any) -> None:
+    with session.lock:
+        session.advance_now(max(0.0, session.scenario.timing.duration - session.t) + 0.01)
+    _poll(lambda: session.snapshot()["status"] in ("finished", "diverged"), 60.0, "the run to end")
+    assert session.snapshot()["status"] == "finished"
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[tuple[int, SessionManager]]:
+    manager = SessionManager(RunStore(tmp_path / "runs.db"))
+    manager.start()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    console = attach_console(server, manager)
+    yield server.get_port(), manager
+    console.stop()
+    server.stop()
+    manager.stop()
+
+
+def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) -> None:
+    sync_playwright = _playwright()
+    port, manager = lab
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 1400})
+            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
+            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
+                                   timeout=30_000)
+            session = _poll(lambda: next(iter(manager.list()), None), 180.0, "the tab's session")
+            folder = page.get_by_text("Lab (guided)", exact=True)
+            folder.wait_for(timeout=120_000)
+            folder.click()
+            for name, lab_def in LABS.items():
+                n = len(lab_def.steps)
+                page.get_by_role("textbox", name="Lab", exact=True).click()
+                page.get_by_role("option", name=lab_def.title, exact=True).click()
+                for i, step in enumerate(lab_def.steps, start=1):
+                    heading = f"Step {i} of {n} · {step.title}"
+                    page.get_by_text(heading).wait_for(timeout=60_000)
+                    assert f"Passed {i - 1} of {n} steps." in page.inner_text("body")
+                    page.get_by_role("button", name="Load this step").click()
+                    if step.setup.test is not None:
+                        _poll(lambda t=step.setup.test: session.snapshot()["test"] == t, 60.0, "the check to load")
+                    elif step.setup.controller is not None:
+                        _poll(lambda c=step.setup.controller: session.scenario.controller.kind == c, 60.0,
+                              "the step's controller")
+                    elif step.setup.sensor is not None:
+                        _poll(lambda s=step.setup.sensor: session.scenario.sensor == s, 60.0, "the step's sensor")
+                    else:  # nothing to apply: the page says the step is loaded
+                        page.get_by_text(f"Step {i} loaded").first.wait_for(timeout=60_000)
+                    _change(session, name, i)
+                    _run_to_end(session)
+                    page.get_by_role("button", name="Check my result").click()
+                    page.wait_for_function(
+                        f"() => document.body.innerText.includes('Passed {i} of {n} steps.')", timeout=60_000)
+                    text = page.inner_text("body")
+                    assert "Step passed" in text, text[-1500:]
+                    if i < n:
+                        assert f"Step {i + 1} of {n} · {lab_def.steps[i].title}" in text
+                assert re.search(rf"Lab complete: all {n} steps passed", page.inner_text("body"))
+            store_path = manager.store.path
+        finally:
+            browser.close()
+    done = LabBook(store_path).finished_steps(session.id)
+    assert sorted((r["lab"], r["step"]) for r in done) == sorted(
+        (name, i) for name, lab_def in LABS.items() for i in range(1, len(lab_def.steps) + 1))
+    assert all(r["session_id"] == session.id and r["run_id"] for r in done)
