@@ -47,9 +47,14 @@ def _change(session: Any, lab: str, step: int) -> None:
     session.reset()
 
 
-def _run_to_end(session: Any) -> None:
+def _run_to_end(session: Any, check_loaded: bool) -> None:
+    """Run the step to its end (a loaded check runs at once and may have ended already; else Reset first if
+    the previous run ended, as the student presses Reset and Run)."""
     with session.lock:
-        session.advance_now(max(0.0, session.scenario.timing.duration - session.t) + 0.01)
+        if session.status in ("finished", "diverged") and not check_loaded:
+            session.reset()
+        if session.status not in ("finished", "diverged"):
+            session.advance_now(max(0.0, session.scenario.timing.duration - session.t) + 0.01)
     _poll(lambda: session.snapshot()["status"] in ("finished", "diverged"), 60.0, "the run to end")
     assert session.snapshot()["status"] == "finished"
 
@@ -79,10 +84,12 @@ def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) ->
             session = _poll(lambda: next(iter(manager.list()), None), 180.0, "the tab's session")
             folder = page.get_by_text("Lab (guided)", exact=True)
             folder.wait_for(timeout=120_000)
-            folder.click()
+            choice = page.get_by_role("combobox", name="Lab", exact=True)
+            if not choice.is_visible():  # the folder is shown closed
+                folder.click()
             for name, lab_def in LABS.items():
                 n = len(lab_def.steps)
-                page.get_by_role("textbox", name="Lab", exact=True).click()
+                choice.click()
                 page.get_by_role("option", name=lab_def.title, exact=True).click()
                 for i, step in enumerate(lab_def.steps, start=1):
                     heading = f"Step {i} of {n} · {step.title}"
@@ -99,12 +106,15 @@ def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) ->
                     else:  # nothing to apply: the page says the step is loaded
                         page.get_by_text(f"Step {i} loaded").first.wait_for(timeout=60_000)
                     _change(session, name, i)
-                    _run_to_end(session)
+                    _run_to_end(session, step.setup.test is not None)
                     page.get_by_role("button", name="Check my result").click()
                     page.wait_for_function(
-                        f"() => document.body.innerText.includes('Passed {i} of {n} steps.')", timeout=60_000)
+                        f"() => ['Passed {i} of {n} steps.', 'Not yet:'].some((s) => document.body.innerText.includes(s))",
+                        timeout=60_000)
                     text = page.inner_text("body")
-                    assert "Step passed" in text, text[-1500:]
+                    verdict = re.search(r"(✅ Step passed|✖ Not yet)[^\n]*", text)
+                    assert verdict and "Step passed" in verdict.group(0), f"{name} step {i}: {verdict and verdict.group(0)}"
+                    assert f"Passed {i} of {n} steps." in text
                     if i < n:
                         assert f"Step {i + 1} of {n} · {lab_def.steps[i].title}" in text
                 assert re.search(rf"Lab complete: all {n} steps passed", page.inner_text("body"))
