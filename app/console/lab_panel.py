@@ -79,7 +79,11 @@ class LabPanel:
             return
         step = self.lab.steps[self.step - 1]
         if self.actions.value == "Load this step":
-            apply_setup(self.owner.session, step.setup)
+            setup = step.setup
+            if self.step == 1 and setup.test is None and setup.robot_torque_limits is None:
+                # a lab starts from the actuators unlimited unless it asks: another lab's limits must not carry in
+                setup = setup.model_copy(update={"robot_torque_limits": False})
+            apply_setup(self.owner.session, setup)
             self.owner.refresh()
             self.owner.say(f"Step {self.step} loaded: {step.change or 'run it'}.")
             self._verdict("")
@@ -120,5 +124,6 @@ class LabPanel:
         self.progress.value = 100.0 * len(self.passed) / len(lab.steps)
         done = " ✅" if self.step in self.passed else ""
         change = f"  \n**You change:** {step.change}" if step.change else ""
+        complete = f"  \n**Lab complete: all {len(lab.steps)} steps passed.**" if len(self.passed) == len(lab.steps) else ""
         self.text.content = (f"**Step {self.step} of {len(lab.steps)} · {step.title}**{done}  \n{step.text}{change}  \n"
-                             f"*Passed {len(self.passed)} of {len(lab.steps)} steps.*")
+                             f"*Passed {len(self.passed)} of {len(lab.steps)} steps.*{complete}")
