@@ -79,11 +79,7 @@ class LabPanel:
             return
         step = self.lab.steps[self.step - 1]
         if self.actions.value == "Load this step":
-            setup = step.setup
-            if self.step == 1 and setup.test is None and setup.robot_torque_limits is None:
-                # a lab starts from the actuators unlimited unless it asks: another lab's limits must not carry in
-                setup = setup.model_copy(update={"robot_torque_limits": False})
-            apply_setup(self.owner.session, setup)
+            apply_setup(self.owner.session, step.setup)
             self.owner.refresh()
             self.owner.say(f"Step {self.step} loaded: {step.change or 'run it'}.")
             self._verdict("")

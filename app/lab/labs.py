@@ -44,6 +44,8 @@ class StepSetup(_Strict):
     sensor: SensorSpec | None = None
     robot_torque_limits: bool | None = Field(
         default=None, description="saturate every actuator at the robot's own peak torque (params file) or not")
+    model_scale: float | None = Field(default=None, gt=0.0, le=10.0, allow_inf_nan=False,
+                                      description="the CTP model's inertial and friction numbers times this (1: exact)")
 
     @model_validator(mode="after")
     def _known(self) -> StepSetup:
@@ -268,10 +270,11 @@ def apply_setup(session: Any, setup: StepSetup) -> None:
             session.set_reference(axis, spec)
     if setup.sensor is not None:
         session.set_sensor(setup.sensor)
-    if setup.robot_torque_limits is not None:
+    changes = {k: v for k, v in (("robot_torque_limits", setup.robot_torque_limits),
+                                 ("model_scale", setup.model_scale)) if v is not None}
+    if changes:
         sc = session.scenario
-        limited = sc.controller.model_copy(update={"robot_torque_limits": setup.robot_torque_limits})
-        session.load(sc.model_copy(update={"controller": limited}))
+        session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update=changes)}))
 
 
 def _class_from_rows(rows: list[tuple[str, str]]) -> dict[str, Any]:

@@ -12,6 +12,8 @@ steps:
       controller: pd
       gains: {shoulder: {kp: 100, kd: 5}}
       reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+      model_scale: 1.0
+      robot_torque_limits: false
     change: nothing; press Run and let it finish
     check: {kind: finished, controller: pd}
   - title: Bring the ITAE down

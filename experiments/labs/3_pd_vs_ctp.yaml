@@ -12,6 +12,8 @@ steps:
       controller: ctp_decoupled
       gains: {shoulder: {kp: 100, kd: 5}}
       reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+      model_scale: 1.0
+      robot_torque_limits: false
     change: nothing; Run, then compare the two columns in Results
     check: {kind: metric, axis: shoulder, metric: itae, at_most: 0.5, tolerance: 0.02, controller: ctp_decoupled}
   - title: With encoder noise

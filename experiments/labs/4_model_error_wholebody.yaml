@@ -15,6 +15,8 @@ steps:
       controller: ctp_wholebody
       gains: {waist: {kp: 100, kd: 20}, shoulder: {kp: 100, kd: 20}, elbow: {kp: 100, kd: 20}}
       sensor: {kind: ideal}
+      model_scale: 1.0            # the exact model, whatever a step before left
+      robot_torque_limits: false  # unlimited actuators, as the closed form assumes
     change: nothing; Run it to the end (20 s)
     check: {kind: metric, axis: shoulder, metric: itae, at_least: 0.11, at_most: 0.115, tolerance: 0.005,
             controller: ctp_wholebody}
