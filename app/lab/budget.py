@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 
 from sim.scenario import Scenario
 
-STEP_CPU_S = {"discrete": 1.0e-6, "radau": 8.0e-6, "ros2": 3.0e-6}
+STEP_CPU_S = {"discrete": 0.5e-6, "radau": 8.0e-6, "ros2": 3.0e-6}
 """Cheapest CPU time of one integrator step (s), for the up-front lower bound: a discrete substep,
-a Radau IIA step, an accepted ROS2 step of the smallest model, on a quick core (kept low on purpose)."""
+a Radau IIA step, an accepted ROS2 step of the smallest model, on a quick core (kept low on purpose: the
+closed-form arm takes about 0.75 us a period, everything included, on a 2-core lab machine)."""
 PROJECTION_MARGIN = 2.0
 """A running job whose progress projects more than this many times its limit ends early."""
 PROJECT_AFTER_S = 5.0

@@ -18,7 +18,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.lab.admission import PoolBusyError, WorkPool
-from app.lab.budget import Deadline, OverBudgetError, check_up_front, estimate_cpu_s
+from app.lab.budget import STEP_CPU_S, Deadline, OverBudgetError, check_up_front, estimate_cpu_s
 from app.lab.cpu_share import fair_shares
 from app.lab.fair_queue import FairQueue
 from app.lab.jobs import JobQueue, RunOverBudgetError, run_headless
@@ -90,10 +90,10 @@ def test_up_front_estimate_refuses_only_the_clearly_over() -> None:
     short = Scenario.model_validate(SHORT_ARM)
     check_up_front(short, 1.0)
     long = Scenario.model_validate({**SHORT_ARM, "timing": {"duration": 1000.0, "rate_hz": 1000.0, "substeps": 20}})
-    assert estimate_cpu_s(long) == pytest.approx(1000 * 1000 * 20 * 1e-6)
-    with pytest.raises(OverBudgetError, match=r"timing\.duration: this run needs at least 20 CPU s"):
-        check_up_front(long, 10.0)
-    check_up_front(long, 10.0, simulated_s=100.0)  # a tenth of it is under
+    assert estimate_cpu_s(long) == pytest.approx(1000 * 1000 * 20 * STEP_CPU_S["discrete"])
+    with pytest.raises(OverBudgetError, match=r"timing\.duration: this run needs at least 10 CPU s"):
+        check_up_front(long, 5.0)
+    check_up_front(long, 5.0, simulated_s=100.0)  # a tenth of it is under
 
 
 def test_the_stiff_adaptive_run_ends_over_budget_with_its_partial_trace() -> None:
@@ -319,7 +319,9 @@ def test_numbers_are_strict_405_names_every_method_and_the_sample_limit_message(
 
 def test_cancel_a_job_owner_or_instructor_and_over_budget_keeps_the_run(tmp_path: Path) -> None:
     with lab(tmp_path, job_cpu_s=1.0) as client:
-        long = {**SHORT_ARM, "timing": {"duration": 2000.0, "rate_hz": 500.0}}  # ~1e6 periods: well over 1 CPU s
+        # 1.8e6 periods of the whole robot: about 2.7 CPU s at ~1.5 us a period, over the 1 s limit, while the
+        # up-front lower bound (0.9 s) lets it start.
+        long = {**SHORT_ARM, "model": "mobile_manipulator", "timing": {"duration": 1800.0, "rate_hz": 1000.0}}
         r = client.post("/scenarios/run", json=long, params={"background": True})
         assert r.status_code == 202
         job, secret = r.json()["job_id"], r.json()["secret"]

@@ -245,7 +245,9 @@ def test_fuzz_every_operation(lab: Lab) -> None:
                     raise
                 nothing_to_break.add(operation.label)
             except (Exception, BaseExceptionGroup) as exc:
-                failures.append(f"{operation.label} [{mode.value}]: {type(exc).__name__}: {str(exc)[:3000]}")
+                inner = "; ".join(f"{type(e).__name__}: {e}" for e in getattr(exc, "exceptions", ()))
+                failures.append(f"{operation.label} [{mode.value}]: {type(exc).__name__}: {str(exc)[:3000]}"
+                                + (f" ({inner[:3000]})" if inner else ""))
     elapsed = time.perf_counter() - started
     print(f"\n{lab.cases} cases in {elapsed:.1f} s over {len(operations)} operations")
     for label, seconds in sorted(lab.seconds.items(), key=lambda kv: -kv[1])[:8]:
