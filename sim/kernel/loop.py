@@ -340,6 +340,31 @@ def _closed_form_kind(tree: np.ndarray, ws: np.ndarray) -> int:
 
 
 @njit(**INLINE)
+def _load_rhs(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int) -> None:
+    """Right-hand side of ``M v_dot = rhs``: applied + disturbance forces - bias - viscous friction (row G_RHS)."""
+    o_gen = ws_layout(nb, nv)[7]
+    o_fric = HEADER + BODY * (nb + 1) + nv
+    o_v, o_h, o_td = o_gen + G_V * nv, o_gen + G_TAU * nv, o_gen + G_TD * nv
+    o_rhs, o_u = o_gen + G_RHS * nv, o_gen + G_U * nv
+    for i in range(nv):
+        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+
+
+@njit(**INLINE)
+def _store_rate(ws: np.ndarray, nb: int, nv: int, has_base: int) -> None:
+    """The state's derivative (dy block) from v and the solved accelerations (row G_X); the no-slip base's
+    path from its speed and heading."""
+    _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
+    o_v, o_x = o_gen + G_V * nv, o_gen + G_X * nv
+    for i in range(nv):
+        ws[o_dy + i] = ws[o_v + i]
+        ws[o_dy + nv + i] = ws[o_x + i]
+    if has_base == 1:
+        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
+        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
+
+
+@njit(**INLINE)
 def _plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bool:
     """:func:`_plant_rate_closed` for a kind of :func:`_closed_form_kind` (> 0)."""
     if closed == 1:
@@ -355,8 +380,7 @@ def _plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bo
 def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, sparse: bool) -> bool:
     """:func:`plant_rate` by the closed form of :mod:`sim.kernel.closed_form` (same layout, same results to
     round-off)."""
-    _, _, _, _, _, o_M, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
-    o_fric = HEADER + BODY * (nb + 1) + nv
+    _, _, _, _, _, o_M, _, o_gen, _, o_y, _, _ = ws_layout(nb, nv)
     off = 2 if has_base == 1 else 0
     o_q = o_gen + G_Q * nv
     o_v = o_gen + G_V * nv
@@ -373,27 +397,16 @@ def _plant_rate_closed(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_b
         arm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
     else:
         arm_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
-    o_td = o_gen + G_TD * nv
-    o_rhs = o_gen + G_RHS * nv
-    o_u = o_gen + G_U * nv
-    for i in range(nv):
-        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+    _load_rhs(tree, ws, nb, nv)
     ok = ldlt_solve_n(ws, nb, nv)
-    o_x = o_gen + G_X * nv
-    for i in range(nv):
-        ws[o_dy + i] = ws[o_v + i]
-        ws[o_dy + nv + i] = ws[o_x + i]
-    if has_base == 1:
-        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
-        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
+    _store_rate(ws, nb, nv, has_base)
     return ok
 
 
 @njit(**INLINE)
 def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> bool:
     """:func:`plant_rate` of a no-slip tree of the given sizes."""
-    _, _, _, _, _, _, _, o_gen, _, o_y, o_dy, _ = ws_layout(nb, nv)
-    o_fric = HEADER + BODY * (nb + 1) + nv
+    _, _, _, _, _, _, _, o_gen, _, o_y, _, _ = ws_layout(nb, nv)
     off = 2 if has_base == 1 else 0
     o_q = o_gen + G_Q * nv
     for i in range(nb):
@@ -405,20 +418,9 @@ def _plant_rate_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: 
         ws[o_v + i] = ws[o_y + nv + i]
         ws[o_a + i] = 0.0
     rnea_n(tree, ws, 1.0, nb, nv, has_base, chain)
-    o_h = o_gen + G_TAU * nv
-    o_td = o_gen + G_TD * nv
-    o_rhs = o_gen + G_RHS * nv
-    o_u = o_gen + G_U * nv
-    for i in range(nv):
-        ws[o_rhs + i] = ws[o_u + i] + ws[o_td + i] - ws[o_h + i] - tree[o_fric + i] * ws[o_v + i]
+    _load_rhs(tree, ws, nb, nv)
     ok = held_accelerations_n(tree, ws, nb, nv, has_base, chain)
-    o_x = o_gen + G_X * nv
-    for i in range(nv):
-        ws[o_dy + i] = ws[o_v + i]
-        ws[o_dy + nv + i] = ws[o_x + i]
-    if has_base == 1:
-        ws[o_dy + 2 * nv] = ws[o_v] * np.cos(ws[o_y + 1])
-        ws[o_dy + 2 * nv + 1] = ws[o_v] * np.sin(ws[o_y + 1])
+    _store_rate(ws, nb, nv, has_base)
     return ok
 
 
