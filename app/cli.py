@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -275,11 +276,23 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
     settings.open_store().close()  # a locked, full or unwritable data folder: one line, not a start-up traceback
+    _compile_simulator()
     print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
     app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
                 log_level=args.log_level, timeout_graceful_shutdown=settings.shutdown_timeout)
     return 0
+
+
+def _compile_simulator() -> None:
+    """Every simulation entry point compiled before the first request (a first start compiles for
+    about two minutes; later starts load numba's disk cache in a few seconds)."""
+    from sim.warmup import compile_kernel
+
+    print("mmlab: loading the compiled simulator (the first start on a machine compiles it: a few minutes)", flush=True)
+    started = time.perf_counter()
+    compile_kernel()
+    print(f"mmlab: simulator ready in {time.perf_counter() - started:.0f} s", flush=True)
 
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:

@@ -323,7 +323,10 @@ def _itae_figure(report: LabReport, path: Path) -> None:
         axs[k].set_xlabel("t [s]")
         axs[k].grid(alpha=0.3)
     axs[0].set_ylabel("mean running ITAE")
-    axs[0].legend(fontsize=8)
+    if axs[0].get_lines():
+        axs[0].legend(fontsize=8)
+    else:  # no run finished: say so on the figure instead of an empty legend
+        axs[0].text(0.5, 0.5, "no finished run", transform=axs[0].transAxes, ha="center", va="center")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -13,6 +13,16 @@ from robot.hardware.emulators import KatanaEmulator, PioneerEmulator
 THREAD_PREFIXES = ("PioneerEmulator", "KatanaEmulator", "pioneer-reader")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernel() -> dict[str, float]:
+    """Every simulation entry point compiled once before the first test, as ``mmlab serve`` does before
+    its first request: a test of an answer's status or a page's text must not wait on numba's first
+    compile (about a minute per entry point on a cold cache; a request that did so timed out)."""
+    from sim.warmup import compile_kernel
+
+    return compile_kernel()
+
+
 @pytest.fixture(params=["pty", "tcp"])
 def transport(request: pytest.FixtureRequest) -> str:
     return request.param

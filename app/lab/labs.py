@@ -15,6 +15,8 @@ import json
 import sqlite3
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -189,9 +191,16 @@ class LabBook:
                 db.executescript(self.SCHEMA)
                 self._class = _class_from_rows(db.execute("SELECT key, value FROM class_state").fetchall())
 
-    def _db(self) -> sqlite3.Connection:
+    @contextmanager
+    def _db(self) -> Iterator[sqlite3.Connection]:
+        """A connection to the store's file for one transaction (committed on success), then closed."""
         assert self.path is not None
-        return sqlite3.connect(self.path, timeout=5.0)
+        db = sqlite3.connect(self.path, timeout=5.0)
+        try:
+            with db:
+                yield db
+        finally:
+            db.close()
 
     def labs(self) -> dict[str, Lab]:
         """Every lab by name (an instructor's version replaces a shipped one)."""

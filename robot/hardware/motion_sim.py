@@ -1,6 +1,6 @@
 """Emulator physics from the project's own dynamics model.
 
-:class:`RobotPlant` integrates ``robot.model`` (the mobile manipulator, or
+:class:`EmulatedRobot` integrates ``robot.model`` (the mobile manipulator, or
 the arm or base alone) under the *firmware servos* of the real robots, and
 two :class:`~robot.hardware.emulators.motion.MotionModel` adapters plug it
 into the emulators:
@@ -22,7 +22,7 @@ velocity free, Coulomb tyre friction at the four wheels, regularised by
 overcome the wheels' lateral friction moment. On either model the Pioneer
 reports the *wheel odometry* of the nominal track (the wheel speeds, integrated
 along the odometry's own heading; a slipping base's lateral sliding never
-reaches it), while :attr:`RobotPlant.base_state` is the true pose a camera sees.
+reaches it), while :attr:`EmulatedRobot.base_state` is the true pose a camera sees.
 
 When both adapters share one plant the arm and base are coupled through the
 whole-body model (the falling arm pushes the base, the accelerating base
@@ -68,7 +68,7 @@ class ServoGains:
     base_integral: float = 5.0
 
 
-class RobotPlant:
+class EmulatedRobot:
     """The simulated robot behind one or both emulators (thread-safe).
 
     Args:
@@ -278,13 +278,13 @@ def tyre_damping(slip: SlipBaseModel, v: np.ndarray) -> np.ndarray:
 
 
 class SimArm:
-    """Katana motion model over a :class:`RobotPlant`: motors 1-3 are the plant's joints.
+    """Katana motion model over a :class:`EmulatedRobot`: motors 1-3 are the plant's joints.
 
     Works in KNI motor angles, like every Katana motion model; motors 4-6 follow
     their trapezoidal setpoints exactly.
     """
 
-    def __init__(self, plant: RobotPlant, configs: Sequence[MotorConfig] | None = None,
+    def __init__(self, plant: EmulatedRobot, configs: Sequence[MotorConfig] | None = None,
                  joint_map: Sequence[JointMapping] = JOINT_MAP) -> None:
         if not plant.model.has_arm:
             raise ValueError("the plant has no arm")
@@ -336,9 +336,9 @@ class SimArm:
 
 
 class SimBase:
-    """Pioneer motion model over a :class:`RobotPlant`: its wheel odometry (the true pose where nothing slides)."""
+    """Pioneer motion model over a :class:`EmulatedRobot`: its wheel odometry (the true pose where nothing slides)."""
 
-    def __init__(self, plant: RobotPlant) -> None:
+    def __init__(self, plant: EmulatedRobot) -> None:
         if not plant.model.has_base:
             raise ValueError("the plant has no base")
         self.plant = plant
@@ -366,7 +366,7 @@ def kni_angles(project: Sequence[float], joint_map: Sequence[JointMapping] = JOI
 
 
 class EmulatedRobots:
-    """Both emulators at the real baud rates, moved by one shared :class:`RobotPlant`.
+    """Both emulators at the real baud rates, moved by one shared :class:`EmulatedRobot`.
 
     ``arm_url`` / ``base_url`` are the ports the drivers open: pty paths, or
     ``sim://`` links with ``transport="sim"``, where everything (firmware, wire,
@@ -381,7 +381,7 @@ class EmulatedRobots:
         throttle: pace the emulators' output at their baud rates (pty, tcp).
         transport: ``"pty"``, ``"tcp"`` or ``"sim"``.
         clock: the emulators' clock (default real time; required for ``"sim"``).
-        plant_kwargs: passed to :class:`RobotPlant`.
+        plant_kwargs: passed to :class:`EmulatedRobot`.
     """
 
     def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
@@ -391,7 +391,7 @@ class EmulatedRobots:
 
         throttle = throttle and transport != "sim"
         self.clock = clock
-        self.plant = RobotPlant("mobile_manipulator", arm=arm, pose=pose, **plant_kwargs)  # type: ignore[arg-type]
+        self.plant = EmulatedRobot("mobile_manipulator", arm=arm, pose=pose, **plant_kwargs)  # type: ignore[arg-type]
         self.arm = KatanaEmulator(transport, baud=57600, throttle=throttle, calibrated=True, motion=SimArm(self.plant),
                                   clock=clock)
         self.base = PioneerEmulator(transport, baud=base_baud, throttle=throttle, motion=SimBase(self.plant), clock=clock)

@@ -108,9 +108,14 @@ def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) ->
                     _change(session, name, i)
                     _run_to_end(session, step.setup.test is not None)
                     page.get_by_role("button", name="Check my result").click()
-                    page.wait_for_function(
-                        f"() => ['Passed {i} of {n} steps.', 'Not yet:'].some((s) => document.body.innerText.includes(s))",
-                        timeout=60_000)
+                    try:
+                        page.wait_for_function(
+                            f"() => ['Passed {i} of {n} steps.', 'Not yet:'].some((s) => document.body.innerText.includes(s))",
+                            timeout=60_000)
+                    except Exception as exc:
+                        raise AssertionError(f"{name} step {i}: no verdict on the page after 60 s "
+                                             f"(session {session.snapshot()['status']}, {len(session.results)} results); "
+                                             f"the page says:\n{page.inner_text('body')[-3000:]}") from exc
                     text = page.inner_text("body")
                     verdict = re.search(r"(✅ Step passed|✖ Not yet)[^\n]*", text)
                     assert verdict and "Step passed" in verdict.group(0), f"{name} step {i}: {verdict and verdict.group(0)}"

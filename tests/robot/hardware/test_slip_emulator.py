@@ -10,7 +10,7 @@ import pytest
 
 from robot.hardware.emulators import PioneerEmulator
 from robot.hardware.emulators.motion import BaseCommand
-from robot.hardware.motion_sim import RobotPlant, SimBase
+from robot.hardware.motion_sim import EmulatedRobot, SimBase
 from robot.params import load_params
 
 HANGING = (0.0, -math.pi / 2, 0.0)
@@ -19,7 +19,7 @@ HANGING = (0.0, -math.pi / 2, 0.0)
 
 def test_straight_driving_is_the_no_slip_base() -> None:
     """No turn, no lateral force: the slipping base drives exactly as the unicycle, and its odometry is the truth."""
-    plants = [RobotPlant(arm=HANGING, base_model=name) for name in ("no_slip", "slip")]
+    plants = [EmulatedRobot(arm=HANGING, base_model=name) for name in ("no_slip", "slip")]
     for p in plants:
         p.command_base(0.4, 0.0)
         p.advance_to(3.0)
@@ -34,14 +34,14 @@ def test_turning_in_place_the_servo_holds_the_four_wheels_coulomb_moment() -> No
     p = load_params()
     b = p.base
     omega = 0.5
-    plant = RobotPlant(arm=HANGING, base_model="slip")
+    plant = EmulatedRobot(arm=HANGING, base_model="slip")
     plant.command_base(0.0, omega)
     plant.advance_to(6.0)
     mass = b.mass + p.arm.m1 + p.arm.m2 + p.arm.m3
     moment = b.tyre_friction * mass * p.gravity * b.wheelbase / 2.0 + b.angular_friction * omega
     assert plant.base_state.omega == pytest.approx(omega, rel=1e-4)
     assert plant.base_servo_hold[1] == pytest.approx(moment, rel=2e-3)
-    rigid = RobotPlant(arm=HANGING)
+    rigid = EmulatedRobot(arm=HANGING)
     rigid.command_base(0.0, omega)
     rigid.advance_to(6.0)
     assert rigid.base_servo_hold[1] == pytest.approx(b.angular_friction * omega, rel=2e-3)
@@ -50,7 +50,7 @@ def test_turning_in_place_the_servo_holds_the_four_wheels_coulomb_moment() -> No
 def test_odometry_misses_the_sideways_slide_the_camera_sees() -> None:
     """On a curve the body slides sideways (v_lat); the wheel odometry integrates only (v, omega), so the
     true pose minus the odometry's is the integral of v_lat along the heading's normal, summed here step by step."""
-    plant = RobotPlant(arm=HANGING, base_model="slip")
+    plant = EmulatedRobot(arm=HANGING, base_model="slip")
     plant.command_base(0.3, 0.8)
     slid = np.zeros(2)
     h = plant.substep
@@ -66,7 +66,7 @@ def test_odometry_misses_the_sideways_slide_the_camera_sees() -> None:
 
 
 def test_the_pioneer_reports_its_wheel_odometry_not_the_true_pose() -> None:
-    plant = RobotPlant(arm=HANGING, base_model="slip")
+    plant = EmulatedRobot(arm=HANGING, base_model="slip")
     emulator = PioneerEmulator("pty", motion=SimBase(plant))
     motion = emulator.motion
     for _ in range(300):  # 3 s of the firmware's physics steps on a curve
@@ -78,6 +78,6 @@ def test_the_pioneer_reports_its_wheel_odometry_not_the_true_pose() -> None:
 
 def test_bad_base_model_is_refused_naming_the_field() -> None:
     with pytest.raises(ValueError, match="base_model"):
-        RobotPlant(base_model="skid")
+        EmulatedRobot(base_model="skid")
     with pytest.raises(ValueError, match="base_model: 'slip' needs a model with a base"):
-        RobotPlant("arm", base_model="slip")
+        EmulatedRobot("arm", base_model="slip")
