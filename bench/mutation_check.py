@@ -126,7 +126,7 @@ def fresh_copy(source: Path, tree: Path) -> None:
 
 def run_tests(mutant: Mutant, tree: Path, cache: Path, timeout: float) -> tuple[str, float]:
     """("caught" | "survived" | "timeout", seconds) for the mutant's tests in ``tree``."""
-    env = {**os.environ, "PYTHONPATH": str(tree), "MMLAB_CACHE_DIR": str(cache)}
+    env = {**os.environ, "PYTHONPATH": str(tree), "MMLAB_CACHE_DIR": str(cache), "MMLAB_SKIP_WARMUP": "1"}
     env.pop("NUMBA_CACHE_DIR", None)
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *mutant.tests]
     start = time.perf_counter()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -17,7 +18,10 @@ THREAD_PREFIXES = ("PioneerEmulator", "KatanaEmulator", "pioneer-reader")
 def compiled_kernel() -> dict[str, float]:
     """Every simulation entry point compiled once before the first test, as ``mmlab serve`` does before
     its first request: a test of an answer's status or a page's text must not wait on numba's first
-    compile (about a minute per entry point on a cold cache; a request that did so timed out)."""
+    compile (about a minute per entry point on a cold cache; a request that did so timed out).
+    ``MMLAB_SKIP_WARMUP=1`` skips it (the mutation check, whose planted kernel bugs each recompile)."""
+    if os.environ.get("MMLAB_SKIP_WARMUP") == "1":
+        return {}
     from sim.warmup import compile_kernel
 
     return compile_kernel()

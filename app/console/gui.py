@@ -81,6 +81,7 @@ class SessionGui:
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
         self._said_in: str | None = None
+        self._said_after = -1
         self._open_loop: bool | None = None
         self.frozen = False
         """Controls locked by the instructor (the class view): every change is refused with a message."""
@@ -282,6 +283,8 @@ class SessionGui:
             self.say(f"Could not do that ({type(exc).__name__}: {exc})", error=True)
         else:
             self.seen_version = self.session.version
+            if self._said_in == "":  # what the action said belongs to the state it left
+                self._said_after = self.seen_version
             return
         if revert:
             self.refresh()
@@ -290,6 +293,7 @@ class SessionGui:
         """Show a message line (errors also as a notification); it is cleared when the session's state changes."""
         self.message_md.content = ("❗ " if error else "") + text if text else BLANK
         self._said_in = "" if text else None  # the state it belongs to: the next published one
+        self._said_after = self.seen_version  # ... of this version or later (a frame read before is stale)
         if error:
             self.client.add_notification("Not applied", text, color="red", auto_close_seconds=6.0)
 
@@ -488,7 +492,8 @@ class SessionGui:
             self.status_md.content = text
             self._status = text
         if self._said_in == "":
-            self._said_in = snap["status"]
+            if snap["version"] >= self._said_after:
+                self._said_in = snap["status"]
         elif self._said_in is not None and snap["status"] != self._said_in:
             self.say("")  # the message was about the state before this one
         self.torques.update(snap["model"], snap)

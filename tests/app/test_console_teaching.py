@@ -151,6 +151,23 @@ def test_the_message_line_follows_the_state_and_never_jumps(tab: ClientState, se
     wait_for(lambda: gui.error_plot.visible and not gui.open_loop_md.visible, what="error plots back with a controller")
 
 
+def test_a_frame_read_before_a_click_does_not_clear_what_the_click_said(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    """The publisher reads a frame, the student clicks a check, then that (older) frame is published: the
+    message belongs to the state the click made, so only a later change of that state clears it."""
+    gui = tab.gui
+    stale = session.snapshot()
+    assert stale["status"] == "ready"
+    click(gui.test_buttons["v4_base_forward"])
+    assert "Running check" in gui.message_md.content
+    with tab.lock:
+        gui.publish_status(stale)
+        fresh = session.snapshot()
+        gui.publish_status(fresh)
+    assert fresh["status"] == "running" and "Running check" in gui.message_md.content
+    wait_for(lambda: session.status == "finished", timeout=30.0, what="the check to finish")
+    wait_for(lambda: gui.message_md.content == BLANK, what="the check's message cleared when it ended")
+
+
 # ----- plot axes -----------------------------------------------------------------------------------------
 def test_live_plots_label_both_axes_and_keep_a_minimum_span(tab: ClientState) -> None:  # noqa: F811
     gui = tab.gui

@@ -8,6 +8,7 @@ the plots fill. A screenshot goes to $MMLAB_ARTIFACT_DIR (or pytest's tmp dir).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import time
 from collections.abc import Iterator
@@ -113,9 +114,13 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
                 if n > 1:
                     assert lo == pytest.approx(t0, abs=0.05) and hi == pytest.approx(t1, abs=0.05), (t0, t1, lo, hi)
             # What the student reads matches the state: the status line and the check's message.
-            state = session.snapshot()["status"]
-            page.wait_for_function(f"() => document.body.innerText.includes('{state}')", timeout=30_000)
-            assert "Running check" in page.inner_text("body") or state != "running"
+            # (the status line and the message line change in one frame: read both from one copy of the page)
+            page.wait_for_function("() => / · t = [0-9.]+ \\/ /.test(document.body.innerText)", timeout=30_000)
+            text = page.inner_text("body")
+            shown = re.search(r"(running|paused|ready|finished|diverged) · t = ([0-9.]+) /", text)
+            assert shown, text[-2000:]
+            assert shown.group(1) in ("running", "finished")
+            assert ("Running check" in text) == (shown.group(1) == "running"), text[-2000:]
             # Every visible chart's y tick labels are distinct (no "0.5", "0.5" on a settled signal).
             # (a chart redraws its axes a frame after its data: wait until one has moved past a single tick)
             page.wait_for_function(f"() => ({Y_TICKS})().some((labels) => labels.length >= 2)", timeout=30_000)
