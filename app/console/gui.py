@@ -116,7 +116,7 @@ class SessionGui:
     def _build_run(self, gui: Any) -> None:
         with gui.add_folder("Run"):
             self.run_buttons = gui.add_button_group("Simulation", RUN_ACTIONS)
-            self.run_buttons.on_click(self._handler(self._on_run_action))
+            self.run_buttons.on_click(self._choice_handler(self._on_run_action))
             self.speed = gui.add_dropdown("Speed", tuple(forms.SPEED_LABELS), initial_value="1x",
                                           hint="simulated seconds per wall second")
             self.speed.on_update(self._handler(self._on_speed))
@@ -269,6 +269,16 @@ class SessionGui:
 
         return handle
 
+    def _choice_handler(self, action: Callable[[str], None], guarded: bool = True) -> Callable[[Any], None]:
+        """A button group's handler: the option clicked is read as the click's callback starts, before it
+        waits for the tab's lock (the group's value is one field: read after another click's work, it could
+        already be the next click's option, and this click's action would be lost)."""
+        def handle(event: Any) -> None:
+            choice = str(event.target.value)
+            self._handler(lambda: action(choice), guarded)(event)
+
+        return handle
+
     def _run_safely(self, action: Callable[[], None], revert: bool) -> None:
         try:
             action()
@@ -298,8 +308,7 @@ class SessionGui:
             self.client.add_notification("Not applied", text, color="red", auto_close_seconds=6.0)
 
     # ----- actions -------------------------------------------------------------
-    def _on_run_action(self) -> None:
-        action = self.run_buttons.value
+    def _on_run_action(self, action: str) -> None:
         if action not in RUN_ACTIONS:
             raise InputError(f"unknown action '{action}'")
         if action == "Run":
@@ -491,9 +500,10 @@ class SessionGui:
         if text != self._status:
             self.status_md.content = text
             self._status = text
-        if self._said_in == "":
-            if snap["version"] >= self._said_after:
-                self._said_in = snap["status"]
+        if snap["version"] < self._said_after:
+            pass  # a frame read before the message's action: it says nothing of the state the message is about
+        elif self._said_in == "":
+            self._said_in = snap["status"]
         elif self._said_in is not None and snap["status"] != self._said_in:
             self.say("")  # the message was about the state before this one
         self.torques.update(snap["model"], snap)

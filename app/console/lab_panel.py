@@ -42,8 +42,8 @@ class LabPanel:
             self.actions = gui.add_button_group("Step", ("Load this step", "Check my result"), visible=False)
             self.moves = gui.add_button_group("Go to", ("Previous", "Next"), visible=False)
         self.choice.on_update(owner._handler(self._on_choice, guarded=False))
-        self.actions.on_click(owner._handler(self._on_action, guarded=False))
-        self.moves.on_click(owner._handler(self._on_move, guarded=False))
+        self.actions.on_click(owner._choice_handler(self._on_action, guarded=False))
+        self.moves.on_click(owner._choice_handler(self._on_move, guarded=False))
 
     def state(self) -> dict[str, Any]:
         """What the tab shows: lab name, step, steps, passed steps."""
@@ -74,11 +74,11 @@ class LabPanel:
             raise ValueError(f"lab: unknown choice '{title}'")
         self.open(self._by_title[title])
 
-    def _on_action(self) -> None:
+    def _on_action(self, choice: str) -> None:
         if self.lab is None:
             return
         step = self.lab.steps[self.step - 1]
-        if self.actions.value == "Load this step":
+        if choice == "Load this step":
             apply_setup(self.owner.session, step.setup)
             self.owner.refresh()
             self.owner.say(f"Step {self.step} loaded: {step.change or 'run it'}.")
@@ -97,10 +97,10 @@ class LabPanel:
         else:
             self._show(keep_verdict=True)
 
-    def _on_move(self) -> None:
+    def _on_move(self, choice: str) -> None:
         if self.lab is None:
             return
-        self.step = max(1, self.step - 1) if self.moves.value == "Previous" else min(len(self.lab.steps), self.step + 1)
+        self.step = max(1, self.step - 1) if choice == "Previous" else min(len(self.lab.steps), self.step + 1)
         self._show()
 
     def _verdict(self, text: str) -> None:

@@ -223,6 +223,34 @@ def test_a_lab_step_loads_checks_and_is_recorded(lab: Any, tab: ClientState, ses
     assert [(s["lab"], s["step"], s["run_id"]) for s in steps] == [("trust-the-model", 1, session.results[-1]["run_id"])]
 
 
+def test_a_click_waiting_behind_other_work_does_what_was_clicked(tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    """Load, then Check, clicked while the tab is busy: the first click's callback waits for the tab's lock
+    while the group's value is already the second option. The Load must still load (not check twice)."""
+    import threading
+
+    panel = tab.gui.lab_panel
+    assert panel is not None
+    panel.choice.value = "Lab 1 · Trust the model: the thesis's checks (2.3)"
+    callback = panel.actions._impl.update_cb[0]
+    read = threading.Event()
+
+    class Clicked:  # the event's target as viser passes it: the group, whose value is read once
+        @property
+        def value(self) -> str:
+            read.set()
+            return "Load this step"
+
+    event = type("Event", (), {"target": Clicked(), "client": None, "client_id": None})()
+    with tab.gui.lock:  # the tab busy (a refresh on the publisher's thread, another click's work)
+        worker = threading.Thread(target=callback, args=(event,))
+        worker.start()
+        assert read.wait(10.0), "the click's option was not read before the callback waited for the tab"
+        panel.actions._impl.value = "Check my result"  # the next click has arrived meanwhile
+    worker.join(10.0)
+    assert not worker.is_alive() and session.test_name == "v1_arm_vertical"
+    assert "Step 1 loaded" in tab.gui.message_md.content and not panel.verdict.visible
+
+
 # ----- the class view's settings reach the tab -----------------------------------------------------------
 def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, session: LiveSession) -> None:  # noqa: F811
     from app.lab.labs import LabBook, set_class_state

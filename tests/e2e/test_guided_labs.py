@@ -96,15 +96,15 @@ def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) ->
                     page.get_by_text(heading).wait_for(timeout=60_000)
                     assert f"Passed {i - 1} of {n} steps." in page.inner_text("body")
                     page.get_by_role("button", name="Load this step").click()
-                    if step.setup.test is not None:
+                    if step.setup.test is not None:  # the click's one action (each step loads a check of its own)
                         _poll(lambda t=step.setup.test: session.snapshot()["test"] == t, 60.0, "the check to load")
-                    elif step.setup.controller is not None:
-                        _poll(lambda c=step.setup.controller: session.scenario.controller.kind == c, 60.0,
-                              "the step's controller")
-                    elif step.setup.sensor is not None:
-                        _poll(lambda s=step.setup.sensor: session.scenario.sensor == s, 60.0, "the step's sensor")
-                    else:  # nothing to apply: the page says the step is loaded
+                    else:  # the page says so once the click's handler has applied all of the setup (a
+                        # controller already chosen by the previous step says nothing of how far it got)
                         page.get_by_text(f"Step {i} loaded").first.wait_for(timeout=60_000)
+                        if step.setup.controller is not None:
+                            assert session.scenario.controller.kind == step.setup.controller
+                        if step.setup.sensor is not None:
+                            assert session.scenario.sensor == step.setup.sensor
                     _change(session, name, i)
                     _run_to_end(session, step.setup.test is not None)
                     page.get_by_role("button", name="Check my result").click()
