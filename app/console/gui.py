@@ -293,7 +293,7 @@ class SessionGui:
             self.say(f"Could not do that ({type(exc).__name__}: {exc})", error=True)
         else:
             self.seen_version = self.session.version
-            if self._said_in == "":  # what the action said belongs to the state it left
+            if self._said_in == "":  # what the action said belongs to the state it made
                 self._said_after = self.seen_version
             return
         if revert:
