@@ -12,12 +12,12 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from app.api.auth import authorize_session
 from app.api.dependencies import ERRORS, CallerDep, blocking, client_key, run_store
 from app.api.errors import FiniteJSONRoute, SafeJSONResponse
-from app.api.models import JobAccepted
+from app.api.models import JobAccepted, JobStatus
 from app.lab.identification import (
     KIND,
     IdentifyInputError,
@@ -32,16 +32,9 @@ router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["identif
 IdentifyId = Annotated[str, Path(max_length=64, description="Identification id (from POST /identify)")]
 
 
-class IdentificationView(BaseModel):
+class IdentificationView(JobStatus):
     """An identification's status and, once done, its report."""
 
-    id: str
-    status: str
-    progress: float
-    created: float
-    started: float | None
-    finished: float | None
-    error: str | None
     result: dict[str, Any] | None = Field(description=(
         "Once done: identification (parameters with value, std_error, identifiable, truth, relative_error, "
         "note; overlay; arm/base condition numbers), report_md (the table as markdown), condition_number, "

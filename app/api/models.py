@@ -132,17 +132,22 @@ class JobAccepted(BaseModel):
     secret: str
 
 
-class JobView(BaseModel):
-    """A job's progress (0 to 1) and, once done, its result."""
+class JobStatus(BaseModel):
+    """Where a job of the fair queue stands: its status, progress (0 to 1) and times (s since the epoch)."""
 
     id: str
-    name: str
     status: str
     progress: float
     created: float
     started: float | None
     finished: float | None
     error: str | None
+
+
+class JobView(JobStatus):
+    """A job's progress (0 to 1) and, once done, its result."""
+
+    name: str
     result: ScenarioRunResult | None
     result_url: str | None
 

@@ -30,7 +30,7 @@ from pydantic import BaseModel, Field, ValidationError
 from app.api.auth import Caller, authorize_session, get_caller
 from app.api.dependencies import act, client_key, refuse_if_frozen
 from app.api.errors import FiniteJSONRoute, SafeJSONResponse
-from app.api.models import ErrorBody, SessionView
+from app.api.models import ErrorBody, JobStatus, SessionView
 from app.lab.budget import Deadline
 from app.lab.jobs import Job
 from app.lab.session import LiveSession
@@ -78,16 +78,9 @@ class SweepBest(BaseModel):
     reused: int = Field(description="Candidates read back from the sweep store (saved before an interruption)")
 
 
-class SweepView(BaseModel):
+class SweepView(JobStatus):
     """A sweep's progress (0 to 1) and, once done, its best gains and heat map."""
 
-    id: str
-    status: str
-    progress: float
-    created: float
-    started: float | None
-    finished: float | None
-    error: str | None
     request: SweepRequest
     best: SweepBest | None
     heatmap_url: str | None

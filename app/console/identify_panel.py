@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import viser
 
+from app.console.background import BackgroundWork
 from app.console.forms import InputError
 from app.lab.identification import Gathered, IdentifyInputError, check_size, identify, model_overlay, run_log
 
@@ -51,7 +52,7 @@ def run_label(index: int, result: dict[str, Any]) -> str:
     return f"#{index + 1} {result.get('name') or 'run'} ({result.get('status', '?')}, {result['run_id']})"
 
 
-class IdentifyPanel:
+class IdentifyPanel(BackgroundWork):
     """Widgets and background identification of one tab; ``owner`` is the tab's :class:`SessionGui`."""
 
     def __init__(self, owner: SessionGui, gui: Any) -> None:
@@ -59,7 +60,6 @@ class IdentifyPanel:
         self.session = owner.session
         self.result: dict[str, Any] | None = None
         self.error: str | None = None
-        self._thread: threading.Thread | None = None
         self._choices: dict[str, list[str]] = {}
         with gui.add_folder(FOLDER_TITLE, expand_by_default=False) as self.folder:
             self.intro_md = gui.add_markdown(
@@ -81,16 +81,6 @@ class IdentifyPanel:
                                       hint="sets controller.model_params of this session (it is reset)")
             self.use.on_click(owner._handler(self._on_use))
         self.update_runs()
-
-    @property
-    def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Wait for the current identification; True once none is running."""
-        if self._thread is not None:
-            self._thread.join(timeout)
-        return not self.running
 
     def update_runs(self) -> None:
         """Offer the session's stored runs (newest last) and "all" in the dropdown."""
@@ -125,10 +115,8 @@ class IdentifyPanel:
         self.use.disabled = True
         self.table_md.content = f"Identifying from {len(ids)} run(s)…"
         self.table_md.visible = True
-        self._thread = threading.Thread(target=self._identify_once, args=(ids, robot, bool(self.com.value)),
-                                        daemon=True, name=f"mmlab-identify-{self.session.id}")
         try:
-            self._thread.start()
+            self._start(self._identify_once, (ids, robot, bool(self.com.value)), f"mmlab-identify-{self.session.id}")
         except BaseException:
             ONE_AT_A_TIME.release()
             raise

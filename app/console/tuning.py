@@ -12,7 +12,6 @@ from __future__ import annotations
 import io
 import logging
 import math
-import threading
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,6 +19,7 @@ import viser
 from PIL import Image
 
 from app.console import forms
+from app.console.background import BackgroundWork
 from app.console.forms import AXIS_LABEL, InputError
 from app.lab.sweeps import MAX_SWEEP_DURATION_S, MAX_SWEEP_POINTS, MAX_SWEEP_ROUNDS, SweepOutcome, SweepRequest, run_sweep
 from experiments.tuning import GAIN_LIMIT, NOISE_COUNTS, TUNING_AXES, TuningSpec
@@ -55,14 +55,13 @@ def best_markdown(outcome: SweepOutcome) -> str:
     return text
 
 
-class TuningFolder:
+class TuningFolder(BackgroundWork):
     """Widgets and background sweep of one tab; ``owner`` is the tab's :class:`SessionGui`."""
 
     def __init__(self, owner: SessionGui, gui: Any) -> None:
         self.owner = owner
         self.session = owner.session
         self.outcome: SweepOutcome | None = None
-        self._thread: threading.Thread | None = None
         self._shown_percent = -1.0
         with gui.add_folder(FOLDER_TITLE, expand_by_default=False) as self.folder:
             self.axis = gui.add_dropdown("Axis", tuple(AXIS_CHOICES), initial_value=AXIS_LABEL["shoulder"],
@@ -84,16 +83,6 @@ class TuningFolder:
             self.heatmap = gui.add_image(np.zeros((1, 1, 3), dtype=np.uint8), label="ITAE, last round", visible=False)
             self.apply = gui.add_button("Apply best gains", disabled=True)
             self.apply.on_click(owner._handler(self._on_apply, guarded=False))
-
-    @property
-    def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Wait for the current sweep; True once none is running."""
-        if self._thread is not None:
-            self._thread.join(timeout)
-        return not self.running
 
     # ----- reading the widgets ---------------------------------------------------
     def request(self) -> SweepRequest:
@@ -125,9 +114,7 @@ class TuningFolder:
         n = spec.kp_points * spec.kd_points
         self.best_md.content = f"Sweeping {AXIS_LABEL[spec.axis]}: {spec.rounds} x {n} candidates…"
         self.best_md.visible = True
-        self._thread = threading.Thread(target=self._sweep, args=(spec,), daemon=True,
-                                        name=f"mmlab-sweep-{self.session.id}")
-        self._thread.start()
+        self._start(self._sweep, (spec,), f"mmlab-sweep-{self.session.id}")
         self.owner.say(f"Sweep started on {AXIS_LABEL[spec.axis]} ({spec.controller.upper()}).")
 
     def _show_progress(self, fraction: float) -> None:

@@ -12,6 +12,7 @@ import re
 import shutil
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -54,22 +55,46 @@ def _playwright() -> Any:
     return sync_playwright
 
 
+@contextmanager
+def served_console(tmp_path: Path, own_process: bool = False) -> Iterator[tuple[int, SessionManager]]:
+    """(console port, the sessions' manager) on a fresh run store: viser in this process, or in a console
+    process of its own."""
+    manager = SessionManager(RunStore(tmp_path / "runs.db"))
+    manager.start()
+    try:
+        if own_process:
+            process = ConsoleProcess(manager, port=0)
+            try:
+                yield process.port or 0, manager
+            finally:
+                process.stop()
+        else:
+            server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+            console = attach_console(server, manager)
+            try:
+                yield server.get_port(), manager
+            finally:
+                console.stop()
+                server.stop()
+    finally:
+        manager.stop()
+
+
 @pytest.fixture(params=["console_in_server", "console_process"])
 def lab(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[tuple[int, SessionManager]]:
     """(console port, the sessions' manager): viser in this process, or in a console process of its own."""
-    manager = SessionManager(RunStore(tmp_path / "runs.db"))
-    manager.start()
-    if request.param == "console_process":
-        process = ConsoleProcess(manager, port=0)
-        yield process.port or 0, manager
-        process.stop()
-    else:
-        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-        console = attach_console(server, manager)
-        yield server.get_port(), manager
-        console.stop()
-        server.stop()
-    manager.stop()
+    with served_console(tmp_path, own_process=request.param == "console_process") as served:
+        yield served
+
+
+def open_console(browser: Any, port: int, manager: SessionManager, height: int = 960,
+                 session_timeout: float = 30.0) -> tuple[Any, Any]:
+    """A new page on the console, once connected, and the session its tab was given."""
+    page = browser.new_page(viewport={"width": 1600, "height": height})
+    page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
+    page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
+                           timeout=30_000)
+    return page, _poll(lambda: next(iter(manager.list()), None), session_timeout, "the tab's session")
 
 
 def _poll(fn: Any, timeout: float, what: str) -> Any:
@@ -90,11 +115,7 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1600, "height": 960})
-            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
-            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
-                                   timeout=30_000)
-            session = _poll(lambda: next(iter(manager.list()), None), 30.0, "the tab's session")
+            page, session = open_console(browser, port, manager)
             button = page.get_by_role("button", name=TEST_LABEL)
             button.wait_for(timeout=120_000)
             page.wait_for_function(f"() => ({ROBOT_X})() !== null", timeout=30_000)

@@ -16,7 +16,7 @@ import pytest
 
 from app.lab.session import SessionManager
 from experiments.validation import ALL_TESTS
-from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, lab  # noqa: F401  (lab: the fixture)
+from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, lab, open_console  # noqa: F401  (lab: the fixture)
 
 LIVE_TAIL_S = 1.0
 """Simulated seconds of each check's end that play live (the rest is advanced at once)."""
@@ -55,11 +55,7 @@ def test_the_robot_stays_in_view_for_every_check(lab: tuple[int, SessionManager]
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1600, "height": 960})
-            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
-            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
-                                   timeout=30_000)
-            session = _poll(lambda: next(iter(manager.list()), None), 30.0, "the tab's session")
+            page, session = open_console(browser, port, manager)
             page.get_by_role("button", name=ALL_TESTS[0].title).wait_for(timeout=120_000)
             follow = page.get_by_role("checkbox", name="Camera follows the base")
             assert follow.is_checked()

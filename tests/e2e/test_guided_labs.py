@@ -18,13 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import viser
 
-from app.console.tabs import attach_console
 from app.lab.labs import LabBook, shipped_labs
 from app.lab.session import SessionManager
-from app.lab.store import RunStore
-from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll
+from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, open_console, served_console
 
 pytestmark = pytest.mark.slow
 
@@ -61,14 +58,8 @@ def _run_to_end(session: Any, check_loaded: bool) -> None:
 
 @pytest.fixture
 def lab(tmp_path: Path) -> Iterator[tuple[int, SessionManager]]:
-    manager = SessionManager(RunStore(tmp_path / "runs.db"))
-    manager.start()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    console = attach_console(server, manager)
-    yield server.get_port(), manager
-    console.stop()
-    server.stop()
-    manager.stop()
+    with served_console(tmp_path) as served:
+        yield served
 
 
 def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) -> None:
@@ -77,11 +68,7 @@ def test_every_step_of_every_lab_in_chromium(lab: tuple[int, SessionManager]) ->
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1600, "height": 1400})
-            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
-            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
-                                   timeout=30_000)
-            session = _poll(lambda: next(iter(manager.list()), None), 180.0, "the tab's session")
+            page, session = open_console(browser, port, manager, height=1400, session_timeout=180.0)
             folder = page.get_by_text("Lab (guided)", exact=True)
             folder.wait_for(timeout=120_000)
             choice = page.get_by_role("combobox", name="Lab", exact=True)

@@ -12,28 +12,19 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import viser
 
 from app.console.identify_panel import FOLDER_TITLE
-from app.console.tabs import attach_console
 from app.lab.session import SessionManager
-from app.lab.store import RunStore
 from experiments.library import load_named
-from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll
+from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, open_console, served_console
 
 M3 = 1.300
 
 
 @pytest.fixture
 def lab(tmp_path: Path) -> Iterator[tuple[int, SessionManager]]:
-    manager = SessionManager(RunStore(tmp_path / "runs.db"))
-    manager.start()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    console = attach_console(server, manager)
-    yield server.get_port(), manager
-    console.stop()
-    server.stop()
-    manager.stop()
+    with served_console(tmp_path) as served:
+        yield served
 
 
 def test_identify_model_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) -> None:
@@ -44,11 +35,7 @@ def test_identify_model_in_chromium(lab: tuple[int, SessionManager], tmp_path: P
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1600, "height": 1400})
-            page.goto(f"http://127.0.0.1:{port}/", wait_until="domcontentloaded")
-            page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
-                                   timeout=30_000)
-            session = _poll(lambda: next(iter(manager.list()), None), 30.0, "the tab's session")
+            page, session = open_console(browser, port, manager, height=1400)
             sc = load_named("identify_arm_excitation")
             session.load(sc.model_copy(update={"timing": sc.timing.model_copy(update={"duration": 8.0})}))
             session.advance_now(8.01)
