@@ -21,6 +21,7 @@ from sim.axes import ACTUATORS, AXES, BODIES
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import (
     CTRL_CTP,
+    CTRL_CTP_SATURATION,
     CTRL_OPEN,
     CTRL_PD,
     M_SETTINGS,
@@ -307,7 +308,7 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     B = plant.input_matrix
     ctrl_overrides = {**scenario.params, **spec.model_params}
     scale = spec.model_scale
-    kind = {"none": CTRL_OPEN, "pd": CTRL_PD}.get(spec.kind, CTRL_CTP)
+    kind = {"none": CTRL_OPEN, "pd": CTRL_PD, "ctp_wholebody_saturation": CTRL_CTP_SATURATION}.get(spec.kind, CTRL_CTP)
     nv = len(axes)
     _, tree1 = model_and_tree(scenario.model, ctrl_overrides, scale)
     tree2, off1, n1, off2, n2 = tree1, 0, nv, 0, 0
@@ -337,8 +338,8 @@ def sensor_setup(scenario: Scenario, params: RobotParams) -> tuple[int, np.ndarr
 
 def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
     """Initial discrete sensor memory (see :func:`sim.kernel.loop._measure_discrete`): nothing held yet,
-    then the arm and base sampling periods (in control periods, at least 1) and the base's reported
-    velocity resolution (linear m/s, angular rad/s)."""
+    then the arm and base sampling periods (in control periods, at least 1), the base's reported
+    velocity resolution (linear m/s, angular rad/s) and the velocity filter's cutoff (Hz, 0 = none)."""
     nv = len(AXES[scenario.model])
     memory = np.zeros(1 + 2 * nv + M_SETTINGS)
     rate = scenario.timing.rate_hz
@@ -346,5 +347,6 @@ def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
     arm_hz = sensor.sample_hz if (sensor.reading == "sampled" and sensor.sample_hz is not None) else params.arm.sensor_rate_hz
     b = params.base
     memory[1 + 2 * nv:] = (max(1.0, round(rate / arm_hz)), max(1.0, round(rate / b.report_rate_hz)),
-                           b.velocity_resolution, 2.0 * b.velocity_resolution / b.track)
+                           b.velocity_resolution, 2.0 * b.velocity_resolution / b.track,
+                           sensor.velocity_filter_hz or 0.0)
     return memory

@@ -57,7 +57,10 @@ class Gains(_Spec):
 class ControllerSpec(_Spec):
     """Which controller, its gains, and the model it believes in."""
 
-    kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody"] = "none"
+    kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation"] = "none"
+    """``ctp_wholebody_saturation``: whole-body CTP that, when a wheel torque saturates, computes the arm's
+    torques for the base acceleration the clipped wheels give, so the arm keeps its task (mobile
+    manipulator only; identical to ``ctp_wholebody`` while no wheel saturates)."""
     gains: dict[str, Gains] = Field(default_factory=dict)
     model_scale: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 1.0
     """The CTP model's masses, inertias and friction times this factor (1 = perfect model)."""
@@ -183,6 +186,10 @@ class SensorSpec(_Spec):
     reading: Literal["difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
     sample_hz: Annotated[float, Field(gt=0.0, le=100_000.0, allow_inf_nan=False)] | None = None
     """``sampled`` reading: the encoder's own rate (Hz); None = ``arm.sensor_rate_hz``."""
+    velocity_filter_hz: Annotated[float, Field(gt=0.0, le=100_000.0, allow_inf_nan=False)] | None = None
+    """Discrete control only: the velocity's difference quotient (``difference_quotient``, ``sampled`` and the
+    arm axes of ``robot``) through a first-order low-pass of this cutoff (Hz), the same estimator whatever
+    the controller; None = the raw difference quotient."""
 
 
 class TimingSpec(_Spec):
@@ -299,6 +306,12 @@ class Scenario(_Spec):
                 and self.timing.control != "discrete":
             raise ValueError(f"sensor.reading: '{self.sensor.reading}' samples the sensor at its own rate and needs "
                              "timing.control 'discrete'")
+        if self.sensor.velocity_filter_hz is not None and self.timing.control != "discrete":
+            raise ValueError("sensor.velocity_filter_hz: the velocity filter runs at the sensor's samples and needs "
+                             "timing.control 'discrete'")
+        if self.controller.kind == "ctp_wholebody_saturation" and self.model != "mobile_manipulator":
+            raise ValueError(f"controller.kind: 'ctp_wholebody_saturation' reallocates the wheels' saturation to the "
+                             f"arm and needs model 'mobile_manipulator', not '{self.model}'")
         if self.controller.model_params:
             from robot.params import load_params
 

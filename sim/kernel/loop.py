@@ -74,16 +74,19 @@ from sim.kernel.slip import slip_plant_rate
 STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW, STATUS_STEP_CAP = 0, 1, 2, 3
 """``STATUS_STEP_CAP``: the adaptive loop took ``max_steps`` steps in this call and stopped at the last whole
 output sample (its row is the new state: the caller resumes from it, the same run as one call)."""
-CTRL_OPEN, CTRL_PD, CTRL_CTP = 0, 1, 2
+CTRL_OPEN, CTRL_PD, CTRL_CTP, CTRL_CTP_SATURATION = 0, 1, 2, 3
+"""``CTRL_CTP_SATURATION``: whole-body CTP that keeps the arm's task when the wheels saturate
+(:func:`_keep_arm_task`)."""
 SENSOR_IDEAL, SENSOR_ENCODER, SENSOR_POSITION_ONLY, SENSOR_SAMPLED, SENSOR_ROBOT = 0, 1, 2, 3, 4
 """Sensor readings (see :class:`sim.scenario.SensorSpec`): exact; encoder with the difference quotient
 over one period in the velocity; encoder position with the true velocity; encoder sampled at its own
 rate with the derivative over that rate; as on the robots (arm sampled, base velocity as reported)."""
 # discrete sensor memory: have_previous, pm held (nv), vm held (nv), then the reading's settings
 M_HAVE, M_PM = 0, 1
-M_SETTINGS = 4
+M_SETTINGS = 5
 """Settings after the 1 + 2 nv state entries: arm period (steps), base period (steps),
-base linear velocity quantum (m/s), base angular velocity quantum (rad/s)."""
+base linear velocity quantum (m/s), base angular velocity quantum (rad/s), cutoff of the velocity
+filter (Hz; 0 = the raw difference quotient)."""
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 
 # packed controller vector: header, then Kp (nv), Kd (nv), u_open (nu), u_max (nu), B (nv x nu), Binv (nu x nv)
@@ -235,6 +238,73 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
 
 
 @njit(**INNER)
+def _model_rnea(tree: np.ndarray, ws: np.ndarray, closed: int) -> None:
+    """Row G_TAU = M a + C v + G of a whole-robot controller tree from rows G_Q, G_V, G_A (kinematics done)."""
+    if closed == 4:
+        _closed_inverse_dynamics(tree, ws, 5, 1, True)
+    elif closed == 2:
+        _closed_inverse_dynamics(tree, ws, 5, 1, False)
+    elif shape_of(tree) == 2:
+        rnea_n(tree, ws, 1.0, 3, 5, 1, True)
+    else:
+        rnea_n(tree, ws, 1.0, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+
+
+@njit(**INNER)
+def _keep_arm_task(cfg: np.ndarray, tree: np.ndarray, ws: np.ndarray, sig: np.ndarray, closed: int) -> None:
+    """Saturation-aware whole-body CTP: when a wheel torque was clipped, the arm's torques for the base
+    acceleration the clipped wheels give, so the arm keeps its desired acceleration.
+
+    The whole-body law asked ``tau = M a_d + h``. With the wheels clipped by ``du`` (actuators 0, 1) the
+    base's generalized force changes by ``df = B_bb du``; with the arm's acceleration kept at its desired
+    value the base's acceleration changes by ``da_b = M_bb^-1 df`` and the arm's torque by
+    ``dtau_a = M_ab da_b`` (``M``'s base columns by two more inverse-dynamics calls:
+    ``ID(a_d + e_j) - ID(a_d)``). Nothing changes when no wheel is clipped, so the law is then the plain
+    whole-body one bit for bit. The arm's new commands (row S_UC) are clipped at their limits again; the
+    wheels' S_UC keeps the whole-body law's request. Needs the mobile manipulator's layout (base axes 0, 1,
+    wheel actuators 0, 1, arm axes and actuators 2..4).
+    """
+    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    o_max = C_HEADER + 2 * nv + nu
+    o_B = o_max + nu
+    o_Binv = o_B + nv * nu
+    du0 = sig[S_U, 0] - sig[S_UC, 0]
+    du1 = sig[S_U, 1] - sig[S_UC, 1]
+    if du0 == 0.0 and du1 == 0.0:
+        return
+    df0 = cfg[o_B + 0] * du0 + cfg[o_B + 1] * du1
+    df1 = cfg[o_B + nu] * du0 + cfg[o_B + nu + 1] * du1
+    nvt = int(tree[H_NV])
+    o_gen = ws_layout(int(tree[H_NB]), nvt)[7]
+    o_a, o_t = o_gen + G_A * nvt, o_gen + G_TAU * nvt
+    tau0 = np.empty(5)
+    cols = np.empty((2, 5))
+    for i in range(5):
+        tau0[i] = ws[o_t + i]
+    for j in range(2):
+        a_j = ws[o_a + j]
+        ws[o_a + j] = a_j + 1.0
+        _model_rnea(tree, ws, closed)
+        for i in range(5):
+            cols[j, i] = ws[o_t + i] - tau0[i]
+        ws[o_a + j] = a_j
+    det = cols[0, 0] * cols[1, 1] - cols[1, 0] * cols[0, 1]
+    da0 = (cols[1, 1] * df0 - cols[1, 0] * df1) / det
+    da1 = (cols[0, 0] * df1 - cols[0, 1] * df0) / det
+    for i in range(2, nu):
+        s = sig[S_UC, i]
+        for j in range(2, nv):
+            s += cfg[o_Binv + i * nv + j] * (cols[0, j] * da0 + cols[1, j] * da1)
+        sig[S_UC, i] = s
+        u_max = cfg[o_max + i]
+        if s > u_max:
+            s = u_max
+        elif s < -u_max:
+            s = -u_max
+        sig[S_U, i] = s
+
+
+@njit(**INNER)
 def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray, ws2: np.ndarray,
             sig: np.ndarray) -> None:
     """Controller law -> commanded actuator torques (row S_UC) -> applied, saturated at ``u_max``
@@ -257,7 +327,7 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
     if kind == CTRL_PD:
         for i in range(nv):
             sig[S_TAU, i] = cfg[o_kp + i] * (sig[S_R, i] - sig[S_PM, i]) + cfg[o_kd + i] * (sig[S_RD, i] - sig[S_VM, i])
-    elif kind == CTRL_CTP:
+    elif kind >= CTRL_CTP:  # CTRL_CTP or CTRL_CTP_SATURATION
         models = int(cfg[C_MODELS])
         _ctp_model(tree1, ws1, int(cfg[C_OFF1]), int(cfg[C_N1]), cfg, sig, models % 8)
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
@@ -274,6 +344,8 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         elif s < -u_max:
             s = -u_max
         sig[S_U, i] = s
+    if kind == CTRL_CTP_SATURATION:
+        _keep_arm_task(cfg, tree1, ws1, sig, int(cfg[C_MODELS]) % 8)
     for i in range(nv):  # tau_app = B u (tau is no longer needed)
         s = 0.0
         for j in range(nu):
@@ -441,7 +513,10 @@ def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
     sensor with its own period (``memory`` settings, in control periods) takes
     a new sample only on multiples of it and holds it in between; its velocity
     is the difference quotient over that period, or (base, robot reading) the
-    true velocity rounded to the robot's reported resolution. ``commit``: keep
+    true velocity rounded to the robot's reported resolution; with a velocity
+    filter (the last setting, cutoff f_c Hz > 0) the difference quotient goes
+    through a first-order low-pass, v_k = a v_k-1 + (1 - a) dq_k with
+    a = exp(-2 pi f_c T) over the sample period T. ``commit``: keep
     this sample in ``memory`` (False for the last row of a chunk, which the
     next chunk repeats).
     """
@@ -471,6 +546,10 @@ def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
                 vm = vq * np.round(y[nv + i] / vq) if vq > 0.0 else y[nv + i]
             else:
                 vm = (pm - memory[M_PM + i]) / (period * dt) if have else 0.0
+                cutoff = memory[o_set + 4]
+                if cutoff > 0.0 and have:  # first-order low-pass of the difference quotient
+                    a = np.exp(-2.0 * np.pi * cutoff * period * dt)
+                    vm = a * memory[M_PM + nv + i] + (1.0 - a) * vm
         sig[S_PM, i] = pm
         sig[S_VM, i] = vm
         if commit:
@@ -846,3 +925,17 @@ def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.nda
     for i in range(nv):
         tau[i] = ws[o_t + i]
     return True
+
+
+@njit(cache=True)
+def measure_series(mode: int, quantum: np.ndarray, noise: np.ndarray, dt: float, has_base: int, memory: np.ndarray,
+                   Y: np.ndarray, PM: np.ndarray, VM: np.ndarray) -> None:
+    """The discrete sensor's readings (rows PM, VM) of a state series ``Y`` (rows ``[p, v, ...]``, one per
+    control period from sample 0): the loop's own :func:`_measure_discrete`, for checks of an estimator."""
+    nv = quantum.shape[0]
+    sig = np.zeros((S_ROWS, max(nv, 1)))
+    for k in range(Y.shape[0]):
+        _measure_discrete(mode, quantum, noise, k, float(k), dt, Y[k], has_base, memory, True, sig)
+        for i in range(nv):
+            PM[k, i] = sig[S_PM, i]
+            VM[k, i] = sig[S_VM, i]

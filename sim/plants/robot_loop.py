@@ -107,7 +107,7 @@ class _Models:
         ctrl = load_params({**scenario.params, **spec.model_params} or None)
         if spec.model_scale != 1.0:
             ctrl = scaled_params(ctrl, spec.model_scale)
-        if scenario.model == "mobile_manipulator" and spec.kind != "ctp_wholebody":
+        if scenario.model == "mobile_manipulator" and spec.kind not in ("ctp_wholebody", "ctp_wholebody_saturation"):
             layout = [(slice(0, 2), "base"), (slice(2, 5), "arm")]
         else:
             n = len(AXES[scenario.model])
