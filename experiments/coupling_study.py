@@ -344,6 +344,23 @@ def velocity_filter_evidence(mans: dict[str, Manoeuvre], seeds: int = 3) -> dict
             "chosen_hz": chosen, "seeds": seeds}
 
 
+def estimator_sensitivity(man: Manoeuvre, seeds: int, threads: int | None = None) -> dict[str, Any]:
+    """Whole-body advantage (decoupled / whole-body total ITAE, median and 95 % interval over ``seeds``) on
+    ``man`` with 3-count encoders and an exact model, for every candidate estimator: whether the verdict
+    depends on how the velocity is read."""
+    out: dict[str, Any] = {}
+    for cutoff in FILTER_CANDIDATES_HZ:
+        plan = [(c, s) for c in ("ctp_decoupled", "ctp_wholebody") for s in range(seeds)]
+        res = run_ensemble([scenario(man, c, "encoder", s, cutoff) for c, s in plan], threads)
+        total = np.array([sum(r.itae) for r in res]).reshape(2, seeds)
+        ratio = total[0] / total[1]
+        stat = median_ci95(ratio[np.isfinite(ratio)])
+        out["difference" if cutoff is None else f"{cutoff:g} Hz"] = {
+            "decoupled_itae_median": float(np.nanmedian(total[0])), "wholebody_itae_median": float(np.nanmedian(total[1])),
+            "wholebody_advantage_median": stat["median"], "wholebody_advantage_ci95": stat["ci95"]}
+    return out
+
+
 # ----- the study ----------------------------------------------------------------------------------
 @dataclass
 class StudyResult:
@@ -354,6 +371,7 @@ class StudyResult:
     settings: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
+        """The study as plain JSON types."""
         return {"settings": self.settings, "estimator": self.estimator, "manoeuvres": self.manoeuvres}
 
 
@@ -365,10 +383,14 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
                    threads: int | None = None) -> dict[str, Any]:
     """Run the designed experiment; a JSON-ready dict (report.json's ``coupling``).
 
-    Per manoeuvre: ``coupling_torque_fraction`` per joint and, per sensor case,
-    ``wholebody_advantage_median`` and ``wholebody_advantage_ci95`` (decoupled over whole-body total
-    ITAE per seed), the same for the saturation-aware variant and against PD, and each controller's
-    median total and arm ITAE. ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
+    Layout: ``{"settings", "estimator", "manoeuvres": {name: {"coupling_torque_fraction": {joint: x},
+    ..., "sensor_cases": {case: {"wholebody_advantage_median", "wholebody_advantage_ci95", ...}}}}}``.
+    Per manoeuvre ``coupling_torque_fraction`` per joint (and the peak torque, acceleration and
+    feed-forward fractions of :func:`coupling_summary`); per sensor case the whole-body advantage
+    (decoupled over whole-body total ITAE per seed: median and 95 % interval), the same for the arm's
+    ITAE, for the saturation-aware variant, against PD, the ITAE saved, and each controller's median
+    total and arm ITAE. ``estimator``: :func:`velocity_filter_evidence` and, on the first large-coupling
+    manoeuvre, :func:`estimator_sensitivity`. ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
     """
     started = time.perf_counter()
     seeds = QUICK_SEEDS if quick else SEEDS
@@ -384,7 +406,7 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     for man in mans.values():
         say(f"coupling study: {man.name}")
         entry: dict[str, Any] = {"description": man.description, "designed_for": man.expected,
-                                 "payload_kg": man.payload_kg, **coupling_summary(man), "cases": {}}
+                                 "payload_kg": man.payload_kg, **coupling_summary(man), "sensor_cases": {}}
         for case in SENSOR_CASES:
             ss = case_seeds(case, seeds)
             plan = [(c, s) for c in CONTROLLERS for s in ss]
@@ -403,6 +425,12 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
                 case_out[f"{c}_itae_total_median"] = float(np.median(tot[ok])) if ok.any() else None
                 arm = by[c]["arm"]
                 case_out[f"{c}_itae_arm_median"] = float(np.median(arm[ok])) if ok.any() else None
+            saving = by["ctp_decoupled"]["total"] - by["ctp_wholebody"]["total"]
+            saving = saving[np.isfinite(saving)]
+            if saving.size:
+                stat = median_ci95(saving)
+                case_out["wholebody_itae_saving_median"] = stat["median"]
+                case_out["wholebody_itae_saving_ci95"] = stat["ci95"]
             for label, num, den, part in (("wholebody_advantage", "ctp_decoupled", "ctp_wholebody", "total"),
                                           ("wholebody_arm_advantage", "ctp_decoupled", "ctp_wholebody", "arm"),
                                           ("saturation_aware_advantage", "ctp_decoupled", "ctp_wholebody_saturation",
@@ -421,8 +449,12 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
                 else:
                     case_out[f"{label}_median"] = None
                     case_out[f"{label}_ci95"] = None
-            entry["cases"][case] = case_out
+            entry["sensor_cases"][case] = case_out
         out[man.name] = entry
+    sensitive = next(m for m in mans.values() if m.expected == "large")
+    say(f"coupling study: the estimators on {sensitive.name}")
+    evidence["sensitivity_manoeuvre"] = sensitive.name
+    evidence["sensitivity"] = estimator_sensitivity(sensitive, seeds, threads)
     settings = {"controllers": list(CONTROLLERS), "ctp_gains": {"kp": CTP_POLES[0], "kd": CTP_POLES[1]},
                 "pd_gains": "Kp = 400 M_ii, Kd = 40 M_ii at the start pose (the CTP's poles on each axis's inertia)",
                 "rate_hz": RATE_HZ, "control": "discrete, zero-order hold", "torque_limits": torque_limits(),
@@ -432,14 +464,6 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
                 "advantage": "per seed ITAE_total(decoupled) / ITAE_total(whole-body); > 1: whole-body wins",
                 "wall_s": time.perf_counter() - started}
     return StudyResult(out, evidence, settings).as_json()
-
-
-def _fmt(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None else f"{x:.{digits}g}"
-
-
-def _ci(ci: list[float] | None) -> str:
-    return "-" if ci is None else f"{_fmt(ci[0])}-{_fmt(ci[1])}"
 
 
 def verdict(case: dict[str, Any]) -> str:
@@ -455,52 +479,6 @@ def verdict(case: dict[str, Any]) -> str:
     return "undecided"
 
 
-def coupling_markdown(study: dict[str, Any], heading: str = "##") -> str:
-    """The report section: coupling fractions, advantages with intervals, and when whole-body wins."""
-    s = study["settings"]
-    est = study["estimator"]
-    lim = ", ".join(f"{k} {v:g}" for k, v in s["torque_limits"].items())
-    lines = [f"{heading} Whole-body vs decoupled CTP: a designed experiment", "",
-             f"Manoeuvres chosen by the coupling torque they produce (the part of each arm joint's inverse-dynamics "
-             f"torque due to the base's motion: full inverse dynamics minus the inverse dynamics with the base held, "
-             f"along the reference), as a fraction of the joint's limit ({lim} N*m, from the params file). "
-             f"PD, decoupled, whole-body and saturation-aware whole-body CTP on the same reference, limits and sensor; "
-             f"discrete {s['rate_hz']:g} Hz; CTP Kp {s['ctp_gains']['kp']:g}, Kd {s['ctp_gains']['kd']:g}; PD {s['pd_gains']}. "
-             f"Encoders: {s['noise_counts']} counts, velocity through a first-order filtered derivative at "
-             f"{_fmt(s['velocity_filter_hz'])} Hz for every controller (chosen as the lowest velocity-error RMS of "
-             + ", ".join(f"{k} {v:.3g}" for k, v in est["rms_counts_per_period"].items())
-             + ", in counts per period over every axis, manoeuvre and seed). "
-             f"Model error: {100 * s['model_error']:g} % on {len(s['perturbed'])} parameters, one random direction per seed; "
-             f"{s['seeds']} seeds ({s['runs']} runs, {s['wall_s']:.0f} s). Advantage: "
-             f"{s['advantage']}; median over seeds and a distribution-free 95 % interval (order statistics).", "",
-             "| manoeuvre | coupling / limit (waist, shoulder, elbow) | wheel feed-forward / limit |", "|---|---|---|"]
-    for name, m in study["manoeuvres"].items():
-        f = m["coupling_torque_fraction"]
-        lines.append(f"| {name} | {f['waist']:.3f}, {f['shoulder']:.3f}, {f['elbow']:.3f} | "
-                     f"{m['feedforward_wheel_fraction']:.2f} |")
-    lines += ["", "| manoeuvre | case | seeds | ITAE PD | decoupled | whole-body | sat.-aware | advantage (95 %) | "
-              "arm advantage (95 %) | sat.-aware / whole-body (95 %) | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    wins, losses, undecided = [], [], []
-    for name, m in study["manoeuvres"].items():
-        for case, c in m["cases"].items():
-            v = verdict(c)
-            {"wins": wins, "loses": losses, "undecided": undecided}[v].append(
-                f"{name} / {case} ({_fmt(c['wholebody_advantage_median'])}x, {_ci(c['wholebody_advantage_ci95'])})")
-            lines.append(
-                f"| {name} | {case} | {c['seeds']} | {_fmt(c['pd_itae_total_median'])} | "
-                f"{_fmt(c['ctp_decoupled_itae_total_median'])} | {_fmt(c['ctp_wholebody_itae_total_median'])} | "
-                f"{_fmt(c['ctp_wholebody_saturation_itae_total_median'])} | {_fmt(c['wholebody_advantage_median'])} "
-                f"({_ci(c['wholebody_advantage_ci95'])}) | {_fmt(c['wholebody_arm_advantage_median'])} "
-                f"({_ci(c['wholebody_arm_advantage_ci95'])}) | {_fmt(c['saturation_aware_vs_wholebody_median'])} "
-                f"({_ci(c['saturation_aware_vs_wholebody_ci95'])}) | {v} |")
-    lines += ["", "ITAE: medians of the total over the five axes (rad*s and m*s). A case with no random input "
-              "(ideal, exact model) is one run: its interval is the value itself.", ""]
-    lines.append(f"**When whole-body wins** (the interval above 1): {'; '.join(wins) if wins else 'nowhere'}.")
-    lines.append(f"**Where it loses** (the interval below 1): {'; '.join(losses) if losses else 'nowhere'}.")
-    lines.append(f"**Undecided** (the interval straddles 1): {'; '.join(undecided) if undecided else 'nowhere'}.")
-    return "\n".join(lines) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.coupling_study --out DIR [--quick]``: coupling.json and coupling.md."""
     parser = argparse.ArgumentParser(prog="python -m experiments.coupling_study", description=__doc__.splitlines()[0])
@@ -513,6 +491,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"--out: cannot create {out}: {exc.strerror}", file=sys.stderr)
         return 2
+    from experiments.coupling_report import coupling_markdown
+
     study = coupling_study(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
     (out / "coupling.json").write_text(json.dumps(study, indent=1))
     (out / "coupling.md").write_text(coupling_markdown(study, "#"))

@@ -399,12 +399,11 @@ def run_studies(report: Report, traces: dict[str, Trace], duration: float,
             tr = run_scenario(axis_scenario(axis, "ctp", False, model_scale=scale, duration=duration))
             row[f"x{scale}"] = tr.metrics()["axes"][axis]["itae"] if tr.status == "finished" else float("inf")
         report.robustness.append(row)
-    for kind in ("ctp_decoupled", "ctp_wholebody"):
-        if progress:
-            progress(f"coupled manoeuvre {kind}")
-        tr = run_scenario(coupled_scenario(kind))
-        traces[kind] = tr
-        report.coupling[kind] = {a: v["itae"] for a, v in tr.metrics()["axes"].items()} | {"status": tr.status}
+    from experiments.coupling_study import coupling_study
+
+    if progress:
+        progress("whole-body coupling study (experiments.coupling_study)")
+    report.coupling = coupling_study()
 
 
 MONTE_CARLO_SAMPLES = 20

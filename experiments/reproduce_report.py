@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.fair_protocol import FAIR_RATE_HZ, FAIR_READING, REFERENCES
-from experiments.reproduce import ARM_AXES, BASE_AXES, DURATION, Cell, Report
+from experiments.reproduce import BASE_AXES, DURATION, Cell, Report
 from sim.metrics import format_settling
 from sim.trace import Trace
 
@@ -140,12 +140,9 @@ def report_markdown(report: Report) -> str:
             lines.append(f"| {r['axis']} | {_fmt(r['pd'])} | {_fmt(r['nominal'])} | {_fmt(r['x0.8'])} | {_fmt(r['x1.2'])} |")
         lines.append("")
     if report.coupling:
-        lines += ["## Decoupled vs whole-body CTP on a coupled manoeuvre", "",
-                  "Base drives 1 m and turns 1.2 rad while the arm moves (min-jerk references), thesis CTP gains, "
-                  "continuous control, 10 s.", "", "| axis | ITAE decoupled | ITAE whole-body |", "|---|---|---|"]
-        for a in ("base_linear", "base_angular", *ARM_AXES):
-            lines.append(f"| {a} | {_fmt(report.coupling['ctp_decoupled'][a])} | {_fmt(report.coupling['ctp_wholebody'][a])} |")
-        lines.append("")
+        from experiments.coupling_report import coupling_markdown
+
+        lines += [coupling_markdown(report.coupling)]
     lines += _monte_carlo_section(report.monte_carlo)
     lines += ["## Chapter 4 on the emulators", ""]
     if report.lab_protocol is None:
@@ -156,8 +153,7 @@ def report_markdown(report: Report) -> str:
         lp = report.lab_protocol
         lines += [f"{lp['repeats']} repeat(s) (the thesis ran 7: `mmlab lab-protocol --repeats 7`), {lp['hardware']}.", "",
                   summary_markdown(lp).replace("## ", "### "), ""]
-    lines += ["Data: report.json, tables_3_5_3_6.csv; figures: itae_pd_vs_ctp.png"
-              + (", coupled_ctp_decoupled.png, coupled_ctp_wholebody.png" if report.coupling else "") + "."]
+    lines += ["Data: report.json, tables_3_5_3_6.csv; figures: itae_pd_vs_ctp.png."]
     return "\n".join(lines) + "\n"
 
 

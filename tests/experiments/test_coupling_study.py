@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from experiments import coupling_study as cs
+from experiments.coupling_report import coupling_markdown
 from robot.model import load_model
 from robot.params import load_params
 
@@ -176,12 +177,12 @@ def test_quick_study_report_fields() -> None:
     for name, m in study["manoeuvres"].items():
         assert set(m["coupling_torque_fraction"]) == {"waist", "shoulder", "elbow"}
         for case in cs.SENSOR_CASES:
-            c = m["cases"][case]
+            c = m["sensor_cases"][case]
             lo, hi = c["wholebody_advantage_ci95"]
             assert lo <= c["wholebody_advantage_median"] <= hi, (name, case)
-    turn = study["manoeuvres"]["turn_traction_arm_swing"]["cases"]
+    turn = study["manoeuvres"]["turn_traction_arm_swing"]["sensor_cases"]
     assert turn["ideal"]["wholebody_advantage_median"] > 10.0
-    beyond = study["manoeuvres"]["turn_beyond_traction_arm_out"]["cases"]
+    beyond = study["manoeuvres"]["turn_beyond_traction_arm_out"]["sensor_cases"]
     assert beyond["ideal"]["saturation_aware_vs_wholebody_median"] > 1.5
-    md = cs.coupling_markdown(study)
-    assert "When whole-body wins" in md and "turn_traction_arm_swing" in md
+    md = coupling_markdown(study)
+    assert "**Whole-body wins**" in md and "turn_traction_arm_swing" in md
