@@ -80,6 +80,11 @@ def _estimator(study: dict[str, Any]) -> list[str]:
         lines.append(f"| {label}{mark} | {rms:.3g} | {_fmt(row.get('wholebody_advantage_median'))} "
                      f"({_ci(row.get('wholebody_advantage_ci95'))}) | {_fmt(row.get('decoupled_itae_median'))} | "
                      f"{_fmt(row.get('wholebody_itae_median'))} |")
+    for label, row in sens.items():
+        if label not in est["rms_counts_per_period"]:
+            lines.append(f"| {label} | - | {_fmt(row['wholebody_advantage_median'])} "
+                         f"({_ci(row['wholebody_advantage_ci95'])}) | {_fmt(row['decoupled_itae_median'])} | "
+                         f"{_fmt(row['wholebody_itae_median'])} |")
     return lines
 
 

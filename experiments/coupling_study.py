@@ -257,12 +257,14 @@ def pd_gains(man: Manoeuvre) -> dict[str, dict[str, float]]:
     return {a: {"kp": kp * m, "kd": kd * m} for a, m in zip(AXES[MODEL], diag, strict=True)}
 
 
-def scenario(man: Manoeuvre, controller: str, case: str, seed: int, velocity_filter_hz: float | None) -> Scenario:
-    """One run: the same reference, limits, sensor and estimator whatever ``controller``."""
+def scenario(man: Manoeuvre, controller: str, case: str, seed: int, velocity_filter_hz: float | None,
+             limits: bool = True) -> Scenario:
+    """One run: the same reference, limits, sensor and estimator whatever ``controller`` (``limits=False``:
+    no actuator saturates, for the estimator's evidence only)."""
     noisy, wrong = SENSOR_CASES[case]
     kp, kd = CTP_POLES
     gains = pd_gains(man) if controller == "pd" else {a: {"kp": kp, "kd": kd} for a in AXES[MODEL]}
-    ctrl: dict[str, Any] = {"kind": controller, "gains": gains, "robot_torque_limits": True}
+    ctrl: dict[str, Any] = {"kind": controller, "gains": gains, "robot_torque_limits": limits}
     if wrong and controller != "pd":
         ctrl["model_params"] = model_error_overlay(man.params, seed)
     sensor: dict[str, Any] = {"kind": "ideal"}
@@ -347,15 +349,17 @@ def velocity_filter_evidence(mans: dict[str, Manoeuvre], seeds: int = 3) -> dict
 def estimator_sensitivity(man: Manoeuvre, seeds: int, threads: int | None = None) -> dict[str, Any]:
     """Whole-body advantage (decoupled / whole-body total ITAE, median and 95 % interval over ``seeds``) on
     ``man`` with 3-count encoders and an exact model, for every candidate estimator: whether the verdict
-    depends on how the velocity is read."""
+    depends on how the velocity is read; and the raw difference quotient once more without torque limits,
+    which tells the noise's own cost from that of the saturation the noise drives."""
     out: dict[str, Any] = {}
-    for cutoff in FILTER_CANDIDATES_HZ:
+    for cutoff, limits in [(c, True) for c in FILTER_CANDIDATES_HZ] + [(None, False)]:
         plan = [(c, s) for c in ("ctp_decoupled", "ctp_wholebody") for s in range(seeds)]
-        res = run_ensemble([scenario(man, c, "encoder", s, cutoff) for c, s in plan], threads)
+        res = run_ensemble([scenario(man, c, "encoder", s, cutoff, limits) for c, s in plan], threads)
         total = np.array([sum(r.itae) for r in res]).reshape(2, seeds)
         ratio = total[0] / total[1]
         stat = median_ci95(ratio[np.isfinite(ratio)])
-        out["difference" if cutoff is None else f"{cutoff:g} Hz"] = {
+        label = ("difference" if cutoff is None else f"{cutoff:g} Hz") + ("" if limits else ", no torque limits")
+        out[label] = {
             "decoupled_itae_median": float(np.nanmedian(total[0])), "wholebody_itae_median": float(np.nanmedian(total[1])),
             "wholebody_advantage_median": stat["median"], "wholebody_advantage_ci95": stat["ci95"]}
     return out

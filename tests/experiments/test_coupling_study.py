@@ -186,3 +186,12 @@ def test_quick_study_report_fields() -> None:
     assert beyond["ideal"]["saturation_aware_vs_wholebody_median"] > 1.5
     md = coupling_markdown(study)
     assert "**Whole-body wins**" in md and "turn_traction_arm_swing" in md
+
+
+def test_cli_refuses_an_output_that_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A one-line message naming --out and exit 2, before any run."""
+    target = tmp_path / "taken"
+    target.write_text("")
+    assert cs.main(["--out", str(target)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("--out:") and "\n" not in err
