@@ -379,8 +379,45 @@ class StudyResult:
         return {"settings": self.settings, "estimator": self.estimator, "manoeuvres": self.manoeuvres}
 
 
-def _itae(rows: list[Any], n_axes: int) -> np.ndarray:
-    return np.array([r.itae for r in rows], dtype=float).reshape(len(rows), n_axes)
+RATIOS = (("wholebody_advantage", "ctp_decoupled", "ctp_wholebody", "total"),
+          ("wholebody_arm_advantage", "ctp_decoupled", "ctp_wholebody", "arm"),
+          ("saturation_aware_advantage", "ctp_decoupled", "ctp_wholebody_saturation", "total"),
+          ("saturation_aware_vs_wholebody", "ctp_wholebody", "ctp_wholebody_saturation", "total"),
+          ("wholebody_vs_pd", "pd", "ctp_wholebody", "total"))
+"""(field, numerator controller, denominator controller, ITAE summed over all axes or the arm's)."""
+
+
+def case_results(man: Manoeuvre, case: str, seeds: int, cutoff: float | None,
+                 threads: int | None = None) -> dict[str, Any]:
+    """Every controller on ``man`` in sensor ``case`` over its seeds: per controller the median total and arm
+    ITAE and the diverged count; each ratio of :data:`RATIOS` and the ITAE saved (decoupled minus
+    whole-body), per seed, as median and 95 % interval (:func:`median_ci95`)."""
+    axes = AXES[MODEL]
+    arm_idx = [axes.index(a) for a in ARM_AXES]
+    ss = case_seeds(case, seeds)
+    plan = [(c, s) for c in CONTROLLERS for s in ss]
+    results = run_ensemble([scenario(man, c, case, s, cutoff) for c, s in plan], threads)
+    by: dict[str, dict[str, Any]] = {}
+    for c in CONTROLLERS:
+        rows = [r for (ci, _), r in zip(plan, results, strict=True) if ci == c]
+        itae = np.array([r.itae for r in rows], dtype=float).reshape(len(rows), len(axes))
+        by[c] = {"diverged": sum(r.status != "finished" for r in rows), "total": itae.sum(axis=1),
+                 "arm": itae[:, arm_idx].sum(axis=1)}
+    out: dict[str, Any] = {"seeds": len(ss), "runs": len(plan), "diverged": {c: by[c]["diverged"] for c in CONTROLLERS}}
+    for c in CONTROLLERS:
+        for part in ("total", "arm"):
+            x = by[c][part][np.isfinite(by[c][part])]  # a diverged run's ITAE is nan: counted in "diverged"
+            out[f"{c}_itae_{part}_median"] = float(np.median(x)) if x.size else None
+    values = {label: by[num][part] / by[den][part] for label, num, den, part in RATIOS}
+    values["wholebody_itae_saving"] = by["ctp_decoupled"]["total"] - by["ctp_wholebody"]["total"]
+    for label, x in values.items():
+        x = x[np.isfinite(x)]
+        stat = median_ci95(x) if x.size else None
+        out[f"{label}_median"] = stat["median"] if stat else None
+        out[f"{label}_ci95"] = stat["ci95"] if stat else None
+        if label == "wholebody_advantage" and stat:
+            out["interval"] = {"coverage": stat["coverage"], "method": stat["method"], "n": stat["n"]}
+    return out
 
 
 def coupling_study(quick: bool = False, progress: Callable[[str], None] | None = None,
@@ -390,11 +427,9 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     Layout: ``{"settings", "estimator", "manoeuvres": {name: {"coupling_torque_fraction": {joint: x},
     ..., "sensor_cases": {case: {"wholebody_advantage_median", "wholebody_advantage_ci95", ...}}}}}``.
     Per manoeuvre ``coupling_torque_fraction`` per joint (and the peak torque, acceleration and
-    feed-forward fractions of :func:`coupling_summary`); per sensor case the whole-body advantage
-    (decoupled over whole-body total ITAE per seed: median and 95 % interval), the same for the arm's
-    ITAE, for the saturation-aware variant, against PD, the ITAE saved, and each controller's median
-    total and arm ITAE. ``estimator``: :func:`velocity_filter_evidence` and, on the first large-coupling
-    manoeuvre, :func:`estimator_sensitivity`. ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
+    feed-forward fractions of :func:`coupling_summary`); per sensor case :func:`case_results`.
+    ``estimator``: :func:`velocity_filter_evidence` and, on the first large-coupling manoeuvre,
+    :func:`estimator_sensitivity`. ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
     """
     started = time.perf_counter()
     seeds = QUICK_SEEDS if quick else SEEDS
@@ -403,58 +438,13 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     say("coupling study: velocity estimator evidence")
     evidence = velocity_filter_evidence(mans, seeds=2 if quick else 3)
     cutoff = evidence["chosen_hz"]
-    axes = AXES[MODEL]
-    arm_idx = [axes.index(a) for a in ARM_AXES]
     out: dict[str, Any] = {}
-    runs = 0
     for man in mans.values():
         say(f"coupling study: {man.name}")
-        entry: dict[str, Any] = {"description": man.description, "designed_for": man.expected,
-                                 "payload_kg": man.payload_kg, **coupling_summary(man), "sensor_cases": {}}
-        for case in SENSOR_CASES:
-            ss = case_seeds(case, seeds)
-            plan = [(c, s) for c in CONTROLLERS for s in ss]
-            results = run_ensemble([scenario(man, c, case, s, cutoff) for c, s in plan], threads)
-            runs += len(plan)
-            by: dict[str, Any] = {}
-            for c in CONTROLLERS:
-                rows = [r for (ci, _), r in zip(plan, results, strict=True) if ci == c]
-                itae = _itae(rows, len(axes))
-                by[c] = {"status": [r.status for r in rows], "total": itae.sum(axis=1), "arm": itae[:, arm_idx].sum(axis=1)}
-            diverged = {c: sum(st != "finished" for st in by[c]["status"]) for c in CONTROLLERS}
-            case_out: dict[str, Any] = {"seeds": len(ss), "diverged": diverged}
-            for c in CONTROLLERS:
-                tot = by[c]["total"]
-                ok = np.isfinite(tot)
-                case_out[f"{c}_itae_total_median"] = float(np.median(tot[ok])) if ok.any() else None
-                arm = by[c]["arm"]
-                case_out[f"{c}_itae_arm_median"] = float(np.median(arm[ok])) if ok.any() else None
-            saving = by["ctp_decoupled"]["total"] - by["ctp_wholebody"]["total"]
-            saving = saving[np.isfinite(saving)]
-            if saving.size:
-                stat = median_ci95(saving)
-                case_out["wholebody_itae_saving_median"] = stat["median"]
-                case_out["wholebody_itae_saving_ci95"] = stat["ci95"]
-            for label, num, den, part in (("wholebody_advantage", "ctp_decoupled", "ctp_wholebody", "total"),
-                                          ("wholebody_arm_advantage", "ctp_decoupled", "ctp_wholebody", "arm"),
-                                          ("saturation_aware_advantage", "ctp_decoupled", "ctp_wholebody_saturation",
-                                           "total"),
-                                          ("saturation_aware_vs_wholebody", "ctp_wholebody",
-                                           "ctp_wholebody_saturation", "total"),
-                                          ("wholebody_vs_pd", "pd", "ctp_wholebody", "total")):
-                ratio = by[num][part] / by[den][part]
-                ratio = ratio[np.isfinite(ratio)]  # a diverged run (nan ITAE) counts in "diverged", not here
-                if ratio.size:
-                    stat = median_ci95(ratio)
-                    case_out[f"{label}_median"] = stat["median"]
-                    case_out[f"{label}_ci95"] = stat["ci95"]
-                    if label == "wholebody_advantage":
-                        case_out["interval"] = {"coverage": stat["coverage"], "method": stat["method"], "n": stat["n"]}
-                else:
-                    case_out[f"{label}_median"] = None
-                    case_out[f"{label}_ci95"] = None
-            entry["sensor_cases"][case] = case_out
-        out[man.name] = entry
+        out[man.name] = {"description": man.description, "designed_for": man.expected, "payload_kg": man.payload_kg,
+                         **coupling_summary(man),
+                         "sensor_cases": {case: case_results(man, case, seeds, cutoff, threads) for case in SENSOR_CASES}}
+    runs = sum(c["runs"] for m in out.values() for c in m["sensor_cases"].values())
     sensitive = next(m for m in mans.values() if m.expected == "large")
     say(f"coupling study: the estimators on {sensitive.name}")
     evidence["sensitivity_manoeuvre"] = sensitive.name

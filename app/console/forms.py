@@ -29,10 +29,12 @@ CONTROLLERS: dict[str, str] = {
     "PD": "pd",
     "CTP decoupled (arm + base)": "ctp_decoupled",
     "CTP whole-body": "ctp_wholebody",
+    "CTP whole-body, saturation-aware": "ctp_wholebody_saturation",
     "Open loop (no controller)": "none",
 }
 CONTROLLER_LABEL = {kind: label for label, kind in CONTROLLERS.items()}
-CONTROLLER_SHORT = {"pd": "PD", "ctp_decoupled": "CTP dec.", "ctp_wholebody": "CTP whole", "none": "open loop"}
+CONTROLLER_SHORT = {"pd": "PD", "ctp_decoupled": "CTP dec.", "ctp_wholebody": "CTP whole",
+                    "ctp_wholebody_saturation": "CTP whole sat.", "none": "open loop"}
 
 AXIS_LABEL = {
     "base_linear": "base linear",

@@ -32,7 +32,8 @@ log = logging.getLogger(__name__)
 FOLDER_TITLE = "Tuning (ITAE grid)"
 AXIS_CHOICES: dict[str, str] = {AXIS_LABEL[a]: a for a in TUNING_AXES}
 CONTROLLER_CHOICES: dict[str, str] = {"PD": "pd", "CTP": "ctp"}
-CONTROLLER_FAMILY = {"pd": "pd", "ctp_decoupled": "ctp", "ctp_wholebody": "ctp", "none": "none"}
+CONTROLLER_FAMILY = {"pd": "pd", "ctp_decoupled": "ctp", "ctp_wholebody": "ctp", "ctp_wholebody_saturation": "ctp",
+                     "none": "none"}
 
 
 def png_to_array(png: bytes) -> np.ndarray:
