@@ -168,11 +168,16 @@ def test_verdict_reads_the_interval() -> None:
     assert cs.verdict({"wholebody_advantage_ci95": [0.99, 1.3]}) == "undecided"
 
 
-def test_quick_study_report_fields() -> None:
+@pytest.fixture(scope="module")
+def quick_study() -> dict:
+    return cs.coupling_study(quick=True)
+
+
+def test_quick_study_report_fields(quick_study: dict) -> None:
     """report.json's fields for every manoeuvre and sensor case; whole-body's advantage over decoupled is
     large where the model is exact and the wheels never saturate, and the saturation-aware law beats plain
     whole-body where they do."""
-    study = cs.coupling_study(quick=True)
+    study = quick_study
     assert set(study["manoeuvres"]) == set(cs.manoeuvres())
     for name, m in study["manoeuvres"].items():
         assert set(m["coupling_torque_fraction"]) == {"waist", "shoulder", "elbow"}
@@ -195,3 +200,18 @@ def test_cli_refuses_an_output_that_is_a_file(tmp_path: Path, capsys: pytest.Cap
     assert cs.main(["--out", str(target)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("--out:") and "\n" not in err
+
+
+def test_reproduce_report_carries_the_study(quick_study: dict) -> None:
+    """mmlab reproduce's report.json gets the study under ``coupling`` (JSON round trip) and report.md its section."""
+    import json
+
+    from experiments.reproduce import Report
+    from experiments.reproduce_report import report_json, report_markdown
+
+    report = Report(quick=True, coupling=quick_study)
+    doc = json.loads(json.dumps(report_json(report)))
+    turn = doc["coupling"]["manoeuvres"]["turn_traction_arm_swing"]
+    assert turn["coupling_torque_fraction"]["waist"] > 0.2
+    assert len(turn["sensor_cases"]["encoder"]["wholebody_advantage_ci95"]) == 2
+    assert "Whole-body vs decoupled CTP: a designed experiment" in report_markdown(report)
