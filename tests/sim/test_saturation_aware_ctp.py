@@ -20,6 +20,12 @@ KP, KD = 400.0, 40.0
 GAINS = {a: {"kp": KP, "kd": KD} for a in AXES["mobile_manipulator"]}
 
 
+def limits() -> np.ndarray:
+    """Every actuator's limit (tau_r, tau_l, tau1..3, N*m), from the params file."""
+    p = load_params()
+    return np.array([p.base.torque_limit] * 2 + list(p.arm.torque_limits))
+
+
 def turning(kind: str, limits: bool, turn_time: float = 0.8) -> Scenario:
     """The base turns 1.5 rad while the shoulder swings; limits: the params file's (the wheels saturate for
     a turn of 0.8 s: it asks about twice their torque)."""
@@ -41,8 +47,7 @@ def arm_itae(tr: Trace) -> float:
 def test_without_saturation_it_is_the_whole_body_law_bit_for_bit() -> None:
     """A slow turn within every limit: the reallocation never runs, the two laws give the same run."""
     plain, aware = (run_scenario(turning(k, True, turn_time=3.0)) for k in ("ctp_wholebody", "ctp_wholebody_saturation"))
-    limits = np.array([2.16, 2.16, 3.0, 5.6, 4.8])
-    assert np.all(np.abs(plain.commanded) < limits)  # nothing saturated: the premise of the test
+    assert np.all(np.abs(plain.commanded) < limits())  # nothing saturated: the premise of the test
     assert np.array_equal(plain.position, aware.position) and np.array_equal(plain.actuator, aware.actuator)
 
 
@@ -52,7 +57,7 @@ def test_with_saturating_wheels_the_arm_keeps_its_task() -> None:
     a perfect model the arm tracks as well as when the wheels had no limit at all."""
     plain, aware = (run_scenario(turning(k, True)) for k in ("ctp_wholebody", "ctp_wholebody_saturation"))
     unlimited = run_scenario(turning("ctp_wholebody", False))
-    assert np.max(np.abs(plain.commanded[:, :2])) > 1.5 * 2.16  # the wheels saturate
+    assert np.max(np.abs(plain.commanded[:, :2])) > 1.5 * limits()[0]  # the wheels saturate
     assert arm_itae(aware) < 0.05 * arm_itae(plain)
     assert arm_itae(aware) < 1.5 * arm_itae(unlimited)
 
@@ -63,12 +68,10 @@ def test_its_torques_respect_the_limits_and_give_the_arm_its_desired_acceleratio
     rdd + Kd (rd - v) + Kp (r - q) — which the plain law's torques do not."""
     sc = turning("ctp_wholebody_saturation", True)
     aware, plain = run_scenario(sc), run_scenario(turning("ctp_wholebody", True))
-    p = load_params()
-    limits = np.array([p.base.torque_limit] * 2 + list(p.arm.torque_limits))
-    assert np.all(np.abs(aware.actuator) <= limits)
-    model = load_model("mobile_manipulator", p)
+    assert np.all(np.abs(aware.actuator) <= limits())
+    model = load_model("mobile_manipulator", load_params())
     kinds, prm = encode_references(sc, aware.position[0])
-    saturated = np.flatnonzero(np.abs(aware.commanded[:, 0]) > 2.16 * 1.01)
+    saturated = np.flatnonzero(np.abs(aware.commanded[:, 0]) > 1.01 * limits()[0])
     assert saturated.size > 50
     miss_aware, miss_plain = [], []
     for k in saturated[::10]:
