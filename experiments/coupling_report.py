@@ -88,11 +88,23 @@ def _estimator(study: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _gains(study: dict[str, Any]) -> list[str]:
+    g = study.get("gain_sensitivity") or {}
+    if not g:
+        return []
+    lines = [f"CTP gains on {g['manoeuvre']} ({g['case']}, exact model):", "",
+             "| gains | advantage (95 %) | decoupled ITAE | whole-body ITAE |", "|---|---|---|---|"]
+    for label, row in g["by_gains"].items():
+        lines.append(f"| {label} | {_fmt(row['wholebody_advantage_median'])} ({_ci(row['wholebody_advantage_ci95'])}) | "
+                     f"{_fmt(row['decoupled_itae_median'])} | {_fmt(row['wholebody_itae_median'])} |")
+    return [*lines, ""]
+
+
 def coupling_markdown(study: dict[str, Any], heading: str = "##") -> str:
     """The report section: method, coupling per manoeuvre, advantages with intervals, estimators, verdicts."""
     results, groups = _results_table(study)
     lines = [f"{heading} Whole-body vs decoupled CTP: a designed experiment", "", *_method(study),
-             *_coupling_table(study), "", *results, "", *_estimator(study), ""]
+             *_coupling_table(study), "", *results, "", *_estimator(study), "", *_gains(study)]
     lines.append(f"**Whole-body wins** (95 % interval above 1) in: {'; '.join(groups['wins']) or 'no case'}.")
     lines.append(f"**It loses** (interval below 1) in: {'; '.join(groups['loses']) or 'no case'}.")
     lines.append(f"**Undecided** (interval straddles 1) in: {'; '.join(groups['undecided']) or 'no case'}.")

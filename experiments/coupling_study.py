@@ -258,11 +258,12 @@ def pd_gains(man: Manoeuvre) -> dict[str, dict[str, float]]:
 
 
 def scenario(man: Manoeuvre, controller: str, case: str, seed: int, velocity_filter_hz: float | None,
-             limits: bool = True) -> Scenario:
+             limits: bool = True, ctp_gains: tuple[float, float] = CTP_POLES) -> Scenario:
     """One run: the same reference, limits, sensor and estimator whatever ``controller`` (``limits=False``:
-    no actuator saturates, for the estimator's evidence only)."""
+    no actuator saturates, for the estimator's evidence only; ``ctp_gains``: Kp, Kd of the CTPs, for the
+    gains' evidence only)."""
     noisy, wrong = SENSOR_CASES[case]
-    kp, kd = CTP_POLES
+    kp, kd = ctp_gains
     gains = pd_gains(man) if controller == "pd" else {a: {"kp": kp, "kd": kd} for a in AXES[MODEL]}
     ctrl: dict[str, Any] = {"kind": controller, "gains": gains, "robot_torque_limits": limits}
     if wrong and controller != "pd":
@@ -365,6 +366,26 @@ def estimator_sensitivity(man: Manoeuvre, seeds: int, threads: int | None = None
     return out
 
 
+GAIN_CANDIDATES = ((100.0, 20.0), (400.0, 40.0), (1600.0, 80.0))
+"""CTP gains (Kp, Kd) of :func:`gain_sensitivity`: critically damped double poles at -10, -20 and -40 1/s."""
+
+
+def gain_sensitivity(man: Manoeuvre, seeds: int, cutoff: float | None, threads: int | None = None) -> dict[str, Any]:
+    """Whole-body advantage on ``man`` with 3-count encoders (the chosen estimator) and an exact model for each
+    of :data:`GAIN_CANDIDATES`: whether the verdict depends on the CTP's bandwidth."""
+    out: dict[str, Any] = {}
+    for gains in GAIN_CANDIDATES:
+        plan = [(c, s) for c in ("ctp_decoupled", "ctp_wholebody") for s in range(seeds)]
+        res = run_ensemble([scenario(man, c, "encoder", s, cutoff, ctp_gains=gains) for c, s in plan], threads)
+        total = np.array([sum(r.itae) for r in res]).reshape(2, seeds)
+        ratio = total[0] / total[1]
+        stat = median_ci95(ratio[np.isfinite(ratio)])
+        out[f"Kp {gains[0]:g}, Kd {gains[1]:g}"] = {
+            "decoupled_itae_median": float(np.nanmedian(total[0])), "wholebody_itae_median": float(np.nanmedian(total[1])),
+            "wholebody_advantage_median": stat["median"], "wholebody_advantage_ci95": stat["ci95"]}
+    return out
+
+
 # ----- the study ----------------------------------------------------------------------------------
 @dataclass
 class StudyResult:
@@ -373,10 +394,12 @@ class StudyResult:
     manoeuvres: dict[str, Any] = field(default_factory=dict)
     estimator: dict[str, Any] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
+    gains: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
         """The study as plain JSON types."""
-        return {"settings": self.settings, "estimator": self.estimator, "manoeuvres": self.manoeuvres}
+        return {"settings": self.settings, "estimator": self.estimator, "gain_sensitivity": self.gains,
+                "manoeuvres": self.manoeuvres}
 
 
 RATIOS = (("wholebody_advantage", "ctp_decoupled", "ctp_wholebody", "total"),
@@ -429,7 +452,8 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     Per manoeuvre ``coupling_torque_fraction`` per joint (and the peak torque, acceleration and
     feed-forward fractions of :func:`coupling_summary`); per sensor case :func:`case_results`.
     ``estimator``: :func:`velocity_filter_evidence` and, on the first large-coupling manoeuvre,
-    :func:`estimator_sensitivity`. ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
+    :func:`estimator_sensitivity`; ``gain_sensitivity``: :func:`gain_sensitivity` on that manoeuvre.
+    ``quick``: :data:`QUICK_SEEDS` seeds instead of :data:`SEEDS`.
     """
     started = time.perf_counter()
     seeds = QUICK_SEEDS if quick else SEEDS
@@ -449,6 +473,8 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     say(f"coupling study: the estimators on {sensitive.name}")
     evidence["sensitivity_manoeuvre"] = sensitive.name
     evidence["sensitivity"] = estimator_sensitivity(sensitive, seeds, threads)
+    say(f"coupling study: the CTP gains on {sensitive.name}")
+    gains = {"manoeuvre": sensitive.name, "case": "encoder", "by_gains": gain_sensitivity(sensitive, seeds, cutoff, threads)}
     settings = {"controllers": list(CONTROLLERS), "ctp_gains": {"kp": CTP_POLES[0], "kd": CTP_POLES[1]},
                 "pd_gains": "Kp = 400 M_ii, Kd = 40 M_ii at the start pose (the CTP's poles on each axis's inertia)",
                 "rate_hz": RATE_HZ, "control": "discrete, zero-order hold", "torque_limits": torque_limits(),
@@ -457,7 +483,7 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
                 "perturbed": list(PERTURBED), "seeds": seeds, "quick": quick, "runs": runs,
                 "advantage": "per seed ITAE_total(decoupled) / ITAE_total(whole-body); > 1: whole-body wins",
                 "wall_s": time.perf_counter() - started}
-    return StudyResult(out, evidence, settings).as_json()
+    return StudyResult(out, evidence, settings, gains).as_json()
 
 
 def verdict(case: dict[str, Any]) -> str:

@@ -187,6 +187,7 @@ def test_quick_study_report_fields(quick_study: dict) -> None:
             assert lo <= c["wholebody_advantage_median"] <= hi, (name, case)
     turn = study["manoeuvres"]["turn_traction_arm_swing"]["sensor_cases"]
     assert turn["ideal"]["wholebody_advantage_median"] > 10.0
+    assert len(study["gain_sensitivity"]["by_gains"]) == len(cs.GAIN_CANDIDATES)
     beyond = study["manoeuvres"]["turn_beyond_traction_arm_out"]["sensor_cases"]
     assert beyond["ideal"]["saturation_aware_vs_wholebody_median"] > 1.5
     md = coupling_markdown(study)
