@@ -1,24 +1,7 @@
 """The whole-body question as a designed experiment: does whole-body CTP beat decoupled CTP, when, by how much?
 
-**Coupling torque.** For a manoeuvre's reference (positions r, velocities r', accelerations r'' of all
-five axes, sampled at 1 kHz) the part of each arm joint's torque due to the base's motion is
-
-    c_j(t) = ID(q, v, a)_j - ID(q, v_arm, a_arm)_j,
-
-``ID`` the inverse dynamics ``M(q) a + C(q, v) v + G(q) + F v`` of the mobile-manipulator model
-(:meth:`robot.model.DynamicsModel.inverse_dynamics`, pinocchio), ``q, v, a`` the reference's, and
-``v_arm, a_arm`` the same with the base's two entries (forward and yaw) set to zero: the inverse
-dynamics with the base held. Gravity, friction and the arm's own inertial terms cancel; what remains
-is ``M_ab a_b`` plus every velocity product that involves the base. ``coupling_torque_fraction``
-of joint j is ``max_t |c_j(t)|`` over its torque limit (``sim.build.robot_torque_limits`` of the
-params file, read at run time).
-
-**Manoeuvres** (:func:`manoeuvres`), chosen by that fraction: the base turning at the traction limit
-while the shoulder swings, payload aboard (large); the base accelerating at the traction limit with the
-arm outstretched sideways and a tip payload (moderate: a forward acceleration cannot do more, see
-``Manoeuvre.expected``); the base asked to turn beyond what its wheels give (large, wheels saturated);
-a gentle drive with the arm in its plane of motion (small).
-The payload is a params overlay (:func:`payload_overlay`: the params file has no payload field).
+**Coupling torque and manoeuvres**: :mod:`experiments.coupling_manoeuvres` (the part of each arm joint's
+inverse-dynamics torque due to the base's motion, as a fraction of its limit; manoeuvres chosen by it).
 
 **Runs.** PD, decoupled CTP, whole-body CTP and the saturation-aware whole-body CTP on the same
 reference, the same torque limits (the params file's, ``robot_torque_limits``), discrete 1 kHz
@@ -31,14 +14,13 @@ model error; the ideal, exact-model case has no random input and is run once.
 **Advantage.** Per seed, ``ITAE_total(decoupled) / ITAE_total(whole-body)`` (> 1: whole-body wins),
 ITAE summed over the five axes (rad*s and m*s, as the Monte-Carlo does); reported as the median over
 seeds with a distribution-free 95 % interval for the median from order statistics
-(:func:`median_ci95`).
+(:func:`experiments.median_interval.median_ci95`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -48,21 +30,17 @@ from typing import Any
 
 import numpy as np
 
+from experiments.coupling_manoeuvres import CTP_POLES, MODEL, RATE_HZ, Manoeuvre, coupling_summary, manoeuvres, torque_limits
+from experiments.median_interval import median_ci95
 from robot.model import load_model
 from robot.params import load_params
-from sim.axes import ACTUATORS, ARM_AXES, AXES
-from sim.build import encode_references, robot_torque_limits
+from sim.axes import ARM_AXES, AXES
+from sim.build import sensor_quantum
 from sim.ensemble import run_ensemble
-from sim.kernel.signals import reference_axis
+from sim.readings import sensor_readings
 from sim.scenario import Scenario
+from sim.simulation import run_scenario
 
-MODEL = "mobile_manipulator"
-RATE_HZ = 1000.0
-PAYLOAD_KG = 0.2
-"""Tip payload of the large-coupling manoeuvres (kg): a small tool or part, under the Katana 6M's rated
-0.5 kg; with more the arm could not hold its outstretched pose within the shoulder's limit."""
-CTP_POLES = (400.0, 40.0)
-"""CTP gains Kp, Kd of every axis: e'' + 40 e' + 400 e = 0, a double pole at -20 1/s."""
 CONTROLLERS = ("pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation")
 SENSOR_CASES: dict[str, tuple[bool, bool]] = {
     "ideal": (False, False),
@@ -82,152 +60,6 @@ PERTURBED = ("arm.m1", "arm.m2", "arm.m3", "arm.friction.0", "arm.friction.1", "
              "base.angular_friction")
 """The controllers' model parameters given an error (with the payload overlay applied first, so the
 payload's mass and position are uncertain too)."""
-
-
-# ----- the robot with a payload ------------------------------------------------------------------
-def payload_overlay(mass: float) -> dict[str, Any]:
-    """Params overrides for a point ``mass`` (kg) at the tool tip, folded into the elbow link.
-
-    The link's mass becomes ``m3 + mass`` and its COM fraction ``(m3 c3 + mass) / (m3 + mass)``, so mass
-    and first moment are exact: gravity and every force of the base's translation on the arm are those
-    of a point payload. The link's second moment about its COM stays the model's ``m l^2 / 12`` of the
-    new mass: for 0.2 kg 0.0134 instead of a point mass's 0.0162 kg*m^2 (the yaw and swing inertias
-    of the outstretched arm are about 1.5 % low).
-    """
-    if mass < 0.0:
-        raise ValueError("payload: the mass must be >= 0 kg")
-    if mass == 0.0:
-        return {}
-    arm = load_params().arm
-    m3, com = arm.m3, list(arm.com_fraction)
-    com[2] = (m3 * com[2] + mass) / (m3 + mass)
-    return {"arm.m3": m3 + mass, "arm.com_fraction": com}
-
-
-def torque_limits() -> dict[str, float]:
-    """Every actuator's limit (N*m), from the params file through :func:`sim.build.robot_torque_limits`."""
-    return robot_torque_limits(MODEL, load_params())
-
-
-# ----- manoeuvres ---------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Manoeuvre:
-    """A designed manoeuvre: references (min-jerk), initial pose, payload, duration (s)."""
-
-    name: str
-    description: str
-    references: dict[str, dict[str, Any]]
-    initial: dict[str, float]
-    payload_kg: float
-    duration: float
-    expected: str
-    """``large``, ``moderate`` or ``small``: the coupling it was designed for (checked against the measured
-    fraction: above 0.2 of some joint's limit, 0.05-0.2, below 0.01). A forward acceleration a couples
-    at most moderately: its waist torque a S cos(e) (S the arm's first moment, e its elevation) is a/g of
-    the shoulder's gravity load g S cos(e), which the shoulder's limit bounds, so with a <= 1.2 m/s^2 at
-    the traction limit it stays under (1.2 / 9.81) (5.6 / 3.0) = 23 % of the waist's limit."""
-
-    @property
-    def params(self) -> dict[str, Any]:
-        """The plant's params overrides (the payload)."""
-        return payload_overlay(self.payload_kg)
-
-
-ARM_OUT_SIDEWAYS = {"waist": math.pi / 2, "shoulder": 0.9, "elbow": 0.0}
-"""rad: arm stretched out to the left, 52 deg above horizontal (gravity then needs 3.8 of the shoulder's
-5.6 N*m with the payload)."""
-
-
-def manoeuvres() -> dict[str, Manoeuvre]:
-    """The designed manoeuvres, large coupling first."""
-    def mj(target: float, t0: float, duration: float) -> dict[str, Any]:
-        return {"kind": "min_jerk", "target": target, "t0": t0, "duration": duration}
-
-    return {m.name: m for m in (
-        Manoeuvre("turn_traction_arm_swing", "the base turns at the traction limit (min-jerk 1.2 rad in 0.9 s) while "
-                  "the shoulder swings from 1.5 to 0.8 rad, arm straight, tip payload",
-                  {"base_angular": mj(1.2, 0.3, 0.9), "shoulder": mj(0.8, 0.3, 0.9)},
-                  {"waist": 0.0, "shoulder": 1.5, "elbow": 0.0}, PAYLOAD_KG, 3.0, "large"),
-        Manoeuvre("drive_traction_arm_out", "the base accelerates at the traction limit (min-jerk 0.37 m in 1.5 s) "
-                  "with the arm stretched out sideways and a tip payload",
-                  {"base_linear": mj(0.37, 0.3, 1.5)}, dict(ARM_OUT_SIDEWAYS), PAYLOAD_KG, 3.0, "moderate"),
-        Manoeuvre("turn_beyond_traction_arm_out", "the base is asked to turn 1.2 rad in 0.6 s, more than the wheels "
-                  "can give (their limit saturates), arm stretched forward at 52 deg with a tip payload",
-                  {"base_angular": mj(1.2, 0.3, 0.6)}, {"waist": 0.0, "shoulder": 0.9, "elbow": 0.0}, PAYLOAD_KG, 3.0,
-                  "large"),
-        Manoeuvre("gentle_drive_arm_forward", "the base drives 0.2 m in 4 s straight ahead, the arm held forward in "
-                  "its plane of motion at 52 deg, no payload", {"base_linear": mj(0.2, 0.3, 4.0)},
-                  {"waist": 0.0, "shoulder": 0.9, "elbow": 0.0}, 0.0, 5.0, "small"),
-    )}
-
-
-def reference_samples(man: Manoeuvre) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, r, r', r'') of every axis at the control rate (the kernel's own reference code)."""
-    axes = AXES[MODEL]
-    p0 = np.array([man.initial.get(a, 0.0) for a in axes])
-    sc = Scenario.model_validate({"model": MODEL, "params": man.params, "reference": man.references,
-                                  "initial": {"positions": man.initial}, "timing": {"duration": man.duration}})
-    kinds, params = encode_references(sc, p0)
-    t = np.arange(sc.timing.n_steps + 1) / RATE_HZ
-    r, rd, rdd = (np.zeros((t.size, len(axes))) for _ in range(3))
-    for k, tk in enumerate(t):
-        for i in range(len(axes)):
-            r[k, i], rd[k, i], rdd[k, i] = reference_axis(int(kinds[i]), params[i], float(tk))
-    return t, r, rd, rdd
-
-
-BASE_HELD = np.array([0.0, 0.0, 1.0, 1.0, 1.0])
-"""Multiplies v or a: the base's entries (forward, yaw) zero, the arm's kept."""
-
-
-def coupling_at(model: Any, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Arm torques due to the base's motion at one state (N*m): ``ID(q, v, a) - ID(q, v_arm, a_arm)`` on the
-    arm's three rows (``model`` the mobile manipulator's; ``q = [x, y, phi, th1, th2, th3]``, ``v`` and ``a``
-    quasi-velocities and their rates)."""
-    full = model.inverse_dynamics(q, v, a)
-    still = model.inverse_dynamics(q, v * BASE_HELD, a * BASE_HELD)
-    return full[2:] - still[2:]
-
-
-def coupling_torques(man: Manoeuvre) -> dict[str, np.ndarray]:
-    """Along the reference: ``t``, ``coupling`` (N, 3) arm torques due to the base's motion (module
-    docstring), ``acceleration`` (N, 3) what that torque would do to the arm alone, ``M_aa^-1 c`` (rad/s^2),
-    ``arm`` (N, 3) the arm's full inverse-dynamics torques, ``wheels`` (N, 2) the wheel torques ``B^-1 ID``
-    the whole-body feed-forward asks for."""
-    model = load_model(MODEL, load_params(man.params))
-    t, r, rd, rdd = reference_samples(man)
-    b_inv = np.linalg.inv(model.input_matrix())
-    coupling, arm, wheels, accel = (np.zeros((t.size, n)) for n in (3, 3, 2, 3))
-    for k in range(t.size):
-        q = np.array([0.0, 0.0, r[k, 1], *r[k, 2:]])
-        full = model.inverse_dynamics(q, rd[k], rdd[k])
-        coupling[k] = coupling_at(model, q, rd[k], rdd[k])
-        accel[k] = np.linalg.solve(model.mass_matrix(q)[2:, 2:], coupling[k])
-        arm[k] = full[2:]
-        wheels[k] = (b_inv @ full)[:2]
-    return {"t": t, "coupling": coupling, "arm": arm, "wheels": wheels, "acceleration": accel}
-
-
-def coupling_summary(man: Manoeuvre) -> dict[str, Any]:
-    """Peak coupling torque (N*m) and its fraction of each arm joint's limit; the peak coupling acceleration
-    ``M_aa^-1 c`` (rad/s^2) and the error it would leave a CTP that ignores it, ``|M_aa^-1 c| / Kp`` (rad, the
-    static error of e'' + Kd e' + Kp e = d); the whole-body feed-forward's peak wheel and arm torques as
-    fractions of their limits."""
-    tq = coupling_torques(man)
-    lim = torque_limits()
-    arm_lim = np.array([lim[a] for a in ACTUATORS[MODEL][2:]])
-    wheel_lim = np.array([lim[a] for a in ACTUATORS[MODEL][:2]])
-    peak = np.max(np.abs(tq["coupling"]), axis=0)
-    acc = np.max(np.abs(tq["acceleration"]), axis=0)
-    return {
-        "coupling_acceleration_peak": dict(zip(ARM_AXES, acc.tolist(), strict=True)),
-        "decoupled_error_estimate": dict(zip(ARM_AXES, (acc / CTP_POLES[0]).tolist(), strict=True)),
-        "coupling_torque_peak": dict(zip(ARM_AXES, peak.tolist(), strict=True)),
-        "coupling_torque_fraction": dict(zip(ARM_AXES, (peak / arm_lim).tolist(), strict=True)),
-        "feedforward_arm_fraction": dict(zip(ARM_AXES, (np.max(np.abs(tq["arm"]), axis=0) / arm_lim).tolist(),
-                                             strict=True)),
-        "feedforward_wheel_fraction": float(np.max(np.abs(tq["wheels"]) / wheel_lim)),
-    }
 
 
 # ----- runs ---------------------------------------------------------------------------------------
@@ -286,31 +118,6 @@ def case_seeds(case: str, seeds: int) -> list[int]:
     return list(range(seeds)) if (noisy or wrong) else [0]
 
 
-# ----- statistics ---------------------------------------------------------------------------------
-def median_ci95(values: np.ndarray | list[float]) -> dict[str, Any]:
-    """Median of ``values`` and a distribution-free 95 % interval for the population median.
-
-    Order statistics: the interval ``[x_(k), x_(n+1-k)]`` (sorted, 1-based) with the largest k whose
-    binomial coverage ``1 - 2 P(Bin(n, 1/2) <= k - 1)`` is at least 0.95 (n = 20: k = 6, 95.9 %). For
-    n < 6 no such interval exists: [min, max] and its (lower) coverage are given. A single value (a
-    case with no random input) is exact: its interval is the value itself, coverage 1.
-    """
-    x = np.sort(np.asarray(values, dtype=float))
-    n = x.size
-    if n == 0:
-        raise ValueError("values: need at least one")
-    med = float(np.median(x))
-    if n == 1:
-        return {"median": med, "ci95": [med, med], "coverage": 1.0, "n": 1, "method": "exact (no random input)"}
-    cdf = np.cumsum([math.comb(n, i) for i in range(n + 1)]) / 2.0**n
-    k = 1
-    while k + 1 <= n // 2 and 1.0 - 2.0 * cdf[k] >= 0.95:
-        k += 1
-    coverage = 1.0 - 2.0 * cdf[k - 1]
-    return {"median": med, "ci95": [float(x[k - 1]), float(x[n - k])], "coverage": float(coverage), "n": int(n),
-            "method": "order statistics (binomial, distribution-free)"}
-
-
 # ----- the velocity estimator's evidence ----------------------------------------------------------
 def velocity_filter_evidence(mans: dict[str, Manoeuvre], seeds: int = 3) -> dict[str, Any]:
     """Velocity-error RMS of each estimator in :data:`FILTER_CANDIDATES_HZ` on the manoeuvres' true
@@ -319,10 +126,6 @@ def velocity_filter_evidence(mans: dict[str, Manoeuvre], seeds: int = 3) -> dict
     estimator, manoeuvre and axis (m/s, rad/s). The choice: the candidate with the lowest RMS over every
     axis, manoeuvre and seed, each axis's error in encoder counts per control period (one count's
     difference quotient), so metres and radians weigh alike and noise and lag are measured in one unit."""
-    from sim.build import sensor_quantum
-    from sim.readings import sensor_readings
-    from sim.simulation import run_scenario
-
     axes = AXES[MODEL]
     rows: dict[str, dict[str, float]] = {}
     score: dict[str, list[float]] = {}
