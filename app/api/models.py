@@ -16,7 +16,7 @@ from sim.scenario import ControllerSpec, Scenario
 from sim.strict import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
-"""The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody")."""
+"""The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation")."""
 
 
 class _Request(StrictNumbers):
