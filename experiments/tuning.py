@@ -334,14 +334,14 @@ def write_outputs(result: TuningResult, out: str | Path, store: SweepStore | Non
         if store is not None and result.sweep_id is not None:
             pts = store.points(result.sweep_id)
             for i in range(pts["kp"].size):
-                w.writerow([int(pts["round"][i]), repr(pts["kp"][i]), repr(pts["kd"][i]), repr(pts["itae"][i]),
-                            repr(pts["iae"][i]), repr(pts["ise"][i]), int(pts["diverged"][i])])
+                w.writerow([int(pts["round"][i]), *(repr(float(pts[k][i])) for k in ("kp", "kd", "itae", "iae", "ise")),
+                            int(pts["diverged"][i])])
         else:
             for rr in result.rounds:
                 KP, KD = np.meshgrid(rr.kp, rr.kd)
                 for p, d, a, b, c, x in zip(KP.ravel(), KD.ravel(), rr.itae.ravel(), rr.iae.ravel(), rr.ise.ravel(),
                                             rr.diverged.ravel(), strict=True):
-                    w.writerow([rr.index, repr(p), repr(d), repr(a), repr(b), repr(c), int(x)])
+                    w.writerow([rr.index, *(repr(float(v)) for v in (p, d, a, b, c)), int(x)])
     written.append(csv_path)
     for rr in result.rounds:
         path = out / f"heatmap_{stem}_round{rr.index + 1}.png"
