@@ -101,14 +101,21 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from robot.description import build_mjcf, build_urdf
+    from robot.description import build_mjcf, build_urdf, export_urdf
 
-    text = build_mjcf(variant=args.variant) if args.format == "mjcf" else build_urdf(variant=args.variant, interop=args.interop)
+    if args.simulator_model and args.format != "urdf":
+        raise UserError("--simulator-model: only with --format urdf (the simulator's own model is a URDF)")
+    if args.format == "mjcf":
+        text, what = build_mjcf(variant=args.variant), "joint ranges, force ranges, damping, armature"
+    elif args.simulator_model:
+        text, what = build_urdf(variant=args.variant), "the simulator's own model: thesis's thin rods"
+    else:
+        text, what = export_urdf(variant=args.variant), "limits, damping, transmissions, collisions, wheels, ros2_control"
     try:
         Path(args.out).write_text(text)
     except OSError as exc:
         raise UserError(f"--out {args.out}: {exc.strerror or exc}") from None
-    print(f"wrote {args.out} ({args.format}, {args.variant}{', interop inertias' if args.interop or args.format == 'mjcf' else ''})")
+    print(f"wrote {args.out} ({args.format}, {args.variant}: {what})")
     return 0
 
 
@@ -116,7 +123,7 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     from experiments.crosscheck_mujoco import report
 
     try:
-        text, ok = report(args.only or None)
+        text, ok = report(args.only or None, engine=args.engine)
     except ImportError as exc:
         raise UserError(str(exc)) from None
     print(text)
@@ -557,12 +564,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", required=True, choices=("urdf", "mjcf"), help="file format")
     p.add_argument("--variant", default="mobile_manipulator", choices=("arm", "mobile_manipulator", "base"),
                    help="which robot (default: mobile_manipulator)")
-    p.add_argument("--interop", action="store_true", help="URDF: rods of arm.interop_rod_radius (positive-definite inertias; MJCF always)")
+    p.add_argument("--simulator-model", action="store_true",
+                   help="URDF: the simulator's own model instead (the thesis's ideal thin rods, which MuJoCo and Drake "
+                   "refuse; no limits, damping, wheels or ros2_control)")
+    p.add_argument("--interop", action="store_true", help=argparse.SUPPRESS)  # the default since the export carries it all
     p.add_argument("--out", required=True, help="file to write")
     p.set_defaults(func=cmd_export)
 
     p = command("crosscheck", help="the nine verification tests and a CTP run in another engine, side by side")
-    p.add_argument("engine", choices=("mujoco",), help="the other engine")
+    p.add_argument("engine", choices=("mujoco", "drake"), help="the other engine (MuJoCo from the MJCF, Drake from the URDF)")
     p.add_argument("--only", nargs="*", help="run only these tests (and skip the closed-loop and drive-and-turn runs)")
     p.set_defaults(func=cmd_crosscheck)
 

@@ -1,4 +1,8 @@
-"""The nine verification tests and one closed-loop run, in mmlab and in MuJoCo, side by side.
+"""The nine verification tests and one closed-loop run, in mmlab and in another engine (MuJoCo or Drake), side by side.
+
+The engine is a plant class run on the same scenario (:data:`ENGINES`):
+MuJoCo from the exported MJCF (:mod:`experiments.mujoco_plant`), Drake from
+the exported URDF (:mod:`experiments.drake_plant`).
 
 * **Interop inertia** (:func:`interop_effect`): each test run by mmlab with the
   thesis's thin rods and with the interop rod radius the exports use; the key
@@ -40,6 +44,17 @@ from robot.params import load_params
 from sim.scenario import ControllerSpec, Gains, ReferenceSpec, Scenario, TimingSpec
 from sim.simulation import Simulation
 from sim.trace import Trace
+
+
+def _drake_plant() -> type:
+    from experiments.drake_plant import DrakePlant
+
+    return DrakePlant
+
+
+ENGINES: dict[str, Any] = {"mujoco": lambda: MujocoPlant, "drake": _drake_plant}
+"""Engine name -> a function returning its plant class (``Plant(scenario).run(controller) -> Trace``)."""
+ENGINE_LABELS = {"mujoco": ("MuJoCo", "exported MJCF"), "drake": ("Drake", "MultibodyPlant of the exported URDF")}
 
 ENGINE_RTOL = 1e-3
 INTEROP_RTOL = 1e-6
@@ -154,14 +169,15 @@ def interop_effect(names: list[str] | None = None) -> list[Comparison]:
     return rows
 
 
-def crosscheck(names: list[str] | None = None) -> tuple[list[Comparison], dict[str, float]]:
-    """mmlab (reference) vs MuJoCo, both with the interop radius; also MuJoCo's largest side speed per test."""
+def crosscheck(names: list[str] | None = None, engine: str = "mujoco") -> tuple[list[Comparison], dict[str, float]]:
+    """mmlab (reference) vs the engine, both with the interop radius; also the engine's largest side speed per test."""
+    plant = ENGINES[engine]()
     rows: list[Comparison] = []
     side: dict[str, float] = {}
     for test in _tests(names):
         scenario = interop_scenario(test.scenario())
         ours = _mmlab(test, scenario)
-        trace = MujocoPlant(scenario).run()
+        trace = plant(scenario).run()
         rows += compare(test.name, ours, key_numbers(test, trace), ENGINE_RTOL)
         side[test.name] = float(trace.info["max_side_speed_mps"])
     return rows, side
@@ -179,10 +195,10 @@ def closed_loop_scenario(kp: float = 400.0, kd: float = 40.0) -> Scenario:
     ))
 
 
-def closed_loop(scenario: Scenario | None = None) -> dict[str, float]:
-    """Run the CTP arm in mmlab and with MuJoCo as the plant; the largest joint difference (rad).
+def closed_loop(scenario: Scenario | None = None, engine: str = "mujoco") -> dict[str, float]:
+    """Run the CTP arm in mmlab and with the engine as the plant; the largest joint difference (rad).
 
-    The MuJoCo run's controller is the same law on mmlab's model:
+    The engine's run's controller is the same law on mmlab's model:
     ``u = M(q)(r_dd + Kd (r_d - q_d) + Kp (r - q)) + C q_d + G + F q_d``
     (``DynamicsModel.inverse_dynamics``), with the reference mmlab's kernel samples.
     """
@@ -201,7 +217,7 @@ def closed_loop(scenario: Scenario | None = None) -> dict[str, float]:
         reference(kinds, prm, t, r, rd, rdd)
         return model.inverse_dynamics(q, v, rdd + kd * (rd - v) + kp * (r - q))
 
-    theirs = MujocoPlant(sc).run(ctp)
+    theirs = ENGINES[engine]()(sc).run(ctp)
     diff = np.abs(theirs.position - ours.position)
     return {"max_joint_difference_rad": float(diff.max()), "max_tracking_error_rad": float(np.abs(ours.error).max()),
             "largest_move_rad": float(np.abs(ours.position - ours.position[0]).max()), "samples": float(ours.t.size)}
@@ -240,8 +256,9 @@ def format_table(rows: list[Comparison], title: str, left: str, right: str) -> s
     return "\n".join(lines)
 
 
-def report(names: list[str] | None = None, with_interop: bool = True) -> tuple[str, bool]:
-    """The full cross-check as text, and whether everything agreed."""
+def report(names: list[str] | None = None, with_interop: bool = True, engine: str = "mujoco") -> tuple[str, bool]:
+    """The full cross-check against ``engine`` as text, and whether everything agreed."""
+    label, source = ENGINE_LABELS[engine]
     parts: list[str] = []
     ok = True
     if with_interop:
@@ -249,14 +266,15 @@ def report(names: list[str] | None = None, with_interop: bool = True) -> tuple[s
         ok &= all(r.passed for r in rows)
         parts.append(format_table(rows, f"Interop rod radius vs thesis thin rods (mmlab), relative tolerance {INTEROP_RTOL:g}",
                                   "thesis", "interop"))
-    rows, side = crosscheck(names)
+    rows, side = crosscheck(names, engine)
     ok &= all(r.passed for r in rows)
-    parts.append(format_table(rows, f"mmlab vs MuJoCo (exported MJCF), relative tolerance {ENGINE_RTOL:g}", "mmlab", "MuJoCo"))
-    worst = max(side.values())
-    ok &= worst <= SIDE_SPEED_MAX
-    parts.append(f"No-side-slip (not expressible in MuJoCo): largest side speed in MuJoCo {worst:.2e} m/s "
-                 f"(limit {SIDE_SPEED_MAX:g}): the constraint carries no force in these tests")
-    if not names:
+    parts.append(format_table(rows, f"mmlab vs {label} ({source}), relative tolerance {ENGINE_RTOL:g}", "mmlab", label))
+    if side:
+        worst = max(side.values())
+        ok &= worst <= SIDE_SPEED_MAX
+        parts.append(f"No-side-slip (not expressible in {label}): largest side speed in {label} {worst:.2e} m/s "
+                     f"(limit {SIDE_SPEED_MAX:g}): the constraint carries no force in these tests")
+    if not names and engine == "mujoco":
         gap = side_slip_gap()
         parts.append(f"Outside the nine, driving and turning at once (tau_r 1.5, tau_l 0.5 N*m, 10 s): MuJoCo's base "
                      f"slides sideways up to {gap['max_side_speed_mps']:.3f} m/s and ends {gap['final_position_distance_m']:.3f} m "
@@ -266,9 +284,9 @@ def report(names: list[str] | None = None, with_interop: bool = True) -> tuple[s
         if names is None or test in names:
             parts.append(f"{test} {number} reported, not compared: {why}")
     if not names:
-        cl = closed_loop()
+        cl = closed_loop(engine=engine)
         ok &= cl["max_joint_difference_rad"] <= CLOSED_LOOP_ATOL
         parts.append(f"Closed loop, arm CTP at 1 kHz (Kp 400, Kd 40, min-jerk moves up to {cl['largest_move_rad']:.2f} rad): "
-                     f"largest joint difference mmlab vs MuJoCo {cl['max_joint_difference_rad']:.2e} rad "
+                     f"largest joint difference mmlab vs {label} {cl['max_joint_difference_rad']:.2e} rad "
                      f"(limit {CLOSED_LOOP_ATOL:g}); largest tracking error {cl['max_tracking_error_rad']:.2e} rad")
     return "\n\n".join(parts) + "\n", ok

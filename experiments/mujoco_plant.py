@@ -52,7 +52,7 @@ class MujocoPlant:
         self.params = params or load_params(scenario.params)
         self.axes = AXES[scenario.model]
         self.has_base = "base_linear" in self.axes
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.params, scenario.model, timestep=scenario.timing.dt))
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.params, scenario.model, timestep=scenario.timing.dt, limits=False))
         self.data = mujoco.MjData(self.model)
         self._arm = slice(3, 6) if self.has_base else slice(0, 3)
         self._dist_model = model_and_tree(scenario.model, scenario.params)[0]

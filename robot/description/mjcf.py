@@ -55,8 +55,11 @@ def _geom(body: ET.Element, name: str, rgba: str, **attrs: str) -> None:
     ET.SubElement(body, "geom", name=name, rgba=rgba, **attrs)
 
 
-def _hinge(body: ET.Element, name: str, axis: tuple[float, float, float], damping: float, armature: float) -> None:
-    ET.SubElement(body, "joint", name=name, type="hinge", axis=_vec(*axis), damping=_f(damping), armature=_f(armature))
+def _hinge(body: ET.Element, name: str, axis: tuple[float, float, float], damping: float, armature: float,
+           limits: tuple[float, float] | None) -> None:
+    extra = {"range": _vec(*limits)} if limits is not None else {}
+    ET.SubElement(body, "joint", name=name, type="hinge", axis=_vec(*axis), damping=_f(damping), armature=_f(armature),
+                  **extra)
 
 
 def _base(parent: ET.Element, p: RobotParams) -> ET.Element:
@@ -80,45 +83,55 @@ def _base(parent: ET.Element, p: RobotParams) -> ET.Element:
     return body
 
 
-def _arm(parent: ET.Element, p: RobotParams, mount: tuple[float, float, float]) -> None:
+def _arm(parent: ET.Element, p: RobotParams, mount: tuple[float, float, float], limits: bool) -> None:
     a = p.arm
+    rng = [tuple(lim) if limits else None for lim in a.joint_limits]
     inertia, com = rod_inertias(p), link_coms(p)
     r = a.visual_radius
     waist = ET.SubElement(parent, "body", name="waist_link", pos=_vec(*mount))
-    _hinge(waist, "waist", (0.0, 0.0, 1.0), a.friction[0], a.armature[0])
+    _hinge(waist, "waist", (0.0, 0.0, 1.0), a.friction[0], a.armature[0], rng[0])
     _inertial(waist, a.m1, com["waist_link"], inertia["waist_link"])
     _geom(waist, "waist", "0.75 0.75 0.78 1", type="cylinder", size=_f(2.0 * r), fromto=_vec(0, 0, 0, 0, 0, a.d1))
     shoulder = ET.SubElement(waist, "body", name="shoulder_link", pos=_vec(0.0, 0.0, a.d1))
-    _hinge(shoulder, "shoulder", (0.0, -1.0, 0.0), a.friction[1], a.armature[1])
+    _hinge(shoulder, "shoulder", (0.0, -1.0, 0.0), a.friction[1], a.armature[1], rng[1])
     _inertial(shoulder, a.m2, com["shoulder_link"], inertia["shoulder_link"])
     _geom(shoulder, "upper_arm", "0.95 0.55 0.10 1", type="capsule", size=_f(r), fromto=_vec(0, 0, 0, a.a2, 0, 0))
     elbow = ET.SubElement(shoulder, "body", name="elbow_link", pos=_vec(a.a2, 0.0, 0.0))
-    _hinge(elbow, "elbow", (0.0, -1.0, 0.0), a.friction[2], a.armature[2])
+    _hinge(elbow, "elbow", (0.0, -1.0, 0.0), a.friction[2], a.armature[2], rng[2])
     _inertial(elbow, a.m3, com["elbow_link"], inertia["elbow_link"])
     _geom(elbow, "forearm", "0.95 0.55 0.10 1", type="capsule", size=_f(0.8 * r), fromto=_vec(0, 0, 0, a.a3, 0, 0))
     ET.SubElement(elbow, "site", name="tool", pos=_vec(a.a3, 0.0, 0.0), size="0.02")
 
 
-def _actuators(root: ET.Element, p: RobotParams, variant: str) -> None:
+def _actuators(root: ET.Element, p: RobotParams, variant: str, limits: bool) -> None:
     act = ET.SubElement(root, "actuator")
     if variant != "arm":
         b = p.base
         L = b.track
+        force = {"forcerange": _vec(-b.torque_limit, b.torque_limit)} if limits else {}
         for name, radius, sign in (("tau_r", b.wheel_radius_right, 1.0), ("tau_l", b.wheel_radius_left, -1.0)):
             gear = _vec(1.0 / (2.0 * radius), 0.0, 0.0, 0.0, 0.0, sign * L / (2.0 * radius))
-            ET.SubElement(act, "general", name=name, site=DRIVE_SITE, gear=gear)
+            ET.SubElement(act, "general", name=name, site=DRIVE_SITE, gear=gear, **force)
     if variant != "base":
-        for name, joint in (("tau1", "waist"), ("tau2", "shoulder"), ("tau3", "elbow")):
-            ET.SubElement(act, "motor", name=name, joint=joint, gear="1")
+        for (name, joint), limit in zip((("tau1", "waist"), ("tau2", "shoulder"), ("tau3", "elbow")), p.arm.torque_limits,
+                                        strict=True):
+            force = {"forcerange": _vec(-limit, limit)} if limits else {}
+            ET.SubElement(act, "motor", name=name, joint=joint, gear="1", **force)
 
 
-def build_mjcf(params: RobotParams | None = None, variant: Variant = "mobile_manipulator", timestep: float = 1e-3) -> str:
+def build_mjcf(params: RobotParams | None = None, variant: Variant = "mobile_manipulator", timestep: float = 1e-3,
+               limits: bool = True) -> str:
     """MJCF text of the whole robot, the arm on a fixed mount, or the base alone.
 
     Always built with :func:`interop_params` (MuJoCo needs positive-definite
     inertias). ``timestep`` (s) and RK4 are the defaults of ``<option>``.
     Actuators in the order of the model's ``u``: ``tau_r, tau_l`` (base),
     ``tau1..tau3`` (arm joints).
+    ``limits``: joint ``range`` from ``arm.joint_limits`` and actuator
+    ``forcerange`` from ``arm.torque_limits`` and ``base.torque_limit`` (MuJoCo
+    enforces both). ``False`` leaves them out, as the simulator does (the
+    thesis's tests swing the arm beyond the joint limits; a scenario saturates
+    torques only when it asks): the cross-check's model.
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown MJCF variant {variant!r}; choose one of {', '.join(VARIANTS)}")
@@ -133,11 +146,11 @@ def build_mjcf(params: RobotParams | None = None, variant: Variant = "mobile_man
     floor_z = -(p.arm.d1 + p.arm.a2 + p.arm.a3) if variant == "arm" else 0.0  # below the hanging arm
     _geom(world, "floor", "0.85 0.85 0.85 1", type="plane", size="3 3 0.01", pos=_vec(0.0, 0.0, floor_z), group="0")
     if variant == "arm":
-        _arm(world, p, (0.0, 0.0, 0.0))
+        _arm(world, p, (0.0, 0.0, 0.0), limits)
     else:
         base = _base(world, p)
         if variant == "mobile_manipulator":
-            _arm(base, p, tuple(p.arm.mount))  # type: ignore[arg-type]
-    _actuators(root, p, variant)
+            _arm(base, p, tuple(p.arm.mount), limits)  # type: ignore[arg-type]
+    _actuators(root, p, variant, limits)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"

@@ -79,6 +79,23 @@ class ArmParams(_Frozen):
     """Peak joint torque of waist, shoulder, elbow (N*m); where the simulator saturates when asked."""
     sensor_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
     """Rate at which the arm's joint positions are read (Hz)."""
+    velocity_limits: list[float]
+    """Joint speed limits of waist, shoulder, elbow (rad/s); for the exports, not enforced by the simulator."""
+    motor_encoder_counts: int = Field(gt=0, le=MAX_COUNTS)
+    """Motor encoder counts per motor revolution; ``encoder_counts / motor_encoder_counts`` is each joint's reduction."""
+
+    @property
+    def gear_ratios(self) -> tuple[float, float, float]:
+        """Each joint's gear reduction (motor turns per joint turn)."""
+        return tuple(c / self.motor_encoder_counts for c in self.encoder_counts)  # type: ignore[return-value]
+
+    @field_validator("velocity_limits")
+    @classmethod
+    def _velocity_limits(cls, v: list[float]) -> list[float]:
+        _check_triplet(v, "velocity_limits", 0.0, MAX_MASS)
+        if min(v) <= 0.0:
+            raise ValueError(f"velocity_limits must be positive (rad/s); got {v}")
+        return v
 
     @field_validator("friction", "armature")
     @classmethod
@@ -150,6 +167,10 @@ class BaseParams(_Frozen):
     """Spin inertia of one side's wheels and drive at the axle (kg*m^2), for ``slip_longitudinal``."""
     torque_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
     """Peak torque of one side's wheels, tau_r or tau_l (N*m)."""
+    wheel_mass: float = _Mass
+    """Mass of one wheel (kg), for the exports' wheel links (the dynamics' base mass includes it)."""
+    wheel_velocity_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
+    """Wheel speed limit (rad/s), for the exports."""
     report_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
     """Rate of the robot's state reports (Hz)."""
     velocity_resolution: float = Field(gt=0.0, le=MAX_LENGTH, allow_inf_nan=False)

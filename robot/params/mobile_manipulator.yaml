@@ -60,6 +60,17 @@ arm:
   # passes: the shoulder limit exceeds the 5.1 N*m that holds the thesis's
   # arm stretched out horizontally (m2 g a2/2 + m3 g (a2 + a3/2)).
   torque_limits: [3.0, 5.6, 4.8]
+  # Joint speed limits (rad/s), for the exports (URDF <limit velocity>); the
+  # simulator does not enforce them. The Katana's speed limit is one byte of
+  # encoder counts per 10 ms, and the ROS katana driver takes 180 as the
+  # largest it sends (shared hardware fact sheet): 180 * 100 / counts * 2 pi
+  # with the encoder counts above.
+  velocity_limits: [2.208932, 1.190799, 1.389266]
+  # Motor encoder counts per motor revolution (512, see torque_limits): the
+  # joints' gear reductions are encoder_counts / 512 = 100, 185.5 and 159.
+  # The exports carry them in each joint's <transmission> (the armature above
+  # is the rotor inertia reflected through them).
+  motor_encoder_counts: 512
   # Rate at which the arm's positions are read on the robot (Hz). The
   # thesis gives none; the Katana's serial link (57600 baud, one position
   # query per motor, ~6 bytes each way) allows about 100 joint readings a second.
@@ -154,6 +165,16 @@ base:
   # 49.8:1 gearhead); the wheels' grip limits what reaches the ground, so
   # the traction figure is the one used. Uncertain by perhaps +-50 %.
   torque_limit: 2.16
+  # Exports only (the URDF's four wheel links; the dynamics use the base's
+  # mass and Jb above, which include the wheels). Mass of one wheel with its
+  # tyre: about 0.6 kg (the estimate behind wheel_inertia); the exports draw
+  # each wheel as a solid cylinder of this mass, and the base_link keeps the
+  # rest so the whole base's mass, centre of mass and inertia are unchanged.
+  wheel_mass: 0.6                # kg per wheel
+  # Wheel speed limit (rad/s, URDF <limit velocity> of the wheel joints): the
+  # Pioneer 3-AT's rated top speed, 0.7 m/s (as we recall its spec sheet; not
+  # verified), over the wheel radius 0.111 m.
+  wheel_velocity_limit: 6.306306
   # The robot reports its state (ARCOS server information packets) every
   # 100 ms, wheel speeds as whole mm/s (Pioneer operations manual).
   report_rate_hz: 10.0
