@@ -27,7 +27,7 @@ from experiments.validation import VALIDATION_TESTS, get_test
 from robot.params import load_params
 
 pytest.importorskip("pydrake")
-from experiments.drake_plant import DrakePlant  # noqa: E402
+from experiments.drake_plant import DrakePlant
 
 
 @pytest.fixture(scope="module")
