@@ -24,7 +24,7 @@ from sim.scenario import ControllerSpec, Scenario, TimingSpec
 from sim.simulation import Simulation
 
 
-def _numeric_columns(text: str, labels: set[str] = frozenset(), optional: set[str] = frozenset()) -> dict[str, list[float]]:
+def numeric_columns(text: str, labels: set[str] = frozenset(), optional: set[str] = frozenset()) -> dict[str, list[float]]:
     """Columns of a CSV as floats; ``labels`` are text columns, ``optional`` cells may be empty (no value)."""
     rows = list(csv.DictReader(io.StringIO(text)))
     assert rows, "no data rows"
@@ -45,14 +45,14 @@ def test_the_wrong_format_is_caught() -> None:
     with pytest.raises(ValueError):
         float(repr(np.float64(0.25)))
     with pytest.raises((AssertionError, ValueError)):
-        _numeric_columns(f"kp\n{np.float64(0.25)!r}\n")
+        numeric_columns(f"kp\n{np.float64(0.25)!r}\n")
 
 
 def test_tune_points_csv_is_numbers(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     assert main(["tune", "--axis", "shoulder", "--points", "3", "--rounds", "2", "--duration", "0.5", "--inline",
                  "--out", str(out)]) == 0
-    cols = _numeric_columns((out / "points_shoulder_pd.csv").read_text())
+    cols = numeric_columns((out / "points_shoulder_pd.csv").read_text())
     assert set(cols) == {"round", "kp", "kd", "itae", "iae", "ise", "diverged"}
     assert 9 <= len(cols["kp"]) <= 2 * 9 and all(k >= 0.0 for k in cols["kp"]) and max(cols["kp"]) > 0.0
     assert set(cols["round"]) <= {0.0, 1.0} and set(cols["diverged"]) <= {0.0, 1.0}
@@ -62,7 +62,7 @@ def test_tune_points_csv_is_numbers(tmp_path: Path) -> None:
 def test_trace_csv_is_numbers() -> None:
     sc = Scenario(name="csv", model="arm", controller=ControllerSpec(kind="none"), timing=TimingSpec(duration=0.05))
     trace = Simulation(sc).run()
-    cols = _numeric_columns(trace.to_csv())
+    cols = numeric_columns(trace.to_csv())
     assert len(cols["t"]) == trace.t.size and all(math.isfinite(x) for c in cols.values() for x in c)
 
 
@@ -72,7 +72,7 @@ def test_robustness_runs_csv_is_numbers(tmp_path: Path) -> None:
     out = tmp_path / "rob"
     assert main(["robustness", "--samples", "1", "--levels", "20", "--identified", str(overlay), "--quiet",
                  "--out", str(out)]) == 0
-    cols = _numeric_columns((out / "runs.csv").read_text(), labels={"model", "controller", "manoeuvre", "status"},
+    cols = numeric_columns((out / "runs.csv").read_text(), labels={"model", "controller", "manoeuvre", "status"},
                             optional={"t_fail"})
     assert set(cols["level"]) == {0.0, 20.0} and all(x > 0.0 for x in cols["itae_total"])
 
@@ -83,6 +83,6 @@ def test_slip_study_csv_is_numbers(tmp_path: Path) -> None:
     cells = {t: {c: {p: Cell({a: np.float64(rng.uniform(0.1, 1.0)) for a in MM_AXES}, "finished", np.float64(0.0))
                      for p in PLANTS} for c in CONTROLLERS} for t in TIMINGS}
     write_report(cells, tmp_path)
-    cols = _numeric_columns((tmp_path / "slip_cost.csv").read_text(), labels={"timing", "controller", "axis"})
+    cols = numeric_columns((tmp_path / "slip_cost.csv").read_text(), labels={"timing", "controller", "axis"})
     assert len(cols["ratio"]) == len(TIMINGS) * len(CONTROLLERS) * len(MM_AXES)
     np.testing.assert_allclose(cols["ratio"], np.array(cols["itae_slip"]) / np.array(cols["itae_no_slip"]), rtol=1e-12)

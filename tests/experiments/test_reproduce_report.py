@@ -79,3 +79,14 @@ def test_thesis_pd_waist_gap_is_the_thesis_contradicting_itself(report) -> None:
     names = [h["name"] for h in cell["hypotheses"]]
     assert any("inconsistent with itself" in n for n in names)
     assert any("printed formula" in n for n in names) and any("t = 0" in n for n in names)
+
+
+def test_tables_csv_reads_back_as_numbers(report, tmp_path_factory) -> None:
+    from tests.experiments.test_csv_numbers import numeric_columns
+
+    (path,) = tmp_path_factory.getbasetemp().glob("reproduce[0-9]*/tables_3_5_3_6.csv")
+    labels = {"protocol", "axis", "controller", "noise", "reference", "status"}  # noise: with or without (True/False)
+    cols = numeric_columns(path.read_text(), labels=labels, optional={"thesis_itae", "ratio", "thesis_settling",
+                                                                      "explained_ratio", "settling_time",
+                                                                      "tracking_settling_time"})
+    assert cols["itae"] and all(x >= 0.0 for x in cols["itae"]) and all(k > 0.0 for k in cols["kp"])
