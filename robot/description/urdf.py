@@ -112,6 +112,20 @@ def _visual(name: str, geometry: str, xyz: tuple[float, float, float], rpy: tupl
     )
 
 
+def _collision(geometry: str, xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> str:
+    return (
+        "    <collision>\n"
+        f'      <origin xyz="{_vec(*xyz)}" rpy="{_vec(*rpy)}"/>\n'
+        f"      <geometry>{geometry}</geometry>\n"
+        "    </collision>\n"
+    )
+
+
+def _shape(name: str, geometry: str, xyz: tuple[float, float, float], rpy: tuple[float, float, float], rgba: str) -> str:
+    """A visual and the same primitive as collision."""
+    return _visual(name, geometry, xyz, rpy, rgba) + _collision(geometry, xyz, rpy)
+
+
 def _box(x: float, y: float, z: float) -> str:
     return f'<box size="{_vec(x, y, z)}"/>'
 
@@ -120,15 +134,21 @@ def _cylinder(radius: float, length: float) -> str:
     return f'<cylinder radius="{_f(radius)}" length="{_f(length)}"/>'
 
 
-def _base_link(p: RobotParams) -> str:
+def _chassis(p: RobotParams, collisions: bool = False) -> str:
+    """The chassis box and top plate drawn on ``base_link`` (the box also as collision if asked)."""
     b = p.base
     zc = b.chassis_bottom + b.chassis_height / 2.0
     chassis_w = b.track - b.wheel_width - 0.01
-    mass, com, (ixx, iyy, iz) = base_inertia(p)
-    body = _inertial(mass, com, ixx, iyy, iz)
-    body += _visual("chassis", _box(b.length, chassis_w, b.chassis_height), (0.0, 0.0, zc), (0, 0, 0), _RED)
+    part = _shape if collisions else _visual
+    out = part("chassis", _box(b.length, chassis_w, b.chassis_height), (0.0, 0.0, zc), (0, 0, 0), _RED)
     top = b.chassis_bottom + b.chassis_height - 0.005
-    body += _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, top), (0, 0, 0), _BLACK)
+    return out + _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, top), (0, 0, 0), _BLACK)
+
+
+def _base_link(p: RobotParams) -> str:
+    b = p.base
+    mass, com, (ixx, iyy, iz) = base_inertia(p)
+    body = _inertial(mass, com, ixx, iyy, iz) + _chassis(p)
     for side, y in (("left", b.track / 2.0), ("right", -b.track / 2.0)):
         radius = b.wheel_radius_left if side == "left" else b.wheel_radius_right
         for end, x in (("front", b.wheelbase / 2.0), ("rear", -b.wheelbase / 2.0)):
@@ -137,26 +157,28 @@ def _base_link(p: RobotParams) -> str:
     return '  <link name="base_link">\n' + body + "  </link>\n"
 
 
-def _arm_links(p: RobotParams) -> str:
+def _arm_links(p: RobotParams, collisions: bool = False) -> str:
+    """The arm's links; ``collisions``: each link with mass also gets its rod as a collision shape."""
     a = p.arm
     r = a.visual_radius
     half_pi = 1.5707963267948966
     inertia, com = rod_inertias(p), link_coms(p)
+    part = _shape if collisions else _visual
     out = '  <link name="waist_link">\n'
     out += _inertial(a.m1, com["waist_link"], *inertia["waist_link"])
-    out += _visual("waist", _cylinder(2.0 * r, a.d1), (0.0, 0.0, a.d1 / 2.0), (0, 0, 0), _SILVER)
+    out += part("waist", _cylinder(2.0 * r, a.d1), (0.0, 0.0, a.d1 / 2.0), (0, 0, 0), _SILVER)
     out += "  </link>\n"
     out += '  <link name="shoulder_link">\n'
     out += _inertial(a.m2, com["shoulder_link"], *inertia["shoulder_link"])
-    out += _visual("upper_arm", _cylinder(r, a.a2), (a.a2 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
+    out += part("upper_arm", _cylinder(r, a.a2), (a.a2 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
     out += _visual("shoulder_hub", _cylinder(1.3 * r, 2.4 * r), (0.0, 0.0, 0.0), (half_pi, 0, 0), _GREY)
     out += "  </link>\n"
     out += '  <link name="elbow_link">\n'
     out += _inertial(a.m3, com["elbow_link"], *inertia["elbow_link"])
-    out += _visual("forearm", _cylinder(0.8 * r, a.a3), (a.a3 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
+    out += part("forearm", _cylinder(0.8 * r, a.a3), (a.a3 / 2.0, 0.0, 0.0), (0, half_pi, 0), _ORANGE)
     out += _visual("elbow_hub", _cylinder(1.1 * r, 2.2 * r), (0.0, 0.0, 0.0), (half_pi, 0, 0), _GREY)
     out += "  </link>\n"
-    out += '  <link name="tool_link">\n'
+    out += '  <link name="tool_link">\n'  # massless: no collision (MuJoCo would infer a mass from one)
     out += _visual("gripper", _box(0.04, 0.05, 0.03), (0.0, 0.0, 0.0), (0, 0, 0), _GREY)
     out += "  </link>\n"
     return out

@@ -43,16 +43,15 @@ import math
 from robot.description.urdf import (
     VARIANTS,
     Variant,
-    _box,
+    _arm_links,
+    _chassis,
     _cylinder,
     _f,
     _inertial,
+    _shape,
     _vec,
-    _visual,
     base_inertia,
     interop_params,
-    link_coms,
-    rod_inertias,
 )
 from robot.params import RobotParams, load_params
 
@@ -61,20 +60,6 @@ WHEELS = ("wheel_front_left", "wheel_front_right", "wheel_rear_left", "wheel_rea
 HALF_PI = 0.5 * math.pi
 ROS2_CONTROL_PLUGIN = "mock_components/GenericSystem"
 """The default hardware plugin of the ros2_control block (ros2_control's mock system); replace it for a real robot."""
-
-
-def _collision(geometry: str, xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> str:
-    return (
-        "    <collision>\n"
-        f'      <origin xyz="{_vec(*xyz)}" rpy="{_vec(*rpy)}"/>\n'
-        f"      <geometry>{geometry}</geometry>\n"
-        "    </collision>\n"
-    )
-
-
-def _shape(name: str, geometry: str, xyz: tuple[float, float, float], rpy: tuple[float, float, float], rgba: str) -> str:
-    """A visual and the same primitive as collision."""
-    return _visual(name, geometry, xyz, rpy, rgba) + _collision(geometry, xyz, rpy)
 
 
 def wheel_positions(p: RobotParams) -> dict[str, tuple[float, float, float]]:
@@ -130,14 +115,8 @@ def chassis_inertia(p: RobotParams) -> tuple[float, tuple[float, float, float], 
 
 def _base_links(p: RobotParams) -> str:
     b = p.base
-    zc = b.chassis_bottom + b.chassis_height / 2.0
-    chassis_w = b.track - b.wheel_width - 0.01
     mass, com, diag = chassis_inertia(p)
-    body = _inertial(mass, com, *diag)
-    body += _shape("chassis", _box(b.length, chassis_w, b.chassis_height), (0.0, 0.0, zc), (0, 0, 0), "0.75 0.12 0.10 1")
-    top = b.chassis_bottom + b.chassis_height - 0.005
-    body += _visual("top_plate", _box(b.length * 0.9, b.width * 0.8, 0.01), (0.0, 0.0, top), (0, 0, 0), "0.08 0.08 0.08 1")
-    out = '  <link name="base_link">\n' + body + "  </link>\n"
+    out = '  <link name="base_link">\n' + _inertial(mass, com, *diag) + _chassis(p, collisions=True) + "  </link>\n"
     for name, (_, _, r) in wheel_positions(p).items():
         ixx, iyy, izz = wheel_inertia(p, name)
         out += f'  <link name="{name}_link">\n' + _inertial(b.wheel_mass, (0.0, 0.0, 0.0), ixx, iyy, izz)
@@ -153,28 +132,6 @@ def _base_links(p: RobotParams) -> str:
             '    <dynamics damping="0" friction="0"/>\n'
             "  </joint>\n"
         )
-    return out
-
-
-def _arm_links(p: RobotParams) -> str:
-    a = p.arm
-    r = a.visual_radius
-    inertia, com = rod_inertias(p), link_coms(p)
-    grey, orange = "0.35 0.35 0.38 1", "0.95 0.55 0.10 1"
-    out = '  <link name="waist_link">\n' + _inertial(a.m1, com["waist_link"], *inertia["waist_link"])
-    out += _shape("waist", _cylinder(2.0 * r, a.d1), (0.0, 0.0, a.d1 / 2.0), (0, 0, 0), "0.75 0.75 0.78 1")
-    out += "  </link>\n"
-    out += '  <link name="shoulder_link">\n' + _inertial(a.m2, com["shoulder_link"], *inertia["shoulder_link"])
-    out += _shape("upper_arm", _cylinder(r, a.a2), (a.a2 / 2.0, 0.0, 0.0), (0, HALF_PI, 0), orange)
-    out += _visual("shoulder_hub", _cylinder(1.3 * r, 2.4 * r), (0.0, 0.0, 0.0), (HALF_PI, 0, 0), grey)
-    out += "  </link>\n"
-    out += '  <link name="elbow_link">\n' + _inertial(a.m3, com["elbow_link"], *inertia["elbow_link"])
-    out += _shape("forearm", _cylinder(0.8 * r, a.a3), (a.a3 / 2.0, 0.0, 0.0), (0, HALF_PI, 0), orange)
-    out += _visual("elbow_hub", _cylinder(1.1 * r, 2.2 * r), (0.0, 0.0, 0.0), (HALF_PI, 0, 0), grey)
-    out += "  </link>\n"
-    out += '  <link name="tool_link">\n'  # massless: a collision shape here would make MuJoCo infer a mass from it
-    out += _visual("gripper", _box(0.04, 0.05, 0.03), (0.0, 0.0, 0.0), (0, 0, 0), grey)
-    out += "  </link>\n"
     return out
 
 
@@ -263,9 +220,9 @@ def export_urdf(params: RobotParams | None = None, variant: Variant = "mobile_ma
     if variant != "arm":
         parts.append(_base_links(p))
     if variant == "arm":
-        parts += ['  <link name="arm_mount"/>\n', _arm_links(p), _arm_joints(p, "arm_mount", (0.0, 0.0, 0.0))]
+        parts += ['  <link name="arm_mount"/>\n', _arm_links(p, collisions=True), _arm_joints(p, "arm_mount", (0.0, 0.0, 0.0))]
     elif variant == "mobile_manipulator":
-        parts += [_arm_links(p), _arm_joints(p, "base_link", tuple(p.arm.mount))]  # type: ignore[arg-type]
+        parts += [_arm_links(p, collisions=True), _arm_joints(p, "base_link", tuple(p.arm.mount))]  # type: ignore[arg-type]
     if variant != "base":
         parts.append(_transmissions(p))
     parts += [_ros2_control(p, variant), "</robot>\n"]
