@@ -36,8 +36,7 @@ def test_version_without_an_installed_package_says_so(monkeypatch: pytest.Monkey
 def test_license_file_and_field_agree() -> None:
     text = (ROOT / "LICENSE").read_text()
     assert text.startswith("MIT License") and "WITHOUT WARRANTY OF ANY KIND" in text
-    assert PYPROJECT["license"] == {"text": "MIT"}
-    assert "License :: OSI Approved :: MIT License" in PYPROJECT["classifiers"]
+    assert PYPROJECT["license"] == "MIT" and PYPROJECT["license-files"] == ["LICENSE"]  # SPDX expression
 
 
 def test_citation_cites_the_project_and_the_thesis() -> None:
