@@ -66,6 +66,17 @@ def test_trace_csv_is_numbers() -> None:
     assert len(cols["t"]) == trace.t.size and all(math.isfinite(x) for c in cols.values() for x in c)
 
 
+def test_console_download_csv_is_numbers() -> None:
+    """The console's download: the trace CSV with units in its header."""
+    from app.console.forms import csv_with_units
+
+    sc = Scenario(name="csv", model="mobile_manipulator", controller=ControllerSpec(kind="none"),
+                  timing=TimingSpec(duration=0.02))
+    trace = Simulation(sc).run()
+    cols = numeric_columns(csv_with_units(trace.to_csv(), tuple(trace.axes)))
+    assert len(cols) == len(trace.to_csv().splitlines()[0].split(",")) and all(len(c) == trace.t.size for c in cols.values())
+
+
 def test_robustness_runs_csv_is_numbers(tmp_path: Path) -> None:
     overlay = tmp_path / "identified.yaml"
     overlay.write_text(yaml.safe_dump({"arm.m2": 0.64}))
