@@ -165,8 +165,11 @@ def test_export_loads_in_yourdfpy_and_urdfdom(variant: str, tmp_path: Path) -> N
     assert set(robot.actuated_joint_names) == arm | (set() if variant == "arm" else set(WHEELS))
     if shutil.which("check_urdf") is None:
         pytest.skip("urdfdom's check_urdf not installed (apt liburdfdom-tools)")
-    out = subprocess.run(["check_urdf", str(path)], capture_output=True, text=True, timeout=30)
-    assert out.returncode == 0 and "Successfully Parsed" in out.stdout, out.stderr
+    simulator = tmp_path / f"{variant}_simulator.urdf"
+    simulator.write_text(build_urdf(variant=variant))
+    for urdf in (path, simulator):
+        out = subprocess.run(["check_urdf", str(urdf)], capture_output=True, text=True, timeout=30)
+        assert out.returncode == 0 and "Successfully Parsed" in out.stdout, out.stderr
     broken = tmp_path / "broken.urdf"  # the check can fail: a joint naming a missing link
     broken.write_text(path.read_text().replace('<child link="waist_link"/>', '<child link="no_such_link"/>')
                       .replace('<child link="wheel_front_left_link"/>', '<child link="no_such_link"/>'))
