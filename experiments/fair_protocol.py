@@ -140,12 +140,13 @@ def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = 
 
 
 def params_fingerprint() -> str:
-    """SHA-256 of the robot parameters (a cached tuning is stale when a limit or a mass changes)."""
+    """SHA-256 of the robot parameters a simulation reads (a cached tuning is stale when a limit or a mass changes;
+    the numbers only the exports read do not count)."""
     import hashlib
 
-    from robot.params import raw_params
+    from robot.params import simulation_params
 
-    return hashlib.sha256(json.dumps(raw_params(), sort_keys=True).encode()).hexdigest()
+    return hashlib.sha256(json.dumps(simulation_params(), sort_keys=True).encode()).hexdigest()
 
 
 def interior(kp: float, kd: float, spec: TuningSpec, kp_grid: np.ndarray | None = None,

@@ -215,6 +215,20 @@ def raw_params() -> dict[str, Any]:
     return copy.deepcopy(_parsed(PARAMS_FILE, PARAMS_FILE.stat().st_mtime_ns))
 
 
+EXPORT_ONLY: tuple[str, ...] = ("arm.velocity_limits", "arm.motor_encoder_counts", "base.wheel_mass",
+                                 "base.wheel_velocity_limit")
+"""Dotted keys that only the exports for other tools read (``robot.description.urdf_export``); no simulation uses them."""
+
+
+def simulation_params() -> dict[str, Any]:
+    """:func:`raw_params` without :data:`EXPORT_ONLY`: every number a simulation can depend on (for fingerprints)."""
+    tree = raw_params()
+    for key in EXPORT_ONLY:
+        section, leaf = key.split(".")
+        tree[section].pop(leaf, None)
+    return tree
+
+
 def load_params(overrides: dict[str, Any] | None = None) -> RobotParams:
     """Load the robot parameters, optionally overriding dotted keys.
 
@@ -254,6 +268,7 @@ def scaled_params(params: RobotParams, factor: float) -> RobotParams:
 
 
 __all__ = [
+    "EXPORT_ONLY",
     "PARAMS_FILE",
     "ArmParams",
     "BaseParams",
@@ -261,4 +276,5 @@ __all__ = [
     "load_params",
     "raw_params",
     "scaled_params",
+    "simulation_params",
 ]

@@ -9,6 +9,7 @@ second implementation of M, B, friction and C v + G).
 
 from __future__ import annotations
 
+import copy
 import io
 import shutil
 import subprocess
@@ -318,3 +319,35 @@ def test_a_rod_radius_breaking_the_triangle_inequality_is_refused_by_name() -> N
         load_params({"arm.rod_radius": 1.01 * shortest / np.sqrt(3.0)})
     with pytest.raises(ValidationError, match="rod_radius"):
         interop_params(load_params({"arm.interop_rod_radius": 0.05}))
+
+
+def test_export_only_numbers_reach_no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The params file's export-only keys are read by the export alone, and left out of the tuning cache's fingerprint."""
+    import robot.params as params_module
+    from experiments.fair_protocol import params_fingerprint
+    from robot.params import EXPORT_ONLY, simulation_params
+
+    root = Path(__file__).resolve().parents[2]
+    raw = raw_params()
+    readers = set()
+    for key in EXPORT_ONLY:
+        section, leaf = key.split(".")
+        assert leaf in raw[section] and leaf not in simulation_params()[section]
+        attr = "gear_ratios" if leaf == "motor_encoder_counts" else leaf
+        for path in [*root.glob("robot/**/*.py"), *root.glob("sim/**/*.py"), *root.glob("experiments/**/*.py"),
+                     *root.glob("app/**/*.py")]:
+            if f".{attr}" in path.read_text() and path.parent.name != "params":  # robot/params defines them
+                readers.add(path.relative_to(root).as_posix())
+    assert readers == {"robot/description/urdf_export.py"}
+    before = params_fingerprint()
+
+    def edited(change: dict[str, dict[str, float]]) -> dict:
+        tree = copy.deepcopy(raw)
+        for section, values in change.items():
+            tree[section].update(values)
+        return tree
+
+    monkeypatch.setattr(params_module, "raw_params", lambda: edited({"base": {"wheel_mass": 0.7}}))
+    assert params_fingerprint() == before  # an export-only number: the cached tuning stays valid
+    monkeypatch.setattr(params_module, "raw_params", lambda: edited({"arm": {"m3": 1.301}}))
+    assert params_fingerprint() != before  # a simulation number: stale (the check can fail)
