@@ -79,6 +79,23 @@ class ArmParams(_Frozen):
     """Peak joint torque of waist, shoulder, elbow (N*m); where the simulator saturates when asked."""
     sensor_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
     """Rate at which the arm's joint positions are read (Hz)."""
+    velocity_limits: list[float]
+    """Joint speed limits of waist, shoulder, elbow (rad/s); for the exports, not enforced by the simulator."""
+    motor_encoder_counts: int = Field(gt=0, le=MAX_COUNTS)
+    """Motor encoder counts per motor revolution; ``encoder_counts / motor_encoder_counts`` is each joint's reduction."""
+
+    @property
+    def gear_ratios(self) -> tuple[float, float, float]:
+        """Each joint's gear reduction (motor turns per joint turn)."""
+        return tuple(c / self.motor_encoder_counts for c in self.encoder_counts)  # type: ignore[return-value]
+
+    @field_validator("velocity_limits")
+    @classmethod
+    def _velocity_limits(cls, v: list[float]) -> list[float]:
+        _check_triplet(v, "velocity_limits", 0.0, MAX_MASS)
+        if min(v) <= 0.0:
+            raise ValueError(f"velocity_limits must be positive (rad/s); got {v}")
+        return v
 
     @field_validator("friction", "armature")
     @classmethod
@@ -150,6 +167,10 @@ class BaseParams(_Frozen):
     """Spin inertia of one side's wheels and drive at the axle (kg*m^2), for ``slip_longitudinal``."""
     torque_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
     """Peak torque of one side's wheels, tau_r or tau_l (N*m)."""
+    wheel_mass: float = _Mass
+    """Mass of one wheel (kg), for the exports' wheel links (the dynamics' base mass includes it)."""
+    wheel_velocity_limit: float = Field(gt=0.0, le=MAX_MASS, allow_inf_nan=False)
+    """Wheel speed limit (rad/s), for the exports."""
     report_rate_hz: float = Field(gt=0.0, le=100_000.0, allow_inf_nan=False)
     """Rate of the robot's state reports (Hz)."""
     velocity_resolution: float = Field(gt=0.0, le=MAX_LENGTH, allow_inf_nan=False)
@@ -194,6 +215,20 @@ def raw_params() -> dict[str, Any]:
     return copy.deepcopy(_parsed(PARAMS_FILE, PARAMS_FILE.stat().st_mtime_ns))
 
 
+EXPORT_ONLY: tuple[str, ...] = ("arm.velocity_limits", "arm.motor_encoder_counts", "base.wheel_mass",
+                                 "base.wheel_velocity_limit")
+"""Dotted keys that only the exports for other tools read (``robot.description.urdf_export``); no simulation uses them."""
+
+
+def simulation_params() -> dict[str, Any]:
+    """:func:`raw_params` without :data:`EXPORT_ONLY`: every number a simulation can depend on (for fingerprints)."""
+    tree = raw_params()
+    for key in EXPORT_ONLY:
+        section, leaf = key.split(".")
+        tree[section].pop(leaf, None)
+    return tree
+
+
 def load_params(overrides: dict[str, Any] | None = None) -> RobotParams:
     """Load the robot parameters, optionally overriding dotted keys.
 
@@ -233,6 +268,7 @@ def scaled_params(params: RobotParams, factor: float) -> RobotParams:
 
 
 __all__ = [
+    "EXPORT_ONLY",
     "PARAMS_FILE",
     "ArmParams",
     "BaseParams",
@@ -240,4 +276,5 @@ __all__ = [
     "load_params",
     "raw_params",
     "scaled_params",
+    "simulation_params",
 ]
