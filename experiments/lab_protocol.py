@@ -338,6 +338,7 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
                  limits: SafetyLimits | None = None, simulated_time: bool = True, config: LoopConfig | None = None,
                  arm_reference: str = "step", base_reference: str = "waypoints",
                  gains: dict[str, dict[str, tuple[float, float]]] | None = None, base_model: str = "no_slip",
+                 arm_servo: str = "profile", firmware: dict[str, float] | None = None,
                  log: Callable[[str], None] = print) -> LabReport:
     """The protocol against both emulators over pty at their real baud rates (Katana 57600,
     Pioneer 9600 switched to ``switch_baud``), moved by the project's dynamics; a synthetic
@@ -349,7 +350,10 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     trip the watchdog). False: the emulators in a child process over pty, in real time.
     ``config``, ``arm_reference``, ``base_reference``, ``gains``: as :func:`run_protocol`. ``base_model``:
     the emulated base's dynamics, ``no_slip`` or ``slip`` (the skid-steer whose wheels slide sideways:
-    the Pioneer still reports its wheel odometry, the camera sees the true pose)."""
+    the Pioneer still reports its wheel odometry, the camera sees the true pose). ``arm_servo``: the emulated
+    Katana's servo, ``profile`` (a stiff PD on its trapezoidal setpoint) or ``firmware`` (its own position
+    controller as the KNI configuration sets it, :mod:`robot.hardware.firmware`); ``firmware``: factors on
+    the firmware's estimated constants (e.g. ``{"position_scale": 2.0}``; simulated time only)."""
     import sys
 
     from robot.hardware.clock import SimClock
@@ -361,8 +365,11 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     if simulated_time:
         clock = SimClock()  # this thread takes part until the runs end
         try:
+            from robot.hardware.firmware import load_firmware_params
+
+            fw = load_firmware_params().scaled(**(firmware or {}))
             with EmulatedRobots(arm=ARM_START, base_baud=base_baud, transport="sim", clock=clock,
-                                base_model=base_model) as robots:
+                                base_model=base_model, arm_servo=arm_servo, firmware=fw) as robots:
                 def pose() -> tuple[float, float, float]:
                     s = robots.plant.base_state
                     return (s.x, s.y, s.theta)
@@ -375,7 +382,9 @@ def run_emulated(*, repeats: int = 7, controllers: Sequence[str] = ("ctp_decoupl
     previous = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # drivers and the loop share this interpreter: switch often
     try:
-        with EmulatorProcess(arm=ARM_START, base_baud=base_baud, base_model=base_model) as process:
+        if firmware:
+            raise ValueError("firmware: factors on the firmware's constants need simulated_time")
+        with EmulatorProcess(arm=ARM_START, base_baud=base_baud, base_model=base_model, arm_servo=arm_servo) as process:
             return _protocol_on_emulators(process, lambda: process.state()["pose"], time.sleep, **opts)  # type: ignore[arg-type]
     finally:
         sys.setswitchinterval(previous)

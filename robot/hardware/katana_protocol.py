@@ -416,6 +416,16 @@ class MotorConfig:
     """counts per (10 ms)^2"""
     crash_limit: int = 800
     """counts"""
+    kspeed: int = 15
+    """speed compensator's factor (``kspeed_nmp``, firmware units; :mod:`robot.hardware.firmware`)"""
+    kpos: int = 2
+    """position compensator's factor (``kpos_nmp``)"""
+    ki: int = 100
+    """integral divisor (``kI_nmp``): the output's running sum / ki is added to the output"""
+    pwm_pos: int = 100
+    """PWM limit, positive (``maxppwm_nmp``; 70 = 100 % duty)"""
+    pwm_neg: int = 100
+    """PWM limit, negative (``maxnpwm_nmp``)"""
 
     @property
     def counts_per_rad(self) -> float:
@@ -478,11 +488,14 @@ def katana300_6m180(motor3_encoders_per_cycle: int = MOTOR3_ENCODERS_K300) -> tu
 
     Speed and acceleration limits are the file's ``maxpspeed_nmp``/``maxnspeed_nmp`` (30 counts/10 ms
     on motor 1, 25 on the others) and ``maxaccel_nmp`` (1 count/(10 ms)^2), which KNI's init sends and
-    the emulated controller powers up with (katana-serial.md, section 5)."""
+    the emulated controller powers up with (katana-serial.md, section 5); the controller's
+    ``kspeed_nmp``/``kpos_nmp``/``kI_nmp`` and ``maxppwm_nmp``/``maxnpwm_nmp`` of motors 1-3 from the same
+    file (motors 4-6 keep motor 1's: the fact sheet tabulates 1-3 only)."""
     d = math.radians
     return (
-        MotorConfig(1, "base", 51200, 31000, d(6.65), d(346.7), +1, 5, +1, 30000, speed_limit=30),
-        MotorConfig(2, "shoulder", 94976, -31000, d(124.25), d(-143.0), +1, 0, -1, -30000),
+        MotorConfig(1, "base", 51200, 31000, d(6.65), d(346.7), +1, 5, +1, 30000, speed_limit=30),  # kspeed 15, 100/100
+        MotorConfig(2, "shoulder", 94976, -31000, d(124.25), d(-143.0), +1, 0, -1, -30000, kspeed=7, pwm_pos=127,
+                    pwm_neg=127),
         MotorConfig(3, "elbow", motor3_encoders_per_cycle, -31000, d(52.7), d(250.0), -1, 1, -1, -30000),
         MotorConfig(4, "wrist pitch", 51200, 31000, d(63.5), d(233.0), +1, 2, +1, 30000),
         MotorConfig(5, "wrist roll", 51200, 31000, d(8.5), d(344.0), +1, 3, +1, 30000),

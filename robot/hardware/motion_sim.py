@@ -7,10 +7,14 @@ into the emulators:
 
 * :class:`SimArm` (Katana): each motor's controller turns the position
   target into a trapezoidal setpoint (the speed/acceleration limits the
-  host set, as ``TrapezoidArm``) and a PD servo on the joint tracks it,
-  ``tau_i = kp (p_set - q_i) + kd (v_set - v_i)``; motors 4-6 (not in the
-  model) follow the setpoint kinematically. An unpowered joint is held by
-  default (``sag_when_off=True`` lets it fall under gravity).
+  host set, as ``TrapezoidArm``), and one of two servos (``arm_servo``) tracks it:
+  ``"profile"`` (default), a stiff PD on the joint torque,
+  ``tau_i = kp (p_set - q_i) + kd (v_set - v_i)``, so the arm follows the profile
+  almost exactly; ``"firmware"``, the Katana's own controller as its configuration
+  sets it (:mod:`robot.hardware.firmware`: position and speed compensators and the
+  integral term on a 10 ms tick, the PWM limits, the motor's current and back-EMF).
+  Motors 4-6 (not in the model) follow the setpoint kinematically. An unpowered
+  joint is held by default (``sag_when_off=True`` lets it fall under gravity).
 * :class:`SimBase` (Pioneer): the firmware's ramped (v, omega) setpoint is
   tracked by a stiff PI velocity servo producing the generalized base
   force ``[F, tau]`` (the wheel torques follow from the model's ``B``).
@@ -37,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -44,13 +49,17 @@ import numpy as np
 
 from robot.hardware.clock import Clock
 from robot.hardware.emulators.motion import ArmCommand, ArmState, BaseCommand, BaseState, trapezoid_step
+from robot.hardware.firmware import FirmwareParams, MotorController, MotorGains, drive_torque, gear_ratio, load_firmware_params
 from robot.hardware.katana import JOINT_MAP, JointMapping, arm_joint_limits
 from robot.hardware.katana_protocol import MotorConfig, katana300_6m180
 from robot.model import DynamicsModel, SlipBaseModel, load_model, slip_model
 from robot.model.slip_base import lateral_forces
+from robot.params import load_params
 
 BASE_MODELS = ("no_slip", "slip")
 """The emulated base's dynamics (as ``Scenario.base_model``)."""
+ARM_SERVOS = ("profile", "firmware")
+"""The emulated Katana's servo: a stiff PD on the profile (the arm follows its setpoint), or its own controller."""
 
 
 @dataclass(frozen=True)
@@ -81,15 +90,24 @@ class EmulatedRobot:
         sag_when_off: unpowered arm joints fall under gravity instead of being held.
         base_model: ``"no_slip"`` (unicycle) or ``"slip"`` (skid-steer with lateral tyre sliding; the
             tyre loads are the static loads at each :meth:`reset`'s arm pose).
+        arm_servo: ``"profile"`` (a stiff PD on the trapezoidal setpoint) or ``"firmware"`` (the Katana's
+            own controller, :mod:`robot.hardware.firmware`).
+        firmware: the firmware's constants (default ``robot/params/katana_firmware.yaml``).
     """
 
     def __init__(self, model: str = "mobile_manipulator", *, params: dict | None = None,
                  arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0),
                  gains: ServoGains | None = None, substep: float = 0.002, sag_when_off: bool = False,
-                 base_model: str = "no_slip") -> None:
+                 base_model: str = "no_slip", arm_servo: str = "profile", firmware: FirmwareParams | None = None) -> None:
         if base_model not in BASE_MODELS:
             raise ValueError(f"base_model: must be one of {', '.join(BASE_MODELS)}, not {base_model!r}")
+        if arm_servo not in ARM_SERVOS:
+            raise ValueError(f"arm_servo: must be one of {', '.join(ARM_SERVOS)}, not {arm_servo!r}")
         self.model: DynamicsModel = load_model(model, overrides=params or None)
+        self.arm_servo = arm_servo
+        self.firmware = firmware or load_firmware_params()
+        self._torque_limits = tuple(load_params(params or None).arm.torque_limits)
+        self._motor_configs = {c.motor: c for c in katana300_6m180()}
         if base_model == "slip" and not self.model.has_base:
             raise ValueError("base_model: 'slip' needs a model with a base")
         self.base_model = base_model
@@ -133,6 +151,12 @@ class EmulatedRobot:
             self.arm_amax = np.full(n, 2.0)
             self.base_cmd = np.zeros(2)
             self._base_int = np.zeros(2)
+            self.arm_gains = [MotorGains.of(self._motor_configs[jm.motor]) for jm in JOINT_MAP] if n else []
+            self.controllers = [MotorController(self._motor_configs[jm.motor], self.firmware, jm.to_kni(float(a)))
+                                for jm, a in zip(JOINT_MAP, self.q[self._qa], strict=True)] if n else []
+            self._next_tick = self.t
+            self.ticks: deque[float] = deque(maxlen=10000)
+            """plant times of the firmware's control ticks (the last 10000)"""
 
     @property
     def arm_angles(self) -> np.ndarray:
@@ -178,13 +202,16 @@ class EmulatedRobot:
             return float(self.v[-1]) if self.slip is not None else 0.0
     # -- commands ------------------------------------------------------------
     def command_arm(self, target: Sequence[float], powered: Sequence[bool], vmax: Sequence[float],
-                    amax: Sequence[float]) -> None:
-        """Per-joint position targets (rad) and the limits of the setpoint profile (rad/s, rad/s^2)."""
+                    amax: Sequence[float], gains: Sequence[MotorGains] | None = None) -> None:
+        """Per-joint position targets (rad), the limits of the setpoint profile (rad/s, rad/s^2) and
+        (firmware servo) the controllers' ``S`` 1 / ``S`` 2 settings."""
         with self.lock:
             self.arm_target = np.asarray(target, dtype=float)
             self.arm_powered = np.asarray(powered, dtype=bool)
             self.arm_vmax = np.asarray(vmax, dtype=float)
             self.arm_amax = np.asarray(amax, dtype=float)
+            if gains is not None:
+                self.arm_gains = list(gains)
 
     def command_base(self, v: float, omega: float) -> None:
         """Body velocity setpoint of the base servo, m/s and rad/s."""
@@ -224,7 +251,9 @@ class EmulatedRobot:
             self._base_int += g.base_integral * bw * err * h
             rhs[:2] += bw * err + self._base_int
             D[:2] += bw
-        if m.has_arm:
+        if m.has_arm and self.arm_servo == "firmware":
+            self._firmware_servo(q, v, h, rhs, D, locked)
+        elif m.has_arm:
             ia = np.arange(nv)[self._va]
             qa = q[self._qa]
             for k, i in enumerate(ia):
@@ -263,6 +292,34 @@ class EmulatedRobot:
                     qa[k] = min(max(qa[k], lo), hi)
                     v[i] = 0.0
             q[self._qa] = qa
+
+
+    def _firmware_servo(self, q: np.ndarray, v: np.ndarray, h: float, rhs: np.ndarray, D: np.ndarray,
+                        locked: np.ndarray) -> None:
+        """The Katana's own controllers: a tick every ``firmware.tick`` (PWM held between), the motors'
+        torque from the held PWM and the joint rate (back-EMF damping implicit, as the friction)."""
+        ia = np.arange(len(v))[self._va]
+        qa = q[self._qa]
+        if self.t + 0.5 * h >= self._next_tick:
+            for k, (jm, ctl) in enumerate(zip(JOINT_MAP, self.controllers, strict=True)):
+                if not self.arm_powered[k]:
+                    ctl.reset(jm.to_kni(float(qa[k])))
+                    continue
+                lo, hi = self.limits[k]
+                target = jm.to_kni(min(max(float(self.arm_target[k]), lo), hi))
+                ctl.update(target, jm.to_kni(float(qa[k])), float(self.arm_vmax[k]), float(self.arm_amax[k]),
+                           self.arm_gains[k])
+                self.arm_set[k], self.arm_set_v[k] = jm.to_project(ctl.set_angle), jm.sign * ctl.set_rate
+            self.ticks.append(self.t)
+            self._next_tick += self.firmware.tick
+        for k, (jm, ctl, i) in enumerate(zip(JOINT_MAP, self.controllers, ia, strict=True)):
+            if not self.arm_powered[k]:
+                locked[i] = not self.sag_when_off
+                continue
+            drive, damping = drive_torque(ctl.pwm, float(v[i]) / jm.sign, gear_ratio(ctl.config, self.firmware),
+                                          self._torque_limits[k], self.firmware)
+            rhs[i] += jm.sign * drive - damping * v[i]
+            D[i] += damping
 
 
 def tyre_damping(slip: SlipBaseModel, v: np.ndarray) -> np.ndarray:
@@ -328,7 +385,10 @@ class SimArm:
                 lo, hi = c.angle_limits
                 p, w = trapezoid_step(p, w, command.target[k], command.max_speed[k], command.max_accel[k], dt)
                 self._extra[c.motor] = [min(max(p, lo), hi), w]
-        self.plant.command_arm(target, powered, vmax, amax)
+        gains = None
+        if command.gains is not None:
+            gains = [MotorGains(*command.gains[k]) for k, c in enumerate(self.configs) if c.motor in self._mapped]
+        self.plant.command_arm(target, powered, vmax, amax, gains)
         self._t += dt
         self.plant.advance_to(self._t)
         self._state = self._compose(self.plant.arm_angles, self.plant.arm_velocities)
@@ -436,7 +496,7 @@ def _client_main(address: str, key_hex: str, kwargs_json: str) -> None:
     conn = Client(address, "AF_UNIX", authkey=bytes.fromhex(key_hex))
     kwargs = json.loads(kwargs_json)
     _serve(conn, {"arm": tuple(kwargs["arm"]), "pose": tuple(kwargs["pose"]), "base_baud": kwargs["base_baud"],
-                  "base_model": kwargs.get("base_model", "no_slip")})
+                  "base_model": kwargs.get("base_model", "no_slip"), "arm_servo": kwargs.get("arm_servo", "profile")})
 
 
 def _serve(conn: object, kwargs: dict) -> None:
@@ -489,7 +549,8 @@ class EmulatorProcess:
     """
 
     def __init__(self, arm: Sequence[float] = (0.0, 0.0, 0.0), pose: Sequence[float] = (0.0, 0.0, 0.0), *,
-                 base_baud: int = 9600, startup_timeout: float = 90.0, base_model: str = "no_slip") -> None:
+                 base_baud: int = 9600, startup_timeout: float = 90.0, base_model: str = "no_slip",
+                 arm_servo: str = "profile") -> None:
         import json
         import os
         import secrets
@@ -503,7 +564,8 @@ class EmulatorProcess:
         key = secrets.token_bytes(16)
         listener = Listener(address, "AF_UNIX", authkey=key)
         self._lock = threading.Lock()
-        kwargs = json.dumps({"arm": list(arm), "pose": list(pose), "base_baud": base_baud, "base_model": base_model})
+        kwargs = json.dumps({"arm": list(arm), "pose": list(pose), "base_baud": base_baud, "base_model": base_model,
+                             "arm_servo": arm_servo})
         code = f"from robot.hardware.motion_sim import _client_main; _client_main({address!r}, {key.hex()!r}, {kwargs!r})"
         self.process = subprocess.Popen([sys.executable, "-c", code])
         try:

@@ -55,6 +55,10 @@ class MotorState:
     crash_limit: int = 800
     crash_limit_linear: int = 800
     params: dict[int, tuple[int, int, int]] | None = None
+    gains: tuple[int, int, int] = (15, 2, 100)
+    """``S`` 1: kspeed, kpos, kI (firmware units)"""
+    pwm_limits: tuple[int, int] = (100, 100)
+    """``S`` 2: max positive, max negative PWM"""
 
 
 _STOPPER_TOL = 1e-6
@@ -129,6 +133,8 @@ class KatanaEmulator(EmulatorBase):
                 crash_limit=c.crash_limit,
                 crash_limit_linear=c.crash_limit,
                 params={},
+                gains=(c.kspeed, c.kpos, c.ki),
+                pwm_limits=(c.pwm_pos, c.pwm_neg),
             )
             for c in self.configs
         ]
@@ -308,6 +314,10 @@ class KatanaEmulator(EmulatorBase):
             st.speed_pos, st.speed_neg = p1, p2
         elif sub == kp.SetParam.ACCEL_LIMIT:
             st.accel = p1
+        elif sub == kp.SetParam.GAINS:
+            st.gains = (p1, p2, p3)
+        elif sub == kp.SetParam.PWM_LIMITS:
+            st.pwm_limits = (p1, p2)
         elif sub == kp.SetParam.CRASH_LIMIT:
             st.crash_limit = (p1 << 8) | p2
         elif sub == kp.SetParam.CRASH_LIMIT_LINEAR:
@@ -341,7 +351,8 @@ class KatanaEmulator(EmulatorBase):
             limit = st.speed_pos if st.target >= counter else st.speed_neg
             speeds.append(cfg.counts_to_speed(max(limit, 1)))
             accels.append(cfg.counts_to_accel(max(st.accel, 1)))
-        new = self.motion.step(dt, ArmCommand(tuple(targets), tuple(powered), tuple(speeds), tuple(accels)))
+        gains = tuple((*st.gains, *st.pwm_limits) for st in self.motors)
+        new = self.motion.step(dt, ArmCommand(tuple(targets), tuple(powered), tuple(speeds), tuple(accels), gains))
         for k, (cfg, st) in enumerate(zip(self.configs, self.motors, strict=True)):
             if st.mode is Mode.CALIBRATING and abs(new.position[k] - cfg.angle_offset) < _STOPPER_TOL:
                 st.offset = 0.0

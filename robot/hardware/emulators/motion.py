@@ -119,6 +119,9 @@ class ArmCommand:
     """rad/s, > 0"""
     max_accel: tuple[float, ...]
     """rad/s^2, > 0"""
+    gains: tuple[tuple[int, int, int, int, int], ...] | None = None
+    """per motor the controller's ``S`` 1 / ``S`` 2 bytes (kspeed, kpos, kI, max +PWM, max -PWM); None:
+    the model's own servo (models that emulate the firmware's controller read them)"""
 
 
 @dataclass(frozen=True)
