@@ -10,9 +10,10 @@ import numpy as np
 
 from experiments.identification.arm import ArmResult, identify_arm
 from experiments.identification.base import BaseResult, identify_base
+from experiments.identification.diagnostics import Z_LIMIT, Diagnostic
 from experiments.identification.estimate import Estimate
 from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask
-from experiments.identification.logs import ARM_AXES, BASE_AXES, Log, LogError, read_log
+from experiments.identification.logs import ARM_AXES, BASE_AXES, MIN_DURATION, MIN_SAMPLES, Log, LogError, read_log
 from robot.model import load_arm
 from robot.params import load_params
 
@@ -41,6 +42,7 @@ class IdentificationResult:
         return out
 
     prior_overrides: dict[str, Any] = field(default_factory=dict)
+    arm_checks: list[Diagnostic] = field(default_factory=list)
 
     def estimates(self) -> list[Estimate]:
         out: list[Estimate] = []
@@ -50,9 +52,20 @@ class IdentificationResult:
             out += self.base.estimates
         return out + self.unidentified + self.servo_lag
 
+    def diagnostics(self) -> list[Diagnostic]:
+        """The checks behind the estimates (:mod:`~experiments.identification.diagnostics`)."""
+        return self.arm_checks + (list(self.base.diagnostics) if self.base is not None else [])
+
+    @property
+    def diagnostics_passed(self) -> bool:
+        """True when every check passed: the estimates can be used as a model."""
+        return all(c.passed for c in self.diagnostics())
+
     def as_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"logs": self.logs, "parameters": [e.as_dict() for e in self.estimates()],
-                             "overlay": self.overlay(), "notes": self.notes}
+                             "overlay": self.overlay(), "notes": self.notes,
+                             "diagnostics_passed": self.diagnostics_passed,
+                             "diagnostics": [c.as_dict() for c in self.diagnostics()]}
         if self.arm is not None:
             d["arm"] = {"condition_number": self.arm.condition_physical, "rows": self.arm.rows,
                         "residual_rms": dict(zip(ARM_AXES, self.arm.residual_rms, strict=True)),
@@ -92,6 +105,7 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
     if arm_logs:
         res.arm = identify_arm(arm_logs, load_arm(prior), coulomb, cutoff_hz,
                                load_arm(truth) if truth is not None else None, com=com)
+        res.arm_checks = arm_halves(res.arm, arm_logs, prior, coulomb, cutoff_hz, com)
     elif any(lg.has_arm for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("arm.m1", "arm.m2", "arm.m3", "arm.friction", "arm.armature")]
@@ -145,3 +159,59 @@ def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
         se = float(np.sqrt((r @ r) / max(x.size - 1, 1) / (x @ x)))
         out.append(Estimate(f"lag_{axis}", d, se, True, None, "s, measured position behind the reference"))
     return out
+
+
+def _half(log: Log, first: bool) -> Log | None:
+    """The first or second half of a log in time (None when too short to identify from)."""
+    n = log.t.size // 2
+    sl = slice(0, n) if first else slice(n, None)
+    if log.t[sl].size < MIN_SAMPLES or float(np.ptp(log.t[sl])) < MIN_DURATION:
+        return None
+    return Log(log.path, log.t[sl], {k: v[sl] for k, v in log.positions.items()},
+               {k: v[sl] for k, v in log.torques.items()})
+
+
+def arm_halves(arm: ArmResult, logs: list[Log], prior: Any, coulomb: bool, cutoff_hz: float,
+               com: bool) -> list[Diagnostic]:
+    """Identify the arm again from each half of the logs; a parameter whose halves disagree by more
+    than :data:`~experiments.identification.diagnostics.Z_LIMIT` standard errors is marked not
+    identifiable, and every standard error is raised to at least half the halves' difference."""
+    halves = [[h for lg in logs if (h := _half(lg, first)) is not None] for first in (True, False)]
+    if not all(halves):
+        return [Diagnostic("arm: halves agree", False, "the logs are too short to identify from each half")]
+    fits = [{e.name: e for e in identify_arm(h, load_arm(prior), coulomb, cutoff_hz, None, com=com).physical}
+            for h in halves]
+    dt = min(float(np.mean(np.diff(lg.t))) for lg in logs)
+    cut2 = {e.name: e for e in identify_arm(logs, load_arm(prior), coulomb, 2.0 * cutoff_hz, None, com=com).physical} \
+        if 2.0 * cutoff_hz < 0.5 / dt else {}
+    checks = []
+    for k, e in enumerate(arm.physical):
+        c = cut2.get(e.name)
+        if e.identifiable and e.value is not None and c is not None and c.value is not None:
+            shift = abs(c.value - e.value)
+            z = shift / max(float(np.hypot(e.std_error or 0.0, c.std_error or 0.0)), 1e-300)
+            detail = (f"{e.value:.4g} at {cutoff_hz:g} Hz, {c.value:.4g} at {2 * cutoff_hz:g} Hz, {z:.2g} standard "
+                      f"errors apart (limit {Z_LIMIT:g})")
+            checks.append(Diagnostic(f"{e.name}: independent of the filter", z <= Z_LIMIT, detail))
+            if z > Z_LIMIT:
+                arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
+                                           f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
+                continue
+            arm.physical[k] = e = Estimate(e.name, e.value, max(e.std_error or 0.0, shift), True, e.truth, e.note)
+        a, b = fits[0].get(e.name), fits[1].get(e.name)
+        if not e.identifiable or a is None or b is None:
+            continue
+        if not (a.identifiable and b.identifiable) or a.value is None or b.value is None:
+            ok, detail = False, "not identifiable from one half of the logs"
+        else:
+            diff = abs(a.value - b.value)
+            z = diff / max(float(np.hypot(a.std_error or 0.0, b.std_error or 0.0)), 1e-300)
+            ok = z <= Z_LIMIT
+            detail = f"{a.value:.4g} and {b.value:.4g} from the two halves, {z:.2g} standard errors apart (limit {Z_LIMIT:g})"
+            if ok:
+                arm.physical[k] = Estimate(e.name, e.value, max(e.std_error or 0.0, 0.5 * diff), True, e.truth, e.note)
+        checks.append(Diagnostic(f"{e.name}: halves agree", ok, detail))
+        if not ok:
+            arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
+                                       f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
+    return checks
