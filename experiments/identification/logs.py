@@ -93,6 +93,15 @@ def parse_log_csv(text: str, where: str = "log") -> Log:
     if data.size == 0 or data.shape[1] != len(header):
         raise LogError(f"{where}: no data rows under the header (or rows of the wrong width)")
     cols = {name: data[:, i] for i, name in enumerate(header)}
+    for name, col in cols.items():
+        bad = ~np.isfinite(col)
+        if bad.any():
+            row = int(np.argmax(bad))
+            lines = [ln for ln in body.splitlines() if ln.strip()]
+            cells = lines[row].split(",") if row < len(lines) else []
+            text = cells[header.index(name)].strip() if header.index(name) < len(cells) else ""
+            raise LogError(f"{where}: column {name!r}, data row {row + 1}: {text!r} is NaN or infinite, not a finite number "
+                           f"({int(bad.sum())} such value(s) in that column)")
     return log_from_columns(cols, where)
 
 
