@@ -44,9 +44,12 @@ def excitation_trace() -> Trace:
 
 
 def base_forward_csv(duration: float = 6.0, nan_row: int | None = None, drop: str | None = None) -> str:
-    """A plain CSV (t, positions, wheel torques) of the base under +1 N*m on both wheels (thesis test 4)."""
+    """A plain CSV (t, positions, wheel torques) of the base driven forwards and back by PD on a Fourier
+    reference (a one-way constant-torque run cannot tell viscous from Coulomb friction: docs/identification.md)."""
     sc = Scenario.model_validate({
-        "name": "forward", "model": "base", "controller": {"kind": "none", "open_loop_torques": {"tau_r": 1.0, "tau_l": 1.0}},
+        "name": "forward", "model": "base",
+        "controller": {"kind": "pd", "gains": {"base_linear": {"kp": 40.0, "kd": 68.0}, "base_angular": {"kp": 0.0, "kd": 0.0}}},
+        "reference": {"base_linear": {"kind": "fourier", "period": 3.0, "sine": [0.3, 0.1], "cosine": [0.0, 0.05]}},
         "sensor": {"kind": "encoder", "noise_counts": 3, "seed": 11},
         "timing": {"duration": duration, "control": "discrete", "rate_hz": 1000.0}})
     names, table = run_scenario(sc).columns()
