@@ -317,6 +317,10 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
         raise UserError("--hypothesis-repeats must be 0 or more")
     if args.base_model not in ("no_slip", "slip"):
         raise UserError(f"--base-model: 'no_slip' or 'slip', not {args.base_model!r}")
+    if args.arm_servo not in ("profile", "firmware"):
+        raise UserError(f"--arm-servo: 'profile' or 'firmware', not {args.arm_servo!r}")
+    if args.arm_servo != "profile" and args.hardware != "emulated":
+        raise UserError("--arm-servo: only with --hardware emulated (the real Katana runs its own firmware)")
     variants: dict = {}  # hypothesis name -> its runs
     if args.simulated_time and args.real_time:
         raise UserError("--simulated-time and --real-time: choose one")
@@ -330,12 +334,12 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
             raise UserError("--watchdog-periods must be at least 1")
         report = run_emulated(repeats=args.repeats, controllers=controllers, object_xyz=obj, duration=args.duration,
                               switch_baud=args.switch_baud or None, limits=SafetyLimits(late_periods=args.watchdog_periods),
-                              simulated_time=not args.real_time, base_model=args.base_model)
+                              simulated_time=not args.real_time, base_model=args.base_model, arm_servo=args.arm_servo)
         if args.hypothesis_repeats:
             variants = run_hypotheses(repeats=args.hypothesis_repeats, controllers=controllers, object_xyz=obj,
                                       duration=args.duration, switch_baud=args.switch_baud or None,
                                       simulated_time=not args.real_time, base_model=args.base_model,
-                                      limits=SafetyLimits(late_periods=args.watchdog_periods))
+                                      limits=SafetyLimits(late_periods=args.watchdog_periods), arm_servo=args.arm_servo)
     else:
         if args.base_model != "no_slip":
             raise UserError("--base-model: only with --hardware emulated (the real base slips as it does)")
@@ -634,6 +638,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base-model", default="no_slip",
                    help="emulated: the base without side slip (default) or the slipping skid-steer (its odometry "
                    "still from the wheels, the camera on the true pose)")
+    p.add_argument("--arm-servo", default="profile",
+                   help="emulated: the Katana's servo, 'profile' (default: a stiff PD on its move profile) or 'firmware' "
+                   "(its own position controller as the KNI configuration sets it; docs/chapter4.md)")
     p.set_defaults(func=cmd_lab_protocol)
     add_study_parsers(sub)
     return parser

@@ -97,7 +97,8 @@ class LabReport:
             "averages": {c: {a: self.average(c, a) for a in (*ARM_AXES, *BASE_AXES)} for c in self.controllers},
             "runs": [{"controller": r.controller, "repeat": r.repeat, "status": r.status, "message": r.message,
                       "goal": r.goal, "metrics": r.metrics} for r in self.runs],
-            "loop": self.loop,
+            "loop": {k: v for k, v in self.loop.items() if not k.endswith("_times")},
+            "measured_rates": measured_rates(self),
         }
 
 
@@ -239,6 +240,50 @@ def _loop_summary(rates: list[float]) -> dict[str, Any]:
     return {"rates_hz": rates, "mean_rate_hz": statistics.fmean(rates) if rates else None}
 
 
+def rate_from_times(times: Sequence[float] | np.ndarray) -> dict[str, Any] | None:
+    """What a loop achieved, from the times (s) its periods started: rate (Hz) = periods / span, and the
+    shortest, median and longest period (s). None with fewer than two times."""
+    t = np.asarray(times, dtype=float)
+    if t.size < 2 or t[-1] <= t[0]:
+        return None
+    d = np.diff(t)
+    return {"rate_hz": float((t.size - 1) / (t[-1] - t[0])), "period_min_s": float(d.min()),
+            "period_median_s": float(np.median(d)), "period_max_s": float(d.max()), "periods": int(d.size)}
+
+
+def measured_rates(report: LabReport) -> dict[str, Any]:
+    """The rates achieved, measured on the (simulated) clock: the host loop's, from every finished run's
+    sample timestamps (pooled periods), and, when the emulator recorded them, the Katana's: the arrival
+    of motor 1's targets (``C`` requests) and its firmware's control ticks."""
+    out: dict[str, Any] = {}
+    loops = [rate_from_times(r.trace.t) for r in report.runs if r.trace is not None and r.trace.t.size > 1]
+    loops = [x for x in loops if x is not None]
+    if loops:
+        out["host_loop"] = {"rate_hz": statistics.fmean(x["rate_hz"] for x in loops),
+                            "period_min_s": min(x["period_min_s"] for x in loops),
+                            "period_median_s": statistics.median(x["period_median_s"] for x in loops),
+                            "period_max_s": max(x["period_max_s"] for x in loops), "runs": len(loops)}
+    for key in ("katana_targets", "katana_firmware"):
+        series = [x for x in (rate_from_times(ts) for ts in report.loop.get(f"{key}_times", [])) if x is not None]
+        if series:
+            out[key] = {"rate_hz": statistics.fmean(x["rate_hz"] for x in series),
+                        "period_min_s": min(x["period_min_s"] for x in series),
+                        "period_max_s": max(x["period_max_s"] for x in series), "runs": len(series)}
+    return out
+
+
+def _rate_text(rates: dict[str, Any]) -> str:
+    parts = []
+    names = {"host_loop": "control loop (sample timestamps)", "katana_targets": "Katana targets received (motor 1's C)",
+             "katana_firmware": "Katana firmware ticks"}
+    for key, name in names.items():
+        x = rates.get(key)
+        if x:
+            parts.append(f"{name} {x['rate_hz']:.2f} Hz (periods {1e3 * x['period_min_s']:.1f}-"
+                         f"{1e3 * x['period_max_s']:.1f} ms)")
+    return "; ".join(parts)
+
+
 def _fmt(x: float | None, digits: int = 3) -> str:
     return "N.E." if x is None else f"{x:.{digits}f}"
 
@@ -270,10 +315,11 @@ def tables_markdown(report: LabReport) -> str:
             a = report.average(c, axis)
             lines.append(f"| {axis} | {_fmt(a['itae'])} | {_fmt(a['settling_time'], 2)} |")
     lost = [r for r in report.runs if r.status != "finished"]
-    mean_rate = report.loop.get("mean_rate_hz")
-    rate_text = f"{mean_rate:.1f} Hz mean over the runs that produced samples" if mean_rate else "n/a (no run produced samples)"
+    rate_text = _rate_text(measured_rates(report)) or "n/a (no run produced samples)"
+    servo = report.loop.get("arm_servo")
     lines += ["", f"Settling: 2 % band of each axis's reference change (final-value settling), averaged over the runs "
-              f"that settled. Loop rate: {rate_text}."]
+              f"that settled. Rates measured on the run's clock (configured {report.loop.get('target_rate_hz', 25.0):g} Hz): "
+              f"{rate_text}." + (f" Emulated Katana servo: {servo}." if servo else "")]
     seen = [r for r in report.runs if r.goal and r.goal.get("camera_final_xy") and r.goal.get("final_xy")]
     if seen:
         gap = statistics.fmean(math.dist(r.goal["camera_final_xy"], r.goal["final_xy"]) for r in seen if r.goal)
@@ -407,15 +453,42 @@ def _protocol_on_emulators(emu: Any, pose: Callable[[], Any], sleep: Callable[[f
     def read() -> Frame:
         return camera.render(pose())
 
+    targets: list[list[float]] = []
+    ticks: list[list[float]] = []
+
+    def harvest() -> None:
+        """Motor 1's target arrivals and the firmware's ticks since the last call (in-process emulators only)."""
+        katana, plant = getattr(emu, "arm", None), getattr(emu, "plant", None)
+        if katana is None or plant is None or not hasattr(katana, "requests"):
+            return
+        with katana._lock:
+            got = [t for t, c in katana.requests if c[:2] == b"C\x01"]
+            katana.requests.clear()
+        with plant.lock:
+            fw = list(plant.ticks)
+            plant.ticks.clear()
+        if len(got) > 1:
+            targets.append(got)
+        if len(fw) > 1:
+            ticks.append(fw)
+
     def place(rep: int, ctrl: str) -> None:
+        harvest()
         emu.place(ARM_START)
         sleep(0.35)  # a fresh SIP after the teleport
+        harvest()  # the runs' own commands only
 
     try:
-        return run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
-                            mount=camera.mount, duration=duration, limits=limits, config=config,
-                            arm_reference=arm_reference, base_reference=base_reference, gains=gains,
-                            true_pose=pose, log=log)
+        report = run_protocol(arm, base, read, repeats=repeats, controllers=controllers, before_run=place,
+                              mount=camera.mount, duration=duration, limits=limits, config=config,
+                              arm_reference=arm_reference, base_reference=base_reference, gains=gains,
+                              true_pose=pose, log=log)
+        harvest()
+        plant = getattr(emu, "plant", None)
+        report.loop.update({"katana_targets_times": targets, "katana_firmware_times": ticks,
+                            "arm_servo": getattr(plant, "arm_servo", None),
+                            "target_rate_hz": (config or THESIS_LOOP).rate_hz})
+        return report
     finally:
         arm.close()
         base.close()
@@ -593,7 +666,8 @@ def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = 
             row["thesis_pd_over_ctp"] = row["pd"]["thesis_itae"] / row["ctp_decoupled"]["thesis_itae"]
         tables[table][axis] = row
     return {"tables": tables, "cells": cells, "gap_factor": GAP,
-            "hypotheses": [{"name": h.name, "description": h.description} for h in hypotheses]}
+            "hypotheses": [{"name": h.name, "description": h.description} for h in hypotheses],
+            "loop": {"arm_servo": report.loop.get("arm_servo"), "measured_rates": measured_rates(report)}}
 
 
 def _explain(ratio: float, tried: list[dict[str, Any]]) -> dict[str, Any]:
@@ -652,6 +726,10 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         lines.append(f"- {cell['axis']} {CONTROLLER_LABELS.get(cell['controller'], cell['controller'])}: "
                      f"{cell['explanation']}" + (f" ({tried})" if tried else ""))
     lines += ["", "Hypotheses: " + "; ".join(f"**{h['name']}**: {h['description']}" for h in summary["hypotheses"]), ""]
+    loop = summary.get("loop") or {}
+    if loop.get("measured_rates"):
+        lines += [f"Rates measured on the run's clock: {_rate_text(loop['measured_rates'])}"
+                  + (f"; emulated Katana servo: {loop['arm_servo']}" if loop.get("arm_servo") else "") + ".", ""]
     return "\n".join(lines)
 
 
