@@ -434,6 +434,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(f"{e.name:<22}{val:>14}{se:>12}{truth:>10}{rel:>10}")
     if res.arm is not None:
         print(f"arm regressor condition number {res.arm.condition_physical:.4g} ({res.arm.rows} rows)")
+    failed = [c for c in res.diagnostics() if not c.passed]
+    if failed:
+        print(f"diagnostics: {len(failed)} of {len(res.diagnostics())} checks failed (report.md lists them): "
+              "do not use the overlay as a model")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 

@@ -47,6 +47,11 @@ def report_markdown(res: IdentificationResult) -> str:
             f"{d} {_fmt(c, '.4g')}" for d, c in res.base.condition.items())]
         lines += [f"* {n}" for n in res.base.notes]
     lines += [f"* {n}" for n in res.notes]
+    checks = res.diagnostics()
+    if checks:
+        verdict = "all passed" if res.diagnostics_passed else "SOME FAILED: do not use the overlay as a model"
+        lines += ["", f"Diagnostics ({verdict}):", ""]
+        lines += [f"* {'pass' if c.passed else 'FAIL'}: {c.name}: {c.detail}" for c in checks]
     lines += ["", "Overlay (`params.yaml`): use as a scenario's `params` or as `controller.model_params`.", ""]
     return "\n".join(lines)
 
