@@ -22,7 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from experiments.identification.diagnostics import BLOCK_S, PREDICTION_FACTOR, PREDICTION_FLOOR, Z_LIMIT, Diagnostic, held_out, honest_fit
+from experiments.identification.diagnostics import (
+    BLOCK_S,
+    PREDICTION_FACTOR,
+    PREDICTION_FLOOR,
+    Z_LIMIT,
+    Diagnostic,
+    agree,
+    held_out,
+    honest_fit,
+)
 from experiments.identification.estimate import Estimate, condition_number, identifiable_columns
 from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask, lowpass
 from experiments.identification.logs import ARM_AXES, Log
@@ -144,25 +153,22 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
                 failed.append("the model does not predict held-out blocks" if ho is not None else
                               "no held-out check possible")
             if ho is not None:
-                z = float(ho.z()[j])
+                ok, z = agree(float(ho.theta[0][j]), float(ho.theta[1][j]), float(ho.se[0][j]), float(ho.se[1][j]))
                 floor = max(floor, 0.5 * abs(float(ho.theta[0][j] - ho.theta[1][j])))
-                ok = z <= Z_LIMIT
                 checks.append(Diagnostic(f"{name}: halves agree", ok, f"{ho.theta[0][j]:.4g} vs {ho.theta[1][j]:.4g} "
                                          f"on alternate blocks, {z:.2g} standard errors apart (limit {Z_LIMIT:g})"))
                 if not ok:
                     failed.append(f"alternate blocks give {ho.theta[0][j]:.4g} and {ho.theta[1][j]:.4g}")
             if theta2 is not None and se2 is not None:
-                z2 = abs(float(theta[j] - theta2[j])) / max(float(np.hypot(se[j], se2[j])), 1e-300)
+                ok, z2 = agree(float(theta[j]), float(theta2[j]), float(se[j]), float(se2[j]))
                 floor = max(floor, abs(float(theta[j] - theta2[j])))
-                ok = z2 <= Z_LIMIT
                 checks.append(Diagnostic(f"{name}: independent of the filter", ok,
                                          f"{theta[j]:.4g} at {cutoff_hz:g} Hz, {theta2[j]:.4g} at {cut2:g} Hz, "
                                          f"{z2:.2g} standard errors apart (limit {Z_LIMIT:g})"))
                 if not ok:
                     failed.append(f"the filter's cut-off moves it from {theta[j]:.4g} to {theta2[j]:.4g}")
-            zc = abs(float(theta[j] - theta_c[j])) / max(float(np.hypot(se[j], se_c[j])), 1e-300)
+            ok, zc = agree(float(theta[j]), float(theta_c[j]), float(se[j]), float(se_c[j]))
             floor = max(floor, abs(float(theta[j] - theta_c[j])))
-            ok = zc <= Z_LIMIT
             checks.append(Diagnostic(f"{name}: independent of Coulomb friction", ok,
                                      f"{theta[j]:.4g} viscous only, {theta_c[j]:.4g} with a Coulomb term of "
                                      f"{theta_c[2]:.3g}, {zc:.2g} standard errors apart (limit {Z_LIMIT:g})"))

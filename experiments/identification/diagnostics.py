@@ -14,8 +14,9 @@ manoeuvre: the textbook error then understates the real one many times. Three ch
 * a second fit with the filter's cut-off doubled (in the caller): an estimate that moves more than
   ``Z_LIMIT`` standard errors depends on the filter, not on the robot.
 
-A parameter that fails its comparison is reported ``not identifiable``; the reported standard error
-is never below half the halves' difference or the cut-off's shift.
+A parameter that fails its comparison, or whose standard error exceeds ``PRECISION`` of its value, is
+reported ``not identifiable``; the reported standard error is never below half the halves' difference or
+the cut-off's shift.
 """
 
 from __future__ import annotations
@@ -31,8 +32,19 @@ PREDICTION_FACTOR = 2.0
 PREDICTION_FLOOR = 0.01
 """... or stay below this fraction of the held-out signal's rms (a noise-free log's fit implies almost no
 error; predicting the force to 1 % is far inside the 5 % a usable parameter needs)"""
+AGREE_RELATIVE = 0.01
+"""... unless they lie within this fraction of each other (a shift far inside the 5 % a model needs, however
+many standard errors a very precise fit makes of it)"""
+PRECISION = 0.05
+"""an estimate whose standard error exceeds this fraction of its value is reported not identifiable"""
 BLOCK_S = 1.0
 """s: length of the alternate blocks of :func:`held_out`"""
+
+
+def agree(a: float, b: float, se_a: float, se_b: float) -> tuple[bool, float]:
+    """(whether two estimates of one parameter agree, their difference in combined standard errors)."""
+    z = abs(a - b) / max(float(np.hypot(se_a, se_b)), 1e-300)
+    return z <= Z_LIMIT or abs(a - b) <= AGREE_RELATIVE * max(abs(a), abs(b)), z
 
 
 @dataclass(frozen=True)

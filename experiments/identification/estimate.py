@@ -8,6 +8,8 @@ import numpy as np
 from scipy.linalg import qr
 from scipy.optimize import lsq_linear
 
+from experiments.identification.diagnostics import correlation_time
+
 IDENT_TOL = 1e-6
 """A column is unidentifiable when its pivoted-QR diagonal, relative to the largest, is below this
 (on column-normalised regressors): the data do not tell it apart from the others."""
@@ -59,7 +61,8 @@ def bounded_wls(A: np.ndarray, b: np.ndarray, groups: np.ndarray, lower: np.ndar
     each group's residual standard deviation, whose inverse weights the rows.
     Returns (theta, standard errors, weights per row). Standard errors come
     from the weighted normal matrix, sigma^2 (A_w' A_w)^-1, as for the
-    unconstrained solution (a bound that is active is reported by the caller).
+    unconstrained solution (a bound that is active is reported by the caller), scaled by the residuals'
+    integrated autocorrelation time (:func:`~experiments.identification.diagnostics.correlation_time`).
     """
     theta0, *_ = np.linalg.lstsq(A, b, rcond=None)
     r = b - A @ theta0
@@ -74,5 +77,7 @@ def bounded_wls(A: np.ndarray, b: np.ndarray, groups: np.ndarray, lower: np.ndar
     rw = bw - Aw @ theta
     dof = max(Aw.shape[0] - Aw.shape[1], 1)
     sigma2 = float(rw @ rw) / dof
-    cov = sigma2 * np.linalg.inv(Aw.T @ Aw)
+    # correlated residuals count as fewer samples: the longest group's integrated autocorrelation time
+    tau = max(correlation_time(rw[groups == g]) for g in np.unique(groups))
+    cov = sigma2 * np.linalg.inv(Aw.T @ Aw) * tau
     return theta, np.sqrt(np.diag(cov)), w

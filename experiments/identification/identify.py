@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,7 +11,7 @@ import numpy as np
 
 from experiments.identification.arm import ArmResult, identify_arm
 from experiments.identification.base import BaseResult, identify_base
-from experiments.identification.diagnostics import Z_LIMIT, Diagnostic
+from experiments.identification.diagnostics import AGREE_RELATIVE, PRECISION, Z_LIMIT, Diagnostic, agree
 from experiments.identification.estimate import Estimate
 from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask
 from experiments.identification.logs import ARM_AXES, BASE_AXES, MIN_DURATION, MIN_SAMPLES, Log, LogError, read_log
@@ -111,6 +112,7 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
                              for n in ("arm.m1", "arm.m2", "arm.m3", "arm.friction", "arm.armature")]
     if base_logs:
         res.base = identify_base(base_logs, prior, cutoff_hz, truth)
+        res.base.diagnostics += precise(res.base.estimates)
     elif any(lg.has_base for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction")]
@@ -121,6 +123,12 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
                          "(reference to measured position, first order) is identifiable from them")
     return res
 
+
+ARM_CUTOFF_FACTOR = 0.5
+"""The arm's filter check refits at this times the cut-off: the arm's excitation is slow (0.5 Hz harmonics), so a
+lower cut-off tests the filter's lag and attenuation; a higher one would add encoder noise to the accelerations
+(and bias the fit towards zero through the noise, not the filter). The base's manoeuvres are fast transients:
+its check doubles the cut-off."""
 
 BASE_STILL = 1e-3
 """m or rad: a base that moves less than this in a log counts as a fixed mount for the arm."""
@@ -181,19 +189,18 @@ def arm_halves(arm: ArmResult, logs: list[Log], prior: Any, coulomb: bool, cutof
         return [Diagnostic("arm: halves agree", False, "the logs are too short to identify from each half")]
     fits = [{e.name: e for e in identify_arm(h, load_arm(prior), coulomb, cutoff_hz, None, com=com).physical}
             for h in halves]
-    dt = min(float(np.mean(np.diff(lg.t))) for lg in logs)
-    cut2 = {e.name: e for e in identify_arm(logs, load_arm(prior), coulomb, 2.0 * cutoff_hz, None, com=com).physical} \
-        if 2.0 * cutoff_hz < 0.5 / dt else {}
+    other = ARM_CUTOFF_FACTOR * cutoff_hz
+    cut2 = {e.name: e for e in identify_arm(logs, load_arm(prior), coulomb, other, None, com=com).physical}
     checks = []
     for k, e in enumerate(arm.physical):
         c = cut2.get(e.name)
         if e.identifiable and e.value is not None and c is not None and c.value is not None:
             shift = abs(c.value - e.value)
-            z = shift / max(float(np.hypot(e.std_error or 0.0, c.std_error or 0.0)), 1e-300)
-            detail = (f"{e.value:.4g} at {cutoff_hz:g} Hz, {c.value:.4g} at {2 * cutoff_hz:g} Hz, {z:.2g} standard "
-                      f"errors apart (limit {Z_LIMIT:g})")
-            checks.append(Diagnostic(f"{e.name}: independent of the filter", z <= Z_LIMIT, detail))
-            if z > Z_LIMIT:
+            ok, z = agree(e.value, c.value, e.std_error or 0.0, c.std_error or 0.0)
+            detail = (f"{e.value:.4g} at {cutoff_hz:g} Hz, {c.value:.4g} at {other:g} Hz, {z:.2g} standard "
+                      f"errors apart (limit {Z_LIMIT:g}, or {AGREE_RELATIVE:.0%})")
+            checks.append(Diagnostic(f"{e.name}: independent of the filter", ok, detail))
+            if not ok:
                 arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
                                            f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
                 continue
@@ -205,13 +212,32 @@ def arm_halves(arm: ArmResult, logs: list[Log], prior: Any, coulomb: bool, cutof
             ok, detail = False, "not identifiable from one half of the logs"
         else:
             diff = abs(a.value - b.value)
-            z = diff / max(float(np.hypot(a.std_error or 0.0, b.std_error or 0.0)), 1e-300)
-            ok = z <= Z_LIMIT
-            detail = f"{a.value:.4g} and {b.value:.4g} from the two halves, {z:.2g} standard errors apart (limit {Z_LIMIT:g})"
+            ok, z = agree(a.value, b.value, a.std_error or 0.0, b.std_error or 0.0)
+            detail = (f"{a.value:.4g} and {b.value:.4g} from the two halves, {z:.2g} standard errors apart "
+                      f"(limit {Z_LIMIT:g}, or {AGREE_RELATIVE:.0%})")
             if ok:
                 arm.physical[k] = Estimate(e.name, e.value, max(e.std_error or 0.0, 0.5 * diff), True, e.truth, e.note)
         checks.append(Diagnostic(f"{e.name}: halves agree", ok, detail))
         if not ok:
             arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
                                        f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
+    return checks + precise(arm.physical)
+
+
+def precise(estimates: list[Estimate]) -> list[Diagnostic]:
+    """Mark not identifiable (in place) every estimate whose standard error exceeds
+    :data:`~experiments.identification.diagnostics.PRECISION` of its value: the log cannot tell it to the
+    precision a model needs. One diagnostic per estimate tested (all pass: refusing is not a failure)."""
+    checks = []
+    for k, e in enumerate(estimates):
+        if not e.identifiable or e.value is None or e.std_error is None:
+            continue
+        rel = e.std_error / abs(e.value) if e.value else math.inf
+        ok = rel <= PRECISION
+        checks.append(Diagnostic(f"{e.name}: precision", True, f"standard error {rel:.2%} of the value (limit {PRECISION:.0%})"
+                                 + ("" if ok else ": reported not identifiable")))
+        if not ok:
+            estimates[k] = Estimate(e.name, None, None, False, e.truth,
+                                    f"not identifiable from these logs: {e.value:.4g} +- {e.std_error:.2g}, a standard "
+                                    f"error over {PRECISION:.0%} of the value")
     return checks
