@@ -10,7 +10,7 @@ variant when every arm joint's PD/CTP ITAE ratio lies in [1.00, 1.05] (CTP bette
 (one joint, one controller) is ``reproduced`` when its ITAE is within 3x of the thesis's, else
 ``not_reproduced``.
 
-Run: ``python -m experiments.firmware_study --out out/firmware`` (about 3 min of CPU).
+Run: ``python -m experiments.firmware_study --out out/firmware`` (about 90 s of CPU).
 """
 
 from __future__ import annotations
