@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,9 +11,10 @@ import numpy as np
 
 from experiments.identification.arm import ArmResult, identify_arm
 from experiments.identification.base import BaseResult, identify_base
+from experiments.identification.diagnostics import AGREE_RELATIVE, PRECISION, Z_LIMIT, Diagnostic, agree
 from experiments.identification.estimate import Estimate
 from experiments.identification.filtering import CUTOFF_HZ, derivatives, edge_mask
-from experiments.identification.logs import ARM_AXES, BASE_AXES, Log, LogError, read_log
+from experiments.identification.logs import ARM_AXES, BASE_AXES, MIN_DURATION, MIN_SAMPLES, Log, LogError, read_log
 from robot.model import load_arm
 from robot.params import load_params
 
@@ -41,6 +43,7 @@ class IdentificationResult:
         return out
 
     prior_overrides: dict[str, Any] = field(default_factory=dict)
+    arm_checks: list[Diagnostic] = field(default_factory=list)
 
     def estimates(self) -> list[Estimate]:
         out: list[Estimate] = []
@@ -50,9 +53,20 @@ class IdentificationResult:
             out += self.base.estimates
         return out + self.unidentified + self.servo_lag
 
+    def diagnostics(self) -> list[Diagnostic]:
+        """The checks behind the estimates (:mod:`~experiments.identification.diagnostics`)."""
+        return self.arm_checks + (list(self.base.diagnostics) if self.base is not None else [])
+
+    @property
+    def diagnostics_passed(self) -> bool:
+        """True when every check passed: the estimates can be used as a model."""
+        return all(c.passed for c in self.diagnostics())
+
     def as_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"logs": self.logs, "parameters": [e.as_dict() for e in self.estimates()],
-                             "overlay": self.overlay(), "notes": self.notes}
+                             "overlay": self.overlay(), "notes": self.notes,
+                             "diagnostics_passed": self.diagnostics_passed,
+                             "diagnostics": [c.as_dict() for c in self.diagnostics()]}
         if self.arm is not None:
             d["arm"] = {"condition_number": self.arm.condition_physical, "rows": self.arm.rows,
                         "residual_rms": dict(zip(ARM_AXES, self.arm.residual_rms, strict=True)),
@@ -92,11 +106,13 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
     if arm_logs:
         res.arm = identify_arm(arm_logs, load_arm(prior), coulomb, cutoff_hz,
                                load_arm(truth) if truth is not None else None, com=com)
+        res.arm_checks = arm_halves(res.arm, arm_logs, prior, coulomb, cutoff_hz, com)
     elif any(lg.has_arm for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("arm.m1", "arm.m2", "arm.m3", "arm.friction", "arm.armature")]
     if base_logs:
         res.base = identify_base(base_logs, prior, cutoff_hz, truth)
+        res.base.diagnostics += precise(res.base.estimates)
     elif any(lg.has_base for lg in logs):
         res.unidentified += [Estimate(n, None, None, False, None, NO_TORQUE)
                              for n in ("base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction")]
@@ -107,6 +123,12 @@ def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, An
                          "(reference to measured position, first order) is identifiable from them")
     return res
 
+
+ARM_CUTOFF_FACTOR = 0.5
+"""The arm's filter check refits at this times the cut-off: the arm's excitation is slow (0.5 Hz harmonics), so a
+lower cut-off tests the filter's lag and attenuation; a higher one would add encoder noise to the accelerations
+(and bias the fit towards zero through the noise, not the filter). The base's manoeuvres are fast transients:
+its check doubles the cut-off."""
 
 BASE_STILL = 1e-3
 """m or rad: a base that moves less than this in a log counts as a fixed mount for the arm."""
@@ -145,3 +167,77 @@ def servo_lag(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> list[Estimate]:
         se = float(np.sqrt((r @ r) / max(x.size - 1, 1) / (x @ x)))
         out.append(Estimate(f"lag_{axis}", d, se, True, None, "s, measured position behind the reference"))
     return out
+
+
+def _half(log: Log, first: bool) -> Log | None:
+    """The first or second half of a log in time (None when too short to identify from)."""
+    n = log.t.size // 2
+    sl = slice(0, n) if first else slice(n, None)
+    if log.t[sl].size < MIN_SAMPLES or float(np.ptp(log.t[sl])) < MIN_DURATION:
+        return None
+    return Log(log.path, log.t[sl], {k: v[sl] for k, v in log.positions.items()},
+               {k: v[sl] for k, v in log.torques.items()})
+
+
+def arm_halves(arm: ArmResult, logs: list[Log], prior: Any, coulomb: bool, cutoff_hz: float,
+               com: bool) -> list[Diagnostic]:
+    """Identify the arm again from each half of the logs; a parameter whose halves disagree by more
+    than :data:`~experiments.identification.diagnostics.Z_LIMIT` standard errors is marked not
+    identifiable, and every standard error is raised to at least half the halves' difference."""
+    halves = [[h for lg in logs if (h := _half(lg, first)) is not None] for first in (True, False)]
+    if not all(halves):
+        return [Diagnostic("arm: halves agree", False, "the logs are too short to identify from each half")]
+    fits = [{e.name: e for e in identify_arm(h, load_arm(prior), coulomb, cutoff_hz, None, com=com).physical}
+            for h in halves]
+    other = ARM_CUTOFF_FACTOR * cutoff_hz
+    cut2 = {e.name: e for e in identify_arm(logs, load_arm(prior), coulomb, other, None, com=com).physical}
+    checks = []
+    for k, e in enumerate(arm.physical):
+        c = cut2.get(e.name)
+        if e.identifiable and e.value is not None and c is not None and c.value is not None:
+            shift = abs(c.value - e.value)
+            ok, z = agree(e.value, c.value, e.std_error or 0.0, c.std_error or 0.0)
+            detail = (f"{e.value:.4g} at {cutoff_hz:g} Hz, {c.value:.4g} at {other:g} Hz, {z:.2g} standard "
+                      f"errors apart (limit {Z_LIMIT:g}, or {AGREE_RELATIVE:.0%})")
+            checks.append(Diagnostic(f"{e.name}: independent of the filter", ok, detail))
+            if not ok:
+                arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
+                                           f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
+                continue
+            arm.physical[k] = e = Estimate(e.name, e.value, max(e.std_error or 0.0, shift), True, e.truth, e.note)
+        a, b = fits[0].get(e.name), fits[1].get(e.name)
+        if not e.identifiable or a is None or b is None:
+            continue
+        if not (a.identifiable and b.identifiable) or a.value is None or b.value is None:
+            ok, detail = False, "not identifiable from one half of the logs"
+        else:
+            diff = abs(a.value - b.value)
+            ok, z = agree(a.value, b.value, a.std_error or 0.0, b.std_error or 0.0)
+            detail = (f"{a.value:.4g} and {b.value:.4g} from the two halves, {z:.2g} standard errors apart "
+                      f"(limit {Z_LIMIT:g}, or {AGREE_RELATIVE:.0%})")
+            if ok:
+                arm.physical[k] = Estimate(e.name, e.value, max(e.std_error or 0.0, 0.5 * diff), True, e.truth, e.note)
+        checks.append(Diagnostic(f"{e.name}: halves agree", ok, detail))
+        if not ok:
+            arm.physical[k] = Estimate(e.name, None, None, False, e.truth,
+                                       f"not identifiable from these logs: {detail} (fit {e.value:.4g})")
+    return checks + precise(arm.physical)
+
+
+def precise(estimates: list[Estimate]) -> list[Diagnostic]:
+    """Mark not identifiable (in place) every estimate whose standard error exceeds
+    :data:`~experiments.identification.diagnostics.PRECISION` of its value: the log cannot tell it to the
+    precision a model needs. One diagnostic per estimate tested (all pass: refusing is not a failure)."""
+    checks = []
+    for k, e in enumerate(estimates):
+        if not e.identifiable or e.value is None or e.std_error is None:
+            continue
+        rel = e.std_error / abs(e.value) if e.value else math.inf
+        ok = rel <= PRECISION
+        checks.append(Diagnostic(f"{e.name}: precision", True, f"standard error {rel:.2%} of the value (limit {PRECISION:.0%})"
+                                 + ("" if ok else ": reported not identifiable")))
+        if not ok:
+            estimates[k] = Estimate(e.name, None, None, False, e.truth,
+                                    f"not identifiable from these logs: {e.value:.4g} +- {e.std_error:.2g}, a standard "
+                                    f"error over {PRECISION:.0%} of the value")
+    return checks
