@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sim.batch import AxisTuningProblem, evaluate_gains
+from sim.batch import ROWS, AxisTuningProblem, evaluate_gains
 
 Chunk = tuple[np.ndarray, np.ndarray]
 """(kp, kd) arrays of one task."""
@@ -36,7 +36,7 @@ def evaluate_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     kp = np.asarray(kp, dtype=float)
     kd = np.asarray(kd, dtype=float)
     perm = np.random.default_rng(12345).permutation(kp.shape[0])
-    out = np.empty((kp.shape[0], 6))
+    out = np.empty((kp.shape[0], ROWS))
     out[perm] = evaluate_gains(problem, kp[perm], kd[perm])
     return out
 

@@ -12,23 +12,45 @@ project's tuner (:func:`experiments.tuning.tune_axis`, the discrete batch
 simulator of :mod:`sim.batch`), one axis at a time with the others held, as
 the thesis tuned.
 
+The tuner's criterion: the least ITAE among the gains that keep the commanded
+torque within ``COMMAND_BOUND`` (2) times the actuator's limit once the first
+transient is over (t >= ``SETTLED_AFTER``, 2 s after the reference starts;
+both references are within 2 % of their end by then). Why: ITAE alone, with the
+actuators saturating, rewards gains so high that the loop is a relay: the
+applied torque then flips between the limits and the ITAE is set by the torque
+available, not by the controller (shoulder PD had ended at Kp 1541, commanding
+623 N*m against 5.6). A control engineer lets the saturation shape the first
+transient of a large move, but wants the loop linear once it has arrived: the
+commanded torque then holds the load and answers the sensor's noise, and a
+command beyond twice the limit there means the noise or the quantisation, fed
+through the gains, drives the actuator into its stops (chatter). The bound
+leaves the transient free (so both controllers may use the torque the robot
+has), costs nothing where the loop is linear, and is checked by the tuner's
+batch simulator on every candidate (:func:`sim.batch.simulate_axis_batch_discrete`).
+Each fair cell reports the peak commanded torque, the fraction of time
+saturated and the chatter (sign changes of the commanded torque per second).
+
 The tuning box of each axis follows from its inertia and the control period:
 a discrete PD loop is linearly stable only while Kd dt / I stays below 2, a
-CTP loop while Kv dt does. Past that edge the saturation still bounds the
-loop, which then chatters between the limits at the loop rate: its ITAE can
-be low, but no engineer would run an actuator so. The box's Kd therefore ends
-at 0.9 times the edge, and Kp at the gain that makes the loop critically
-damped at that Kd (Kd^2 / 4I), capped at the tuner's largest gain (1e6). Tuned gains are
-cached in ``fair_gains.json`` beside this module, keyed by the tuning spec
-and the robot parameters; a cell whose spec or parameters changed is tuned
-again. The grid is geometric (the box spans
-five decades of Kp and four of Kd, from its top down), so low-gain optima
-are found as surely as high-gain ones.
+CTP loop while Kv dt does. The box's Kd ends at 0.9 times the edge, and Kp at
+the gain that makes the loop critically damped at that Kd (Kd^2 / 4I), capped
+at the tuner's largest gain (1e6). The grid is geometric (the box spans five
+decades of Kp and four of Kd, from its top down), so low-gain optima are found
+as surely as high-gain ones.
+
+Tuned gains ship in ``fair_gains.json`` beside this module (read only), keyed
+by the tuning spec and a fingerprint of the robot parameters; a cell whose
+spec or parameters changed is tuned again and kept in the user's cache
+(``$MMLAB_CACHE_DIR`` or ``~/.cache/mmlab``, :func:`user_cache_file`), never
+in the source tree. ``python -m experiments.fair_protocol --ship`` tunes every
+cell afresh and rewrites the shipped file (for the project's maintainers, after
+a change of the tuner or the robot's numbers; tests fail until it is done).
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +74,11 @@ REFERENCES: dict[str, dict[str, Any]] = {
 }
 """The two references both controllers are scored on (0 -> 1 rad or m from t = 1 s)."""
 GAINS_FILE = Path(__file__).with_name("fair_gains.json")
+"""The shipped tuned gains (read only: the project never writes it at run time)."""
+COMMAND_BOUND = 2.0
+"""The tuner's bound: commanded torque at most this times the limit once the first transient is over."""
+SETTLED_AFTER = 2.0
+"""s after the reference's start where the first transient ends and the bound's window starts."""
 KP_DECADES, KD_DECADES = 5, 4
 """The box's bottom: its top divided by 10 to these powers (a log grid has no zero)."""
 STABILITY_MARGIN = 0.9
@@ -95,48 +122,79 @@ def tuning_spec(axis: str, controller: str, reference: str, noise: bool, grid: T
                       kd_points=grid.points, rounds=grid.rounds, duration=grid.duration, rate_hz=FAIR_RATE_HZ,
                       noise_counts=NOISE_COUNTS if noise else 0, seed=SEED,
                       reference=ReferenceSpec.model_validate(REFERENCES[reference]), control="discrete",
-                      robot_torque_limits=True, reading=reading)
+                      robot_torque_limits=True, reading=reading, command_bound=COMMAND_BOUND,
+                      settled_after=REFERENCES[reference]["t0"] + SETTLED_AFTER)
 
 
 def _key(axis: str, controller: str, reference: str, noise: bool) -> str:
     return f"{axis}/{controller}/{reference}/{'noise' if noise else 'clean'}"
 
 
-def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = None,
-               cache_file: Path = GAINS_FILE) -> dict[str, dict[str, Any]]:
-    """Tuned (kp, kd) of every fair cell: ``{key: {kp, kd, itae, at_edge, interior, spec}}``.
+def user_cache_file() -> Path:
+    """Where retuned gains are kept: ``$MMLAB_CACHE_DIR/fair_gains.json``, else ``~/.cache/mmlab/``."""
+    root = os.environ.get("MMLAB_CACHE_DIR")
+    return Path(root) / "fair_gains.json" if root else Path.home() / ".cache" / "mmlab" / "fair_gains.json"
 
-    Cached results are used when their spec equals today's; the others are
-    tuned and, for the full grid, written back to ``cache_file``.
+
+def cell_keys() -> list[tuple[str, str, str, bool]]:
+    """(axis, controller, reference, noise) of every fair cell, in the report's order."""
+    return [(axis, controller, reference, noise) for axis in AXIS_MODEL for controller in ("pd", "ctp")
+            for reference in REFERENCES for noise in (False, True)]
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def valid_entry(entry: dict[str, Any] | None, spec: TuningSpec, robot: str) -> bool:
+    """True when a cached ``entry`` was tuned with ``spec`` on the robot whose fingerprint is ``robot``."""
+    return entry is not None and entry.get("spec") == spec.model_dump(mode="json") and entry.get("params") == robot
+
+
+def fair_gains(grid: TuningGrid = FULL, use_cache: bool = True, progress: Any = None,
+               cache_file: Path | None = None, shipped: Path = GAINS_FILE) -> dict[str, dict[str, Any]]:
+    """Tuned (kp, kd) of every fair cell: ``{key: {kp, kd, itae, at_edge, interior, spec, params}}``.
+
+    With ``use_cache``, an entry of the shipped file (``shipped``, read only) or of the user's cache
+    (``cache_file``, default :func:`user_cache_file`) whose spec and robot fingerprint equal today's is
+    used; the other cells are tuned and, for the full grid, written to the user's cache.
     """
-    cached: dict[str, Any] = {}
-    if use_cache and cache_file.exists():
-        cached = json.loads(cache_file.read_text())
+    cache_file = cache_file or user_cache_file()
+    sources = [_read(shipped), _read(cache_file)] if use_cache else []
     robot = params_fingerprint()
     out: dict[str, dict[str, Any]] = {}
-    changed = False
-    for axis in AXIS_MODEL:
-        for controller in ("pd", "ctp"):
-            for reference in REFERENCES:
-                for noise in (False, True):
-                    key = _key(axis, controller, reference, noise)
-                    spec = tuning_spec(axis, controller, reference, noise, grid)
-                    dumped = spec.model_dump(mode="json")
-                    hit = cached.get(key)
-                    if hit is not None and hit.get("spec") == dumped and hit.get("params") == robot:
-                        out[key] = hit
-                        continue
-                    if progress:
-                        progress(f"tuning {key}")
-                    res = tune_axis(spec)
-                    last = res.rounds[-1]
-                    out[key] = {"kp": res.best_kp, "kd": res.best_kd, "itae": res.best_itae, "at_edge": res.at_edge,
-                                "interior": interior(res.best_kp, res.best_kd, spec, last.kp, last.kd), "spec": dumped,
-                                "params": robot}
-                    changed = True
-    if changed and grid == FULL and use_cache:
-        cache_file.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    tuned = False
+    for axis, controller, reference, noise in cell_keys():
+        key = _key(axis, controller, reference, noise)
+        spec = tuning_spec(axis, controller, reference, noise, grid)
+        hit = next((src[key] for src in sources if valid_entry(src.get(key), spec, robot)), None)
+        if hit is not None:
+            out[key] = hit
+            continue
+        if progress:
+            progress(f"tuning {key}")
+        out[key] = tune_entry(spec, robot)
+        tuned = True
+    if tuned and grid == FULL and use_cache:
+        try:
+            cache_file.parent.mkdir(parents=True, exist_ok=True)
+            cache_file.write_text(json.dumps({**_read(cache_file), **out}, indent=1, sort_keys=True) + "\n")
+        except OSError:
+            pass  # an unwritable cache only costs the next run its tuning
     return out
+
+
+def tune_entry(spec: TuningSpec, robot: str) -> dict[str, Any]:
+    """One cell tuned: the entry :func:`fair_gains` caches."""
+    res = tune_axis(spec)
+    last = res.rounds[-1]
+    return {"kp": res.best_kp, "kd": res.best_kd, "itae": res.best_itae, "at_edge": res.at_edge,
+            "interior": interior(res.best_kp, res.best_kd, spec, last.kp, last.kd),
+            "spec": spec.model_dump(mode="json"), "params": robot}
 
 
 def params_fingerprint() -> str:
@@ -187,3 +245,22 @@ def fair_scenario(axis: str, controller: str, reference: str, noise: bool, kp: f
 def gains_key(axis: str, controller: str, reference: str, noise: bool) -> str:
     """Key of one cell in :func:`fair_gains`'s result."""
     return _key(axis, controller, reference, noise)
+
+
+def ship(path: Path = GAINS_FILE, progress: Any = print) -> None:
+    """Tune every fair cell on the full grid, ignoring every cache, and write ``path`` (the shipped file)."""
+    robot = params_fingerprint()
+    out = {}
+    for axis, controller, reference, noise in cell_keys():
+        key = _key(axis, controller, reference, noise)
+        progress(f"tuning {key}")
+        out[key] = tune_entry(tuning_spec(axis, controller, reference, noise, FULL), robot)
+    path.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--ship"]:
+        sys.exit("usage: python -m experiments.fair_protocol --ship   (retune every cell, rewrite fair_gains.json)")
+    ship()

@@ -437,7 +437,7 @@ def run_monte_carlo(report: Report, progress: Callable[[str], None] | None,
     summary = rb.summarise(rows)
     report.monte_carlo = {"samples": samples, "level_percent": level, "runs": len(rows),
                           "wall_s": time.perf_counter() - start, "perturbed": list(rb.PERTURBED),
-                          "actuator_limits": rb.actuator_limits(), "identified_overlay": ident.overlay,
+                          "torque_limits": robot_torque_limits("mobile_manipulator"), "identified_overlay": ident.overlay,
                           "summary": summary, "conclusions": rb.conclusions(summary, level)}
     for r in rows:
         if r["status"] not in ("finished", "diverged"):

@@ -168,7 +168,7 @@ def _monte_carlo_section(mc: dict[str, Any] | None) -> list[str]:
         return [*lines, "Not in a quick run (`mmlab robustness` runs the full study).", ""]
     lines += [f"{mc['samples']} random priors at +-{mc['level_percent']:g} % error on {', '.join(mc['perturbed'])} "
               f"({mc['runs']} runs, {mc['wall_s']:.0f} s); discrete 1 kHz, 3-count encoders, saturation at "
-              + ", ".join(f"{k} {v:g}" for k, v in mc["actuator_limits"].items()) + " N*m; CTP gains Kp 400, Kd 40. "
+              + ", ".join(f"{k} {v:g}" for k, v in mc["torque_limits"].items()) + " N*m; CTP gains Kp 400, Kd 40. "
               "\"identified\": the prior refined by identification from simulated logs of the robot (what it cannot "
               "tell keeps the prior's error). Total ITAE of the axes (rad*s and m*s): median (5-95 %); "
               "`mmlab robustness` runs 500 samples at 5, 10, 20 and 30 %.", "",

@@ -14,7 +14,8 @@ every parameter the identification of :mod:`experiments.identification`
 can tell (from logs of the robot: the arm excitation and two wheel-torque
 runs of the base, COMs included: ``com=True``) replaces the prior's; what it
 cannot tell (arm.m1) keeps the prior's error. Discrete control at 1 kHz, zero-order
-hold, 3-count encoders, actuator saturation (``actuator_limits``).
+hold, 3-count encoders, actuator saturation at the params file's limits
+(:func:`sim.build.robot_torque_limits`, no other source).
 
 Manoeuvres: (a) the thesis's single-axis steps (exponential, tau = 0.1 s,
 as its CTP tests) on the shoulder and on the base's path, the other axes
@@ -37,6 +38,7 @@ import numpy as np
 
 from experiments.thesis_values import GAINS
 from robot.params import load_params
+from sim.build import robot_torque_limits
 from sim.ensemble import RunSummary, run_ensemble
 from sim.scenario import Scenario
 
@@ -47,22 +49,12 @@ CTP_GAINS = {"kp": 400.0, "kd": 40.0}
 """CTP gains of every axis: e'' + 40 e' + 400 e = 0 (double pole at -20 1/s), held by the 1 kHz loop."""
 PD_GAINS = GAINS["pd_noise"]
 """PD gains the thesis tuned with sensor noise (tables 3.3, 3.4)."""
-DEFAULT_ACTUATOR_LIMITS = {"tau_r": 10.0, "tau_l": 10.0, "tau1": 8.0, "tau2": 8.0, "tau3": 4.0}
-"""N*m, used while the params file has no actuator limits: wheels 10 N*m (90 N of base force with the
-thesis's B), the arm's as for the excitation (above the shoulder's 5.1 N*m of gravity stretched out)."""
 PERTURBED = ("arm.m1", "arm.m2", "arm.m3", "arm.friction.0", "arm.friction.1", "arm.friction.2", "arm.armature.0",
              "base.mass", "base.yaw_inertia", "base.linear_friction", "base.angular_friction",
              "arm.com_fraction.1", "arm.com_fraction.2")
 """Parameters given a relative error (list entries by index)."""
 ARM_HOLD = {"waist": 0.0, "shoulder": 0.9, "elbow": -0.6}
 """rad: the arm's pose in the single-axis base step."""
-
-
-def actuator_limits() -> dict[str, float]:
-    """Saturation per actuator (N*m): the params file's ``actuators`` block when it has one, else the defaults."""
-    raw = getattr(load_params(), "actuators", None)
-    limits = getattr(raw, "torque_limits", None) if raw is not None else None
-    return dict(limits) if isinstance(limits, dict) else dict(DEFAULT_ACTUATOR_LIMITS)
 
 
 def manoeuvres() -> dict[str, tuple[dict[str, Any], dict[str, float], float]]:
@@ -88,7 +80,7 @@ def scenario_for(manoeuvre: str, controller: str, model_params: dict[str, Any], 
              else {a: dict(CTP_GAINS) for a in AXES})
     return {
         "name": f"robust_{manoeuvre}_{controller}", "model": "mobile_manipulator",
-        "controller": {"kind": controller, "gains": gains, "torque_limits": actuator_limits(),
+        "controller": {"kind": controller, "gains": gains, "robot_torque_limits": True,
                        "model_params": model_params if controller != "pd" else {}},
         "reference": refs, "initial": {"positions": initial},
         "sensor": {"kind": "encoder", "noise_counts": 3, "seed": seed},
@@ -298,7 +290,7 @@ def run_study(spec: RobustnessSpec, out: str | Path, scheduler: str | None = Non
     summary = summarise(rows)
     concl = conclusions(summary)
     meta = {"runs": len(rows), "wall_s": wall, "samples": spec.samples, "levels": list(spec.levels),
-            "actuator_limits": actuator_limits(), "perturbed": list(PERTURBED),
+            "torque_limits": robot_torque_limits("mobile_manipulator"), "perturbed": list(PERTURBED),
             "identified_overlay": spec.identified if spec.identified is not None else (ident.overlay if ident else None)}
     (out / "summary.json").write_text(json.dumps({"meta": meta, "summary": summary, "conclusions": concl}, indent=2))
     written = [out / "runs.csv", out / "summary.json"]

@@ -69,7 +69,7 @@ def write_report(meta: dict[str, Any], summary: list[dict[str, Any]], concl: dic
     lines = ["# Robustness to model errors", "",
              f"{meta['runs']} runs in {meta['wall_s']:.1f} s; {meta['samples']} samples per level; levels "
              f"{', '.join(f'{x:g}' for x in meta['levels'])} %; perturbed: {', '.join(meta['perturbed'])}; actuator "
-             f"limits {meta['actuator_limits']} N*m; discrete 1 kHz, 3-count encoders.", "",
+             f"limits {meta['torque_limits']} N*m; discrete 1 kHz, 3-count encoders.", "",
              "| manoeuvre | controller | model | prior error % | median ITAE | 5 % | 95 % | diverged |",
              "|---|---|---|---|---|---|---|---|"]
     for s in summary:

@@ -93,6 +93,11 @@ class TuningSpec(BaseModel):
     """Saturate at the robot's actuator limits (params file); discrete only."""
     reading: Literal["ideal", "difference_quotient", "position_only", "sampled", "robot"] = "difference_quotient"
     """Sensor reading (:class:`sim.scenario.SensorSpec`); other than ``difference_quotient`` discrete only."""
+    command_bound: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
+    """With ``robot_torque_limits``: candidates whose commanded torque exceeds this many times the axis's
+    limit at t >= ``settled_after`` are rejected (None: no bound; see :mod:`experiments.fair_protocol`)."""
+    settled_after: Annotated[float, Field(ge=0.0, le=600.0, allow_inf_nan=False)] = 0.0
+    """s: where the bound's window starts (the end of the first transient)."""
     spacing: Literal["linear", "log"] = "linear"
     """Grid spacing: ``linear`` (the thesis's), or ``log`` (geometric, for boxes spanning decades; the
     windows then narrow by factors, and kp_min, kd_min must be positive)."""
@@ -137,7 +142,9 @@ class TuningSpec(BaseModel):
         return AxisTuningProblem(self.model, self.axis, self.controller, self.reference or default_reference(self.controller),
                                  duration=self.duration, rate_hz=self.rate_hz, noise_counts=self.noise_counts,
                                  seed=self.seed, model_scale=self.model_scale, control=self.control,
-                                 robot_torque_limits=self.robot_torque_limits, reading=self.reading)
+                                 robot_torque_limits=self.robot_torque_limits, reading=self.reading,
+                                 command_bound=math.inf if self.command_bound is None else self.command_bound,
+                                 settled_after=self.settled_after)
 
 
 def describe_spec_error(exc: ValidationError) -> str:
@@ -299,12 +306,12 @@ def tune_axis(spec: TuningSpec, executor: SweepExecutor | None = None, store: Sw
             if budget <= 0 and r < spec.rounds - 1:
                 raise SweepStoppedError(f"stopped after round {r}")
         itae = rows[:, 0].reshape(KP.shape)
-        j = int(np.argmin(np.where(np.isfinite(rows[:, 0]), rows[:, 0], np.inf)))
+        j = int(np.argmin(np.where(np.isfinite(rows[:, 0]) & (rows[:, 4] == 0.0), rows[:, 0], np.inf)))
         rr = RoundResult(r, kp_ax, kd_ax, itae, rows[:, 1].reshape(KP.shape), rows[:, 2].reshape(KP.shape),
                          rows[:, 4].reshape(KP.shape) != 0.0, float(KP.flat[j]), float(KD.flat[j]), float(rows[j, 0]),
                          computed, reused)
         result.rounds.append(rr)
-        if rows[j, 0] < result.best_itae:
+        if rows[j, 4] == 0.0 and rows[j, 0] < result.best_itae:
             result.best_kp, result.best_kd = rr.best_kp, rr.best_kd
             result.best_itae, result.best_iae, result.best_ise = float(rows[j, 0]), float(rows[j, 1]), float(rows[j, 2])
         if not math.isfinite(result.best_itae):

@@ -30,6 +30,10 @@ from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU
 from sim.scenario import ReferenceSpec
 
 PD, CTP = 0, 1
+ROWS = 7
+"""Columns of :func:`evaluate_gains`'s rows."""
+REJECTED = 2.0
+"""``rows[:, 4]`` of a candidate that finished but broke the tuning's torque bound (1.0: diverged)."""
 
 
 @dataclass(frozen=True)
@@ -204,7 +208,8 @@ def _law(ctrl: int, kp: float, kd: float, Ic: float, bc: float, gc: float, phase
 @njit(cache=True, parallel=True)
 def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.ndarray, model: np.ndarray,
                                  ref_kind: int, ref_params: np.ndarray, th0: float, dt: float, n_steps: int,
-                                 noise: np.ndarray, sensor: np.ndarray, limit: float, out: np.ndarray) -> None:
+                                 noise: np.ndarray, sensor: np.ndarray, limit: float, bound: float, after: float,
+                                 out: np.ndarray) -> None:
     """Discrete control at 1/dt with zero-order hold, as the full simulator's discrete mode on a locked axis.
 
     The torque is computed from the sensor's sample at t_k, clipped to
@@ -212,7 +217,10 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     one RK4 step of dt. ``sensor`` = [mode (kernel SENSOR_* code), quantum,
     period (control periods), reported-velocity quantum (0 = exact)]; see
     :func:`sim.kernel.loop._measure_discrete`. ``noise`` (n_steps + 1) in
-    counts, row k = sample k. ``out[j]`` as :func:`simulate_axis_batch`.
+    counts, row k = sample k. ``out[j]`` as :func:`simulate_axis_batch`, plus
+    ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
+    a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
+    rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -233,6 +241,7 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
         e_prev = 0.0
         diverged = 0.0
         t_fail = 0.0
+        late_peak = 0.0
         for k in range(n_steps + 1):
             t = k * dt
             if mode == 0:
@@ -258,6 +267,8 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
             if k == n_steps:
                 break
             tau = _law(ctrl, p, d, Ic, bc, gc, phase_c, r, rd, rdd, thm, wm)
+            if t >= after - 1e-12 and abs(tau) > late_peak:
+                late_peak = abs(tau)
             tau = min(limit, max(-limit, tau))
             a1 = (tau - b * w - g * np.cos(th - phase)) / I
             th2, w2 = th + 0.5 * dt * w, w + 0.5 * dt * a1
@@ -276,8 +287,9 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
         out[j, 1] = iae if diverged == 0.0 else np.inf
         out[j, 2] = ise if diverged == 0.0 else np.inf
         out[j, 3] = e_prev
-        out[j, 4] = diverged
+        out[j, 4] = REJECTED if (diverged == 0.0 and late_peak > bound) else diverged
         out[j, 5] = t_fail
+        out[j, 6] = late_peak
 
 
 @dataclass(frozen=True)
@@ -302,10 +314,17 @@ class AxisTuningProblem:
     reading: str = "difference_quotient"
     """Discrete only: ``ideal`` (exact state) or an encoder reading of :class:`sim.scenario.SensorSpec`
     (quantised to whole counts, plus ``noise_counts`` of error)."""
+    command_bound: float = np.inf
+    """Discrete with limits only: a candidate is rejected when its commanded torque exceeds this many
+    times the axis's limit at t >= ``settled_after`` (inf = no bound)."""
+    settled_after: float = 0.0
+    """s: start of the window the bound applies to (the end of the first transient)."""
 
 
 def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
-    """Rows ``[itae, iae, ise, final_error, diverged, t_fail]`` for each candidate."""
+    """Rows ``[itae, iae, ise, final_error, diverged, t_fail, late_peak]`` for each candidate: ``diverged``
+    1.0, or ``REJECTED`` when the discrete run broke ``problem.command_bound``; ``late_peak`` the peak
+    |commanded| torque at t >= ``problem.settled_after`` (N*m or N; discrete runs only, else 0)."""
     model, _ = model_and_tree(problem.model_name)
     q = np.zeros(model.nq) if problem.locked is None else np.array(problem.locked, dtype=float)
     pl = axis_plant(model, problem.axis, q)
@@ -330,14 +349,15 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     quantum = float(sensor_quantum(problem.model_name, model.params)[i])
     kp = np.ascontiguousarray(kp, dtype=float)
     kd = np.ascontiguousarray(kd, dtype=float)
-    out = np.zeros((kp.shape[0], 6))
+    out = np.zeros((kp.shape[0], ROWS))
     if problem.control == "discrete":
         limit = axis_force_limit(problem.model_name, problem.axis, model) if problem.robot_torque_limits else np.inf
+        bound = problem.command_bound * limit if problem.robot_torque_limits else np.inf
         simulate_axis_batch_discrete(PD if problem.controller == "pd" else CTP, kp, kd,
                                      np.array([pl.inertia, pl.friction, pl.alpha, pl.beta]),
                                      np.array([ml.inertia, ml.friction, ml.alpha, ml.beta]),
                                      int(kind), prm, th0, dt, n_steps, noise[1:], axis_sensor(problem, model, quantum),
-                                     limit, out)
+                                     limit, bound, problem.settled_after, out)
         return out
     simulate_axis_batch(PD if problem.controller == "pd" else CTP, kp, kd,
                         np.array([pl.inertia, pl.friction, pl.alpha, pl.beta]),

@@ -318,8 +318,11 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     return ControllerArrays(kind, kp, kd, B, np.linalg.inv(B), u_open, u_max, tree1, off1, n1, tree2, off2, n2)
 
 
-def robot_torque_limits(model_name: str, params: RobotParams) -> dict[str, float]:
-    """Peak torque of every actuator of ``model_name`` from the params file (N*m)."""
+def robot_torque_limits(model_name: str, params: RobotParams | None = None) -> dict[str, float]:
+    """Peak torque of every actuator of ``model_name`` (N*m): ``arm.torque_limits`` and
+    ``base.torque_limit`` of ``params`` (default: the params file as is). The one source of every
+    study's limits; there is no fallback value."""
+    params = load_params() if params is None else params
     arm = dict(zip(("tau1", "tau2", "tau3"), params.arm.torque_limits, strict=True))
     per = {"tau_r": params.base.torque_limit, "tau_l": params.base.torque_limit, **arm}
     return {a: float(per[a]) for a in ACTUATORS[model_name]}

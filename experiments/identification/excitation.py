@@ -25,9 +25,6 @@ from robot.model import DynamicsModel, load_arm
 ARM_AXES = ("waist", "shoulder", "elbow")
 SPEED_LIMITS = (1.0, 0.8, 1.0)
 """rad/s: the hardware loop's joint speed limits (robot/hardware/safety.py)."""
-DEFAULT_TORQUE_LIMITS = (8.0, 8.0, 4.0)
-"""N*m, used while the params file has no ``arm.torque_limits``: above the shoulder's 5.1 N*m of gravity
-with the arm stretched out, so the arm can hold any pose."""
 LIMIT_MARGIN = 0.15
 """rad kept inside each joint limit."""
 Q0 = (0.0, 0.9, -0.6)
@@ -72,9 +69,8 @@ def _complete(x: np.ndarray, harmonics: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def torque_limits(model: DynamicsModel) -> np.ndarray:
-    """Joint torque limits (N*m): the params file's ``arm.torque_limits`` when it has them, else the defaults."""
-    lim = getattr(model.params.arm, "torque_limits", None)
-    return np.asarray(lim if lim is not None else DEFAULT_TORQUE_LIMITS, dtype=float)
+    """Joint torque limits (N*m): the params file's ``arm.torque_limits`` (no other source)."""
+    return np.asarray(model.params.arm.torque_limits, dtype=float)
 
 
 def optimise_excitation(model: DynamicsModel | None = None, harmonics: int = 5, period: float = 10.0,

@@ -147,13 +147,18 @@ base:
   # loops are implicit in them.
   wheel_inertia: 0.034           # kg*m^2 per side
   # Peak torque of one side's wheels, tau_r or tau_l (N*m). Not in the
-  # thesis. From the robot's rated traction (Pioneer 3-AT operations
-  # manual: climbs a 35 % grade): 12 kg x 9.81 x sin(atan 0.35) = 38.9 N of
-  # traction, carried by both sides, so 38.9 x 0.111 / 2 = 2.16 N*m per side.
-  # The motors could give more at stall (two 12 V motors per side behind a
-  # 49.8:1 gearhead); the wheels' grip limits what reaches the ground, so
-  # the traction figure is the one used. Uncertain by perhaps +-50 %.
-  torque_limit: 2.16
+  # thesis. Sources: the robot's rated traction (Pioneer 3-AT operations
+  # manual: climbs a 35 % grade), the loaded mass (base.mass 12 kg, annex
+  # A.3, plus the arm's m1 + m2 + m3 = 4.8 kg, annex A.1: 16.8 kg) and the
+  # model's input matrix (thesis eq. 2.8/2.15: force = tau_r/(2R) + tau_l/(2R),
+  # so both sides at the limit T give T/R). Traction needed on the grade:
+  # 16.8 x 9.81 x sin(atan 0.35) = 54.4 N, hence T = 54.4 x 0.111 = 6.04 N*m
+  # per side. (An earlier value, 2.16 N*m, was sized for 12 kg and read the
+  # force as (tau_r + tau_l)/R, twice the model's B: through B it gave only
+  # 19.5 N.) The motors could give more at stall (two 12 V motors per side
+  # behind a 49.8:1 gearhead); the grade rating is what the maker states
+  # reaches the ground. Uncertain by perhaps +-50 %.
+  torque_limit: 6.04
   # The robot reports its state (ARCOS server information packets) every
   # 100 ms, wheel speeds as whole mm/s (Pioneer operations manual).
   report_rate_hz: 10.0

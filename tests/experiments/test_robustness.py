@@ -49,7 +49,7 @@ def test_perfect_wholebody_ctp_cancels_the_coupling() -> None:
     for ctrl in ("ctp_decoupled", "ctp_wholebody"):
         d = scenario_for("coupled", ctrl, {}, seed=0)
         d["sensor"]["kind"] = "ideal"
-        d["controller"]["torque_limits"] = {}
+        d["controller"]["robot_torque_limits"] = False
         out[ctrl] = sum(run_ensemble([Scenario.model_validate(d)])[0].itae)
     assert out["ctp_wholebody"] < 0.05 * out["ctp_decoupled"]
 

@@ -15,7 +15,7 @@ from sim.scenario import Scenario
 from sim.simulation import run_scenario
 
 MB, CV, R, L = 12.0, 12.0, 0.111, 0.381  # thesis annex A.3 and the params file's Cv
-TAU_SIDE = 2.16  # N*m per side, the params file's base.torque_limit
+TAU_SIDE = load_params().base.torque_limit  # N*m per side (derivation checked below)
 
 
 def _base_run(limits: bool, duration: float = 2.0) -> object:
@@ -28,7 +28,7 @@ def _base_run(limits: bool, duration: float = 2.0) -> object:
 
 
 def test_saturated_base_follows_the_closed_form_of_a_constant_force() -> None:
-    """Both wheels pinned at +2.16 N*m: m v' + Cv v = F with F = (tau_r + tau_l) / (2R) (eq. 2.15)."""
+    """Both wheels pinned at the limit: m v' + Cv v = F with F = (tau_r + tau_l) / (2R) (eq. 2.15)."""
     tr = _base_run(limits=True)
     force = 2.0 * TAU_SIDE / (2.0 * R)
     t = tr.t
@@ -76,3 +76,27 @@ def test_negative_limit_refused_naming_the_field(override: dict) -> None:
     with pytest.raises(ValidationError) as info:
         Scenario.model_validate({"model": "arm", "params": override})
     assert "torque_limit" in str(info.value)
+
+
+def test_base_limit_is_the_rated_grade_traction_of_the_loaded_robot_through_the_model_B() -> None:
+    """Pioneer 3-AT rated grade 35 % with base and arm (annex A.1/A.3: 12 + 2.867 + 0.633 + 1.3 = 16.8 kg):
+    54.4 N of traction; the model's input matrix must turn both wheels at the limit into that force."""
+    p = load_params()
+    mass = 12.0 + 2.867 + 0.633 + 1.3
+    needed = mass * 9.81 * math.sin(math.atan(0.35))
+    assert needed == pytest.approx(54.44, abs=0.01)
+    _, tree = model_and_tree("base")
+    force = float(np.asarray(tree.input_matrix)[0] @ np.array([p.base.torque_limit, p.base.torque_limit]))
+    assert force == pytest.approx(needed, rel=0.002)
+    assert force != pytest.approx(38.9, rel=0.05)  # the old 2.16 N*m sizing (12 kg, twice B) must not come back
+
+
+def test_params_overlay_without_limits_is_a_one_line_error_naming_the_field(tmp_path, capsys) -> None:
+    from app.cli import main
+
+    path = tmp_path / "nolimits.yaml"
+    path.write_text("name: t\nmodel: arm\nparams:\n  arm.torque_limits: null\n"
+                    "controller: {kind: pd, robot_torque_limits: true}\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "arm.torque_limits" in err
