@@ -359,9 +359,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from experiments.reproduce import progress_steps, run_reproduction
+    from experiments.reproduce import check_reading_names, progress_steps, run_reproduction
     from experiments.reproduce_report import write_report
 
+    try:
+        check_reading_names(args.reading)
+    except ValueError as exc:
+        raise UserError(f"--{exc}") from None
     out = Path(args.out)
     bar = tqdm(total=progress_steps(args.quick), desc="reproduce", unit="run", disable=args.quiet)
 
@@ -370,7 +374,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         bar.update(1)
 
     start = time.perf_counter()
-    report, traces = run_reproduction(progress=step, quick=args.quick, use_cache=not args.retune)
+    report, traces = run_reproduction(progress=step, quick=args.quick, use_cache=not args.retune, readings=args.reading)
     bar.close()
     path = write_report(report, traces, out)
     print(path.read_text())
@@ -537,7 +541,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true",
                    help="coarse fair tuning of 6 s runs, no studies, no chapter-4 run (about a minute)")
     p.add_argument("--retune", action="store_true",
-                   help="tune the fair protocol's gains again instead of reading experiments/fair_gains.json")
+                   help="tune the fair protocol's gains again instead of reading experiments/fair_gains.json "
+                        "(the retuned gains go to ~/.cache/mmlab or $MMLAB_CACHE_DIR)")
+    p.add_argument("--reading", action="append", metavar="NAME",
+                   help="apply only this declared reading (repeatable; default: every one, see docs/science.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
 

@@ -461,6 +461,13 @@ class Hypothesis:
     description: str
     run: dict[str, Any] | None = None
     time_origin: float | None = None
+    cells: str = "all"
+    """The class of cells where the reading is meaningful: ``all``, ``arm`` or ``base`` (every cell of it,
+    both controllers); the reading is judged on that whole class (:mod:`experiments.gap_hypotheses`)."""
+
+    def applies(self, axis: str) -> bool:
+        """True when ``axis``'s cells belong to this reading's class."""
+        return self.cells == "all" or (axis in ARM_AXES) == (self.cells == "arm")
 
 
 HYPOTHESES: tuple[Hypothesis, ...] = (
@@ -468,9 +475,9 @@ HYPOTHESES: tuple[Hypothesis, ...] = (
                "2 counts/(10 ms)^2; Pioneer 1 m/s^2, 300 deg/s^2), so the controllers, not the servos, shape the motion",
                run={"config": LoopConfig()}),
     Hypothesis("arm reference min-jerk", "the arm on a planned min-jerk move over the base's turn and drive instead of "
-               "the set-point (step for PD, exponential for CTP)", run={"arm_reference": "min_jerk"}),
+               "the set-point (step for PD, exponential for CTP)", run={"arm_reference": "min_jerk"}, cells="arm"),
     Hypothesis("base reference set-point", "the base on the camera's goal at once (step for PD, exponential for CTP) "
-               "instead of the turn-drive-turn waypoints", run={"base_reference": "step"}),
+               "instead of the turn-drive-turn waypoints", run={"base_reference": "step"}, cells="base"),
     Hypothesis("run length", f"each run {THESIS_RUN_LENGTH} s long (the thesis's longest settling time + 3 s)",
                run={"duration": THESIS_RUN_LENGTH}),
     Hypothesis("gains units", "the thesis's gains as printed (PD tuned in simulation, N*m/rad and N*m*s/rad; CTP "
@@ -480,7 +487,7 @@ HYPOTHESES: tuple[Hypothesis, ...] = (
                "Coulomb friction, mu and slip speed from the parameter file), its servo turning against the four "
                "wheels' friction moment; the odometry the controllers read still integrates the wheel speeds, so "
                "the sliding shows in the lag of the turn, not in a heading the odometry misses",
-               run={"base_model": "slip"}),
+               run={"base_model": "slip"}, cells="base"),
     Hypothesis("time origin at the motion start", "ITAE with t counted from the references' start (0.5 s), "
                "not from the run's start", time_origin=0.5),
     Hypothesis("time origin from the thesis's settling time", "t counted from (thesis's settling time - ours) before "
@@ -528,13 +535,30 @@ def run_hypotheses(*, repeats: int = 1, controllers: Sequence[str] = ("ctp_decou
     return out
 
 
+def _reading_value(report: LabReport, variants: dict[str, LabReport], h: Hypothesis, ctrl: str, axis: str,
+                   settling: float | None, thesis_settling: float) -> tuple[bool, float | None]:
+    """(tested, mean ITAE) of one cell with reading ``h`` applied; not tested when its runs are missing."""
+    if h.time_origin is not None:
+        origin = h.time_origin
+        if math.isnan(origin):  # from the settling times: ours + offset = the thesis's
+            if settling is None:  # no settling time of ours: the reading does not apply to the cell
+                return False, None
+            origin = settling - thesis_settling
+        value = _shifted_itae(report, ctrl, axis, origin)
+        return value is not None, value
+    if h.name in variants:
+        return True, variants[h.name].average(ctrl, axis)["itae"]
+    return False, None
+
+
 def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = None,
                      hypotheses: Sequence[Hypothesis] = HYPOTHESES) -> dict[str, Any]:
-    """Tables 4.1/4.2 beside the thesis's, a ratio in every cell, and for every cell whose ITAE ratio
-    is outside [1/3, 3] the hypotheses run for it with their ratios and the one that closes the gap
-    (``explained_ratio``; None and an explanation starting "unexplained" when none does).
+    """Tables 4.1/4.2 beside the thesis's, a ratio in every cell, every reading applied to every cell of its
+    class and judged on that class (:func:`experiments.gap_hypotheses.judge`), and each cell's status.
 
-    ``variants``: the reports of :func:`run_hypotheses` by hypothesis name (missing: not run)."""
+    ``variants``: the reports of :func:`run_hypotheses` by hypothesis name (missing: not run, not judged)."""
+    from experiments import gap_hypotheses as gh
+
     variants = variants or {}
     cells: list[dict[str, Any]] = []
     tables: dict[str, dict[str, Any]] = {"4.1": {}, "4.2": {}}
@@ -548,34 +572,11 @@ def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = 
             thesis_itae, thesis_settling = _thesis(axis, ctrl)
             ratio = _ratio(avg["itae"], thesis_itae)
             cell: dict[str, Any] = {
-                "axis": axis, "controller": ctrl, "itae": avg["itae"], "thesis_itae": thesis_itae, "ratio": ratio,
+                "id": f"chapter4/{axis}/{ctrl}", "axis": axis, "controller": ctrl, "itae": avg["itae"],
+                "thesis_itae": thesis_itae, "ratio": ratio,
                 "settling_s": avg["settling_time"], "thesis_settling_s": thesis_settling,
                 "settling_ratio": _ratio(avg["settling_time"], thesis_settling),
-                "runs": avg["runs"], "settled": avg["settled"],
-                "explanation": "", "hypotheses": [], "explained_ratio": None}
-            if ratio is None:
-                cell["explanation"] = "unexplained: no finished run"
-            elif 1.0 / GAP <= ratio <= GAP:
-                cell["explanation"] = f"within {GAP:g}x of the thesis"
-            else:
-                tried = []
-                for h in hypotheses:
-                    if h.time_origin is not None:
-                        origin = h.time_origin
-                        if math.isnan(origin):  # from the settling times: ours + offset = the thesis's
-                            if avg["settling_time"] is None:
-                                continue
-                            origin = avg["settling_time"] - thesis_settling
-                        value = _shifted_itae(report, ctrl, axis, origin)
-                        if value is None:  # no trace kept: not tested
-                            continue
-                    elif h.name in variants:
-                        value = variants[h.name].average(ctrl, axis)["itae"]
-                    else:
-                        continue
-                    tried.append({"name": h.name, "ratio": _ratio(value, thesis_itae)})
-                cell["hypotheses"] = tried
-                cell.update(_explain(ratio, tried))
+                "runs": avg["runs"], "settled": avg["settled"], "hypotheses": [], "explained_ratio": None}
             row[ctrl] = cell
             cells.append(cell)
         if "ctp_decoupled" in row and "pd" in row:
@@ -583,33 +584,49 @@ def chapter4_summary(report: LabReport, variants: dict[str, LabReport] | None = 
             row["pd_over_ctp"] = None if a is None or not b else a / b
             row["thesis_pd_over_ctp"] = row["pd"]["thesis_itae"] / row["ctp_decoupled"]["thesis_itae"]
         tables[table][axis] = row
-    return {"tables": tables, "cells": cells, "gap_factor": GAP,
-            "hypotheses": [{"name": h.name, "description": h.description} for h in hypotheses]}
+    judged = []
+    for h in hypotheses:
+        members = [c for c in cells if h.applies(c["axis"])]
+        after: dict[str, float | None] = {}
+        for c in members:
+            tested, value = _reading_value(report, variants, h, c["controller"], c["axis"], c["settling_s"],
+                                           c["thesis_settling_s"])
+            if tested:
+                after[c["id"]] = _ratio(value, c["thesis_itae"])
+        if not after:
+            continue  # not run: not judged
+        reading = gh.Reading(h.name, h.description, f"chapter 4, {h.cells} cells", lambda _k: True,
+                             "trace" if h.time_origin is not None else "run")
+        judged.append(gh.judge(reading, {c["id"]: c["ratio"] for c in members}, after))
+    for c in cells:
+        c["hypotheses"] = [{"name": j["name"], "ratio": j["ratios"][c["id"]], "class_passed": j["passed"]}
+                           for j in judged if c["id"] in j["ratios"]]
+        c["status"], name, c["explained_ratio"] = gh.cell_status(c["id"], c["ratio"], judged)
+        if name is not None:
+            c["hypothesis"] = name
+        c["explanation"] = _status_words(c)
+    return {"tables": tables, "cells": cells, "gap_factor": GAP, "criterion": gh.CRITERION,
+            "hypotheses": [{k: v for k, v in j.items() if k != "ratios"} for j in judged],
+            "status_counts": gh.status_counts([c["status"] for c in cells])}
 
 
-def _explain(ratio: float, tried: list[dict[str, Any]]) -> dict[str, Any]:
-    """The hypothesis that brings the ratio inside [1/3, 3], nearest to 1; else "unexplained"."""
-    def distance(r: float | None) -> float:
-        return math.inf if r is None or r <= 0.0 else abs(math.log(r))
-
-    closing = [h for h in tried if h["ratio"] is not None and 1.0 / GAP <= h["ratio"] <= GAP]
-    if closing:
-        best = min(closing, key=lambda h: distance(h["ratio"]))
-        return {"explained_ratio": best["ratio"],
-                "explanation": f"{best['name']} closes the gap: ratio {ratio:.3g} -> {best['ratio']:.3g}"}
-    names = ", ".join(h["name"] for h in tried) or "none run"
-    nearest = min(tried, key=lambda h: distance(h["ratio"]), default=None)
-    near = f"; nearest {nearest['name']} at {nearest['ratio']:.3g}" if nearest and nearest["ratio"] is not None else ""
-    return {"explained_ratio": None, "explanation": f"unexplained: ratio {ratio:.3g}; tried {names}{near}"}
+def _status_words(cell: dict[str, Any]) -> str:
+    r = cell["ratio"]
+    shown = "no finished run" if r is None else f"ratio {r:.3g}"
+    if cell["status"] == "reproduced":
+        return f"within {GAP:g}x of the thesis ({shown})"
+    if cell["status"] == "explained":
+        return f"explained by '{cell['hypothesis']}' (passed its class): {shown} -> {cell['explained_ratio']:.3g}"
+    return f"not reproduced ({shown}): no reading that passed its class brings it within {GAP:g}x"
 
 
 def lab_protocol_results(*, repeats: int = 7, hypothesis_repeats: int = 1, log: Callable[[str], None] = print,
-                         **emulated: Any) -> dict[str, Any]:
-    """The protocol on the emulators (simulated clock), the hypotheses, and :func:`chapter4_summary`
-    (JSON-able; ``report`` holds the default runs' :meth:`LabReport.as_dict`)."""
+                         hypotheses: Sequence[Hypothesis] = HYPOTHESES, **emulated: Any) -> dict[str, Any]:
+    """The protocol on the emulators (simulated clock), the readings (``hypotheses``), and
+    :func:`chapter4_summary` (JSON-able; ``report`` holds the default runs' :meth:`LabReport.as_dict`)."""
     report = run_emulated(repeats=repeats, log=log, **emulated)
-    variants = run_hypotheses(repeats=hypothesis_repeats, log=log, **emulated)
-    return {**chapter4_summary(report, variants), "report": report.as_dict()}
+    variants = run_hypotheses(repeats=hypothesis_repeats, log=log, hypotheses=hypotheses, **emulated)
+    return {**chapter4_summary(report, variants, hypotheses), "report": report.as_dict()}
 
 
 def _g(x: float | None, digits: int = 3) -> str:
@@ -635,14 +652,16 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             ratio = f"{_g(row.get('pd_over_ctp'))} / {_g(row.get('thesis_pd_over_ctp'))}"
             lines.append(f"| {axis} | {itae(c)} | {itae(p)} | {ratio} | {settle(c)} | {settle(p)} |")
         lines.append("")
-    lines += [f"## Cells over {summary['gap_factor']:g}x: tested causes (ITAE ratio with the hypothesis applied)", ""]
+    from experiments.gap_hypotheses import readings_table
+
+    lines += ["## Readings, each judged on its whole class", "", *readings_table(summary["hypotheses"]), ""]
+    lines += ["## Status of every cell", ""]
     for cell in summary["cells"]:
-        if not cell["hypotheses"] and cell["explanation"].startswith("within"):
-            continue
         tried = ", ".join(f"{h['name']} {_g(h['ratio'], 2)}" for h in cell["hypotheses"])
         lines.append(f"- {cell['axis']} {CONTROLLER_LABELS.get(cell['controller'], cell['controller'])}: "
-                     f"{cell['explanation']}" + (f" ({tried})" if tried else ""))
-    lines += ["", "Hypotheses: " + "; ".join(f"**{h['name']}**: {h['description']}" for h in summary["hypotheses"]), ""]
+                     f"**{cell['status']}**, {cell['explanation']}" + (f" (readings: {tried})" if tried else ""))
+    lines += ["", "Readings: " + "; ".join(f"**{h['name']}** ({h['class']}): {h['description']}"
+                                          for h in summary["hypotheses"]), ""]
     return "\n".join(lines)
 
 

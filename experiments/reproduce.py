@@ -5,13 +5,17 @@
   simulated, 20 s, no actuator limits; PD with the thesis's gains on the step
   0 -> 1 at t = 1 s, CTP with its hardware gains on the steep exponential
   (tau = 0.1 s); without and with 3-count encoder noise read as a difference
-  quotient (PD then uses the gains the thesis tuned with noise). Every cell
-  whose ITAE is more than 3x off the thesis's gets the hypotheses of
-  :mod:`experiments.gap_hypotheses` run.
+  quotient (PD then uses the gains the thesis tuned with noise). The readings
+  of :data:`THESIS_READINGS`, declared here before anything runs, are each
+  applied to every cell of their class and judged on that class
+  (:mod:`experiments.gap_hypotheses`); every cell ends in one status. Each
+  noise-free CTP cell also gets the closed-form ITAE of its error equation
+  (:mod:`sim.analytic_itae`) under every declared reading that changes it.
 * ``fair`` protocol (:mod:`experiments.fair_protocol`): the same reference
   for both controllers (the exponential and a minimum-jerk move), actuators
   saturating at the robot's limits, discrete control at 1 kHz, sensors read
-  as on the robots, gains tuned under those conditions.
+  as on the robots, gains tuned under those conditions; its own readings
+  (:data:`FAIR_READINGS`, runs and recomputations under the fair protocol only).
 * Sensor readings (thesis 3.4 read four ways), on the fair protocol with noise.
 * Robustness: CTP whose model's masses, inertias and friction are off by
   -20 % and +20 % (the plant stays nominal), thesis protocol.
@@ -37,8 +41,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from experiments import fair_protocol as fair
-from experiments.gap_hypotheses import explain, in_band, rerun_hypotheses, trace_hypotheses
+from experiments import gap_hypotheses as gh
+from experiments.gap_hypotheses import Reading, in_band
 from experiments.thesis_values import GAINS, RESULTS
+from sim.analytic_itae import ctp_itae
 from sim.axes import ARM_AXES
 from sim.axes import BASE_AXES as _BASE
 from sim.build import robot_torque_limits
@@ -106,7 +112,7 @@ class Cell:
     settling: float | None
     tracking_settling: float | None
     reference_settling: float | None
-    status: str
+    run_status: str
     peak_torque: float
     peak_commanded: float
     torque_limit: float
@@ -115,11 +121,47 @@ class Cell:
     thesis_itae: float
     thesis_settling: float | None
     hypotheses: list[dict[str, Any]] = field(default_factory=list)
-    explanation: str = ""
+    """Every declared reading of the cell's class: {name, ratio, passed (the class's verdict)}."""
+    status: str = "not_reproduced"
+    """One of :data:`experiments.gap_hypotheses.STATUSES`."""
+    hypothesis: str | None = None
+    """The reading that explains the cell (status ``explained``)."""
     explained_ratio: float | None = None
+    inconsistency: str = ""
+    """The proof from the thesis's own numbers (status ``thesis_inconsistent``)."""
+    analytic_itae: dict[str, Any] | None = None
+    """Noise-free CTP cells: the closed-form ITAE of e'' + Kd e' + Kp e = 0 per declared reading."""
+    saturated_fraction: float = 0.0
+    """Fraction of the samples where the axis's commanded torque exceeds what an actuator gives."""
+    chatter_hz: float = 0.0
+    """Sign changes of the commanded torque per second (largest over the axis's actuators)."""
     sensitivity: float = 0.0
     """Fair cells: relative change of the ITAE with another noise seed (noisy cells) or the initial
     position ``OFFSET_COUNTS`` of a count off (clean cells): the spread of a quantised, sampled loop."""
+
+    @property
+    def id(self) -> str:
+        """The cell's name in the readings' tables."""
+        return (f"{self.protocol}/{self.axis}/{self.controller}/" + (f"{self.reference}/" if self.protocol == "fair" else "")
+                + ("noise" if self.noise else "clean"))
+
+    @property
+    def key(self) -> dict[str, Any]:
+        """The fields a reading's class is defined on."""
+        return {"protocol": self.protocol, "axis": self.axis, "controller": self.controller, "noise": self.noise,
+                "reference": self.reference}
+
+    @property
+    def explanation(self) -> str:
+        """The status in words."""
+        shown = "diverged" if self.ratio is None else f"x{self.ratio:.3g}"
+        if self.status == "reproduced":
+            return f"reproduced: within {gh.BAND:g}x ({shown})"
+        if self.status == "explained":
+            return f"explained by '{self.hypothesis}' (a reading that passed its class): {shown} -> x{self.explained_ratio:.3g}"
+        if self.status == "thesis_inconsistent":
+            return f"thesis inconsistent ({shown}): {self.inconsistency}"
+        return f"not reproduced ({shown}): no declared reading that passed its class brings it within {gh.BAND:g}x"
 
     @property
     def ratio(self) -> float | None:
@@ -134,12 +176,24 @@ class Cell:
 
     def as_json(self) -> dict[str, Any]:
         """The cell as report.json writes it."""
-        return {"axis": self.axis, "noise": self.noise, "controller": self.controller, "reference": self.reference,
-                "itae": _finite(self.itae), "thesis_itae": self.thesis_itae, "ratio": self.ratio,
-                "settling_s": self.settling, "tracking_settling_s": self.tracking_settling,
-                "thesis_settling_s": self.thesis_settling, "peak_torque": self.peak_torque,
-                "torque_limit": self.torque_limit, "explanation": self.explanation, "hypotheses": self.hypotheses,
-                "explained_ratio": self.explained_ratio, "itae_sensitivity": self.sensitivity}
+        out = {"id": self.id, "axis": self.axis, "noise": self.noise, "controller": self.controller,
+               "reference": self.reference, "kp": self.kp, "kd": self.kd,
+               "itae": _finite(self.itae), "thesis_itae": self.thesis_itae, "ratio": self.ratio,
+               "settling_s": self.settling, "tracking_settling_s": self.tracking_settling,
+               "thesis_settling_s": self.thesis_settling, "peak_torque": self.peak_torque,
+               "torque_limit": self.torque_limit, "run_status": self.run_status, "status": self.status,
+               "explanation": self.explanation, "hypotheses": self.hypotheses,
+               "explained_ratio": self.explained_ratio, "itae_sensitivity": self.sensitivity}
+        if self.status == "explained":
+            out["hypothesis"] = self.hypothesis
+        if self.status == "thesis_inconsistent":
+            out["inconsistency"] = self.inconsistency
+        if self.analytic_itae is not None:
+            out["analytic_itae"] = self.analytic_itae
+        if self.protocol == "fair":
+            out.update(peak_commanded_torque=self.peak_commanded, saturated_fraction=self.saturated_fraction,
+                       chatter_hz=self.chatter_hz)
+        return out
 
 
 def _finite(x: float) -> float | None:
@@ -153,6 +207,8 @@ class Report:
     thesis: list[Cell] = field(default_factory=list)
     fair: list[Cell] = field(default_factory=list)
     fair_gains: dict[str, dict[str, Any]] = field(default_factory=dict)
+    hypotheses: list[dict[str, Any]] = field(default_factory=list)
+    """Every declared reading judged on its class (:func:`experiments.gap_hypotheses.judge`)."""
     readings: list[dict[str, Any]] = field(default_factory=list)
     robustness: list[dict[str, Any]] = field(default_factory=list)
     monte_carlo: dict[str, Any] | None = None
@@ -200,6 +256,18 @@ class Report:
                        + (f"; a tie (within 0.5 % or twice the measured chaotic spread) in {', '.join(ties)}" if ties else ""))
         return out
 
+    def all_hypotheses(self) -> list[dict[str, Any]]:
+        """Every judged reading: the thesis and fair protocols', then chapter 4's."""
+        return [*self.hypotheses, *((self.lab_protocol or {}).get("hypotheses") or [])]
+
+    def status_counts(self) -> dict[str, dict[str, int]]:
+        """Cells per status, per protocol (and chapter 4 when it ran)."""
+        out = {"thesis": gh.status_counts([c.status for c in self.thesis]),
+               "fair": gh.status_counts([c.status for c in self.fair])}
+        if self.lab_protocol:
+            out["chapter4"] = gh.status_counts([c["status"] for c in self.lab_protocol["cells"]])
+        return out
+
     @property
     def failures(self) -> list[str]:
         """Cells of the thesis protocol where CTP does not beat PD (a verdict on the thesis's claim)."""
@@ -221,15 +289,32 @@ def _axis_limit(axis: str) -> float:
     return min(limits[n] for n in AXIS_ACTUATORS[axis])
 
 
+def _torque_figures(trace: Trace, axis: str) -> tuple[float, float]:
+    """(fraction of samples saturated, sign changes of the commanded torque per s) over ``axis``'s actuators."""
+    import numpy as np
+
+    if trace.t.size < 2:
+        return 0.0, 0.0
+    cols = [trace.actuators.index(n) for n in AXIS_ACTUATORS[axis]]
+    cmd = trace.commanded if trace.commanded is not None else trace.actuator
+    saturated = np.any(np.abs(cmd[:, cols]) > np.abs(trace.actuator[:, cols]) * (1.0 + 1e-9) + 1e-12, axis=1)
+    span = float(trace.t[-1] - trace.t[0])
+    signs = np.sign(cmd[:, cols])
+    flips = max(int(np.sum(signs[1:, j] * signs[:-1, j] < 0.0)) for j in range(len(cols)))
+    return float(np.mean(saturated)), flips / span if span > 0 else 0.0
+
+
 def _cell_from_trace(protocol: str, axis: str, controller: str, noise: bool, reference: str, trace: Trace,
                      kp: float, kd: float) -> Cell:
     m = trace.metrics()["axes"][axis]
     applied, commanded = _axis_peaks(trace, axis)
     th_itae, th_settling = thesis_values(axis, controller, noise)
     itae = m["itae"] if trace.status == "finished" else math.inf
-    return Cell(protocol, axis, controller, noise, reference, itae, m["settling_time"], m["tracking_settling_time"],
+    cell = Cell(protocol, axis, controller, noise, reference, itae, m["settling_time"], m["tracking_settling_time"],
                 m["reference_settling_time"], trace.status, applied, commanded, _axis_limit(axis), kp, kd,
                 th_itae, th_settling)
+    cell.saturated_fraction, cell.chatter_hz = _torque_figures(trace, axis)
+    return cell
 
 
 def _itae_of(dump: dict[str, Any], axis: str) -> float:
@@ -237,8 +322,131 @@ def _itae_of(dump: dict[str, Any], axis: str) -> float:
     return tr.metrics()["axes"][axis]["itae"] if tr.status == "finished" else math.inf
 
 
-def run_thesis_protocol(report: Report, duration: float, progress: Callable[[str], None] | None) -> None:
-    """Tables 3.5/3.6 as the thesis wrote them, with the hypotheses of every cell over 3x off."""
+@dataclass
+class CellRun:
+    """A cell with the run behind it: what a reading is applied to."""
+
+    cell: Cell
+    dump: dict[str, Any]
+    trace: Trace
+
+
+def _everywhere(_key: dict[str, Any]) -> bool:
+    return True
+
+
+THESIS_READINGS: tuple[Reading, ...] = (
+    Reading("printed formula t|q_dot|", "ITAE as printed in 3.1, the integral of t |q_dot| instead of t |e|",
+            "thesis protocol, every cell", _everywhere, "trace"),
+    Reading("clock from the switch", "the ITAE clock started at the reference's switching time (1 s), not the "
+            "run's start", "thesis protocol, every cell", _everywhere, "trace"),
+    Reading("thesis in degrees", "the thesis's ITAE in degrees (its number / 57.3 compared with ours): a rescale "
+            "of the thesis's number, no run", "thesis protocol, every angular cell (not base_linear)",
+            lambda k: k["axis"] != "base_linear", "rescale"),
+    Reading("reference at t = 0", "the step (PD) and the exponential (CTP) switching at t = 0 instead of 1 s",
+            "thesis protocol, every cell", _everywhere, "run"),
+    Reading("PD on the exponential", "PD on the exponential (tau 0.1 s) instead of the step",
+            "thesis protocol, every PD cell", lambda k: k["controller"] == "pd", "run"),
+    Reading("CTP on the step", "CTP on the step instead of the exponential", "thesis protocol, every CTP cell",
+            lambda k: k["controller"] == "ctp", "run"),
+    Reading("noise on the position only", "the 3 counts of 3.4 on the position only (the velocity exact, no "
+            "difference quotient)", "thesis protocol, every noisy cell", lambda k: k["noise"], "run"),
+)
+"""The thesis protocol's readings, declared before any run (judged by :func:`experiments.gap_hypotheses.passes`)."""
+
+FAIR_READINGS: tuple[Reading, ...] = (
+    Reading("fair: no actuator limits", "the fair run again with the actuators unlimited (same gains, sensors, "
+            "reference, rate)", "fair protocol, every cell", _everywhere, "run"),
+    Reading("fair: clock from the switch", "the fair run's ITAE with the clock started at the reference's start (1 s)",
+            "fair protocol, every cell", _everywhere, "trace"),
+    Reading("fair: printed formula t|q_dot|", "the fair run's integral of t |q_dot| instead of t |e|",
+            "fair protocol, every cell", _everywhere, "trace"),
+)
+"""The fair protocol's readings: each a run or a recomputation under the fair protocol (no borrowed ratio)."""
+
+READING_NAMES = tuple(r.name for r in (*THESIS_READINGS, *FAIR_READINGS))
+
+
+def _reading_ratio(reading: Reading, run: CellRun) -> float | None:
+    """Ours / thesis's ITAE of one cell with ``reading`` applied (see the readings' descriptions)."""
+    c, dump, tr = run.cell, run.dump, run.trace
+    i = tr.axis(c.axis)
+    if tr.status != "finished":
+        return None
+    name = reading.name.removeprefix("fair: ")
+    if name == "printed formula t|q_dot|":
+        return gh.ratio_of(gh.itae_of_speed(tr.t, tr.velocity[:, i]), c.thesis_itae)
+    if name == "clock from the switch":
+        return gh.ratio_of(gh.itae_from(tr.t, tr.error[:, i], float(dump["reference"][c.axis]["t0"])), c.thesis_itae)
+    if name == "thesis in degrees":
+        return gh.ratio_of(c.itae, c.thesis_itae / gh.DEGREES_PER_RADIAN)
+    ref = dump["reference"][c.axis]
+    if name == "reference at t = 0":
+        changed = gh.with_value(dump, ("reference", c.axis, "t0"), 0.0)
+    elif name == "PD on the exponential":
+        changed = gh.with_value(dump, ("reference", c.axis), {**ref, "kind": "exponential", "tau": 0.1})
+    elif name == "CTP on the step":
+        changed = gh.with_value(dump, ("reference", c.axis), {**ref, "kind": "step"})
+    elif name == "noise on the position only":
+        changed = gh.with_value(dump, ("sensor", "reading"), "position_only")
+    elif name == "no actuator limits":
+        changed = gh.with_value(dump, ("controller", "robot_torque_limits"), False)
+    else:  # every declared name is handled above; a new one must be
+        raise ValueError(f"reading: no computation for {reading.name!r}")
+    return gh.ratio_of(_itae_of(changed, c.axis), c.thesis_itae)
+
+
+def apply_readings(report: Report, runs: list[CellRun], declared: tuple[Reading, ...],
+                   names: list[str] | None, progress: Callable[[str], None] | None) -> None:
+    """Apply every reading to every cell of its class, judge it on the class, and set each cell's status."""
+    chosen = [r for r in declared if names is None or r.name in names]
+    judged = []
+    for reading in chosen:
+        members = [run for run in runs if reading.applies(run.cell.key)]
+        if progress:
+            progress(f"reading '{reading.name}' on {len(members)} cells")
+        after = {run.cell.id: _reading_ratio(reading, run) for run in members}
+        judged.append(gh.judge(reading, {run.cell.id: run.cell.ratio for run in members}, after))
+    report.hypotheses += [{k: v for k, v in j.items() if k != "ratios"} for j in judged]
+    for run in runs:
+        c = run.cell
+        c.hypotheses = [{"name": j["name"], "ratio": j["ratios"][c.id], "class_passed": j["passed"]}
+                        for j in judged if c.id in j["ratios"]]
+        c.status, c.hypothesis, c.explained_ratio = gh.cell_status(c.id, c.ratio, judged, c.inconsistency or None)
+
+
+ANALYTIC_READINGS = {"as written (exponential from 1 s, clock from 0)": ("exponential", 1.0, 0.0, 1.0),
+                     "clock from the switch": ("exponential", 1.0, 1.0, 1.0),
+                     "reference at t = 0": ("exponential", 0.0, 0.0, 1.0),
+                     "CTP on the step": ("step", 1.0, 0.0, 1.0),
+                     "thesis in degrees": ("exponential", 1.0, 0.0, gh.DEGREES_PER_RADIAN)}
+"""Declared readings that change a perfect-model CTP's error equation or its units: (reference, t0 s,
+clock s, factor on ours); the printed formula and the noise readings are not ITAEs of that equation."""
+
+
+def analytic_anchor(cell: Cell) -> None:
+    """Closed-form ITAE of a noise-free CTP cell under each reading of ``ANALYTIC_READINGS``; when none is
+    within 3x of the thesis's number the cell's inconsistency is that computation."""
+    values = {}
+    for name, (reference, t0, clock, factor) in ANALYTIC_READINGS.items():
+        declared = next((r for r in THESIS_READINGS if r.name == name), None)
+        if declared is not None and not declared.applies(cell.key):
+            continue  # not a reading of this cell's class (degrees on the linear axis)
+        itae = ctp_itae(cell.kp, cell.kd, reference, t0=t0, clock=clock)
+        values[name] = {"itae": itae, "ratio": factor * itae / cell.thesis_itae}
+    cell.analytic_itae = {"equation": "e'' + Kd e' + Kp e = 0", "kp": cell.kp, "kd": cell.kd,
+                          "thesis_itae": cell.thesis_itae, "readings": values}
+    if not any(in_band(v["ratio"]) for v in values.values()):
+        shown = "; ".join(f"{n}: {v['itae']:.4g} (x{v['ratio']:.3g})" for n, v in values.items())
+        cell.inconsistency = (f"with a perfect model the error obeys e'' + {cell.kd:g} e' + {cell.kp:g} e = 0, whose "
+                              f"ITAE in closed form is, per declared reading, {shown}: none within {gh.BAND:g}x of the "
+                              f"printed {cell.thesis_itae:.4g}")
+
+
+def run_thesis_protocol(report: Report, duration: float, progress: Callable[[str], None] | None,
+                        readings: list[str] | None = None) -> None:
+    """Tables 3.5/3.6 as the thesis wrote them; the declared readings judged on their classes."""
+    runs = []
     for axis in (*ARM_AXES, *BASE_AXES):
         for noise in (False, True):
             for controller in ("pd", "ctp"):
@@ -249,20 +457,26 @@ def run_thesis_protocol(report: Report, duration: float, progress: Callable[[str
                 kp, kd = sc.controller.gains[axis].kp, sc.controller.gains[axis].kd
                 ref = "step" if controller == "pd" else "exponential"
                 cell = _cell_from_trace("thesis", axis, controller, noise, ref, tr, kp, kd)
-                if not in_band(cell.ratio):
-                    dump = sc.model_dump(mode="json")
-                    cell.hypotheses = trace_hypotheses(tr, axis, cell.thesis_itae, cell.thesis_settling, 1.0, 1.0,
-                                                      step=controller == "pd")
-                    cell.hypotheses += rerun_hypotheses(dump, axis, controller, noise, cell.thesis_itae,
-                                                        lambda d, a=axis: _itae_of(d, a))
-                    cell.explanation, cell.explained_ratio = explain(cell.ratio, cell.hypotheses)
+                if controller == "pd":
+                    cell.inconsistency = gh.settling_inconsistency(cell.thesis_itae, cell.thesis_settling, 1.0, 1.0) or ""
+                elif not noise:
+                    analytic_anchor(cell)
                 report.thesis.append(cell)
+                runs.append(CellRun(cell, sc.model_dump(mode="json"), tr))
+    apply_readings(report, runs, THESIS_READINGS, readings, progress)
+
+
+def _thesis_proof(report: Report, axis: str, controller: str, noise: bool) -> str:
+    """The thesis cell's inconsistency (a property of the thesis's number, which a fair cell compares with)."""
+    th = next((c for c in report.thesis if (c.axis, c.controller, c.noise) == (axis, controller, noise)), None)
+    return f"the thesis's number itself: {th.inconsistency}" if th is not None and th.inconsistency else ""
 
 
 def run_fair_protocol(report: Report, grid: fair.TuningGrid, use_cache: bool,
-                      progress: Callable[[str], None] | None) -> None:
+                      progress: Callable[[str], None] | None, readings: list[str] | None = None) -> None:
     """Both controllers on both references, limits on, discrete 1 kHz, robot sensors, gains tuned so."""
     report.fair_gains = fair.fair_gains(grid, use_cache=use_cache, progress=progress)
+    runs = []
     for axis in (*ARM_AXES, *BASE_AXES):
         for reference in fair.REFERENCES:
             for noise in (False, True):
@@ -274,34 +488,18 @@ def run_fair_protocol(report: Report, grid: fair.TuningGrid, use_cache: bool,
                     tr = run_scenario(sc)
                     cell = _cell_from_trace("fair", axis, controller, noise, reference, tr, g["kp"], g["kd"])
                     cell.sensitivity = _spread(sc, axis, noise, cell.itae)
+                    cell.inconsistency = _thesis_proof(report, axis, controller, noise)
                     _check_fair_cell(report, cell, g)
                     _check_tuner(report, sc, cell)
-                    if not in_band(cell.ratio):
-                        dump = sc.model_dump(mode="json")
-                        dump["controller"]["robot_torque_limits"] = False
-                        free = _itae_of(dump, axis)
-                        th = report.cell(axis, controller, noise) if report.thesis else None
-                        cell.hypotheses = [{"name": "no actuator limits (same gains, same sensors)",
-                                            "ratio": free / cell.thesis_itae if math.isfinite(free) else None}]
-                        if th is not None:
-                            cell.hypotheses.append({"name": "the thesis protocol (continuous, no limits, its gains, "
-                                                            "its reference for this controller)", "ratio": th.ratio})
-                            if th.explained_ratio is not None:
-                                cell.hypotheses.append({"name": "the thesis protocol with the hypothesis that closes "
-                                                                f"its gap ({th.explanation.split(' brings')[0]})",
-                                                        "ratio": th.explained_ratio})
-                        cell.explanation, cell.explained_ratio = explain(cell.ratio, cell.hypotheses)
-                        if cell.explained_ratio is None:
-                            cell.explanation += (" The fair protocol changes limits, control rate, sensors, gains and "
-                                                 "reference together; with the actuators saturating, its ITAE is set "
-                                                 "by the torque available, which the thesis never limited.")
                     report.fair.append(cell)
+                    runs.append(CellRun(cell, sc.model_dump(mode="json"), tr))
+    apply_readings(report, runs, FAIR_READINGS, readings, progress)
 
 
 def _check_fair_cell(report: Report, cell: Cell, gains: dict[str, Any]) -> None:
     label = f"fair {cell.axis} {cell.controller} {cell.reference}{' noise' if cell.noise else ''}"
-    if cell.status != "finished":
-        report.physics_failures.append(f"{label}: the run {cell.status}")
+    if cell.run_status != "finished":
+        report.physics_failures.append(f"{label}: the run {cell.run_status}")
     if cell.peak_torque > cell.torque_limit * (1.0 + 1e-9):
         report.physics_failures.append(f"{label}: applied torque {cell.peak_torque:.6g} N*m above the limit "
                                        f"{cell.torque_limit:.6g} N*m")
@@ -445,31 +643,50 @@ def run_monte_carlo(report: Report, progress: Callable[[str], None] | None,
                                            f"the run {r['status']}")
 
 
+def all_reading_names() -> tuple[str, ...]:
+    """Names of every declared reading: the thesis protocol's, the fair protocol's and chapter 4's."""
+    from experiments.lab_protocol import HYPOTHESES
+
+    return (*READING_NAMES, *(h.name for h in HYPOTHESES))
+
+
+def check_reading_names(names: list[str] | None) -> None:
+    """ValueError naming the field ``reading`` for a name that is not a declared reading."""
+    if names is None:
+        return
+    declared = all_reading_names()
+    unknown = [n for n in names if n not in declared]
+    if unknown:
+        raise ValueError(f"reading: unknown reading {unknown[0]!r} (declared: {'; '.join(declared)})")
+
+
 def run_reproduction(duration: float = DURATION, progress: Callable[[str], None] | None = None, quick: bool = False,
-                     use_cache: bool = True) -> tuple[Report, dict[str, Trace]]:
+                     use_cache: bool = True, readings: list[str] | None = None) -> tuple[Report, dict[str, Trace]]:
     """Both protocols, the readings appendix and (unless ``quick``) the studies and the reduced Monte-Carlo.
 
     ``quick``: a coarse fair tuning of 6 s runs (not cached) and no studies,
     for tests and a first look; ``use_cache=False`` tunes the fair gains again.
+    ``readings``: names of the declared readings to apply (None: all; ValueError for an unknown name).
     """
+    check_reading_names(readings)
     report = Report(quick=quick)
     traces: dict[str, Trace] = {}
-    run_thesis_protocol(report, duration, progress)
+    run_thesis_protocol(report, duration, progress, readings)
     grid = fair.QUICK if quick else fair.FULL
-    run_fair_protocol(report, grid, use_cache and not quick, progress)
+    run_fair_protocol(report, grid, use_cache and not quick, progress, readings)
     run_readings(report, grid.duration, progress)
     if not quick:
         run_studies(report, traces, duration, progress)
         run_monte_carlo(report, progress)
     for c in report.thesis:
-        if c.status != "finished":
-            report.physics_failures.append(f"thesis {c.axis} {c.controller}{' noise' if c.noise else ''}: the run {c.status}")
+        if c.run_status != "finished":
+            report.physics_failures.append(f"thesis {c.axis} {c.controller}{' noise' if c.noise else ''}: the run {c.run_status}")
     if quick:
         report.lab_protocol_reason = "quick run: the chapter-4 protocol on the emulators was not run"
     else:
         if progress:
             progress("chapter-4 protocol on the emulators (simulated clock)")
-        run_lab_protocol(report)
+        run_lab_protocol(report, readings)
     return report, traces
 
 
@@ -477,13 +694,14 @@ LAB_REPEATS = 1
 """Repeats of the chapter-4 protocol in the report (the thesis ran 7; `mmlab lab-protocol` does)."""
 
 
-def run_lab_protocol(report: Report) -> None:
+def run_lab_protocol(report: Report, readings: list[str] | None = None) -> None:
     """Tables 4.1/4.2 on the emulated robots (simulated clock), a ratio in every cell and the tested
     cause of every gap over 3x (:func:`experiments.lab_protocol.lab_protocol_results`)."""
     try:
-        from experiments.lab_protocol import lab_protocol_results
+        from experiments.lab_protocol import HYPOTHESES, lab_protocol_results
 
-        lab = lab_protocol_results(repeats=LAB_REPEATS, hypothesis_repeats=1, log=lambda _line: None)
+        chosen = tuple(h for h in HYPOTHESES if readings is None or h.name in readings)
+        lab = lab_protocol_results(repeats=LAB_REPEATS, hypothesis_repeats=1, log=lambda _line: None, hypotheses=chosen)
     except Exception as exc:  # the emulators live in another layer; their failure must not hide the rest
         report.lab_protocol_reason = f"the emulated chapter-4 protocol failed: {type(exc).__name__}: {exc}"
         return
@@ -497,5 +715,5 @@ def progress_steps(quick: bool) -> int:
     tuning = fair_runs  # at most: cached gains are not tuned again
     readings = 4 * 5 * 2 + 2 * 5 * 2
     studies = 0 if quick else 5 * 2 + 2 + 1 + 2
-    return 20 + tuning + fair_runs + readings + studies
+    return 20 + tuning + fair_runs + readings + studies + len(READING_NAMES)
 

@@ -8,8 +8,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from experiments.fair_protocol import FAIR_RATE_HZ, FAIR_READING, REFERENCES
-from experiments.reproduce import ARM_AXES, BASE_AXES, DURATION, Cell, Report
+from experiments.fair_protocol import COMMAND_BOUND, FAIR_RATE_HZ, FAIR_READING, REFERENCES, SETTLED_AFTER
+from experiments.gap_hypotheses import CRITERION, readings_table
+from experiments.reproduce import ANALYTIC_READINGS, ARM_AXES, BASE_AXES, DURATION, Cell, Report
 from sim.metrics import format_settling
 from sim.trace import Trace
 
@@ -45,6 +46,9 @@ def report_json(report: Report) -> dict[str, Any]:
                      "gains": {k: {kk: v[kk] for kk in ("kp", "kd", "itae", "interior")} for k, v in report.fair_gains.items()},
                      "cells": [c.as_json() for c in report.fair]},
         },
+        "criterion": CRITERION,
+        "hypotheses": report.all_hypotheses(),
+        "status_counts": report.status_counts(),
         "readings": report.readings,
         "lab_protocol": report.lab_protocol,
         "lab_protocol_reason": report.lab_protocol_reason or None,
@@ -59,30 +63,51 @@ def report_json(report: Report) -> dict[str, Any]:
 def _cell_table(cells: list[Cell], with_reference: bool) -> list[str]:
     head = ("| axis | noise | ctrl | " + ("reference | " if with_reference else "")
             + "Kp | Kd | ITAE | thesis ITAE | ratio | t_s final-value | t_s tracking | thesis t_s | "
-              "peak torque / limit (N·m) | gap explained by |")
+              "peak torque / limit (N·m) | " + ("peak commanded (N·m) | saturated | chatter (1/s) | " if with_reference else "")
+            + "status |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for c in cells:
-        expl = "" if not c.explanation else (c.explanation if len(c.explanation) < 160 else c.explanation[:157] + "...")
+        expl = c.status + (f": {c.hypothesis} (x{c.explained_ratio:.3g})" if c.status == "explained" else "")
         lines.append(
             f"| {c.axis} | {'yes' if c.noise else 'no'} | {c.controller.upper()} | "
             + (f"{c.reference} | " if with_reference else "")
             + f"{c.kp:.4g} | {c.kd:.4g} | {_fmt(c.itae)} | {_fmt(c.thesis_itae)} | {_ratio(c.ratio)} | {_settling(c)} | "
               f"{format_settling(c.tracking_settling)} | {format_settling(c.thesis_settling)} | "
-              f"{c.peak_torque:.3g} / {c.torque_limit:.3g} | {expl} |")
+              f"{c.peak_torque:.3g} / {c.torque_limit:.3g} | "
+            + (f"{c.peak_commanded:.3g} | {100 * c.saturated_fraction:.1f} % | {c.chatter_hz:.3g} | " if with_reference else "")
+            + f"{expl} |")
     return lines
 
 
-def _hypothesis_section(cells: list[Cell]) -> list[str]:
-    lines = []
-    for c in cells:
-        if not c.hypotheses:
-            continue
-        label = f"{c.axis}, {c.controller.upper()}, {'noise' if c.noise else 'no noise'}" + (
-            f", {c.reference}" if c.protocol == "fair" else "")
-        lines += [f"**{label}** (ratio {_ratio(c.ratio)}): {c.explanation}", ""]
-        lines += [f"- {h['name']}: {_ratio(h['ratio'])}" for h in c.hypotheses]
+def _hypothesis_section(report: Report) -> list[str]:
+    """The readings judged on their classes, then the proofs and the per-cell ratios of each reading."""
+    counts = report.status_counts()
+    lines = [*readings_table(report.hypotheses), "",
+             "Statuses: " + "; ".join(f"{p}: " + ", ".join(f"{n} {s}" for s, n in c.items()) for p, c in counts.items()), ""]
+    proofs = [c for c in (*report.thesis, *report.fair) if c.status == "thesis_inconsistent"]
+    if proofs:
+        lines += ["### Thesis inconsistent: the proofs", ""]
+        lines += [f"- **{c.id}** (ratio {_ratio(c.ratio)}): {c.inconsistency}" for c in proofs] + [""]
+    anchors = [c for c in report.thesis if c.analytic_itae is not None]
+    if anchors:
+        names = list(ANALYTIC_READINGS)
+        lines += ["### Noise-free CTP: closed-form ITAE of e'' + Kd e' + Kp e = 0 (thesis's gains)", "",
+                  "Closed form of :mod:`sim.analytic_itae` (continuous, no limits), per declared reading that changes "
+                  "the error equation or its units (— : not a reading of that cell's class); ratio = value / thesis.", "",
+                  "| cell | Kp | Kd | simulated ITAE | " + " | ".join(names) + " | thesis |",
+                  "|" + "---|" * (5 + len(names))]
+        for c in anchors:
+            got = c.analytic_itae["readings"]
+            vals = " | ".join(f"{got[n]['itae']:.4g} (x{got[n]['ratio']:.3g})" if n in got else "—" for n in names)
+            lines.append(f"| {c.id} | {c.kp:g} | {c.kd:g} | {_fmt(c.itae)} | {vals} | {c.thesis_itae:.4g} |")
         lines.append("")
-    return lines
+    lines += ["### Every cell under every reading of its class (ratio ours / thesis)", ""]
+    for c in (*report.thesis, *report.fair):
+        if c.hypotheses:
+            tried = "; ".join(f"{h['name']} {_ratio(h['ratio'])}{'' if h['class_passed'] else ' (class failed)'}"
+                              for h in c.hypotheses)
+            lines.append(f"- {c.id} ({_ratio(c.ratio)}, **{c.status}**): {tried}")
+    return [*lines, ""]
 
 
 def report_markdown(report: Report) -> str:
@@ -107,7 +132,9 @@ def report_markdown(report: Report) -> str:
               f"Both controllers on the same reference ({', '.join(REFERENCES)}, 0 -> 1 from 1 s), actuators "
               f"saturating at the params file's limits, discrete control at {FAIR_RATE_HZ:g} Hz with zero-order "
               f"hold, sensors read '{FAIR_READING}' (encoders quantise; with noise +-3 counts), gains tuned under "
-              "exactly these conditions by the project's grid tuner"
+              "exactly these conditions by the project's grid tuner: least ITAE among the gains whose commanded "
+              f"torque stays within {COMMAND_BOUND:g}x the limit from {SETTLED_AFTER:g} s after the reference starts "
+              "(docs/science.md)"
               + (" (QUICK: coarse grid, 6 s runs)" if report.quick else "") + ". Thesis values are those of the "
               "same axis, controller and noise (the thesis ran no such protocol).", ""]
     lines += [*_cell_table(report.fair, with_reference=True), ""]
@@ -119,8 +146,8 @@ def report_markdown(report: Report) -> str:
                   "Differences between PD and CTP within twice their spread (or 0.5 %) are ties in the verdicts.", ""]
     edge = [f"{k}: {v['interior']}" for k, v in report.fair_gains.items() if v.get("interior") != "interior"]
     lines += ["Tuned optima: " + ("all interior to their boxes." if not edge else "; ".join(edge)), ""]
-    lines += ["## Gaps over 3x: the hypotheses run", ""]
-    lines += _hypothesis_section(report.thesis) + _hypothesis_section(report.fair)
+    lines += ["## Readings of the protocol, declared before running, judged on their whole class", ""]
+    lines += _hypothesis_section(report)
     lines += ["## Appendix: the sensor readings of 3.4", "",
               "The thesis says only 'an error equivalent to 3 encoder counts per revolution on the sensor' (3.4). "
               "Readings: difference_quotient (the error's difference quotient enters the velocity), position_only "
@@ -199,11 +226,11 @@ def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:
         w = csv.writer(fh)
         w.writerow(["protocol", "axis", "controller", "noise", "reference", "kp", "kd", "itae", "thesis_itae", "ratio",
                     "settling_time", "tracking_settling_time", "thesis_settling", "peak_applied_torque",
-                    "peak_commanded_torque", "torque_limit", "status", "explained_ratio"])
+                    "peak_commanded_torque", "torque_limit", "run_status", "status", "hypothesis", "explained_ratio"])
         for c in (*report.thesis, *report.fair):
             w.writerow([c.protocol, c.axis, c.controller, c.noise, c.reference, c.kp, c.kd, c.itae, c.thesis_itae,
                         c.ratio, c.settling, c.tracking_settling, c.thesis_settling, c.peak_torque, c.peak_commanded,
-                        c.torque_limit, c.status, c.explained_ratio])
+                        c.torque_limit, c.run_status, c.status, c.hypothesis, c.explained_ratio])
     itae_bars(report, out / "itae_pd_vs_ctp.png")
     for kind, tr in traces.items():
         trace_figure(tr, out / f"coupled_{kind}.png", title=f"coupled manoeuvre, {kind}")

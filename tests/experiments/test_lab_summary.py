@@ -28,38 +28,58 @@ def _report(itae: dict[tuple[str, str], float], settling: float | None = 2.0) ->
     return LabReport(runs, ("ctp_decoupled", "pd"))
 
 
-def test_every_cell_has_its_ratio_and_the_gaps_their_tested_causes() -> None:
+def _scaled(factor: float, only: set[tuple[str, str]] | None = None, rest: float = 1.0) -> LabReport:
+    """Runs whose ITAE is ``factor`` times the thesis's in the cells ``only`` (all when None), ``rest`` elsewhere."""
+    return _report({k: (factor * v[0] if only is None or k in only else rest) for k, v in THESIS.items()})
+
+
+def test_readings_are_judged_on_their_whole_class_and_explain_only_when_they_pass() -> None:
     ours = {("waist", "ctp_decoupled"): 0.78, ("waist", "pd"): 7.0, ("elbow", "pd"): 100.0}
-    variants = {  # the waist CTP gap closed best by the run length, the elbow PD gap by nothing
-        "servo profile off": _report({("waist", "ctp_decoupled"): 3.9, ("elbow", "pd"): 40.0}),
-        "run length": _report({("waist", "ctp_decoupled"): 7.0, ("elbow", "pd"): 20.0}),
+    variants = {
+        # closes the waist CTP gap (3.9 / 7.8 = 0.5) but throws every other cell far off: fails its class
+        "servo profile off": _scaled(0.5, {("waist", "ctp_decoupled")}, rest=1000.0),
+        # every cell at 1.5x the thesis: all 10 within 3x, median |log10| 0.18: passes
+        "run length": _scaled(1.5),
+        # base cells exactly the thesis's: judged on the 4 base cells only
+        "wheel slip": _scaled(1.0, {k for k in THESIS if k[0].startswith("base")}),
     }
     summary = json.loads(json.dumps(chapter4_summary(_report(ours), variants)))  # JSON-able as it is
     cells = {(c["axis"], c["controller"]): c for c in summary["cells"]}
     assert set(cells) == set(THESIS)
     for key, cell in cells.items():
         assert set(cell) >= {"axis", "controller", "itae", "thesis_itae", "ratio", "settling_s", "thesis_settling_s",
-                             "explanation", "hypotheses", "explained_ratio"}
+                             "explanation", "hypotheses", "explained_ratio", "status"}
         assert cell["thesis_itae"] == THESIS[key][0] and cell["thesis_settling_s"] == THESIS[key][1]
         assert cell["ratio"] == pytest.approx(cell["itae"] / THESIS[key][0])
-        assert cell["settling_s"] == 2.0
+    judged = {h["name"]: h for h in summary["hypotheses"]}
+    servo, length, slip = judged["servo profile off"], judged["run length"], judged["wheel slip"]
+    # before: within 3x are waist PD (7.0/7.85), shoulder CTP (1/2.78) and shoulder PD (1/2.81)
+    assert (servo["cells"], servo["within_3x_before"], servo["within_3x_after"]) == (10, 3, 1)
+    assert servo["passed"] is False
+    assert (length["within_3x_after"], length["passed"]) == (10, True)
+    assert length["median_abs_log10_after"] == pytest.approx(np.log10(1.5))
+    assert (slip["cells"], slip["class"], slip["within_3x_before"], slip["within_3x_after"]) == (4, "chapter 4, base cells", 0, 4)
+    assert all(h["declared"] for h in summary["hypotheses"])
     waist = cells[("waist", "ctp_decoupled")]
-    assert waist["ratio"] == pytest.approx(0.78 / 7.8021)
-    assert [h["name"] for h in waist["hypotheses"]] == ["servo profile off", "run length"]  # the ones run
-    assert waist["hypotheses"][0]["ratio"] == pytest.approx(3.9 / 7.8021)
-    assert waist["explained_ratio"] == pytest.approx(7.0 / 7.8021)  # the nearer to 1 of the two inside [1/3, 3]
-    assert waist["explanation"].startswith("run length")
-    inside = cells[("waist", "pd")]  # 7.0 / 7.8531: within 3x, no cause needed
-    assert inside["hypotheses"] == [] and inside["explained_ratio"] is None
-    elbow = cells[("elbow", "pd")]  # 100 / 3.95 = 25; 40 and 20 leave it over 3x
-    assert elbow["explained_ratio"] is None and elbow["explanation"].startswith("unexplained")
-    assert [h["ratio"] for h in elbow["hypotheses"]] == pytest.approx([40.0 / 3.9514, 20.0 / 3.9514])
+    assert waist["status"] == "explained" and waist["hypothesis"] == "run length"  # not the failed reading, though nearer
+    assert waist["explained_ratio"] == pytest.approx(1.5)
+    assert cells[("waist", "pd")]["status"] == "reproduced" and "hypothesis" not in cells[("waist", "pd")]
+    base = cells[("base_angular", "pd")]
+    assert base["hypothesis"] == "run length"  # both passed; the first declared explains
+    assert "wheel slip" not in [h["name"] for h in cells[("elbow", "pd")]["hypotheses"]]  # not in its class
+    assert summary["status_counts"] == {"reproduced": 3, "explained": 7, "thesis_inconsistent": 0, "not_reproduced": 0}
     # PD/CTP per axis, ours and the thesis's
     assert summary["tables"]["4.1"]["waist"]["pd_over_ctp"] == pytest.approx(7.0 / 0.78)
     assert summary["tables"]["4.2"]["base_angular"]["thesis_pd_over_ctp"] == pytest.approx(50.0046 / 11.6472)
-    assert {h["name"] for h in summary["hypotheses"]} == {h.name for h in HYPOTHESES}
     text = summary_markdown(summary)
-    assert "0.78 / 7.8 = 0.1" in text and "unexplained" in text
+    assert "0.78 / 7.8 = 0.1" in text and "| servo profile off | run |" in text and "| no |" in text
+
+
+def test_without_a_passing_reading_a_gap_stays_not_reproduced() -> None:
+    summary = chapter4_summary(_report({("elbow", "pd"): 100.0}), {"run length": _scaled(1000.0)})
+    cell = next(c for c in summary["cells"] if (c["axis"], c["controller"]) == ("elbow", "pd"))
+    assert cell["status"] == "not_reproduced" and cell["explained_ratio"] is None
+    assert summary["hypotheses"][0]["passed"] is False
 
 
 def test_a_controller_that_never_finished_is_not_explained_away() -> None:
@@ -67,7 +87,8 @@ def test_a_controller_that_never_finished_is_not_explained_away() -> None:
     summary = chapter4_summary(report, {})
     for cell in summary["cells"]:
         assert cell["itae"] is None and cell["ratio"] is None
-        assert cell["explanation"].startswith("unexplained")
+        assert cell["status"] == "not_reproduced"
+    assert {h.name for h in HYPOTHESES} >= {"run length", "wheel slip"}
 
 
 def test_itae_from_another_time_origin_against_the_closed_form() -> None:

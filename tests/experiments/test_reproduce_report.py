@@ -1,4 +1,4 @@
-"""`mmlab reproduce --quick`: both protocols in report.json, every gap with its tested hypotheses."""
+"""`mmlab reproduce --quick`: both protocols in report.json, every reading judged on its class, every cell's status."""
 
 from __future__ import annotations
 
@@ -7,11 +7,13 @@ import json
 import pytest
 
 from app.cli import main
-from experiments.gap_hypotheses import in_band
+from experiments.gap_hypotheses import STATUSES, in_band, log_distance
 from robot.params import load_params
 
 CELL_KEYS = {"axis", "noise", "controller", "itae", "thesis_itae", "ratio", "settling_s", "tracking_settling_s",
-             "thesis_settling_s", "peak_torque", "torque_limit", "explanation", "hypotheses", "explained_ratio"}
+             "thesis_settling_s", "peak_torque", "torque_limit", "explanation", "hypotheses", "explained_ratio", "status"}
+HYPOTHESIS_KEYS = {"name", "class", "declared", "within_3x_before", "within_3x_after", "median_abs_log10_before",
+                   "median_abs_log10_after", "passed"}
 
 
 @pytest.fixture(scope="module")
@@ -57,25 +59,72 @@ def test_every_fair_run_stays_within_its_actuator_limit(report) -> None:
     assert max(peaks) > 100.0
 
 
-def test_every_gap_has_its_hypotheses_and_an_honest_explanation(report) -> None:
+def test_every_reading_is_judged_on_its_class_by_the_fixed_criterion(report) -> None:
     _, data, _ = report
+    assert data["hypotheses"]
+    cells = {c["id"]: c for p in ("thesis", "fair") for c in data["protocols"][p]["cells"]}
+    for h in data["hypotheses"]:
+        assert set(h) >= HYPOTHESIS_KEYS and h["declared"] is True
+        members = [c for c in cells.values() if h["name"] in [x["name"] for x in c["hypotheses"]]]
+        assert len(members) == h["cells"] > 0
+        before = sorted(log_distance(c["ratio"]) for c in members)
+        after = sorted(log_distance(next(x["ratio"] for x in c["hypotheses"] if x["name"] == h["name"])) for c in members)
+        assert h["within_3x_before"] == sum(in_band(c["ratio"]) for c in members)
+        n = len(before)
+        med = [(v[(n - 1) // 2] + v[n // 2]) / 2 for v in (before, after)]
+        assert h["median_abs_log10_before"] == pytest.approx(med[0])
+        passed = h["within_3x_after"] > h["within_3x_before"] and med[1] < med[0]
+        assert h["passed"] is passed, h["name"]
+        if h["class"].startswith("thesis protocol, every PD"):
+            assert all(c["controller"] == "pd" for c in members)
+
+
+def test_every_cell_has_one_status_backed_by_a_passed_reading_or_a_proof(report) -> None:
+    _, data, _ = report
+    passed = {h["name"] for h in data["hypotheses"] if h["passed"]}
     for protocol in ("thesis", "fair"):
         for cell in data["protocols"][protocol]["cells"]:
-            if in_band(cell["ratio"]):
-                assert cell["hypotheses"] == [] and cell["explained_ratio"] is None
-                continue
-            assert cell["hypotheses"], cell
-            if cell["explained_ratio"] is None:
-                assert cell["explanation"].startswith("unexplained")
+            assert cell["status"] in STATUSES
+            assert (cell["status"] == "reproduced") == in_band(cell["ratio"])
+            if cell["status"] == "explained":
+                assert cell["hypothesis"] in passed
+                ratio = next(h["ratio"] for h in cell["hypotheses"] if h["name"] == cell["hypothesis"])
+                assert in_band(ratio) and ratio == cell["explained_ratio"]
+                if protocol == "fair":
+                    assert cell["hypothesis"].startswith("fair: ")  # only a run under the fair protocol
             else:
-                assert in_band(cell["explained_ratio"])
-                assert cell["explained_ratio"] in [h["ratio"] for h in cell["hypotheses"]]
+                assert "hypothesis" not in cell
+            if cell["status"] == "thesis_inconsistent":
+                assert cell["inconsistency"]
+    counts = data["status_counts"]
+    assert sum(counts["thesis"].values()) == 20 and sum(counts["fair"].values()) == 40
 
 
-def test_thesis_pd_waist_gap_is_the_thesis_contradicting_itself(report) -> None:
+def test_noise_free_ctp_cells_carry_the_closed_form_itae(report) -> None:
     _, data, _ = report
-    cell = next(c for c in data["protocols"]["thesis"]["cells"]
-                if c["axis"] == "waist" and c["controller"] == "pd" and not c["noise"])
-    names = [h["name"] for h in cell["hypotheses"]]
-    assert any("inconsistent with itself" in n for n in names)
-    assert any("printed formula" in n for n in names) and any("t = 0" in n for n in names)
+    ctp = [c for c in data["protocols"]["thesis"]["cells"] if c["controller"] == "ctp" and not c["noise"]]
+    assert len(ctp) == 5
+    for cell in ctp:
+        readings = cell["analytic_itae"]["readings"]
+        as_written = readings["as written (exponential from 1 s, clock from 0)"]["itae"]
+        assert cell["itae"] == pytest.approx(as_written, rel=0.2)  # the simulated run is that error equation
+        if not any(in_band(v["ratio"]) for v in readings.values()):
+            assert cell["status"] in ("thesis_inconsistent", "explained")
+    linear = next(c for c in ctp if c["axis"] == "base_linear")
+    assert "thesis in degrees" not in linear["analytic_itae"]["readings"]  # not a reading of the linear axis
+
+
+def test_fair_cells_report_the_commanded_torque_saturation_and_chatter(report) -> None:
+    _, data, _ = report
+    for cell in data["protocols"]["fair"]["cells"]:
+        assert cell["peak_commanded_torque"] >= cell["peak_torque"]
+        assert 0.0 <= cell["saturated_fraction"] <= 1.0
+        assert cell["chatter_hz"] >= 0.0
+        if cell["saturated_fraction"] > 0.0:
+            assert cell["peak_commanded_torque"] > cell["torque_limit"]
+
+
+def test_an_unknown_reading_is_a_one_line_error_naming_the_field(capsys) -> None:
+    assert main(["reproduce", "--quick", "--quiet", "--reading", "moon phase"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("error: --reading: unknown reading 'moon phase'")

@@ -156,3 +156,58 @@ def test_indices_of_an_error_that_is_largest_at_the_end() -> None:
     assert running_itae(t, error)[-1, 0] == pytest.approx(14.0 / 3.0 + DT**2 / 3.0, rel=1e-12)
     halves = itae_increment(t[:10001], error[:10001]) + itae_increment(t[10000:], error[10000:])  # chunks share a seam row
     assert halves[0] == pytest.approx(14.0 / 3.0 + DT**2 / 3.0, rel=1e-12)
+
+
+# ----- closed-form ITAE of e'' + Kd e' + Kp e = 0 (sim.analytic_itae) against an independent integration ---------
+
+def _integrated_itae(kp: float, kd: float, e0: float, de0: float, offset: float) -> float:
+    """int_0^inf (s + offset) |e| ds by integrating the ODE with the integral as a state (DOP853, tight)."""
+    from scipy.integrate import solve_ivp
+
+    slow = kd / 2.0 - np.sqrt(max(kd * kd / 4.0 - kp, 0.0))
+    span = 60.0 / slow
+    sol = solve_ivp(lambda s, y: [y[1], -kd * y[1] - kp * y[0], (s + offset) * abs(y[0])], (0.0, span),
+                    [e0, de0, 0.0], method="DOP853", rtol=1e-13, atol=1e-16)
+    return float(sol.y[2, -1])
+
+
+@pytest.mark.parametrize(("kp", "kd"), [(400.0, 40.0), (100.0, 40.0), (400.0, 10.0), (44000.0, 3600.0), (2500.0, 12.0)],
+                         ids=["critical", "over", "under", "over-thesis-base", "lightly-damped"])
+@pytest.mark.parametrize("reference", ["step", "exponential"])
+@pytest.mark.parametrize("clock", [0.0, 1.0])
+def test_closed_form_itae_matches_an_integration_to_1e_6(kp: float, kd: float, reference: str, clock: float) -> None:
+    from sim.analytic_itae import ctp_itae
+
+    e0, de0 = (1.0, 0.0) if reference == "step" else (0.0, 1.0 / 0.1)
+    expected = _integrated_itae(kp, kd, e0, de0, 1.0 - clock)
+    assert ctp_itae(kp, kd, reference, t0=1.0, clock=clock) == pytest.approx(expected, rel=1e-6)
+
+
+def test_closed_form_itae_of_a_critically_damped_step_by_hand() -> None:
+    """e = (1 + w s) exp(-w s): int s e = 3/w^2, int e = 2/w (Kp = w^2, Kd = 2w), clock at the step."""
+    from sim.analytic_itae import ctp_itae
+
+    w = 20.0
+    assert ctp_itae(w * w, 2 * w, "step", t0=0.0) == pytest.approx(3.0 / w**2, rel=1e-12)
+    assert ctp_itae(w * w, 2 * w, "step", t0=1.0) == pytest.approx(3.0 / w**2 + 2.0 / w, rel=1e-12)
+
+
+def test_perfect_model_ctp_run_is_the_error_equation() -> None:
+    """The simulator's thesis-protocol CTP cell (continuous, no noise, perfect model) against the closed form."""
+    from experiments.reproduce import axis_scenario
+    from sim.analytic_itae import ctp_itae
+    from sim.simulation import run_scenario
+
+    sc = axis_scenario("base_linear", "ctp", False, duration=6.0)
+    g = sc.controller.gains["base_linear"]
+    itae = run_scenario(sc).metrics()["axes"]["base_linear"]["itae"]
+    assert itae == pytest.approx(ctp_itae(g.kp, g.kd, "exponential", t0=1.0), rel=2e-3)
+
+
+def test_closed_form_refuses_what_it_cannot_compute() -> None:
+    from sim.analytic_itae import ctp_itae
+
+    with pytest.raises(ValueError, match="kp and kd"):
+        ctp_itae(100.0, 0.0, "step")
+    with pytest.raises(ValueError, match="reference"):
+        ctp_itae(100.0, 20.0, "ramp")
