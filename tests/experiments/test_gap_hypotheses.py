@@ -68,7 +68,7 @@ def test_a_reading_is_judged_on_its_whole_class() -> None:
 def test_an_unknown_reading_name_is_an_error_naming_the_field() -> None:
     declared = [_reading("one"), _reading("two")]
     assert [r.name for r in find_readings(declared, ["two"])] == ["two"]
-    with pytest.raises(ValueError, match="^reading: unknown reading 'three'"):
+    with pytest.raises(ValueError, match=r"^reading: unknown reading 'three'"):
         find_readings(declared, ["three"])
 
 
