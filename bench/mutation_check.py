@@ -31,12 +31,16 @@ KERNEL_DYNAMICS = "sim/kernel/dynamics.py"
 KERNEL_SIGNALS = "sim/kernel/signals.py"
 KERNEL_SLIP = "sim/kernel/slip.py"
 AUTH = "app/api/auth.py"
+READINGS = "experiments/gap_hypotheses.py"
+ANALYTIC = "sim/analytic_itae.py"
 
 METRICS_TESTS = ["tests/sim/test_metrics.py"]
 MODEL_TESTS = ["tests/robot/test_arm_model.py", "tests/robot/test_base_model.py"]
 KERNEL_TESTS = ["tests/sim/test_kernel_vs_pinocchio.py"]
 WHEEL_TESTS = ["tests/sim/test_slip_wheels.py", "-k", "pinocchio or above_the_grip or friction_circle"]
 SIGNALS_TESTS = ["tests/sim/test_sim_behaviour.py", "-k", "references_through_a_run"]
+READINGS_TESTS = ["tests/experiments/test_gap_hypotheses.py", "tests/experiments/test_lab_summary.py"]
+ANALYTIC_TESTS = ["tests/sim/test_metrics.py", "-k", "closed_form"]
 AUTH_TESTS = ["tests/app/test_access.py", "-k", "near_miss_of_the_secret or listing or student_cannot_drive or instructor"]
 
 
@@ -88,6 +92,15 @@ MUTANTS = [
     Mutant("K3", "min-jerk velocity not divided by the duration", KERNEL_SIGNALS,
            "v = d / T * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)", "v = d * (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2)",
            SIGNALS_TESTS),
+    Mutant("H1", "agreement band 10x instead of 3x", READINGS, "BAND = 3.0", "BAND = 10.0", READINGS_TESTS),
+    Mutant("H2", "a reading passes on the count within 3x alone", READINGS,
+           "return within_after > within_before and median_after < median_before",
+           "return within_after > within_before", READINGS_TESTS),
+    Mutant("H3", "a cell explained by a reading whose class failed", READINGS,
+           'if j["passed"] and cell_id in j["ratios"] and in_band(r):', 'if cell_id in j["ratios"] and in_band(r):',
+           READINGS_TESTS),
+    Mutant("H4", "closed-form ITAE with |e| replaced by e (segments' signs ignored)", ANALYTIC,
+           "total += abs(F(z) - F(lo))", "total += F(z) - F(lo)", ANALYTIC_TESTS),
     Mutant("A1", "a secret or token with characters added accepted", AUTH,
            'return secrets.compare_digest(a.encode("utf-8"), b.encode("utf-8"))',
            'return secrets.compare_digest(a.encode("utf-8")[:len(b)], b.encode("utf-8"))', AUTH_TESTS),
