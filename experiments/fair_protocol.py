@@ -12,21 +12,23 @@ project's tuner (:func:`experiments.tuning.tune_axis`, the discrete batch
 simulator of :mod:`sim.batch`), one axis at a time with the others held, as
 the thesis tuned.
 
-The tuner's criterion: the least ITAE among the gains that keep the commanded
-torque within ``COMMAND_BOUND`` (2) times the actuator's limit once the first
-transient is over (t >= ``SETTLED_AFTER``, 2 s after the reference starts;
-both references are within 2 % of their end by then). Why: ITAE alone, with the
-actuators saturating, rewards gains so high that the loop is a relay: the
-applied torque then flips between the limits and the ITAE is set by the torque
-available, not by the controller (shoulder PD had ended at Kp 1541, commanding
-623 N*m against 5.6). A control engineer lets the saturation shape the first
-transient of a large move, but wants the loop linear once it has arrived: the
-commanded torque then holds the load and answers the sensor's noise, and a
-command beyond twice the limit there means the noise or the quantisation, fed
-through the gains, drives the actuator into its stops (chatter). The bound
-leaves the transient free (so both controllers may use the torque the robot
-has), costs nothing where the loop is linear, and is checked by the tuner's
-batch simulator on every candidate (:func:`sim.batch.simulate_axis_batch_discrete`).
+The tuner's criterion: the least ITAE among the gains whose commanded torque
+stays within the actuator's limit (``COMMAND_BOUND`` = 1: no saturation) once
+the first transient is over (t >= ``SETTLED_AFTER``, 2 s after the reference
+starts; both references are within 2 % of their end by then). Why: ITAE alone,
+with the actuators saturating, rewards gains so high that the loop is a relay:
+the applied torque then flips between the limits and the ITAE is set by the
+torque available, not by the controller (shoulder PD had ended at Kp 1541,
+commanding 623 N*m against 5.6; allowing twice the limit after the transient
+still left it saturated 40 % of the time, its torque changing sign 35 times a
+second). The first transient is left free: the references ask more than the
+actuators have (the exponential's r'' = 1/tau^2 = 100 rad/s^2 at its start
+times the shoulder's inertia is well above 5.6 N*m), so any controller that
+follows them saturates there, and both may use the torque the robot has. Once
+the reference has arrived the loop must be linear: the commanded torque holds
+the load and answers the sensor's noise without driving the actuator into its
+stops. The bound costs nothing where the loop is linear, and the tuner's batch
+simulator checks it on every candidate (:func:`sim.batch.simulate_axis_batch_discrete`).
 Each fair cell reports the peak commanded torque, the fraction of time
 saturated and the chatter (sign changes of the commanded torque per second).
 
@@ -75,7 +77,7 @@ REFERENCES: dict[str, dict[str, Any]] = {
 """The two references both controllers are scored on (0 -> 1 rad or m from t = 1 s)."""
 GAINS_FILE = Path(__file__).with_name("fair_gains.json")
 """The shipped tuned gains (read only: the project never writes it at run time)."""
-COMMAND_BOUND = 2.0
+COMMAND_BOUND = 1.0
 """The tuner's bound: commanded torque at most this times the limit once the first transient is over."""
 SETTLED_AFTER = 2.0
 """s after the reference's start where the first transient ends and the bound's window starts."""

@@ -77,6 +77,12 @@ def controller_with(spec: ControllerSpec, scale: float, params: dict[str, Any], 
         raise InputError(describe_validation_error(exc)) from None
 
 
+def _robot_limits_hint() -> str:
+    """The params file's limits, as the checkbox's hint (N·m)."""
+    p = load_params()
+    return f"Katana {' / '.join(f'{v:g}' for v in p.arm.torque_limits)} N·m, Pioneer {p.base.torque_limit:g} N·m per side"
+
+
 class ModelLimitsFolder:
     """One tab's folder; ``owner`` is the tab's :class:`SessionGui` (its handler, message line, refresh)."""
 
@@ -88,7 +94,7 @@ class ModelLimitsFolder:
                                         hint="CTP's masses, inertias and friction x this (1.2 = 20 % too heavy)")
             self.params = gui.add_text("Model parameters", "", hint="dotted keys of the params file, seen only by CTP")
             self.robot_limits = gui.add_checkbox("Robot's own torque limits", False,
-                                                 hint="Katana 3.0 / 5.6 / 4.8 N·m, Pioneer 2.16 N·m per side")
+                                                 hint=_robot_limits_hint())
             self.limits = {a: gui.add_number(f"Limit {ACTUATOR_LABEL[a]} (N·m)", 0.0, min=0.0, max=MAX_LIMIT, step=0.1,
                                              hint="0 = no limit (or the robot's, when ticked)")
                            for a in ACTUATORS["mobile_manipulator"]}

@@ -27,7 +27,7 @@ steps:
     check: {kind: finished, controller: ctp_decoupled}
   - title: With the actuators' limits
     text: >-
-      Now the robot's own peak torques (waist 3.0, shoulder 5.6, elbow 4.8 N·m; wheels 2.16 N·m a side)
+      Now the robot's own peak torques (waist 3.0, shoulder 5.6, elbow 4.8 N·m; wheels 6.04 N·m a side)
       saturate every actuator, noise off. At the step CTP asks the shoulder for M Kp e + G, about 12 N·m,
       twice what it has: while an actuator saturates the model no longer cancels the dynamics, and the
       loops are only as stable as their own damping. The elbow's Kp = 50, Kd = 2 (damping ratio 0.14)
