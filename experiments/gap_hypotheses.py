@@ -191,7 +191,8 @@ def readings_table(judged: Sequence[dict[str, Any]]) -> list[str]:
              "| reading | kind | class | cells | within 3x before -> after | median abs log10 before -> after | passed |",
              "|---|---|---|---|---|---|---|"]
     for j in judged:
-        lines.append(f"| {j['name']} | {j['kind']} | {j['class']} | {j['cells']} | {j['within_3x_before']} -> "
+        name = j["name"].replace("|", "\\|")  # a name's bars would split the table's cells
+        lines.append(f"| {name} | {j['kind']} | {j['class']} | {j['cells']} | {j['within_3x_before']} -> "
                      f"{j['within_3x_after']} | {med(j['median_abs_log10_before'])} -> {med(j['median_abs_log10_after'])} | "
                      f"{'yes' if j['passed'] else 'no'} |")
     return lines
