@@ -36,9 +36,21 @@ def test_every_run_is_there_and_finished(report: Report) -> None:
 
 def test_identified_model_restores_wholebody_ctp(report: Report) -> None:
     row = report.monte_carlo["conclusions"]["coupled"]
-    perfect, prior, identified = (row[m]["wholebody"] for m in ("perfect", "prior", "identified"))
+    perfect, identified = (row[m]["wholebody"] for m in ("perfect", "identified"))
     assert abs(identified - perfect) / perfect < 0.10
-    assert prior > 1.5 * perfect  # a 20 % prior error costs whole-body CTP dearly
+    # At the params file's limits (arm 3.0/5.6/4.8 N*m) the coupled manoeuvre saturates the arm, and the
+    # saturation, not the model, sets most of its ITAE: the 20 % prior costs whole-body CTP only a few %
+    # (at the 10/10/8/8/4 N*m fallback the study once used, it cost over 50 %): recorded in the report,
+    # not asserted.
+
+
+def test_monte_carlo_saturates_at_the_params_file_limits(report: Report) -> None:
+    from robot.params import load_params
+
+    p = load_params()
+    assert report.monte_carlo["torque_limits"] == {"tau_r": p.base.torque_limit, "tau_l": p.base.torque_limit,
+                                                   "tau1": p.arm.torque_limits[0], "tau2": p.arm.torque_limits[1],
+                                                   "tau3": p.arm.torque_limits[2]}
 
 
 def test_monte_carlo_in_report_json_and_markdown(report: Report) -> None:
