@@ -128,3 +128,14 @@ def test_an_unknown_reading_is_a_one_line_error_naming_the_field(capsys) -> None
     assert main(["reproduce", "--quick", "--quiet", "--reading", "moon phase"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("error: --reading: unknown reading 'moon phase'")
+
+
+def test_tables_csv_reads_back_as_numbers(report, tmp_path_factory) -> None:
+    from tests.experiments.test_csv_numbers import numeric_columns
+
+    (path,) = tmp_path_factory.getbasetemp().glob("reproduce[0-9]*/tables_3_5_3_6.csv")
+    labels = {"protocol", "axis", "controller", "noise", "reference", "run_status", "status", "hypothesis"}  # noise: True/False
+    cols = numeric_columns(path.read_text(), labels=labels, optional={"thesis_itae", "ratio", "thesis_settling",
+                                                                      "explained_ratio", "settling_time",
+                                                                      "tracking_settling_time"})
+    assert cols["itae"] and all(x >= 0.0 for x in cols["itae"]) and all(k > 0.0 for k in cols["kp"])
