@@ -31,12 +31,18 @@ KERNEL_DYNAMICS = "sim/kernel/dynamics.py"
 KERNEL_SIGNALS = "sim/kernel/signals.py"
 KERNEL_SLIP = "sim/kernel/slip.py"
 AUTH = "app/api/auth.py"
+LABS = "app/lab/labs.py"
+SESSION = "app/lab/session.py"
+LAB2 = "experiments/labs/2_tune_pd_by_itae.yaml"
+LAB3 = "experiments/labs/3_pd_vs_ctp.yaml"
+LAB4 = "experiments/labs/4_model_error_wholebody.yaml"
 
 METRICS_TESTS = ["tests/sim/test_metrics.py"]
 MODEL_TESTS = ["tests/robot/test_arm_model.py", "tests/robot/test_base_model.py"]
 KERNEL_TESTS = ["tests/sim/test_kernel_vs_pinocchio.py"]
 WHEEL_TESTS = ["tests/sim/test_slip_wheels.py", "-k", "pinocchio or above_the_grip or friction_circle"]
 SIGNALS_TESTS = ["tests/sim/test_sim_behaviour.py", "-k", "references_through_a_run"]
+STEP_TESTS = ["tests/app/test_lab_steps.py"]
 AUTH_TESTS = ["tests/app/test_access.py", "-k", "near_miss_of_the_secret or listing or student_cannot_drive or instructor"]
 
 
@@ -102,6 +108,27 @@ MUTANTS = [
     Mutant("A5", "any secret opens any session", AUTH,
            "return self.instructor or any(_same(s, session.secret) for s in self.secrets)",
            "return self.instructor or bool(self.secrets)", AUTH_TESTS),
+    Mutant("L1", "lab 2's ITAE band widened tenfold", LAB2, "at_most: 1.5, tolerance: 0.05",
+           "at_most: 15, tolerance: 0.05", STEP_TESTS),
+    Mutant("L2", "lab 2's tolerance a hundred times wider", LAB2, "at_most: 1.5, tolerance: 0.05",
+           "at_most: 1.5, tolerance: 5", STEP_TESTS),
+    Mutant("L3", "lab 3's CTP band widened tenfold", LAB3, "at_most: 0.5, tolerance: 0.02",
+           "at_most: 5, tolerance: 0.02", STEP_TESTS),
+    Mutant("L4", "lab 3's limits band above PD's ITAE", LAB3, "at_most: 9.5, tolerance: 0.0",
+           "at_most: 95, tolerance: 0.0", STEP_TESTS),
+    Mutant("L5", "lab 4's closed-form band open above", LAB4, "at_least: 0.11, at_most: 0.115",
+           "at_least: 0.11, at_most: 0.2", STEP_TESTS),
+    Mutant("L6", "lab 4's closed-form band open below", LAB4, "at_least: 0.11, at_most: 0.115",
+           "at_least: 0.011, at_most: 0.115", STEP_TESTS),
+    Mutant("L7", "lab 4's model-error band open below", LAB4, "at_least: 11.6", "at_least: 1.16", STEP_TESTS),
+    Mutant("L8", "lab 4's model-error band open above", LAB4, "at_most: 12.7", "at_most: 127", STEP_TESTS),
+    Mutant("J1", "a step's check reads a run of any step", LABS,
+           'if mark.get("lab") != lab.name or mark.get("step") != index:', "if not mark and False:", STEP_TESTS),
+    Mutant("J2", "a step's check ignores a changed setup", LABS, "    if changed:\n", "    if False:\n", STEP_TESTS),
+    Mutant("J3", "a run belongs to the step loaded when it ends, not when it starts", SESSION,
+           '"lab_step": self._run_lab_step,', '"lab_step": self.lab_step,', STEP_TESTS),
+    Mutant("J4", "a metric's upper bound without its tolerance", LABS,
+           "v > check.at_most + check.tolerance", "v > check.at_most + 100 * check.tolerance", STEP_TESTS),
 ]
 
 IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".ruff_cache", ".pytest_cache", "out", "*.egg-info")

@@ -25,7 +25,7 @@ PAGE = Path(__file__).resolve().parents[2] / "frontend_assets" / "class.html"
 
 class Push(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    lab: str | None = Field(default=None, max_length=64, description="open this lab in every tab")
+    lab: str | None = Field(default=None, max_length=120, description="open this lab (name or title) in every tab")
     test: str | None = Field(default=None, max_length=100, description="load and run this validation test in every session")
 
 
@@ -66,10 +66,11 @@ def push(request: Request, body: Push, caller: InstructorDep) -> dict[str, Any]:
         raise HTTPException(422, "lab: give exactly one of lab or test")
     done, refused = [], {}
     if body.lab is not None:
-        if lab_book(request).get(body.lab) is None:
+        found = lab_book(request).find(body.lab)
+        if found is None:
             raise HTTPException(404, f"lab: no lab {body.lab!r}; GET /labs lists them")
-        set_class_state(lab_book(request), lab=body.lab)
-        return {"lab": body.lab, "sessions": [s.id for s in session_manager(request).list()]}
+        set_class_state(lab_book(request), lab=found.name)
+        return {"lab": found.name, "sessions": [s.id for s in session_manager(request).list()]}
     from experiments.validation import get_test
 
     try:

@@ -11,15 +11,15 @@ from fastapi import APIRouter, Body, HTTPException, Path, Request
 from app.api.dependencies import ERRORS, ChangeSessionDep, InstructorDep, SessionDep, act, lab_book
 from app.api.errors import FiniteJSONRoute
 from app.api.models import SessionView
-from app.lab.labs import Lab, LabError, LabStep, apply_setup, evaluate, parse_lab
+from app.lab.labs import Lab, LabError, LabStep, apply_setup, judge, parse_lab
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
-LabName = Annotated[str, Path(max_length=64)]
+LabName = Annotated[str, Path(max_length=120, description="the lab's name, its title or the title's lead (Lab 3)")]
 StepIndex = Annotated[int, Path(ge=1, le=50, description="step number, from 1")]
 
 
 def _lab(request: Request, name: str) -> Lab:
-    lab = lab_book(request).get(name)
+    lab = lab_book(request).find(name)
     if lab is None:
         raise HTTPException(404, f"no lab {name!r}; GET /labs lists them")
     return lab
@@ -64,19 +64,22 @@ def put_lab(request: Request, name: LabName, caller: InstructorDep,
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/setup", response_model=SessionView, tags=["labs"])
 def setup_step(request: Request, name: LabName, index: StepIndex, session: ChangeSessionDep) -> SessionView:
     """Put a step's setup on the session (a check loaded and started, or controller, gains, references, sensor)."""
-    step = _step(_lab(request, name), index)
-    return act(request, session, lambda: apply_setup(session, step.setup))
+    lab = _lab(request, name)
+    step = _step(lab, index)
+    return act(request, session, lambda: apply_setup(session, step.setup, (lab.name, index)))
 
 
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/check", tags=["labs"])
 def check_step(request: Request, name: LabName, index: StepIndex, session: ChangeSessionDep) -> dict[str, Any]:
-    """Check the session's latest finished run against the step; a pass is recorded with the session."""
-    step = _step(_lab(request, name), index)
+    """Check the session's latest run against the step: only a run started after the step's setup was put on
+    the session (``.../setup``), with that setup still in force, counts; a pass is recorded with the session."""
+    lab = _lab(request, name)
+    _step(lab, index)
     result = session.results[-1] if session.results else None
-    passed, why = evaluate(step.check, result)
+    passed, why = judge(lab, index, result)
     if passed:
-        lab_book(request).record_step(session.id, name, index, result.get("run_id") if result else None, why)
-    return {"lab": name, "step": index, "passed": passed, "why": why, "recorded": passed}
+        lab_book(request).record_step(session.id, lab.name, index, result.get("run_id") if result else None, why)
+    return {"lab": lab.name, "step": index, "passed": passed, "why": why, "recorded": passed}
 
 
 @router.get("/sessions/{session_id}/labs", tags=["labs"])

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol
 
-from app.lab.labs import Lab, apply_setup, evaluate
+from app.lab.labs import Lab, apply_setup, judge
 
 NO_LAB = "— choose a lab —"
 
@@ -79,14 +79,14 @@ class LabPanel:
             return
         step = self.lab.steps[self.step - 1]
         if choice == "Load this step":
-            apply_setup(self.owner.session, step.setup)
+            apply_setup(self.owner.session, step.setup, (self.lab.name, self.step))
             self.owner.refresh()
             self.owner.say(f"Step {self.step} loaded: {step.change or 'run it'}.")
             self._verdict("")
             return
         results = self.owner.session.results
         result = results[-1] if results else None
-        passed, why = evaluate(step.check, result)
+        passed, why = judge(self.lab, self.step, result)
         if passed:
             self.book.record_step(self.owner.session.id, self.lab.name, self.step, result.get("run_id") if result else None, why)
             self.passed.add(self.step)

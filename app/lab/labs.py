@@ -141,6 +141,92 @@ def shipped_labs(folder: Path = LAB_DIR) -> dict[str, Lab]:
     return out
 
 
+def run_config(scenario: Any, test_name: str | None) -> dict[str, Any]:
+    """What of a run's configuration a step's setup can set (kept with the run's result: ``setup``)."""
+    c = scenario.controller
+    return {"test": test_name, "controller": c.kind,
+            "gains": {a: g.model_dump(mode="json") for a, g in c.gains.items()},
+            "reference": {a: r.model_dump(mode="json") for a, r in scenario.reference.items()},
+            "sensor": scenario.sensor.model_dump(mode="json"), "robot_torque_limits": bool(c.robot_torque_limits),
+            "model_scale": float(c.model_scale)}
+
+
+def _sensor_words(spec: dict[str, Any]) -> str:
+    return "ideal" if spec.get("kind") == "ideal" else f"encoder noise of {spec.get('noise_counts', 0):g} counts"
+
+
+def setup_changes(setup: StepSetup, config: dict[str, Any]) -> list[str]:
+    """What of ``setup`` a run did not have (``config``: its :func:`run_config`), one phrase each."""
+    from experiments.validation import ALL_TESTS
+
+    titles = {t.name: t.title for t in ALL_TESTS}
+    if setup.test is not None:
+        if config.get("test") != setup.test:
+            ran = config.get("test")
+            return [f"the run was {'the check ' + repr(titles.get(ran, ran)) if ran else 'not a check'}, "
+                    f"this step runs the check {titles[setup.test]!r}"]
+        return []
+    out = []
+    if config.get("test"):
+        out.append(f"the run was the check {titles.get(config['test'], config['test'])!r} (Reset unloads it)")
+    if setup.controller is not None and config.get("controller") != setup.controller:
+        out.append(f"controller is {config.get('controller')}, the step sets {setup.controller}")
+    for axis, g in setup.gains.items():
+        had = config.get("gains", {}).get(axis)
+        if had is None or abs(float(had["kp"]) - g.kp) > 1e-9 * max(1.0, g.kp) \
+                or abs(float(had["kd"]) - g.kd) > 1e-9 * max(1.0, g.kd):
+            now = "none" if had is None else f"Kp {float(had['kp']):g}, Kd {float(had['kd']):g}"
+            out.append(f"{axis} gains are {now}, the step sets Kp {g.kp:g}, Kd {g.kd:g}")
+    for axis, spec in setup.reference.items():
+        if config.get("reference", {}).get(axis) != spec.model_dump(mode="json"):
+            out.append(f"{axis} reference changed from the step's {spec.kind} to {spec.target:g}")
+    if setup.sensor is not None and config.get("sensor") != setup.sensor.model_dump(mode="json"):
+        out.append(f"sensor is {_sensor_words(config.get('sensor', {}))}, the step sets "
+                   f"{_sensor_words(setup.sensor.model_dump())}")
+    if setup.robot_torque_limits is not None and config.get("robot_torque_limits") != setup.robot_torque_limits:
+        out.append(f"the robot's torque limits are {'on' if config.get('robot_torque_limits') else 'off'}, the step "
+                   f"turns them {'on' if setup.robot_torque_limits else 'off'}")
+    if setup.model_scale is not None and abs(float(config.get("model_scale", 1.0)) - setup.model_scale) > 1e-12:
+        out.append(f"model scale is {float(config.get('model_scale', 1.0)):g}, the step sets {setup.model_scale:g}")
+    return out
+
+
+def judge(lab: Lab, index: int, result: dict[str, Any] | None) -> tuple[bool, str]:
+    """(passed, why) of step ``index`` (from 1) of ``lab`` on the latest run's result: only a run of that step
+    counts (started after the step was loaded, ``lab_step``, with its setup still in force); then its check."""
+    step = lab.steps[index - 1]
+    todo = (f"run the check {_test_title(step.setup.test)!r} first: press \"Load this step\""
+            if step.setup.test else f"press \"Load this step\", then {step.change or 'Run'}")
+    if result is None:
+        return False, f"no finished run of this step yet: {todo}"
+    mark = result.get("lab_step") or {}
+    if mark.get("lab") != lab.name or mark.get("step") != index:
+        where = (f"it was step {mark['step']}'s" + ("" if mark.get("lab") == lab.name else f" of {mark.get('lab')}")
+                 if mark else "it was not started from a lab step")
+        return False, f"the latest run is not this step's ({where}): {todo}"
+    changed = setup_changes(step.setup, result.get("setup") or {})
+    if changed:
+        return False, f"the step's setup changed ({'; '.join(changed)}): press \"Load this step\" again"
+    return evaluate(step.check, result)
+
+
+def _test_title(name: str | None) -> str:
+    from experiments.validation import ALL_TESTS
+
+    return next((t.title for t in ALL_TESTS if t.name == name), str(name))
+
+
+def measured(result: dict[str, Any] | None) -> str:
+    """A check's measured numbers against what it expects, one ``what value (expected ...)`` each."""
+    test = (result or {}).get("test") or {}
+    parts = []
+    for c in test.get("checks", []):
+        bound = {"max": "at most", "min": "at least"}.get(c["kind"])
+        want = f"{bound} {c['expected']:.6g}" if bound else f"{c['expected']:.6g} ± {c['tolerance']:.2g}"
+        parts.append(f"{c['what']} {c['value']:.6g} ({want}) {'✓' if c['passed'] else '✗'}")
+    return "; ".join(parts)
+
+
 def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str]:
     """(passed, why) of a step's check on one run's result (a session's ``results`` entry)."""
     if result is None:
@@ -155,7 +241,9 @@ def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str
         test = result.get("test")
         if not test:
             return False, "the latest run was not a validation check: load the step's check"
-        return bool(test["passed"]), "the check passed" if test["passed"] else "the check failed: see Results"
+        numbers = measured(result)
+        return bool(test["passed"]), ("the check passed" if test["passed"] else "the check failed") + (
+            f": {numbers}" if numbers else "")
     metrics = result.get("metrics", {}).get(check.axis or "")
     value = None if metrics is None else metrics.get(check.metric or "")
     if value is None:
@@ -216,6 +304,18 @@ class LabBook:
     def get(self, name: str) -> Lab | None:
         return self.labs().get(name)
 
+    def find(self, key: str) -> Lab | None:
+        """A lab by its name, its title or the title's lead ("Lab 3"), case and spaces aside."""
+        labs = self.labs()
+        if key in labs:
+            return labs[key]
+        want = " ".join(key.split()).casefold()
+        for lab in labs.values():
+            if want in (lab.name.casefold(), " ".join(lab.title.split()).casefold(),
+                        lab.title.split(" · ")[0].strip().casefold()):
+                return lab
+        return None
+
     def put(self, lab: Lab) -> bool:
         """Add or replace an instructor's lab; True if it replaced one."""
         existed = lab.name in self.labs()
@@ -261,8 +361,11 @@ class LabBook:
                  "detail": json.loads(r[5])["detail"]} for r in rows]
 
 
-def apply_setup(session: Any, setup: StepSetup) -> None:
-    """Put a step's setup on a session through its ordinary actions (works over the console's pipe too)."""
+def apply_setup(session: Any, setup: StepSetup, step: tuple[str, int] | None = None) -> None:
+    """Put a step's setup on a session through its ordinary actions (works over the console's pipe too);
+    ``step`` (lab name, step from 1) marks the session's runs from now on as that step's."""
+    if step is not None:
+        session.mark_lab_step(*step)
     if setup.test is not None:
         session.start_test(setup.test)
         return

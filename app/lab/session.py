@@ -24,6 +24,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import ValidationError
 
+from app.lab.labs import run_config
 from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
 from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
 from app.lab.run_record import LiveView, PlotRing, RunRecord, RunWriter
@@ -108,6 +109,9 @@ class LiveSession:
         self._student: Scenario | None = None
         """The configuration a check replaced; Reset brings it back."""
         self._base_model: tuple[Scenario | None, str] = (None, "no_slip")
+        self.lab_step: dict[str, Any] | None = None
+        """The guided-lab step loaded last (``lab``, ``step``): a run started from now on is that step's."""
+        self._run_lab_step: dict[str, Any] | None = None
         self.load(scenario or default_scenario())
 
     # ----- configuration ------------------------------------------------
@@ -199,6 +203,18 @@ class LiveSession:
         with self.lock:
             return [{"index": i, "name": r.get("name"), "status": r.get("status"), "run_id": r["run_id"]}
                     for i, r in enumerate(self.results) if r.get("run_id")]
+
+    def mark_lab_step(self, lab: str, step: int) -> None:
+        """A guided lab's step was loaded: the runs started from now on are that step's (``result["lab_step"]``)."""
+        with self.lock:
+            self.lab_step = {"lab": str(lab), "step": int(step)}
+            self._touch()
+
+    def _begin_run(self) -> None:
+        """A run starts from its initial state: it belongs to the lab step loaded now."""
+        self._run_lab_step = None if self.lab_step is None else dict(self.lab_step)
+        if self._run_lab_step is not None:
+            self._event("lab_step", **self._run_lab_step)
 
     def set_model_params(self, params: dict[str, Any]) -> None:
         """Use ``params`` (dotted keys into the params file, e.g. an identified overlay) as the CTP's model,
@@ -300,6 +316,8 @@ class LiveSession:
                 raise SessionError(f"the run has {'been ' if self.status == 'stopped' else ''}{self.status}; "
                                    "reset the session to run again")
             if self.status != "running":
+                if self.status == "ready":
+                    self._begin_run()
                 self.message = ""
                 note = self.plant.start(self.scenario)
                 if note:
@@ -355,6 +373,8 @@ class LiveSession:
             if self.status in ("finished", "diverged"):
                 raise SessionError(f"the run has {self.status}; reset the session first")
             previous = self.status
+            if previous == "ready":
+                self._begin_run()
             self.status = "running"
             self._save_inline = True
             try:
@@ -414,6 +434,7 @@ class LiveSession:
             "controller": self.scenario.controller.kind,
             "gains": {a: g.model_dump() for a, g in self.scenario.controller.gains.items()},
             "metrics": metrics, "run_id": None, **self.plant.result_extra(),
+            "lab_step": self._run_lab_step, "setup": run_config(self.scenario, self.test_name),
         }
         if self.test_name and check:
             from experiments.validation import get_test

@@ -12,6 +12,7 @@ steps:
       controller: pd
       gains: {shoulder: {kp: 100, kd: 5}}
       reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+      sensor: {kind: ideal}
       model_scale: 1.0
       robot_torque_limits: false
     change: nothing; press Run and let it finish
@@ -21,5 +22,11 @@ steps:
       Raise the shoulder's Kp (the offset shrinks as 1/Kp) and add Kd to damp the overshoot. The heat
       map of mmlab tune shows the valley; near Kp = 1000, Kd = 30 the ITAE is about 1 rad·s². Too stiff a
       Kp for the 1 kHz loop diverges: the warning above the controls says when.
+    setup:  # step 1's, but your gains: the check counts a run of this reference, model and sensor only
+      controller: pd
+      reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+      sensor: {kind: ideal}
+      model_scale: 1.0
+      robot_torque_limits: false
     change: shoulder Kp and Kd, then Reset and Run
     check: {kind: metric, axis: shoulder, metric: itae, at_most: 1.5, tolerance: 0.05, controller: pd}

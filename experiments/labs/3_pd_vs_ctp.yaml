@@ -12,6 +12,7 @@ steps:
       controller: ctp_decoupled
       gains: {shoulder: {kp: 100, kd: 5}}
       reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
+      sensor: {kind: ideal}
       model_scale: 1.0
       robot_torque_limits: false
     change: nothing; Run, then compare the two columns in Results
@@ -22,7 +23,11 @@ steps:
       model, PD less so. Watch the Torques tab jitter. Actuator limits are set per actuator in the
       console's "Model error and actuator limits" folder (or controller.torque_limits, N·m, over REST).
     setup:
+      controller: ctp_decoupled
+      reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
       sensor: {kind: encoder, noise_counts: 3}
+      model_scale: 1.0
+      robot_torque_limits: false
     change: try the preset "PD tuned with noise" against CTP
     check: {kind: finished, controller: ctp_decoupled}
   - title: With the actuators' limits
@@ -37,7 +42,9 @@ steps:
     setup:
       controller: ctp_decoupled
       gains: {shoulder: {kp: 100, kd: 5}}
+      reference: {shoulder: {kind: step, target: 0.5, t0: 1.0}}
       sensor: {kind: ideal}
+      model_scale: 1.0
       robot_torque_limits: true
     change: the elbow's Kd from 2 to 14 (Gains), then Reset and Run
     check: {kind: metric, axis: shoulder, metric: itae, at_most: 9.5, tolerance: 0.0, controller: ctp_decoupled}

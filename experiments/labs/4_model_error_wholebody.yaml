@@ -14,6 +14,8 @@ steps:
     setup:
       controller: ctp_wholebody
       gains: {waist: {kp: 100, kd: 20}, shoulder: {kp: 100, kd: 20}, elbow: {kp: 100, kd: 20}}
+      reference: {waist: {kind: step, target: 0.5, t0: 1.0}, shoulder: {kind: step, target: 0.5, t0: 1.0},
+                  elbow: {kind: step, target: -0.5, t0: 1.0}}
       sensor: {kind: ideal}
       model_scale: 1.0            # the exact model, whatever a step before left
       robot_torque_limits: false  # unlimited actuators, as the closed form assumes
@@ -29,6 +31,13 @@ steps:
       about 12.2 rad·s² (0.115 with the right model; 6.9 at 10 % off, 16.4 at 30 %, 23.6 at 20 % too light).
       Then try it with the elbow's Kd back at 2: the over-estimated friction feeds velocity back positively
       (0.2 F M⁻¹ reaches 14 1/s, against 1.2 Kd), and the arm no longer settles at all.
+    setup:  # step 1's, but the model scale is yours to set
+      controller: ctp_wholebody
+      gains: {waist: {kp: 100, kd: 20}, shoulder: {kp: 100, kd: 20}, elbow: {kp: 100, kd: 20}}
+      reference: {waist: {kind: step, target: 0.5, t0: 1.0}, shoulder: {kind: step, target: 0.5, t0: 1.0},
+                  elbow: {kind: step, target: -0.5, t0: 1.0}}
+      sensor: {kind: ideal}
+      robot_torque_limits: false
     change: model scale 1.2 (Model error), then Reset and Run
     check: {kind: metric, axis: shoulder, metric: itae, at_least: 11.6, at_most: 12.7, tolerance: 0.0,
             controller: ctp_wholebody}

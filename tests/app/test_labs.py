@@ -62,6 +62,12 @@ def test_labs_over_rest_and_a_finished_step_recorded(tmp_path: Path) -> None:
         client.post(f"/sessions/{sid}/advance", json={"seconds": 300.0}, headers=h)
         done = client.post(f"/sessions/{sid}/labs/trust-the-model/steps/1/check", headers=h).json()
         assert done["passed"] is True and done["recorded"] is True
+        assert "terminal" not in done["why"] and "(at most 1e-06) ✓" in done["why"]  # v1's numbers beside the verdict
+        other = client.post(f"/sessions/{sid}/labs/trust-the-model/steps/2/check", headers=h).json()
+        assert other["passed"] is False and "not this step's" in other["why"] and "Both wheels" in other["why"]
+        by_title = client.get("/labs/Lab 1 · Trust the model: the thesis's checks (2.3)").json()
+        assert by_title["name"] == "trust-the-model" == client.get("/labs/lab 1").json()["name"]
+        assert client.get("/labs/Lab 9").status_code == 404
         steps = client.get(f"/sessions/{sid}/labs", headers=h).json()
         run_id = client.get(f"/sessions/{sid}", headers=h).json()["results"][-1]["run_id"]
         assert [(s["lab"], s["step"], s["run_id"]) for s in steps] == [("trust-the-model", 1, run_id)]
