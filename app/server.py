@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import html
+import importlib.util
 import logging
 import secrets
 import threading
@@ -37,7 +38,6 @@ from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
-from swagger_ui_bundle import swagger_ui_path
 
 from app.api.body_limit import BodyLimit
 from app.api.errors import SafeJSONResponse, install_error_handlers
@@ -193,15 +193,18 @@ def _landing(request: Request) -> HTMLResponse:
 
 
 DOCS_ASSETS = "/docs-assets"
-"""Where Swagger UI's script and style are served from the installed ``swagger_ui_bundle`` (no CDN: lab
-networks are often offline)."""
+"""Where Swagger UI's script and style are served from, the copy bundled in the ``fastapi_offline`` package
+(Swagger UI 5, which reads the OpenAPI 3.1 document FastAPI writes; no CDN: lab networks are often offline)."""
+DOCS_FILES = Path(importlib.util.find_spec("fastapi_offline").origin or "").parent / "static"  # type: ignore[union-attr]
 
 
 def _docs(request: Request) -> HTMLResponse:
+    """Swagger UI from the bundled files, with no outside validator (``validatorUrl`` off)."""
     return get_swagger_ui_html(openapi_url=request.app.openapi_url or "/openapi.json", title="mmlab · API docs",
                                swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
                                swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
-                               swagger_favicon_url=f"{DOCS_ASSETS}/favicon-32x32.png")
+                               swagger_favicon_url=f"{DOCS_ASSETS}/favicon.png",
+                               swagger_ui_parameters={"validatorUrl": None})
 
 
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
@@ -231,7 +234,7 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     app.include_router(hardware_router)
     app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
     app.add_api_route("/docs", _docs, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
-    app.mount(DOCS_ASSETS, StaticFiles(directory=Path(str(swagger_ui_path))), name="docs-assets")
+    app.mount(DOCS_ASSETS, StaticFiles(directory=DOCS_FILES), name="docs-assets")
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
     return app

@@ -22,6 +22,7 @@ def test_docs_load_every_asset_from_this_server(tmp_path: Path) -> None:
         assert urls and not [u for u in urls if u.startswith(("http:", "https:", "//"))], urls
         for url in urls:
             assert client.get(url).status_code == 200, url
+        assert '"validatorUrl": null' in page.text  # no badge fetched from an outside validator
         assert client.get("/docs-assets/swagger-ui-bundle.js").headers["content-type"].startswith(
             ("application/javascript", "text/javascript"))
 
