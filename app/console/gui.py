@@ -110,6 +110,7 @@ class SessionGui:
     # ----- building ---------------------------------------------------------
     def _build_status(self, gui: Any) -> None:
         self.status_md = gui.add_markdown("…")
+        self.freeze_md = gui.add_markdown(f"**{FROZEN_MESSAGE}**", visible=False)  # for as long as the freeze lasts
         self.warning_md = gui.add_markdown("", visible=False)
         self.message_md = gui.add_markdown(BLANK)  # always there: the panel does not jump when a message appears
 
@@ -159,8 +160,9 @@ class SessionGui:
                                                 hint="decades: 2 = 100, 4 = 10k; the left end is a gain of 0; "
                                                      "type exact or sub-1 values below")
                         number = gui.add_number(name, 0.0, min=0.0, max=MAX_GAIN, step=0.001)
-                        slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w)))
-                        number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w)))
+                        what = f"{name} of {AXIS_LABEL[axis]}"
+                        slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w), what=what))
+                        number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w), what=what))
                         self.gain_sliders[axis][which], self.gain_numbers[axis][which] = slider, number
 
     def _build_reference(self, gui: Any) -> None:
@@ -256,13 +258,17 @@ class SessionGui:
         finally:
             self._quiet.on = previous
 
-    def _handler(self, action: Callable[[], None], guarded: bool = True) -> Callable[[Any], None]:
-        def handle(_event: Any) -> None:
+    def _handler(self, action: Callable[[], None], guarded: bool = True, what: str | None = None
+                 ) -> Callable[[Any], None]:
+        """A widget's callback: silent while values are set from Python; refused, saying which widget, while the
+        class is frozen; else the action, its refusal shown in the message line (``guarded``: the widgets then
+        show the session's values again)."""
+        def handle(event: Any) -> None:
             if getattr(self._quiet, "on", False):
                 return
             with self.lock:
                 if self.frozen:
-                    self.say(FROZEN_MESSAGE)
+                    self.say(frozen_refusal(what or _widget_name(event)))
                     self.refresh()
                     return
                 self._run_safely(action, revert=guarded)
@@ -529,6 +535,7 @@ class SessionGui:
         frozen = bool(settings.get("frozen"))
         if frozen != self.frozen:
             self.frozen = frozen
+            self.freeze_md.visible = frozen
             self.say(FROZEN_MESSAGE if frozen else "Controls are yours again.")
         push, lab = int(settings.get("lab_push") or 0), settings.get("lab")
         if push != self._lab_push:
@@ -562,6 +569,20 @@ class SessionGui:
             self.error_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 2 * nv + i]) for i in range(nv)))
             self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
 
+
+
+def _widget_name(event: Any) -> str:
+    """The label of the widget an event came from (a button group's: its label and the option clicked)."""
+    target = getattr(event, "target", None)
+    label = str(getattr(target, "label", "") or "that control")
+    if isinstance(target, viser.GuiButtonGroupHandle):
+        return f"{label} · {target.value}"
+    return label
+
+
+def frozen_refusal(what: str) -> str:
+    """The message line when a frozen tab refuses ``what``."""
+    return f"🔒 Refused: {what} — the instructor has frozen the controls (the widgets show what is in force)."
 
 
 def build_session_gui(client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> SessionGui:

@@ -90,4 +90,6 @@ def test_a_frozen_tab_changes_nothing(tab: ClientState, session: LiveSession) ->
     folder = tab.gui.model_folder
     folder.scale.value = 1.2
     click(folder.apply)
-    assert tab.gui.message_md.content == FROZEN_MESSAGE and session.scenario.controller.model_scale == 1.0
+    assert tab.gui.freeze_md.visible and FROZEN_MESSAGE in tab.gui.freeze_md.content
+    assert "Refused" in tab.gui.message_md.content and folder.apply.label in tab.gui.message_md.content
+    assert session.scenario.controller.model_scale == 1.0

@@ -262,8 +262,11 @@ def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, sessi
     before = session.scenario.controller.gains["shoulder"].kp
     gui.gain_numbers["shoulder"]["kp"].value = 999.0
     assert session.scenario.controller.gains["shoulder"].kp == before and "frozen" in gui.message_md.content
+    assert "Refused: Kp of shoulder" in gui.message_md.content, gui.message_md.content  # names the field
+    assert gui.gain_numbers["shoulder"]["kp"].value == before  # the field shows the value in force again
     click(gui.run_buttons, "Run")
-    assert session.status == "ready"
+    assert session.status == "ready" and "Refused: Simulation · Run" in gui.message_md.content, gui.message_md.content
+    assert gui.freeze_md.visible
     set_class_state(book, frozen=False, lab="pd-vs-ctp")
     wait_for(lambda: not gui.frozen and "Step 1 of 3" in gui.lab_panel.text.content, timeout=15.0,
              what="unfrozen, lab opened")
