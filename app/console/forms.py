@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from app.lab.labs import check_lines
 from app.lab.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
 from sim.axes import AXES, AXIS_UNITS, BODIES
@@ -361,6 +362,10 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
         ("status", [html.escape(str(r["status"])) for _, r in shown]),
         ("test", [_test_cell(r) for _, r in shown]),
     ]
+    if any(r.get("test") for _, r in shown):
+        rows.append(("measured", [_measured_cell(r) for _, r in shown]))
+    if all(r["controller"] == "none" for _, r in shown):
+        axes = []  # open loop only: no reference, so no error, ITAE or settling to show
     for a in axes:
         label = AXIS_LABEL[a]
         rows.append((f"{label} ITAE", [_metric_cell(r, a, lambda m: _fmt(m["itae"])) for _, r in shown]))
@@ -369,7 +374,9 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
         rows.append((f"{label} Kp / Kd", [_gains_cell(r, a) for _, r in shown]))
     body = "".join(f"<tr><th style='text-align:left'>{k}</th>{''.join(f'<td>{v}</td>' for v in vals)}</tr>" for k, vals in rows)
     note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s² (m·s² for base linear)," \
-           " t<sub>s</sub>: 2 % settling, N.E. = never.</p>"
+           " t<sub>s</sub>: 2 % settling, N.E. = never" + (
+               f"; ∅: {OPEN_LOOP_NOTE} (no error or ITAE)" if axes and any(r["controller"] == "none" for _, r in shown)
+               else "") + ".</p>"
     style = "font-size:0.78em;border-collapse:collapse;width:100%"
     return f"<table style='{style}' border='1' cellpadding='3'><tr><th></th>{head}</tr>{body}</table>{note}"
 
@@ -378,8 +385,22 @@ def _metric_cell(result: dict[str, Any], axis: str, show: Any) -> str:
     if axis not in result["metrics"]:
         return "—"
     if result["controller"] == "none":
-        return f"<i>{OPEN_LOOP_NOTE}</i>"
+        return "∅"
     return str(show(result["metrics"][axis]))
+
+
+def _measured_cell(result: dict[str, Any]) -> str:
+    lines = check_lines(result)
+    return "<br>".join(html.escape(line) for line in lines) if lines else "—"
+
+
+def verdict_line(result: dict[str, Any] | None) -> str:
+    """A check's verdict and its measured numbers, for the status line (empty for a run that was no check)."""
+    test = (result or {}).get("test")
+    if not test:
+        return ""
+    head = "✅ **check passed**" if test["passed"] else "❌ **check FAILED**"
+    return f"{head}: " + "; ".join(check_lines(result))
 
 
 def _test_cell(result: dict[str, Any]) -> str:

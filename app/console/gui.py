@@ -80,6 +80,8 @@ class SessionGui:
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
+        self._verdict = ("", "")
+        """(check, its verdict and measured numbers) of the latest run, shown while that check is loaded."""
         self._said_in: str | None = None
         self._said_after = -1
         self._open_loop: bool | None = None
@@ -348,6 +350,7 @@ class SessionGui:
 
     def _on_test(self, name: str) -> None:
         self.session.start_test(name)
+        self._verdict = ("", "")  # the verdict of the check's previous run goes with it
         self.refresh()
         title = next(t.title for t in ALL_TESTS if t.name == name)
         self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
@@ -432,8 +435,7 @@ class SessionGui:
             self.base_model.refresh()
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
             self.pd_note.visible = sc.controller.kind == "pd"
-            guide = check_guide(self.session.test_name)
-            self.check_md.content, self.check_md.visible = guide or BLANK, bool(guide)
+            self._show_check_guide(self.session.test_name)
             for axis in sc.axes():
                 g = sc.controller.gains.get(axis)
                 for which in ("kp", "kd"):
@@ -456,6 +458,18 @@ class SessionGui:
             if key != self._warning_key:  # the check linearises the loop twice: only when its inputs changed
                 self._warning_key = key
                 self.update_warning()
+
+    def _verdict_of(self, test: str | None) -> str:
+        """The latest run's verdict when it was a run of the check ``test`` (empty otherwise)."""
+        name, line = self._verdict
+        return line if test is not None and name == test else ""
+
+    def _show_check_guide(self, test: str | None) -> None:
+        """What the loaded check should show, and beside it the verdict of its run with the measured numbers."""
+        guide = check_guide(test)
+        verdict = self._verdict_of(test)
+        text = f"{guide}  \n{verdict}" if guide and verdict else guide or verdict
+        self.check_md.content, self.check_md.visible = text or BLANK, bool(text)
 
     def _apply_layout(self, model: str) -> None:
         """Show the widgets and plots of the model's axes only."""
@@ -500,7 +514,15 @@ class SessionGui:
 
     def publish_status(self, snap: dict[str, Any]) -> None:
         self.refresh_if_changed(snap["version"])
+        n = len(self.session.results)
+        if n != self.results_count:
+            latest = self.session.results[-1] if n else None
+            self._verdict = (str(latest["name"]), forms.verdict_line(latest)) if latest else ("", "")
+            self._show_check_guide(snap["test"])
         text = forms.status_markdown(snap)
+        verdict = self._verdict_of(snap["test"])
+        if verdict and snap["status"] not in ("running", "ready"):
+            text += "  \n" + verdict
         if self._expired:
             text = "**This session has ended** (idle too long or closed). Reload the page for a new one."
         if text != self._status:
@@ -517,7 +539,6 @@ class SessionGui:
         if open_loop != self._open_loop:
             self._open_loop = open_loop
             self._show_error_plots(self.layout_model or snap["model"], open_loop)
-        n = len(self.session.results)
         if n != self.results_count:
             self.results_html.content = forms.results_html(self.session.results)
             if n > self.results_count >= 0:

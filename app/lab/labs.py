@@ -216,15 +216,20 @@ def _test_title(name: str | None) -> str:
     return next((t.title for t in ALL_TESTS if t.name == name), str(name))
 
 
-def measured(result: dict[str, Any] | None) -> str:
-    """A check's measured numbers against what it expects, one ``what value (expected ...)`` each."""
+def check_lines(result: dict[str, Any] | None) -> list[str]:
+    """A check's measured numbers against what it expects, one ``what value (expected ...) ✓`` each."""
     test = (result or {}).get("test") or {}
     parts = []
     for c in test.get("checks", []):
         bound = {"max": "at most", "min": "at least"}.get(c["kind"])
         want = f"{bound} {c['expected']:.6g}" if bound else f"{c['expected']:.6g} ± {c['tolerance']:.2g}"
         parts.append(f"{c['what']} {c['value']:.6g} ({want}) {'✓' if c['passed'] else '✗'}")
-    return "; ".join(parts)
+    return parts
+
+
+def measured(result: dict[str, Any] | None) -> str:
+    """:func:`check_lines` on one line."""
+    return "; ".join(check_lines(result))
 
 
 def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str]:

@@ -190,6 +190,12 @@ def test_validation_test_button_runs_and_fills_results(tab: ClientState, session
     wait_for(lambda: session.results, timeout=20.0, what="the run to finish")
     wait_for(lambda: "v4_base_forward" in gui.results_html.content, what="results table")
     assert "pass" in gui.results_html.content
+    # The numbers the check measured, beside its verdict: in Results, under the status line and by the check.
+    speed = next(c for c in session.results[-1]["test"]["checks"] if c["what"].startswith("terminal speed"))
+    shown = f"terminal speed = (tau_r/2Rr + tau_l/2Rl)/Cv (m/s) {speed['value']:.6g} ({speed['expected']:.6g} ±"
+    wait_for(lambda: shown in gui.status_md.content and "check passed" in gui.status_md.content, what="status verdict")
+    assert shown in gui.results_html.content and shown in gui.check_md.content
+    assert "∅" not in gui.results_html.content and "ITAE</th>" not in gui.results_html.content  # open loop: no rows
     click(gui.download)
     assert "CSV" in gui.message_md.content
 
