@@ -365,7 +365,8 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
     if any(r.get("test") for _, r in shown):
         rows.append(("measured", [_measured_cell(r) for _, r in shown]))
     if all(r["controller"] == "none" for _, r in shown):
-        axes = []  # open loop only: no reference, so no error, ITAE or settling to show
+        axes = []  # open loop only: no reference, so no error, ITAE or settling to show, one row says so
+        rows.append(("ITAE, t<sub>s</sub>", [f"<i>{OPEN_LOOP_NOTE}</i>" for _ in shown]))
     for a in axes:
         label = AXIS_LABEL[a]
         rows.append((f"{label} ITAE", [_metric_cell(r, a, lambda m: _fmt(m["itae"])) for _, r in shown]))
@@ -449,9 +450,10 @@ def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
     return ",".join(csv_header(head.split(","), axes)) + sep + rest
 
 
-MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.01, "itae": 0.001}
+MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.02, "itae": 0.02}
 """Smallest y span a live plot shows (its unit): a settled or flat signal gets readable, distinct ticks
-instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
+instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data. Not below 0.02: uPlot labels
+ticks with at most three decimals, so a finer step (0.00025) would read "0", "0", "0"."""
 
 
 def y_scale(min_span: float) -> dict[str, Any]:

@@ -40,7 +40,7 @@ FROZEN_MESSAGE = "🔒 Controls are frozen by the instructor: watch the robot; t
 BLANK = "\u00a0"
 """The empty message line (a non-breaking space keeps its height)."""
 PLOT_HEIGHT = 150
-PLOT_PADDING = (12, 12, 0, 4)
+PLOT_PADDING = (12, 18, 0, 4)
 
 
 def _series(label: str, colour: str, width: float = 2.0, dash: tuple[float, ...] | None = None) -> dict[str, Any]:
@@ -54,12 +54,25 @@ def _x_series() -> dict[str, Any]:
     return {"label": "t (s)"}
 
 
+Y_AXIS = {"space": 14, "size": 58}
+"""uPlot's y axis: at least 14 px between ticks (three or more labelled ticks on a short plot), 58 px for the
+tick labels (``-1.5708`` uncut)."""
+
+
 def _axes(y_label: str) -> tuple[dict[str, Any], ...]:
-    return ({"label": "t (s)"}, {"label": y_label})
+    """The axes of a plot: run time, and ``y_label`` (short: it runs along a plot 150 px high)."""
+    return ({"label": "t (s)"}, {"label": y_label, **Y_AXIS})
 
 
-def _scales(min_span: float) -> dict[str, Any]:
-    return {"x": {"time": False}, "y": forms.y_scale(min_span)}
+def _scales(min_span: float, duration: float) -> dict[str, Any]:
+    """The whole run on the time axis, 0 to ``duration`` s (a double click goes back to it after a zoom)."""
+    return {"x": {"time": False, "range": (0.0, float(duration))}, "y": forms.y_scale(min_span)}
+
+
+def _position_series(axis: str, reference: bool) -> tuple[dict[str, Any], ...]:
+    """Position and reference of one axis; the reference hidden when there is none (open loop)."""
+    ref = _series("reference" if reference else "reference (none: open loop)", "#868e96", 1.5, (6.0, 4.0))
+    return (_x_series(), _series("position", AXIS_COLOURS[axis]), {**ref, "show": reference})
 
 
 def _empty(n: int) -> tuple[np.ndarray, ...]:
@@ -204,13 +217,17 @@ class SessionGui:
     def _build_side_panel(self, gui: Any) -> None:
         self.panel = gui.add_panel()
         self.axis_plots: dict[str, Any] = {}
+        self._min_spans: list[tuple[Any, float]] = []
+        """Every plot and the smallest y span it shows (its scales change with the run's duration)."""
+        self._x_span = float(self.session.scenario.timing.duration)
         with self.panel.add_tab("Live plots", viser.Icon.CHART_LINE):
             for axis in ALL_AXES:
-                colour = AXIS_COLOURS[axis]
+                span = forms.MIN_PLOT_SPAN[forms.unit(axis)]
                 self.axis_plots[axis] = gui.add_uplot(
-                    _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
-                    title=f"{AXIS_LABEL[axis]}: position and reference", axes=_axes(f"{AXIS_LABEL[axis]} ({forms.unit(axis)})"),
-                    scales=_scales(forms.MIN_PLOT_SPAN[forms.unit(axis)]), height=PLOT_HEIGHT, padding=PLOT_PADDING)
+                    _empty(3), _position_series(axis, True), title=f"{AXIS_LABEL[axis]}: position and reference",
+                    axes=_axes(forms.unit(axis)), scales=_scales(span, self._x_span), height=PLOT_HEIGHT,
+                    padding=PLOT_PADDING)
+                self._min_spans.append((self.axis_plots[axis], span))
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
@@ -219,13 +236,15 @@ class SessionGui:
             for model, axes in AXES.items():
                 shown = model == "mobile_manipulator"
                 self.error_plots[model] = gui.add_uplot(
-                    _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position",
-                    axes=_axes("error (rad; m for base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["error"]),
+                    _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position (m: base linear)",
+                    axes=_axes("rad or m"), scales=_scales(forms.MIN_PLOT_SPAN["error"], self._x_span),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
                 self.itae_plots[model] = gui.add_uplot(
-                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE",
-                    axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["itae"]),
+                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE (m·s²: base linear)",
+                    axes=_axes("rad·s²"), scales=_scales(forms.MIN_PLOT_SPAN["itae"], self._x_span),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+                self._min_spans += [(self.error_plots[model], forms.MIN_PLOT_SPAN["error"]),
+                                    (self.itae_plots[model], forms.MIN_PLOT_SPAN["itae"])]
         with self.panel.add_tab("Torques", viser.Icon.BOLT):
             gui.add_markdown("**Motor torques** now, per actuator (N·m; wheels: each side's pair).")
             self.torques = TorquePanel(gui)
@@ -432,6 +451,7 @@ class SessionGui:
             self.identify.update_runs()
             sc = self.session.scenario
             self._apply_layout(sc.model)
+            self._fit_time_axes(float(sc.timing.duration))
             self.base_model.refresh()
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
             self.pd_note.visible = sc.controller.kind == "pd"
@@ -488,6 +508,15 @@ class SessionGui:
         self.layout_model = model
         self._plot_key = ()
 
+    def _fit_time_axes(self, duration: float) -> None:
+        """Every plot's time axis from 0 to the run's duration (a check lasts 10 or 30 s, a run 20)."""
+        if duration == self._x_span:
+            return
+        self._x_span = duration
+        with self.client.atomic():
+            for handle, span in self._min_spans:
+                handle.scales = _scales(span, duration)
+
     def _show_error_plots(self, model: str, open_loop: bool) -> None:
         for name in AXES:
             self.error_plots[name].visible = self.itae_plots[name].visible = name == model and not open_loop
@@ -539,6 +568,8 @@ class SessionGui:
         if open_loop != self._open_loop:
             self._open_loop = open_loop
             self._show_error_plots(self.layout_model or snap["model"], open_loop)
+            for axis, handle in self.axis_plots.items():  # no reference line where there is none
+                handle.series = _position_series(axis, not open_loop)
         if n != self.results_count:
             self.results_html.content = forms.results_html(self.session.results)
             if n > self.results_count >= 0:
@@ -570,7 +601,7 @@ class SessionGui:
         self._expired = True
 
     def publish_plots(self, window: np.ndarray) -> None:
-        """Rolling window rows [t, positions, references, errors, ITAE] into the uPlots."""
+        """The run's plot rows [t, positions, references, errors, ITAE] (the whole run, thinned) into the uPlots."""
         model = self.layout_model or "mobile_manipulator"
         axes = AXES[model]
         nv = len(axes)

@@ -55,23 +55,28 @@ class RunRecord:
 
 
 class PlotRing:
-    """The last ``capacity`` rows of the live plots in one preallocated array."""
+    """The live plots' rows of the whole run, at most ``capacity`` of them in one preallocated array: when it
+    is full, every other row is dropped (:meth:`append` says so; the caller then keeps rows half as often), so
+    the plots always show the run from its start at a bounded cost."""
 
     def __init__(self, capacity: int, width: int) -> None:
-        self._rows = np.zeros((capacity, width))
-        self._next = 0
+        self._rows = np.zeros((max(2, capacity), width))
         self.count = 0
 
-    def append(self, row: np.ndarray) -> None:
-        self._rows[self._next] = row
-        self._next = (self._next + 1) % self._rows.shape[0]
-        self.count = min(self.count + 1, self._rows.shape[0])
+    def append(self, row: np.ndarray) -> bool:
+        """Add a row; True when the rows were thinned to every other one first."""
+        thinned = self.count == self._rows.shape[0]
+        if thinned:
+            kept = self._rows[::2].copy()
+            self._rows[: kept.shape[0]] = kept
+            self.count = kept.shape[0]
+        self._rows[self.count] = row
+        self.count += 1
+        return thinned
 
     def window(self) -> np.ndarray:
         """The rows, oldest first (a copy)."""
-        if self.count < self._rows.shape[0]:
-            return self._rows[: self.count].copy()
-        return np.concatenate((self._rows[self._next :], self._rows[: self._next]))
+        return self._rows[: self.count].copy()
 
 
 class RunWriter:
@@ -130,8 +135,11 @@ class LiveView:
             for i in idx[1:]:
                 if t[i] >= t[picks[-1]] + step - 1e-12:
                     picks.append(i)
+            thinned = False
             for i in picks:
-                self.plot.append(np.concatenate(([t[i]], y[i, :nv], chunk["r"][i], err[i], self.itae)))
+                thinned |= self.plot.append(np.concatenate(([t[i]], y[i, :nv], chunk["r"][i], err[i], self.itae)))
+            if thinned:  # the rows kept are half as dense now: keep new ones at that rate too
+                self._plot_step = step = 2.0 * step
             self._plot_next = float(t[picks[-1]]) + step
         if "base_linear" in self.axes:
             xy = y[-1, 2 * nv : 2 * nv + 2]

@@ -172,8 +172,8 @@ def test_a_frame_read_before_a_click_does_not_clear_what_the_click_said(tab: Cli
 def test_live_plots_label_both_axes_and_keep_a_minimum_span(tab: ClientState) -> None:  # noqa: F811
     gui = tab.gui
     plot = gui.axis_plots["shoulder"]
-    assert plot.axes[0]["label"] == "t (s)" and plot.axes[1]["label"] == "shoulder (rad)"
-    assert gui.itae_plot.axes[1]["label"].startswith("ITAE (rad·s²")
+    assert plot.axes[0]["label"] == "t (s)" and plot.axes[1]["label"] == "rad" and plot.title.startswith("shoulder")
+    assert gui.itae_plot.axes[1]["label"] == "rad·s²" and "ITAE" in gui.itae_plot.title  # short: it runs along the plot
     y = plot.scales["y"]["range"]
     assert (y["min"]["soft"], y["max"]["soft"], y["min"]["mode"]) == (-0.01, 0.01, 1)  # at least 0.02 rad shown
     assert gui.error_plot.scales["y"]["range"]["max"]["soft"] == forms.MIN_PLOT_SPAN["error"] / 2

@@ -37,3 +37,20 @@ def test_samples_are_copies() -> None:
     got = record.samples()
     got["t"][:] = -1.0
     assert record.samples()["t"][0] == 0.0
+
+
+def test_the_plots_keep_the_whole_run_at_a_bounded_size() -> None:
+    from app.lab.run_record import LiveView
+
+    view = LiveView(("waist",), plot_rows=500, plot_rate_hz=50.0, trail_points=10)
+    dt = 1e-3
+    for k in range(300):  # a 30 s run in 0.1 s chunks of 1 kHz samples
+        t = (k * 100 + np.arange(101)) * dt
+        y = np.column_stack([np.where(t >= 1.0, 0.5, 0.0), np.zeros_like(t)])
+        view.add({"t": t, "y": y, "r": np.full((t.size, 1), 0.5)})
+    rows = view.plot.window()
+    assert rows.shape[0] <= 500 and rows.shape[1] == 5
+    assert rows[0, 0] == 0.0 and rows[-1, 0] > 29.8  # from the start to the end, not the last 10 s
+    gaps = np.diff(rows[:, 0])
+    assert gaps.min() > 0 and gaps.max() <= 4 * 1.0 / 50.0 + 1e-9  # evenly thinned: 50 Hz halved twice at most
+    assert rows[rows[:, 0] < 1.0, 1].max() == 0.0 and rows[rows[:, 0] >= 1.0, 1].min() == 0.5  # the step at t = 1 s

@@ -130,10 +130,12 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             page.screenshot(path=str(out_dir / "console.png"))
             page.wait_for_function(f"() => Math.max(...({PLOT_POINTS})()) > {max(first)}", timeout=30_000)
             assert page.evaluate(ROBOT_X) > x0 + 0.05
-            # Every chart's time axis spans its data (the error and ITAE plots change layout with the model).
+            # Every chart's time axis spans the whole run, 0 to the check's duration, and holds its data (the error
+            # and ITAE plots change layout with the model).
+            duration = session.scenario.timing.duration
             for n, t0, t1, lo, hi in page.evaluate(X_RANGES):
                 if n > 1:
-                    assert lo == pytest.approx(t0, abs=0.05) and hi == pytest.approx(t1, abs=0.05), (t0, t1, lo, hi)
+                    assert (lo, hi) == (0.0, duration) and t0 == pytest.approx(0.0, abs=0.05) and t1 <= hi, (t0, t1, lo, hi)
             # What the student reads matches the state: the status line and the check's message.
             # (the status line and the message line change in one frame: read both from one copy of the page)
             page.wait_for_function("() => / · t = [0-9.]+ \\/ /.test(document.body.innerText)", timeout=30_000)
