@@ -39,7 +39,7 @@ RUN_ACTIONS = ("Run", "Pause", "Reset")
 FROZEN_MESSAGE = "🔒 Controls are frozen by the instructor: watch the robot; they come back when unfrozen."
 BLANK = "\u00a0"
 """The empty message line (a non-breaking space keeps its height)."""
-PLOT_HEIGHT = 150
+PLOT_HEIGHT = 170
 PLOT_PADDING = (12, 18, 0, 4)
 
 
@@ -54,8 +54,8 @@ def _x_series() -> dict[str, Any]:
     return {"label": "t (s)"}
 
 
-Y_AXIS = {"space": 14, "size": 58}
-"""uPlot's y axis: at least 14 px between ticks (three or more labelled ticks on a short plot), 58 px for the
+Y_AXIS = {"space": 12, "size": 58}
+"""uPlot's y axis: at least 12 px between ticks (three or more labelled ticks on a short plot), 58 px for the
 tick labels (``-1.5708`` uncut)."""
 
 

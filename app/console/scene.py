@@ -58,6 +58,27 @@ def _load_urdf() -> yourdfpy.URDF:
     return yourdfpy.URDF.load(io.StringIO(_urdf_text()), build_scene_graph=False, load_meshes=False)
 
 
+STAND_CLEARANCE = 0.05
+"""Gap (m) between the floor and the arm hanging straight down when the arm is drawn alone."""
+STAND_RGB = (134, 142, 150)
+
+
+@lru_cache(maxsize=1)
+def arm_stand() -> tuple[float, float]:
+    """(lift, mount) in m for drawing the arm alone (the arm-only checks): how far its frame is raised so the
+    arm hanging straight down clears the floor by :data:`STAND_CLEARANCE`, and the height of its mount (the
+    waist joint) in that frame; from the URDF's joint origins and the tool's visual."""
+    urdf = _load_urdf()
+    joints = {j.name: j for j in urdf.robot.joints}
+    mount = float(joints["waist"].origin[2, 3])
+    shoulder = mount + float(joints["shoulder"].origin[2, 3])
+    tool = next(j for j in urdf.robot.joints if j.parent == joints["elbow"].child)
+    tip = max((0.5 * float(max(v.geometry.box.size)) for v in urdf.link_map[tool.child].visuals
+               if v.geometry.box is not None), default=0.0)
+    reach = float(np.linalg.norm(joints["elbow"].origin[:3, 3]) + np.linalg.norm(tool.origin[:3, 3])) + tip
+    return max(0.0, reach - shoulder) + STAND_CLEARANCE, mount
+
+
 def _yaw_wxyz(phi: float) -> tuple[float, float, float, float]:
     return (math.cos(phi / 2.0), 0.0, 0.0, math.sin(phi / 2.0))
 
@@ -95,6 +116,14 @@ class RobotScene:
                        position=(1.0, -1.0, 0.0))
         self.base = scene.add_frame(f"{ROOT}/robot", show_axes=False)
         self.robot = UrdfView(scene, _load_urdf(), f"{ROOT}/robot")
+        lift, mount = arm_stand()
+        self._lift = lift
+        side = 0.15  # the post stands beside the arm's plane of swing (waist at 0), a bracket holds the mount
+        self.stand = [scene.add_box(f"{ROOT}/robot/stand_post", dimensions=(0.04, 0.04, lift + mount),
+                                    color=STAND_RGB, position=(0.0, -side, 0.5 * (mount - lift)), visible=False),
+                      scene.add_box(f"{ROOT}/robot/stand_bracket", dimensions=(0.08, side + 0.04, 0.01),
+                                    color=STAND_RGB, position=(0.0, -0.5 * side, mount - 0.005), visible=False)]
+        """A stand for the arm drawn alone (the base hidden): its hanging arm would go through the chassis."""
         self.show_ghost = show_ghost
         self.ghost_base = scene.add_frame(f"{ROOT}/ghost", show_axes=False, visible=show_ghost)
         self.ghost = UrdfView(scene, _load_urdf(), f"{ROOT}/ghost", color_override=GHOST_RGBA)
@@ -113,8 +142,18 @@ class RobotScene:
     def update(self, snap: dict[str, Any]) -> None:
         """Move everything to the snapshot; unchanged parts send nothing."""
         x, y, phi, arm = pose_from_snapshot(snap)
+        alone = snap.get("model") == "arm"
+        if alone != self._last.get("arm_alone"):
+            self._last["arm_alone"] = alone
+            self._last.pop("pose", None)
+            self._last.pop("ghost", None)
+            for handle in (*self.robot.root_visuals, *self.ghost.root_visuals):
+                handle.visible = not alone
+            for handle in self.stand:
+                handle.visible = alone
+        z = self._lift if alone else 0.0
         if self._changed("pose", (x, y, phi, *arm)):
-            self.base.position = (x, y, 0.0)
+            self.base.position = (x, y, z)
             self.base.wxyz = _yaw_wxyz(phi)
             self.robot.set_angles(arm, DRAW_TOL)
         tracking = self.show_ghost and snap["controller"] != "none"
@@ -123,7 +162,7 @@ class RobotScene:
             self._last["ghost_on"] = tracking
         gx, gy, gphi, garm = pose_from_snapshot(snap, "reference")
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
-            self.ghost_base.position = (gx, gy, 0.0)
+            self.ghost_base.position = (gx, gy, z)
             self.ghost_base.wxyz = _yaw_wxyz(gphi)
             self.ghost.set_angles(garm, DRAW_TOL)
         self._update_trail(snap["trail"])
@@ -160,7 +199,8 @@ class RobotScene:
             return
         if not self._changed("arrows", key):
             return
-        segments = [s for s in (self._arrow(d, pose) for d in active) if s is not None]
+        lift = np.array([0.0, 0.0, self._lift if self._last.get("arm_alone") else 0.0])  # drawn on its stand
+        segments = [s + lift for s in (self._arrow(d, pose) for d in active) if s is not None]
         if not segments:
             return
         self.arrows.points = np.array(segments)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import viser
@@ -74,7 +75,8 @@ class UrdfView:
         roots = [link.name for link in urdf.robot.links if link.name not in child_links]
         if len(roots) != 1:
             raise ValueError(f"the URDF must have one root link, not {roots}")
-        self._add_visuals(scene, urdf.link_map[roots[0]], root, color_override)
+        self.root_visuals = self._add_visuals(scene, urdf.link_map[roots[0]], root, color_override)
+        """The root link's visuals (the base's chassis and wheels), hidden when the base is not drawn."""
         stack = [(roots[0], root)]
         while stack:
             link, path = stack.pop()
@@ -92,7 +94,8 @@ class UrdfView:
 
     @staticmethod
     def _add_visuals(scene: viser.SceneApi, link: yourdfpy.Link, path: str,
-                     override: tuple[float, float, float, float] | None) -> None:
+                     override: tuple[float, float, float, float] | None) -> list[Any]:
+        handles: list[Any] = []
         for k, visual in enumerate(link.visuals):
             wxyz, xyz = _origin(visual.origin)
             color, opacity = _rgb(visual, override)
@@ -100,15 +103,18 @@ class UrdfView:
             geometry = visual.geometry
             if geometry.box is not None:
                 sx, sy, sz = (float(v) for v in geometry.box.size)
-                scene.add_box(name, color=color, dimensions=(sx, sy, sz), opacity=opacity, wxyz=wxyz, position=xyz)
+                handles.append(scene.add_box(name, color=color, dimensions=(sx, sy, sz), opacity=opacity, wxyz=wxyz,
+                                             position=xyz))
             elif geometry.cylinder is not None:
-                scene.add_cylinder(name, radius=float(geometry.cylinder.radius), height=float(geometry.cylinder.length),
-                                   color=color, opacity=opacity, wxyz=wxyz, position=xyz)
+                handles.append(scene.add_cylinder(name, radius=float(geometry.cylinder.radius),
+                                                  height=float(geometry.cylinder.length), color=color, opacity=opacity,
+                                                  wxyz=wxyz, position=xyz))
             elif geometry.sphere is not None:
-                scene.add_icosphere(name, radius=float(geometry.sphere.radius), color=color, opacity=opacity,
-                                    wxyz=wxyz, position=xyz)
+                handles.append(scene.add_icosphere(name, radius=float(geometry.sphere.radius), color=color,
+                                                   opacity=opacity, wxyz=wxyz, position=xyz))
             else:
                 raise ValueError(f"link '{link.name}': only box, cylinder and sphere visuals are drawn")
+        return handles
 
     def set_angles(self, angles: np.ndarray, tol: float = 1e-5) -> None:
         """Joint angles (rad) in the order of :attr:`joint_names`; unchanged joints send nothing."""

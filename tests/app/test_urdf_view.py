@@ -104,3 +104,34 @@ def test_changes_below_the_drawing_tolerance_send_nothing_and_never_accumulate()
         assert abs(drawn_angle("elbow") - q[2]) > 10 * DRAW_TOL  # it did move along
     finally:
         server.stop()
+
+
+def test_the_arm_drawn_alone_hangs_clear_of_the_floor_with_the_base_hidden() -> None:
+    """The arm-only checks (v1-v3) draw the arm on a stand, the chassis hidden: hanging straight down, the
+    arm's lowest point (the tool's visual, placed by the pinocchio model's forward kinematics) is above the
+    floor, where on the base it would be drawn through the chassis and the floor."""
+    from app.console.scene import STAND_CLEARANCE
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = RobotScene(server, target_xy=None)
+        hanging = [0.0, -math.pi / 2, 0.0]
+        snap = {"model": "arm", "axes": ["waist", "shoulder", "elbow"], "position": hanging, "reference": hanging,
+                "base_xy": [0.0, 0.0], "controller": "none", "trail": [], "active_disturbances": []}
+        scene.update(snap)
+        assert all(not h.visible for h in scene.robot.root_visuals) and all(h.visible for h in scene.stand)
+        lift = float(scene.base.position[2])
+        places = load_model("mobile_manipulator").body_placements(np.array([0.0, 0.0, 0.0, *hanging]))
+        p, R = places["elbow_link"]
+        tip = p + R @ np.array([0.327 + 0.02, 0.0, 0.0])  # the tool's box: 0.327 m along the forearm, 4 cm long
+        assert tip[2] < 0.0  # on the base it would be under the floor
+        assert STAND_CLEARANCE <= lift + tip[2] <= STAND_CLEARANCE + 0.01  # clear, on a stand not needlessly tall
+        scene.update({**snap, "model": "mobile_manipulator", "axes": ["base_linear", "base_angular", *ARM],
+                      "position": [0.0, 0.0, *hanging], "reference": [0.0, 0.0, *hanging]})
+        assert all(h.visible for h in scene.robot.root_visuals) and not any(h.visible for h in scene.stand)
+        assert float(scene.base.position[2]) == 0.0
+    finally:
+        server.stop()
+
+
+ARM = ["waist", "shoulder", "elbow"]
