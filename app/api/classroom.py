@@ -7,17 +7,19 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Request
+from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.dependencies import ERRORS, InstructorDep, session_manager
 from app.api.errors import FiniteJSONRoute
 from app.api.labs import lab_book
-from app.lab.labs import set_class_state
+from app.lab.labs import LabError, set_class_state
 from app.lab.protocol import SessionError
+from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 PAGE = Path(__file__).resolve().parents[2] / "frontend_assets" / "class.html"
@@ -38,21 +40,23 @@ def _latest(result: dict[str, Any] | None) -> dict[str, Any] | None:
     if result is None:
         return None
     test = result.get("test")
+    closed = has_reference(result["controller"])
     return {"name": result["name"], "status": result["status"], "controller": result["controller"],
             "passed": None if not test else bool(test["passed"]), "run_id": result.get("run_id"),
-            "itae": {a: m.get("itae") for a, m in result.get("metrics", {}).items()}}
+            "itae": {a: m.get("itae") if closed else None for a, m in result.get("metrics", {}).items()}}
 
 
 @router.get("/class", tags=["class"])
 def class_overview(request: Request, caller: InstructorDep) -> dict[str, Any]:
     """Every live session: state, run time, check loaded, lab step reached, latest result."""
     book = lab_book(request)
+    names = book.names()
     rows = []
     for s in session_manager(request).list():
         snap = s.snapshot()
         steps = book.finished_steps(s.id)
         reached = None if not steps else {"lab": steps[-1]["lab"], "step": steps[-1]["step"], "finished": len(steps)}
-        rows.append({"id": s.id, "owner": s.owner, "status": snap["status"], "t": snap["t"],
+        rows.append({"id": s.id, "student": names.get(s.id, ""), "owner": s.owner, "status": snap["status"], "t": snap["t"],
                      "duration": snap["duration"], "model": snap["model"], "controller": snap["controller"],
                      "test": snap["test"], "lab": reached, "runs": len(s.results),
                      "latest": _latest(s.results[-1] if s.results else None)})
@@ -94,26 +98,60 @@ def freeze(request: Request, body: Freeze, caller: InstructorDep) -> dict[str, A
 
 
 UNITS = {"itae": "rad·s² (m·s² base linear)", "settling_time": "s"}
+EXPORT_RUNS = 5000
+"""Most stored runs one export reads (the newest)."""
+CSV_HEADER = ["session", "student", "owner", "run", "name", "status", "controller", "lab", "step", "check_passed",
+              "run_id", "axis", f"itae [{UNITS['itae']}]", f"settling_time [{UNITS['settling_time']}]", "note"]
+
+
+def _event(events: list[dict[str, Any]], kind: str) -> dict[str, Any]:
+    return next((e for e in reversed(events) if e.get("kind") == kind), {})
 
 
 @router.get("/class/results.csv", response_class=PlainTextResponse, tags=["class"],
-            responses={200: {"content": {"text/csv": {}}, "description": "One row per session, run and axis"}})
+            responses={200: {"content": {"text/csv": {}}, "description": "One row per stored run and axis"}})
 def class_results(request: Request, caller: InstructorDep) -> PlainTextResponse:
-    """Every live session's runs, one row per run and axis, units in the header."""
+    """Every stored run of the class (closed sessions too; the newest 5000), one row per run and axis: the
+    student's display name, the lab and step the run was of, the check's verdict, and ITAE and settling time
+    (empty for an open-loop run, which has no reference: the ``note`` says so), units in the header."""
+    store = session_manager(request).store
+    if store is None:
+        raise HTTPException(503, "store: this server keeps no runs")
+    names = lab_book(request).names()
+    owners = {s.id: s.owner for s in session_manager(request).list()}
     buf = io.StringIO()
     out = csv.writer(buf, lineterminator="\n")
-    out.writerow(["session", "owner", "run", "name", "status", "controller", "check_passed", "run_id", "axis",
-                  f"itae [{UNITS['itae']}]", f"settling_time [{UNITS['settling_time']}]"])
-    for s in session_manager(request).list():
-        for i, r in enumerate(list(s.results), 1):
-            test = r.get("test")
-            passed = "" if not test else ("pass" if test["passed"] else "fail")
-            for axis, m in r.get("metrics", {}).items():
-                settle = m.get("settling_time")
-                out.writerow([s.id, s.owner, i, r["name"], r["status"], r["controller"], passed, r.get("run_id") or "",
-                              axis, repr(float(m["itae"])), "" if settle is None else repr(float(settle))])
+    out.writerow(CSV_HEADER)
+    counts: dict[str, int] = {}
+    for run, events in store.with_events(EXPORT_RUNS):
+        sid = run.session_id or ""
+        counts[sid] = counts.get(sid, 0) + 1
+        check, step = _event(events, "check"), _event(events, "lab_step")
+        passed = "" if "passed" not in check else ("pass" if check["passed"] else "fail")
+        closed = has_reference(run.controller)
+        for axis, m in run.metrics.get("axes", {}).items():
+            settle = m.get("settling_time") if closed else None
+            out.writerow([sid, names.get(sid, ""), owners.get(sid, ""), counts[sid], run.name, run.status,
+                          run.controller, step.get("lab", ""), step.get("step", ""), passed, run.id, axis,
+                          repr(float(m["itae"])) if closed else "", "" if settle is None else repr(float(settle)),
+                          "" if closed else OPEN_LOOP_NOTE])
     return PlainTextResponse(buf.getvalue(), media_type="text/csv",
                              headers={"Content-Disposition": 'attachment; filename="class-results.csv"'})
+
+
+class StudentName(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(max_length=200, description="the student's display name (1 to 60 printable characters)")
+
+
+@router.put("/class/names/{session_id}", tags=["class"])
+def rename(request: Request, session_id: Annotated[str, PathParam(max_length=64)], body: StudentName,
+           caller: InstructorDep) -> dict[str, str]:
+    """Set or correct a student's display name (instructor; a closed session's too)."""
+    try:
+        return {"session": session_id, "name": lab_book(request).set_name(session_id, body.name)}
+    except LabError as exc:
+        raise HTTPException(422, str(exc)) from None
 
 
 @router.get("/class/view", response_class=HTMLResponse, include_in_schema=False)

@@ -86,3 +86,14 @@ def check_step(request: Request, name: LabName, index: StepIndex, session: Chang
 def finished_steps(request: Request, session: SessionDep) -> list[dict[str, Any]]:
     """The lab steps this session finished, oldest first."""
     return lab_book(request).finished_steps(session.id)
+
+
+@router.put("/sessions/{session_id}/name", tags=["labs"])
+def set_name(request: Request, session: SessionDep,
+             body: Annotated[dict[str, Any], Body(examples=[{"name": "Ada L."}])]) -> dict[str, str]:
+    """The student's display name for this session (the instructor's class view and export show it; allowed
+    while the class is frozen: it changes no control). 1 to 60 printable characters."""
+    try:
+        return {"session": session.id, "name": lab_book(request).set_name(session.id, body.get("name"))}
+    except LabError as exc:
+        raise HTTPException(422, str(exc)) from None

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.lab.labs import check_lines
+from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
 from app.lab.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
 from sim.axes import AXES, AXIS_UNITS, BODIES
@@ -338,8 +339,6 @@ def status_markdown(snap: dict[str, Any]) -> str:
     return line
 
 
-OPEN_LOOP_NOTE = "open loop: no reference"
-"""What the error, ITAE and settling rows say for a run without a controller."""
 
 
 def _fmt(x: Any) -> str:
@@ -364,7 +363,7 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
     ]
     if any(r.get("test") for _, r in shown):
         rows.append(("measured", [_measured_cell(r) for _, r in shown]))
-    if all(r["controller"] == "none" for _, r in shown):
+    if not any(has_reference(r["controller"]) for _, r in shown):
         axes = []  # open loop only: no reference, so no error, ITAE or settling to show, one row says so
         rows.append(("ITAE, t<sub>s</sub>", [f"<i>{OPEN_LOOP_NOTE}</i>" for _ in shown]))
     for a in axes:
@@ -385,7 +384,7 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
 def _metric_cell(result: dict[str, Any], axis: str, show: Any) -> str:
     if axis not in result["metrics"]:
         return "—"
-    if result["controller"] == "none":
+    if not has_reference(result["controller"]):
         return "∅"
     return str(show(result["metrics"][axis]))
 

@@ -106,6 +106,9 @@ class SessionGui:
         gui.set_panel_label("mmlab · mobile manipulator lab")
         gui.main_panel.set_width(380)
         self._build_status(gui)
+        self.labs = labs
+        if labs is not None:
+            self._build_name(gui)
         with gui.add_folder("Start here", expand_by_default=False):
             self.help_md = gui.add_markdown(START_HERE)
         self.lab_panel = LabPanel(self, gui, labs) if labs is not None else None
@@ -128,6 +131,26 @@ class SessionGui:
         self.freeze_md = gui.add_markdown(f"**{FROZEN_MESSAGE}**", visible=False)  # for as long as the freeze lasts
         self.warning_md = gui.add_markdown("", visible=False)
         self.message_md = gui.add_markdown(BLANK)  # always there: the panel does not jump when a message appears
+
+    def _build_name(self, gui: Any) -> None:
+        """The student's display name, asked as the tab opens (the instructor's class view and export show it)."""
+        self.name_prompt = gui.add_markdown("👤 **Type your name** below so your instructor can tell who is who.")
+        self.name_box = gui.add_text("Your name", "", hint="shown to your instructor (class view, results); "
+                                     "1 to 60 characters")
+        self.name_box.on_update(self._on_name)
+
+    def _on_name(self, _event: Any) -> None:
+        """Save the name (allowed while frozen: it changes no control); a bad one is refused naming the field."""
+        if getattr(self._quiet, "on", False) or self.labs is None:
+            return
+        with self.lock:
+            try:
+                name = self.labs.set_name(self.session.id, self.name_box.value)
+            except ValueError as exc:
+                self.say(f"Refused: {exc}", error=True)
+                return
+            self.name_prompt.visible = False
+            self.say(f"Name saved: {name}.")
 
     def _build_run(self, gui: Any) -> None:
         with gui.add_folder("Run"):

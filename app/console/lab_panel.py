@@ -21,6 +21,8 @@ class LabSource(Protocol):
 
     def record_step(self, session_id: str, lab: str, step: int, run_id: str | None, detail: str) -> None: ...
 
+    def set_name(self, session_id: str, name: str) -> str: ...
+
 
 class LabPanel:
     """One tab's lab: which lab, which step (from 1), which steps passed."""

@@ -51,6 +51,8 @@ def encode_error(exc: BaseException) -> tuple[str, str]:
         return "ValueError", describe_validation_error(exc)
     if isinstance(exc, KeyError) and exc.args:
         return "KeyError", str(exc.args[0])
+    if isinstance(exc, ValueError) and type(exc).__name__ not in PASSED_ERRORS:  # a LabError: its message names the field
+        return "ValueError", str(exc)
     return type(exc).__name__, str(exc)
 
 

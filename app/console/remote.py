@@ -28,7 +28,7 @@ MANAGER = "manager"
 STORE = "store"
 FRAMES = "frames"
 LABS = "labs"
-LAB_CALLS = frozenset({"labs", "record_step", "class_state"})
+LAB_CALLS = frozenset({"labs", "record_step", "class_state", "set_name"})
 """What the console may ask of the lab book (:class:`~app.lab.labs.LabBook`)."""
 
 
@@ -170,6 +170,9 @@ class RemoteLabs:
 
     def class_state(self) -> dict[str, Any]:
         return self._link.call(LABS, "class_state")
+
+    def set_name(self, session_id: str, name: str) -> str:
+        return self._link.call(LABS, "set_name", session_id, name)
 
 
 class RemoteManager:

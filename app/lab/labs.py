@@ -270,6 +270,7 @@ class LabBook:
     CREATE TABLE IF NOT EXISTS lab_steps (session_id TEXT NOT NULL, lab TEXT NOT NULL, step INTEGER NOT NULL,
         run_id TEXT, created REAL NOT NULL, detail TEXT NOT NULL);
     CREATE TABLE IF NOT EXISTS class_state (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    CREATE TABLE IF NOT EXISTS students (session_id TEXT PRIMARY KEY, name TEXT NOT NULL, updated REAL NOT NULL);
     """
 
     def __init__(self, path: Path | str | None, folder: Path = LAB_DIR) -> None:
@@ -279,6 +280,7 @@ class LabBook:
         self._edited: dict[str, Lab] = {}
         self._steps: list[dict[str, Any]] = []
         self._class: dict[str, Any] = {"frozen": False, "lab": None, "lab_push": 0}
+        self._names: dict[str, str] = {}
         if self.path is not None:
             with self._db() as db:
                 db.executescript(self.SCHEMA)
@@ -342,6 +344,24 @@ class LabBook:
             db.execute("INSERT INTO lab_steps VALUES (?, ?, ?, ?, ?, ?)",
                        (session_id, lab, int(step), run_id, row["created"], json.dumps({"detail": detail})))
 
+    def set_name(self, session_id: str, name: str) -> str:
+        """A student's display name for a session (kept after the session closes); the cleaned name, or
+        :class:`LabError` naming the field."""
+        clean = student_name(name)
+        if self.path is None:
+            self._names[session_id] = clean
+        else:
+            with self._lock, self._db() as db:
+                db.execute("INSERT OR REPLACE INTO students VALUES (?, ?, ?)", (session_id, clean, time.time()))
+        return clean
+
+    def names(self) -> dict[str, str]:
+        """Every session's display name that was given, by session id."""
+        if self.path is None:
+            return dict(self._names)
+        with self._db() as db:
+            return dict(db.execute("SELECT session_id, name FROM students").fetchall())
+
     def class_state(self) -> dict[str, Any]:
         """See :func:`class_state`."""
         return class_state(self)
@@ -364,6 +384,21 @@ class LabBook:
             rows = db.execute(sql + " ORDER BY created", args).fetchall()
         return [{"session_id": r[0], "lab": r[1], "step": r[2], "run_id": r[3], "created": r[4],
                  "detail": json.loads(r[5])["detail"]} for r in rows]
+
+
+MAX_NAME = 60
+
+
+def student_name(name: Any) -> str:
+    """A display name, spaces tidied: 1 to 60 printable characters, or :class:`LabError` naming the field."""
+    if not isinstance(name, str):
+        raise LabError("name: a display name is text")
+    clean = " ".join(name.split())
+    if not clean:
+        raise LabError("name: type a name (1 to 60 characters)")
+    if len(clean) > MAX_NAME or not clean.isprintable():
+        raise LabError(f"name: at most {MAX_NAME} printable characters")
+    return clean
 
 
 def apply_setup(session: Any, setup: StepSetup, step: tuple[str, int] | None = None) -> None:

@@ -54,6 +54,15 @@ class RunRecord:
         return {k: np.concatenate([b[k] for b in self._blocks])[: self.n] for k in keys}
 
 
+OPEN_LOOP_NOTE = "open loop: no reference"
+"""What a run without a controller shows instead of an error, ITAE or settling time (console and class export)."""
+
+
+def has_reference(controller: str) -> bool:
+    """Whether a run under ``controller`` tracks a reference (open loop, ``none``, does not: no ITAE)."""
+    return controller != "none"
+
+
 class PlotRing:
     """The live plots' rows of the whole run, at most ``capacity`` of them in one preallocated array: when it
     is full, every other row is dropped (:meth:`append` says so; the caller then keeps rows half as often), so

@@ -256,6 +256,17 @@ class RunStore:
             raise self._error(exc, "could not read the run store") from exc
         return [RunSummary(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6])) for r in rows]
 
+    def with_events(self, limit: int = 5000) -> list[tuple[RunSummary, list[dict[str, Any]]]]:
+        """The newest ``limit`` runs of every session, oldest first, each with its events (one query)."""
+        sql = ("SELECT id, created, session_id, name, status, controller, metrics, events FROM runs "
+               "ORDER BY created DESC LIMIT ?")
+        try:
+            rows = self._connect().execute(sql, (limit,)).fetchall()
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not read the run store") from exc
+        return [(RunSummary(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6])), list(json.loads(r[7])))
+                for r in reversed(rows)]
+
     def get(self, run_id: str) -> RunSummary | None:
         """One run's summary, or None."""
         try:

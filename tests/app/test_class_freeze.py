@@ -31,7 +31,8 @@ CHANGES: list[tuple[str, str, dict[str, Any] | None]] = [
     ("POST", "/sessions/{sid}/hardware", None),
     ("DELETE", "/sessions/{sid}/hardware", None),
 ]
-ALLOWED_WHILE_FROZEN = {("DELETE", "/sessions/{session_id}"), ("POST", "/sessions/{session_id}/hardware/estop")}
+ALLOWED_WHILE_FROZEN = {("DELETE", "/sessions/{session_id}"), ("POST", "/sessions/{session_id}/hardware/estop"),
+                        ("PUT", "/sessions/{session_id}/name")}  # a display name changes no control
 """Leaving one's session and the emergency stop stay open to everyone."""
 
 

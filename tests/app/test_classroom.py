@@ -41,3 +41,36 @@ def test_class_overview_push_freeze_and_export(tmp_path: Path) -> None:
         assert {r["session"] for r in rows} == {sid} and {r["check_passed"] for r in rows} == {"pass"}
         assert client.get("/class/results.csv").status_code == 401
         assert "Class view" in client.get("/class/view").text
+
+
+def test_the_export_reads_the_store_with_names_lab_steps_and_the_open_loop_rule(tmp_path: Path) -> None:
+    with lab(tmp_path, console=False) as client:
+        sid, h = new_session(client)
+        other, h2 = new_session(client)
+        assert client.put(f"/sessions/{sid}/name", json={"name": "  Ada   L "}, headers=h).json()["name"] == "Ada L"
+        for bad in ("", "   ", "x" * 61, "bell\x07"):
+            r = client.put(f"/sessions/{sid}/name", json={"name": bad}, headers=h)
+            assert r.status_code == 422 and r.json()["detail"].startswith("name:"), (bad, r.text)
+        assert client.put(f"/sessions/{sid}/name", json={"name": "Eve"}, headers=h2).status_code in (401, 403)
+        view = client.get("/class", headers=INSTRUCTOR).json()
+        assert {s["id"]: s["student"] for s in view["sessions"]} == {sid: "Ada L", other: ""}
+
+        client.post(f"/sessions/{sid}/labs/Lab 2/steps/1/setup", headers=h)  # by the title's lead
+        client.post(f"/sessions/{sid}/advance", json={"seconds": 21.0}, headers=h)
+        assert client.post(f"/sessions/{sid}/labs/tune-pd-by-itae/steps/1/check", headers=h).json()["passed"]
+        client.post(f"/sessions/{sid}/tests/v1_arm_vertical", headers=h)
+        client.post(f"/sessions/{sid}/advance", json={"seconds": 31.0}, headers=h)
+        assert client.delete(f"/sessions/{sid}", headers=h).status_code in (200, 204)  # the tab closed
+        assert client.put(f"/class/names/{sid}", json={"name": "Ada Lovelace"}, headers=INSTRUCTOR).status_code == 200
+        assert client.put(f"/class/names/{sid}", json={"name": "Ada"}, headers=h2).status_code in (401, 403)
+
+        rows = list(csv.DictReader(io.StringIO(client.get("/class/results.csv", headers=INSTRUCTOR).text)))
+        mine = [r for r in rows if r["session"] == sid]
+        assert mine and {r["student"] for r in mine} == {"Ada Lovelace"}  # a closed session's runs, named
+        pd = [r for r in mine if r["controller"] == "pd"]
+        assert {(r["lab"], r["step"]) for r in pd} == {("tune-pd-by-itae", "1")} and len(pd) == 5  # one row per axis
+        shoulder = next(r for r in pd if r["axis"] == "shoulder")
+        assert 9.0 < float(shoulder["itae [rad·s² (m·s² base linear)]"]) < 10.0  # the step's "about 9.6"
+        v1 = [r for r in mine if r["controller"] == "none"]
+        assert v1 and {r["check_passed"] for r in v1} == {"pass"} and {r["lab"] for r in v1} == {"tune-pd-by-itae"}
+        assert all(r["itae [rad·s² (m·s² base linear)]"] == "" and r["note"] == "open loop: no reference" for r in v1)

@@ -273,3 +273,17 @@ def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, sessi
     assert gui.lab_panel.lab.name == "pd-vs-ctp"
     gui.gain_numbers["shoulder"]["kp"].value = 999.0
     assert session.scenario.controller.gains["shoulder"].kp == 999.0
+
+
+def test_the_student_names_themself_and_a_bad_name_is_refused(
+        lab: Any, tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from app.lab.labs import LabBook
+
+    book = LabBook(lab[1].store.path)
+    gui = tab.gui
+    assert gui.name_prompt.visible and "Type your name" in gui.name_prompt.content
+    gui.name_box.value = "   "
+    assert "Refused: name:" in gui.message_md.content and session.id not in book.names()
+    gui.name_box.value = "  Grace   H "
+    assert book.names()[session.id] == "Grace H" and not gui.name_prompt.visible
+    assert "Name saved: Grace H" in gui.message_md.content

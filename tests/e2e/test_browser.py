@@ -35,6 +35,8 @@ PLOT_POINTS = """() => {
   if (!plots) return null;
   return Object.values(plots).map((p) => (p.chart.data && p.chart.data[0] ? p.chart.data[0].length : 0));
 }"""
+PLOT_T_END = """() => Object.values(window.__viserTestpoints?.uplots || {}).map((p) => {
+  const x = p.chart.data[0] || []; return x.length ? x[x.length - 1] : 0; })"""
 X_RANGES = """() => Object.values(window.__viserTestpoints?.uplots || {}).map((p) => {
   const x = p.chart.data[0] || [];
   return [x.length, x[0], x[x.length - 1], p.chart.scales.x.min, p.chart.scales.x.max];
@@ -125,10 +127,11 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             _poll(lambda: session.snapshot()["test"] == "v4_base_forward", 30.0, "the test to load")
             assert session.snapshot()["status"] in ("running", "finished")
             page.wait_for_function(f"() => ({PLOT_POINTS})()?.some((n) => n > 1)", timeout=30_000)
-            first = page.evaluate(PLOT_POINTS)
             page.wait_for_function(f"() => ({ROBOT_X})() > {x0} + 0.05", timeout=30_000)
             page.screenshot(path=str(out_dir / "console.png"))
-            page.wait_for_function(f"() => Math.max(...({PLOT_POINTS})()) > {max(first)}", timeout=30_000)
+            # the plots go on filling (their last time grows; the count of points may drop as the rows thin)
+            page.wait_for_function(f"() => Math.max(...({PLOT_T_END})()) > {max(page.evaluate(PLOT_T_END))}",
+                                   timeout=30_000)
             assert page.evaluate(ROBOT_X) > x0 + 0.05
             # Every chart's time axis spans the whole run, 0 to the check's duration, and holds its data (the error
             # and ITAE plots change layout with the model).
@@ -187,8 +190,10 @@ def test_class_view_in_chromium(class_server: tuple[str, Any]) -> None:
 
     base, app = class_server
     sessions = [httpx.post(f"{base}/sessions", json={}, timeout=30.0).json() for _ in range(8)]
-    for s in sessions:
+    for k, s in enumerate(sessions):
         httpx.post(f"{base}/sessions/{s['id']}/run", headers={"X-Session-Secret": s["secret"]}, timeout=30.0)
+        httpx.put(f"{base}/sessions/{s['id']}/name", json={"name": f"Student {k}"},
+                  headers={"X-Session-Secret": s["secret"]}, timeout=30.0)
     with _playwright()() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         try:
@@ -207,12 +212,13 @@ def test_class_view_in_chromium(class_server: tuple[str, Any]) -> None:
             rate = (int(page.evaluate("document.body.dataset.updates")) - first) / (time.monotonic() - t0)
             print(f"class view: 8 sessions, {rate:.1f} updates/s")
             assert rate >= 2.0
-            times = page.locator("#rows tr td:nth-child(4)").all_inner_texts()
+            assert sorted(page.locator("#rows tr td:nth-child(2)").all_inner_texts()) == [f"Student {k}" for k in range(8)]
+            times = page.locator("#rows tr td:nth-child(5)").all_inner_texts()
             assert len(times) == 8 and any(float(x.split(" / ")[0]) > 0.0 for x in times)  # running sessions advance
 
             page.select_option("#test", "v4_base_forward")
             page.click("#push-test")
-            _poll(lambda: page.locator("#rows tr td:nth-child(6)").all_inner_texts() == ["v4_base_forward"] * 8, 60.0,
+            _poll(lambda: page.locator("#rows tr td:nth-child(7)").all_inner_texts() == ["v4_base_forward"] * 8, 60.0,
                   "the check loaded in every session")
             assert {s.test_name for s in app.state.manager.list()} == {"v4_base_forward"}
             page.click("#freeze")
@@ -224,6 +230,6 @@ def test_class_view_in_chromium(class_server: tuple[str, Any]) -> None:
             with page.expect_download(timeout=60_000) as download:
                 page.click("#export")
             text = Path(download.value.path()).read_text()
-            assert text.startswith("session,owner,run,name,status,controller,check_passed,run_id,axis,itae [")
+            assert text.startswith("session,student,owner,run,name,status,controller,lab,step,check_passed,run_id,axis,")
         finally:
             browser.close()
