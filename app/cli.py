@@ -277,7 +277,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
     settings.open_store().close()  # a locked, full or unwritable data folder: one line, not a start-up traceback
     _compile_simulator()
-    print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
+    base = f"http://{settings.host}:{settings.port}"
+    print(f"mmlab: REST API on {base} (docs at /docs); data in {settings.data_dir}")
+    print(f"mmlab: instructor's class view on {base}/class/view (it asks for the instructor token)")
     app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
                 log_level=args.log_level, timeout_graceful_shutdown=settings.shutdown_timeout)

@@ -31,4 +31,16 @@ def test_landing_page_examples_use_the_servers_own_address(tmp_path: Path) -> No
     with _client(tmp_path, "http://127.0.0.1:8765") as client:
         text = client.get("/").text
         assert "localhost:8000" not in text and "curl -s -X POST http://127.0.0.1:8765/scenarios/run" in text
+        assert 'href="/class/view"' in text and "Class view" in client.get("/class/view").text
     assert "pre-wrap" in (Path(__file__).resolve().parents[2] / "frontend_assets" / "style.css").read_text()
+
+
+def test_serve_prints_where_the_class_view_is(tmp_path: Path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    import uvicorn
+
+    import app.cli as cli
+
+    monkeypatch.setattr(cli, "_compile_simulator", lambda: None)
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **k: None)  # start-up output only: no server
+    assert cli.main(["serve", "--data", str(tmp_path), "--port", "8765"]) == 0
+    assert "http://127.0.0.1:8765/class/view" in capsys.readouterr().out

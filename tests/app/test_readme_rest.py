@@ -10,7 +10,7 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from tests.app.test_api import lab
+from tests.app.test_api import INSTRUCTOR, lab
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -43,11 +43,32 @@ def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
         for words in examples:
             method, url = words[words.index("-X") + 1], words[words.index("-X") + 2]
             path = url.replace("$API", "").replace("$SID", sid)
-            headers = {"X-Session-Secret": secret} if "$S" in words else {}
+            headers = {"X-Session-Secret": secret} if "$S" in words else INSTRUCTOR if "$T" in words else {}
             text = words[words.index("-d") + 1] if "-d" in words else None
             if text is not None and "$RUN" in text:  # the session's latest run (the line before sets RUN)
                 text = text.replace("$RUN", _latest_run(client, sid))
             body = json.loads(text.replace("$SID", sid)) if text is not None else None
             answer = client.request(method, path, headers=headers, json=body)
             assert answer.status_code < 300, f"{method} {path}: {answer.status_code} {answer.text[:300]}"
+            if path.endswith("/check"):  # the lab step's own run, loaded and run by the lines before
+                assert answer.json()["passed"] is True, answer.text
             assert not re.search(r"\$[A-Z]", path)
+
+
+def test_the_readme_has_the_instructors_lines() -> None:
+    lines = [" ".join(w) for w in _examples() if "$T" in w]
+    for route in ("/class ", "/class/push", "/class/freeze", "/class/names/", "/class/results.csv"):
+        assert any(route in line + " " for line in lines), route
+
+
+def test_the_readme_command_list_is_the_parsers() -> None:
+    import argparse
+
+    from app.cli import build_parser
+
+    text = README.read_text()
+    section = text[text.index("## Command line"):]
+    block = section[section.index("```") + 3: section.index("```", section.index("```") + 3)]
+    listed = {line.split()[1] for line in block.splitlines() if line.startswith("mmlab ")}
+    action = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert listed == set(action.choices), (sorted(set(action.choices) - listed), sorted(listed - set(action.choices)))
