@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from app.lab.downloads import csv_header, csv_with_units  # noqa: F401 (the console's names for them)
 from app.lab.labs import check_lines
 from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
 from app.lab.session import SPEEDS, default_scenario
@@ -419,34 +420,6 @@ def _gains_cell(result: dict[str, Any], axis: str) -> str:
 
 def unit(axis: str) -> str:
     return AXIS_UNITS[axis]
-
-
-def csv_header(names: list[str], axes: tuple[str, ...]) -> list[str]:
-    """CSV column names with their SI units in brackets (``pos_waist [rad]``, ``u_tau1 [N·m]``)."""
-    def unit_of(name: str) -> str:
-        if name == "t":
-            return "s"
-        if name in ("x", "y"):
-            return "m"
-        label, _, col = name.partition("_")
-        if label == "u":
-            return "N·m"
-        base = AXIS_UNITS.get(col, "")
-        if label in ("pos", "ref", "meas"):
-            return base
-        if label in ("vel", "refvel"):
-            return f"{base}/s"
-        if label == "force":
-            return "N" if col == "base_linear" else "N·m"
-        return ""
-
-    return [f"{n} [{unit_of(n)}]" if unit_of(n) else n for n in names]
-
-
-def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
-    """The trace's CSV with :func:`csv_header` as its first line."""
-    head, sep, rest = text.partition("\n")
-    return ",".join(csv_header(head.split(","), axes)) + sep + rest
 
 
 MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.02, "itae": 0.02}

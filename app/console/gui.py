@@ -93,6 +93,10 @@ class SessionGui:
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
+        self._says = 0
+        """Messages said so far (an action that said nothing leaves the count as it was)."""
+        self._error_shown = False
+        """Whether the message line shows a refusal."""
         self._verdict = ("", "")
         """(check, its verdict and measured numbers) of the latest run, shown while that check is loaded."""
         self._said_in: str | None = None
@@ -330,6 +334,7 @@ class SessionGui:
         return handle
 
     def _run_safely(self, action: Callable[[], None], revert: bool) -> None:
+        said = self._says
         try:
             action()
         except InputError as exc:
@@ -343,6 +348,8 @@ class SessionGui:
             self.say(f"Could not do that ({type(exc).__name__}: {exc})", error=True)
         else:
             self.seen_version = self.session.version
+            if self._error_shown and self._says == said:  # a valid value after a refusal: the refusal is stale
+                self.say("")
             if self._said_in == "":  # what the action said belongs to the state it made
                 self._said_after = self.seen_version
             return
@@ -352,6 +359,8 @@ class SessionGui:
     def say(self, text: str, error: bool = False) -> None:
         """Show a message line (errors also as a notification); it is cleared when the session's state changes."""
         self.message_md.content = ("❗ " if error else "") + text if text else BLANK
+        self._says += 1
+        self._error_shown = error
         self._said_in = "" if text else None  # the state it belongs to: the next published one
         self._said_after = self.seen_version  # ... of this version or later (a frame read before is stale)
         if error:
@@ -362,6 +371,9 @@ class SessionGui:
         if action not in RUN_ACTIONS:
             raise InputError(f"unknown action '{action}'")
         if action == "Run":
+            status = self.session.snapshot()["status"]
+            if status in ("finished", "diverged"):
+                raise InputError(f"the run has {status}: press Reset to start it again from rest, then Run")
             self.session.run()
             self.say(self.warning_md.content if self.warning_md.visible else "Running.")
         elif action == "Pause":
@@ -461,6 +473,10 @@ class SessionGui:
         self.update_warning()
 
     def _on_disturbance(self) -> None:
+        status = self.session.snapshot()["status"]
+        if status in ("finished", "diverged"):
+            raise InputError(f"Apply now: the run has {status}, so a pulse would act on nothing; press Reset, "
+                             "then Run, then Apply now")
         spec = forms.disturbance_spec(self.session.scenario.model, self.dist_target.value, self.dist_magnitude.value,
                                       self.dist_direction.value, self.dist_duration.value)
         placed = self.session.apply_disturbance(spec)

@@ -19,6 +19,7 @@ from app.console.forms import InputError
 from app.console.torque_panel import ACTUATOR_LABEL
 from robot.params import load_params
 from sim.axes import ACTUATORS
+from sim.build import robot_torque_limits
 from sim.scenario import ControllerSpec, describe_validation_error
 
 if TYPE_CHECKING:
@@ -94,6 +95,25 @@ class ModelLimitsFolder:
                            for a in ACTUATORS["mobile_manipulator"]}
             self.apply = gui.add_button("Apply model and limits")
         self.apply.on_click(owner._handler(self._on_apply))
+        self.robot_limits.on_update(owner._handler(self._on_robot_limits, guarded=False))
+
+    def _robot_limits(self) -> dict[str, float]:
+        """The robot's own peak torque per actuator of the current model (N·m, params file)."""
+        sc = self.owner.session.scenario
+        return robot_torque_limits(sc.model, load_params(sc.params))
+
+    def _on_robot_limits(self) -> None:
+        """Ticked: the empty limit fields show the robot's own limits; unticked: those go back to 0 (none)."""
+        robot = self._robot_limits()
+        with self.owner.quietly():
+            for name, number in self.limits.items():
+                own = robot.get(name)
+                if own is None:
+                    continue
+                if self.robot_limits.value and float(number.value) == 0.0:
+                    number.value = own
+                elif not self.robot_limits.value and float(number.value) == own:
+                    number.value = 0.0
 
     def refresh(self) -> None:
         """Show the session's values (the caller keeps callbacks quiet)."""
@@ -103,9 +123,10 @@ class ModelLimitsFolder:
         self.params.value = format_model_params(spec.model_params)
         self.robot_limits.value = bool(spec.robot_torque_limits)
         used = set(ACTUATORS[sc.model])
+        robot = robot_torque_limits(sc.model, load_params(sc.params)) if spec.robot_torque_limits else {}
         for name, number in self.limits.items():
             number.visible = name in used
-            number.value = float(spec.torque_limits.get(name, 0.0))
+            number.value = float(spec.torque_limits.get(name, robot.get(name, 0.0)))  # what saturates it
 
     def _on_apply(self) -> None:
         session = self.owner.session
@@ -114,15 +135,19 @@ class ModelLimitsFolder:
         sc = session.scenario
         used = ACTUATORS[sc.model]
         limits = {a: float(self.limits[a].value) for a in used}
+        robot = self._robot_limits() if self.robot_limits.value else {}
+        limits = {a: v for a, v in limits.items() if v != robot.get(a)}  # the robot's own: not an override
         spec = controller_with(sc.controller, float(self.scale.value), parse_model_params(str(self.params.value)),
                                limits, bool(self.robot_limits.value))
         session.load(sc.model_copy(update={"controller": spec}))
         self.owner.refresh()
-        saturated = ", ".join(f"{ACTUATOR_LABEL[a]} {v:g}" for a, v in spec.torque_limits.items()) or "none"
+        own = robot_torque_limits(sc.model, load_params(sc.params)) if spec.robot_torque_limits else {}
+        effective = {a: spec.torque_limits.get(a, own.get(a)) for a in used}
+        saturated = ", ".join(f"{ACTUATOR_LABEL[a]} {v:g}" + (" (the robot's)" if a not in spec.torque_limits else "")
+                              for a, v in effective.items() if v is not None) or "none"
         self.owner.say(f"Applied: model scale {spec.model_scale:g}"
                        + (f", {format_model_params(spec.model_params)}" if spec.model_params else "")
-                       + f"; torque limits (N·m): {saturated}" + (" (else the robot's)" if spec.robot_torque_limits else "")
-                       + ". The run starts again from rest.")
+                       + f"; torque limits (N·m): {saturated}. The run starts again from rest.")
 
 
 def add_model_folder(owner: SessionGui, gui: Any) -> ModelLimitsFolder:

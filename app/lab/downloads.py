@@ -1,6 +1,7 @@
 """A stored trace as CSV or JSON text, block by block: a download of any length in the memory of one block.
 
-The CSV is the one :meth:`sim.trace.Trace.to_csv` writes (same header, same ``repr`` numbers); the JSON
+The CSV is the one :meth:`sim.trace.Trace.to_csv` writes (same ``repr`` numbers), its header with each
+column's SI unit in brackets (:func:`csv_header`, as the console's download has it); the JSON
 is ``{"id", "name", "status", "scenario", "columns", "rows": [[...], ...]}`` with non-finite numbers as
 ``null`` (strict JSON).
 """
@@ -14,6 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from app.lab.store import StoredTrace
+from sim.axes import AXIS_UNITS
 from sim.trace import SIGNALS, signal_columns
 
 BLOCK_ROWS = 4096
@@ -26,7 +28,7 @@ def _number(x: float) -> str:
 
 def csv_chunks(trace: StoredTrace, rows: int = BLOCK_ROWS) -> Iterator[bytes]:
     """The CSV text: the header first (before any block is read), then one chunk per block of ``rows`` samples."""
-    yield (",".join(_names(trace)) + "\n").encode()
+    yield (",".join(csv_header(_names(trace), tuple(trace.axes))) + "\n").encode()
     for block in trace.blocks(rows):
         _, table = signal_columns(trace.axes, trace.actuators, block)
         yield ("\n".join(",".join(map(repr, row)) for row in table.tolist()) + "\n").encode()
@@ -50,3 +52,31 @@ def json_chunks(trace: StoredTrace, run_id: str, rows: int = BLOCK_ROWS) -> Iter
         yield (("[" if first else ",[") + text + "]").encode()
         first = False
     yield b"]}"
+
+
+def csv_header(names: list[str], axes: tuple[str, ...]) -> list[str]:
+    """CSV column names with their SI units in brackets (``pos_waist [rad]``, ``u_tau1 [N·m]``)."""
+    def unit_of(name: str) -> str:
+        if name == "t":
+            return "s"
+        if name in ("x", "y"):
+            return "m"
+        label, _, col = name.partition("_")
+        if label in ("u", "ucmd"):
+            return "N·m"
+        base = AXIS_UNITS.get(col, "")
+        if label in ("pos", "ref", "meas"):
+            return base
+        if label in ("vel", "refvel"):
+            return f"{base}/s"
+        if label == "force":
+            return "N" if col == "base_linear" else "N·m"
+        return ""
+
+    return [f"{n} [{unit_of(n)}]" if unit_of(n) else n for n in names]
+
+
+def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
+    """The trace's CSV with :func:`csv_header` as its first line."""
+    head, sep, rest = text.partition("\n")
+    return ",".join(csv_header(head.split(","), axes)) + sep + rest

@@ -287,3 +287,34 @@ def test_the_student_names_themself_and_a_bad_name_is_refused(
     gui.name_box.value = "  Grace   H "
     assert book.names()[session.id] == "Grace H" and not gui.name_prompt.visible
     assert "Name saved: Grace H" in gui.message_md.content
+
+
+def test_feedback_run_on_a_finished_run_a_stale_refusal_and_the_robots_limits(
+        tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from robot.params import load_params
+
+    gui = tab.gui
+    with session.lock:
+        session.advance_now(session.scenario.timing.duration + 0.01)
+    wait_for(lambda: session.snapshot()["status"] == "finished", what="the run's end")
+    click(gui.run_buttons, "Run")
+    assert "press Reset" in gui.message_md.content and session.snapshot()["status"] == "finished"
+    click(gui.dist_apply)
+    assert "Apply now" in gui.message_md.content and "press Reset" in gui.message_md.content
+    click(gui.run_buttons, "Reset")
+
+    gui.gain_numbers["shoulder"]["kd"].value = -5.0
+    assert "Refused" in gui.message_md.content and "Kd of shoulder" in gui.message_md.content
+    assert gui.gain_numbers["shoulder"]["kd"].value == 5.0  # the value in force shown again, the refusal says why
+    gui.gain_numbers["shoulder"]["kd"].value = 7.0
+    assert session.scenario.controller.gains["shoulder"].kd == 7.0
+    assert "Refused" not in gui.message_md.content  # a valid value clears the stale refusal
+
+    folder = gui.model_folder
+    folder.robot_limits.value = True
+    own = load_params().arm.torque_limits
+    assert [folder.limits[a].value for a in ("tau1", "tau2", "tau3")] == list(own)  # the robot's, not 0
+    click(folder.apply)
+    assert session.scenario.controller.robot_torque_limits and not session.scenario.controller.torque_limits
+    assert f"shoulder (τ2) {own[1]:g} (the robot's)" in gui.message_md.content, gui.message_md.content
+    assert [folder.limits[a].value for a in ("tau1", "tau2", "tau3")] == list(own)  # still shown after Apply

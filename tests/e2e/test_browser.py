@@ -127,11 +127,11 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
             _poll(lambda: session.snapshot()["test"] == "v4_base_forward", 30.0, "the test to load")
             assert session.snapshot()["status"] in ("running", "finished")
             page.wait_for_function(f"() => ({PLOT_POINTS})()?.some((n) => n > 1)", timeout=30_000)
+            first = max(page.evaluate(PLOT_T_END))
             page.wait_for_function(f"() => ({ROBOT_X})() > {x0} + 0.05", timeout=30_000)
             page.screenshot(path=str(out_dir / "console.png"))
             # the plots go on filling (their last time grows; the count of points may drop as the rows thin)
-            page.wait_for_function(f"() => Math.max(...({PLOT_T_END})()) > {max(page.evaluate(PLOT_T_END))}",
-                                   timeout=30_000)
+            page.wait_for_function(f"() => Math.max(...({PLOT_T_END})()) > {first}", timeout=30_000)
             assert page.evaluate(ROBOT_X) > x0 + 0.05
             # Every chart's time axis spans the whole run, 0 to the check's duration, and holds its data (the error
             # and ITAE plots change layout with the model).
