@@ -17,7 +17,7 @@ from app.console.identify_panel import ALL_RUNS, FOLDER_TITLE, NO_RUNS, Identify
 from app.console.tabs import ClientState, attach_console
 from app.lab.session import SessionManager
 from app.lab.store import RunStore
-from experiments.library import load_named
+from experiments.library import load_named, scenario_names
 from tests.app.support.bridged import bridged
 from tests.app.support.fake_browser import FakeBrowser
 from tests.app.support.polling import wait_for
@@ -77,7 +77,12 @@ def test_identify_a_stored_run_and_use_it_as_the_ctp_model(tab: tuple[ClientStat
     assert panel.table_md.visible and "| arm.m2 |" in table and "not identifiable" in table  # arm.m1: on its axis
     assert "condition number" in table and not panel.use.disabled
     assert session.scenario.controller.model_params == {}
-    click(panel.use)
+    said = panel.diagnostics_md.content  # absent diagnostics said as such, never taken as passed
+    assert panel.diagnostics_md.visible and any(w in said for w in ("No diagnostics available", "Diagnostics passed"))
+    click(panel.use)  # first what it changes, nothing applied yet
+    assert session.scenario.controller.model_params == {} and panel.confirm.visible and panel.diff_md.visible
+    assert f"| arm.m3 | {1.3:.5g} | {est['arm.m3']['value']:.5g} |" in panel.diff_md.content, panel.diff_md.content
+    click(panel.confirm)
     model = session.scenario.controller.model_params
     assert model["arm.m2"] == est["arm.m2"]["value"] and "arm.m1" not in model
     assert session.scenario.params == {}  # the simulated robot is unchanged: only the controller's model
@@ -104,3 +109,44 @@ def test_a_second_identification_waits_for_the_first(tab: tuple[ClientState, Ses
     assert panel.wait(60.0) and panel.error is None, panel.error
     assert identify_panel.ONE_AT_A_TIME.acquire(blocking=False)  # released when the run ended
     identify_panel.ONE_AT_A_TIME.release()
+
+
+def test_shipped_scenarios_load_excitation_first(tab: tuple[ClientState, SessionManager]) -> None:
+    state, _ = tab
+    panel: IdentifyPanel = state.gui.identify
+    assert panel.scenario.options[0] == "identify_arm_excitation" and panel.scenario.value == "identify_arm_excitation"
+    assert set(panel.scenario.options) == set(scenario_names())
+    click(panel.load)
+    assert state.session.scenario == load_named("identify_arm_excitation")
+    assert "press Run" in state.gui.message_md.content
+
+
+@pytest.mark.parametrize(("result", "passed", "shown"), [
+    ({"identification": {"overlay": {"arm.m3": 1.2}}}, None, "No diagnostics available"),
+    ({"identification": {"overlay": {"arm.m3": 1.2}}, "diagnostics_passed": False,
+      "diagnostics": [{"name": "residual whiteness", "passed": False, "detail": "lag-1 autocorrelation 0.8"}]},
+     False, "Diagnostics failed"),
+    ({"identification": {"overlay": {"arm.m3": 1.2}}, "diagnostics_passed": True,
+      "diagnostics": [{"name": "residual whiteness", "passed": True, "detail": "0.02"}]}, True, "Diagnostics passed"),
+])
+def test_diagnostics_gate_the_use_button(result: dict[str, Any], passed: bool | None, shown: str) -> None:
+    from app.console.identify_panel import diagnostics, diagnostics_text
+
+    got, checks = diagnostics(result)
+    assert got is passed
+    text = diagnostics_text(got, checks)
+    assert shown in text and all(c["name"] in text and c["detail"] in text for c in checks)
+
+
+def test_a_model_whose_diagnostics_fail_is_not_offered(tab: tuple[ClientState, SessionManager]) -> None:
+    state, _ = tab
+    panel: IdentifyPanel = state.gui.identify
+    result = {"identification": {"parameters": [{"name": "arm.m3", "value": 1.2, "std_error": 0.01, "truth": 1.3}],
+                                 "overlay": {"arm.m3": 1.2}},
+              "diagnostics_passed": False,
+              "diagnostics": [{"name": "excitation", "passed": False, "detail": "base moved: arm not excited"}]}
+    panel.show(result)
+    assert not panel.use.visible and "Diagnostics failed" in panel.diagnostics_md.content
+    assert "base moved" in panel.diagnostics_md.content and "diagnostics failed" in state.gui.message_md.content
+    click(panel.confirm)
+    assert state.session.scenario.controller.model_params == {} and "diagnostics failed" in state.gui.message_md.content
