@@ -21,7 +21,7 @@ StepIndex = Annotated[int, Path(ge=1, le=50, description="step number, from 1")]
 def _lab(request: Request, name: str) -> Lab:
     lab = lab_book(request).find(name)
     if lab is None:
-        raise HTTPException(404, f"no lab {name!r}; GET /labs lists them")
+        raise HTTPException(404, f"lab: no lab {name!r} (give its name, its title or 'Lab N'); GET /labs lists them")
     return lab
 
 

@@ -327,7 +327,7 @@ def test_short_scenario_runs_synchronously(client: TestClient) -> None:
     csv = client.get(f"{body['result_url']}/csv")
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.splitlines()
-    assert lines[0].startswith("t,pos_waist") and len(lines) == 1002
+    assert lines[0].startswith("t [s],pos_waist [rad]") and len(lines) == 1002
     assert body["run_id"] in [run["id"] for run in client.get("/runs").json()]
 
 

@@ -67,7 +67,8 @@ def test_labs_over_rest_and_a_finished_step_recorded(tmp_path: Path) -> None:
         assert other["passed"] is False and "not this step's" in other["why"] and "Both wheels" in other["why"]
         by_title = client.get("/labs/Lab 1 · Trust the model: the thesis's checks (2.3)").json()
         assert by_title["name"] == "trust-the-model" == client.get("/labs/lab 1").json()["name"]
-        assert client.get("/labs/Lab 9").status_code == 404
+        missing = client.get("/labs/Lab 9")
+        assert missing.status_code == 404 and missing.json()["detail"].startswith("lab: no lab 'Lab 9'")
         steps = client.get(f"/sessions/{sid}/labs", headers=h).json()
         run_id = client.get(f"/sessions/{sid}", headers=h).json()["results"][-1]["run_id"]
         assert [(s["lab"], s["step"], s["run_id"]) for s in steps] == [("trust-the-model", 1, run_id)]

@@ -57,7 +57,7 @@ def test_identify_model_in_chromium(lab: tuple[int, SessionManager], tmp_path: P
             use.click()  # first what it changes: a table, nothing applied
             page.wait_for_function("() => document.body.innerText.includes('What changes')", timeout=30_000)
             assert "arm.m3" in page.inner_text("body") and session.scenario.controller.model_params == {}
-            assert "Diagnostics" in page.inner_text("body")  # passed, failed or none available: said
+            assert "diagnostics" in page.inner_text("body").lower()  # passed, failed or none available: said
             page.get_by_role("button", name="Confirm: use this model").click()
             model = _poll(lambda: session.scenario.controller.model_params, 30.0, "the identified model")
             assert abs(model["arm.m3"] - M3) / M3 < 0.05 and session.scenario.params == {}
