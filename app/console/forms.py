@@ -16,6 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from app.lab.downloads import csv_header, csv_with_units  # noqa: F401 (the console's names for them)
+from app.lab.labs import check_lines
+from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
 from app.lab.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
 from sim.axes import AXES, AXIS_UNITS, BODIES
@@ -339,8 +342,6 @@ def status_markdown(snap: dict[str, Any]) -> str:
     return line
 
 
-OPEN_LOOP_NOTE = "open loop: no reference"
-"""What the error, ITAE and settling rows say for a run without a controller."""
 
 
 def _fmt(x: Any) -> str:
@@ -363,6 +364,11 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
         ("status", [html.escape(str(r["status"])) for _, r in shown]),
         ("test", [_test_cell(r) for _, r in shown]),
     ]
+    if any(r.get("test") for _, r in shown):
+        rows.append(("measured", [_measured_cell(r) for _, r in shown]))
+    if not any(has_reference(r["controller"]) for _, r in shown):
+        axes = []  # open loop only: no reference, so no error, ITAE or settling to show, one row says so
+        rows.append(("ITAE, t<sub>s</sub>", [f"<i>{OPEN_LOOP_NOTE}</i>" for _ in shown]))
     for a in axes:
         label = AXIS_LABEL[a]
         rows.append((f"{label} ITAE", [_metric_cell(r, a, lambda m: _fmt(m["itae"])) for _, r in shown]))
@@ -371,7 +377,9 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
         rows.append((f"{label} Kp / Kd", [_gains_cell(r, a) for _, r in shown]))
     body = "".join(f"<tr><th style='text-align:left'>{k}</th>{''.join(f'<td>{v}</td>' for v in vals)}</tr>" for k, vals in rows)
     note = f"<p style='font-size:0.75em;opacity:0.7'>Last {len(shown)} of {len(results)} runs; ITAE in rad·s² (m·s² for base linear)," \
-           " t<sub>s</sub>: 2 % settling, N.E. = never.</p>"
+           " t<sub>s</sub>: 2 % settling, N.E. = never" + (
+               f"; ∅: {OPEN_LOOP_NOTE} (no error or ITAE)" if axes and any(r["controller"] == "none" for _, r in shown)
+               else "") + ".</p>"
     style = "font-size:0.78em;border-collapse:collapse;width:100%"
     return f"<table style='{style}' border='1' cellpadding='3'><tr><th></th>{head}</tr>{body}</table>{note}"
 
@@ -379,9 +387,23 @@ def results_html(results: list[dict[str, Any]], limit: int = 4) -> str:
 def _metric_cell(result: dict[str, Any], axis: str, show: Any) -> str:
     if axis not in result["metrics"]:
         return "—"
-    if result["controller"] == "none":
-        return f"<i>{OPEN_LOOP_NOTE}</i>"
+    if not has_reference(result["controller"]):
+        return "∅"
     return str(show(result["metrics"][axis]))
+
+
+def _measured_cell(result: dict[str, Any]) -> str:
+    lines = check_lines(result)
+    return "<br>".join(html.escape(line) for line in lines) if lines else "—"
+
+
+def verdict_line(result: dict[str, Any] | None) -> str:
+    """A check's verdict and its measured numbers, for the status line (empty for a run that was no check)."""
+    test = (result or {}).get("test")
+    if not test:
+        return ""
+    head = "✅ **check passed**" if test["passed"] else "❌ **check FAILED**"
+    return f"{head}: " + "; ".join(check_lines(result))
 
 
 def _test_cell(result: dict[str, Any]) -> str:
@@ -402,37 +424,10 @@ def unit(axis: str) -> str:
     return AXIS_UNITS[axis]
 
 
-def csv_header(names: list[str], axes: tuple[str, ...]) -> list[str]:
-    """CSV column names with their SI units in brackets (``pos_waist [rad]``, ``u_tau1 [N·m]``)."""
-    def unit_of(name: str) -> str:
-        if name == "t":
-            return "s"
-        if name in ("x", "y"):
-            return "m"
-        label, _, col = name.partition("_")
-        if label == "u":
-            return "N·m"
-        base = AXIS_UNITS.get(col, "")
-        if label in ("pos", "ref", "meas"):
-            return base
-        if label in ("vel", "refvel"):
-            return f"{base}/s"
-        if label == "force":
-            return "N" if col == "base_linear" else "N·m"
-        return ""
-
-    return [f"{n} [{unit_of(n)}]" if unit_of(n) else n for n in names]
-
-
-def csv_with_units(text: str, axes: tuple[str, ...]) -> str:
-    """The trace's CSV with :func:`csv_header` as its first line."""
-    head, sep, rest = text.partition("\n")
-    return ",".join(csv_header(head.split(","), axes)) + sep + rest
-
-
-MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.01, "itae": 0.001}
+MIN_PLOT_SPAN = {"m": 0.02, "rad": 0.02, "error": 0.02, "itae": 0.02}
 """Smallest y span a live plot shows (its unit): a settled or flat signal gets readable, distinct ticks
-instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data."""
+instead of a 2e-5 zoom labelled "0.5", "0.5", or uPlot's 0-100 for no data. Not below 0.02: uPlot labels
+ticks with at most three decimals, so a finer step (0.00025) would read "0", "0", "0"."""
 
 
 def y_scale(min_span: float) -> dict[str, Any]:

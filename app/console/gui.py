@@ -39,8 +39,8 @@ RUN_ACTIONS = ("Run", "Pause", "Reset")
 FROZEN_MESSAGE = "🔒 Controls are frozen by the instructor: watch the robot; they come back when unfrozen."
 BLANK = "\u00a0"
 """The empty message line (a non-breaking space keeps its height)."""
-PLOT_HEIGHT = 150
-PLOT_PADDING = (12, 12, 0, 4)
+PLOT_HEIGHT = 170
+PLOT_PADDING = (12, 18, 0, 4)
 
 
 def _series(label: str, colour: str, width: float = 2.0, dash: tuple[float, ...] | None = None) -> dict[str, Any]:
@@ -54,12 +54,25 @@ def _x_series() -> dict[str, Any]:
     return {"label": "t (s)"}
 
 
+Y_AXIS = {"space": 12, "size": 58}
+"""uPlot's y axis: at least 12 px between ticks (three or more labelled ticks on a short plot), 58 px for the
+tick labels (``-1.5708`` uncut)."""
+
+
 def _axes(y_label: str) -> tuple[dict[str, Any], ...]:
-    return ({"label": "t (s)"}, {"label": y_label})
+    """The axes of a plot: run time, and ``y_label`` (short: it runs along a plot 150 px high)."""
+    return ({"label": "t (s)"}, {"label": y_label, **Y_AXIS})
 
 
-def _scales(min_span: float) -> dict[str, Any]:
-    return {"x": {"time": False}, "y": forms.y_scale(min_span)}
+def _scales(min_span: float, duration: float) -> dict[str, Any]:
+    """The whole run on the time axis, 0 to ``duration`` s (a double click goes back to it after a zoom)."""
+    return {"x": {"time": False, "range": (0.0, float(duration))}, "y": forms.y_scale(min_span)}
+
+
+def _position_series(axis: str, reference: bool) -> tuple[dict[str, Any], ...]:
+    """Position and reference of one axis; the reference hidden when there is none (open loop)."""
+    ref = _series("reference" if reference else "reference (none: open loop)", "#868e96", 1.5, (6.0, 4.0))
+    return (_x_series(), _series("position", AXIS_COLOURS[axis]), {**ref, "show": reference})
 
 
 def _empty(n: int) -> tuple[np.ndarray, ...]:
@@ -80,6 +93,12 @@ class SessionGui:
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
         self._status = ""
+        self._says = 0
+        """Messages said so far (an action that said nothing leaves the count as it was)."""
+        self._error_shown = False
+        """Whether the message line shows a refusal."""
+        self._verdict = ("", "")
+        """(check, its verdict and measured numbers) of the latest run, shown while that check is loaded."""
         self._said_in: str | None = None
         self._said_after = -1
         self._open_loop: bool | None = None
@@ -91,6 +110,9 @@ class SessionGui:
         gui.set_panel_label("mmlab · mobile manipulator lab")
         gui.main_panel.set_width(380)
         self._build_status(gui)
+        self.labs = labs
+        if labs is not None:
+            self._build_name(gui)
         with gui.add_folder("Start here", expand_by_default=False):
             self.help_md = gui.add_markdown(START_HERE)
         self.lab_panel = LabPanel(self, gui, labs) if labs is not None else None
@@ -110,8 +132,29 @@ class SessionGui:
     # ----- building ---------------------------------------------------------
     def _build_status(self, gui: Any) -> None:
         self.status_md = gui.add_markdown("…")
+        self.freeze_md = gui.add_markdown(f"**{FROZEN_MESSAGE}**", visible=False)  # for as long as the freeze lasts
         self.warning_md = gui.add_markdown("", visible=False)
         self.message_md = gui.add_markdown(BLANK)  # always there: the panel does not jump when a message appears
+
+    def _build_name(self, gui: Any) -> None:
+        """The student's display name, asked as the tab opens (the instructor's class view and export show it)."""
+        self.name_prompt = gui.add_markdown("👤 **Type your name** below so your instructor can tell who is who.")
+        self.name_box = gui.add_text("Your name", "", hint="shown to your instructor (class view, results); "
+                                     "1 to 60 characters")
+        self.name_box.on_update(self._on_name)
+
+    def _on_name(self, _event: Any) -> None:
+        """Save the name (allowed while frozen: it changes no control); a bad one is refused naming the field."""
+        if getattr(self._quiet, "on", False) or self.labs is None:
+            return
+        with self.lock:
+            try:
+                name = self.labs.set_name(self.session.id, self.name_box.value)
+            except ValueError as exc:
+                self.say(f"Refused: {exc}", error=True)
+                return
+            self.name_prompt.visible = False
+            self.say(f"Name saved: {name}.")
 
     def _build_run(self, gui: Any) -> None:
         with gui.add_folder("Run"):
@@ -159,8 +202,9 @@ class SessionGui:
                                                 hint="decades: 2 = 100, 4 = 10k; the left end is a gain of 0; "
                                                      "type exact or sub-1 values below")
                         number = gui.add_number(name, 0.0, min=0.0, max=MAX_GAIN, step=0.001)
-                        slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w)))
-                        number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w)))
+                        what = f"{name} of {AXIS_LABEL[axis]}"
+                        slider.on_update(self._handler(lambda a=axis, w=which: self._on_gain_slider(a, w), what=what))
+                        number.on_update(self._handler(lambda a=axis, w=which: self._on_gain_number(a, w), what=what))
                         self.gain_sliders[axis][which], self.gain_numbers[axis][which] = slider, number
 
     def _build_reference(self, gui: Any) -> None:
@@ -200,13 +244,17 @@ class SessionGui:
     def _build_side_panel(self, gui: Any) -> None:
         self.panel = gui.add_panel()
         self.axis_plots: dict[str, Any] = {}
+        self._min_spans: list[tuple[Any, float]] = []
+        """Every plot and the smallest y span it shows (its scales change with the run's duration)."""
+        self._x_span = float(self.session.scenario.timing.duration)
         with self.panel.add_tab("Live plots", viser.Icon.CHART_LINE):
             for axis in ALL_AXES:
-                colour = AXIS_COLOURS[axis]
+                span = forms.MIN_PLOT_SPAN[forms.unit(axis)]
                 self.axis_plots[axis] = gui.add_uplot(
-                    _empty(3), (_x_series(), _series("position", colour), _series("reference", "#868e96", 1.5, (6.0, 4.0))),
-                    title=f"{AXIS_LABEL[axis]}: position and reference", axes=_axes(f"{AXIS_LABEL[axis]} ({forms.unit(axis)})"),
-                    scales=_scales(forms.MIN_PLOT_SPAN[forms.unit(axis)]), height=PLOT_HEIGHT, padding=PLOT_PADDING)
+                    _empty(3), _position_series(axis, True), title=f"{AXIS_LABEL[axis]}: position and reference",
+                    axes=_axes(forms.unit(axis)), scales=_scales(span, self._x_span), height=PLOT_HEIGHT,
+                    padding=PLOT_PADDING)
+                self._min_spans.append((self.axis_plots[axis], span))
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
@@ -215,13 +263,15 @@ class SessionGui:
             for model, axes in AXES.items():
                 shown = model == "mobile_manipulator"
                 self.error_plots[model] = gui.add_uplot(
-                    _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position",
-                    axes=_axes("error (rad; m for base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["error"]),
+                    _empty(len(axes) + 1), self._axis_series(axes), title="error = reference − position (m: base linear)",
+                    axes=_axes("rad or m"), scales=_scales(forms.MIN_PLOT_SPAN["error"], self._x_span),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
                 self.itae_plots[model] = gui.add_uplot(
-                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE",
-                    axes=_axes("ITAE (rad·s²; m·s² base linear)"), scales=_scales(forms.MIN_PLOT_SPAN["itae"]),
+                    _empty(len(axes) + 1), self._axis_series(axes), title="running ITAE (m·s²: base linear)",
+                    axes=_axes("rad·s²"), scales=_scales(forms.MIN_PLOT_SPAN["itae"], self._x_span),
                     height=PLOT_HEIGHT + 20, padding=PLOT_PADDING, visible=shown)
+                self._min_spans += [(self.error_plots[model], forms.MIN_PLOT_SPAN["error"]),
+                                    (self.itae_plots[model], forms.MIN_PLOT_SPAN["itae"])]
         with self.panel.add_tab("Torques", viser.Icon.BOLT):
             gui.add_markdown("**Motor torques** now, per actuator (N·m; wheels: each side's pair).")
             self.torques = TorquePanel(gui)
@@ -256,13 +306,17 @@ class SessionGui:
         finally:
             self._quiet.on = previous
 
-    def _handler(self, action: Callable[[], None], guarded: bool = True) -> Callable[[Any], None]:
-        def handle(_event: Any) -> None:
+    def _handler(self, action: Callable[[], None], guarded: bool = True, what: str | None = None
+                 ) -> Callable[[Any], None]:
+        """A widget's callback: silent while values are set from Python; refused, saying which widget, while the
+        class is frozen; else the action, its refusal shown in the message line (``guarded``: the widgets then
+        show the session's values again)."""
+        def handle(event: Any) -> None:
             if getattr(self._quiet, "on", False):
                 return
             with self.lock:
                 if self.frozen:
-                    self.say(FROZEN_MESSAGE)
+                    self.say(frozen_refusal(what or _widget_name(event)))
                     self.refresh()
                     return
                 self._run_safely(action, revert=guarded)
@@ -280,6 +334,7 @@ class SessionGui:
         return handle
 
     def _run_safely(self, action: Callable[[], None], revert: bool) -> None:
+        said = self._says
         try:
             action()
         except InputError as exc:
@@ -293,6 +348,8 @@ class SessionGui:
             self.say(f"Could not do that ({type(exc).__name__}: {exc})", error=True)
         else:
             self.seen_version = self.session.version
+            if self._error_shown and self._says == said:  # a valid value after a refusal: the refusal is stale
+                self.say("")
             if self._said_in == "":  # what the action said belongs to the state it made
                 self._said_after = self.seen_version
             return
@@ -302,6 +359,8 @@ class SessionGui:
     def say(self, text: str, error: bool = False) -> None:
         """Show a message line (errors also as a notification); it is cleared when the session's state changes."""
         self.message_md.content = ("❗ " if error else "") + text if text else BLANK
+        self._says += 1
+        self._error_shown = error
         self._said_in = "" if text else None  # the state it belongs to: the next published one
         self._said_after = self.seen_version  # ... of this version or later (a frame read before is stale)
         if error:
@@ -312,6 +371,9 @@ class SessionGui:
         if action not in RUN_ACTIONS:
             raise InputError(f"unknown action '{action}'")
         if action == "Run":
+            status = self.session.snapshot()["status"]
+            if status in ("finished", "diverged"):
+                raise InputError(f"the run has {status}: press Reset to start it again from rest, then Run")
             self.session.run()
             self.say(self.warning_md.content if self.warning_md.visible else "Running.")
         elif action == "Pause":
@@ -342,6 +404,7 @@ class SessionGui:
 
     def _on_test(self, name: str) -> None:
         self.session.start_test(name)
+        self._verdict = ("", "")  # the verdict of the check's previous run goes with it
         self.refresh()
         title = next(t.title for t in ALL_TESTS if t.name == name)
         self.say(f"Running check: {title}. It uses its own controller and gains; Reset brings yours back.")
@@ -410,6 +473,10 @@ class SessionGui:
         self.update_warning()
 
     def _on_disturbance(self) -> None:
+        status = self.session.snapshot()["status"]
+        if status in ("finished", "diverged"):
+            raise InputError(f"Apply now: the run has {status}, so a pulse would act on nothing; press Reset, "
+                             "then Run, then Apply now")
         spec = forms.disturbance_spec(self.session.scenario.model, self.dist_target.value, self.dist_magnitude.value,
                                       self.dist_direction.value, self.dist_duration.value)
         placed = self.session.apply_disturbance(spec)
@@ -423,11 +490,11 @@ class SessionGui:
             self.identify.update_runs()
             sc = self.session.scenario
             self._apply_layout(sc.model)
+            self._fit_time_axes(float(sc.timing.duration))
             self.base_model.refresh()
             self.controller.value = forms.CONTROLLER_LABEL[sc.controller.kind]
             self.pd_note.visible = sc.controller.kind == "pd"
-            guide = check_guide(self.session.test_name)
-            self.check_md.content, self.check_md.visible = guide or BLANK, bool(guide)
+            self._show_check_guide(self.session.test_name)
             for axis in sc.axes():
                 g = sc.controller.gains.get(axis)
                 for which in ("kp", "kd"):
@@ -451,6 +518,18 @@ class SessionGui:
                 self._warning_key = key
                 self.update_warning()
 
+    def _verdict_of(self, test: str | None) -> str:
+        """The latest run's verdict when it was a run of the check ``test`` (empty otherwise)."""
+        name, line = self._verdict
+        return line if test is not None and name == test else ""
+
+    def _show_check_guide(self, test: str | None) -> None:
+        """What the loaded check should show, and beside it the verdict of its run with the measured numbers."""
+        guide = check_guide(test)
+        verdict = self._verdict_of(test)
+        text = f"{guide}  \n{verdict}" if guide and verdict else guide or verdict
+        self.check_md.content, self.check_md.visible = text or BLANK, bool(text)
+
     def _apply_layout(self, model: str) -> None:
         """Show the widgets and plots of the model's axes only."""
         if model == self.layout_model:
@@ -467,6 +546,15 @@ class SessionGui:
                 self.dist_target.value = options[0]
         self.layout_model = model
         self._plot_key = ()
+
+    def _fit_time_axes(self, duration: float) -> None:
+        """Every plot's time axis from 0 to the run's duration (a check lasts 10 or 30 s, a run 20)."""
+        if duration == self._x_span:
+            return
+        self._x_span = duration
+        with self.client.atomic():
+            for handle, span in self._min_spans:
+                handle.scales = _scales(span, duration)
 
     def _show_error_plots(self, model: str, open_loop: bool) -> None:
         for name in AXES:
@@ -494,7 +582,15 @@ class SessionGui:
 
     def publish_status(self, snap: dict[str, Any]) -> None:
         self.refresh_if_changed(snap["version"])
+        n = len(self.session.results)
+        if n != self.results_count:
+            latest = self.session.results[-1] if n else None
+            self._verdict = (str(latest["name"]), forms.verdict_line(latest)) if latest else ("", "")
+            self._show_check_guide(snap["test"])
         text = forms.status_markdown(snap)
+        verdict = self._verdict_of(snap["test"])
+        if verdict and snap["status"] not in ("running", "ready"):
+            text += "  \n" + verdict
         if self._expired:
             text = "**This session has ended** (idle too long or closed). Reload the page for a new one."
         if text != self._status:
@@ -511,7 +607,8 @@ class SessionGui:
         if open_loop != self._open_loop:
             self._open_loop = open_loop
             self._show_error_plots(self.layout_model or snap["model"], open_loop)
-        n = len(self.session.results)
+            for axis, handle in self.axis_plots.items():  # no reference line where there is none
+                handle.series = _position_series(axis, not open_loop)
         if n != self.results_count:
             self.results_html.content = forms.results_html(self.session.results)
             if n > self.results_count >= 0:
@@ -529,6 +626,7 @@ class SessionGui:
         frozen = bool(settings.get("frozen"))
         if frozen != self.frozen:
             self.frozen = frozen
+            self.freeze_md.visible = frozen
             self.say(FROZEN_MESSAGE if frozen else "Controls are yours again.")
         push, lab = int(settings.get("lab_push") or 0), settings.get("lab")
         if push != self._lab_push:
@@ -542,7 +640,7 @@ class SessionGui:
         self._expired = True
 
     def publish_plots(self, window: np.ndarray) -> None:
-        """Rolling window rows [t, positions, references, errors, ITAE] into the uPlots."""
+        """The run's plot rows [t, positions, references, errors, ITAE] (the whole run, thinned) into the uPlots."""
         model = self.layout_model or "mobile_manipulator"
         axes = AXES[model]
         nv = len(axes)
@@ -562,6 +660,20 @@ class SessionGui:
             self.error_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 2 * nv + i]) for i in range(nv)))
             self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
 
+
+
+def _widget_name(event: Any) -> str:
+    """The label of the widget an event came from (a button group's: its label and the option clicked)."""
+    target = getattr(event, "target", None)
+    label = str(getattr(target, "label", "") or "that control")
+    if isinstance(target, viser.GuiButtonGroupHandle):
+        return f"{label} · {target.value}"
+    return label
+
+
+def frozen_refusal(what: str) -> str:
+    """The message line when a frozen tab refuses ``what``."""
+    return f"🔒 Refused: {what} — the instructor has frozen the controls (the widgets show what is in force)."
 
 
 def build_session_gui(client: viser.ClientHandle, session: LiveSession, labs: LabSource | None = None) -> SessionGui:

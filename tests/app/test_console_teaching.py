@@ -172,8 +172,8 @@ def test_a_frame_read_before_a_click_does_not_clear_what_the_click_said(tab: Cli
 def test_live_plots_label_both_axes_and_keep_a_minimum_span(tab: ClientState) -> None:  # noqa: F811
     gui = tab.gui
     plot = gui.axis_plots["shoulder"]
-    assert plot.axes[0]["label"] == "t (s)" and plot.axes[1]["label"] == "shoulder (rad)"
-    assert gui.itae_plot.axes[1]["label"].startswith("ITAE (rad·s²")
+    assert plot.axes[0]["label"] == "t (s)" and plot.axes[1]["label"] == "rad" and plot.title.startswith("shoulder")
+    assert gui.itae_plot.axes[1]["label"] == "rad·s²" and "ITAE" in gui.itae_plot.title  # short: it runs along the plot
     y = plot.scales["y"]["range"]
     assert (y["min"]["soft"], y["max"]["soft"], y["min"]["mode"]) == (-0.01, 0.01, 1)  # at least 0.02 rad shown
     assert gui.error_plot.scales["y"]["range"]["max"]["soft"] == forms.MIN_PLOT_SPAN["error"] / 2
@@ -262,11 +262,59 @@ def test_freeze_and_a_pushed_lab_reach_the_tab(lab: Any, tab: ClientState, sessi
     before = session.scenario.controller.gains["shoulder"].kp
     gui.gain_numbers["shoulder"]["kp"].value = 999.0
     assert session.scenario.controller.gains["shoulder"].kp == before and "frozen" in gui.message_md.content
+    assert "Refused: Kp of shoulder" in gui.message_md.content, gui.message_md.content  # names the field
+    assert gui.gain_numbers["shoulder"]["kp"].value == before  # the field shows the value in force again
     click(gui.run_buttons, "Run")
-    assert session.status == "ready"
+    assert session.status == "ready" and "Refused: Simulation · Run" in gui.message_md.content, gui.message_md.content
+    assert gui.freeze_md.visible
     set_class_state(book, frozen=False, lab="pd-vs-ctp")
     wait_for(lambda: not gui.frozen and "Step 1 of 3" in gui.lab_panel.text.content, timeout=15.0,
              what="unfrozen, lab opened")
     assert gui.lab_panel.lab.name == "pd-vs-ctp"
     gui.gain_numbers["shoulder"]["kp"].value = 999.0
     assert session.scenario.controller.gains["shoulder"].kp == 999.0
+
+
+def test_the_student_names_themself_and_a_bad_name_is_refused(
+        lab: Any, tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from app.lab.labs import LabBook
+
+    book = LabBook(lab[1].store.path)
+    gui = tab.gui
+    assert gui.name_prompt.visible and "Type your name" in gui.name_prompt.content
+    gui.name_box.value = "   "
+    assert "Refused: name:" in gui.message_md.content and session.id not in book.names()
+    gui.name_box.value = "  Grace   H "
+    assert book.names()[session.id] == "Grace H" and not gui.name_prompt.visible
+    assert "Name saved: Grace H" in gui.message_md.content
+
+
+def test_feedback_run_on_a_finished_run_a_stale_refusal_and_the_robots_limits(
+        tab: ClientState, session: LiveSession) -> None:  # noqa: F811
+    from robot.params import load_params
+
+    gui = tab.gui
+    with session.lock:
+        session.advance_now(session.scenario.timing.duration + 0.01)
+    wait_for(lambda: session.snapshot()["status"] == "finished", what="the run's end")
+    click(gui.run_buttons, "Run")
+    assert "press Reset" in gui.message_md.content and session.snapshot()["status"] == "finished"
+    click(gui.dist_apply)
+    assert "Apply now" in gui.message_md.content and "press Reset" in gui.message_md.content
+    click(gui.run_buttons, "Reset")
+
+    gui.gain_numbers["shoulder"]["kd"].value = -5.0
+    assert "Refused" in gui.message_md.content and "Kd of shoulder" in gui.message_md.content
+    assert gui.gain_numbers["shoulder"]["kd"].value == 5.0  # the value in force shown again, the refusal says why
+    gui.gain_numbers["shoulder"]["kd"].value = 7.0
+    assert session.scenario.controller.gains["shoulder"].kd == 7.0
+    assert "Refused" not in gui.message_md.content  # a valid value clears the stale refusal
+
+    folder = gui.model_folder
+    folder.robot_limits.value = True
+    own = load_params().arm.torque_limits
+    assert [folder.limits[a].value for a in ("tau1", "tau2", "tau3")] == list(own)  # the robot's, not 0
+    click(folder.apply)
+    assert session.scenario.controller.robot_torque_limits and not session.scenario.controller.torque_limits
+    assert f"shoulder (τ2) {own[1]:g} (the robot's)" in gui.message_md.content, gui.message_md.content
+    assert [folder.limits[a].value for a in ("tau1", "tau2", "tau3")] == list(own)  # still shown after Apply
