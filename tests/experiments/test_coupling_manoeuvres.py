@@ -88,16 +88,46 @@ def test_limits_are_the_params_files() -> None:
 
 def test_the_designed_manoeuvres_couple_as_designed() -> None:
     """Large: some joint's coupling above a fifth of its limit, moderate 5-20 %, both with the wheels'
-    feed-forward at least at their limit; small: every joint's coupling below 1 % of its limit."""
+    feed-forward at their limit (1.2-2 times it for the turn asked beyond traction); small: every joint's
+    coupling below 1 % of its limit. Only the wheels are asked beyond their limit: the arm's feed-forward
+    stays within the arm's."""
     for man in cm.manoeuvres().values():
         s = cm.coupling_summary(man)
         peak = max(s["coupling_torque_fraction"].values())
+        wheels = s["feedforward_wheel_fraction"]
+        assert max(s["feedforward_arm_fraction"].values()) <= 1.0, man.name
         if man.expected == "large":
-            assert peak > 0.2 and s["feedforward_wheel_fraction"] > 0.99, man.name
+            assert peak > 0.2, man.name
         elif man.expected == "moderate":
-            assert 0.05 < peak <= 0.2 and s["feedforward_wheel_fraction"] > 0.99, man.name
+            assert 0.05 < peak <= 0.2, man.name
         else:
-            assert peak < 0.01, man.name
+            assert peak < 0.01 and wheels < 0.5, man.name
+        if "beyond_traction" in man.name:
+            assert 1.2 <= wheels <= 2.0, man.name
+        elif "traction" in man.name:
+            assert wheels == pytest.approx(cm.TRACTION, abs=0.01), man.name
+
+
+def test_manoeuvres_follow_the_wheel_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the wheels' limit halved (a params file that said so) the manoeuvres are sized again:
+    the wheels' feed-forward is at the new limit, and the pure turn takes longer by a factor between
+    sqrt(2) and 2: its wheel torque is inertia times a yaw acceleration that scales
+    as 1/T^2 plus friction times a yaw rate that scales as 1/T (all inertial: sqrt(2); all friction: 2)."""
+    full = cm.torque_limits()
+    before = cm.manoeuvres()
+    half = full["tau_r"] / 2
+    cut = {**full, "tau_r": half, "tau_l": half}
+    monkeypatch.setattr(cm, "torque_limits", lambda: cut)
+    after = cm.manoeuvres()
+    for name, man in after.items():
+        s = cm.coupling_summary(man)
+        if name.endswith("_traction_arm_swing") or name.startswith("drive_traction"):
+            assert s["feedforward_wheel_fraction"] == pytest.approx(cm.TRACTION, abs=0.01), name
+    wheels = cm.wheel_torques(after["turn_beyond_traction_arm_out"])
+    assert np.max(np.abs(wheels)) / half == pytest.approx(cm.BEYOND_TRACTION, abs=0.01)
+    ratio = (after["turn_beyond_traction_arm_out"].references["base_angular"]["duration"]
+             / before["turn_beyond_traction_arm_out"].references["base_angular"]["duration"])
+    assert math.sqrt(2) < ratio < 2
 
 
 def test_payload_overlay_keeps_mass_and_first_moment() -> None:
