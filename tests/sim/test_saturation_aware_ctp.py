@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from experiments.coupling_manoeuvres import Manoeuvre, duration_for_wheel_fraction
 from robot.model import load_model
 from robot.params import load_params
 from sim.axes import AXES
@@ -26,15 +29,33 @@ def limits() -> np.ndarray:
     return np.array([p.base.torque_limit] * 2 + list(p.arm.torque_limits))
 
 
-def turning(kind: str, limits: bool, turn_time: float = 0.8) -> Scenario:
+START = {"shoulder": 1.3}
+"""rad: the arm's initial pose."""
+
+
+def references(turn_time: float) -> dict:
+    """The base turns 1.5 rad in ``turn_time`` (s) while the shoulder swings 1.3 -> 1.0 rad in 1 s (the arm
+    raised, so that its joints stay within their limits when the wheels saturate)."""
+    return {"base_angular": {"kind": "min_jerk", "target": 1.5, "t0": 0.2, "duration": turn_time},
+            "shoulder": {"kind": "min_jerk", "target": 1.0, "t0": 0.2, "duration": 1.0}}
+
+
+@cache
+def saturating_turn_time() -> float:
+    """The turn time (s) whose whole-body feed-forward asks the wheels twice the params file's limit (found
+    through the model's inverse dynamics, so the wheels saturate whatever limit the file gives)."""
+    return duration_for_wheel_fraction(
+        lambda d: Manoeuvre("turn", "", references(d), START, 0.0, 2.0, "large"), 2.0)
+
+
+def turning(kind: str, limits: bool, turn_time: float | None = None) -> Scenario:
     """The base turns 1.5 rad while the shoulder swings; limits: the params file's (the wheels saturate for
-    a turn of 0.8 s: it asks about twice their torque)."""
+    the default turn time, :func:`saturating_turn_time`)."""
     return Scenario.model_validate({
         "model": "mobile_manipulator",
         "controller": {"kind": kind, "gains": GAINS, "robot_torque_limits": limits},
-        "initial": {"positions": {"shoulder": 0.8}},
-        "reference": {"base_angular": {"kind": "min_jerk", "target": 1.5, "t0": 0.2, "duration": turn_time},
-                      "shoulder": {"kind": "min_jerk", "target": 1.1, "t0": 0.2, "duration": 1.0}},
+        "initial": {"positions": START},
+        "reference": references(saturating_turn_time() if turn_time is None else turn_time),
         "timing": {"duration": 2.0, "control": "discrete", "rate_hz": 1000.0},
     })
 
@@ -58,6 +79,7 @@ def test_with_saturating_wheels_the_arm_keeps_its_task() -> None:
     plain, aware = (run_scenario(turning(k, True)) for k in ("ctp_wholebody", "ctp_wholebody_saturation"))
     unlimited = run_scenario(turning("ctp_wholebody", False))
     assert np.max(np.abs(plain.commanded[:, :2])) > 1.5 * limits()[0]  # the wheels saturate
+    assert np.all(np.abs(unlimited.commanded[:, 2:]) < limits()[2:])  # the arm alone would not
     assert arm_itae(aware) < 0.05 * arm_itae(plain)
     assert arm_itae(aware) < 1.5 * arm_itae(unlimited)
 
