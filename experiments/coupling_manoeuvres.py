@@ -25,6 +25,7 @@ The payload is a params overlay (:func:`payload_overlay`: the params file has no
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -193,8 +194,9 @@ def _drive_sized() -> Manoeuvre:
 
 
 @lru_cache(maxsize=4)
-def _sized(limits: tuple[tuple[str, float], ...]) -> tuple[Manoeuvre, ...]:
-    """The manoeuvres sized for ``limits`` (the cache key: resized when the params file's limits change)."""
+def _sized(limits: tuple[tuple[str, float], ...], params_json: str) -> tuple[Manoeuvre, ...]:
+    """The manoeuvres sized for ``limits`` (with ``params_json``, the params file's contents, the cache key:
+    resized when the file changes)."""
     return (
         _turn_with_swing(duration_for_wheel_fraction(_turn_with_swing, TRACTION)),
         _drive_sized(),
@@ -208,7 +210,8 @@ def manoeuvres() -> dict[str, Manoeuvre]:
     the base's min-jerk durations through the model so the wheels' feed-forward peaks at :data:`TRACTION`
     (:data:`BEYOND_TRACTION` for the turn asked beyond it) of their limit, and the moderate drive's arm
     elevation for :data:`MODERATE_COUPLING` of the waist's."""
-    return {m.name: m for m in _sized(tuple(sorted(torque_limits().items())))}
+    key = json.dumps(load_params().model_dump(), sort_keys=True)
+    return {m.name: m for m in _sized(tuple(sorted(torque_limits().items())), key)}
 
 
 def reference_samples(man: Manoeuvre, rate_hz: float = RATE_HZ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
