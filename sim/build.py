@@ -308,7 +308,8 @@ def controller_arrays(scenario: Scenario, plant: CompiledTree, spec: ControllerS
     B = plant.input_matrix
     ctrl_overrides = {**scenario.params, **spec.model_params}
     scale = spec.model_scale
-    kind = {"none": CTRL_OPEN, "pd": CTRL_PD, "ctp_wholebody_saturation": CTRL_CTP_SATURATION}.get(spec.kind, CTRL_CTP)
+    kind = {"none": CTRL_OPEN, "pd": CTRL_PD, "ctp_wholebody_saturation": CTRL_CTP_SATURATION,
+            "custom": CTRL_OPEN}.get(spec.kind, CTRL_CTP)  # a custom law replaces the built-in control
     nv = len(axes)
     _, tree1 = model_and_tree(scenario.model, ctrl_overrides, scale)
     tree2, off1, n1, off2, n2 = tree1, 0, nv, 0, 0

@@ -32,6 +32,8 @@ MIN_ATOL = 1e-14
 """Tightest ROS2 tolerances: below them the error test is round-off and the adaptive step collapses."""
 MAX_HARMONICS = 20
 """Most harmonics of a Fourier reference."""
+MAX_LAW_TEXT = 4000
+"""Longest custom control law (characters; :data:`sim.custom_law.language.MAX_TEXT`)."""
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -57,10 +59,14 @@ class Gains(_Spec):
 class ControllerSpec(_Spec):
     """Which controller, its gains, and the model it believes in."""
 
-    kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation"] = "none"
+    kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation", "custom"] = "none"
     """``ctp_wholebody_saturation``: whole-body CTP that, when a wheel torque saturates, computes the arm's
     torques for the base acceleration the clipped wheels give, so the arm keeps its task (mobile
-    manipulator only; identical to ``ctp_wholebody`` while no wheel saturates)."""
+    manipulator only; identical to ``ctp_wholebody`` while no wheel saturates). ``custom``: the control law
+    written in ``law`` (docs/custom_law.md), discrete control only."""
+    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT)
+    """``custom``: the law's text, assignments ending in ``tau = ...`` (docs/custom_law.md); its model
+    terms ``M``, ``h``, ``G`` and ``friction`` are the controller's model (``model_params``, ``model_scale``)."""
     gains: dict[str, Gains] = Field(default_factory=dict)
     model_scale: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 1.0
     """The CTP model's masses, inertias and friction times this factor (1 = perfect model)."""
@@ -312,6 +318,7 @@ class Scenario(_Spec):
         if self.controller.kind == "ctp_wholebody_saturation" and self.model != "mobile_manipulator":
             raise ValueError(f"controller.kind: 'ctp_wholebody_saturation' reallocates the wheels' saturation to the "
                              f"arm and needs model 'mobile_manipulator', not '{self.model}'")
+        self._law_valid()
         if self.controller.model_params:
             from robot.params import load_params
 
@@ -322,6 +329,25 @@ class Scenario(_Spec):
             except ValidationError as exc:
                 raise ValueError(f"controller.model_params: {exc.errors()[0]['msg']}") from None
         return self
+
+    def _law_valid(self) -> None:
+        """A ``custom`` controller has a law that passes every check for this model's axes, and runs in the
+        discrete loop; other kinds have none."""
+        c = self.controller
+        if c.kind != "custom":
+            if c.law is not None:
+                raise ValueError(f"controller.law: a law is for controller.kind 'custom', not '{c.kind}'")
+            return
+        if c.law is None:
+            raise ValueError("controller.law: controller.kind 'custom' needs a law (assignments ending in tau = ...)")
+        if self.timing.control != "discrete":
+            raise ValueError("controller.kind: a 'custom' law runs in the discrete loop; set timing.control 'discrete'")
+        from sim.custom_law.language import LawError, check_law
+
+        try:
+            check_law(c.law, len(AXES[self.model]))
+        except LawError as exc:
+            raise ValueError(f"controller.law: {exc}") from None
 
     def _targets_within_joint_limits(self) -> None:
         """Arm references must aim inside the real arm's joint ranges (``arm.joint_limits``)."""

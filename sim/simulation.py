@@ -26,7 +26,14 @@ from sim.build import (
     snap_to_grid,
 )
 from sim.kernel.dynamics import workspace
-from sim.kernel.loop import STATUS_DIVERGED, STATUS_OK, STATUS_STEP_CAP, simulate_continuous, simulate_discrete
+from sim.kernel.loop import (
+    STATUS_DIVERGED,
+    STATUS_LAW,
+    STATUS_OK,
+    STATUS_STEP_CAP,
+    simulate_continuous,
+    simulate_discrete,
+)
 from sim.kernel.radau_loop import simulate_continuous_radau
 from sim.kernel.tree import with_locked_axes
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
@@ -40,7 +47,8 @@ V_MAX = 1.0e4
 
 NOISE_BLOCK = 4096
 
-STATUS_NAMES = {STATUS_OK: "finished", STATUS_DIVERGED: "diverged", 2: "diverged"}
+STATUS_NAMES = {STATUS_OK: "finished", STATUS_DIVERGED: "diverged", 2: "diverged", STATUS_LAW: "diverged"}
+"""A custom law's non-finite torque ends the run as ``diverged`` too, with :attr:`Simulation.failure` saying why."""
 
 
 class Simulation:
@@ -73,11 +81,18 @@ class Simulation:
         self._stats = np.zeros(3)
         self.status = "running"
         self.t_fail: float | None = None
+        self.failure: str | None = None
+        """Why the run stopped early, in words (None while running or when it finished)."""
 
     # ----- live changes -------------------------------------------------
     def set_controller(self, spec: ControllerSpec) -> None:
         """Replace the controller (kind, gains, model) from now on."""
         self.controller_spec = spec
+        self.law = None
+        if spec.kind == "custom":
+            from sim.custom_law.compiler import compile_law
+
+            self.law = compile_law(str(spec.law), len(self.axes))
         self.ctrl = controller_arrays(self.scenario, self.plant, spec)
         self._ctrl_tuple = self.ctrl.as_tuple()
         self._ws1, self._ws2 = self.ctrl.workspaces()
@@ -167,11 +182,17 @@ class Simulation:
             raise RuntimeError(f"the simulation has {self.status}; reset it to run again")
         if timing.control == "discrete":
             noise = self._noise_rows(self.step_index, rows)  # row k: sample step_index + k
-            status, t_fail, written = simulate_discrete(
-                self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
-                self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
-                n_steps, self.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC,
-            )
+            args = (self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
+                    self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
+                    n_steps, self.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC)
+            if self.law is None:
+                status, t_fail, written = simulate_discrete(*args)
+            else:
+                from sim.kernel.law_loop import simulate_discrete_law
+
+                status, t_fail, written = simulate_discrete_law(self.law.function, self.law.needs, *args)
+        elif self.law is not None:
+            raise RuntimeError("a custom law runs in the discrete loop (timing.control 'discrete')")
         else:
             if self.step_index == 0:  # row 0 repeats sample 0: no difference quotient before the start
                 current = self._noise_rows(0, rows)
@@ -207,6 +228,8 @@ class Simulation:
         else:
             self.status = STATUS_NAMES[int(status)]
             self.t_fail = float(t_fail)
+            self.failure = (f"the control law gave a non-finite torque (NaN or inf) at t = {self.t_fail:.6g} s"
+                            if status == STATUS_LAW else f"the state diverged at t = {self.t_fail:.6g} s")
         sl = slice(0, written)
         return {"t": T[sl], "y": Y[sl], "r": R[sl], "rd": RD[sl], "pm": PM[sl], "tau": TAU[sl], "u": U[sl], "uc": UC[sl]}
 
@@ -218,7 +241,10 @@ class Simulation:
         if self.status == "running":
             self.status = "finished"
         wall = time.perf_counter() - start
-        return trace_from_samples(self.scenario, out, self.status, self.t_fail, wall, self._stats)
+        trace = trace_from_samples(self.scenario, out, self.status, self.t_fail, wall, self._stats)
+        if self.failure is not None:
+            trace.info["failure"] = self.failure
+        return trace
 
 
 def trace_from_samples(scenario: Scenario, out: dict[str, np.ndarray], status: str, t_fail: float | None,

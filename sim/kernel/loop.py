@@ -43,6 +43,24 @@ from sim.kernel.closed_form import (
     mm_sparse_bias_and_mass,
     mm_sparse_inverse_dynamics,
 )
+from sim.kernel.custom_control import (
+    LAW_MATRICES,
+    LAW_ROWS,
+    MAT_B,
+    MAT_BINV,
+    R_DE,
+    R_E,
+    R_KD,
+    R_KP,
+    R_Q,
+    R_QD,
+    R_QDDREF,
+    R_QDREF,
+    R_QREF,
+    R_TAU,
+    R_UMAX,
+    model_terms,
+)
 from sim.kernel.dynamics import (
     BODY,
     G_A,
@@ -71,9 +89,10 @@ from sim.kernel.dynamics import (
 from sim.kernel.signals import clear_disturbances, disturbance_forces, reference_rows
 from sim.kernel.slip import slip_plant_rate
 
-STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW, STATUS_STEP_CAP = 0, 1, 2, 3
+STATUS_OK, STATUS_DIVERGED, STATUS_UNDERFLOW, STATUS_STEP_CAP, STATUS_LAW = 0, 1, 2, 3, 4
 """``STATUS_STEP_CAP``: the adaptive loop took ``max_steps`` steps in this call and stopped at the last whole
-output sample (its row is the new state: the caller resumes from it, the same run as one call)."""
+output sample (its row is the new state: the caller resumes from it, the same run as one call).
+``STATUS_LAW``: a custom control law gave a non-finite torque (the run stops at that sample)."""
 CTRL_OPEN, CTRL_PD, CTRL_CTP, CTRL_CTP_SATURATION = 0, 1, 2, 3
 """``CTRL_CTP_SATURATION``: whole-body CTP that keeps the arm's task when the wheels saturate
 (:func:`_keep_arm_task`)."""
@@ -315,13 +334,9 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
     own model(s) (tree1 for axes off1.., tree2 for off2.. when n2 > 0).
     """
     kind = int(cfg[C_KIND])
-    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    nv = int(cfg[C_NV])
     o_kp = C_HEADER
     o_kd = o_kp + nv
-    o_open = o_kd + nv
-    o_max = o_open + nu
-    o_B = o_max + nu
-    o_Binv = o_B + nv * nu
     for i in range(nv):
         sig[S_TAU, i] = 0.0
     if kind == CTRL_PD:
@@ -333,6 +348,20 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         off2, n2 = int(cfg[C_OFF2]), int(cfg[C_N2])
         if n2 > 0:
             _ctp_model(tree2, ws2, off2, n2, cfg, sig, models // 8)
+    _command(cfg, sig)
+    if kind == CTRL_CTP_SATURATION:
+        _keep_arm_task(cfg, tree1, ws1, sig, int(cfg[C_MODELS]) % 8)
+    _apply(cfg, sig)
+
+
+@njit(**INLINE)
+def _command(cfg: np.ndarray, sig: np.ndarray) -> None:
+    """Generalized forces (row S_TAU) -> commanded actuator torques u = u_open + B^-1 tau (row S_UC) ->
+    saturated at ``u_max`` (row S_U)."""
+    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    o_open = C_HEADER + 2 * nv
+    o_max = o_open + nu
+    o_Binv = o_max + nu + nv * nu
     for i in range(nu):
         s = cfg[o_open + i]
         for j in range(nv):
@@ -344,13 +373,71 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
         elif s < -u_max:
             s = -u_max
         sig[S_U, i] = s
-    if kind == CTRL_CTP_SATURATION:
-        _keep_arm_task(cfg, tree1, ws1, sig, int(cfg[C_MODELS]) % 8)
-    for i in range(nv):  # tau_app = B u (tau is no longer needed)
+
+
+@njit(**INLINE)
+def _apply(cfg: np.ndarray, sig: np.ndarray) -> None:
+    """Applied generalized forces tau_app = B u (row S_TAU) from the saturated torques (row S_U)."""
+    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    o_B = C_HEADER + 2 * nv + 2 * nu
+    for i in range(nv):
         s = 0.0
         for j in range(nu):
             s += cfg[o_B + i * nu + j] * sig[S_U, j]
         sig[S_TAU, i] = s
+
+
+@njit(**INNER)
+def _law_control(law, needs: int, cfg: np.ndarray, tree: np.ndarray, ws: np.ndarray, sig: np.ndarray, t: float,
+                 rows: np.ndarray, mats: np.ndarray) -> bool:
+    """A custom law (:mod:`sim.kernel.custom_control`) in place of :func:`control`: fills its rows from the
+    measurement, reference, gains and model, runs it, then the same actuator mapping and saturation.
+    False when the law's torque is not finite (rows S_UC, S_U, S_TAU then hold what it gave)."""
+    nv, nu = int(cfg[C_NV]), int(cfg[C_NU])
+    o_kp = C_HEADER
+    o_kd = o_kp + nv
+    o_max = o_kd + nv + nu
+    o_B = o_max + nu
+    o_Binv = o_B + nv * nu
+    for i in range(nv):
+        q, qd, r, rd = sig[S_PM, i], sig[S_VM, i], sig[S_R, i], sig[S_RD, i]
+        rows[R_Q, i] = q
+        rows[R_QD, i] = qd
+        rows[R_QREF, i] = r
+        rows[R_QDREF, i] = rd
+        rows[R_QDDREF, i] = sig[S_RDD, i]
+        rows[R_E, i] = r - q
+        rows[R_DE, i] = rd - qd
+        rows[R_KP, i] = cfg[o_kp + i]
+        rows[R_KD, i] = cfg[o_kd + i]
+        rows[R_TAU, i] = 0.0
+    for i in range(nu):
+        rows[R_UMAX, i] = cfg[o_max + i]
+    for i in range(nv):
+        for j in range(nu):
+            mats[MAT_B, i, j] = cfg[o_B + i * nu + j]
+            mats[MAT_BINV, j, i] = cfg[o_Binv + j * nv + i]
+    model_terms(tree, ws, int(cfg[C_MODELS]) % 8, needs, rows, mats)
+    law(t, rows, mats)
+    ok = True
+    for i in range(nv):
+        tau = rows[R_TAU, i]
+        if not np.isfinite(tau):
+            ok = False
+        sig[S_TAU, i] = tau
+    _command(cfg, sig)
+    _apply(cfg, sig)
+    return ok
+
+
+@njit(**INNER)
+def _control_step(law, needs: int, cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray,
+                  ws2: np.ndarray, sig: np.ndarray, t: float, rows: np.ndarray, mats: np.ndarray) -> bool:
+    """The built-in :func:`control` when ``law`` is None (compiled away), else :func:`_law_control`."""
+    if law is None:
+        control(cfg, tree1, ws1, tree2, ws2, sig)
+        return True
+    return _law_control(law, needs, cfg, tree1, ws1, sig, t, rows, mats)
 
 
 @njit(**INNER)
@@ -608,6 +695,18 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
                       n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray, Y: np.ndarray,
                       Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
                       U: np.ndarray, UC: np.ndarray) -> tuple[int, float, int]:
+    """:func:`discrete_loop` with the built-in laws (see there)."""
+    return discrete_loop(None, 0, plant, wsp, ctrl, ws1, ws2, ref_kinds, ref_params, sensor_mode, quantum, noise,
+                         dist, y0, t0, dt, n_steps, n_sub, p_max, v_max, memory, T, Y, Rr, Rd, PM, TAU, U, UC)
+
+
+@njit(**INNER)
+def discrete_loop(law, needs: int, plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray,
+                  ws2: np.ndarray, ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int,
+                  quantum: np.ndarray, noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float,
+                  n_steps: int, n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray,
+                  Y: np.ndarray, Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
+                  U: np.ndarray, UC: np.ndarray) -> tuple[int, float, int]:
     """Controller at 1/dt Hz with zero-order hold from ``t0``; returns (status, t_fail, samples written).
 
     ``plant``, ``ctrl``'s trees: packed trees; ``wsp``, ``ws1``, ``ws2``: their
@@ -616,9 +715,14 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
     to sample k. ``memory = [have_previous, pm held (nv), vm held (nv), settings]``
     carries the last measurement across calls (see :func:`_measure_discrete`);
     it is updated in place, and the state at the end is left in ``Y[n_steps]``.
-    ``U`` gets the applied (saturated) actuator torques, ``UC`` the commanded.
+    ``U`` gets the applied (saturated) actuator torques, ``UC`` the commanded. ``law``: None for the
+    built-in laws of ``ctrl``, else a custom law (:mod:`sim.kernel.custom_control`, reading the model terms
+    in the mask ``needs``) that replaces them; a law's non-finite torque ends the run with ``STATUS_LAW``
+    at that sample (recorded).
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
+    rows = np.zeros((len(LAW_ROWS), max(int(cfg[C_NV]), int(cfg[C_NU]))))
+    mats = np.zeros((len(LAW_MATRICES), int(cfg[C_NV]), int(cfg[C_NV])))
     clear_disturbances(plant, wsp)
     k0 = np.round(t0 / dt)  # times from the global sample index: chunked runs equal one run bit for bit
     nv = quantum.shape[0]
@@ -637,8 +741,10 @@ def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.n
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
         _measure_discrete(sensor_mode, quantum, noise, k, k0 + k, dt, y, has_base, memory, k < n_steps, sig)
         reference_rows(ref_kinds, ref_params, t, sig, S_R)
-        control(cfg, tree1, ws1, tree2, ws2, sig)
+        law_ok = _control_step(law, needs, cfg, tree1, ws1, tree2, ws2, sig, t, rows, mats)
         _record(k, t, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
+        if not law_ok:
+            return STATUS_LAW, t, k + 1
         if k == n_steps:
             break
         for i in range(nv):
