@@ -217,6 +217,8 @@ class Simulation:
                     self._stats,
                 )
         written = int(written)
+        if status == STATUS_LAW and n_steps == 0:  # a look at the first sample: the run ends when it steps
+            status = STATUS_OK
         if status == STATUS_OK:
             self.y = Y[n_steps].copy()
             self.t = float(T[n_steps])

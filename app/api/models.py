@@ -12,11 +12,12 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.lab.session import MAX_RUN_S
-from sim.scenario import ControllerSpec, Scenario
+from sim.scenario import MAX_LAW_TEXT, ControllerSpec, Scenario
 from sim.strict import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
-"""The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation")."""
+"""The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation",
+"custom")."""
 
 
 class _Request(StrictNumbers):
@@ -38,6 +39,8 @@ class SessionCreate(_Request):
 
 class ControllerChange(_Request):
     kind: ControllerKind  # type: ignore[valid-type]
+    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT,
+                            description="kind 'custom': the law, assignments ending in tau = ... (docs/custom_law.md)")
 
 
 class BaseModelChange(_Request):

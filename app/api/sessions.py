@@ -127,7 +127,21 @@ async def load_scenario(request: Request, body: Scenario, session: ChangeSession
 
 @router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
 async def set_controller(request: Request, body: ControllerChange, session: ChangeSessionDep) -> SessionView:
-    """Switch controller kind from the next control period on."""
+    """Switch controller kind from the next control period on; kind 'custom' takes a ``law``, checked here
+    (422 naming its line, column and problem) and compiled in the work pool (about a second, once per law)."""
+    if body.law is not None:
+        from sim.custom_law import LawError, check_law
+
+        if body.kind != "custom":
+            raise HTTPException(422, f"law: a law is for kind 'custom', not '{body.kind}'")
+        try:
+            check_law(body.law, len(session.scenario.axes()))
+        except LawError as exc:
+            raise HTTPException(422, f"law: {exc}") from None
+        return await blocking(request, lambda: act(request, session, lambda: session.set_controller(body.kind,
+                                                                                                     body.law)))
+    if body.kind == "custom":
+        raise HTTPException(422, "law: kind 'custom' needs a law (assignments ending in tau = ...)")
     return await act_async(request, session, lambda: session.set_controller(body.kind))
 
 

@@ -216,12 +216,18 @@ class LiveSession:
             self.load(scenario)
             self._event("model_params", keys=sorted(params))
 
-    def set_controller(self, kind: str) -> None:
+    def set_controller(self, kind: str, law: str | None = None) -> None:
         """Switch controller kind from the next control period on (on the robots a change of family,
-        PD <-> CTP, loads that family's hardware gains)."""
+        PD <-> CTP, loads that family's hardware gains); ``law``: the text of a ``custom`` law
+        (docs/custom_law.md), refused with SessionError naming its line and column."""
         with self.lock:
+            if (kind == "custom") != (law is not None):
+                raise SessionError("law: give a law exactly when the kind is 'custom'")
             spec, note = self.plant.controller_for(self.scenario, kind)
-            self._update_scenario(controller=spec.model_dump())
+            try:
+                self._update_scenario(controller={**spec.model_dump(), "law": law})
+            except ValidationError as exc:
+                raise SessionError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from None
             self.plant.set_controller(self.scenario.controller)
             self._event("controller", controller=kind)
             if note:

@@ -455,9 +455,9 @@ class _Emitter:
         if last and target != "tau":
             raise _fail(node, "the last line must be tau = ...")
         value = self.expr(node.value)
-        if value.boolean:
-            raise _fail(node.value, "a condition cannot be assigned (use where(cond, a, b))")
         if target == "tau":
+            if value.boolean:
+                raise _fail(node.value, "tau is a number per axis, not a condition (use where(cond, a, b))")
             if value.shape == "m":
                 raise _fail(node.value, "tau is a vector (one generalized force per axis), not a matrix")
             items = value.items * self.n if value.shape == "s" else value.items

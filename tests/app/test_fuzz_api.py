@@ -52,6 +52,11 @@ REAL = "<real>"
 SHORT_ARM = {"name": "fuzz-arm", "model": "arm", "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100.0, "kd": 5.0}}},
              "reference": {"shoulder": {"kind": "step", "target": 0.5, "t0": 0.1}}, "timing": {"duration": 0.5}}
 STIFF_ARM = {**SHORT_ARM, "name": "fuzz-stiff", "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 1e7, "kd": 1e7}}}}
+CUSTOM_ARM = {**SHORT_ARM, "name": "fuzz-custom", "controller": {
+    "kind": "custom", "law": "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd",
+    "gains": {"shoulder": {"kp": 100.0, "kd": 20.0}}}}
+NAN_ARM = {**SHORT_ARM, "name": "fuzz-nan-law", "controller": {"kind": "custom", "law": "tau = sqrt(e - 10)"}}
+"""A law whose torque is NaN from the first sample: its run ends ``diverged``, answered 200."""
 TINY_LOG = "t,base_linear,base_angular,tau_r,tau_l\n" + "".join(
     f"{0.005 * k!r},{0.01 * (0.005 * k) ** 2!r},0.0,1.0,1.0\n" for k in range(250))
 """A log POST /identify accepts: 250 samples over 1.245 s of a base under 1 N*m on both wheels."""
@@ -66,7 +71,8 @@ EXPLICIT: dict[str, list[dict[str, Any]]] = {
     "PUT /sessions/{session_id}/scenario": [{"body": SHORT_ARM}],
     "POST /sessions/{session_id}/advance": [{"body": {"seconds": 0.3}}],
     "POST /sessions": [{"body": {"scenario": SHORT_ARM}}, {"body": {"test": "v6_base_turn"}}],
-    "POST /scenarios/run": [{"body": SHORT_ARM}, {"body": STIFF_ARM}],
+    "POST /scenarios/run": [{"body": SHORT_ARM}, {"body": STIFF_ARM}, {"body": CUSTOM_ARM}, {"body": NAN_ARM}],
+    "PUT /sessions/{session_id}/controller": [{"body": {"kind": "custom", "law": "tau = kp*e + kd*de + G(q)"}}],
     "POST /identify": [{"body": {"csv": [{"name": "tiny.csv", "text": TINY_LOG}]}}],
 }
 """Valid requests every positive run includes, so the handlers' success paths are fuzzed too."""

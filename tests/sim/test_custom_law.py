@@ -98,3 +98,13 @@ def test_custom_law_needs_discrete_control() -> None:
     with pytest.raises(ValueError, match="discrete"):
         Scenario.model_validate({"model": "arm", "controller": {"kind": "custom", "law": PD},
                                  "timing": {"control": "continuous"}})
+
+
+def test_every_documented_kind_of_law_compiles_and_runs() -> None:
+    """The checker's accepted laws also compile (numba) and run a short arm scenario to the end."""
+    from tests.sim.test_custom_law_escape import GOOD
+
+    for text in GOOD:
+        tr = run_scenario(scenario("arm", "custom", text))
+        assert tr.status in ("finished", "diverged")
+        assert tr.info.get("failure") is None or "non-finite" not in tr.info["failure"] or "e ** -2" in text

@@ -177,6 +177,8 @@ class RobotPlant:
         (then the note says so)."""
         if kind == "none":
             raise SessionError(OPEN_LOOP_REFUSED)
+        if kind == "custom":
+            raise SessionError("a custom control law runs on the simulator; on the robots choose pd or a ctp kind")
         old = scenario.controller
         gains = {a: g.model_dump() for a, g in old.gains.items()}
         if family(kind) != family(old.kind):

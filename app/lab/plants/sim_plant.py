@@ -134,6 +134,8 @@ class SimPlant:
 
     def end_message(self, status: str) -> str:
         t_fail = self.sim.t_fail
+        if self.sim.failure is not None and "control law" in self.sim.failure:
+            return f"run stopped: {self.sim.failure}"
         return f"run {status}" + (f" at t = {t_fail:.3f} s" if t_fail is not None else "")
 
     def result_extra(self) -> dict[str, Any]:
