@@ -167,6 +167,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"  ... with spinning wheels (base.slip_longitudinal): "
           f"{result['realtime_factor_wholebody_ctp_slip_longitudinal']:7.1f} x real time")
     print(f"PD, arm alone, 1 kHz, noise, metrics:              {result['realtime_factor_arm_pd']:8.1f} x real time")
+    print(f"custom law (the whole-body CTP by hand), same run:  {result['realtime_factor_custom_ctp']:8.1f} x real time "
+          f"({result['custom_ctp_vs_builtin']:.2f} x the built-in CTP per CPU second; a new law compiles in "
+          f"{result['custom_law_compile_s']:.2f} s)")
     if result["speedup_vs_roboticstoolbox"] is None:
         print(f"Robotics Toolbox comparison: {result.get('roboticstoolbox')}")
     else:

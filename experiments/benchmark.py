@@ -39,6 +39,28 @@ def wholebody_ctp_scenario(duration: float = 20.0, base_model: str = "no_slip", 
     })
 
 
+CTP_BY_HAND = "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd"
+"""The whole-body CTP written as a custom law (docs/custom_law.md)."""
+
+
+def custom_ctp_scenario(duration: float = 20.0) -> Scenario:
+    """:func:`wholebody_ctp_scenario` with its controller written by hand as a custom law."""
+    sc = wholebody_ctp_scenario(duration)
+    controller = sc.controller.model_copy(update={"kind": "custom", "law": CTP_BY_HAND})
+    return sc.model_copy(update={"name": "bench_custom_ctp", "controller": controller})
+
+
+def law_compile_seconds() -> float:
+    """Wall time (s) to check and compile a law never compiled before (a fresh constant in its text, so
+    neither this process nor the disk cache has it)."""
+    from sim.custom_law.compiler import compile_law
+
+    fresh = f"{CTP_BY_HAND} + 0.0 * {time.time_ns() % 10**9}"
+    start = time.perf_counter()
+    compile_law(fresh, len(MM_AXES))
+    return time.perf_counter() - start
+
+
 def arm_pd_scenario(duration: float = 20.0, noise: bool = True) -> Scenario:
     """PD on the arm alone at 1 kHz."""
     gains = {a: {"kp": 200.0, "kd": 3.0} for a in ARM_AXES}  # held by the 1 kHz loop over the workspace (sim.stability)
@@ -134,7 +156,13 @@ def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, A
     rtf_slip, cpu_slip, slip_trace = realtime_factors(wholebody_ctp_scenario(base_model="slip"), repeats)
     rtf_spin, cpu_spin, spin_trace = realtime_factors(wholebody_ctp_scenario(base_model="slip", spinning_wheels=True), repeats)
     rtf_arm, cpu_arm, arm_trace = realtime_factors(arm_pd_scenario(), repeats)
+    rtf_custom, cpu_custom, custom_trace = realtime_factors(custom_ctp_scenario(), repeats)
     result: dict[str, Any] = {
+        "realtime_factor_custom_ctp": rtf_custom,
+        "cpu_realtime_factor_custom_ctp": cpu_custom,
+        "custom_ctp_vs_builtin": cpu_custom / cpu_wb,
+        "status_custom_ctp": custom_trace.status,
+        "custom_law_compile_s": law_compile_seconds(),
         "realtime_factor_wholebody_ctp": rtf_wb,
         "realtime_factor_wholebody_ctp_slip": rtf_slip,
         "realtime_factor_wholebody_ctp_slip_longitudinal": rtf_spin,

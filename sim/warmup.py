@@ -2,7 +2,8 @@
 
 A cold cache takes about a minute per entry point on a small machine (the discrete loop the most);
 a request that triggered that compile would hang for as long. :func:`compile_kernel` runs one tiny
-case through each entry point — discrete, the two continuous integrators, both one-axis batches —
+case through each entry point — discrete, the two continuous integrators, both one-axis batches, the
+discrete loop of custom laws —
 so the server starts with all of them ready. With a warm cache it takes about a second.
 """
 
@@ -23,10 +24,11 @@ TINY: dict[str, dict[str, object]] = {
 """The timing of each whole-robot entry point's tiny case (10 ms of the arm)."""
 
 
-def _run(timing: dict[str, object]) -> None:
+def _run(timing: dict[str, object], controller: dict[str, object] | None = None) -> None:
     from sim.simulation import run_scenario
 
-    run_scenario(Scenario.model_validate({"name": "warm-up", "model": "arm", "timing": {"duration": 0.01, **timing}}))
+    run_scenario(Scenario.model_validate({"name": "warm-up", "model": "arm", "timing": {"duration": 0.01, **timing},
+                                          "controller": controller or {}}))
 
 
 def _batch(control: str) -> None:
@@ -42,6 +44,7 @@ def entry_points() -> dict[str, Callable[[], None]]:
     calls: dict[str, Callable[[], None]] = {name: (lambda t=timing: _run(t)) for name, timing in TINY.items()}
     calls["axis batch continuous"] = lambda: _batch("continuous")
     calls["axis batch discrete"] = lambda: _batch("discrete")
+    calls["discrete custom law"] = lambda: _run({"control": "discrete"}, {"kind": "custom", "law": "tau = kp*e"})
     return calls
 
 
