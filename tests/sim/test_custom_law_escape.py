@@ -127,3 +127,15 @@ def test_laws_a_student_writes_pass(text: str) -> None:
 
 def test_limits_are_what_the_docs_say() -> None:
     assert MAX_TEXT == 4000 and MAX_DEPTH == 40
+
+
+def test_the_documented_examples_pass() -> None:
+    """Every law block of docs/custom_law.md (fenced without a language) passes the checker."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[2] / "docs" / "custom_law.md").read_text()
+    blocks = re.findall(r"```\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 4
+    for block in blocks:
+        check_law(block, 5)
