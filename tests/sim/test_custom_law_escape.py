@@ -135,7 +135,8 @@ def test_the_documented_examples_pass() -> None:
     from pathlib import Path
 
     text = (Path(__file__).parents[2] / "docs" / "custom_law.md").read_text()
-    blocks = re.findall(r"```\n(.*?)```", text, flags=re.S)
+    blocks = re.findall(r"^```(\w*)\n(.*?)^```$", text, flags=re.S | re.M)
+    blocks = [body for lang, body in blocks if not lang]
     assert len(blocks) >= 4
     for block in blocks:
         check_law(block, 5)
