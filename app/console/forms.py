@@ -31,10 +31,12 @@ CONTROLLERS: dict[str, str] = {
     "CTP whole-body": "ctp_wholebody",
     "CTP whole-body, saturation-aware": "ctp_wholebody_saturation",
     "Open loop (no controller)": "none",
+    "My law (see My controller)": "custom",
 }
 CONTROLLER_LABEL = {kind: label for label, kind in CONTROLLERS.items()}
 CONTROLLER_SHORT = {"pd": "PD", "ctp_decoupled": "CTP dec.", "ctp_wholebody": "CTP whole",
-                    "ctp_wholebody_saturation": "CTP whole sat.", "none": "open loop"}
+                    "ctp_wholebody_saturation": "CTP whole sat.", "none": "open loop",
+                    "custom": "my law"}
 
 AXIS_LABEL = {
     "base_linear": "base linear",

@@ -23,6 +23,7 @@ from app.console.forms import ALL_AXES, AXIS_LABEL, InputError
 from app.console.guide import PD_NOTE, START_HERE, check_guide
 from app.console.identify_panel import add_identify_panel
 from app.console.lab_panel import LabPanel, LabSource
+from app.console.law_panel import add_law_panel
 from app.console.model_panel import add_model_folder
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
@@ -104,6 +105,7 @@ class SessionGui:
         self._build_disturbance(gui)
         self.tuning = add_tuning_folder(self, gui)
         self.identify = add_identify_panel(self, gui)
+        self.law_panel = add_law_panel(self, gui)
         self._build_side_panel(gui)
         self.refresh()
 
@@ -348,6 +350,8 @@ class SessionGui:
 
     def _on_controller(self) -> None:
         kind = forms.controller_kind(self.controller.value)
+        if kind == "custom":
+            raise InputError("controller: write your law in the 'My controller' folder and press 'Use in this session'")
         self.session.set_controller(kind)
         self.pd_note.visible = kind == "pd"
         self.update_warning()
