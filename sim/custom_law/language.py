@@ -26,7 +26,7 @@ MAX_DEPTH = 40
 """Deepest nesting of the syntax tree."""
 MAX_EXPONENT = 16.0
 """Largest |p| of ``x ** p`` (p a number)."""
-MAX_LINES = 4000
+MAX_LINES = 400
 """Most generated scalar lines (the law's size once vectors and matrices are expanded)."""
 IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,31}\Z")
 

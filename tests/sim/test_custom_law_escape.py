@@ -24,6 +24,7 @@ ATTACKS = [
     ("tau = " + "(" * 300 + "e" + ")" * 300, "nested"),
     ("tau = " + "sin(" * 60 + "e" + ")" * 60, "nested too deeply"),
     ("tau = " + "-" * 80 + "e", "nested too deeply"),
+    ("A = M(q)\n" + "A = A @ A @ A @ A\n" * 20 + "tau = A @ e", "once its vectors and matrices are expanded"),
     ("tau = foo", "unknown name 'foo'"),
     ("tau = eval('1')", "unknown function 'eval'"),
     ("tau = exec('1')", "unknown function 'exec'"),
