@@ -3,7 +3,8 @@
 Runs a server in this process (loopback, REST only) and, one at a time: the stiff adaptive job (whole-body
 CTP, gains 1e7, ROS2 at rtol 1e-10 over 3600 s) with another client's short run beside it; three 10 MB
 bodies; 2 sessions x 25 concurrent 300 s advances; 8 heavy live sessions at 4x beside a light one;
-two downloads of a 2,000,000-sample run at once. Prints /health p50/p99 during each, with the same
+two downloads of a 2,000,000-sample run at once; hostile control laws (escapes refused with 422) with a fresh
+law near the size limit to compile every few requests. Prints /health p50/p99 during each, with the same
 probe on the idle server and a bare 10 ms sleep loop as the machine's baseline (measured in the same run:
 on a shared machine the figures move with its load). The attacker and the light client come from
 different loopback addresses (127.0.0.1 and 127.0.0.2), so the server sees two clients.
@@ -120,8 +121,8 @@ def during(base: str, name: str, attack: Callable[[], str]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=positive(float, 600.0), default=10.0, help="length of the timed attacks (s)")
-    parser.add_argument("--only", nargs="*", type=int, choices=range(1, 6),
-                        help="run only these attacks (1 to 5; the idle baseline always)")
+    parser.add_argument("--only", nargs="*", type=int, choices=range(1, 7),
+                        help="run only these attacks (1 to 6; the idle baseline always)")
     args = parser.parse_args()
     with running_server(console=False, max_sessions=12) as (base, app):
         attacker = httpx.Client(base_url=base, timeout=120.0)
@@ -281,6 +282,36 @@ def main() -> int:
                     f"{sum(sizes) / 1e6 / wall:.1f} MB/s together ({sum(sizes) / 1e6:.0f} MB in {wall:.0f} s); process RSS "
                     f"{before:.0f} MB before, peak {peak[0]:.0f} MB (server and this client; target < 1500 MB)")
 
+        def law_attack() -> str:
+            r = attacker.post("/sessions").json()
+            sid, h = r["id"], {"X-Session-Secret": r["secret"]}
+            hostile = ["tau = __import__('os')", "tau = ().__class__", "x = [y for y in q]\ntau = e",
+                       "f = lambda z: z\ntau = e", "tau = e ** 99999", "tau = " + "(" * 500 + "e" + ")" * 500,
+                       "tau = max(" + ", ".join(["e"] * 1000) + ")", "tau = foo"]
+            codes: list[int] = []
+            compiles: list[float] = []
+            light_runs: list[str] = []
+            end = time.perf_counter() + args.seconds
+            i = 0
+            while time.perf_counter() < end:
+                if i % 10 == 9:  # a new law near the size limit: compiled in the work pool
+                    big = "A = M(q)\n" + "A = A @ A + B\n" * 6 + f"tau = A @ e + 0 * {time.time_ns() % 10**9}"
+                    t0 = time.perf_counter()
+                    codes.append(attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom", "law": big},
+                                              headers=h).status_code)
+                    compiles.append(time.perf_counter() - t0)
+                    light_runs.append(light.post("/scenarios/run", json=SHORT).json().get("status", "?"))
+                else:
+                    codes.append(attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom",
+                                              "law": hostile[i % len(hostile)]}, headers=h).status_code)
+                i += 1
+            refused = sum(c == 422 for c in codes)
+            return (f"{len(codes)} law requests: {refused} refused with 422, {sum(c == 200 for c in codes)} accepted "
+                    f"(new laws compiled in {min(compiles, default=0):.2f}-{max(compiles, default=0):.2f} s); the light "
+                    f"client's runs meanwhile: {', '.join(sorted(set(light_runs))) or 'none'}")
+
+        if not args.only or 6 in args.only:
+            during(base, "6. hostile and heavy control laws", law_attack)
         if not args.only or 3 in args.only:
             during(base, "3. two 2M-sample downloads", download_attack)
         attacker.close()
