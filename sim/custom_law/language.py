@@ -13,6 +13,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 
 from sim.kernel.custom_control import LAW_MATRICES, LAW_ROWS, NEED_G, NEED_H, NEED_M
@@ -125,11 +126,15 @@ def parse_law(text: str) -> ast.Module:
     if len(text) > MAX_TEXT:
         raise LawError(f"the law has {len(text)} characters, more than the limit of {MAX_TEXT}")
     try:
-        tree = ast.parse(text, mode="exec")
+        with warnings.catch_warnings():  # "invalid decimal literal" and the like: the checks below answer
+            warnings.simplefilter("ignore", SyntaxWarning)
+            tree = ast.parse(text, mode="exec")
     except SyntaxError as exc:
         raise LawError(f"syntax error: {exc.msg}", exc.lineno or 0, exc.offset or 0) from None
-    except (RecursionError, MemoryError, ValueError):
+    except (RecursionError, MemoryError):
         raise LawError(f"the law is nested too deeply (limit {MAX_DEPTH})") from None
+    except ValueError as exc:
+        raise LawError(f"syntax error: {exc}") from None
     count = 0
     stack: list[tuple[ast.AST, int]] = [(tree, 0)]
     while stack:
@@ -419,6 +424,8 @@ class _Emitter:
         n = self.n
         idx = node.slice
         parts = idx.elts if isinstance(idx, ast.Tuple) else [idx]
+        if not parts:
+            raise _fail(node, "an index must be a whole number (like 0 or -1)")
         if a.shape == "s" or len(parts) > (2 if a.shape == "m" else 1):
             raise _fail(node, f"too many indices for {_SHAPE_NAMES[a.shape]}")
         kind = "b" if a.boolean else ""

@@ -42,6 +42,12 @@ ATTACKS = [
     ("tau = q[0:2]", "a slice"),
     ("tau = q[kp[0]]", "whole number"),
     ("tau = q[7]", "outside"),
+    ("tau = q[()]", "whole number"),
+    ("tau = M(q)[0, 0, 0]", "too many indices"),
+    ("tau = (e, e)", "not allowed"),
+    ("tau = e is e", "not allowed"),
+    ("tau = e if e in q else e", "not allowed"),
+    ("tau = 1j * e", "only numbers"),
     ("tau = sin(x=q)", "keyword"),
     ("tau = sin(*q)", "unpacking"),
     ("tau = (x := e)", "assignment expression"),
@@ -141,3 +147,23 @@ def test_the_documented_examples_pass() -> None:
     assert len(blocks) >= 4
     for block in blocks:
         check_law(block, 5)
+
+
+def test_random_text_is_refused_with_a_law_error_only() -> None:
+    """Whatever the text, the checker answers with a LawError or a checked law, never another exception."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    pieces = st.sampled_from(["tau", "=", "e", "q", "M(q)", "@", "+", "*", "(", ")", "[", "]", "0", "-1", ",",
+                              "\n", " ", "where", "clip", "<", "and", "not", "**", "2", "x", "1e308", "__", ".",
+                              "lambda", ":", "for", "in", "'s'", "h(q, qd)", "G(q)"])
+
+    @settings(max_examples=400, deadline=None)
+    @given(st.lists(pieces, max_size=30).map("".join))
+    def check(text: str) -> None:
+        try:
+            check_law(text, 3)
+        except LawError:
+            pass
+
+    check()
