@@ -162,8 +162,13 @@ def test_random_text_is_refused_with_a_law_error_only() -> None:
     @given(st.lists(pieces, max_size=30).map("".join))
     def check(text: str) -> None:
         try:
-            check_law(text, 3)
-        except LawError:
-            pass
+            law = check_law(text, 3)
+        except LawError as exc:
+            assert exc.message and (exc.line == 0 or exc.line >= 1)
+            refused.append(text)
+        else:
+            assert law.source.count("rows[13,") == 3
 
+    refused: list[str] = []
     check()
+    assert refused  # random text is mostly not a law
