@@ -24,12 +24,12 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from sim.axes import AXES
-from sim.scenario import Gains, ReferenceSpec, SensorSpec
+from sim.scenario import MAX_LAW_TEXT, Gains, ReferenceSpec, SensorSpec
 
 LAB_DIR = Path(__file__).resolve().parents[2] / "experiments" / "labs"
 Name = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$", description="lower-case letters, digits, - and _")]
 METRICS = ("itae", "iae", "ise", "settling_time", "overshoot_percent")
-ControllerKind = Literal["none", "pd", "ctp_decoupled", "ctp_wholebody"]
+ControllerKind = Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "custom"]
 
 
 class _Strict(BaseModel):
@@ -41,6 +41,8 @@ class StepSetup(_Strict):
 
     test: str | None = Field(default=None, description="a validation test to load and run (its own scenario)")
     controller: ControllerKind | None = None
+    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT,
+                            description="controller 'custom': the law the step starts from (docs/custom_law.md)")
     gains: dict[str, Gains] = Field(default_factory=dict)
     reference: dict[str, ReferenceSpec] = Field(default_factory=dict)
     sensor: SensorSpec | None = None
@@ -55,6 +57,8 @@ class StepSetup(_Strict):
 
         if self.test is not None and self.test not in {t.name for t in ALL_TESTS}:
             raise ValueError(f"test: no validation test '{self.test}'")
+        if (self.controller == "custom") != (self.law is not None):
+            raise ValueError("law: give a law exactly when the controller is 'custom'")
         axes = AXES["mobile_manipulator"]
         for field, names in (("gains", self.gains), ("reference", self.reference)):
             unknown = [a for a in names if a not in axes]
@@ -269,7 +273,7 @@ def apply_setup(session: Any, setup: StepSetup) -> None:
     if session.test_name is not None:
         session.reset()  # unload a check first: the student's own setup comes back, then the step's goes on it
     if setup.controller is not None:
-        session.set_controller(setup.controller)
+        session.set_controller(setup.controller, setup.law)
     axes = tuple(session.axes)
     gains = {a: g for a, g in setup.gains.items() if a in axes}
     if gains:

@@ -12,9 +12,10 @@ from app.lab.labs import LabBook, LabError, StepCheck, evaluate, parse_lab, ship
 from tests.app.test_api import INSTRUCTOR, lab, new_session
 
 
-def test_four_shipped_labs_cover_the_thesis() -> None:
+def test_the_shipped_labs_cover_the_thesis() -> None:
     labs = shipped_labs()
-    assert sorted(labs) == ["model-error-and-wholebody", "pd-vs-ctp", "trust-the-model", "tune-pd-by-itae"]
+    assert sorted(labs) == ["model-error-and-wholebody", "pd-vs-ctp", "trust-the-model", "tune-pd-by-itae",
+                            "write-the-control-law"]
     assert [s.setup.test for s in labs["trust-the-model"].steps] == ["v1_arm_vertical", "v4_base_forward",
                                                                      "v6_base_turn", "v9_mm_push_base"]
 
@@ -43,7 +44,7 @@ def test_checks_compare_the_runs_own_numbers() -> None:
 
 def test_labs_over_rest_and_a_finished_step_recorded(tmp_path: Path) -> None:
     with lab(tmp_path, console=False) as client:
-        assert len(client.get("/labs").json()) == 4
+        assert len(client.get("/labs").json()) == 5
         body = {"title": "Mine", "steps": [{"title": "Run PD", "text": "Press Run.",
                                             "check": {"kind": "finished", "controller": "pd"}}]}
         assert client.put("/labs/mine", json=body).status_code == 401

@@ -1,5 +1,5 @@
 """The console's "Lab (guided)" folder in a real browser (Playwright, Debian's headless Chromium): every step of
-the four shipped labs worked through on a fresh server as a student would.
+the shipped labs worked through on a fresh server as a student would.
 
 Chromium opens each lab from the dropdown, shows each step's text, and its "Load this step" and "Check my result"
 buttons are clicked; the page must then say the step passed and the progress count must advance, and the run
@@ -36,6 +36,10 @@ def _change(session: Any, lab: str, step: int) -> None:
         elbow = session.scenario.controller.gains["elbow"]
         assert elbow.kd == 2.0  # the step starts from the lightly damped elbow
         session.set_gains({"elbow": {"kp": elbow.kp, "kd": 14.0}})
+    elif (lab, step) == ("write-the-control-law", 1):
+        session.set_controller("custom", "tau = kp*e + kd*de + G(q)")
+    elif (lab, step) == ("write-the-control-law", 2):
+        session.set_controller("custom", "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd")
     elif (lab, step) == ("model-error-and-wholebody", 2):
         sc = session.scenario
         session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update={"model_scale": 1.2})}))
