@@ -40,7 +40,8 @@ def _latest(result: dict[str, Any] | None) -> dict[str, Any] | None:
     test = result.get("test")
     return {"name": result["name"], "status": result["status"], "controller": result["controller"],
             "passed": None if not test else bool(test["passed"]), "run_id": result.get("run_id"),
-            "itae": {a: m.get("itae") for a, m in result.get("metrics", {}).items()}}
+            "itae": {a: m.get("itae") for a, m in result.get("metrics", {}).items()},
+            **({"law": result["law"]} if result.get("law") is not None else {})}
 
 
 @router.get("/class", tags=["class"])

@@ -421,6 +421,8 @@ class LiveSession:
             "gains": {a: g.model_dump() for a, g in self.scenario.controller.gains.items()},
             "metrics": metrics, "run_id": None, **self.plant.result_extra(),
         }
+        if self.scenario.controller.kind == "custom":
+            result["law"] = self.scenario.controller.law  # which law the student ran (the class view shows it)
         if self.test_name and check:
             from experiments.validation import get_test
 

@@ -62,6 +62,10 @@ def test_a_law_runs_in_a_session_and_headless(api: TestClient) -> None:
     assert r.status_code == 200, r.text
     view = api.post(f"/sessions/{sid}/advance", json={"seconds": 1.0}, headers=h).json()
     assert view["status"] == "finished"
+    assert view["results"][-1]["controller"] == "custom" and view["results"][-1]["law"] == GRAVITY_PD
+    latest = next(r for r in api.get("/class", headers={"Authorization": "Bearer law-token-1"}).json()["sessions"]
+                  if r["id"] == sid)["latest"]
+    assert latest["law"] == GRAVITY_PD  # the class view shows which law was run
     run = api.post("/scenarios/run", json=with_law(GRAVITY_PD)).json()
     assert run["status"] == "finished"
     assert api.put(f"/sessions/{sid}/controller", json={"kind": "pd"}, headers=h).status_code == 200
