@@ -109,8 +109,9 @@ class CheckedLaw:
     n: int
     source: str
     needs: int
-    names: list[str] = field(default_factory=list)
-    uses_gains: bool = False
+    """Model terms the law uses (a mask of :data:`sim.kernel.custom_control.NEED_M`, ...)."""
+    reads: list[str] = field(default_factory=list)
+    """The named quantities and model terms it reads (``t`` aside)."""
 
 
 def _fail(node: ast.AST | None, message: str) -> LawError:
@@ -483,7 +484,4 @@ def check_law(text: str, n: int) -> CheckedLaw:
         em.statement(stmt, i == len(tree.body) - 1)
     header = ["import numpy as np", "", "", "def law(t, rows, mats):"]
     source = "\n".join(header + em.lines) + "\n"
-    names = sorted(em.loaded | ({"t"} if any(node.id == "t" for node in ast.walk(tree)
-                                            if isinstance(node, ast.Name)) else set()))
-    uses_gains = bool({"kp", "kd"} & em.loaded)
-    return CheckedLaw(text=text, n=n, source=source, needs=em.needs, names=names, uses_gains=uses_gains)
+    return CheckedLaw(text=text, n=n, source=source, needs=em.needs, reads=sorted(em.loaded))

@@ -172,3 +172,12 @@ def test_random_text_is_refused_with_a_law_error_only() -> None:
     refused: list[str] = []
     check()
     assert refused  # random text is mostly not a law
+
+
+def test_a_law_asks_only_for_the_model_terms_it_uses() -> None:
+    from sim.kernel.custom_control import NEED_G, NEED_H, NEED_M
+
+    ctp = check_law("a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd", 5)
+    assert ctp.needs == NEED_M | NEED_H and {"M", "h", "friction", "kp", "kd"} <= set(ctp.reads)
+    assert check_law("tau = kp*e + G(q)", 3).needs == NEED_G
+    assert check_law("tau = kp*e + kd*de", 3).needs == 0
