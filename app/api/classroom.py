@@ -43,7 +43,8 @@ def _latest(result: dict[str, Any] | None) -> dict[str, Any] | None:
     closed = has_reference(result["controller"])
     return {"name": result["name"], "status": result["status"], "controller": result["controller"],
             "passed": None if not test else bool(test["passed"]), "run_id": result.get("run_id"),
-            "itae": {a: m.get("itae") if closed else None for a, m in result.get("metrics", {}).items()}}
+            "itae": {a: m.get("itae") if closed else None for a, m in result.get("metrics", {}).items()},
+            **({"law": result["law"]} if result.get("law") is not None else {})}
 
 
 @router.get("/class", tags=["class"])
