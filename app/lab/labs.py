@@ -240,6 +240,10 @@ def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str
     """(passed, why) of a step's check on one run's result (a session's ``results`` entry)."""
     if result is None:
         return False, "no finished run yet: run the step first"
+    if result.get("status") == "diverged":
+        at = result.get("t_fail")
+        when = f" at t = {at:.3g} s" if isinstance(at, int | float) else ""
+        return False, f"the latest run diverged{when}: the loop is unstable with this law or these gains; change them, Reset and run again"
     if result.get("status") != "finished":
         return False, f"the latest run {result.get('status')}: run it to its end"
     if check.controller is not None and result.get("controller") != check.controller:

@@ -40,7 +40,8 @@ def test_class_overview_push_freeze_and_export(tmp_path: Path) -> None:
         assert "itae [rad·s² (m·s² base linear)]" in rows[0] and "settling_time [s]" in rows[0]
         assert {r["session"] for r in rows} == {sid} and {r["check_passed"] for r in rows} == {"pass"}
         for r in rows:  # numbers, not NumPy reprs (tests/experiments/test_csv_numbers.py reads the other CSVs)
-            assert float(r["itae [rad·s² (m·s² base linear)]"]) >= 0.0 and float(r["run"]) >= 1
+            itae = r["itae [rad·s² (m·s² base linear)]"]  # empty for an open-loop check (no reference)
+            assert (itae == "" if r["controller"] == "none" else float(itae) >= 0.0) and float(r["run"]) >= 1
             assert r["settling_time [s]"] == "" or float(r["settling_time [s]"]) >= 0.0
         assert client.get("/class/results.csv").status_code == 401
         assert "Class view" in client.get("/class/view").text

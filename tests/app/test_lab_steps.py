@@ -1,10 +1,10 @@
 """A guided lab's step passes only on its own run: one started after the step was loaded, with the step's
 setup still in force, whose numbers meet the step's check.
 
-Per step of the four shipped labs: the right run passes, a wrong answer fails, a run of another step fails, no
+Per step of the shipped labs: the right run passes, a wrong answer fails, a run of another step fails, no
 run fails, and every part of the setup changed after loading fails. The bands are pinned by the numbers the
 steps' texts give (closed forms, the thesis's, the runs the texts describe), so widening a band is seen. Last,
-every step of the four labs is worked through on a live session with its wrong runs first.
+every step of every lab is worked through on a live session with its wrong runs first.
 """
 
 from __future__ import annotations
@@ -40,7 +40,15 @@ BANDS = [
     ("model-error-and-wholebody", 2, 16.4, False),  # 30 % heavy
     ("model-error-and-wholebody", 2, 23.6, False),  # 20 % light
     ("model-error-and-wholebody", 2, 0.115, False),  # the exact model
+    ("write-the-control-law", 1, 0.19, True),  # "below 0.2 rad*s^2" once + G(q) is added
+    ("write-the-control-law", 1, 9.606, False),  # plain PD's steady offset (the law the step starts from)
+    ("write-the-control-law", 1, 0.25, False),
+    ("write-the-control-law", 2, 0.115, True),  # the closed form A (3/w^2 + 2 t0/w)
+    ("write-the-control-law", 2, 0.115 * 1.1, False),  # 10 % off the closed form
+    ("write-the-control-law", 2, 0.115 * 0.9, False),
 ]
+GRAVITY_PD = "tau = kp*e + kd*de + G(q)"
+CTP_BY_HAND = "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd"
 
 
 @pytest.fixture
@@ -154,12 +162,16 @@ def _student_change(session: LiveSession, name: str, index: int) -> None:
     elif (name, index) == ("model-error-and-wholebody", 2):
         sc = session.scenario
         session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update={"model_scale": 1.2})}))
+    elif (name, index) == ("write-the-control-law", 1):
+        session.set_controller("custom", law=GRAVITY_PD)
+    elif (name, index) == ("write-the-control-law", 2):
+        session.set_controller("custom", law=CTP_BY_HAND)
     else:
         return
     session.reset()
 
 
-def test_every_step_of_the_four_labs_needs_its_own_run() -> None:
+def test_every_step_of_every_lab_needs_its_own_run() -> None:
     book = LabBook(None)
     session = SessionManager(None).create(owner="walk")
     session.set_gains({"elbow": {"kp": 50.0, "kd": 2.0}})
@@ -176,7 +188,7 @@ def test_every_step_of_the_four_labs_needs_its_own_run() -> None:
             _load(session, name, index)
             if step.change and not step.change.startswith("nothing") and step.check.kind == "metric":
                 unchanged = judge(lab, index, _run(session))  # the student's change not made yet: a wrong answer
-                assert not unchanged[0] and "needs" in unchanged[1], (name, index, unchanged[1])
+                assert not unchanged[0] and ("needs" in unchanged[1] or "diverged" in unchanged[1]), (name, index, unchanged[1])
             _student_change(session, name, index)
             result = _run(session)
             passed, why = judge(lab, index, result)
