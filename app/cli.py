@@ -268,7 +268,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from app.server import Settings, create_app
+    from app.server import Settings, create_app, uvicorn_config
 
     try:
         settings = Settings.from_env(host=args.host, port=args.port, viser_port=args.viser_port, data_dir=args.data)
@@ -279,8 +279,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     _compile_simulator()
     print(f"mmlab: REST API on http://{settings.host}:{settings.port} (docs at /docs); data in {settings.data_dir}")
     app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
-    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, reload=False,
-                log_level=args.log_level, timeout_graceful_shutdown=settings.shutdown_timeout)
+    uvicorn.Server(uvicorn_config(app, settings, log_level=args.log_level)).run()
     return 0
 
 

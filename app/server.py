@@ -204,6 +204,18 @@ def _docs(request: Request) -> HTMLResponse:
                                swagger_favicon_url=f"{DOCS_ASSETS}/favicon-32x32.png")
 
 
+def uvicorn_config(app: FastAPI, settings: Settings, log_level: str = "info") -> Any:
+    """The ``uvicorn.Config`` the server runs with (``mmlab serve`` and the benches): one worker, no reload,
+    proxy headers only from ``settings.trusted_proxies`` (uvicorn's own default trusts 127.0.0.1, which let
+    any local client pose as many by rotating ``X-Forwarded-For``)."""
+    import uvicorn
+
+    trusted = settings.trusted_proxies.strip()
+    return uvicorn.Config(app, host=settings.host, port=settings.port, workers=1, reload=False, log_level=log_level,
+                          timeout_graceful_shutdown=settings.shutdown_timeout, proxy_headers=bool(trusted),
+                          forwarded_allow_ips=trusted or None)
+
+
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
     """The FastAPI app (REST under /, docs at /docs); serve with one worker.
 

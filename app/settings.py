@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import Field, SecretStr, ValidationError
+from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.api.client_address import parse_networks
 from app.lab.store import RunStore
 
 ENV_PREFIX = "MMLAB_"
@@ -85,8 +86,19 @@ class Settings(BaseSettings):
     """Size limit of runs.db (MB; unset: the disk's); saving beyond it fails as on a full disk (507)."""
     resume_sweeps: bool = True
     """Resume at start-up the sweeps a crash or a shutdown cut short (else: POST /sweeps/{id}/resume)."""
+    trusted_proxies: str = ""
+    """Comma-separated addresses or networks of the reverse proxies in front of the server (e.g.
+    ``127.0.0.1`` for nginx on the same machine). Only a connection from one of them may name the client
+    in ``X-Forwarded-For``, ``Forwarded`` or ``X-Real-IP``; empty (the default): those headers are ignored
+    and every client is its connection's address (otherwise anyone could pose as many clients)."""
     switch_interval: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
     """Python's thread switch interval while serving (s): short, so the tick thread never waits long for the GIL."""
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _networks(cls, value: str) -> str:
+        parse_networks(value)
+        return value
 
     @classmethod
     def from_env(cls, **overrides: Any) -> Settings:

@@ -14,7 +14,7 @@ from pathlib import Path
 import uvicorn
 from fastapi import FastAPI
 
-from app.server import Settings, create_app
+from app.server import Settings, create_app, uvicorn_config
 
 TOKEN = "bench-instructor-token"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
@@ -31,8 +31,9 @@ def running_server(**settings: object) -> Iterator[tuple[str, FastAPI]]:
     """Start uvicorn in a thread; yields (base URL, app); stops it on exit (other settings from ``MMLAB_*``)."""
     with tempfile.TemporaryDirectory(prefix="mmlab-bench-") as data:
         port = free_port()
-        app = create_app(Settings.from_env(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings))
-        server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+        options = Settings.from_env(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings)
+        app = create_app(options)
+        server = uvicorn.Server(uvicorn_config(app, options, log_level="warning"))
         thread = threading.Thread(target=server.run, name="bench-uvicorn", daemon=True)
         thread.start()
         deadline = time.monotonic() + 30.0

@@ -17,6 +17,7 @@ from fastapi import Depends, HTTPException, Path, Request
 from fastapi.concurrency import run_in_threadpool
 
 from app.api.auth import Caller, authorize_session, get_caller, require_instructor
+from app.api.client_address import client_address
 from app.api.models import (
     ErrorBody,
     SessionView,
@@ -70,10 +71,11 @@ def refuse_if_frozen(request: Request, caller: Caller) -> None:
 
 
 def client_key(request: Request, caller: Caller) -> str:
-    """Whom fair shares are counted for: the instructor as one client, anyone else by address."""
+    """Whom fair shares are counted for: the instructor as one client, anyone else by address (forwarded
+    headers read only from a trusted proxy: :mod:`app.api.client_address`)."""
     if caller.instructor:
         return "instructor"
-    return f"addr:{request.client.host}" if request.client is not None else "addr:unknown"
+    return f"addr:{client_address(request, request.app.state.settings.trusted_proxies)}"
 
 
 async def blocking(request: Request, call: Callable[[], T]) -> T:
