@@ -45,6 +45,7 @@ from app.api.hardware import router as hardware_router
 from app.api.routes import console_port, router
 from app.lab.admission import Gate, WorkPool
 from app.lab.jobs import JobQueue, job_from_record
+from app.lab.labs import LabBook
 from app.lab.pacing import paced
 from app.lab.session import SessionManager
 from app.lab.store import RunStore, StoreError
@@ -107,6 +108,7 @@ def _start_console_process(settings: Settings, manager: SessionManager) -> Any:
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
     store = settings.open_store()
+    app.state.labs = LabBook(store.path)  # now, not at the first request: the disk may be full by then
     manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz,
                              max_per_client=settings.max_sessions_per_client, instructor_slots=settings.instructor_slots,
                              fresh_timeout=settings.fresh_timeout, cpu_share=settings.sessions_cpu)

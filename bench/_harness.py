@@ -28,10 +28,12 @@ def free_port() -> int:
 
 @contextmanager
 def running_server(**settings: object) -> Iterator[tuple[str, FastAPI]]:
-    """Start uvicorn in a thread; yields (base URL, app); stops it on exit (other settings from ``MMLAB_*``)."""
+    """Start uvicorn in a thread, built as ``mmlab serve`` builds it; yields (base URL, app); stops it on exit
+    (data in a temporary folder unless ``data_dir`` is given; other settings from ``MMLAB_*``)."""
     with tempfile.TemporaryDirectory(prefix="mmlab-bench-") as data:
         port = free_port()
-        options = Settings.from_env(data_dir=Path(data), port=port, viser_port=0, instructor_token=TOKEN, **settings)
+        settings.setdefault("data_dir", Path(data))
+        options = Settings.from_env(port=port, viser_port=0, instructor_token=TOKEN, **settings)
         app = create_app(options)
         server = uvicorn.Server(uvicorn_config(app, options, log_level="warning"))
         thread = threading.Thread(target=server.run, name="bench-uvicorn", daemon=True)

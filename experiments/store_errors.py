@@ -9,6 +9,7 @@ full disk or size limit (``SQLITE_FULL``). :func:`store_error` turns a
 
 from __future__ import annotations
 
+import errno
 import sqlite3
 from pathlib import Path
 from typing import Literal
@@ -58,3 +59,12 @@ def store_error(exc: sqlite3.Error, action: str, path: str | Path, waited_s: flo
     else:
         message = f"{action} ({path}): {exc}"
     return StoreError(message, kind)
+
+
+FULL_DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+"""``OSError`` numbers of a full disk (no space left, quota exceeded)."""
+
+
+def disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is an ``OSError`` of a full disk."""
+    return isinstance(exc, OSError) and exc.errno in FULL_DISK_ERRNOS

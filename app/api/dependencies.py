@@ -56,7 +56,8 @@ def run_store(request: Request) -> RunStore:
 
 
 def lab_book(request: Request) -> LabBook:
-    """The server's labs, finished steps and class settings (in the run store's file), made on first use."""
+    """The server's labs, finished steps and class settings (in the run store's file), opened at start-up
+    (:func:`app.server.open_lab_book`; made here only for an app whose lifespan did not run)."""
     state = request.app.state
     book = getattr(state, "labs", None)
     if book is None:
@@ -65,8 +66,12 @@ def lab_book(request: Request) -> LabBook:
 
 
 def refuse_if_frozen(request: Request, caller: Caller) -> None:
-    """423 while the instructor has frozen the class, unless the caller is the instructor."""
-    if not caller.instructor and lab_book(request).frozen:
+    """423 while the instructor has frozen the class, unless the caller is the instructor. Reads the flag the
+    lab book keeps in memory: no file is opened, so live control goes on when the disk is full."""
+    if caller.instructor:
+        return
+    book = getattr(request.app.state, "labs", None)
+    if book is not None and book.frozen:
         raise HTTPException(423, FROZEN_MESSAGE)
 
 

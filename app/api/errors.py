@@ -7,7 +7,9 @@ naming the field or the reason, with the right status, never a stack trace.
 - validation errors (request or raised inside a handler) -> 422, one line
   per problem, ``field.path: message``; no input values echoed;
 - ``SessionLimitError`` / ``StoreError`` / ``JobQueueFullError`` / ``PoolBusyError`` -> 503
-  (with ``Retry-After``), except a full store (disk full or size limit) -> 507;
+  (with ``Retry-After``), except a full store (disk full or size limit) -> 507; a ``sqlite3.Error`` that
+  escaped a store's own wrapping is read the same way, and ``OSError`` ENOSPC/EDQUOT (a full disk) -> 507,
+  so a route that needs to write on a full disk says so, keeps the connection open, and nothing is 500;
   a body over the limit -> 413; work over its budget (``OverBudgetError``) -> 422;
   405 names every method the path takes in ``Allow``;
   ``SessionError`` -> 422 (handlers turn state conflicts into 409);
@@ -19,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sqlite3
 from collections.abc import Callable, Coroutine
 from typing import Any
 
@@ -38,6 +41,7 @@ from app.lab.budget import OverBudgetError
 from app.lab.jobs import JobQueueFullError
 from app.lab.session import SessionError, SessionLimitError
 from app.lab.store import StoreError
+from experiments.store_errors import disk_full, store_error
 
 log = logging.getLogger("mmlab.api")
 
@@ -184,6 +188,17 @@ def install_error_handlers(app: FastAPI) -> None:
         if exc.kind == "full":
             return error(507, f"not saved: {exc}")
         return error(503, f"store unavailable: {exc}", {"Retry-After": "5"})
+
+    @app.exception_handler(sqlite3.Error)
+    async def _sqlite(request: Request, exc: sqlite3.Error) -> Response:
+        return await _store(request, store_error(exc, "could not write the lab book", request.app.state.settings.db_path))
+
+    @app.exception_handler(OSError)
+    async def _os(request: Request, exc: OSError) -> Response:
+        if disk_full(exc):
+            return error(507, f"not saved: the data folder's disk is full ({exc.strerror}); free disk space")
+        log.error("unexpected OS error on %s %s: %s", request.method, request.url.path, exc)
+        return error(500, f"internal error (OSError {exc.errno}); the server log has details")
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> Response:

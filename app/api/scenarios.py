@@ -33,6 +33,7 @@ from app.api.models import (
 from app.lab.budget import Deadline, check_up_front
 from app.lab.jobs import Job, RunOverBudgetError, run_headless
 from app.lab.store import RunStore, StoreError
+from experiments.store_errors import disk_full
 from sim.scenario import Scenario
 from sim.trace import Trace
 
@@ -91,7 +92,7 @@ async def run_scenario_endpoint(request: Request, scenario: Scenario, caller: Ca
     if not background and scenario.timing.n_steps <= settings.sync_max_samples and await wait_done(job, settings.sync_timeout):
         if job.status == "done" and job.result is not None:
             return ScenarioRunResult(**job.result)
-        if isinstance(job.exception, StoreError):
+        if isinstance(job.exception, StoreError) or (job.exception is not None and disk_full(job.exception)):
             raise job.exception  # 503 (locked) or 507 (full), see app.api.errors
         raise HTTPException(422, f"the run ended {job.status}: {job.error}")
     accepted = JobAccepted(job_id=job.id, status=job.status, status_url=f"/jobs/{job.id}", secret=job.secret)

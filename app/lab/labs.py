@@ -23,6 +23,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from experiments.store_errors import store_error
 from sim.axes import AXES
 from sim.scenario import Gains, ReferenceSpec, SensorSpec
 
@@ -187,9 +188,12 @@ class LabBook:
         self._steps: list[dict[str, Any]] = []
         self._class: dict[str, Any] = {"frozen": False, "lab": None, "lab_push": 0}
         if self.path is not None:
-            with self._db() as db:
-                db.executescript(self.SCHEMA)
-                self._class = _class_from_rows(db.execute("SELECT key, value FROM class_state").fetchall())
+            try:
+                with self._db() as db:
+                    db.executescript(self.SCHEMA)
+                    self._class = _class_from_rows(db.execute("SELECT key, value FROM class_state").fetchall())
+            except sqlite3.Error as exc:
+                raise store_error(exc, "cannot open the lab book", self.path) from exc
 
     @contextmanager
     def _db(self) -> Iterator[sqlite3.Connection]:
@@ -308,9 +312,9 @@ def set_class_state(book: LabBook, **changes: Any) -> dict[str, Any]:
         if "lab" in changes:
             changes["lab_push"] = int(state["lab_push"]) + 1
         state.update(changes)
-        book._class = state
-        if book.path is not None:
+        if book.path is not None:  # written first: a write that fails (full disk) changes nothing
             with book._db() as db:
                 db.executemany("INSERT OR REPLACE INTO class_state VALUES (?, ?)",
                                [(k, json.dumps(v)) for k, v in state.items()])
+        book._class = state
     return state

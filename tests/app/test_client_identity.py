@@ -6,24 +6,18 @@ uvicorn's own default trusts ``X-Forwarded-For`` from 127.0.0.1, which let one l
 
 from __future__ import annotations
 
-import threading
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from fastapi.testclient import TestClient
 from starlette.requests import Request
 
 from app.api.client_address import client_address, parse_networks
-from app.server import Settings, create_app, uvicorn_config
-from bench._harness import free_port
+from app.server import Settings, create_app
+from bench._harness import TOKEN, running_server
 
-TOKEN = "identity-instructor-token"
 PER_CLIENT = 3
 ROTATING: dict[str, Any] = {
     "X-Forwarded-For": lambda i: f"10.0.0.{i}",
@@ -32,23 +26,9 @@ ROTATING: dict[str, Any] = {
 }
 
 
-@contextmanager
-def served(tmp_path: Path, **settings: Any) -> Iterator[str]:
-    port = free_port()
-    options = Settings(data_dir=tmp_path, port=port, viser_port=0, instructor_token=TOKEN, console=False,
-                       max_sessions=12, max_sessions_per_client=PER_CLIENT, **settings)
-    server = uvicorn.Server(uvicorn_config(create_app(options), options, log_level="warning"))
-    thread = threading.Thread(target=server.run, name="uvicorn-identity", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.05)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(15)
+def served(tmp_path: Path, **settings: Any) -> Any:
+    """A real uvicorn server (base URL), built as ``mmlab serve`` builds it."""
+    return running_server(data_dir=tmp_path, console=False, max_sessions=12, max_sessions_per_client=PER_CLIENT, **settings)
 
 
 def _open_rotating(base: str, header: str, n: int) -> tuple[list[int], list[tuple[str, str]]]:
@@ -69,7 +49,7 @@ def _close(base: str, opened: list[tuple[str, str]]) -> None:
 
 
 def test_rotated_forwarding_headers_do_not_lift_the_per_client_cap(tmp_path: Path) -> None:
-    with served(tmp_path) as base:
+    with served(tmp_path) as (base, _):
         for header in ROTATING:
             codes, opened = _open_rotating(base, header, PER_CLIENT + 2)
             assert codes == [201] * PER_CLIENT + [503] * 2, (header, codes)
@@ -80,7 +60,7 @@ def test_rotated_forwarding_headers_do_not_lift_the_per_client_cap(tmp_path: Pat
 
 def test_a_named_trusted_proxy_may_name_its_clients(tmp_path: Path) -> None:
     """The same requests through a proxy the deployment trusts: each forwarded address is a client of its own."""
-    with served(tmp_path, trusted_proxies="127.0.0.1") as base:
+    with served(tmp_path, trusted_proxies="127.0.0.1") as (base, _):
         for header in ROTATING:
             codes, opened = _open_rotating(base, header, PER_CLIENT + 2)
             assert codes == [201] * (PER_CLIENT + 2), (header, codes)
