@@ -209,13 +209,17 @@ def _docs(request: Request) -> HTMLResponse:
 def uvicorn_config(app: FastAPI, settings: Settings, log_level: str = "info") -> Any:
     """The ``uvicorn.Config`` the server runs with (``mmlab serve`` and the benches): one worker, no reload,
     proxy headers only from ``settings.trusted_proxies`` (uvicorn's own default trusts 127.0.0.1, which let
-    any local client pose as many by rotating ``X-Forwarded-For``)."""
+    any local client pose as many by rotating ``X-Forwarded-For``), and incomplete requests bounded
+    (:mod:`app.api.connection_guard`: a read deadline and a cap on connections part-way through a request)."""
     import uvicorn
+
+    from app.api.connection_guard import guarded_http
 
     trusted = settings.trusted_proxies.strip()
     return uvicorn.Config(app, host=settings.host, port=settings.port, workers=1, reload=False, log_level=log_level,
                           timeout_graceful_shutdown=settings.shutdown_timeout, proxy_headers=bool(trusted),
-                          forwarded_allow_ips=trusted or None)
+                          forwarded_allow_ips=trusted or None, timeout_keep_alive=settings.keep_alive_timeout,
+                          http=guarded_http(settings.request_read_timeout, settings.max_reading))
 
 
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:

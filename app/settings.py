@@ -86,6 +86,14 @@ class Settings(BaseSettings):
     """Size limit of runs.db (MB; unset: the disk's); saving beyond it fails as on a full disk (507)."""
     resume_sweeps: bool = True
     """Resume at start-up the sweeps a crash or a shutdown cut short (else: POST /sweeps/{id}/resume)."""
+    request_read_timeout: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 10.0
+    """Seconds a request may take to arrive whole (headers and body), and a new connection to send its first
+    byte; slower ones get 408 and are closed (slowloris)."""
+    max_reading: Annotated[int, Field(ge=1, le=10_000)] = 64
+    """Connections that may be part-way through sending a request at once; one more closes the one reading the
+    longest (408). A request that arrives in one piece is never counted."""
+    keep_alive_timeout: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 5.0
+    """Seconds an idle kept-alive connection stays open between requests."""
     trusted_proxies: str = ""
     """Comma-separated addresses or networks of the reverse proxies in front of the server (e.g.
     ``127.0.0.1`` for nginx on the same machine). Only a connection from one of them may name the client

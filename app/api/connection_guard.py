@@ -1,0 +1,90 @@
+"""Incomplete requests bounded: a deadline to read each request whole, and a cap on those still being read.
+
+uvicorn times out idle keep-alive connections but not a request whose headers or body trickle in (slowloris:
+hundreds of connections that send a byte a second stay open for ever). :func:`guarded_http` makes uvicorn's
+HTTP protocol class that adds two bounds:
+
+- a request (from its first byte to the end of its body), and a new connection's first byte, must arrive
+  within ``read_timeout`` s, else the server answers 408 and closes the connection;
+- at most ``max_reading`` connections may be part-way through a request at once: one more closes the
+  connection that has been reading the longest (408), so a crowd of slow senders cannot hold the others.
+
+A request that arrives whole in one read (what every ordinary client sends, ``/health`` included) is never
+counted, so the cap never touches it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections import OrderedDict
+from typing import Any
+
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+TIMEOUT_BODY = json.dumps({"detail": "request timeout: the request did not arrive whole in time; send it again"}).encode()
+TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
+                    b"content-length: " + str(len(TIMEOUT_BODY)).encode() + b"\r\n\r\n" + TIMEOUT_BODY)
+
+
+class _Guarded(HttpToolsProtocol):
+    read_timeout: float = 10.0
+    max_reading: int = 64
+    reading: OrderedDict[_Guarded, None]
+    """Connections part-way through a request, oldest first (shared by every connection of one server)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._deadline: asyncio.TimerHandle | None = None
+
+    # ----- the two bounds -----------------------------------------------------------------------------
+    def _arm(self) -> None:
+        self._disarm()
+        self._deadline = self.loop.call_later(self.read_timeout, self._time_out)
+
+    def _disarm(self) -> None:
+        if self._deadline is not None:
+            self._deadline.cancel()
+            self._deadline = None
+
+    def _start_reading(self) -> None:
+        self._arm()
+        self.reading[self] = None
+        while len(self.reading) > self.max_reading:
+            oldest = next(iter(self.reading))
+            oldest._time_out()
+
+    def _done_reading(self) -> None:
+        self._disarm()
+        self.reading.pop(self, None)
+
+    def _time_out(self) -> None:
+        self._done_reading()
+        if self.transport.is_closing():
+            return
+        if self.cycle is None or not self.cycle.response_started:
+            self.transport.write(TIMEOUT_RESPONSE)
+        self.transport.close()
+
+    # ----- uvicorn's protocol hooks -----------------------------------------------------------------------
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm()  # its first byte is due within the deadline too (not counted as reading until it comes)
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._start_reading()
+
+    def on_message_complete(self) -> None:
+        super().on_message_complete()
+        self._done_reading()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._done_reading()
+        super().connection_lost(exc)
+
+
+def guarded_http(read_timeout: float, max_reading: int) -> type[HttpToolsProtocol]:
+    """uvicorn's httptools protocol with the bounds above (a class per server: the count is the server's)."""
+    return type("GuardedHttpProtocol", (_Guarded,), {"read_timeout": read_timeout, "max_reading": max_reading,
+                                                       "reading": OrderedDict()})
