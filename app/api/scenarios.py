@@ -31,11 +31,10 @@ from app.api.models import (
     ScenarioRunResult,
 )
 from app.lab.budget import Deadline, check_up_front
-from app.lab.jobs import Job, RunOverBudgetError, run_headless
+from app.lab.jobs import Job, RunOverBudgetError, run_headless_stored
 from app.lab.store import RunStore, StoreError
 from experiments.store_errors import disk_full
 from sim.scenario import Scenario
-from sim.trace import Trace
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 
@@ -43,10 +42,8 @@ JOB_SECRET_HEADER = "X-Job-Secret"
 
 
 # ----- headless scenarios -------------------------------------------------------
-def _outcome(store: RunStore, trace: Trace) -> dict[str, Any]:
-    run_id = store.add(trace, None, [])
-    return {"run_id": run_id, "status": trace.status, "t_fail": trace.t_fail, "metrics": trace.metrics(),
-            "result_url": f"/runs/{run_id}"}
+def _outcome(result: dict[str, Any]) -> dict[str, Any]:
+    return {**result, "result_url": f"/runs/{result['run_id']}"}
 
 
 def _scenario_job(store: RunStore, scenario: Scenario, cpu_s: float) -> Callable[[Job], dict[str, Any]]:
@@ -55,12 +52,11 @@ def _scenario_job(store: RunStore, scenario: Scenario, cpu_s: float) -> Callable
             job.progress = fraction
 
         try:
-            trace = run_headless(scenario, progress, job.cancel, Deadline(cpu_s))
+            return _outcome(run_headless_stored(store, scenario, progress, job.cancel, Deadline(cpu_s)))
         except RunOverBudgetError as exc:
-            exc.result = _outcome(store, exc.trace)  # the run so far is kept
+            exc.result = _outcome(exc.result or {})  # the run so far is kept
             exc.args = (f"{exc}; the run so far is stored: {exc.result['result_url']}",)
             raise
-        return _outcome(store, trace)
 
     return work
 

@@ -33,6 +33,8 @@ from typing import Any, Literal, Protocol
 from app.lab.budget import ADAPTIVE_STEP_CAP, Deadline, OverBudgetError
 from app.lab.fair_queue import FairQueue
 from app.lab.session import RunRecord
+from app.lab.spill import SpilledRecord
+from app.lab.store import RunStore
 from sim.scenario import Scenario
 from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace
@@ -59,25 +61,37 @@ class JobQueueFullError(RuntimeError):
 
 
 class RunOverBudgetError(OverBudgetError):
-    """A headless run passed its budget; ``trace`` is the run so far (status ``cancelled``)."""
+    """A headless run passed its budget; ``trace`` is the run so far (status ``cancelled``), or None when it
+    went straight to the store (then ``result`` says where)."""
 
-    def __init__(self, message: str, trace: Trace) -> None:
+    def __init__(self, message: str, trace: Trace | None) -> None:
         super().__init__(message)
         self.trace = trace
         self.result: dict[str, Any] | None = None
         """What the job shows as its result (the stored run so far), set by whoever stores the trace."""
 
 
-def run_headless(scenario: Scenario, progress: Callable[[float], None] | None = None,
-                 cancel: threading.Event | None = None, deadline: Deadline | None = None) -> Trace:
-    """Run ``scenario`` from its initial state to the end, in chunks sized to
-    ``CHUNK_TARGET_S`` of compute; ``progress(fraction)`` after each chunk.
-    Divergence ends the run early (the Trace says so); ``cancel`` raises
-    :class:`JobCancelledError`; a ``deadline`` passed raises :class:`RunOverBudgetError`
-    with the trace so far."""
+class _Sink(Protocol):
+    def add(self, chunk: dict[str, Any]) -> None: ...
+
+
+@dataclass
+class _Ran:
+    """How a headless run ended: status, failure time, wall time (s), integrator stats, and the
+    over-budget error if its deadline passed."""
+
+    status: str
+    t_fail: float | None
+    wall: float
+    stats: Any
+    over_budget: OverBudgetError | None = None
+
+
+def _drive(scenario: Scenario, record: _Sink, progress: Callable[[float], None] | None,
+           cancel: threading.Event | None, deadline: Deadline | None) -> _Ran:
+    """Run ``scenario`` into ``record`` chunk by chunk (see :func:`run_headless`)."""
     start = time.perf_counter()
     sim = Simulation(scenario)
-    record = RunRecord()
     total = scenario.timing.n_steps
     chunk = 64
     cap = ADAPTIVE_STEP_CAP
@@ -100,12 +114,44 @@ def run_headless(scenario: Scenario, progress: Callable[[float], None] | None = 
             try:
                 deadline.check(sim.step_index / total)
             except OverBudgetError as exc:
-                trace = trace_from_samples(scenario, record.samples(), "cancelled", None,
-                                           time.perf_counter() - start, sim._stats)
-                raise RunOverBudgetError(str(exc), trace) from None
+                return _Ran("cancelled", None, time.perf_counter() - start, sim._stats, exc)
         time.sleep(0)  # let the tick thread in
     status = "finished" if sim.status == "running" else sim.status
-    return trace_from_samples(scenario, record.samples(), status, sim.t_fail, time.perf_counter() - start, sim._stats)
+    return _Ran(status, sim.t_fail, time.perf_counter() - start, sim._stats)
+
+
+def run_headless(scenario: Scenario, progress: Callable[[float], None] | None = None,
+                 cancel: threading.Event | None = None, deadline: Deadline | None = None) -> Trace:
+    """Run ``scenario`` from its initial state to the end, in chunks sized to
+    ``CHUNK_TARGET_S`` of compute; ``progress(fraction)`` after each chunk.
+    Divergence ends the run early (the Trace says so); ``cancel`` raises
+    :class:`JobCancelledError`; a ``deadline`` passed raises :class:`RunOverBudgetError`
+    with the trace so far."""
+    record = RunRecord()
+    ran = _drive(scenario, record, progress, cancel, deadline)
+    trace = trace_from_samples(scenario, record.samples(), ran.status, ran.t_fail, ran.wall, ran.stats)
+    if ran.over_budget is not None:
+        raise RunOverBudgetError(str(ran.over_budget), trace) from None
+    return trace
+
+
+def run_headless_stored(store: RunStore, scenario: Scenario, progress: Callable[[float], None] | None = None,
+                        cancel: threading.Event | None = None, deadline: Deadline | None = None) -> dict[str, Any]:
+    """:func:`run_headless`, its samples written to files next to the store as it runs and then into the store
+    (:class:`~app.lab.spill.SpilledRecord`): a job's memory stays a few blocks whatever the run's length.
+    Returns the stored run (``run_id, status, t_fail, metrics``); over its deadline it raises
+    :class:`RunOverBudgetError` whose ``result`` is the run so far, stored."""
+    with SpilledRecord(store.path.parent) as record:
+        ran = _drive(scenario, record, progress, cancel, deadline)
+        record.finish()
+        metrics = record.trace(scenario, ran.status, ran.t_fail, ran.wall).metrics()
+        run_id = store.add_archive(scenario, ran.status, metrics, record.pack(scenario))
+    result = {"run_id": run_id, "status": ran.status, "t_fail": ran.t_fail, "metrics": metrics}
+    if ran.over_budget is not None:
+        exc = RunOverBudgetError(str(ran.over_budget), None)
+        exc.result = result
+        raise exc from None
+    return result
 
 
 @dataclass

@@ -58,6 +58,8 @@ KEEP_JOBS = 1000
 """Journal rows kept (the newest); older ones are dropped by :meth:`RunStore.interrupt_jobs`."""
 JOURNAL_TIMEOUT_S = 0.25
 """Longest a journal write waits for a locked store (s): a job's status is not worth stalling a request for."""
+BLOB_COPY_BYTES = 1 << 20
+"""Bytes copied at a time from a trace archive's file into the database."""
 _JOB_FIELDS = ("id", "kind", "name", "status", "created", "started", "finished", "error", "result", "params")
 
 __all__ = ["RunStore", "RunSummary", "StoreError"]
@@ -238,6 +240,24 @@ class RunStore:
         try:
             with self._connect() as db:
                 db.execute("INSERT INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
+        except sqlite3.Error as exc:
+            raise self._error(exc, "could not save the run") from exc
+        return run_id
+
+    def add_archive(self, scenario: Scenario, status: str, metrics: dict[str, Any], archive: Path,
+                    session_id: str | None = None, events: list[dict[str, Any]] | None = None) -> str:
+        """Store a finished run whose trace archive (the format :func:`_pack` writes) is in a file, copied into
+        the database ``BLOB_COPY_BYTES`` at a time (memory stays that, whatever the run's length); its id."""
+        run_id = uuid.uuid4().hex[:12]
+        size = archive.stat().st_size
+        row = (run_id, time.time(), session_id, scenario.name, status, scenario.controller.kind,
+               scenario.model_dump_json(), json.dumps(metrics), json.dumps(events or []), size)
+        try:
+            with self._connect() as db:
+                rowid = db.execute("INSERT INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, zeroblob(?))", row).lastrowid
+                with db.blobopen("runs", "trace", rowid) as blob, archive.open("rb") as f:
+                    while data := f.read(BLOB_COPY_BYTES):
+                        blob.write(data)
         except sqlite3.Error as exc:
             raise self._error(exc, "could not save the run") from exc
         return run_id
