@@ -92,6 +92,11 @@ def parse_log_csv(text: str, where: str = "log") -> Log:
         raise LogError(f"{where}: not a numeric CSV: {exc}") from None
     if data.size == 0 or data.shape[1] != len(header):
         raise LogError(f"{where}: no data rows under the header (or rows of the wrong width)")
+    bad = np.argwhere(~np.isfinite(data))  # NaN, inf, an empty or unreadable cell: any column, used or not
+    if bad.size:
+        row, col = (int(x) for x in bad[0])
+        raise LogError(f"{where}: column {header[col]}, row {row + 1}: not a finite number (NaN, inf, empty or "
+                       f"unreadable; {len(bad)} such cell(s) in all)")
     cols = {name: data[:, i] for i, name in enumerate(header)}
     return log_from_columns(cols, where)
 
