@@ -33,6 +33,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
+import anyio
 from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
@@ -115,6 +116,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     jobs = JobQueue(settings.job_workers, settings.max_jobs, journal=store, max_per_client=settings.max_jobs_per_client)
     work = WorkPool(settings.work_workers, settings.work_queue)
     app.state.work, app.state.downloads = work, Gate(settings.max_downloads, "downloads are streaming")
+    app.state.download_thread = anyio.CapacityLimiter(1)  # downloads' formatting, one block at a time
     app.state.stopping.clear()
     manager.start()
     hardware = hub = None

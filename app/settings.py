@@ -89,7 +89,7 @@ class Settings(BaseSettings):
     request_read_timeout: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 10.0
     """Seconds a request may take to arrive whole (headers and body), and a new connection to send its first
     byte; slower ones get 408 and are closed (slowloris)."""
-    max_reading: Annotated[int, Field(ge=1, le=10_000)] = 64
+    max_reading: Annotated[int, Field(ge=1, le=10_000)] = 1000
     """Connections that may be part-way through sending a request at once; one more closes the one reading the
     longest (408). A request that arrives in one piece is never counted."""
     keep_alive_timeout: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 5.0

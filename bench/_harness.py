@@ -14,6 +14,7 @@ from pathlib import Path
 import uvicorn
 from fastapi import FastAPI
 
+from app.lab.store import RunStore
 from app.server import Settings, create_app, uvicorn_config
 
 TOKEN = "bench-instructor-token"
@@ -67,3 +68,26 @@ def process_cpu(pid: int | None) -> float:
     except OSError:
         return 0.0
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def max_size_run(store: RunStore) -> str:
+    """Store a run of the largest size a run may have (2,000,000 samples of the whole robot, random signals:
+    they compress as badly as real ones); its id."""
+    import numpy as np
+
+    from app.lab.session import default_scenario
+    from sim.axes import ACTUATORS, AXES
+    from sim.scenario import MAX_SAMPLES, Scenario
+    from sim.trace import Trace
+
+    n = MAX_SAMPLES
+    scenario = Scenario.model_validate({**default_scenario().model_dump(), "timing": {"duration": (n - 1) / 1000.0,
+                                                                                     "rate_hz": 1000.0}})
+    nv, nu = len(AXES[scenario.model]), len(ACTUATORS[scenario.model])
+    rng = np.random.default_rng(0)
+    trace = Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model],
+                  t=np.arange(n) * 1e-3, position=rng.standard_normal((n, nv)), velocity=rng.standard_normal((n, nv)),
+                  base_xy=rng.standard_normal((n, 2)), reference=rng.standard_normal((n, nv)),
+                  reference_velocity=rng.standard_normal((n, nv)), measured=rng.standard_normal((n, nv)),
+                  generalized_force=rng.standard_normal((n, nv)), actuator=rng.standard_normal((n, nu)))
+    return store.add(trace)

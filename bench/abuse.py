@@ -22,11 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._harness import INSTRUCTOR, percentile, running_server
+from bench._harness import INSTRUCTOR, max_size_run, percentile, running_server
 from bench._options import positive
 
 LIGHT = "127.0.0.2"
@@ -225,22 +224,7 @@ def main() -> int:
             during(base, "5. 8 heavy live sessions at 4x", sessions_attack)
 
         def download_attack() -> str:
-            from app.lab.session import default_scenario
-            from sim.axes import ACTUATORS, AXES
-            from sim.scenario import Scenario
-            from sim.trace import Trace
-
-            n = 2_000_000
-            scenario = Scenario.model_validate({**default_scenario().model_dump(), "timing": {"duration": 1999.999, "rate_hz": 1000.0}})
-            nv, nu = len(AXES[scenario.model]), len(ACTUATORS[scenario.model])
-            rng = np.random.default_rng(0)
-            trace = Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model],
-                          t=np.arange(n) * 1e-3, position=rng.standard_normal((n, nv)), velocity=rng.standard_normal((n, nv)),
-                          base_xy=rng.standard_normal((n, 2)), reference=rng.standard_normal((n, nv)),
-                          reference_velocity=rng.standard_normal((n, nv)), measured=rng.standard_normal((n, nv)),
-                          generalized_force=rng.standard_normal((n, nv)), actuator=rng.standard_normal((n, nu)))
-            run_id = app.state.store.add(trace)
-            del trace, rng
+            run_id = max_size_run(app.state.store)
             import gc
 
             gc.collect()

@@ -5,7 +5,8 @@ hundreds of connections that send a byte a second stay open for ever). :func:`gu
 HTTP protocol class that adds two bounds:
 
 - a request (from its first byte to the end of its body), and a new connection's first byte, must arrive
-  within ``read_timeout`` s, else the server answers 408 and closes the connection;
+  within ``read_timeout`` s (0.8 to 1 times it, at random), else the server answers 408 and closes the
+  connection;
 - at most ``max_reading`` connections may be part-way through a request at once: one more closes the
   connection that has been reading the longest (408), so a crowd of slow senders cannot hold the others.
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import random
 from collections import OrderedDict
 from typing import Any
 
@@ -29,7 +31,7 @@ TIMEOUT_RESPONSE = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/
 
 class _Guarded(HttpToolsProtocol):
     read_timeout: float = 10.0
-    max_reading: int = 64
+    max_reading: int = 1000
     reading: OrderedDict[_Guarded, None]
     """Connections part-way through a request, oldest first (shared by every connection of one server)."""
 
@@ -39,8 +41,8 @@ class _Guarded(HttpToolsProtocol):
 
     # ----- the two bounds -----------------------------------------------------------------------------
     def _arm(self) -> None:
-        self._disarm()
-        self._deadline = self.loop.call_later(self.read_timeout, self._time_out)
+        self._disarm()  # staggered over the deadline's last fifth: a crowd that came at once is not closed at once
+        self._deadline = self.loop.call_later(self.read_timeout * random.uniform(0.8, 1.0), self._time_out)
 
     def _disarm(self) -> None:
         if self._deadline is not None:

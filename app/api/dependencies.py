@@ -28,7 +28,13 @@ from app.lab.store import RunStore
 from sim.scenario import Scenario
 
 ADVANCE_SLICE_S = 0.5
-"""Simulated seconds per locked slice of POST /advance."""
+"""Most simulated seconds per locked slice of POST /advance."""
+ADVANCE_FIRST_SLICE_S = 0.002
+"""Simulated seconds of its first slice (and the fewest of any); the next ones are sized to take about
+``ADVANCE_SLICE_WALL_S`` of wall time each."""
+ADVANCE_SLICE_WALL_S = 0.002
+"""Wall time aimed at per slice (s): the compiled kernel holds the GIL for a whole slice, so the event loop
+(``/health``, every quick request) waits at most about this long for it."""
 LIVE_MAX_STEPS_PER_S = 10_000
 """Integrator steps per simulated second a live session may take (rate_hz x substeps): the one tick
 thread runs every session in real time, so one heavy session must not stall the others."""

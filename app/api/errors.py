@@ -34,6 +34,7 @@ from fastapi.routing import APIRoute
 from pydantic import ValidationError
 from pydantic_core import to_json
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 from starlette.routing import compile_path
 
 from app.lab.admission import PoolBusyError
@@ -224,6 +225,10 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(JobQueueFullError)
     async def _jobs(request: Request, exc: JobQueueFullError) -> Response:
         return error(503, str(exc), {"Retry-After": "10"})
+
+    @app.exception_handler(ClientDisconnect)
+    async def _gone(request: Request, exc: ClientDisconnect) -> Response:
+        return Response(status_code=400)  # the client left (or was closed for sending too slowly): nobody reads this
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> Response:

@@ -2,7 +2,9 @@
 
 A download reads the stored trace block by block straight from the store (:mod:`app.lab.downloads`), each
 block in a worker thread: the first bytes leave at once and memory stays that of one block, whatever the
-run's length; at most ``Settings.max_downloads`` stream at once (503 with Retry-After beyond).
+run's length; at most ``Settings.max_downloads`` stream at once (503 with Retry-After beyond). The blocks of
+every download are formatted by one thread at a time (``app.state.download_thread``): formatting is Python
+work that holds the GIL, and several such threads at once kept the event loop (``/health``) waiting.
 """
 
 from __future__ import annotations
@@ -68,9 +70,11 @@ async def _download(request: Request, run_id: str, chunks: Callable[[StoredTrace
         raise HTTPException(404, f"no run {run_id!r}")
     parts = chunks(trace)
 
+    formatter = request.app.state.download_thread
+
     async def body() -> AsyncIterator[bytes]:
         try:
-            while (chunk := await anyio.to_thread.run_sync(next, parts, None)) is not None:
+            while (chunk := await anyio.to_thread.run_sync(next, parts, None, limiter=formatter)) is not None:
                 yield chunk
         finally:
             parts.close()

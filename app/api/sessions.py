@@ -23,7 +23,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, HTTPException, Path, Query, Request
 
 from app.api.dependencies import (
+    ADVANCE_FIRST_SLICE_S,
     ADVANCE_SLICE_S,
+    ADVANCE_SLICE_WALL_S,
     ERRORS,
     CallerDep,
     ChangeSessionDep,
@@ -227,20 +229,25 @@ async def advance_session(request: Request, body: AdvanceRequest, session: Chang
 
     def run() -> SessionView:
         remaining = body.seconds
+        slice_s = ADVANCE_FIRST_SLICE_S
         while remaining > 1e-12:
             if stopping.is_set():
                 raise HTTPException(503, "the server is shutting down", headers={"Retry-After": "10"})
-            step = min(ADVANCE_SLICE_S, remaining)
+            step = min(slice_s, remaining)
             with locked(request, session):
                 if session.status in ("finished", "diverged"):
                     if remaining < body.seconds:
                         break
                     raise HTTPException(409, f"the run has {session.status}; reset the session first")
+                started = time.perf_counter()
                 try:
                     session.advance_now(step)
                 except SessionError as exc:
                     raise HTTPException(409, str(exc)) from None
+                spent = time.perf_counter() - started
             remaining -= step
+            # the kernel holds the GIL for a whole slice: slices of ~ADVANCE_SLICE_WALL_S keep the event loop answering
+            slice_s = min(ADVANCE_SLICE_S, max(ADVANCE_FIRST_SLICE_S, step * ADVANCE_SLICE_WALL_S / max(spent, 1e-6)))
             time.sleep(0)
         return view(request, session)
 
