@@ -11,11 +11,13 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, PlainTextResponse
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from app.api.dependencies import ERRORS, InstructorDep, session_manager
 from app.api.errors import FiniteJSONRoute
 from app.api.labs import lab_book
+from app.api.models import TestName
+from app.lab.labs import Name as LabName
 from app.lab.labs import set_class_state
 from app.lab.protocol import SessionError
 
@@ -24,14 +26,16 @@ PAGE = Path(__file__).resolve().parents[2] / "frontend_assets" / "class.html"
 
 
 class Push(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    lab: str | None = Field(default=None, max_length=64, description="open this lab in every tab")
-    test: str | None = Field(default=None, max_length=100, description="load and run this validation test in every session")
+    """Exactly one of ``lab`` or ``test``."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"oneOf": [{"required": ["lab"]}, {"required": ["test"]}]})
+    lab: LabName = Field(default=None, description="open this lab in every tab")  # type: ignore[assignment]
+    test: TestName = Field(default=None, description="load and run this validation test in every session")  # type: ignore[assignment]
 
 
 class Freeze(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    frozen: bool
+    frozen: StrictBool
 
 
 def _latest(result: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -11,7 +11,9 @@ HTTP protocol class that adds two bounds:
   connection that has been reading the longest (408), so a crowd of slow senders cannot hold the others.
 
 A request that arrives whole in one read (what every ordinary client sends, ``/health`` included) is never
-counted, so the cap never touches it.
+counted, so the cap never touches it. A request reaches the app only once it has arrived whole, or once
+64 KiB of its body (uvicorn's high-water mark) are buffered, or at once when it expects ``100-continue``: a
+slow sender costs a parser and a timer, not a running request.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import random
 from collections import OrderedDict
 from typing import Any
 
+from uvicorn.protocols.http.flow_control import HIGH_WATER_LIMIT
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 TIMEOUT_BODY = json.dumps({"detail": "request timeout: the request did not arrive whole in time; send it again"}).encode()
@@ -38,6 +41,8 @@ class _Guarded(HttpToolsProtocol):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._deadline: asyncio.TimerHandle | None = None
+        self._held: tuple[Any, Any] | None = None
+        """A request waiting for the rest of its (small) body before the app sees it: (cycle, app)."""
 
     # ----- the two bounds -----------------------------------------------------------------------------
     def _arm(self) -> None:
@@ -77,12 +82,31 @@ class _Guarded(HttpToolsProtocol):
         super().on_message_begin()
         self._start_reading()
 
+    def _start_asgi_task(self, cycle: Any, app: Any) -> None:
+        if self in self.reading and not self.expect_100_continue:
+            self._held = (cycle, app)  # started by on_message_complete
+            return
+        super()._start_asgi_task(cycle, app)
+
+    def _release(self) -> None:
+        if self._held is not None:
+            cycle, app = self._held
+            self._held = None
+            super()._start_asgi_task(cycle, app)
+
+    def on_body(self, body: bytes) -> None:
+        super().on_body(body)
+        if self._held is not None and len(self._held[0].body) > HIGH_WATER_LIMIT:
+            self._release()  # a large body: the app reads the rest as it comes (uvicorn paused reading)
+
     def on_message_complete(self) -> None:
         super().on_message_complete()
         self._done_reading()
+        self._release()
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._done_reading()
+        self._held = None
         super().connection_lost(exc)
 
 

@@ -12,10 +12,24 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.lab.session import MAX_RUN_S
+from sim.axes import AXES
 from sim.scenario import ControllerSpec, Scenario
 from sim.strict import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
+
+
+def _test_names(schema: dict[str, Any]) -> None:
+    from experiments.validation import ALL_TESTS  # when the schema is made: the module is not light
+
+    schema["enum"] = [t.name for t in ALL_TESTS]
+
+
+TestName = Annotated[str, Field(max_length=100, json_schema_extra=_test_names, description="a validation test (GET /tests)")]
+"""A validation test's name; the schema lists them."""
+AxisName = Annotated[str, Field(max_length=40, json_schema_extra={"enum": list(AXES["mobile_manipulator"])},
+                                description="an axis of the session's model")]
+"""An axis of the whole robot (a session of a smaller model takes fewer of them)."""
 """The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody")."""
 
 

@@ -47,6 +47,7 @@ from app.api.dependencies import (
 from app.api.errors import FiniteJSONRoute
 from app.api.models import (
     AdvanceRequest,
+    AxisName,
     BaseModelChange,
     ControllerChange,
     DisturbanceApplied,
@@ -56,6 +57,7 @@ from app.api.models import (
     SessionView,
     SpeedChange,
     Stability,
+    TestName,
 )
 from app.lab.budget import check_up_front
 from app.lab.robot_session import RobotSession
@@ -141,7 +143,7 @@ async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
-async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
+async def set_reference(request: Request, axis: Annotated[AxisName, Path()], body: ReferenceSpec,
                         session: ChangeSessionDep) -> SessionView:
     """Replace one axis's reference (its times are run times, s)."""
     if axis not in session.axes:
@@ -208,7 +210,7 @@ async def reset_session(request: Request, session: ChangeSessionDep) -> SessionV
 
 
 @router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
-async def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: ChangeSessionDep) -> SessionView:
+async def start_test(request: Request, name: Annotated[TestName, Path()], session: ChangeSessionDep) -> SessionView:
     """Load a validation test (GET /validation-tests) and run it live."""
     from experiments.validation import get_test
 

@@ -106,3 +106,19 @@ def test_whole_requests_on_a_kept_alive_connection_are_untouched(server: tuple[s
         r = http.post("/sessions")
         assert r.status_code == 201, r.text
         assert http.delete(f"/sessions/{r.json()['id']}", headers={"X-Session-Secret": r.json()["secret"]}).status_code == 200
+
+
+def test_bodies_past_the_buffer_reach_the_app_as_they_come(server: tuple[str, int]) -> None:
+    """A body larger than what is buffered before the app runs: a valid one is answered, one over the server's
+    body limit gets its 413 (the app saw it before it was whole)."""
+    base, _ = server
+    with httpx.Client(base_url=base, timeout=HANG_S) as http:
+        padded = b"{" + b" " * 200_000 + b"}"  # valid JSON, 200 kB
+        r = http.post("/sessions", content=padded, headers={"Content-Type": "application/json"})
+        assert r.status_code == 201, r.text
+        http.delete(f"/sessions/{r.json()['id']}", headers={"X-Session-Secret": r.json()["secret"]})
+        try:
+            big = http.post("/sweeps", content=b"{" + b" " * 3_000_000 + b"}", headers={"Content-Type": "application/json"})
+            assert big.status_code == 413, big.text
+        except httpx.HTTPError:
+            pass  # the server answered 413 and closed while the client was still sending
