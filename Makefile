@@ -25,7 +25,8 @@ test: $(STAMP)
 test-realtime: $(STAMP)
 	$(PY) -m pytest -q -m realtime
 
-# planted bugs in sim/metrics.py, robot/model, sim/kernel, app/auth.py, each run against its tests (a few minutes)
+# planted bugs in sim/metrics.py, robot/model, sim/kernel, sim/build.py, app/api (auth, freeze), app/lab/budget.py,
+# the identification's regressor, each run against its tests (a few minutes)
 mutation: $(STAMP)
 	$(PY) bench/mutation_check.py
 

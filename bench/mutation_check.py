@@ -31,6 +31,11 @@ KERNEL_DYNAMICS = "sim/kernel/dynamics.py"
 KERNEL_SIGNALS = "sim/kernel/signals.py"
 KERNEL_SLIP = "sim/kernel/slip.py"
 AUTH = "app/api/auth.py"
+HARDWARE_API = "app/api/hardware.py"
+BUDGET = "app/lab/budget.py"
+BUILD = "sim/build.py"
+KERNEL_LOOP = "sim/kernel/loop.py"
+REGRESSOR = "experiments/identification/regressor.py"
 
 METRICS_TESTS = ["tests/sim/test_metrics.py"]
 MODEL_TESTS = ["tests/robot/test_arm_model.py", "tests/robot/test_base_model.py"]
@@ -38,6 +43,10 @@ KERNEL_TESTS = ["tests/sim/test_kernel_vs_pinocchio.py"]
 WHEEL_TESTS = ["tests/sim/test_slip_wheels.py", "-k", "pinocchio or above_the_grip or friction_circle"]
 SIGNALS_TESTS = ["tests/sim/test_sim_behaviour.py", "-k", "references_through_a_run"]
 AUTH_TESTS = ["tests/app/test_access.py", "-k", "near_miss_of_the_secret or listing or student_cannot_drive or instructor"]
+FREEZE_TESTS = ["tests/app/test_freeze_coverage.py"]
+BUDGET_TESTS = ["tests/app/test_budget_estimate.py"]
+SATURATION_TESTS = ["tests/sim/test_saturation_sides.py"]
+COULOMB_TESTS = ["tests/experiments/test_identification_coulomb.py", "-k", "sign_of_the_velocity or known_coulomb"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,27 @@ MUTANTS = [
     Mutant("A5", "any secret opens any session", AUTH,
            "return self.instructor or any(_same(s, session.secret) for s in self.secrets)",
            "return self.instructor or bool(self.secrets)", AUTH_TESTS),
+    Mutant("F1", "POST /hardware/run not frozen with the class", HARDWARE_API,
+           "    refuse_if_frozen(request, caller)\n    if session is None:\n        _call(lambda: hub.service.run(",
+           "    if session is None:\n        _call(lambda: hub.service.run(", FREEZE_TESTS),
+    Mutant("B1", "the budget's ROS2 estimate multiplied by the sub-steps", BUDGET,
+           "        return timing.n_steps\n", "        return timing.n_steps * timing.substeps\n", BUDGET_TESTS),
+    Mutant("B2", "the budget's continuous runs costed as discrete steps", BUDGET,
+           'STEP_CPU_S["discrete" if timing.control == "discrete" else timing.integrator]', 'STEP_CPU_S["discrete"]',
+           BUDGET_TESTS),
+    Mutant("B3", "the budget's ROS2 branch taken by discrete runs too", BUDGET,
+           'if timing.control == "continuous" and timing.integrator == "ros2":', 'if timing.integrator == "ros2":',
+           BUDGET_TESTS),
+    Mutant("T1", "the robot's torque limits override explicit torque_limits", BUILD,
+           "spec.torque_limits.get(a, robot.get(a, np.inf))", "robot.get(a, spec.torque_limits.get(a, np.inf))",
+           SATURATION_TESTS),
+    Mutant("S1", "saturation's negative side dropped", KERNEL_LOOP,
+           "        elif s < -u_max:\n            s = -u_max\n", "        elif s < -u_max:\n            pass\n", SATURATION_TESTS),
+    Mutant("S2", "saturation's positive side dropped", KERNEL_LOOP,
+           "        if s > u_max:\n            s = u_max\n        elif s < -u_max:", "        if s < -u_max:",
+           SATURATION_TESTS),
+    Mutant("C1", "Coulomb columns of the regressor built from qd instead of sign(qd)", REGRESSOR,
+           "Y[:, :, 36:39] = np.sign(qd)[:, :, None] * eye", "Y[:, :, 36:39] = qd[:, :, None] * eye", COULOMB_TESTS),
 ]
 
 IGNORED = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".ruff_cache", ".pytest_cache", "out", "*.egg-info")
