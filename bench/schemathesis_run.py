@@ -3,8 +3,9 @@
 Starts a server in this process (loopback, REST only, caps raised so that the run tests validation rather
 than the queue) and runs the ``schemathesis`` CLI on its ``/openapi.json`` with the instructor token,
 ``--max-examples`` per operation. Operations that are open to anyone by design are listed in
-``ANONYMOUS_BY_DESIGN`` (SECURITY.md says why): for them the check that a request without credentials is
-refused is off. Prints schemathesis's summary and one line: test cases, 5xx answers, check failures.
+``ANONYMOUS_BY_DESIGN`` (SECURITY.md says why): their ST401 reports (a request without credentials answered)
+are counted apart, as the design. Prints schemathesis's summary, then one line: test cases, 5xx answers,
+check failures, and each failure.
 
     pip install -e ".[test,bench]"   # schemathesis
     python bench/schemathesis_run.py [--examples 60] [--max-time 900]
@@ -37,11 +38,19 @@ ANONYMOUS_BY_DESIGN = {
 """Operations open without credentials (or that answer about a resource before asking for them), and why."""
 
 
-def config(path: Path) -> None:
-    lines = []
-    for name in ANONYMOUS_BY_DESIGN:
-        lines += ["[[operations]]", f'include-name = "{name}"', "checks.ignored_auth.enabled = false", ""]
-    path.write_text("\n".join(lines))
+def failures(out: str) -> tuple[list[str], list[str]]:
+    """(check failures, failures that are the design) from schemathesis's report: ``"OPERATION: ST... message"``;
+    a request without credentials accepted by an operation of ``ANONYMOUS_BY_DESIGN`` is the design."""
+    found, designed = [], []
+    operation = ""
+    for line in out.splitlines():
+        head = re.match(r"^_{3,} (.+?) _{3,}$", line)
+        if head:
+            operation = head.group(1)
+        elif line.startswith("- ST"):
+            entry = f"{operation}: {line[2:]}"
+            (designed if operation in ANONYMOUS_BY_DESIGN and line.startswith("- ST401") else found).append(entry)
+    return found, designed
 
 
 def main() -> int:
@@ -53,23 +62,24 @@ def main() -> int:
     with running_server(console=False, max_sessions=200, max_sessions_per_client=200, max_jobs=1000,
                         max_jobs_per_client=1000, work_queue=1000) as (base, _), \
             tempfile.TemporaryDirectory(prefix="mmlab-st-") as tmp:
-        cfg = Path(tmp) / "schemathesis.toml"
-        config(cfg)
-        command = [cli, "--no-color", "--config-file", str(cfg), "run", f"{base}/openapi.json",
+        command = [cli, "--no-color", "run", f"{base}/openapi.json",
                    "--phases", "examples,coverage,fuzzing,stateful", "--checks", "all",
                    "-n", str(int(args.examples)), "--max-time", str(int(args.max_time)), "--request-timeout", "60",
                    "-H", f"Authorization: Bearer {TOKEN}", "--seed", "1"]
         done = subprocess.run(command, capture_output=True, text=True, cwd=tmp)
     out = done.stdout + done.stderr
     summary = out[out.find("=== SUMMARY"):] if "=== SUMMARY" in out else out[-4000:]
+    failed = [line for line in out.splitlines() if re.match(r"^_{3,} .+ _{3,}$|^- ST\d+ |^    `\{", line)]
+    print("\n".join(line[:200] for line in failed))  # each failing operation, its checks and the server's answer
     print(summary)
     cases = re.search(r"(\d+) generated", out)
     server_errors = len(re.findall(r"^\[5\d\d\]", out, flags=re.MULTILINE))
-    failures = re.search(r"(\d+) found (\d+) unique failures", out)
-    print(f"schemathesis: {cases.group(1) if cases else '?'} test cases, {server_errors} 5xx answers, "
-          f"{failures.group(2) if failures else 0} check failures (exit {done.returncode}); anonymous by design: "
-          f"{', '.join(ANONYMOUS_BY_DESIGN)}")
-    return 0 if done.returncode == 0 else 1
+    found, designed = failures(out)
+    print(f"schemathesis: {cases.group(1) if cases else '?'} test cases, {server_errors} 5xx answers, {len(found)} check "
+          f"failures, {len(designed)} more that are the design (anonymous by design: {', '.join(ANONYMOUS_BY_DESIGN)})")
+    for entry in found:
+        print(f"    {entry}")
+    return 0 if not found and not server_errors else 1
 
 
 if __name__ == "__main__":
