@@ -109,6 +109,7 @@ def test_no_space_left_on_device_is_507(tmp_path: Path, monkeypatch: pytest.Monk
 
     with lab(tmp_path, console=False, instructor_token=TOKEN) as client:
         monkeypatch.setattr(RunStore, "add", no_space)
+        monkeypatch.setattr(RunStore, "add_archive", no_space)  # what a headless job saves through
         _assert_full(client.post("/scenarios/run", json=SHORT_RUN), "POST /scenarios/run (ENOSPC)")
         assert client.get("/health").status_code == 200
 
