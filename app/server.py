@@ -34,6 +34,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
+import anyio
 from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
@@ -45,6 +46,7 @@ from app.api.hardware import router as hardware_router
 from app.api.routes import console_port, router
 from app.lab.admission import Gate, WorkPool
 from app.lab.jobs import JobQueue, job_from_record
+from app.lab.labs import LabBook
 from app.lab.pacing import paced
 from app.lab.session import SessionManager
 from app.lab.store import RunStore, StoreError
@@ -107,12 +109,14 @@ def _start_console_process(settings: Settings, manager: SessionManager) -> Any:
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings: Settings = app.state.settings
     store = settings.open_store()
+    app.state.labs = LabBook(store.path)  # now, not at the first request: the disk may be full by then
     manager = SessionManager(store, settings.max_sessions, settings.idle_timeout, settings.tick_hz,
                              max_per_client=settings.max_sessions_per_client, instructor_slots=settings.instructor_slots,
                              fresh_timeout=settings.fresh_timeout, cpu_share=settings.sessions_cpu)
     jobs = JobQueue(settings.job_workers, settings.max_jobs, journal=store, max_per_client=settings.max_jobs_per_client)
     work = WorkPool(settings.work_workers, settings.work_queue)
     app.state.work, app.state.downloads = work, Gate(settings.max_downloads, "downloads are streaming")
+    app.state.download_thread = anyio.CapacityLimiter(1)  # downloads' formatting, one block at a time
     app.state.stopping.clear()
     manager.start()
     hardware = hub = None
@@ -205,6 +209,22 @@ def _docs(request: Request) -> HTMLResponse:
                                swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
                                swagger_favicon_url=f"{DOCS_ASSETS}/favicon.png",
                                swagger_ui_parameters={"validatorUrl": None})
+
+
+def uvicorn_config(app: FastAPI, settings: Settings, log_level: str = "info") -> Any:
+    """The ``uvicorn.Config`` the server runs with (``mmlab serve`` and the benches): one worker, no reload,
+    proxy headers only from ``settings.trusted_proxies`` (uvicorn's own default trusts 127.0.0.1, which let
+    any local client pose as many by rotating ``X-Forwarded-For``), and incomplete requests bounded
+    (:mod:`app.api.connection_guard`: a read deadline and a cap on connections part-way through a request)."""
+    import uvicorn
+
+    from app.api.connection_guard import guarded_http
+
+    trusted = settings.trusted_proxies.strip()
+    return uvicorn.Config(app, host=settings.host, port=settings.port, workers=1, reload=False, log_level=log_level,
+                          timeout_graceful_shutdown=settings.shutdown_timeout, proxy_headers=bool(trusted),
+                          forwarded_allow_ips=trusted or None, timeout_keep_alive=settings.keep_alive_timeout,
+                          http=guarded_http(settings.request_read_timeout, settings.max_reading))
 
 
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:

@@ -17,6 +17,7 @@ from fastapi import Depends, HTTPException, Path, Request
 from fastapi.concurrency import run_in_threadpool
 
 from app.api.auth import Caller, authorize_session, get_caller, require_instructor
+from app.api.client_address import client_address
 from app.api.models import (
     ErrorBody,
     SessionView,
@@ -27,7 +28,13 @@ from app.lab.store import RunStore
 from sim.scenario import Scenario
 
 ADVANCE_SLICE_S = 0.5
-"""Simulated seconds per locked slice of POST /advance."""
+"""Most simulated seconds per locked slice of POST /advance."""
+ADVANCE_FIRST_SLICE_S = 0.002
+"""Simulated seconds of its first slice (and the fewest of any); the next ones are sized to take about
+``ADVANCE_SLICE_WALL_S`` of wall time each."""
+ADVANCE_SLICE_WALL_S = 0.002
+"""Wall time aimed at per slice (s): the compiled kernel holds the GIL for a whole slice, so the event loop
+(``/health``, every quick request) waits at most about this long for it."""
 LIVE_MAX_STEPS_PER_S = 10_000
 """Integrator steps per simulated second a live session may take (rate_hz x substeps): the one tick
 thread runs every session in real time, so one heavy session must not stall the others."""
@@ -55,7 +62,8 @@ def run_store(request: Request) -> RunStore:
 
 
 def lab_book(request: Request) -> LabBook:
-    """The server's labs, finished steps and class settings (in the run store's file), made on first use."""
+    """The server's labs, finished steps and class settings (in the run store's file), opened at start-up
+    (:func:`app.server.open_lab_book`; made here only for an app whose lifespan did not run)."""
     state = request.app.state
     book = getattr(state, "labs", None)
     if book is None:
@@ -64,16 +72,21 @@ def lab_book(request: Request) -> LabBook:
 
 
 def refuse_if_frozen(request: Request, caller: Caller) -> None:
-    """423 while the instructor has frozen the class, unless the caller is the instructor."""
-    if not caller.instructor and lab_book(request).frozen:
+    """423 while the instructor has frozen the class, unless the caller is the instructor. Reads the flag the
+    lab book keeps in memory: no file is opened, so live control goes on when the disk is full."""
+    if caller.instructor:
+        return
+    book = getattr(request.app.state, "labs", None)
+    if book is not None and book.frozen:
         raise HTTPException(423, FROZEN_MESSAGE)
 
 
 def client_key(request: Request, caller: Caller) -> str:
-    """Whom fair shares are counted for: the instructor as one client, anyone else by address."""
+    """Whom fair shares are counted for: the instructor as one client, anyone else by address (forwarded
+    headers read only from a trusted proxy: :mod:`app.api.client_address`)."""
     if caller.instructor:
         return "instructor"
-    return f"addr:{request.client.host}" if request.client is not None else "addr:unknown"
+    return f"addr:{client_address(request, request.app.state.settings.trusted_proxies)}"
 
 
 async def blocking(request: Request, call: Callable[[], T]) -> T:

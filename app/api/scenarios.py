@@ -31,10 +31,10 @@ from app.api.models import (
     ScenarioRunResult,
 )
 from app.lab.budget import Deadline, check_up_front
-from app.lab.jobs import Job, RunOverBudgetError, run_headless
+from app.lab.jobs import Job, RunOverBudgetError, run_headless_stored
 from app.lab.store import RunStore, StoreError
+from experiments.store_errors import disk_full
 from sim.scenario import Scenario
-from sim.trace import Trace
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 
@@ -42,10 +42,8 @@ JOB_SECRET_HEADER = "X-Job-Secret"
 
 
 # ----- headless scenarios -------------------------------------------------------
-def _outcome(store: RunStore, trace: Trace) -> dict[str, Any]:
-    run_id = store.add(trace, None, [])
-    return {"run_id": run_id, "status": trace.status, "t_fail": trace.t_fail, "metrics": trace.metrics(),
-            "result_url": f"/runs/{run_id}"}
+def _outcome(result: dict[str, Any]) -> dict[str, Any]:
+    return {**result, "result_url": f"/runs/{result['run_id']}"}
 
 
 def _scenario_job(store: RunStore, scenario: Scenario, cpu_s: float) -> Callable[[Job], dict[str, Any]]:
@@ -54,12 +52,11 @@ def _scenario_job(store: RunStore, scenario: Scenario, cpu_s: float) -> Callable
             job.progress = fraction
 
         try:
-            trace = run_headless(scenario, progress, job.cancel, Deadline(cpu_s))
+            return _outcome(run_headless_stored(store, scenario, progress, job.cancel, Deadline(cpu_s)))
         except RunOverBudgetError as exc:
-            exc.result = _outcome(store, exc.trace)  # the run so far is kept
+            exc.result = _outcome(exc.result or {})  # the run so far is kept
             exc.args = (f"{exc}; the run so far is stored: {exc.result['result_url']}",)
             raise
-        return _outcome(store, trace)
 
     return work
 
@@ -91,7 +88,7 @@ async def run_scenario_endpoint(request: Request, scenario: Scenario, caller: Ca
     if not background and scenario.timing.n_steps <= settings.sync_max_samples and await wait_done(job, settings.sync_timeout):
         if job.status == "done" and job.result is not None:
             return ScenarioRunResult(**job.result)
-        if isinstance(job.exception, StoreError):
+        if isinstance(job.exception, StoreError) or (job.exception is not None and disk_full(job.exception)):
             raise job.exception  # 503 (locked) or 507 (full), see app.api.errors
         raise HTTPException(422, f"the run ended {job.status}: {job.error}")
     accepted = JobAccepted(job_id=job.id, status=job.status, status_url=f"/jobs/{job.id}", secret=job.secret)

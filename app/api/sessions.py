@@ -23,7 +23,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, HTTPException, Path, Query, Request
 
 from app.api.dependencies import (
+    ADVANCE_FIRST_SLICE_S,
     ADVANCE_SLICE_S,
+    ADVANCE_SLICE_WALL_S,
     ERRORS,
     CallerDep,
     ChangeSessionDep,
@@ -45,6 +47,7 @@ from app.api.dependencies import (
 from app.api.errors import FiniteJSONRoute
 from app.api.models import (
     AdvanceRequest,
+    AxisName,
     BaseModelChange,
     ControllerChange,
     DisturbanceApplied,
@@ -54,6 +57,7 @@ from app.api.models import (
     SessionView,
     SpeedChange,
     Stability,
+    TestName,
 )
 from app.lab.budget import check_up_front
 from app.lab.robot_session import RobotSession
@@ -153,7 +157,7 @@ async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
-async def set_reference(request: Request, axis: Annotated[str, Path(max_length=40)], body: ReferenceSpec,
+async def set_reference(request: Request, axis: Annotated[AxisName, Path()], body: ReferenceSpec,
                         session: ChangeSessionDep) -> SessionView:
     """Replace one axis's reference (its times are run times, s)."""
     if axis not in session.axes:
@@ -220,7 +224,7 @@ async def reset_session(request: Request, session: ChangeSessionDep) -> SessionV
 
 
 @router.post("/sessions/{session_id}/tests/{name}", response_model=SessionView, tags=["sessions"])
-async def start_test(request: Request, name: Annotated[str, Path(max_length=100)], session: ChangeSessionDep) -> SessionView:
+async def start_test(request: Request, name: Annotated[TestName, Path()], session: ChangeSessionDep) -> SessionView:
     """Load a validation test (GET /validation-tests) and run it live."""
     from experiments.validation import get_test
 
@@ -241,20 +245,25 @@ async def advance_session(request: Request, body: AdvanceRequest, session: Chang
 
     def run() -> SessionView:
         remaining = body.seconds
+        slice_s = ADVANCE_FIRST_SLICE_S
         while remaining > 1e-12:
             if stopping.is_set():
                 raise HTTPException(503, "the server is shutting down", headers={"Retry-After": "10"})
-            step = min(ADVANCE_SLICE_S, remaining)
+            step = min(slice_s, remaining)
             with locked(request, session):
                 if session.status in ("finished", "diverged"):
                     if remaining < body.seconds:
                         break
                     raise HTTPException(409, f"the run has {session.status}; reset the session first")
+                started = time.perf_counter()
                 try:
                     session.advance_now(step)
                 except SessionError as exc:
                     raise HTTPException(409, str(exc)) from None
+                spent = time.perf_counter() - started
             remaining -= step
+            # the kernel holds the GIL for a whole slice: slices of ~ADVANCE_SLICE_WALL_S keep the event loop answering
+            slice_s = min(ADVANCE_SLICE_S, max(ADVANCE_FIRST_SLICE_S, step * ADVANCE_SLICE_WALL_S / max(spent, 1e-6)))
             time.sleep(0)
         return view(request, session)
 
