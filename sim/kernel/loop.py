@@ -315,12 +315,7 @@ def _keep_arm_task(cfg: np.ndarray, tree: np.ndarray, ws: np.ndarray, sig: np.nd
         for j in range(2, nv):
             s += cfg[o_Binv + i * nv + j] * (cols[0, j] * da0 + cols[1, j] * da1)
         sig[S_UC, i] = s
-        u_max = cfg[o_max + i]
-        if s > u_max:
-            s = u_max
-        elif s < -u_max:
-            s = -u_max
-        sig[S_U, i] = s
+        sig[S_U, i] = _saturate(s, cfg[o_max + i])
 
 
 @njit(**INNER)
@@ -355,6 +350,16 @@ def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarr
 
 
 @njit(**INLINE)
+def _saturate(s: float, u_max: float) -> float:
+    """``s`` clipped to [-u_max, u_max] (an actuator's torque at its limit, N*m)."""
+    if s > u_max:
+        return u_max
+    if s < -u_max:
+        return -u_max
+    return s
+
+
+@njit(**INLINE)
 def _command(cfg: np.ndarray, sig: np.ndarray) -> None:
     """Generalized forces (row S_TAU) -> commanded actuator torques u = u_open + B^-1 tau (row S_UC) ->
     saturated at ``u_max`` (row S_U)."""
@@ -367,12 +372,7 @@ def _command(cfg: np.ndarray, sig: np.ndarray) -> None:
         for j in range(nv):
             s += cfg[o_Binv + i * nv + j] * sig[S_TAU, j]
         sig[S_UC, i] = s
-        u_max = cfg[o_max + i]
-        if s > u_max:
-            s = u_max
-        elif s < -u_max:
-            s = -u_max
-        sig[S_U, i] = s
+        sig[S_U, i] = _saturate(s, cfg[o_max + i])
 
 
 @njit(**INLINE)
