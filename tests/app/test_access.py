@@ -287,17 +287,21 @@ def test_serve_binds_both_servers_to_localhost_by_default(tmp_path: Path, monkey
     seen: dict[str, Any] = {}
     real_process = console_process.ConsoleProcess
 
-    def fake_run(app: Any, **kwargs: Any) -> None:
-        seen["uvicorn"] = kwargs
-        with TestClient(app):  # the lifespan starts the console (and its viser) as `serve` would
-            seen["viser_port"] = app.state.viser_port
+    class FakeServer:  # `serve` runs uvicorn.Server(config): record the config, start the lifespan, return
+        def __init__(self, config: Any) -> None:
+            self.config = config
+
+        def run(self) -> None:
+            seen["uvicorn"] = {"host": self.config.host, "port": self.config.port}
+            with TestClient(self.config.app):  # the lifespan starts the console (and its viser) as `serve` would
+                seen["viser_port"] = self.config.app.state.viser_port
 
     def console_on_any_port(manager: Any, host: str, port: int, **kwargs: Any) -> Any:
         seen["viser"] = {"host": host, "port": port}
         return real_process(manager, host, 0, **kwargs)
 
     monkeypatch.setattr(logging, "basicConfig", lambda **kwargs: None)  # leave the test run's logging alone
-    monkeypatch.setattr(uvicorn, "run", fake_run)
+    monkeypatch.setattr(uvicorn, "Server", FakeServer)
     monkeypatch.setattr(console_process, "ConsoleProcess", console_on_any_port)
     monkeypatch.setenv("MMLAB_INSTRUCTOR_TOKEN", TOKEN)
     assert cli.main(["serve", "--data", str(tmp_path)]) == 0

@@ -41,6 +41,13 @@ def test_serve_prints_where_the_class_view_is(tmp_path: Path, monkeypatch, capsy
     import app.cli as cli
 
     monkeypatch.setattr(cli, "_compile_simulator", lambda: None)
-    monkeypatch.setattr(uvicorn, "run", lambda *a, **k: None)  # start-up output only: no server
+    class NoServer:  # start-up output only: `serve` builds uvicorn.Server(config) and runs nothing
+        def __init__(self, config: object) -> None:
+            self.config = config
+
+        def run(self) -> None:
+            pass
+
+    monkeypatch.setattr(uvicorn, "Server", NoServer)
     assert cli.main(["serve", "--data", str(tmp_path), "--port", "8765"]) == 0
     assert "http://127.0.0.1:8765/class/view" in capsys.readouterr().out
