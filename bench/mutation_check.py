@@ -166,9 +166,9 @@ MUTANTS = [
            "spec.torque_limits.get(a, robot.get(a, np.inf))", "robot.get(a, spec.torque_limits.get(a, np.inf))",
            SATURATION_TESTS),
     Mutant("S1", "saturation's negative side dropped", KERNEL_LOOP,
-           "    if s < -u_max:\n        return -u_max\n", "", SATURATION_TESTS),
+           "    if s < -u_max:\n        return -u_max\n", "    if s < -u_max:\n        return s\n", SATURATION_TESTS),
     Mutant("S2", "saturation's positive side dropped", KERNEL_LOOP,
-           "    if s > u_max:\n        return u_max\n", "", SATURATION_TESTS),
+           "    if s > u_max:\n        return u_max\n", "    if s > u_max:\n        return s\n", SATURATION_TESTS),
     Mutant("C1", "Coulomb columns of the regressor built from qd instead of sign(qd)", REGRESSOR,
            "Y[:, :, 36:39] = np.sign(qd)[:, :, None] * eye", "Y[:, :, 36:39] = qd[:, :, None] * eye", COULOMB_TESTS),
 ]

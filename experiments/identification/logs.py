@@ -92,12 +92,7 @@ def parse_log_csv(text: str, where: str = "log") -> Log:
         raise LogError(f"{where}: not a numeric CSV: {exc}") from None
     if data.size == 0 or data.shape[1] != len(header):
         raise LogError(f"{where}: no data rows under the header (or rows of the wrong width)")
-    bad = np.argwhere(~np.isfinite(data))  # NaN, inf, an empty or unreadable cell: any column, used or not
-    if bad.size:
-        row, col = (int(x) for x in bad[0])
-        raise LogError(f"{where}: column {header[col]}, row {row + 1}: not a finite number (NaN, inf, empty or "
-                       f"unreadable; {len(bad)} such cell(s) in all)")
-    cols = {name: data[:, i] for i, name in enumerate(header)}
+    cols = {name: data[:, i] for i, name in enumerate(header)}  # below: NaN, inf, empty or unreadable, any column
     for name, col in cols.items():
         bad = ~np.isfinite(col)
         if bad.any():

@@ -36,10 +36,11 @@ OPEN_WHILE_FROZEN = {
     ("POST", "/identify"): "an identification changes no session",
     ("POST", "/sweeps"): "a gain sweep changes no session (applying its gains does: frozen)",
     ("POST", "/sweeps/{sweep_id}/resume"): "resuming a sweep changes no session",
+    ("PUT", "/sessions/{session_id}/name"): "the student's display name changes no control",
 }
 """Operations a student may still call while frozen, and why."""
 INSTRUCTOR_ONLY = {("DELETE", "/runs/{run_id}"), ("PUT", "/labs/{name}"), ("POST", "/class/push"),
-                   ("POST", "/class/freeze")}
+                   ("POST", "/class/freeze"), ("PUT", "/class/names/{session_id}")}
 """Operations only the instructor may call (a student gets 401/403 frozen or not)."""
 
 

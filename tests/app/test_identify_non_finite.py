@@ -51,7 +51,7 @@ def test_a_non_finite_cell_is_refused_naming_file_column_and_row(client: TestCli
     r = client.post("/identify", json={"csv": [{"name": "clean.csv", "text": CLEAN}, {"name": "lab-7.csv", "text": text}]})
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
-    assert "csv.1 (lab-7.csv)" in detail and f"column {column}, row {row}:" in detail and "finite" in detail, detail
+    assert "csv.1 (lab-7.csv)" in detail and f"column '{column}', data row {row}:" in detail and "finite" in detail, detail
 
 
 def test_the_clean_log_is_accepted(client: TestClient) -> None:

@@ -7,6 +7,7 @@ plus Fc sign(qd) on each joint is the log of an arm with Coulomb friction Fc (th
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +55,20 @@ def coulomb_log() -> Log:
     return log
 
 
+def _estimates(parameters: list[dict]) -> dict[str, float]:
+    """Each parameter's fitted value: the reported one, or the one a "not identifiable" note quotes (the
+    diagnostics refuse an estimate whose honest standard error is over 5 %; the fit is still there to check)."""
+    out = {}
+    for p in parameters:
+        if p["value"] is not None:
+            out[p["name"]] = p["value"]
+        elif (m := re.search(r"not identifiable from these logs: (-?[0-9.e+-]+) \+-", p.get("note") or "")):
+            out[p["name"]] = float(m.group(1))
+    return out
+
+
 def test_a_known_coulomb_term_is_identified(coulomb_log: Log) -> None:
-    found = {p["name"]: p["value"] for p in identify_logs([coulomb_log], coulomb=True).as_dict()["parameters"]}
+    found = _estimates(identify_logs([coulomb_log], coulomb=True).as_dict()["parameters"])
     for joint, fc in COULOMB.items():
         # the zero-phase filter smears sign(qd) at each reversal, so part of Fc shows up as viscous friction
         assert found[f"coulomb_{joint}"] == pytest.approx(fc, rel=0.25), (joint, found)
@@ -66,7 +79,7 @@ def test_a_known_coulomb_term_is_identified(coulomb_log: Log) -> None:
 def test_without_coulomb_terms_the_same_log_is_fitted_worse(coulomb_log: Log) -> None:
     """The answer that must fail: without the Coulomb columns the viscous friction takes the Coulomb torque
     and moves far from the annex's 0.42 on the joint with the largest Fc."""
-    found = {p["name"]: p["value"] for p in identify_logs([coulomb_log], coulomb=False).as_dict()["parameters"]}
+    found = _estimates(identify_logs([coulomb_log], coulomb=False).as_dict()["parameters"])
     assert "coulomb_shoulder" not in found
     assert abs(found["friction_shoulder"] - ANNEX_FRICTION) > 0.5 * ANNEX_FRICTION, found
 
@@ -79,4 +92,5 @@ def test_the_cli_identifies_coulomb_friction(tmp_path: Path, capsys: pytest.Capt
     rows = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines()
             if line.startswith("coulomb_")}
     assert set(rows) == {f"coulomb_{j}" for j in JOINTS}
-    assert all(abs(float(v)) < 0.1 for v in rows.values()), rows  # the simulated arm has none
+    # the simulated arm has none: a small estimate, or refused as not identifiable (never a confident large one)
+    assert all(v == "not" or abs(float(v)) < 0.1 for v in rows.values()), rows
