@@ -1,9 +1,11 @@
-"""Shared by the bench scripts: an mmlab server in this process (loopback, free ports, temp data dir)."""
+"""Shared by the bench scripts: an mmlab server in this process (loopback, free ports, temp data dir), and the
+sleep-loop baseline (how late a sleeping thread wakes on this machine now)."""
 
 from __future__ import annotations
 
 import os
 import socket
+import statistics
 import tempfile
 import threading
 import time
@@ -91,3 +93,35 @@ def max_size_run(store: RunStore) -> str:
                   reference_velocity=rng.standard_normal((n, nv)), measured=rng.standard_normal((n, nv)),
                   generalized_force=rng.standard_normal((n, nv)), actuator=rng.standard_normal((n, nu)))
     return store.add(trace)
+
+
+class SleepLoop:
+    """A thread sleeping 10 ms at a time: how late each wake-up is (s), the machine's own delay."""
+
+    def __init__(self) -> None:
+        self.late: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            time.sleep(0.01)
+            now = time.perf_counter()
+            self.late.append(now - last - 0.01)
+            last = now
+
+    def __enter__(self) -> SleepLoop:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def summary(self) -> str:
+        if not self.late:
+            return "no samples"
+        ordered = sorted(self.late)
+        p99 = ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))]
+        return f"median {1e3 * statistics.median(ordered):.2f} ms, p99 {1e3 * p99:.1f} ms late ({len(ordered)} wake-ups)"

@@ -26,7 +26,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._harness import INSTRUCTOR, max_size_run, percentile, running_server
+from bench._harness import INSTRUCTOR, SleepLoop, max_size_run, percentile, running_server
 from bench._options import positive
 
 LIGHT = "127.0.0.2"
@@ -45,9 +45,9 @@ class Probe:
     def __init__(self, base: str) -> None:
         self.base = base
         self.samples: list[float] = []
-        self.late: list[float] = []
+        self.baseline = SleepLoop()
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._health, daemon=True), threading.Thread(target=self._sleep, daemon=True)]
+        self._threads = [threading.Thread(target=self._health, daemon=True)]
 
     def _health(self) -> None:
         transport = httpx.HTTPTransport(local_address=LIGHT)
@@ -58,15 +58,8 @@ class Probe:
                 self.samples.append(time.perf_counter() - t0)
                 self._stop.wait(0.02)
 
-    def _sleep(self) -> None:
-        last = time.perf_counter()
-        while not self._stop.is_set():
-            time.sleep(0.01)
-            now = time.perf_counter()
-            self.late.append(now - last - 0.01)
-            last = now
-
     def __enter__(self) -> Probe:
+        self.baseline.__enter__()
         for t in self._threads:
             t.start()
         return self
@@ -75,12 +68,13 @@ class Probe:
         self._stop.set()
         for t in self._threads:
             t.join(60)
+        self.baseline.__exit__(*exc)
 
     def line(self, name: str) -> str:
         s = self.samples
         return (f"{name:<34} /health p50 {1e3 * percentile(s, 50):6.1f} ms  p99 {1e3 * percentile(s, 99):7.1f} ms  "
                 f"max {1e3 * max(s, default=float('nan')):7.1f} ms  ({len(s)} probes; sleep-loop baseline p99 "
-                f"{1e3 * percentile(self.late, 99):5.1f} ms late)")
+                f"{1e3 * percentile(self.baseline.late, 99):5.1f} ms late)")
 
 
 def attack_job_scenario() -> dict[str, Any]:

@@ -21,15 +21,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import statistics
 import sys
-import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._harness import running_server
+from bench._harness import SleepLoop, running_server
 from bench._options import counts, positive
 
 CHROMIUM = os.environ.get("MMLAB_CHROMIUM", "/usr/bin/chromium")
@@ -39,38 +37,6 @@ ROBOT = ("() => Object.keys(window.__viserMutable?.nodeRefFromName || {})"
          ".some((n) => n.startsWith('/mmlab/robot/base_link_visual'))")
 BUTTONS = "() => document.body.innerText.includes('Arm falls from vertical')"
 STATUS = "() => / · t = [0-9.]+ \\/ /.test(document.body.innerText)"
-
-
-class SleepLoop:
-    """A thread sleeping 10 ms at a time: how late each wake-up is (s), the machine's own delay."""
-
-    def __init__(self) -> None:
-        self.late: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        last = time.perf_counter()
-        while not self._stop.is_set():
-            time.sleep(0.01)
-            now = time.perf_counter()
-            self.late.append(now - last - 0.01)
-            last = now
-
-    def __enter__(self) -> SleepLoop:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-
-    def summary(self) -> str:
-        if not self.late:
-            return "no samples"
-        ordered = sorted(self.late)
-        p99 = ordered[min(len(ordered) - 1, round(0.99 * (len(ordered) - 1)))]
-        return f"median {1e3 * statistics.median(ordered):.2f} ms, p99 {1e3 * p99:.1f} ms late ({len(ordered)} wake-ups)"
 
 
 async def _one_tab(browser: object, url: str, timeout: float) -> dict[str, float]:
