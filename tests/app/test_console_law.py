@@ -6,21 +6,16 @@ ITAEs (a law that is PD gives PD's ITAE exactly, a built-in run made here)."""
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import ExitStack
 from typing import Any
 
 import pytest
-import viser
 
 from app.console.law_panel import FOLDER_TITLE, LawPanel
-from app.console.tabs import ClientState, attach_console
+from app.console.tabs import ClientState
 from app.lab.session import SessionManager
-from app.lab.store import RunStore
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
-from tests.app.support.bridged import bridged
-from tests.app.support.fake_browser import FakeBrowser
-from tests.app.support.polling import wait_for
+from tests.app.support.console_tab import MODES, console_tab
 from tests.app.test_console import click
 
 ARM = {"name": "law-arm", "model": "arm",
@@ -28,24 +23,11 @@ ARM = {"name": "law-arm", "model": "arm",
        "reference": {"shoulder": {"kind": "step", "target": 0.5, "t0": 0.1}}, "timing": {"duration": 1.0}}
 
 
-@pytest.fixture(params=["in_process", "over_a_pipe"])
+@pytest.fixture(params=MODES)
 def tab(request: pytest.FixtureRequest, tmp_path: Any) -> Iterator[tuple[ClientState, SessionManager]]:
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
-    manager.start()
-    with ExitStack() as stack:
-        source = manager if request.param == "in_process" else stack.enter_context(bridged(manager))[0]
-        console = attach_console(server, source, publish_hz=20.0, plot_hz=10.0)
-        browser = FakeBrowser(server.get_port())
-        client_id = next(iter(wait_for(server.get_clients, what="client")))
-        state = wait_for(lambda: console.client_state(client_id), what="console state")
+    with console_tab(request.param, tmp_path, lambda state: state.gui.law_panel.wait(60.0)) as (state, manager):
         manager.get(state.session.id).load(Scenario.model_validate(ARM))
         yield state, manager
-        state.gui.law_panel.wait(60.0)
-        console.stop()
-        browser.close()
-    manager.stop()
-    server.stop()
 
 
 def test_a_refused_law_shows_line_and_column_and_changes_nothing(tab: tuple[ClientState, SessionManager]) -> None:

@@ -3,42 +3,23 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import ExitStack
 from typing import Any
 
 import numpy as np
 import pytest
-import viser
 
-from app.console.tabs import ClientState, attach_console
+from app.console.tabs import ClientState
 from app.console.tuning import FOLDER_TITLE, TuningFolder
-from app.lab.session import SessionManager
-from app.lab.store import RunStore
-from tests.app.support.bridged import bridged
-from tests.app.support.fake_browser import FakeBrowser
+from tests.app.support.console_tab import MODES, console_tab
 from tests.app.support.polling import wait_for
 from tests.app.test_console import click
 
 
-@pytest.fixture(params=["in_process", "over_a_pipe"])
+@pytest.fixture(params=MODES)
 def tab(request: pytest.FixtureRequest, tmp_path: Any) -> Iterator[ClientState]:
     """A tab of the console on the session manager, or on its stand-in over a pipe (a console process)."""
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    manager = SessionManager(RunStore(tmp_path / "runs.db"), max_sessions=2)
-    manager.start()
-    with ExitStack() as stack:
-        source = manager if request.param == "in_process" else stack.enter_context(bridged(manager))[0]
-        console = attach_console(server, source, publish_hz=20.0, plot_hz=10.0)
-        browser = FakeBrowser(server.get_port())
-        client_id = next(iter(wait_for(server.get_clients, what="client")))
-        state = wait_for(lambda: console.client_state(client_id), what="console state")
+    with console_tab(request.param, tmp_path, lambda state: state.gui.tuning.wait(60.0)) as (state, _manager):
         yield state
-        tuning: TuningFolder = state.gui.tuning
-        tuning.wait(60.0)
-        console.stop()
-        browser.close()
-    manager.stop()
-    server.stop()
 
 
 def tiny(tuning: TuningFolder, axis: str = "shoulder") -> None:
