@@ -89,14 +89,6 @@ class ArmParams(_Frozen):
         """Each joint's gear reduction (motor turns per joint turn)."""
         return tuple(c / self.motor_encoder_counts for c in self.encoder_counts)  # type: ignore[return-value]
 
-    @field_validator("velocity_limits")
-    @classmethod
-    def _velocity_limits(cls, v: list[float]) -> list[float]:
-        _check_triplet(v, "velocity_limits", 0.0, MAX_MASS)
-        if min(v) <= 0.0:
-            raise ValueError(f"velocity_limits must be positive (rad/s); got {v}")
-        return v
-
     @field_validator("friction", "armature")
     @classmethod
     def _triplet(cls, v: list[float], info: Any) -> list[float]:
@@ -107,12 +99,13 @@ class ArmParams(_Frozen):
     def _com_fraction(cls, v: list[float]) -> list[float]:
         return _check_triplet(v, "com_fraction", 0.0, 1.0)
 
-    @field_validator("torque_limits")
+    @field_validator("torque_limits", "velocity_limits")
     @classmethod
-    def _torque_limits(cls, v: list[float]) -> list[float]:
-        _check_triplet(v, "torque_limits", 0.0, MAX_MASS)
+    def _positive_limits(cls, v: list[float], info: Any) -> list[float]:
+        _check_triplet(v, info.field_name, 0.0, MAX_MASS)
         if min(v) <= 0.0:
-            raise ValueError(f"torque_limits must be positive (N*m); got {v}")
+            unit = {"torque_limits": "N*m", "velocity_limits": "rad/s"}[info.field_name]
+            raise ValueError(f"{info.field_name} must be positive ({unit}); got {v}")
         return v
 
     @field_validator("encoder_counts")
