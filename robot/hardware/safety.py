@@ -85,7 +85,7 @@ class Fault:
     """Why the loop stopped on its own."""
 
     kind: str
-    """"link_lost", "watchdog", "joint_limit", "estop" or "error" """
+    """"link_lost", "watchdog", "joint_limit", "estop", "law" (a custom law's non-finite torque) or "error" """
     message: str
     t: float
     """run time of the last sample, s"""

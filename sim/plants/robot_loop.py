@@ -13,19 +13,23 @@ steps projected on the heading) from the SIP, its (v, omega) as the SIP
 reports them (thesis 4.1.1.2). Positions are relative to where the run
 starts, offset by the scenario's initial positions.
 
-Neither robot takes torque, so the controller output becomes what they take:
+The control law is the simulator's: :func:`sim.kernel.control_call.control_once` runs the kernel's
+law (built-in or a custom law, :mod:`sim.custom_law`) on the measured state, with the controller arrays
+of :func:`sim.build.controller_arrays`, so the robots and the simulator command the same torque for the
+same state. Neither robot takes torque, so the law's output becomes what they take:
 
-* **CTP** (thesis 4.1.1.2): torque ``u`` from the measured state with the
-  controller's model (``ctp_decoupled``: arm and base models, as on the
-  thesis's hardware; ``ctp_wholebody``: the mobile-manipulator model), then
-  the nominal model's forward dynamics ``a = FD(q, v, u)`` (the same split),
-  integrated once into the base's (v, omega) command and twice into the
-  arm's position target.
+* **CTP and custom laws** (thesis 4.1.1.2): the applied generalized forces
+  ``B sat(u)`` of the law (``ctp_decoupled``: arm and base models, as on
+  the thesis's hardware; ``ctp_wholebody`` and custom laws: the
+  mobile-manipulator model), then the nominal model's forward dynamics
+  ``a = FD(q, v, u)`` (the same split), integrated once into the base's
+  (v, omega) command and twice into the arm's position target.
 * **PD** as on the thesis's hardware (figs. 4.5/4.6, the outer loop of the
-  nested servo of fig. 2.2): ``w = Kp e + Kd de`` is a velocity setpoint per
-  axis (Kp in 1/s, Kd dimensionless): sent as (v, omega) to the base,
-  integrated once into the arm's position target. The robots' own servos
-  (Katana PD, Pioneer speed loop) close the inner loops and carry gravity.
+  nested servo of fig. 2.2): the law's output ``w = Kp e + Kd de`` is a
+  velocity setpoint per axis (Kp in 1/s, Kd dimensionless): sent as
+  (v, omega) to the base, integrated once into the arm's position target.
+  The robots' own servos (Katana PD, Pioneer speed loop) close the inner
+  loops and carry gravity.
 
 Position targets are kept within ``target_lead`` of the measured angles and
 inside the joint ranges; every command is clipped to :class:`SafetyLimits`.
@@ -60,9 +64,11 @@ from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import Fault, HardwareLock, SafetyLimits
 from robot.model import load_model
-from robot.params import load_params, scaled_params
+from robot.params import load_params
 from sim.axes import ACTUATORS, AXES
-from sim.build import encode_reference
+from sim.build import controller_arrays, encode_reference, model_and_tree
+from sim.custom_law.compiler import compile_law
+from sim.kernel.control_call import ControlSignals, control_once
 from sim.kernel.signals import reference_axis
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import trace_from_samples
@@ -95,26 +101,25 @@ Pioneer ramps VEL/RVEL at its own accelerations (:data:`robot.hardware.arcos.DEF
 :data:`~robot.hardware.arcos.DEFAULT_ROT_ACCEL`: 300 mm/s^2, 100 deg/s^2)."""
 
 
-class _Models:
-    """The controller's models and the nominal forward-dynamics models of one scenario.
+WHOLE_BODY_KINDS = ("ctp_wholebody", "ctp_wholebody_saturation", "custom")
+"""Controller kinds whose law uses the whole robot's model (the forward dynamics then too)."""
 
-    ``parts``: (axis slice, kind, controller model, forward-dynamics model); kind is
-    ``arm``, ``base`` or ``mm`` (the whole robot).
+
+class _ForwardModels:
+    """The nominal forward-dynamics models of one scenario, split as the controller's models are.
+
+    ``parts``: (axis slice, kind, model); kind is ``arm``, ``base`` or ``mm`` (the whole robot).
     """
 
     def __init__(self, scenario: Scenario, spec: ControllerSpec) -> None:
         nominal = load_params(scenario.params or None)
-        ctrl = load_params({**scenario.params, **spec.model_params} or None)
-        if spec.model_scale != 1.0:
-            ctrl = scaled_params(ctrl, spec.model_scale)
-        if scenario.model == "mobile_manipulator" and spec.kind not in ("ctp_wholebody", "ctp_wholebody_saturation"):
+        if scenario.model == "mobile_manipulator" and spec.kind not in WHOLE_BODY_KINDS:
             layout = [(slice(0, 2), "base"), (slice(2, 5), "arm")]
         else:
             n = len(AXES[scenario.model])
             layout = [(slice(0, n), {"mobile_manipulator": "mm"}.get(scenario.model, scenario.model))]
         names = {"arm": "arm", "base": "base", "mm": "mobile_manipulator"}
-        self.parts = [(sl, kind, load_model(names[kind], ctrl), load_model(names[kind], nominal)) for sl, kind in layout]
-        self.full = load_model(scenario.model, nominal)
+        self.parts = [(sl, kind, load_model(names[kind], nominal)) for sl, kind in layout]
 
 
 def _model_q(kind: str, p: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -192,17 +197,20 @@ class RobotLoop:
             self._refs: list[tuple[int, np.ndarray]] | None = None
 
     def set_controller(self, spec: ControllerSpec) -> None:
-        """Controller kind, gains and model from the next period on."""
-        models = _Models(self.scenario, spec)
+        """Controller kind, gains and model from the next period on (a custom law is compiled here)."""
+        law = compile_law(str(spec.law), len(self.axes)) if spec.kind == "custom" else None
+        _, plant = model_and_tree(self.scenario.model, self.scenario.params)
+        ctrl = controller_arrays(self.scenario, plant, spec)
+        models = _ForwardModels(self.scenario, spec)
         with self._state:
             self.controller_spec = spec
-            self.kp = np.array([spec.gains[a].kp if a in spec.gains else 0.0 for a in self.axes])
-            self.kd = np.array([spec.gains[a].kd if a in spec.gains else 0.0 for a in self.axes])
+            self.law = law
+            self._ctrl = ctrl
+            self._ctrl_tuple = ctrl.as_tuple()
+            self._ws = ctrl.workspaces()
+            self._signals = ControlSignals(len(self.axes), len(self.actuators))
+            self.kp, self.kd = ctrl.kp, ctrl.kd  # the arrays the law reads: set_gains changes them in place
             self._models = models
-            B = models.full.input_matrix()
-            self._B, self._Binv = B, np.linalg.inv(B)
-            self._u_max = np.array([spec.torque_limits.get(a, np.inf) for a in self.actuators])
-            self._u_open = np.array([spec.open_loop_torques.get(a, 0.0) for a in self.actuators])
 
     def set_gains(self, axis: str, kp: float, kd: float) -> None:
         """One axis's gains, from the next period on."""
@@ -347,7 +355,7 @@ class RobotLoop:
         if self._last_q_arm is not None:
             self._arm_cmd = self._last_q_arm.copy()
         r, rd, rdd = self._reference(0.0)  # warm up (compiled reference, models) before the clock runs
-        self._control(p, _v, r, rd, rdd)
+        self._control(0.0, p, _v, r, rd, rdd)
 
     def _measure(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         init = self.scenario.initial.positions
@@ -400,25 +408,23 @@ class RobotLoop:
             r[i], rd[i], rdd[i] = reference_axis(kind, row, t)
         return r, rd, rdd
 
-    def _control(self, p: np.ndarray, v: np.ndarray, r: np.ndarray, rd: np.ndarray,
+    def _control(self, t: float, p: np.ndarray, v: np.ndarray, r: np.ndarray, rd: np.ndarray,
                  rdd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(controller output per axis, actuator torques, commanded acceleration or velocity per axis)."""
-        kind = self.controller_spec.kind
-        e, de = r - p, rd - v
+        """(controller output per axis, actuator torques, commanded acceleration or velocity per axis)
+        at run time ``t`` (s): the kernel's law, then what the robots take (module docstring)."""
+        law = self.law
+        tau_app, u, uc, ok = control_once(self._ctrl_tuple, self._ws, self._signals, t, p, v, r, rd, rdd,
+                                          law.function if law is not None else None,
+                                          law.needs if law is not None else 0)
+        if not ok:
+            raise _LawError(f"the control law gave a non-finite torque (NaN or inf) at t = {t:.6g} s")
         locked = np.array([a in self.scenario.locked for a in self.axes])
-        if kind == "pd":
-            w = self.kp * e + self.kd * de
+        if self.controller_spec.kind == "pd":  # the law's own output, before the actuator mapping
+            w = self._ctrl.B @ (uc - self._ctrl.u_open)
             w[locked] = 0.0
             return w, np.zeros(len(self.actuators)), w
-        tau = np.zeros(len(self.axes))
-        if kind != "none":
-            a_des = rdd + self.kd * de + self.kp * e
-            for sl, part, ctrl_model, _fd in self._models.parts:
-                tau[sl] = ctrl_model.inverse_dynamics(_model_q(part, p, self._xy), v[sl], a_des[sl])
-        u = np.clip(self._Binv @ tau + self._u_open, -self._u_max, self._u_max)
-        tau_app = self._B @ u
         acc = np.zeros(len(self.axes))
-        for sl, part, _ctrl, fd in self._models.parts:
+        for sl, part, fd in self._models.parts:
             u_part = np.linalg.solve(fd.input_matrix(), tau_app[sl])
             acc[sl] = fd.forward_dynamics(_model_q(part, p, self._xy), v[sl], u_part)
         acc[locked] = 0.0
@@ -486,7 +492,7 @@ class RobotLoop:
                 p, v = self._measure(t)
                 with self._state:
                     r, rd, rdd = self._reference(t)
-                    out, u, acc = self._control(p, v, r, rd, rdd)
+                    out, u, acc = self._control(t, p, v, r, rd, rdd)
                 step = period if last is None else min(now - last, 3 * period)
                 last = now
                 self._command(p, v, acc if self.controller_spec.kind != "pd" else out, step)
@@ -505,6 +511,9 @@ class RobotLoop:
                     self._stop.wait(wait)
         except _JointLimitError as exc:
             self._fail("joint_limit", str(exc))
+            return
+        except _LawError as exc:
+            self._fail("law", str(exc))
             return
         except HardwareError as exc:
             self._fail("link_lost" if isinstance(exc, LinkLostError) else "error", str(exc))
@@ -606,3 +615,7 @@ class RobotLoop:
 
 class _JointLimitError(HardwareError):
     """A measured joint left its range."""
+
+
+class _LawError(RuntimeError):
+    """The control law gave a non-finite torque."""

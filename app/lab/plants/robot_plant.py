@@ -47,8 +47,12 @@ def hardware_gains(kind: str, model: str) -> dict[str, dict[str, float]]:
 
 
 def gain_problems(kind: str, gains: dict[str, Gains], rate_hz: float) -> list[str]:
-    """Why the robots' loop cannot hold these gains (empty: it can), one line per axis."""
-    out = []
+    """Why the robots' loop cannot hold these gains (empty: it can), one line per axis. A custom law's
+    gains mean what its text makes of them, so no loop model applies: not checked (the safety limits
+    of :class:`~robot.hardware.safety.SafetyLimits` still clip every command)."""
+    out: list[str] = []
+    if kind == "custom":
+        return out
     fam = family(kind)
     kp_unit, kd_unit = GAIN_UNITS[fam]
     for axis, g in gains.items():
@@ -177,8 +181,6 @@ class RobotPlant:
         (then the note says so)."""
         if kind == "none":
             raise SessionError(OPEN_LOOP_REFUSED)
-        if kind == "custom":
-            raise SessionError("a custom control law runs on the simulator; on the robots choose pd or a ctp kind")
         old = scenario.controller
         gains = {a: g.model_dump() for a, g in old.gains.items()}
         if family(kind) != family(old.kind):
