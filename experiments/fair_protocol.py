@@ -10,7 +10,8 @@ reports it). Without noise the encoders still quantise; with noise they add
 the thesis's 3 counts. Gains are tuned under exactly these conditions by the
 project's tuner (:func:`experiments.tuning.tune_axis`, the discrete batch
 simulator of :mod:`sim.batch`), one axis at a time with the others held, as
-the thesis tuned.
+the thesis tuned. A student's custom law is tuned and run on the same terms
+(:func:`tune_law_cell`, :func:`fair_scenario` with ``controller="custom"``).
 
 The tuner's criterion: the least ITAE among the gains whose commanded torque
 stays within the actuator's limit (``COMMAND_BOUND`` = 1: no saturation) once
@@ -106,26 +107,44 @@ def axis_inertia(axis: str) -> float:
     return axis_plant(model, axis, np.zeros(model.nq)).inertia
 
 
-def gain_box(axis: str, controller: str, rate_hz: float = FAIR_RATE_HZ) -> tuple[float, float]:
-    """(kp_max, kd_max) of the tuning box (see module doc); gains start at 0."""
+def acceleration_gains(controller: str, law: str | None = None, n: int = 5) -> bool:
+    """Whether a controller's gains act on acceleration (CTP's 1/s^2, 1/s) rather than force (PD's N*m/rad,
+    N*m*s/rad): CTP's do; a custom law's (of ``n`` axes) do when it multiplies by the model's mass matrix ``M``."""
+    if controller == "custom" and law is not None:
+        from sim.custom_law import check_law
+
+        return "M" in check_law(law, n).reads
+    return controller == "ctp"
+
+
+def gain_box(axis: str, controller: str, rate_hz: float = FAIR_RATE_HZ, law: str | None = None) -> tuple[float, float]:
+    """(kp_max, kd_max) of the tuning box (see module doc); gains start at 0. A custom law's box is CTP's
+    or PD's as its gains act (:func:`acceleration_gains`)."""
     dt = 1.0 / rate_hz
-    inertia = 1.0 if controller == "ctp" else axis_inertia(axis)
+    inertia = 1.0 if acceleration_gains(controller, law, len(AXES[AXIS_MODEL[axis]])) else axis_inertia(axis)
     kd_max = STABILITY_MARGIN * 2.0 * inertia / dt
     kp_max = min(GAIN_LIMIT, kd_max**2 / (4.0 * inertia))
     return float(kp_max), float(kd_max)
 
 
 def tuning_spec(axis: str, controller: str, reference: str, noise: bool, grid: TuningGrid = FULL,
-                reading: str = FAIR_READING) -> TuningSpec:
-    """The fair protocol's tuning spec of one cell."""
-    kp_max, kd_max = gain_box(axis, controller)
+                reading: str = FAIR_READING, law: str | None = None) -> TuningSpec:
+    """The fair protocol's tuning spec of one cell (``controller`` ``custom``: the gains of ``law``)."""
+    kp_max, kd_max = gain_box(axis, controller, law=law)
     return TuningSpec(axis=axis, controller=controller, kp_min=kp_max / 10**KP_DECADES, kp_max=kp_max,
                       kd_min=kd_max / 10**KD_DECADES, kd_max=kd_max, spacing="log", kp_points=grid.points,
                       kd_points=grid.points, rounds=grid.rounds, duration=grid.duration, rate_hz=FAIR_RATE_HZ,
                       noise_counts=NOISE_COUNTS if noise else 0, seed=SEED,
                       reference=ReferenceSpec.model_validate(REFERENCES[reference]), control="discrete",
                       robot_torque_limits=True, reading=reading, command_bound=COMMAND_BOUND,
-                      settled_after=REFERENCES[reference]["t0"] + SETTLED_AFTER)
+                      settled_after=REFERENCES[reference]["t0"] + SETTLED_AFTER, law=law)
+
+
+def tune_law_cell(law: str, axis: str, reference: str, noise: bool, grid: TuningGrid = FULL) -> dict[str, Any]:
+    """A custom law's gains tuned in one fair cell, on the same terms as PD's and CTP's (same reference,
+    limits, sensors, bound and tuner; whole-model runs, :mod:`sim.law_tuning`): the entry of
+    :func:`tune_entry`. Not cached: a law is the student's, not the project's."""
+    return tune_entry(tuning_spec(axis, "custom", reference, noise, grid, law=law), params_fingerprint())
 
 
 def _key(axis: str, controller: str, reference: str, noise: bool) -> str:
@@ -232,13 +251,15 @@ def interior(kp: float, kd: float, spec: TuningSpec, kp_grid: np.ndarray | None 
 
 
 def fair_scenario(axis: str, controller: str, reference: str, noise: bool, kp: float, kd: float,
-                  duration: float = FAIR_DURATION, reading: str = FAIR_READING) -> Scenario:
-    """One fair-protocol run: the axis alone, limits on, discrete 1 kHz, sensors as on the robots."""
+                  duration: float = FAIR_DURATION, reading: str = FAIR_READING, law: str | None = None) -> Scenario:
+    """One fair-protocol run: the axis alone, limits on, discrete 1 kHz, sensors as on the robots
+    (``controller`` ``custom``: ``law`` with these gains)."""
     model = AXIS_MODEL[axis]
+    kind = {"pd": "pd", "custom": "custom"}.get(controller, "ctp_decoupled")
     return Scenario.model_validate({
         "name": f"fair_{axis}_{controller}_{reference}{'_noise' if noise else ''}", "model": model,
-        "controller": {"kind": "pd" if controller == "pd" else "ctp_decoupled", "gains": {axis: {"kp": kp, "kd": kd}},
-                       "robot_torque_limits": True},
+        "controller": {"kind": kind, "gains": {axis: {"kp": kp, "kd": kd}}, "robot_torque_limits": True,
+                       "law": law},
         "reference": {axis: REFERENCES[reference]}, "locked": [a for a in AXES[model] if a != axis],
         "sensor": {"kind": "encoder", "noise_counts": NOISE_COUNTS if noise else 0, "seed": SEED, "reading": reading},
         "timing": {"duration": duration, "control": "discrete", "rate_hz": FAIR_RATE_HZ},

@@ -34,8 +34,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from experiments.executors import InlineExecutor, SweepExecutor, evaluate_chunk
 from experiments.sweep_store import SweepStore
+from sim.axes import AXES
 from sim.batch import AxisTuningProblem, evaluate_gains
-from sim.scenario import MAX_SAMPLES, ReferenceSpec
+from sim.scenario import MAX_LAW_TEXT, MAX_SAMPLES, ReferenceSpec
 
 AXIS_MODEL: dict[str, str] = {
     "waist": "arm", "shoulder": "arm", "elbow": "arm",
@@ -44,6 +45,8 @@ AXIS_MODEL: dict[str, str] = {
 """Model each axis is tuned on (the thesis tuned arm and base separately)."""
 
 TUNING_AXES = tuple(AXIS_MODEL)
+CONTROLLER_LABEL = {"pd": "PD", "ctp": "CTP", "custom": "custom law"}
+"""How a tuning's controller is named on its plots."""
 GAIN_LIMIT = 1.0e6
 """Largest gain a grid may reach (above the thesis's largest, 514,000)."""
 MAX_GRID_POINTS = 250_000
@@ -57,10 +60,29 @@ Gain = Annotated[float, Field(ge=0.0, le=GAIN_LIMIT, allow_inf_nan=False)]
 
 
 def default_reference(controller: str) -> ReferenceSpec:
-    """Step 0 -> 1 at 1 s for PD; exponential tau = 0.1 s from 1 s for CTP."""
-    if controller == "ctp":
+    """Step 0 -> 1 at 1 s for PD; exponential tau = 0.1 s from 1 s for CTP and a custom law (which may read
+    ``qdd_ref``, infinite on a step)."""
+    if controller in ("ctp", "custom"):
         return ReferenceSpec(kind="exponential", start=0.0, target=1.0, t0=1.0, tau=0.1)
     return ReferenceSpec(kind="step", start=0.0, target=1.0, t0=1.0)
+
+
+def law_problem(axis: str, controller: str, law: str | None) -> str | None:
+    """Why ``law`` cannot be tuned on ``axis`` (None: it can): a law is given exactly with ``controller``
+    ``custom``, passes the language's checks for the axis's model and reads a gain to tune."""
+    if (controller == "custom") != (law is not None):
+        return "give a law exactly when the controller is 'custom'"
+    if law is None:
+        return None
+    from sim.custom_law import LawError, check_law
+
+    try:
+        checked = check_law(law, len(AXES[AXIS_MODEL[axis]]))
+    except LawError as exc:
+        return str(exc)
+    if not {"kp", "kd"} & set(checked.reads):
+        return "it reads neither kp nor kd, so there is no gain to tune"
+    return None
 
 
 class TuningSpec(BaseModel):
@@ -69,7 +91,10 @@ class TuningSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     axis: Literal["waist", "shoulder", "elbow", "base_angular", "base_linear"]
-    controller: Literal["pd", "ctp"] = "pd"
+    controller: Literal["pd", "ctp", "custom"] = "pd"
+    """``custom``: the law in ``law``, its ``kp``, ``kd`` of the axis tuned (discrete control only)."""
+    law: Annotated[str, Field(max_length=MAX_LAW_TEXT)] | None = None
+    """``custom``: the law's text (docs/custom_law.md); it must read ``kp`` or ``kd``."""
     kp_min: Gain = 0.0
     kp_max: Gain = 10_000.0
     kd_min: Gain = 0.0
@@ -121,6 +146,7 @@ class TuningSpec(BaseModel):
 
     @model_validator(mode="after")
     def _samples(self) -> TuningSpec:
+        self._law_tunable()
         if self.spacing == "log" and (self.kp_min <= 0.0 or self.kd_min <= 0.0):
             raise ValueError("spacing: a log grid needs kp_min > 0 and kd_min > 0")
         if self.control == "continuous" and self.robot_torque_limits:
@@ -131,6 +157,13 @@ class TuningSpec(BaseModel):
         if n < 1 or n + 1 > MAX_SAMPLES:
             raise ValueError(f"duration x rate_hz = {n} steps; give between 1 and {MAX_SAMPLES - 1}")
         return self
+
+    def _law_tunable(self) -> None:
+        problem = law_problem(self.axis, self.controller, self.law)
+        if problem is not None:
+            raise ValueError(f"law: {problem}")
+        if self.law is not None and self.control != "discrete":
+            raise ValueError("control: a custom law runs in the discrete loop; set control 'discrete'")
 
     @property
     def model(self) -> str:
@@ -144,7 +177,7 @@ class TuningSpec(BaseModel):
                                  seed=self.seed, model_scale=self.model_scale, control=self.control,
                                  robot_torque_limits=self.robot_torque_limits, reading=self.reading,
                                  command_bound=math.inf if self.command_bound is None else self.command_bound,
-                                 settled_after=self.settled_after)
+                                 settled_after=self.settled_after, law=self.law)
 
 
 def describe_spec_error(exc: ValidationError) -> str:
@@ -352,7 +385,7 @@ def write_outputs(result: TuningResult, out: str | Path, store: SweepStore | Non
     written.append(csv_path)
     for rr in result.rounds:
         path = out / f"heatmap_{stem}_round{rr.index + 1}.png"
-        label = "PD" if s.controller == "pd" else "CTP"
+        label = CONTROLLER_LABEL[s.controller]
         noise = f", noise {s.noise_counts} counts" if s.noise_counts else ""
         itae_heatmap(rr.kp, rr.kd, rr.itae, path, best=(result.best_kp, result.best_kd, result.best_itae),
                      title=f"ITAE, {label}, {s.axis}{noise}: round {rr.index + 1} of {len(result.rounds)}",

@@ -298,7 +298,7 @@ class AxisTuningProblem:
 
     model_name: str
     axis: str
-    controller: str  # "pd" or "ctp"
+    controller: str  # "pd", "ctp" or "custom" (``law``, run by :mod:`sim.law_tuning`)
     reference: ReferenceSpec
     duration: float = 20.0
     rate_hz: float = 1000.0
@@ -319,12 +319,19 @@ class AxisTuningProblem:
     times the axis's limit at t >= ``settled_after`` (inf = no bound)."""
     settled_after: float = 0.0
     """s: start of the window the bound applies to (the end of the first transient)."""
+    law: str | None = None
+    """``custom``: the law's text (:mod:`sim.custom_law`); discrete control only."""
 
 
 def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
     """Rows ``[itae, iae, ise, final_error, diverged, t_fail, late_peak]`` for each candidate: ``diverged``
     1.0, or ``REJECTED`` when the discrete run broke ``problem.command_bound``; ``late_peak`` the peak
-    |commanded| torque at t >= ``problem.settled_after`` (N*m or N; discrete runs only, else 0)."""
+    |commanded| torque at t >= ``problem.settled_after`` (N*m or N; discrete runs only, else 0).
+    A custom law's candidates are whole-model runs (:func:`sim.law_tuning.evaluate_law_gains`)."""
+    if problem.controller == "custom":
+        from sim.law_tuning import evaluate_law_gains
+
+        return evaluate_law_gains(problem, np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
     model, _ = model_and_tree(problem.model_name)
     q = np.zeros(model.nq) if problem.locked is None else np.array(problem.locked, dtype=float)
     pl = axis_plant(model, problem.axis, q)

@@ -31,9 +31,10 @@ log = logging.getLogger(__name__)
 
 FOLDER_TITLE = "Tuning (ITAE grid)"
 AXIS_CHOICES: dict[str, str] = {AXIS_LABEL[a]: a for a in TUNING_AXES}
-CONTROLLER_CHOICES: dict[str, str] = {"PD": "pd", "CTP": "ctp"}
+CONTROLLER_CHOICES: dict[str, str] = {"PD": "pd", "CTP": "ctp", "My law": "custom"}
+"""``My law``: the kp, kd of the custom law the session runs (the "My controller" panel)."""
 CONTROLLER_FAMILY = {"pd": "pd", "ctp_decoupled": "ctp", "ctp_wholebody": "ctp", "ctp_wholebody_saturation": "ctp",
-                     "none": "none"}
+                     "none": "none", "custom": "custom"}
 
 
 def png_to_array(png: bytes) -> np.ndarray:
@@ -68,7 +69,8 @@ class TuningFolder(BackgroundWork):
             self.axis = gui.add_dropdown("Axis", tuple(AXIS_CHOICES), initial_value=AXIS_LABEL["shoulder"],
                                          hint="tuned alone, the other axes held (arm stretched out, base at the origin)")
             self.controller = gui.add_dropdown("Controller", tuple(CONTROLLER_CHOICES), initial_value="PD",
-                                               hint="PD on a step at 1 s; CTP on an exponential (τ = 0.1 s) from 1 s")
+                                               hint="PD on a step at 1 s; CTP and my law on an exponential (τ = 0.1 s) "
+                                                    "from 1 s; my law: the session's custom law, discrete 1 kHz")
             self.noise = gui.add_checkbox(f"Encoder noise ({NOISE_COUNTS} counts)", False)
             self.points = gui.add_number("Grid points per gain", 20.0, min=2.0, max=MAX_SWEEP_POINTS, step=1.0,
                                          hint="points x points candidates per round")
@@ -92,12 +94,19 @@ class TuningFolder(BackgroundWork):
             raise InputError(f"axis: unknown choice '{self.axis.value}'")
         if self.controller.value not in CONTROLLER_CHOICES:
             raise InputError(f"controller: unknown choice '{self.controller.value}'")
+        controller = CONTROLLER_CHOICES[self.controller.value]
+        law = None
+        if controller == "custom":
+            spec = self.session.scenario.controller
+            if spec.kind != "custom":
+                raise InputError("controller: My law tunes the session's custom law; run one from My controller first")
+            law = spec.law
         gains = {}
         for name, handle in (("Kp max", self.kp_max), ("Kd max", self.kd_max)):
             gains[name] = forms.finite(handle.value, name, 0.0, GAIN_LIMIT)
             if gains[name] <= 0.0:
                 raise InputError(f"{name}: must be above 0 (the grid starts at 0)")
-        return SweepRequest(axis=AXIS_CHOICES[self.axis.value], controller=CONTROLLER_CHOICES[self.controller.value],
+        return SweepRequest(axis=AXIS_CHOICES[self.axis.value], controller=controller, law=law,
                             noise=bool(self.noise.value), kp_max=gains["Kp max"], kd_max=gains["Kd max"],
                             points=forms.whole(self.points.value, "Grid points per gain", 2, MAX_SWEEP_POINTS),
                             rounds=forms.whole(self.rounds.value, "Rounds", 1, MAX_SWEEP_ROUNDS),

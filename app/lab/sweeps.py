@@ -12,12 +12,21 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from app.lab.jobs import JobCancelledError
 from experiments.executors import InlineExecutor
 from experiments.sweep_store import SweepStore
-from experiments.tuning import NOISE_COUNTS, Gain, TuningResult, TuningSpec, tune_axis
+from experiments.tuning import (
+    CONTROLLER_LABEL,
+    NOISE_COUNTS,
+    Gain,
+    TuningResult,
+    TuningSpec,
+    law_problem,
+    tune_axis,
+)
+from sim.scenario import MAX_LAW_TEXT
 from sim.strict import StrictNumbers
 
 MAX_SWEEP_POINTS = 100
@@ -28,6 +37,10 @@ MAX_SWEEP_SIMULATED_S = 200_000.0
 """Largest sweep the server runs: rounds x points^2 x duration simulated seconds (about a minute on two cores)."""
 SIMULATED_S_PER_CHUNK = 640.0
 """Simulated seconds per chunk (about 30 ms of compute at 1 kHz): the GIL is free between chunks."""
+LAW_COST = 20.0
+"""A custom law's candidate (a whole-model run, :mod:`sim.law_tuning`) costs about this many batch candidates."""
+MAX_LAW_SWEEP_SIMULATED_S = MAX_SWEEP_SIMULATED_S / LAW_COST
+"""Largest sweep of a custom law's gains (simulated seconds, as above: about the same compute)."""
 KEEP_OUTCOMES = 200
 SWEEP_DB = "sweeps.db"
 """File of the sweeps' points in the data folder."""
@@ -45,7 +58,9 @@ class SweepRequest(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
 
     axis: TuningAxis  # type: ignore[valid-type]
-    controller: Literal["pd", "ctp"] = "pd"
+    controller: Literal["pd", "ctp", "custom"] = "pd"
+    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT, validate_default=True,
+                            description="controller 'custom': the law whose kp, kd are tuned (docs/custom_law.md)")
     noise: bool = Field(default=False, description=f"Encoder noise of {NOISE_COUNTS} counts (thesis 3.4)")
     kp_min: Gain = 0.0
     kp_max: Gain = 10_000.0
@@ -59,17 +74,29 @@ class SweepRequest(StrictNumbers):
     @model_validator(mode="after")
     def _bounded(self) -> SweepRequest:
         total = self.rounds * self.points**2 * self.duration
-        if total > MAX_SWEEP_SIMULATED_S:
+        limit = MAX_LAW_SWEEP_SIMULATED_S if self.controller == "custom" else MAX_SWEEP_SIMULATED_S
+        if total > limit:
+            what = " for a custom law (each candidate a whole-model run)" if self.controller == "custom" else ""
             raise ValueError(f"points: rounds x points^2 x duration = {self.rounds} x {self.points}^2 x {self.duration:g} s = "
-                             f"{total:.3g} simulated seconds, more than the server's limit of {MAX_SWEEP_SIMULATED_S:.3g}; "
+                             f"{total:.3g} simulated seconds, more than the server's limit of {limit:.3g}{what}; "
                              "lower points, rounds or duration (or run 'mmlab tune' locally)")
         return self
+
+    @field_validator("law")
+    @classmethod
+    def _law_tunable(cls, law: str | None, info: ValidationInfo) -> str | None:
+        if "axis" in info.data and "controller" in info.data:
+            problem = law_problem(info.data["axis"], info.data["controller"], law)
+            if problem is not None:
+                raise ValueError(problem)
+        return law
 
     def spec(self) -> TuningSpec:
         """The tuning spec; raises ``ValidationError`` naming the field (e.g. an empty range)."""
         return TuningSpec(axis=self.axis, controller=self.controller, kp_min=self.kp_min, kp_max=self.kp_max,
                           kd_min=self.kd_min, kd_max=self.kd_max, kp_points=self.points, kd_points=self.points,
-                          rounds=self.rounds, duration=self.duration, noise_counts=NOISE_COUNTS if self.noise else 0)
+                          rounds=self.rounds, duration=self.duration, noise_counts=NOISE_COUNTS if self.noise else 0,
+                          law=self.law, control="discrete" if self.controller == "custom" else "continuous")
 
 
 @dataclass
@@ -93,7 +120,10 @@ class SweepOutcome:
 
 
 def chunk_size(spec: TuningSpec) -> int:
-    """Candidates per chunk: about ``SIMULATED_S_PER_CHUNK`` simulated seconds, 4 to 256."""
+    """Candidates per chunk: about ``SIMULATED_S_PER_CHUNK`` simulated seconds, 4 to 256 (a custom law's:
+    that compute, :data:`LAW_COST` times fewer seconds, 1 to 16)."""
+    if spec.controller == "custom":
+        return max(1, min(16, round(SIMULATED_S_PER_CHUNK / LAW_COST / spec.duration * 1000.0 / spec.rate_hz)))
     return max(4, min(256, round(SIMULATED_S_PER_CHUNK / spec.duration * 1000.0 / spec.rate_hz)))
 
 
@@ -102,7 +132,7 @@ def heatmap_png(result: TuningResult) -> bytes:
     from experiments.heatmaps import itae_heatmap
 
     s, last = result.spec, result.rounds[-1]
-    label = "PD" if s.controller == "pd" else "CTP"
+    label = CONTROLLER_LABEL[s.controller]
     noise = f", noise {s.noise_counts} counts" if s.noise_counts else ""
     best = (result.best_kp, result.best_kd, result.best_itae) if math.isfinite(result.best_itae) else None
     with tempfile.TemporaryDirectory(prefix="mmlab-heatmap-") as tmp:

@@ -92,3 +92,25 @@ def test_one_sweep_per_tab_and_bad_values_refused(tab: ClientState) -> None:
     assert tuning.wait(120.0)
     assert tuning.progress.value == 100.0
 
+
+
+def test_my_law_tunes_the_gains_of_the_sessions_custom_law(tab: ClientState) -> None:
+    gui, session = tab.gui, tab.session
+    tuning: TuningFolder = gui.tuning
+    tiny(tuning)
+    tuning.controller.value = "My law"
+    click(tuning.start)
+    assert "run one from My controller first" in gui.message_md.content and not tuning.running
+    law = "tau = kp*e + kd*de + G(q)"
+    click(gui.law_panel.code, law)
+    click(gui.law_panel.use)
+    assert session.scenario.controller.kind == "custom"
+    click(tuning.start)
+    assert tuning.wait(120.0), "the sweep did not finish"
+    assert tuning.outcome is not None and tuning.outcome.found
+    result = tuning.outcome.result
+    assert result.spec.controller == "custom" and result.spec.law == law and result.spec.control == "discrete"
+    click(tuning.apply)
+    after = session.scenario.controller.gains["shoulder"]
+    assert (after.kp, after.kd) == (result.best_kp, result.best_kd)
+    assert "They were tuned for" not in gui.message_md.content  # tuned for the law the session runs

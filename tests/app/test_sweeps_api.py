@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from app.lab.sweeps import SweepRequest
 from app.server import Settings, create_app
 
 TOKEN = "instructor-test-token-0123"
@@ -105,6 +106,10 @@ def test_access_follows_the_session_rules(client: TestClient, done_sweep: dict[s
     ({"kp_max": -1.0}, "kp_max"),
     ({"noise": "loud"}, "noise"),
     ({"zoom": 3.0}, "zoom"),
+    ({"controller": "custom"}, "law"),
+    ({"law": "tau = kp*e"}, "law"),
+    ({"controller": "custom", "law": "tau = G(q)"}, "law"),
+    ({"controller": "custom", "law": "tau = kp*e + ().__class__"}, "law"),
 ])
 def test_bad_specs_are_refused_naming_the_field(client: TestClient, change: dict[str, Any], field: str) -> None:
     pending = client.app.state.jobs.pending()
@@ -112,6 +117,19 @@ def test_bad_specs_are_refused_naming_the_field(client: TestClient, change: dict
     assert r.status_code == 422, r.text
     assert r.json()["detail"].startswith(f"{field}:"), r.json()["detail"]
     assert client.app.state.jobs.pending() == pending
+
+
+def test_a_custom_laws_gains_are_swept(client: TestClient) -> None:
+    law = "tau = kp*e + kd*de + G(q)"
+    r = client.post("/sweeps", json={**TINY, "controller": "custom", "law": law})
+    assert r.status_code == 202, r.text
+    view = finished(client, r.json()["sweep_id"])
+    assert view["status"] == "done", view["error"]
+    assert view["request"]["law"] == law and view["best"]["controller"] == "custom"
+    assert 0.0 <= view["best"]["kp"] <= 2000.0 and view["best"]["itae"] > 0.0
+    big = client.post("/sweeps", json={**TINY, "controller": "custom", "law": law, "points": 40, "duration": 20.0})
+    assert big.status_code == 422 and "for a custom law" in big.json()["detail"]  # a smaller budget than PD's
+    SweepRequest.model_validate({**TINY, "points": 40, "duration": 20.0})  # within PD's
 
 
 def test_non_finite_and_unknown_ids(client: TestClient) -> None:
