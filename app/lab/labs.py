@@ -51,6 +51,9 @@ class StepSetup(_Strict):
         default=None, description="saturate every actuator at the robot's own peak torque (params file) or not")
     model_scale: float | None = Field(default=None, gt=0.0, le=10.0, allow_inf_nan=False,
                                       description="the CTP model's inertial and friction numbers times this (1: exact)")
+    manoeuvre: str | None = Field(default=None, pattern=r"^[a-z0-9_]{1,64}$",
+                                  description="a coupling manoeuvre (experiments/coupling_manoeuvres.py) loaded as the "
+                                              "coupling study runs it: references, pose, payload, limits, 1 kHz")
 
     @model_validator(mode="after")
     def _known(self) -> StepSetup:
@@ -60,6 +63,8 @@ class StepSetup(_Strict):
             raise ValueError(f"test: no validation test '{self.test}'")
         if (self.controller == "custom") != (self.law is not None):
             raise ValueError("law: give a law exactly when the controller is 'custom'")
+        if self.manoeuvre is not None and (self.test is not None or self.reference):
+            raise ValueError("manoeuvre: a manoeuvre sets the references itself (no test, no reference with it)")
         axes = AXES["mobile_manipulator"]
         for field, names in (("gains", self.gains), ("reference", self.reference)):
             unknown = [a for a in names if a not in axes]
@@ -68,28 +73,43 @@ class StepSetup(_Strict):
         return self
 
 
+BuiltIn = Literal["pd", "ctp_decoupled", "ctp_wholebody"]
+
+
 class StepCheck(_Strict):
     """What the latest finished run must show. ``check_passed``: the validation test loaded passed;
     ``metric``: the axis's metric within [at_least - tolerance, at_most + tolerance]; ``finished``: a run
-    ran to its end (with ``controller``, under that controller)."""
+    ran to its end (with ``controller``, under that controller); ``law_matches``: the run's custom law
+    commands the built-in ``matches``'s torques on the run's states within ``within`` (relative,
+    :mod:`sim.custom_law.agreement`), and the metric too when an axis and a metric are given; ``beats``: the
+    run's ITAE summed over the axes is below ``1 - margin`` times the built-in ``than``'s on the step's
+    manoeuvre (:func:`experiments.law_manoeuvre.pd_baseline`)."""
 
-    kind: Literal["check_passed", "metric", "finished"]
+    kind: Literal["check_passed", "metric", "finished", "law_matches", "beats"]
     axis: str | None = None
     metric: Literal["itae", "iae", "ise", "settling_time", "overshoot_percent"] | None = None
     at_most: float | None = Field(default=None, allow_inf_nan=False)
     at_least: float | None = Field(default=None, allow_inf_nan=False)
     tolerance: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
     controller: ControllerKind | None = None
+    matches: BuiltIn | None = None
+    within: float = Field(default=1e-9, gt=0.0, le=1.0, allow_inf_nan=False)
+    than: Literal["pd"] | None = None
+    margin: float = Field(default=0.01, ge=0.0, lt=1.0, allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _complete(self) -> StepCheck:
-        if self.kind == "metric":
+        if self.kind == "metric" or (self.kind == "law_matches" and (self.axis or self.metric)):
             if self.axis not in AXES["mobile_manipulator"]:
                 raise ValueError(f"axis: a metric check needs an axis of the robot, got {self.axis!r}")
             if self.metric is None:
                 raise ValueError(f"metric: a metric check names one of {', '.join(METRICS)}")
             if self.at_most is None and self.at_least is None:
                 raise ValueError("at_most: a metric check needs at_most or at_least")
+        if self.kind == "law_matches" and self.matches is None:
+            raise ValueError("matches: a law_matches check names the built-in law (pd, ctp_decoupled, ctp_wholebody)")
+        if self.kind == "beats" and self.than is None:
+            raise ValueError("than: a beats check names the built-in law to beat (pd)")
         return self
 
 
@@ -99,6 +119,12 @@ class LabStep(_Strict):
     setup: StepSetup = Field(default_factory=StepSetup)
     change: str = Field(default="", max_length=1000, description="what the student changes before running")
     check: StepCheck
+
+    @model_validator(mode="after")
+    def _beats_on_a_manoeuvre(self) -> LabStep:
+        if self.check.kind == "beats" and self.setup.manoeuvre is None:
+            raise ValueError("setup.manoeuvre: a beats check compares runs of a manoeuvre; name one")
+        return self
 
 
 class Lab(_Strict):
@@ -153,7 +179,8 @@ def run_config(scenario: Any, test_name: str | None) -> dict[str, Any]:
             "gains": {a: g.model_dump(mode="json") for a, g in c.gains.items()},
             "reference": {a: r.model_dump(mode="json") for a, r in scenario.reference.items()},
             "sensor": scenario.sensor.model_dump(mode="json"), "robot_torque_limits": bool(c.robot_torque_limits),
-            "model_scale": float(c.model_scale)}
+            "model_scale": float(c.model_scale), "params": dict(scenario.params),
+            "initial": dict(scenario.initial.positions), "duration": float(scenario.timing.duration)}
 
 
 def _sensor_words(spec: dict[str, Any]) -> str:
@@ -174,6 +201,8 @@ def setup_changes(setup: StepSetup, config: dict[str, Any]) -> list[str]:
     out = []
     if config.get("test"):
         out.append(f"the run was the check {titles.get(config['test'], config['test'])!r} (Reset unloads it)")
+    if setup.manoeuvre is not None:
+        out += _manoeuvre_changes(setup.manoeuvre, config)
     if setup.controller is not None and config.get("controller") != setup.controller:
         out.append(f"controller is {config.get('controller')}, the step sets {setup.controller}")
     for axis, g in setup.gains.items():
@@ -196,6 +225,19 @@ def setup_changes(setup: StepSetup, config: dict[str, Any]) -> list[str]:
     return out
 
 
+def _manoeuvre_changes(name: str, config: dict[str, Any]) -> list[str]:
+    """What of manoeuvre ``name``'s run (references, pose, payload, duration, limits) a run did not have."""
+    from experiments.law_manoeuvre import manoeuvre_scenario
+
+    sc = manoeuvre_scenario(name)
+    want = {"reference": {a: r.model_dump(mode="json") for a, r in sc.reference.items()},
+            "initial": dict(sc.initial.positions), "params": json.loads(json.dumps(sc.params)),
+            "duration": float(sc.timing.duration), "robot_torque_limits": True}
+    words = {"reference": "references", "initial": "initial pose", "params": "payload", "duration": "duration",
+             "robot_torque_limits": "torque limits"}
+    return [f"the {words[k]} differ from the manoeuvre {name!r}'s" for k, v in want.items() if config.get(k) != v]
+
+
 def judge(lab: Lab, index: int, result: dict[str, Any] | None) -> tuple[bool, str]:
     """(passed, why) of step ``index`` (from 1) of ``lab`` on the latest run's result: only a run of that step
     counts (started after the step was loaded, ``lab_step``, with its setup still in force); then its check."""
@@ -212,7 +254,7 @@ def judge(lab: Lab, index: int, result: dict[str, Any] | None) -> tuple[bool, st
     changed = setup_changes(step.setup, result.get("setup") or {})
     if changed:
         return False, f"the step's setup changed ({'; '.join(changed)}): press \"Load this step\" again"
-    return evaluate(step.check, result)
+    return evaluate(step.check, result, step.setup)
 
 
 def _test_title(name: str | None) -> str:
@@ -237,8 +279,9 @@ def measured(result: dict[str, Any] | None) -> str:
     return "; ".join(check_lines(result))
 
 
-def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str]:
-    """(passed, why) of a step's check on one run's result (a session's ``results`` entry)."""
+def evaluate(check: StepCheck, result: dict[str, Any] | None, setup: StepSetup | None = None) -> tuple[bool, str]:
+    """(passed, why) of a step's check on one run's result (a session's ``results`` entry); ``setup``: the
+    step's (a ``beats`` check reads its manoeuvre)."""
     if result is None:
         return False, "no finished run yet: run the step first"
     if result.get("status") == "diverged":
@@ -258,6 +301,46 @@ def evaluate(check: StepCheck, result: dict[str, Any] | None) -> tuple[bool, str
         numbers = measured(result)
         return bool(test["passed"]), ("the check passed" if test["passed"] else "the check failed") + (
             f": {numbers}" if numbers else "")
+    if check.kind == "law_matches":
+        matched = _law_matches(check, result)
+        if not matched[0] or check.metric is None:
+            return matched
+        passed, why = _metric(check, result)
+        return passed, f"{matched[1]}; {why}"
+    if check.kind == "beats":
+        return _beats(check, result, setup)
+    return _metric(check, result)
+
+
+def _law_matches(check: StepCheck, result: dict[str, Any]) -> tuple[bool, str]:
+    gap = (result.get("law_agreement") or {}).get(check.matches or "")
+    if result.get("controller") != "custom" or gap is None:
+        return False, f"the latest run was not a custom law's: write the law and run it (it is compared with {check.matches})"
+    gap = float(gap)
+    if not gap <= check.within:
+        return False, (f"the law's torque is off {check.matches}'s by {gap:.3g} (relative) on the run's states; "
+                       f"it needs to match within {check.within:g}")
+    return True, f"the law's torque matches {check.matches}'s within {gap:.2g} on the run's states"
+
+
+def _beats(check: StepCheck, result: dict[str, Any], setup: StepSetup | None) -> tuple[bool, str]:
+    from experiments.law_manoeuvre import pd_baseline, total_itae
+
+    if setup is None or setup.manoeuvre is None:
+        return False, "this check compares runs of a manoeuvre, and the step names none"
+    metrics = result.get("metrics") or {}
+    if not metrics:
+        return False, "the latest run has no ITAE"
+    mine = total_itae(metrics)
+    theirs = pd_baseline(setup.manoeuvre)["best"]
+    bar = (1.0 - check.margin) * theirs
+    if mine < bar:
+        return True, f"ITAE over the axes {mine:.4g} beats {check.than}'s {theirs:.4g} (ratio {mine / theirs:.3g})"
+    return False, (f"ITAE over the axes {mine:.4g}, {check.than}'s is {theirs:.4g} (ratio {mine / theirs:.3g}): "
+                   f"needs below {bar:.4g}")
+
+
+def _metric(check: StepCheck, result: dict[str, Any]) -> tuple[bool, str]:
     metrics = result.get("metrics", {}).get(check.axis or "")
     value = None if metrics is None else metrics.get(check.metric or "")
     if value is None:
@@ -423,6 +506,15 @@ def apply_setup(session: Any, setup: StepSetup, step: tuple[str, int] | None = N
         return
     if session.test_name is not None:
         session.reset()  # unload a check first: the student's own setup comes back, then the step's goes on it
+    if setup.manoeuvre is not None:
+        from app.lab.protocol import SessionError
+        from experiments.law_manoeuvre import manoeuvre_scenario
+
+        try:
+            scenario = manoeuvre_scenario(setup.manoeuvre, setup.controller or "pd", setup.law)
+        except ValueError as exc:  # a lab naming a manoeuvre that does not exist: the step cannot load
+            raise SessionError(str(exc)) from None
+        session.load(scenario)
     if setup.controller is not None:
         session.set_controller(setup.controller, setup.law)
     axes = tuple(session.axes)

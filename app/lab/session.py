@@ -444,6 +444,10 @@ class LiveSession:
         }
         if self.scenario.controller.kind == "custom":
             result["law"] = self.scenario.controller.law  # which law the student ran (the class view shows it)
+            if trace.t.size >= 2:  # how far its torque is from the built-in laws' on the run's states (lab 5)
+                from sim.custom_law.agreement import law_agreement
+
+                result["law_agreement"] = law_agreement(self.scenario, trace)
         if self.test_name and check:
             from experiments.validation import get_test
 

@@ -15,6 +15,7 @@ import pytest
 
 from app.lab.labs import LabBook, apply_setup, judge, run_config, shipped_labs
 from app.lab.session import LiveSession, SessionManager
+from experiments.law_manoeuvre import pd_baseline
 from experiments.validation import VALIDATION_TESTS
 
 LABS = shipped_labs()
@@ -67,9 +68,15 @@ def _result(session: LiveSession, mark: tuple[str, int] | None, good: bool = Tru
     sc = session.scenario
     lab_step = None if mark is None else {"lab": mark[0], "step": mark[1]}
     check = None if mark is None else LABS[mark[0]].steps[mark[1] - 1].check
+    extra: dict[str, Any] = {}
+    if check is not None and check.kind == "law_matches":  # the law's torque against the built-in's
+        extra["law_agreement"] = {check.matches: 4e-16 if good else 1e-6}
+    if itae is None and check is not None and check.kind == "beats":  # half PD's bar, or PD's bar itself
+        bar = pd_baseline(LABS[mark[0]].steps[mark[1] - 1].setup.manoeuvre)["best"]
+        itae = bar * (0.5 if good else 1.0)
     if itae is None:
         itae = next((v for n, i, v, ok in BANDS if mark == (n, i) and ok == good), 1.0)
-    return {"name": session.test_name or sc.name, "status": "finished", "controller": sc.controller.kind,
+    return {**extra, "name": session.test_name or sc.name, "status": "finished", "controller": sc.controller.kind,
             "gains": {a: g.model_dump() for a, g in sc.controller.gains.items()},
             "metrics": {check.axis if check is not None and check.axis else "shoulder": {"itae": itae}},
             "test": {"passed": good, "checks": []} if session.test_name else None,
@@ -108,8 +115,8 @@ def test_a_step_passes_on_its_own_run_only(session: LiveSession, name: str, inde
 
 def _changes(name: str, index: int) -> list[str]:
     setup = LABS[name].steps[index - 1].setup
-    return [f for f in ("test", "controller", "gains", "reference", "sensor", "robot_torque_limits", "model_scale")
-            if getattr(setup, f) not in (None, {})]
+    return [f for f in ("test", "controller", "gains", "reference", "sensor", "robot_torque_limits", "model_scale",
+                        "manoeuvre") if getattr(setup, f) not in (None, {})]
 
 
 def _change(session: LiveSession, setup: Any, field: str) -> None:
@@ -125,6 +132,9 @@ def _change(session: LiveSession, setup: Any, field: str) -> None:
     elif field == "reference":
         axis, spec = next(iter(setup.reference.items()))
         session.set_reference(axis, spec.model_copy(update={"target": spec.target + 0.1}))
+    elif field == "manoeuvre":
+        pose = {**sc.initial.positions, "shoulder": sc.initial.positions.get("shoulder", 0.0) + 0.1}
+        session.load(sc.model_copy(update={"initial": sc.initial.model_copy(update={"positions": pose})}))
     elif field == "sensor":
         session.set_sensor(setup.sensor.model_copy(update={"kind": "ideal" if setup.sensor.kind == "encoder"
                                                            else "encoder", "noise_counts": 3}))
@@ -164,7 +174,7 @@ def _student_change(session: LiveSession, name: str, index: int) -> None:
         session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update={"model_scale": 1.2})}))
     elif (name, index) == ("write-the-control-law", 1):
         session.set_controller("custom", law=GRAVITY_PD)
-    elif (name, index) == ("write-the-control-law", 2):
+    elif (name, index) in (("write-the-control-law", 2), ("write-the-control-law", 3)):
         session.set_controller("custom", law=CTP_BY_HAND)
     else:
         return
@@ -186,7 +196,8 @@ def test_every_step_of_every_lab_needs_its_own_run() -> None:
             changed = judge(lab, index, _run(session))
             assert not changed[0], (name, index, field, changed[1])
             _load(session, name, index)
-            if step.change and not step.change.startswith("nothing") and step.check.kind == "metric":
+            if step.change and not step.change.startswith("nothing") and step.check.kind in ("metric", "law_matches",
+                                                                                              "beats"):
                 unchanged = judge(lab, index, _run(session))  # the student's change not made yet: a wrong answer
                 assert not unchanged[0] and ("needs" in unchanged[1] or "diverged" in unchanged[1]), (name, index, unchanged[1])
             _student_change(session, name, index)
