@@ -30,6 +30,18 @@ from bench._harness import INSTRUCTOR, SleepLoop, max_size_run, percentile, runn
 from bench._options import positive
 
 LIGHT = "127.0.0.2"
+HOSTILE_LAWS = [
+    "tau = __import__('os')", "tau = ().__class__", "x = q.__class__.__bases__\ntau = e",
+    "__import__('os').system('true')\ntau = e", "x = [y for y in q]\ntau = e", "f = lambda z: z\ntau = e",
+    "tau = e ** 99999", "x = 9 ** 9 ** 9\ntau = e", "tau = " + " + ".join(["e"] * 100_000),
+    "tau = " + "(" * 500 + "e" + ")" * 500, "tau = max(" + ", ".join(["e"] * 1000) + ")",
+    "A = M(q)\n" + "A = A @ A @ A @ A\n" * 20 + "tau = A @ e", "tau = foo", "tau = eval('1')",
+    "tau = open('/etc/passwd')", "tau = getattr(q, 'x')", "import os\ntau = e",
+    "for i in q:\n    pass\ntau = e", "x = f'{q}'\ntau = e",
+]
+"""Escape attempts of the language's test suite (tests/sim/test_custom_law_escape.py), each refused with 422:
+the issue's list (``__import__``, attribute access, comprehension, lambda, huge exponents, a 10^5-term
+expression, deep nesting, unknown names) and the calls, imports, loops and strings a student might try."""
 
 
 def rss_mb() -> float:
@@ -263,9 +275,7 @@ def main() -> int:
         def law_attack() -> str:
             r = attacker.post("/sessions").json()
             sid, h = r["id"], {"X-Session-Secret": r["secret"]}
-            hostile = ["tau = __import__('os')", "tau = ().__class__", "x = [y for y in q]\ntau = e",
-                       "f = lambda z: z\ntau = e", "tau = e ** 99999", "tau = " + "(" * 500 + "e" + ")" * 500,
-                       "tau = max(" + ", ".join(["e"] * 1000) + ")", "tau = foo"]
+            hostile = HOSTILE_LAWS
             codes: list[int] = []
             compiles: list[float] = []
             light_runs: list[str] = []
@@ -279,9 +289,17 @@ def main() -> int:
                                               headers=h).status_code)
                     compiles.append(time.perf_counter() - t0)
                     light_runs.append(light.post("/scenarios/run", json=SHORT).json().get("status", "?"))
-                else:
-                    codes.append(attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom",
-                                              "law": hostile[i % len(hostile)]}, headers=h).status_code)
+                else:  # each escape through each route a law comes in by, in turn
+                    law = hostile[i % len(hostile)]
+                    route = (i // len(hostile)) % 3
+                    if route == 0:
+                        r = attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom", "law": law}, headers=h)
+                    elif route == 1:
+                        r = attacker.post("/scenarios/run", json={**SHORT, "controller": {"kind": "custom", "law": law}})
+                    else:
+                        r = attacker.post("/sweeps", json={"axis": "elbow", "controller": "custom", "law": law,
+                                                           "points": 2, "rounds": 1, "duration": 0.05})
+                    codes.append(r.status_code)
                 i += 1
             refused = sum(c == 422 for c in codes)
             return (f"{len(codes)} law requests: {refused} refused with 422, {sum(c == 200 for c in codes)} accepted "

@@ -63,6 +63,13 @@ class StepSetup(_Strict):
             raise ValueError(f"test: no validation test '{self.test}'")
         if (self.controller == "custom") != (self.law is not None):
             raise ValueError("law: give a law exactly when the controller is 'custom'")
+        if self.law is not None:  # checked (never compiled) here: a lab's law is refused when it is written
+            from sim.custom_law import LawError, check_law
+
+            try:
+                check_law(self.law, len(AXES["mobile_manipulator"]))
+            except LawError as exc:
+                raise ValueError(f"law: {exc}") from None
         if self.manoeuvre is not None and (self.test is not None or self.reference):
             raise ValueError("manoeuvre: a manoeuvre sets the references itself (no test, no reference with it)")
         axes = AXES["mobile_manipulator"]
@@ -313,9 +320,12 @@ def evaluate(check: StepCheck, result: dict[str, Any] | None, setup: StepSetup |
 
 
 def _law_matches(check: StepCheck, result: dict[str, Any]) -> tuple[bool, str]:
-    gap = (result.get("law_agreement") or {}).get(check.matches or "")
-    if result.get("controller") != "custom" or gap is None:
+    agreement = result.get("law_agreement") or {}
+    gap = agreement.get(check.matches or "")
+    if result.get("controller") != "custom" or check.matches not in agreement:
         return False, f"the latest run was not a custom law's: write the law and run it (it is compared with {check.matches})"
+    if gap is None:
+        return False, "the law's torque was not finite on the run's states: nothing to compare; it needs a finite torque"
     gap = float(gap)
     if not gap <= check.within:
         return False, (f"the law's torque is off {check.matches}'s by {gap:.3g} (relative) on the run's states; "

@@ -30,9 +30,10 @@ def sample_rows(n_rows: int, samples: int = SAMPLES) -> np.ndarray:
 
 
 def law_agreement(scenario: Scenario, trace: Trace, against: tuple[str, ...] = BUILT_IN,
-                  samples: int = SAMPLES) -> dict[str, float]:
+                  samples: int = SAMPLES) -> dict[str, float | None]:
     """Per built-in kind of ``against``: max |u_law - u_builtin| / max(1, max |u_builtin|) (commanded actuator
-    torques, before saturation) over ``samples`` states of ``trace``, a run of ``scenario``'s custom law."""
+    torques, before saturation) over ``samples`` states of ``trace``, a run of ``scenario``'s custom law;
+    None when the law's torque was not finite at one of them (nothing to compare)."""
     spec = scenario.controller
     if spec.kind != "custom" or spec.law is None:
         raise ValueError("controller: the agreement is measured for a custom law's run")
@@ -46,15 +47,16 @@ def law_agreement(scenario: Scenario, trace: Trace, against: tuple[str, ...] = B
     for kind in against:
         ctrls[kind] = controller_arrays(scenario, plant, spec.model_copy(update={"kind": kind, "law": None}))
     packed = {kind: (c.as_tuple(), c.workspaces()) for kind, c in ctrls.items()}
-    worst = dict.fromkeys(against, 0.0)
+    worst: dict[str, float | None] = dict.fromkeys(against, 0.0)
     for k in rows:
         t = float(trace.t[k])
         rdd = np.array([reference_axis(int(kinds[i]), params[i], t)[2] for i in range(n)])
         state = (t, trace.position[k], trace.velocity[k], trace.reference[k], trace.reference_velocity[k], rdd)
         _, _, mine, ok = control_once(*packed["custom"], buffers, *state, law.function, law.needs)
+        if not ok:
+            return dict.fromkeys(against, None)
         for kind in against:
             _, _, theirs, _ = control_once(*packed[kind], buffers, *state)
             scale = max(1.0, float(np.max(np.abs(theirs))))
-            gap = float(np.max(np.abs(mine - theirs))) / scale if ok else float("inf")
-            worst[kind] = max(worst[kind], gap)
+            worst[kind] = max(float(worst[kind] or 0.0), float(np.max(np.abs(mine - theirs))) / scale)
     return worst
