@@ -93,8 +93,9 @@ class TuningSpec(BaseModel):
     axis: Literal["waist", "shoulder", "elbow", "base_angular", "base_linear"]
     controller: Literal["pd", "ctp", "custom"] = "pd"
     """``custom``: the law in ``law``, its ``kp``, ``kd`` of the axis tuned (discrete control only)."""
-    law: Annotated[str, Field(max_length=MAX_LAW_TEXT)] | None = None
-    """``custom``: the law's text (docs/custom_law.md); it must read ``kp`` or ``kd``."""
+    law: Annotated[str, Field(max_length=MAX_LAW_TEXT)] | None = Field(default=None, exclude_if=lambda v: v is None)
+    """``custom``: the law's text (docs/custom_law.md); it must read ``kp`` or ``kd``. Left out of the dump when
+    None, so a built-in's spec (the key of stored sweeps and of the fair gains) is what it was."""
     kp_min: Gain = 0.0
     kp_max: Gain = 10_000.0
     kd_min: Gain = 0.0

@@ -59,7 +59,7 @@ class SweepRequest(StrictNumbers):
 
     axis: TuningAxis  # type: ignore[valid-type]
     controller: Literal["pd", "ctp", "custom"] = "pd"
-    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT, validate_default=True,
+    law: str | None = Field(default=None, max_length=MAX_LAW_TEXT, validate_default=True, exclude_if=lambda v: v is None,
                             description="controller 'custom': the law whose kp, kd are tuned (docs/custom_law.md)")
     noise: bool = Field(default=False, description=f"Encoder noise of {NOISE_COUNTS} counts (thesis 3.4)")
     kp_min: Gain = 0.0
