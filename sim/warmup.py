@@ -3,7 +3,8 @@
 A cold cache takes about a minute per entry point on a small machine (the discrete loop the most);
 a request that triggered that compile would hang for as long. :func:`compile_kernel` runs one tiny
 case through each entry point — discrete, the two continuous integrators, both one-axis batches, the
-discrete loop of custom laws —
+discrete loop of custom laws, the control law called from Python (the hardware loop, a custom run's
+agreement with the built-in laws) —
 so the server starts with all of them ready. With a warm cache it takes about a second.
 """
 
@@ -45,7 +46,18 @@ def entry_points() -> dict[str, Callable[[], None]]:
     calls["axis batch continuous"] = lambda: _batch("continuous")
     calls["axis batch discrete"] = lambda: _batch("discrete")
     calls["discrete custom law"] = lambda: _run({"control": "discrete"}, {"kind": "custom", "law": "tau = kp*e"})
+    calls["control law from Python"] = _law_from_python
     return calls
+
+
+def _law_from_python() -> None:
+    """:func:`sim.kernel.control_call.control_once` with a custom law and with the built-in ones."""
+    from sim.custom_law.agreement import law_agreement
+    from sim.simulation import run_scenario
+
+    scenario = Scenario.model_validate({"name": "warm-up", "model": "arm", "timing": {"duration": 0.01},
+                                        "controller": {"kind": "custom", "law": "tau = kp*e"}})
+    law_agreement(scenario, run_scenario(scenario), samples=2)
 
 
 def compile_kernel(report: Callable[[str], None] | None = None) -> dict[str, float]:
