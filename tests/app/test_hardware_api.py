@@ -202,6 +202,31 @@ def test_pd_and_ctp_runs_on_the_robots_through_the_session(client: TestClient, r
     assert len(released["results"]) == 2  # the session keeps its hardware runs on the simulator
 
 
+def test_a_custom_law_runs_on_the_robots_through_the_session(client: TestClient, robots_free: LabRobots) -> None:
+    """The same PUT /controller as on the simulator; the law's torque reaches the Katana as position targets."""
+    sid, h = new_session(client)
+    take(client, sid, h)
+    assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd")).status_code == 200
+    law = "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd"
+    bad = client.put(f"/sessions/{sid}/controller", headers=h, json={"kind": "custom", "law": "tau = ().__class__"})
+    assert bad.status_code == 422 and "attribute access" in bad.json()["detail"]
+    view = client.put(f"/sessions/{sid}/controller", headers=h, json={"kind": "custom", "law": law}).json()
+    assert view["scenario"]["controller"]["gains"]["waist"] == {"kp": 9.0, "kd": 6.0}  # the CTP family's gains
+    assert client.post(f"/sessions/{sid}/run", headers=h).status_code == 200
+    view = wait_status(client, sid, h, ("finished", "faulted", "stopped", "estopped"))
+    assert view["status"] == "finished", view["message"]
+    result = view["results"][-1]
+    assert result["hardware"] and result["controller"] == "custom" and result["law"] == law
+    assert result["law_agreement"]["ctp_wholebody"] <= 1e-12  # the robots ran the kernel's law
+    trace = client.app.state.store.trace(result["run_id"])  # type: ignore[attr-defined]
+    for i, axis in enumerate(trace.axes):
+        if axis in ("waist", "shoulder", "elbow"):  # moved toward the target, at least half of the way (CTP on the
+            start, end = trace.position[0, i], trace.position[-1, i]  # robots overshoots the shoulder from 0, as the
+            asked = TARGETS[axis] - start  # built-in's does: tests/sim/plants/test_one_control_law.py compares them)
+            assert (end - start) / asked > 0.5, (axis, start, end)
+    client.delete(f"/sessions/{sid}/hardware", headers=h)
+
+
 @pytest.mark.realtime  # the e-stop's timing in wall-clock time; in clock time below
 def test_estop_stops_the_run_at_once_and_reset_recovers(client: TestClient, robots_free: LabRobots) -> None:
     sid, h = new_session(client)

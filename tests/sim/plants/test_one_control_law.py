@@ -162,3 +162,30 @@ def test_a_law_that_gives_nan_faults_the_run_and_halts_the_robots(robots_loop, s
     assert loop.status == "faulted" and loop.fault is not None and loop.fault.kind == "law"
     assert "non-finite torque" in loop.fault.message
     assert loop.fault.t == pytest.approx(0.5, abs=0.05)
+
+
+def test_on_the_emulated_robots_a_custom_ctp_runs_as_the_builtin_ctp() -> None:
+    """From the same start in simulated time, CTP written as a law and the built-in whole-body CTP give the same
+    run on the robots (the Katana's position targets, the Pioneer's velocities, so the same trace)."""
+    from robot.hardware.clock import SimClock
+
+    traces = {}
+    for kind, law in (("ctp_wholebody", None), ("custom", CTP_BY_HAND)):
+        clock = SimClock(limit=600.0, stall_timeout=60.0)
+        robots = EmulatedRobots(arm=(0.0, 0.0, 0.0), transport="sim", clock=clock).start()
+        try:
+            arm, base = open_drivers(robots.arm_url, robots.base_url, base_baud=9600)
+            loop = RobotLoop(robots_move(kind, law).model_copy(update={"initial": Scenario().initial}), arm=arm,
+                             base=base)
+            loop.connect()
+            traces[kind] = loop.run()
+            assert loop.status == "finished", loop.fault
+            loop.close()
+        finally:
+            robots.stop()
+            clock.detach()
+    a, b = traces["ctp_wholebody"], traces["custom"]
+    assert a.t.size == b.t.size > 50
+    assert np.allclose(a.position, b.position, atol=1e-9, rtol=0.0)
+    assert np.allclose(a.generalized_force, b.generalized_force, atol=1e-9, rtol=1e-9)
+    assert np.max(np.abs(a.position[-1, 2:] - a.position[0, 2:])) > 0.3  # the arm moved
