@@ -285,12 +285,23 @@ def test_the_checks_catch_broken_answers(lab: Lab) -> None:
             case.validate_response(response, checks=CHECKS)
 
 
-def test_escape_attempts_are_refused_on_every_route_that_takes_a_law(lab: Lab) -> None:
+@pytest.fixture
+def fresh(tmp_path: Any) -> Iterator[Any]:
+    """A server of its own (the fuzz's may have been shut down by an instructor case)."""
+    from fastapi.testclient import TestClient
+
+    options = Settings(data_dir=tmp_path, console=False, instructor_token=TOKEN)
+    with TestClient(create_app(options)) as client:
+        yield client
+
+
+def test_escape_attempts_are_refused_on_every_route_that_takes_a_law(fresh: Any) -> None:
     """Every escape attempt of the language's suite, through each route a law comes in by: 422 naming the field
     and the problem, never compiled; the server and the session then take a good law as before."""
     from tests.sim.test_custom_law_escape import ATTACKS
 
-    own = lab.client.post("/sessions").json()
+    client = fresh
+    own = client.post("/sessions").json()
     session = {"X-Session-Secret": own["secret"]}
     instructor = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -304,20 +315,20 @@ def test_escape_attempts_are_refused_on_every_route_that_takes_a_law(lab: Lab) -
                 ("POST", "/sweeps", {**TINY_SWEEP, "controller": "custom", "law": law}, {}, "law"),
                 ("PUT", "/labs/escape", {"title": "Escape", "steps": [step]}, instructor, "steps.0.setup")]
 
-    pending = lab.state.jobs.pending()
+    pending = client.app.state.jobs.pending()
     refused = 0
     for law, problem in ATTACKS:
         for method, path, body, headers, field_name in routes(law):
-            r = lab.client.request(method, path, json=body, headers=headers)
+            r = client.request(method, path, json=body, headers=headers)
             detail = r.json().get("detail", "")
             assert r.status_code == 422, (method, path, law[:60], r.status_code, detail[:200])
             assert field_name in detail and (problem in detail or "at most 4000 characters" in detail), \
                 (method, path, law[:60], detail[:300])
             refused += 1
     assert refused == 5 * len(ATTACKS)
-    assert lab.state.jobs.pending() == pending  # nothing queued
-    assert lab.client.get("/health").status_code == 200
-    good = lab.client.put(f"/sessions/{own['id']}/controller", json={"kind": "custom", "law": "tau = kp*e + kd*de"},
+    assert client.app.state.jobs.pending() == pending  # nothing queued
+    assert client.get("/health").status_code == 200
+    good = client.put(f"/sessions/{own['id']}/controller", json={"kind": "custom", "law": "tau = kp*e + kd*de"},
                           headers=session)
     assert good.status_code == 200, good.text
-    lab.client.delete(f"/sessions/{own['id']}", headers=session)
+    client.delete(f"/sessions/{own['id']}", headers=session)
