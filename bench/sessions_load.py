@@ -1,5 +1,5 @@
-"""Eight sessions in real time with the console publishing: each session's max lag behind
-real time (target <= 100 ms) and the server's CPU use.
+"""A class in real time with the console publishing: each session's max lag behind real time
+(target <= 100 ms), the server's and the console's CPU use, and what each tab receives.
 
 Starts an mmlab server in this process (loopback, free ports). With the
 console available, ``--sessions`` headless websocket clients (bench/tabs.py,
@@ -10,7 +10,9 @@ come from POST /sessions. Every session then gets a long whole-robot
 scenario over REST (instructor token) and runs for ``--seconds`` under the
 manager's tick thread. Lag of a session = wall time since its run started
 (taken just before POST /run) minus simulated time, sampled every 20 ms.
-The figures include whatever else the machine runs: note its load.
+The figures include whatever else the machine runs: the load average and a bare sleep loop's
+lateness (the baseline) are printed beside them. The session cap is raised to the sessions asked
+for plus the instructor's reserved places, so every tab gets a session.
 
     python bench/sessions_load.py [--sessions 8] [--seconds 60]
 """
@@ -31,6 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _harness import INSTRUCTOR, percentile, process_cpu, running_server
 from _options import positive
 from tabs import TabsProcess
+
+from app.settings import Settings
 
 
 def long_scenario(seconds: float, k: int) -> dict[str, Any]:
@@ -57,7 +61,11 @@ def main() -> int:
     args = parser.parse_args()
     if args.switch_interval:
         sys.setswitchinterval(args.switch_interval)
-    server = running_server(max_sessions=max(12, args.sessions), console=not args.no_console)
+    defaults = Settings.model_fields
+    reserved = int(defaults["instructor_slots"].default)  # places only the instructor may take
+    cap = max(int(defaults["max_sessions"].default), args.sessions + reserved)
+    server = running_server(max_sessions=cap, console=not args.no_console)
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores before the run")
     with server as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
         tabs: TabsProcess | None = None
         if app.state.console is not None and not args.no_console:
@@ -117,13 +125,19 @@ def main() -> int:
               f"p99 {1e3 * percentile(values, 99):6.1f} ms   median {1e3 * percentile(values, 50):5.1f} ms")
     print(f"worst lag {1e3 * worst:.1f} ms (target <= 100 ms)")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    console_part = "" if console_pid is None else f", console process {100 * (console1 - console0) / wall:.0f} %"
+    console_cpu = console1 - console0
+    console_part = "" if console_pid is None else f", console process {100 * console_cpu / wall:.0f} %"
     print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core{console_part} ({os.cpu_count()} cores; "
           "the tabs run in another process)")
     if received:
+        tabs_n = len(received)
         msgs = sum(m for m, _, _ in received)
         mb = sum(b for _, b, _ in received) / 1e6
-        print(f"console published {msgs / wall / len(received):.0f} messages/s and {mb / wall / len(received):.2f} MB/s per tab")
+        per_tab = [b / wall / 1e6 for _, b, _ in received]
+        print(f"console published {msgs / wall / tabs_n:.0f} messages/s and {mb / wall / tabs_n:.3f} MB/s per tab "
+              f"(largest tab {max(per_tab):.3f} MB/s; target <= 0.2 MB/s)")
+        print(f"console CPU per tab: {100 * console_cpu / wall / tabs_n:.2f} % of one core "
+              f"({1e3 * console_cpu / wall / tabs_n:.1f} ms per s)")
         errors = {e for _, _, e in received if e}
         if errors:
             print(f"client errors: {errors}")

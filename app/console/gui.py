@@ -25,6 +25,7 @@ from app.console.identify_panel import add_identify_panel
 from app.console.lab_panel import LabPanel, LabSource
 from app.console.law_panel import add_law_panel
 from app.console.model_panel import add_model_folder
+from app.console.plot_envelope import envelope, set_plot_data
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
@@ -644,7 +645,8 @@ class SessionGui:
         self._expired = True
 
     def publish_plots(self, window: np.ndarray) -> None:
-        """The run's plot rows [t, positions, references, errors, ITAE] (the whole run, thinned) into the uPlots."""
+        """The run's plot rows [t, positions, references, errors, ITAE] (the whole run) into the uPlots, thinned to
+        their pixels (:func:`~app.console.plot_envelope.envelope`)."""
         model = self.layout_model or "mobile_manipulator"
         axes = AXES[model]
         nv = len(axes)
@@ -654,16 +656,15 @@ class SessionGui:
         if key == self._plot_key:
             return
         self._plot_key = key
-        t = np.ascontiguousarray(window[:, 0])
+        column = np.ascontiguousarray(envelope(window, self._x_span).T)  # what the pixels can show, float32
+        t = column[0]
         col = {name: i for i, name in enumerate(axes)}
         with self.client.atomic():
             for axis in axes:
                 i = col[axis]
-                self.axis_plots[axis].data = (t, np.ascontiguousarray(window[:, 1 + i]),
-                                              np.ascontiguousarray(window[:, 1 + nv + i]))
-            self.error_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 2 * nv + i]) for i in range(nv)))
-            self.itae_plot.data = (t, *(np.ascontiguousarray(window[:, 1 + 3 * nv + i]) for i in range(nv)))
-
+                set_plot_data(self.axis_plots[axis], (t, column[1 + i], column[1 + nv + i]))
+            set_plot_data(self.error_plot, (t, *(column[1 + 2 * nv + i] for i in range(nv))))
+            set_plot_data(self.itae_plot, (t, *(column[1 + 3 * nv + i] for i in range(nv))))
 
 
 def _widget_name(event: Any) -> str:

@@ -24,6 +24,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from app.console.link import LinkClient, LinkServer
+from app.console.rates import PLOT_HZ, PUBLISH_HZ
 from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
 from app.lab.session import SessionManager
 
@@ -139,8 +140,8 @@ class ConsoleProcess:
     dies later is started again on the same port (tabs reconnect by themselves and get new
     sessions), at most ``max_restarts`` times."""
 
-    def __init__(self, manager: SessionManager, host: str = "127.0.0.1", port: int = 8080, *, publish_hz: float = 20.0,
-                 plot_hz: float = 10.0, switch_interval: float = 0.001, start_timeout: float = START_TIMEOUT_S,
+    def __init__(self, manager: SessionManager, host: str = "127.0.0.1", port: int = 8080, *, publish_hz: float = PUBLISH_HZ,
+                 plot_hz: float = PLOT_HZ, switch_interval: float = 0.001, start_timeout: float = START_TIMEOUT_S,
                  max_restarts: int = MAX_RESTARTS) -> None:
         self.bridge = SessionBridge(manager)
         self.host = host

@@ -6,7 +6,8 @@ created until the console deletes them (an expired session is still drawn, marke
 in one process). :class:`RemoteManager` and :class:`RemoteSession` (console process) stand
 in for them with the part of their interface the console uses; each read or action is one
 call over the link, and the frames of all tabs (snapshot, plot window, whether the session is
-still managed) are one call per publishing period. What may cross the link is the session
+still managed) are one call per publishing period, each with only what changed since the
+tab's frame before (:mod:`app.console.frame_delta`). What may cross the link is the session
 interface :class:`~app.lab.protocol.LabSession` (its methods and attributes), nothing else.
 """
 
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.console.frame_delta import FrameReceiver, FrameSender
 from app.console.link import LinkClient
 from app.lab.labs import Lab, LabBook
 from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES
@@ -39,6 +41,7 @@ class SessionBridge:
         self.manager = manager
         self._lock = threading.Lock()
         self._sessions: dict[str, LiveSession] = {}
+        self._senders: dict[str, FrameSender] = {}
         self._labs: LabBook | None = None
 
     def lab_book(self) -> LabBook:
@@ -80,13 +83,24 @@ class SessionBridge:
             return getattr(session, name)
         raise AttributeError(f"a session has no '{name}' for the console")
 
-    def _frames(self, wanted: list[tuple[str, bool]]) -> list[tuple[Any, ...] | None]:
-        """Per (session id, plots): the manager's frame and the session's count of results (None: not the console's)."""
+    def _frames(self, wanted: list[tuple[str, bool, int]]) -> list[tuple[Any, ...] | None]:
+        """Per (session id, plots, last frame the tab applied): the manager's frame as a delta on that one
+        (serial, still managed, snapshot, window part) and the session's count of results (None: not the
+        console's)."""
         with self._lock:
-            found = [(self._sessions.get(sid), plots) for sid, plots in wanted]
-        known = [(s, plots) for s, plots in found if s is not None]
+            found = [(self._sessions.get(sid), plots, seen) for sid, plots, seen in wanted]
+            senders = [None if s is None else self._senders.setdefault(s.id, FrameSender()) for s, _, _ in found]
+        known = [(s, plots) for s, plots, _ in found if s is not None]
         frames = iter(self.manager.frames(known))
-        return [None if s is None else (*next(frames), len(s.results)) for s, _ in found]
+        out: list[tuple[Any, ...] | None] = []
+        for (session, _, seen), sender in zip(found, senders, strict=True):
+            if session is None or sender is None:
+                out.append(None)
+                continue
+            alive, snap, window = next(frames)
+            serial, snap, part = sender.encode(seen, snap, window)
+            out.append((serial, alive, snap, part, len(session.results)))
+        return out
 
     def _manager_call(self, name: str, *args: Any, **kwargs: Any) -> Any:
         if name == "create":
@@ -100,13 +114,14 @@ class SessionBridge:
             (session_id,) = args
             with self._lock:
                 self._sessions.pop(session_id, None)
+                self._senders.pop(session_id, None)
             return self.manager.delete(session_id)
         raise AttributeError(f"the session manager has no '{name}' for the console")
 
     def release_all(self) -> int:
         """Delete every session the console still holds (it stopped or died); how many."""
         with self._lock:
-            ids, self._sessions = list(self._sessions), {}
+            ids, self._sessions, self._senders = list(self._sessions), {}, {}
         return sum(self.manager.delete(sid) for sid in ids)
 
 
@@ -131,6 +146,8 @@ class RemoteSession:
         self.store = RemoteStore(link)
         self._results: list[dict[str, Any]] | None = None
         self._results_seen = -1
+        self.frames = FrameReceiver()
+        """What the tab holds of the session's frames (the next one comes as a change on it)."""
 
     def saw_results(self, count: int) -> None:
         """A frame counted ``count`` results: :attr:`results` is fetched again if its copy has another count."""
@@ -194,13 +211,14 @@ class RemoteManager:
 
     def frames(self, wanted: list[tuple[RemoteSession, bool]]) -> list[tuple[bool, dict[str, Any], np.ndarray | None] | None]:
         """For each (session, plots): (still managed, snapshot, plot window when ``plots``), all in one call."""
-        replies = self._link.call(FRAMES, FRAMES, [(s.id, plots) for s, plots in wanted])
+        replies = self._link.call(FRAMES, FRAMES, [(s.id, plots, s.frames.serial) for s, plots in wanted])
         out: list[tuple[bool, dict[str, Any], np.ndarray | None] | None] = []
         for (session, _), reply in zip(wanted, replies, strict=True):
             if reply is None:
                 out.append(None)
                 continue
-            alive, snap, window, n_results = reply
+            serial, alive, snap, part, n_results = reply
             session.saw_results(n_results)
+            snap, window = session.frames.decode(serial, snap, part)
             out.append((alive, snap, window))
         return out

@@ -24,6 +24,7 @@ import numpy as np
 import viser
 
 from app.console.gui import SessionGui, build_session_gui, show_lab_full
+from app.console.rates import PLOT_HZ, PUBLISH_HZ
 from app.console.scene import TARGET_XY, CameraFollower, RobotScene
 from app.lab import heap
 from app.lab.labs import LabBook
@@ -86,7 +87,7 @@ class ClientState:
 class Console:
     """Per-tab sessions, GUIs and scenes, and the thread that keeps them live."""
 
-    def __init__(self, server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0, plot_hz: float = 10.0,
+    def __init__(self, server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = PUBLISH_HZ, plot_hz: float = PLOT_HZ,
                  target_xy: tuple[float, float] | None = TARGET_XY) -> None:
         if not (0.0 < publish_hz <= 120.0 and 0.0 < plot_hz <= publish_hz):
             raise ValueError("publish_hz must be in (0, 120] and plot_hz in (0, publish_hz]")
@@ -244,7 +245,7 @@ def lab_source(manager: Any) -> Any:
     return LabBook(None if store is None else store.path)
 
 
-def attach_console(server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = 20.0,
-                   plot_hz: float = 10.0, target_xy: tuple[float, float] | None = TARGET_XY) -> Console:
+def attach_console(server: viser.ViserServer, manager: SessionSource, *, publish_hz: float = PUBLISH_HZ,
+                   plot_hz: float = PLOT_HZ, target_xy: tuple[float, float] | None = TARGET_XY) -> Console:
     """Serve the console on ``server``: every tab that connects gets its own session."""
     return Console(server, manager, publish_hz=publish_hz, plot_hz=plot_hz, target_xy=target_xy)
