@@ -177,6 +177,33 @@ def test_run_pause_reset_and_live_publishing(tab: ClientState, session: LiveSess
     assert session.status == "ready" and session.sim.t == 0.0
 
 
+def test_plots_show_the_whole_run_with_its_extremes_in_float32(tab: ClientState, session: LiveSession) -> None:
+    """Whichever way the frames come (in this process, or over a pipe as changes), the plots end where the
+    run is and keep each series' smallest and largest value; they go as float32, thinned to their pixels."""
+    gui = tab.gui
+    click(gui.run_buttons, "Run")
+    wait_for(lambda: session.sim.t > 2.5, what="simulated time")
+    click(gui.run_buttons, "Pause")
+    window = session.plot_window()
+    nv = len(session.axes)
+    waist = 1 + list(session.axes).index("waist")
+
+    def shown() -> bool:
+        t = gui.axis_plots["waist"].data[0]
+        return t.size > 0 and float(t[-1]) == pytest.approx(window[-1, 0], abs=1e-6)
+
+    wait_for(shown, what="plots at the paused run")
+    t, pos, ref = gui.axis_plots["waist"].data
+    assert t.dtype == np.float32 and pos.dtype == np.float32
+    assert float(t[0]) == pytest.approx(window[0, 0], abs=1e-6)
+    assert t.size < window.shape[0] and np.all(np.diff(t) >= 0.0)
+    for sent, column in ((pos, waist), (ref, waist + nv)):
+        assert float(sent.max()) == pytest.approx(window[:, column].max(), rel=1e-6, abs=1e-7)
+        assert float(sent.min()) == pytest.approx(window[:, column].min(), rel=1e-6, abs=1e-7)
+    itae = gui.itae_plot.data
+    assert float(itae[1 + waist - 1].max()) == pytest.approx(window[:, waist + 3 * nv].max(), rel=1e-6, abs=1e-9)
+
+
 def test_validation_test_button_runs_and_fills_results(tab: ClientState, session: LiveSession) -> None:
     gui = tab.gui
     assert [b.label for b in gui.test_buttons.values()] == [t.title for t in ALL_TESTS]  # the nine, then v10
