@@ -32,8 +32,9 @@ class Settings(BaseSettings):
     """Folder of the run store (``runs.db``, SQLite WAL)."""
     instructor_token: SecretStr | None = None
     """``Authorization: Bearer`` token for instructor actions; generated and printed once when unset."""
-    max_sessions: Annotated[int, Field(ge=1, le=500)] = 12
-    """Live sessions at once (12 keeps a 2-core machine in real time)."""
+    max_sessions: Annotated[int, Field(ge=1, le=500)] = 31
+    """Live sessions at once: a class of 30 browser tabs and the instructor's place, which a 2-core machine
+    keeps within 100 ms of real time with the console publishing (``bench/sessions_load.py --sessions 30``)."""
     idle_timeout: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1800.0
     """Seconds without a change after which a session is freed."""
     tick_hz: Annotated[float, Field(gt=0.0, le=1000.0)] = 100.0

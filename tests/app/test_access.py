@@ -104,7 +104,7 @@ def test_default_hosts_are_local(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
         monkeypatch.delenv(f"MMLAB_{name.upper()}", raising=False)
     settings = Settings.from_env()
     assert settings.host == "127.0.0.1" and settings.port == 8000 and settings.viser_port == 8080
-    assert settings.data_dir == Path("data") and settings.max_sessions == 12 and settings.console_process
+    assert settings.data_dir == Path("data") and settings.max_sessions == 31 and settings.console_process
     import viser
 
     from app.console import process as cp

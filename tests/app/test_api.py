@@ -70,7 +70,7 @@ def test_responses_are_strict_json_with_non_finite_floats_as_null() -> None:
 # ----- reference endpoints ------------------------------------------------------------
 def test_reference_endpoints(client: TestClient) -> None:
     health = client.get("/health").json()
-    assert health["status"] == "ok" and health["max_sessions"] == 12
+    assert health["status"] == "ok" and health["max_sessions"] == 31
     assert health["viser_port"] and health["viser_port"] > 0
     assert "properties" in client.get("/schema/scenario").json()
     tests = client.get("/validation-tests").json()
