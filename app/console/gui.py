@@ -25,7 +25,7 @@ from app.console.identify_panel import add_identify_panel
 from app.console.lab_panel import LabPanel, LabSource
 from app.console.law_panel import add_law_panel
 from app.console.model_panel import add_model_folder
-from app.console.plot_envelope import envelope, set_plot_data
+from app.console.plot_envelope import PlotEnvelope, set_plot_data
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
 from app.lab.session import LiveSession, SessionError
@@ -94,6 +94,8 @@ class SessionGui:
         self.results_count = -1
         self._warning_key: tuple[str, str] | None = None
         self._plot_key: tuple[Any, ...] = ()
+        self._envelope = PlotEnvelope()
+        """The plots' points as sent, redone only where the run's rows grew."""
         self._status = ""
         self._says = 0
         """Messages said so far (an action that said nothing leaves the count as it was)."""
@@ -646,7 +648,7 @@ class SessionGui:
 
     def publish_plots(self, window: np.ndarray) -> None:
         """The run's plot rows [t, positions, references, errors, ITAE] (the whole run) into the uPlots, thinned to
-        their pixels (:func:`~app.console.plot_envelope.envelope`)."""
+        their pixels (:class:`~app.console.plot_envelope.PlotEnvelope`)."""
         model = self.layout_model or "mobile_manipulator"
         axes = AXES[model]
         nv = len(axes)
@@ -656,7 +658,7 @@ class SessionGui:
         if key == self._plot_key:
             return
         self._plot_key = key
-        column = np.ascontiguousarray(envelope(window, self._x_span).T)  # what the pixels can show, float32
+        column = np.ascontiguousarray(self._envelope.update(window, self._x_span).T)  # what the pixels can show, float32
         t = column[0]
         col = {name: i for i, name in enumerate(axes)}
         with self.client.atomic():

@@ -67,3 +67,49 @@ def set_plot_data(handle: Any, columns: tuple[np.ndarray, ...]) -> None:
         return
     props.data = columns
     queue("data", columns)
+
+
+class PlotEnvelope:
+    """:func:`envelope` of a tab's growing plot rows, redoing only the last time bucket and the rows after it.
+
+    The rows of a run only grow at the end (until they are thinned, or a new run starts): the buckets
+    before the last row's are complete and their points do not change. Anything else is done whole."""
+
+    def __init__(self, buckets: int = BUCKETS) -> None:
+        self.buckets = buckets
+        self._rows: np.ndarray | None = None
+        self._span = 0.0
+        self._done_rows = 0
+        """Rows of the complete buckets (those before the last row's bucket)."""
+        self._done = np.zeros((0, 0), dtype=np.float32)
+        """Their points."""
+
+    def update(self, rows: np.ndarray, x_span: float) -> np.ndarray:
+        """The envelope of ``rows`` over ``x_span`` s (the same as ``envelope(rows, x_span)``)."""
+        held, n = self._rows, self._done_rows
+        grown = (held is not None and x_span == self._span and rows.ndim == 2 and rows.shape[1:] == held.shape[1:]
+                 and rows.shape[0] >= held.shape[0] and np.array_equal(rows[:n], held[:n]))
+        if not grown or rows.shape[0] == 0:
+            n = 0
+            self._done = np.zeros((0, rows.shape[1] if rows.ndim == 2 else 0), dtype=np.float32)
+        self._rows, self._span = rows, x_span
+        return self._from(rows, x_span, n)
+
+    def _restart(self, rows: np.ndarray, x_span: float) -> np.ndarray:
+        self._done = np.zeros((0, rows.shape[1]), dtype=np.float32)
+        return self._from(rows, x_span, 0)
+
+    def _from(self, rows: np.ndarray, x_span: float, n: int) -> np.ndarray:
+        """The envelope, reusing the points of the first ``n`` rows (complete buckets)."""
+        width = float(x_span) / max(1, self.buckets)
+        if rows.ndim != 2 or rows.shape[0] == 0 or not np.isfinite(width) or width <= 0.0:
+            self._done_rows = 0
+            return envelope(rows, x_span, self.buckets)
+        if 0 < n < rows.shape[0] and np.floor(rows[n, 0] / width) == np.floor(rows[n - 1, 0] / width):
+            return self._restart(rows, x_span)  # the rows after the complete buckets would join the last of them
+        bucket = np.floor(rows[n:, 0] / width)
+        last = n + int(np.flatnonzero(bucket == bucket[-1])[0])  # first row of the last row's bucket
+        if last > n:
+            self._done = np.concatenate((self._done, envelope(rows[n:last], x_span, self.buckets)))
+        self._done_rows = last
+        return np.concatenate((self._done, envelope(rows[last:], x_span, self.buckets)))

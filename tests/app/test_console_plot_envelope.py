@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.console.plot_envelope import BUCKETS, envelope
+from app.console.plot_envelope import BUCKETS, PlotEnvelope, envelope
 
 
 def _buckets(t: np.ndarray, width: float) -> np.ndarray:
@@ -98,3 +98,18 @@ def test_empty_and_unknown_spans_are_sent_unthinned() -> None:
     assert envelope(np.zeros((0, 3)), 20.0).shape == (0, 3)
     rows = np.column_stack([np.linspace(0.0, 1.0, 50), np.arange(50.0)])
     assert envelope(rows, 0.0).shape == rows.shape
+
+
+def test_the_envelope_of_growing_rows_redone_at_the_end_is_the_whole_one(run_rows: np.ndarray) -> None:
+    """A tab's rows grow a few at a time, are thinned when full, start again on a new run: the points sent are
+    always those of the whole rows."""
+    cache = PlotEnvelope()
+    for n in (*range(1, 400, 3), 400, 400, 401, 650, 1000):
+        assert np.array_equal(cache.update(run_rows[:n], 20.0), envelope(run_rows[:n], 20.0)), n
+    thinned = run_rows[::2]
+    assert np.array_equal(cache.update(thinned, 20.0), envelope(thinned, 20.0))
+    rerun = run_rows[:300].copy()
+    rerun[150:, 1:] += 1.0  # the same times and start, other values after: a new run
+    cache.update(run_rows[:200], 20.0)
+    assert np.array_equal(cache.update(rerun, 20.0), envelope(rerun, 20.0))
+    assert np.array_equal(cache.update(run_rows[:300], 30.0), envelope(run_rows[:300], 30.0))  # a new span
