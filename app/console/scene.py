@@ -145,16 +145,15 @@ class RobotScene:
         alone = snap.get("model") == "arm"
         if alone != self._last.get("arm_alone"):
             self._last["arm_alone"] = alone
-            self._last.pop("pose", None)
-            self._last.pop("ghost", None)
+            for key in ("pose", "ghost", "base_at_xyz", "base_at_phi", "ghost_at_xyz", "ghost_at_phi"):
+                self._last.pop(key, None)
             for handle in (*self.robot.root_visuals, *self.ghost.root_visuals):
                 handle.visible = not alone
             for handle in self.stand:
                 handle.visible = alone
         z = self._lift if alone else 0.0
         if self._changed("pose", (x, y, phi, *arm)):
-            self.base.position = (x, y, z)
-            self.base.wxyz = _yaw_wxyz(phi)
+            self._place(self.base, "base_at", (x, y, z), phi)
             self.robot.set_angles(arm, DRAW_TOL)
         tracking = self.show_ghost and snap["controller"] != "none"
         if tracking != self._last.get("ghost_on"):
@@ -162,11 +161,17 @@ class RobotScene:
             self._last["ghost_on"] = tracking
         gx, gy, gphi, garm = pose_from_snapshot(snap, "reference")
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
-            self.ghost_base.position = (gx, gy, z)
-            self.ghost_base.wxyz = _yaw_wxyz(gphi)
+            self._place(self.ghost_base, "ghost_at", (gx, gy, z), gphi)
             self.ghost.set_angles(garm, DRAW_TOL)
         self._update_trail(snap["trail"])
         self._update_arrows(snap, (x, y, phi, arm))
+
+    def _place(self, frame: Any, key: str, position: tuple[float, float, float], phi: float) -> None:
+        """Move a base frame: its position and its heading, each only when it changed by :data:`DRAW_TOL`."""
+        if self._changed(f"{key}_xyz", position):
+            frame.position = position
+        if self._changed(f"{key}_phi", (phi,)):
+            frame.wxyz = _yaw_wxyz(phi)
 
     def _changed(self, key: str, value: tuple[float, ...], tol: float = DRAW_TOL) -> bool:
         old = self._last.get(key)
