@@ -17,6 +17,7 @@ import numpy as np
 import viser
 import yourdfpy
 
+from app.console.trail import TrailDrawing
 from app.console.urdf_view import UrdfView
 from robot.description.urdf import build_urdf
 from robot.model import DynamicsModel, load_model
@@ -131,6 +132,9 @@ class RobotScene:
             raise ValueError(f"the URDF's joints are {self.robot.joint_names}, the scene draws {ARM_JOINTS}")
         self.trail = scene.add_line_segments(f"{ROOT}/trail", np.zeros((1, 2, 3)), TRAIL_RGB, thickness=0.015,
                                              visible=False)
+        self.trail_recent = scene.add_line_segments(f"{ROOT}/trail_recent", np.zeros((1, 2, 3)), TRAIL_RGB,
+                                                    thickness=0.015, visible=False)
+        self._trail = TrailDrawing(self.trail, self.trail_recent)
         self.arrows = scene.add_arrows(f"{ROOT}/disturbances", np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]]), ARROW_RGB,
                                        shaft_radius=0.012, head_radius=0.03, head_length=0.06, visible=False)
         self.target_object = None
@@ -163,7 +167,7 @@ class RobotScene:
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
             self._place(self.ghost_base, "ghost_at", (gx, gy, z), gphi)
             self.ghost.set_angles(garm, DRAW_TOL)
-        self._update_trail(snap["trail"])
+        self._trail.update(snap["trail"])
         self._update_arrows(snap, (x, y, phi, arm))
 
     def _place(self, frame: Any, key: str, position: tuple[float, float, float], phi: float) -> None:
@@ -179,20 +183,6 @@ class RobotScene:
             return False
         self._last[key] = value
         return True
-
-    def _update_trail(self, trail: list[tuple[float, float]]) -> None:
-        key = (len(trail), *(trail[-1] if trail else ()), *(trail[0] if trail else ()))
-        if not self._changed("trail", key, 1e-9):
-            return
-        if len(trail) < 2:
-            self.trail.visible = False
-            return
-        pts = np.array(trail, dtype=float)
-        seg = np.zeros((len(pts) - 1, 2, 3))
-        seg[:, 0, :2], seg[:, 1, :2] = pts[:-1], pts[1:]
-        seg[:, :, 2] = 0.005
-        self.trail.points = seg
-        self.trail.visible = True
 
     def _update_arrows(self, snap: dict[str, Any], pose: tuple[float, float, float, np.ndarray]) -> None:
         active = snap["active_disturbances"]
