@@ -17,6 +17,7 @@ import numpy as np
 import viser
 import yourdfpy
 
+from app.console.trail import TrailDrawing
 from app.console.urdf_view import UrdfView
 from robot.description.urdf import build_urdf
 from robot.model import DynamicsModel, load_model
@@ -131,6 +132,9 @@ class RobotScene:
             raise ValueError(f"the URDF's joints are {self.robot.joint_names}, the scene draws {ARM_JOINTS}")
         self.trail = scene.add_line_segments(f"{ROOT}/trail", np.zeros((1, 2, 3)), TRAIL_RGB, thickness=0.015,
                                              visible=False)
+        self.trail_recent = scene.add_line_segments(f"{ROOT}/trail_recent", np.zeros((1, 2, 3)), TRAIL_RGB,
+                                                    thickness=0.015, visible=False)
+        self._trail = TrailDrawing(self.trail, self.trail_recent)
         self.arrows = scene.add_arrows(f"{ROOT}/disturbances", np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]]), ARROW_RGB,
                                        shaft_radius=0.012, head_radius=0.03, head_length=0.06, visible=False)
         self.target_object = None
@@ -145,16 +149,15 @@ class RobotScene:
         alone = snap.get("model") == "arm"
         if alone != self._last.get("arm_alone"):
             self._last["arm_alone"] = alone
-            self._last.pop("pose", None)
-            self._last.pop("ghost", None)
+            for key in ("pose", "ghost", "base_at_xyz", "base_at_phi", "ghost_at_xyz", "ghost_at_phi"):
+                self._last.pop(key, None)
             for handle in (*self.robot.root_visuals, *self.ghost.root_visuals):
                 handle.visible = not alone
             for handle in self.stand:
                 handle.visible = alone
         z = self._lift if alone else 0.0
         if self._changed("pose", (x, y, phi, *arm)):
-            self.base.position = (x, y, z)
-            self.base.wxyz = _yaw_wxyz(phi)
+            self._place(self.base, "base_at", (x, y, z), phi)
             self.robot.set_angles(arm, DRAW_TOL)
         tracking = self.show_ghost and snap["controller"] != "none"
         if tracking != self._last.get("ghost_on"):
@@ -162,11 +165,17 @@ class RobotScene:
             self._last["ghost_on"] = tracking
         gx, gy, gphi, garm = pose_from_snapshot(snap, "reference")
         if tracking and self._changed("ghost", (gx, gy, gphi, *garm)):
-            self.ghost_base.position = (gx, gy, z)
-            self.ghost_base.wxyz = _yaw_wxyz(gphi)
+            self._place(self.ghost_base, "ghost_at", (gx, gy, z), gphi)
             self.ghost.set_angles(garm, DRAW_TOL)
-        self._update_trail(snap["trail"])
+        self._trail.update(snap["trail"])
         self._update_arrows(snap, (x, y, phi, arm))
+
+    def _place(self, frame: Any, key: str, position: tuple[float, float, float], phi: float) -> None:
+        """Move a base frame: its position and its heading, each only when it changed by :data:`DRAW_TOL`."""
+        if self._changed(f"{key}_xyz", position):
+            frame.position = position
+        if self._changed(f"{key}_phi", (phi,)):
+            frame.wxyz = _yaw_wxyz(phi)
 
     def _changed(self, key: str, value: tuple[float, ...], tol: float = DRAW_TOL) -> bool:
         old = self._last.get(key)
@@ -174,20 +183,6 @@ class RobotScene:
             return False
         self._last[key] = value
         return True
-
-    def _update_trail(self, trail: list[tuple[float, float]]) -> None:
-        key = (len(trail), *(trail[-1] if trail else ()), *(trail[0] if trail else ()))
-        if not self._changed("trail", key, 1e-9):
-            return
-        if len(trail) < 2:
-            self.trail.visible = False
-            return
-        pts = np.array(trail, dtype=float)
-        seg = np.zeros((len(pts) - 1, 2, 3))
-        seg[:, 0, :2], seg[:, 1, :2] = pts[:-1], pts[1:]
-        seg[:, :, 2] = 0.005
-        self.trail.points = seg
-        self.trail.visible = True
 
     def _update_arrows(self, snap: dict[str, Any], pose: tuple[float, float, float, np.ndarray]) -> None:
         active = snap["active_disturbances"]
