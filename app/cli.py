@@ -278,7 +278,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from app.server import Settings, create_app, uvicorn_config
+    from app.server import create_app, uvicorn_config
+    from app.settings import Settings
 
     try:
         settings = Settings.from_env(host=args.host, port=args.port, viser_port=args.viser_port, data_dir=args.data)

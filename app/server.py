@@ -41,16 +41,18 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api.body_limit import BodyLimit
+from app.api.dependencies import console_port
 from app.api.errors import SafeJSONResponse, install_error_handlers
 from app.api.hardware import router as hardware_router
-from app.api.routes import console_port, router
+from app.api.routes import router
 from app.lab.admission import Gate, WorkPool
 from app.lab.jobs import JobQueue, job_from_record
 from app.lab.labs import LabBook
 from app.lab.pacing import paced
-from app.lab.session import SessionManager
-from app.lab.store import RunStore, StoreError
+from app.lab.session_manager import SessionManager
+from app.lab.store import RunStore
 from app.settings import Settings
+from experiments.store_errors import StoreError
 
 log = logging.getLogger("mmlab.server")
 

@@ -17,7 +17,8 @@ import uvicorn
 from fastapi import FastAPI
 
 from app.lab.store import RunStore
-from app.server import Settings, create_app, uvicorn_config
+from app.server import create_app, uvicorn_config
+from app.settings import Settings
 
 TOKEN = "bench-instructor-token"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}
@@ -78,7 +79,7 @@ def max_size_run(store: RunStore) -> str:
     import numpy as np
 
     from app.lab.session import default_scenario
-    from sim.axes import ACTUATORS, AXES
+    from robot.model.axes import ACTUATORS, AXES
     from sim.scenario import MAX_SAMPLES, Scenario
     from sim.trace import Trace
 

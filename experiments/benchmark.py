@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from robot.model.axes import ARM_AXES, AXES
 from robot.params import load_params
-from sim.axes import ARM_AXES, AXES
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 

@@ -36,8 +36,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from robot.model import load_model
+from robot.model.axes import ACTUATORS, ARM_AXES, AXES
 from robot.params import load_params
-from sim.axes import ACTUATORS, ARM_AXES, AXES
 from sim.build import encode_references, robot_torque_limits
 from sim.kernel.signals import reference_axis
 from sim.scenario import Scenario

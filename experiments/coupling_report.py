@@ -4,7 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from experiments.coupling_study import verdict
+
+def verdict(case: dict[str, Any]) -> str:
+    """``wins``, ``loses`` or ``undecided``: whether the advantage's 95 % interval lies above 1, below 1,
+    or straddles it."""
+    ci = case.get("wholebody_advantage_ci95")
+    if ci is None:
+        return "undecided"
+    if ci[0] > 1.0:
+        return "wins"
+    if ci[1] < 1.0:
+        return "loses"
+    return "undecided"
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:

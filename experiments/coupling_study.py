@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from experiments.coupling_manoeuvres import CTP_POLES, MODEL, RATE_HZ, Manoeuvre, coupling_summary, manoeuvres, torque_limits
+from experiments.coupling_report import coupling_markdown
 from experiments.median_interval import median_ci95
 from robot.model import load_model
+from robot.model.axes import ARM_AXES, AXES
 from robot.params import load_params
-from sim.axes import ARM_AXES, AXES
 from sim.build import sensor_quantum
 from sim.ensemble import run_ensemble
 from sim.readings import sensor_readings
@@ -289,19 +290,6 @@ def coupling_study(quick: bool = False, progress: Callable[[str], None] | None =
     return StudyResult(out, evidence, settings, gains).as_json()
 
 
-def verdict(case: dict[str, Any]) -> str:
-    """``wins``, ``loses`` or ``undecided``: whether the advantage's 95 % interval lies above 1, below 1,
-    or straddles it."""
-    ci = case.get("wholebody_advantage_ci95")
-    if ci is None:
-        return "undecided"
-    if ci[0] > 1.0:
-        return "wins"
-    if ci[1] < 1.0:
-        return "loses"
-    return "undecided"
-
-
 def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.coupling_study --out DIR [--quick]``: coupling.json and coupling.md."""
     parser = argparse.ArgumentParser(prog="python -m experiments.coupling_study", description=__doc__.splitlines()[0])
@@ -314,8 +302,6 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"--out: cannot create {out}: {exc.strerror}", file=sys.stderr)
         return 2
-    from experiments.coupling_report import coupling_markdown
-
     study = coupling_study(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
     (out / "coupling.json").write_text(json.dumps(study, indent=1))
     (out / "coupling.md").write_text(coupling_markdown(study, "#"))

@@ -43,8 +43,8 @@ import numpy as np
 
 from experiments.mujoco_plant import Controller, _on
 from robot.description import ARM_JOINTS, export_urdf
+from robot.model.axes import ACTUATORS, AXES
 from robot.params import RobotParams, load_params
-from sim.axes import ACTUATORS, AXES
 from sim.build import body_com, model_and_tree
 from sim.scenario import DisturbanceSpec, Scenario
 from sim.trace import Trace

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from experiments.tuning import AXIS_MODEL, GAIN_LIMIT, TuningSpec, tune_axis
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.batch import axis_plant
 from sim.build import model_and_tree
 from sim.scenario import ReferenceSpec, Scenario

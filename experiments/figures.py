@@ -9,7 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from sim.axes import AXIS_UNITS
+from robot.model.axes import AXIS_UNITS
 from sim.trace import Trace
 
 

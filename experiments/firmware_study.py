@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.lab_protocol import THESIS_TABLE_4_1, LabReport, measured_rates, run_emulated
-from sim.axes import ARM_AXES
+from robot.model.axes import ARM_AXES
 
 PD_MATCH = (1.0, 1.05)
 """PD/CTP ITAE on every arm joint within this range: the robots' 'CTP 1-2 % better' reproduced"""

@@ -37,8 +37,8 @@ from experiments import thesis_values
 from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import SafetyLimits
+from robot.model.axes import ARM_AXES, BASE_AXES
 from robot.vision import BaseGoal, Detection, Frame, RedDetector, TargetLost, base_goal, base_waypoints, schedule
-from sim.axes import ARM_AXES, BASE_AXES
 from sim.plants.robot_gains import hardware_controller
 from sim.plants.robot_loop import THESIS_LOOP, LoopConfig, RobotLoop
 from sim.scenario import ControllerSpec, ReferenceSpec, Scenario

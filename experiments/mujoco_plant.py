@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from robot.description import build_mjcf
+from robot.model.axes import ACTUATORS, AXES
 from robot.params import RobotParams, load_params
-from sim.axes import ACTUATORS, AXES
 from sim.build import body_com, model_and_tree
 from sim.scenario import DisturbanceSpec, Scenario
 from sim.trace import Trace

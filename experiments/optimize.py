@@ -29,7 +29,7 @@ from scipy.linalg import solve_continuous_are
 
 from experiments.executors import evaluate_chunk
 from experiments.tuning import TUNING_AXES, TuningSpec, tune_axis
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.batch import AxisTuningProblem, axis_plant
 from sim.build import model_and_tree
 

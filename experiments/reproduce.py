@@ -44,9 +44,9 @@ from experiments import fair_protocol as fair
 from experiments import gap_hypotheses as gh
 from experiments.gap_hypotheses import Reading, in_band
 from experiments.thesis_values import GAINS, RESULTS
+from robot.model.axes import ARM_AXES
+from robot.model.axes import BASE_AXES as _BASE
 from sim.analytic_itae import ctp_itae
-from sim.axes import ARM_AXES
-from sim.axes import BASE_AXES as _BASE
 from sim.build import robot_torque_limits
 from sim.scenario import Scenario
 from sim.simulation import run_scenario

@@ -10,7 +10,7 @@ from typing import Any
 
 from experiments.fair_protocol import COMMAND_BOUND, FAIR_RATE_HZ, FAIR_READING, REFERENCES, SETTLED_AFTER
 from experiments.gap_hypotheses import CRITERION, readings_table
-from experiments.reproduce import ANALYTIC_READINGS, BASE_AXES, DURATION, Cell, Report
+from experiments.reproduce import ANALYTIC_READINGS, DURATION, Cell, Report
 from sim.metrics import format_settling
 from sim.trace import Trace
 
@@ -235,4 +235,4 @@ def write_report(report: Report, traces: dict[str, Trace], out: Path) -> Path:
     return path
 
 
-__all__ = ["BASE_AXES", "report_json", "report_markdown", "write_report"]
+__all__ = ["report_json", "report_markdown", "write_report"]

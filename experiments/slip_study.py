@@ -33,8 +33,8 @@ import numpy as np
 
 from experiments.reproduce import coupled_scenario
 from experiments.thesis_values import GAINS
+from robot.model.axes import AXES
 from robot.params import load_params
-from sim.axes import AXES
 from sim.scenario import Scenario
 from sim.simulation import Simulation, trace_from_samples
 

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 from robot.model import DynamicsModel
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.build import encode_reference, model_and_tree, sensor_quantum, snap_reference_times
 from sim.kernel.signals import reference_axis
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from robot.model import DynamicsModel, load_model, slip_model
+from robot.model.axes import ACTUATORS, AXES, BODIES
 from robot.params import RobotParams, load_params, scaled_params
-from sim.axes import ACTUATORS, AXES, BODIES
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import (
     CTRL_CTP,

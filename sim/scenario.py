@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from sim.axes import ACTUATORS, ARM_AXES, AXES, BODIES
+from robot.model.axes import ACTUATORS, ARM_AXES, AXES, BODIES
 from sim.strict import StrictNumbers
 
 MAX_SAMPLES = 2_000_000

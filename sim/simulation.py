@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from sim.axes import ACTUATORS, AXES
+from robot.model.axes import ACTUATORS, AXES
 from sim.build import (
     controller_arrays,
     encode_disturbances,

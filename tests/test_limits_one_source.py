@@ -42,7 +42,7 @@ def _file_limits() -> dict[str, float]:
 
 def test_every_study_saturates_at_the_file_limits() -> None:
     from experiments import fair_protocol, robustness
-    from sim.axes import ACTUATORS
+    from robot.model.axes import ACTUATORS
     from sim.build import controller_arrays, plant_model_and_tree, robot_torque_limits
     from sim.scenario import Scenario
 

@@ -14,9 +14,8 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
-from app.api.dependencies import ERRORS, InstructorDep, session_manager
+from app.api.dependencies import ERRORS, InstructorDep, lab_book, session_manager
 from app.api.errors import FiniteJSONRoute
-from app.api.labs import lab_book
 from app.api.models import TestName
 from app.lab.labs import LabError, set_class_state
 from app.lab.protocol import SessionError

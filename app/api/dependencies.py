@@ -23,7 +23,9 @@ from app.api.models import (
     SessionView,
 )
 from app.lab.labs import LabBook
-from app.lab.session import LiveSession, SessionError, SessionManager
+from app.lab.protocol import SessionError
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 from sim.scenario import Scenario
 

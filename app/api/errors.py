@@ -40,9 +40,8 @@ from starlette.routing import compile_path
 from app.lab.admission import PoolBusyError
 from app.lab.budget import OverBudgetError
 from app.lab.jobs import JobQueueFullError
-from app.lab.session import SessionError, SessionLimitError
-from app.lab.store import StoreError
-from experiments.store_errors import disk_full, store_error
+from app.lab.protocol import SessionError, SessionLimitError
+from experiments.store_errors import StoreError, disk_full, store_error
 
 log = logging.getLogger("mmlab.api")
 

@@ -24,8 +24,8 @@ from app.api.auth import Caller, authorize_session
 from app.api.dependencies import ERRORS, CallerDep, SessionDep, locked, refuse_if_frozen, view
 from app.api.errors import FiniteJSONRoute
 from app.api.models import SessionView
+from app.lab.protocol import SessionError
 from app.lab.robot_session import RobotAccess, RobotSession
-from app.lab.session import SessionError
 from sim.scenario import Scenario
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS, tags=["hardware"])

@@ -11,8 +11,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.lab.session import MAX_RUN_S
-from sim.axes import AXES
+from app.lab.protocol import MAX_RUN_S
+from robot.model.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, ControllerSpec, Scenario
 from sim.strict import StrictNumbers
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.api import classroom, identify, labs, reference, runs, scenarios, sessions, sweeps
-from app.api.dependencies import ERRORS, console_port
+from app.api.dependencies import ERRORS
 from app.api.errors import FiniteJSONRoute
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 for part in (sessions, scenarios, runs, reference, sweeps, identify, labs, classroom):
     router.include_router(part.router)
 
-__all__ = ["console_port", "router"]
+__all__ = ["router"]

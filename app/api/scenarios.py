@@ -32,8 +32,8 @@ from app.api.models import (
 )
 from app.lab.budget import Deadline, check_up_front
 from app.lab.jobs import Job, RunOverBudgetError, run_headless_stored
-from app.lab.store import RunStore, StoreError
-from experiments.store_errors import disk_full
+from app.lab.store import RunStore
+from experiments.store_errors import StoreError, disk_full
 from sim.scenario import Scenario
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)

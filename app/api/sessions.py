@@ -60,9 +60,9 @@ from app.api.models import (
     TestName,
 )
 from app.lab.budget import check_up_front
+from app.lab.protocol import MAX_RUN_S, SessionError
 from app.lab.robot_session import RobotSession
-from app.lab.session import MAX_RUN_S, SessionError
-from sim.axes import BODIES
+from robot.model.axes import BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)

@@ -16,12 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from app.lab.downloads import csv_header, csv_with_units  # noqa: F401 (the console's names for them)
 from app.lab.labs import check_lines
 from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
 from app.lab.session import SPEEDS, default_scenario
 from robot.model import DynamicsModel, load_model
-from sim.axes import AXES, AXIS_UNITS, BODIES
+from robot.model.axes import AXES, AXIS_UNITS, BODIES
 from sim.metrics import format_settling
 from sim.scenario import MAX_GAIN, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec, joint_limits
 from sim.stability import discrete_loop_stability

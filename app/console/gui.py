@@ -27,9 +27,10 @@ from app.console.law_panel import add_law_panel
 from app.console.model_panel import add_model_folder
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
-from app.lab.session import LiveSession, SessionError
+from app.lab.protocol import SessionError
+from app.lab.session import LiveSession
 from experiments.validation import ALL_TESTS, VALIDATION_TESTS
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.scenario import MAX_GAIN, describe_validation_error
 
 log = logging.getLogger(__name__)

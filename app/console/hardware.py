@@ -23,8 +23,9 @@ from typing import Any
 
 from app.console.forms import InputError
 from app.console.tabs import ClientState, Console
-from app.lab.robot_session import GAIN_UNITS, RobotAccess, RobotSession, family, hardware_gains
-from app.lab.session import SessionError
+from app.lab.plants.robot_plant import GAIN_UNITS, family, hardware_gains
+from app.lab.protocol import SessionError
+from app.lab.robot_session import RobotAccess, RobotSession
 from robot.hardware.safety import HardwareBusyError
 
 log = logging.getLogger(__name__)

@@ -12,18 +12,16 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
 from app.console.background import BackgroundWork
 from app.console.forms import InputError
+from app.console.panel_owner import PanelOwner
 from app.lab.identification import Gathered, IdentifyInputError, check_size, identify, model_overlay, run_log
 from experiments.library import load_named, scenario_names
 from robot.params import load_params
-
-if TYPE_CHECKING:
-    from app.console.gui import SessionGui
 
 log = logging.getLogger(__name__)
 ONE_AT_A_TIME = threading.Semaphore(1)
@@ -115,9 +113,9 @@ def run_label(index: int, result: dict[str, Any]) -> str:
 
 
 class IdentifyPanel(BackgroundWork):
-    """Widgets and background identification of one tab; ``owner`` is the tab's :class:`SessionGui`."""
+    """Widgets and background identification of one tab; ``owner`` is the tab (:class:`~app.console.panel_owner.PanelOwner`)."""
 
-    def __init__(self, owner: SessionGui, gui: Any) -> None:
+    def __init__(self, owner: PanelOwner, gui: Any) -> None:
         self.owner = owner
         self.session = owner.session
         self.result: dict[str, Any] | None = None
@@ -287,6 +285,6 @@ class IdentifyPanel(BackgroundWork):
         self.owner.say(f"The CTP's model now uses the identified {', '.join(sorted(overlay))}; the session is reset.{note}")
 
 
-def add_identify_panel(owner: SessionGui, gui: Any) -> IdentifyPanel:
+def add_identify_panel(owner: PanelOwner, gui: Any) -> IdentifyPanel:
     """Build the "Identify model" folder into ``gui`` (inside the tab's main panel)."""
     return IdentifyPanel(owner, gui)

@@ -13,17 +13,15 @@ from __future__ import annotations
 import html
 import logging
 import threading
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
 from app.console.background import BackgroundWork
 from app.console.forms import InputError
+from app.console.panel_owner import PanelOwner
 from sim.custom_law import FUNCTIONS, INPUTS, MATRICES, MODEL, SCALARS, LawError, check_law
 from sim.scenario import Scenario
-
-if TYPE_CHECKING:
-    from app.console.gui import SessionGui
 
 log = logging.getLogger(__name__)
 ONE_AT_A_TIME = threading.Semaphore(1)
@@ -66,9 +64,9 @@ def comparison_html(axes: tuple[str, ...], rows: list[tuple[str, str, dict[str, 
 
 
 class LawPanel(BackgroundWork):
-    """Widgets of one tab's "My controller" folder; ``owner`` is the tab's :class:`SessionGui`."""
+    """Widgets of one tab's "My controller" folder; ``owner`` is the tab (:class:`~app.console.panel_owner.PanelOwner`)."""
 
-    def __init__(self, owner: SessionGui, gui: Any) -> None:
+    def __init__(self, owner: PanelOwner, gui: Any) -> None:
         self.owner = owner
         self.session = owner.session
         self.rows: list[tuple[str, str, dict[str, Any]]] = []
@@ -161,6 +159,6 @@ class LawPanel(BackgroundWork):
             self.owner.say("Comparison done: ITAE side by side below the buttons.")
 
 
-def add_law_panel(owner: SessionGui, gui: Any) -> LawPanel:
+def add_law_panel(owner: PanelOwner, gui: Any) -> LawPanel:
     """Build the "My controller" folder into ``gui`` (inside the tab's main panel)."""
     return LawPanel(owner, gui)

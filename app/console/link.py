@@ -24,7 +24,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from app.console.forms import InputError
-from app.lab.session import SessionError, SessionLimitError
+from app.lab.protocol import SessionError, SessionLimitError
 from sim.scenario import describe_validation_error
 
 log = logging.getLogger(__name__)

@@ -10,20 +10,18 @@ naming the field. Nothing is computed here: the simulator reads these fields.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import yaml
 from pydantic import ValidationError
 
 from app.console.forms import InputError
+from app.console.panel_owner import PanelOwner
 from app.console.torque_panel import ACTUATOR_LABEL
+from robot.model.axes import ACTUATORS
 from robot.params import load_params
-from sim.axes import ACTUATORS
 from sim.build import robot_torque_limits
 from sim.scenario import ControllerSpec, describe_validation_error
-
-if TYPE_CHECKING:
-    from app.console.gui import SessionGui
 
 FOLDER_TITLE = "Model error and actuator limits"
 MAX_LIMIT = 1.0e4
@@ -85,9 +83,9 @@ def _robot_limits_hint() -> str:
 
 
 class ModelLimitsFolder:
-    """One tab's folder; ``owner`` is the tab's :class:`SessionGui` (its handler, message line, refresh)."""
+    """One tab's folder; ``owner`` is the tab (:class:`~app.console.panel_owner.PanelOwner`: its handler, message line, refresh)."""
 
-    def __init__(self, owner: SessionGui, gui: Any) -> None:
+    def __init__(self, owner: PanelOwner, gui: Any) -> None:
         self.owner = owner
         with gui.add_folder(FOLDER_TITLE, expand_by_default=False):
             gui.add_markdown(NOTE)
@@ -156,6 +154,6 @@ class ModelLimitsFolder:
                        + f"; torque limits (N·m): {saturated}. The run starts again from rest.")
 
 
-def add_model_folder(owner: SessionGui, gui: Any) -> ModelLimitsFolder:
+def add_model_folder(owner: PanelOwner, gui: Any) -> ModelLimitsFolder:
     """Build the folder into ``gui`` (inside the tab's main panel)."""
     return ModelLimitsFolder(owner, gui)

@@ -25,7 +25,7 @@ from typing import Any
 
 from app.console.link import LinkClient, LinkServer
 from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 
 log = logging.getLogger(__name__)
 

@@ -19,8 +19,9 @@ import numpy as np
 
 from app.console.link import LinkClient
 from app.lab.labs import Lab, LabBook
-from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES
-from app.lab.session import LiveSession, SessionError, SessionManager
+from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES, SessionError
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 
 INLINE_CALLS = frozenset({"frames", "get", "snapshot", "plot_window", *SESSION_VALUES})
 """Quick reads, answered in the link's receiver thread."""

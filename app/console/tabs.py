@@ -27,7 +27,8 @@ from app.console.gui import SessionGui, build_session_gui, show_lab_full
 from app.console.scene import TARGET_XY, CameraFollower, RobotScene
 from app.lab import heap
 from app.lab.labs import LabBook
-from app.lab.session import LiveSession, SessionLimitError
+from app.lab.protocol import SessionLimitError
+from app.lab.session import LiveSession
 
 log = logging.getLogger(__name__)
 

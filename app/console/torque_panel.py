@@ -9,7 +9,7 @@ from __future__ import annotations
 import html
 from typing import Any
 
-from sim.axes import ACTUATORS
+from robot.model.axes import ACTUATORS
 
 ACTUATOR_LABEL = {"tau_r": "right wheels", "tau_l": "left wheels", "tau1": "waist (τ1)", "tau2": "shoulder (τ2)",
                   "tau3": "elbow (τ3)"}

@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import logging
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
@@ -21,11 +21,9 @@ from PIL import Image
 from app.console import forms
 from app.console.background import BackgroundWork
 from app.console.forms import AXIS_LABEL, InputError
+from app.console.panel_owner import PanelOwner
 from app.lab.sweeps import MAX_SWEEP_DURATION_S, MAX_SWEEP_POINTS, MAX_SWEEP_ROUNDS, SweepOutcome, SweepRequest, run_sweep
 from experiments.tuning import GAIN_LIMIT, NOISE_COUNTS, TUNING_AXES, TuningSpec
-
-if TYPE_CHECKING:
-    from app.console.gui import SessionGui
 
 log = logging.getLogger(__name__)
 
@@ -57,9 +55,9 @@ def best_markdown(outcome: SweepOutcome) -> str:
 
 
 class TuningFolder(BackgroundWork):
-    """Widgets and background sweep of one tab; ``owner`` is the tab's :class:`SessionGui`."""
+    """Widgets and background sweep of one tab; ``owner`` is the tab (:class:`~app.console.panel_owner.PanelOwner`)."""
 
-    def __init__(self, owner: SessionGui, gui: Any) -> None:
+    def __init__(self, owner: PanelOwner, gui: Any) -> None:
         self.owner = owner
         self.session = owner.session
         self.outcome: SweepOutcome | None = None
@@ -165,6 +163,6 @@ class TuningFolder(BackgroundWork):
         self.owner.say(text)
 
 
-def add_tuning_folder(owner: SessionGui, gui: Any) -> TuningFolder:
+def add_tuning_folder(owner: PanelOwner, gui: Any) -> TuningFolder:
     """Build the tuning folder into ``gui`` (inside the tab's main panel)."""
     return TuningFolder(owner, gui)

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from app.lab.store import StoredTrace
-from sim.axes import AXIS_UNITS
+from robot.model.axes import AXIS_UNITS
 from sim.trace import SIGNALS, signal_columns
 
 BLOCK_ROWS = 4096

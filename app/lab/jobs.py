@@ -32,7 +32,7 @@ from typing import Any, Literal, Protocol
 
 from app.lab.budget import ADAPTIVE_STEP_CAP, Deadline, OverBudgetError
 from app.lab.fair_queue import FairQueue
-from app.lab.session import RunRecord
+from app.lab.run_record import RunRecord
 from app.lab.spill import SpilledRecord
 from app.lab.store import RunStore
 from sim.scenario import Scenario

@@ -24,7 +24,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from experiments.store_errors import store_error
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, Gains, ReferenceSpec, SensorSpec
 
 LAB_DIR = Path(__file__).resolve().parents[2] / "experiments" / "labs"

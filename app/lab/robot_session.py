@@ -20,15 +20,9 @@ from collections.abc import Callable
 from typing import Any
 
 from app.lab.plants.robot_plant import (
-    ENDED,
-    GAIN_UNITS,
-    OPEN_LOOP_REFUSED,
     RobotPlant,
-    family,
     gain_problems,
-    hardware_gains,
     hardware_scenario,
-    robots_policy,
 )
 from app.lab.session import LiveSession
 from app.lab.session_manager import SessionManager
@@ -36,8 +30,7 @@ from robot.hardware.safety import HardwareBusyError
 from sim.plants.lab_robots import LabRobots
 from sim.plants.robot_loop import LoopConfig
 
-__all__ = ["ENDED", "GAIN_UNITS", "OPEN_LOOP_REFUSED", "RobotAccess", "RobotSession", "family", "gain_problems",
-           "hardware_gains", "hardware_scenario", "robots_policy"]
+__all__ = ["RobotAccess", "RobotSession"]
 
 log = logging.getLogger("mmlab.hardware")
 

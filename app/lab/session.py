@@ -25,20 +25,19 @@ import numpy as np
 from pydantic import ValidationError
 
 from app.lab.labs import run_config
-from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
-from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
-from app.lab.run_record import LiveView, PlotRing, RunRecord, RunWriter
-from app.lab.store import RunStore, StoreError
-from sim.axes import ACTUATORS, AXES
+from app.lab.plants.sim_plant import PLOT_RATE_HZ, SimPlant
+from app.lab.protocol import MAX_RUN_S, Plant, SessionError, merged_gains
+from app.lab.run_record import LiveView, RunRecord, RunWriter
+from app.lab.store import RunStore
+from experiments.store_errors import StoreError
+from robot.model.axes import ACTUATORS, AXES
 from sim.build import base_model_of
 from sim.metrics import axis_metrics
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation
 from sim.trace import Trace
 
-__all__ = ["LIVE_RATE_HZ", "MAX_RUN_S", "PLOT_RATE_HZ", "PLOT_WINDOW_S", "SPEEDS", "TRAIL_POINTS", "LiveSession",
-           "PlotRing", "RunRecord", "RunWriter", "SessionError", "SessionLimitError",
-           "default_scenario"]
+__all__ = ["LIVE_RATE_HZ", "SPEEDS", "TRAIL_POINTS", "LiveSession", "default_scenario"]
 
 log = logging.getLogger("mmlab.sessions")
 
@@ -554,15 +553,6 @@ class LiveSession:
         :func:`~sim.plants.robot_gains.hardware_loop_radius`."""
         with self.lock:
             return self.plant.stability(self.scenario, self.status)
-
-
-def __getattr__(name: str) -> Any:
-    """``SessionManager`` from :mod:`app.lab.session_manager` (which imports this module)."""
-    if name == "SessionManager":
-        from app.lab.session_manager import SessionManager
-
-        return SessionManager
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _torques(last: dict[str, np.ndarray] | None, applied: np.ndarray) -> dict[str, list[Any]]:

@@ -19,7 +19,7 @@ from app.lab.session import LiveSession
 from app.lab.store import RunStore
 from sim.scenario import Scenario
 
-__all__ = ["SessionLimitError", "SessionManager"]
+__all__ = ["SessionManager"]
 
 
 class SessionManager:

@@ -20,7 +20,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from app.lab.run_record import RunRecord
-from sim.axes import ACTUATORS, AXES
+from robot.model.axes import ACTUATORS, AXES
 from sim.scenario import Scenario
 from sim.trace import Trace
 

@@ -62,7 +62,7 @@ BLOB_COPY_BYTES = 1 << 20
 """Bytes copied at a time from a trace archive's file into the database."""
 _JOB_FIELDS = ("id", "kind", "name", "status", "created", "started", "finished", "error", "result", "params")
 
-__all__ = ["RunStore", "RunSummary", "StoreError"]
+__all__ = ["RunStore", "RunSummary"]
 
 _ARRAYS = ("t", "position", "velocity", "base_xy", "reference", "reference_velocity", "measured", "generalized_force", "actuator")
 
@@ -120,7 +120,7 @@ class StoredTrace:
     one block, whatever the run's length. Close it (or use ``with``) to free the connection."""
 
     def __init__(self, db: sqlite3.Connection, blob: sqlite3.Blob, scenario: Scenario, status: str) -> None:
-        from sim.axes import ACTUATORS, AXES
+        from robot.model.axes import ACTUATORS, AXES
 
         self._db, self._blob = db, blob
         self.scenario, self.status = scenario, status
@@ -315,7 +315,7 @@ class RunStore:
             return None
         scenario = Scenario.model_validate_json(r[0])
         arrays = np.load(io.BytesIO(r[2]))
-        from sim.axes import ACTUATORS, AXES
+        from robot.model.axes import ACTUATORS, AXES
 
         return Trace(scenario=scenario, axes=AXES[scenario.model], actuators=ACTUATORS[scenario.model], status=r[1],
                      **{k: arrays[k] for k in _ARRAYS},

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.scenario import ControllerSpec
 
 HARDWARE_GAINS: dict[str, dict[str, tuple[float, float]]] = {

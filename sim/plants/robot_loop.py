@@ -60,8 +60,8 @@ from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import Fault, HardwareLock, SafetyLimits
 from robot.model import load_model
+from robot.model.axes import ACTUATORS, AXES
 from robot.params import load_params, scaled_params
-from sim.axes import ACTUATORS, AXES
 from sim.build import encode_reference
 from sim.kernel.signals import reference_axis
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 TOKEN = "instructor-secret-token-4711"
 INSTRUCTOR = {"Authorization": f"Bearer {TOKEN}"}

@@ -13,8 +13,9 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from app.lab.store import StoreError
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
+from experiments.store_errors import StoreError
 from tests.app.support.scenarios import SHORT_ARM
 
 TOKEN = "instructor-test-token-0123"

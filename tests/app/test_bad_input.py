@@ -21,9 +21,10 @@ import viser
 from fastapi.testclient import TestClient
 
 from app.console.tabs import ClientState, attach_console
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from robot.params import load_params
 from sim.scenario import MAX_INTEGRATOR_STEPS, joint_limits
 from tests.app.support.fake_browser import FakeBrowser

@@ -15,7 +15,8 @@ from fastapi.testclient import TestClient
 from starlette.requests import Request
 
 from app.api.client_address import client_address, parse_networks
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from bench._harness import TOKEN, running_server
 
 PER_CLIENT = 3

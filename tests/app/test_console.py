@@ -19,7 +19,8 @@ import viser
 from app.console import forms
 from app.console.scene import pose_from_snapshot
 from app.console.tabs import ClientState, Console, attach_console
-from app.lab.session import LiveSession, SessionManager
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 from experiments.validation import ALL_TESTS
 from tests.app.support.bridged import bridged

@@ -9,7 +9,8 @@ import pytest
 
 from app.console.base_model_panel import BASE_MODEL_LABEL
 from app.console.tabs import ClientState
-from app.lab.session import LiveSession, SessionError
+from app.lab.protocol import SessionError
+from app.lab.session import LiveSession
 from experiments.validation import get_test
 from robot.params import load_params
 from tests.app import test_console

@@ -12,7 +12,7 @@ import pytest
 
 from app.console.law_panel import FOLDER_TITLE, LawPanel
 from app.console.tabs import ClientState
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from tests.app.support.console_tab import MODES, console_tab

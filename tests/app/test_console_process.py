@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from app.console.process import ConsoleProcess, ConsoleStartError
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 from tests.app.support.fake_browser import FakeBrowser
 from tests.app.support.net import port_open
@@ -104,7 +104,8 @@ def test_a_console_process_that_dies_frees_its_sessions_and_comes_back(manager: 
 def test_health_reports_a_dead_console_and_the_api_goes_on(tmp_path: Path) -> None:
     from fastapi.testclient import TestClient
 
-    from app.server import Settings, create_app
+    from app.server import create_app
+    from app.settings import Settings
 
     settings = Settings(data_dir=tmp_path, viser_port=0, instructor_token="t" * 16)
     with TestClient(create_app(settings)) as client:

@@ -8,7 +8,8 @@ import pytest
 
 from app.console.link import LinkClosedError
 from app.console.remote import RemoteManager, SessionBridge
-from app.lab.session import SessionError, SessionLimitError, SessionManager
+from app.lab.protocol import SessionError, SessionLimitError
+from app.lab.session_manager import SessionManager
 from tests.app.support.bridged import bridged
 
 

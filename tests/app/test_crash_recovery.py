@@ -24,7 +24,8 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from tests.app.support.scenarios import SHORT_ARM
 
 TOKEN = "crash-test-instructor-token"

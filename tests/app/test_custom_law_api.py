@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 ARM = {"name": "custom-arm", "model": "arm",
        "controller": {"kind": "pd", "gains": {"shoulder": {"kp": 100.0, "kd": 5.0}, "elbow": {"kp": 50.0, "kd": 2.0}}},

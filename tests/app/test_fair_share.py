@@ -22,9 +22,13 @@ from app.lab.budget import STEP_CPU_S, Deadline, OverBudgetError, check_up_front
 from app.lab.cpu_share import fair_shares
 from app.lab.fair_queue import FairQueue
 from app.lab.jobs import JobQueue, RunOverBudgetError, run_headless
-from app.lab.session import LiveSession, SessionLimitError, SessionManager, default_scenario
-from app.lab.store import RunStore, StoreError
-from app.server import Settings, create_app
+from app.lab.protocol import SessionLimitError
+from app.lab.session import LiveSession, default_scenario
+from app.lab.session_manager import SessionManager
+from app.lab.store import RunStore
+from app.server import create_app
+from app.settings import Settings
+from experiments.store_errors import StoreError
 from sim.scenario import Scenario
 from tests.app.support.polling import wait_for
 from tests.app.support.scenarios import SHORT_ARM

@@ -11,7 +11,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from robot.hardware.safety import SafetyLimits
 from sim.plants.lab_robots import LabRobots
 from tests.app.test_class_freeze import CHANGES

@@ -33,8 +33,9 @@ from schemathesis.checks import not_a_server_error
 from schemathesis.python.asgi import get_client, shutdown_lifespans
 from schemathesis.specs.openapi.checks import response_schema_conformance, status_code_conformance
 
-from app.server import Settings, create_app
-from sim.axes import AXES
+from app.server import create_app
+from app.settings import Settings
+from robot.model.axes import AXES
 
 TOKEN = "fuzz-instructor-token-7f3c2a9d"
 CHECKS = [not_a_server_error, status_code_conformance, response_schema_conformance]

@@ -22,7 +22,8 @@ from fastapi.testclient import TestClient
 
 from app.lab.robot_session import RobotSession
 from app.lab.session import LiveSession
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from robot.hardware.arcos import Command
 from robot.hardware.katana_protocol import MotorFlag
 from robot.hardware.safety import SafetyLimits
@@ -339,7 +340,7 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
 def sim_lab(tmp_path: Path) -> Iterator[tuple[Any, Any, Any, Any]]:
     """(clock, robots, hub, manager): LabRobots on ``sim://`` links to in-process emulators, one SimClock."""
     from app.lab.robot_session import RobotAccess
-    from app.lab.session import SessionManager
+    from app.lab.session_manager import SessionManager
     from app.lab.store import RunStore
     from robot.hardware.clock import SimClock
     from robot.hardware.motion_sim import EmulatedRobots

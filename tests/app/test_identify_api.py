@@ -16,7 +16,8 @@ import pytest
 import yaml
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from experiments.library import load_named
 from sim.scenario import Scenario
 from sim.simulation import run_scenario

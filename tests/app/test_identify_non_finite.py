@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from tests.app.test_identify_api import base_forward_csv
 
 CLEAN = base_forward_csv()

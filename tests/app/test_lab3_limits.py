@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 
 from app.lab.labs import apply_setup, evaluate, shipped_labs
-from app.lab.session import LiveSession, SessionManager
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from robot.params import load_params
 from sim.simulation import run_scenario
 

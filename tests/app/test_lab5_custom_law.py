@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from app.lab.labs import apply_setup, evaluate, shipped_labs
-from app.lab.session import LiveSession, SessionManager
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from robot.model import load_mobile_manipulator
 
 LAB = shipped_labs()["write-the-control-law"]

@@ -14,7 +14,8 @@ from typing import Any
 import pytest
 
 from app.lab.labs import LabBook, apply_setup, judge, run_config, shipped_labs
-from app.lab.session import LiveSession, SessionManager
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from experiments.validation import VALIDATION_TESTS
 
 LABS = shipped_labs()

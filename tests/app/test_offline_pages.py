@@ -7,7 +7,8 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 
 def _client(tmp_path: Path, base_url: str = "http://testserver") -> TestClient:

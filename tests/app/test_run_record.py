@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.lab.session import RunRecord
+from app.lab.run_record import RunRecord
 
 
 def chunks(sizes: list[int], width: int) -> list[dict[str, np.ndarray]]:

@@ -15,7 +15,8 @@ from pathlib import Path
 import httpx
 import uvicorn
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from tests.app.support.net import port_open
 
 OUR_THREADS = ("mmlab-sessions", "mmlab-job", "mmlab-console")

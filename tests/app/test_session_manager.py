@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 import app.lab.session as session_module
-from app.lab.session import SessionLimitError, SessionManager
+from app.lab.protocol import SessionLimitError
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 
 

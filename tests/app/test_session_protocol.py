@@ -7,9 +7,11 @@ import inspect
 import pytest
 
 from app.console.remote import SessionBridge
+from app.lab.plants.robot_plant import robots_policy
 from app.lab.protocol import SESSION_ACTIONS, SESSION_VALUES, SIMULATOR, LabSession, SessionError
-from app.lab.robot_session import RobotSession, robots_policy
-from app.lab.session import LiveSession, SessionManager
+from app.lab.robot_session import RobotSession
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 
 
 @pytest.mark.parametrize("cls", [LiveSession, RobotSession])

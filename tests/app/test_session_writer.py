@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 from sim.scenario import Scenario
 from tests.app.support.polling import wait_for

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 SLIP_TURN = {
     "model": "mobile_manipulator", "base_model": "slip",

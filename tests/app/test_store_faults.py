@@ -21,8 +21,10 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.lab.jobs import run_headless
-from app.lab.store import RunStore, StoreError
-from app.server import Settings, create_app
+from app.lab.store import RunStore
+from app.server import create_app
+from app.settings import Settings
+from experiments.store_errors import StoreError
 from experiments.sweep_store import SweepStore
 from sim.scenario import Scenario
 from tests.app.support.scenarios import SHORT_ARM

@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 TOKEN = "instructor-test-token-0123"
 TINY = {"axis": "shoulder", "controller": "pd", "points": 5, "rounds": 1, "duration": 2.0,

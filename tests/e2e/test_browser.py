@@ -21,7 +21,7 @@ import viser
 
 from app.console.process import ConsoleProcess
 from app.console.tabs import attach_console
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 
 CHROMIUM = os.environ.get("MMLAB_CHROMIUM", "/usr/bin/chromium")
@@ -169,7 +169,8 @@ def class_server(tmp_path: Path) -> Iterator[tuple[str, Any]]:
 
     import uvicorn
 
-    from app.server import Settings, create_app
+    from app.server import create_app
+    from app.settings import Settings
 
     app = create_app(Settings(data_dir=tmp_path, console=False, instructor_token=CLASS_TOKEN,
                               max_sessions_per_client=100))  # a class of 8 from one address

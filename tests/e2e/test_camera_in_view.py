@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from experiments.validation import ALL_TESTS
 from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, lab, open_console  # noqa: F401  (lab: the fixture)
 

@@ -12,7 +12,7 @@ import pytest
 
 from app.console.gui import FROZEN_MESSAGE
 from app.lab.labs import LabBook, set_class_state
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from tests.e2e.test_browser import ARGS, CHROMIUM, TEST_LABEL, _playwright, _poll, open_console, served_console
 
 pytestmark = pytest.mark.slow

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from app.console.identify_panel import FOLDER_TITLE
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from experiments.library import load_named
 from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, open_console, served_console
 

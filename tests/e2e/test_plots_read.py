@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, open_console, served_console
 
 pytestmark = pytest.mark.slow

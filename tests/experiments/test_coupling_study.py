@@ -9,7 +9,7 @@ import pytest
 
 from experiments import coupling_study as cs
 from experiments.coupling_manoeuvres import manoeuvres, payload_overlay
-from experiments.coupling_report import coupling_markdown
+from experiments.coupling_report import coupling_markdown, verdict
 from robot.params import load_params
 
 
@@ -40,9 +40,9 @@ def test_model_error_is_within_its_level_and_drawn_per_seed() -> None:
 
 
 def test_verdict_reads_the_interval() -> None:
-    assert cs.verdict({"wholebody_advantage_ci95": [1.01, 1.3]}) == "wins"
-    assert cs.verdict({"wholebody_advantage_ci95": [0.5, 0.9]}) == "loses"
-    assert cs.verdict({"wholebody_advantage_ci95": [0.99, 1.3]}) == "undecided"
+    assert verdict({"wholebody_advantage_ci95": [1.01, 1.3]}) == "wins"
+    assert verdict({"wholebody_advantage_ci95": [0.5, 0.9]}) == "loses"
+    assert verdict({"wholebody_advantage_ci95": [0.99, 1.3]}) == "undecided"
 
 
 @pytest.fixture(scope="module")

@@ -68,7 +68,7 @@ def test_trace_csv_is_numbers() -> None:
 
 def test_console_download_csv_is_numbers() -> None:
     """The console's download: the trace CSV with units in its header."""
-    from app.console.forms import csv_with_units
+    from app.lab.downloads import csv_with_units
 
     sc = Scenario(name="csv", model="mobile_manipulator", controller=ControllerSpec(kind="none"),
                   timing=TimingSpec(duration=0.02))

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from experiments.lab_protocol import ARM_AXES, ARM_START, lab_scenario
+from experiments.lab_protocol import ARM_START, lab_scenario
+from robot.model.axes import ARM_AXES
 from robot.vision.reference import BaseGoal
 from tests.support.servo_loop import pd_loop_itae, reference
 

@@ -19,7 +19,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from robot.model import DynamicsModel, load_arm, load_mobile_manipulator
-from sim.axes import ARM_AXES, AXES
+from robot.model.axes import ARM_AXES, AXES
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from sim.trace import Trace

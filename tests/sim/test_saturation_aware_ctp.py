@@ -10,8 +10,8 @@ from pydantic import ValidationError
 
 from experiments.coupling_manoeuvres import Manoeuvre, duration_for_wheel_fraction
 from robot.model import load_model
+from robot.model.axes import AXES
 from robot.params import load_params
-from sim.axes import AXES
 from sim.build import encode_references, sensor_quantum
 from sim.kernel.signals import reference_axis
 from sim.readings import sensor_readings

@@ -19,7 +19,7 @@ import numpy as np
 from app.lab.protocol import MAX_RUN_S, Chunk, PlantPolicy, SessionError
 from robot.hardware.errors import HardwareError
 from robot.hardware.safety import HardwareBusyError
-from sim.axes import ACTUATORS, AXES
+from robot.model.axes import ACTUATORS, AXES
 from sim.plants.lab_robots import LabRobots
 from sim.plants.robot_gains import HARDWARE_GAINS, hardware_loop_radius
 from sim.scenario import ControllerSpec, DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from app.lab.protocol import SIMULATOR, Chunk
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation, trace_from_samples
 from sim.trace import Trace

@@ -9,7 +9,7 @@ from contextlib import contextmanager
 
 from app.console.link import LinkClient, LinkServer
 from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 
 
 @contextmanager

@@ -10,7 +10,7 @@ from pathlib import Path
 import viser
 
 from app.console.tabs import ClientState, attach_console
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 from app.lab.store import RunStore
 from tests.app.support.bridged import bridged
 from tests.app.support.fake_browser import FakeBrowser
