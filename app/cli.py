@@ -22,7 +22,7 @@ class UserError(Exception):
 def _load_scenario(ref: str):
     from pydantic import ValidationError
 
-    from experiments.library import load_named, scenario_names
+    from experiments.shipped_scenarios import load_named, scenario_names
     from sim.scenario import Scenario, describe_validation_error
 
     path = Path(ref)
@@ -145,7 +145,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     import textwrap
 
-    from experiments.library import load_named, scenario_names
+    from experiments.shipped_scenarios import load_named, scenario_names
 
     for name in scenario_names():
         lines = textwrap.wrap(" ".join(load_named(name).description.split()), 76) or [""]

@@ -129,7 +129,7 @@ def identification_logs(out: Path) -> list[Path]:
     on the base biased the base's mass by -16 % and Jb by -23 % in a trial (the 1-DOF regression has no
     term for it).
     """
-    from experiments.library import load_named
+    from experiments.shipped_scenarios import load_named
     from sim.simulation import run_scenario
 
     out.mkdir(parents=True, exist_ok=True)

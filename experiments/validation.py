@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from robot.params import RobotParams
 from sim.scenario import Scenario
 from sim.simulation import Simulation

@@ -17,7 +17,7 @@ import yaml
 from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from robot.model.axes import ACTUATORS, ARM_AXES, AXES, BODIES
-from sim.strict import StrictNumbers
+from sim.strict_numbers import StrictNumbers
 
 MAX_SAMPLES = 2_000_000
 """Largest number of trace samples a run may produce (duration x rate)."""

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.lab.protocol import MAX_RUN_S
 from robot.model.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, ControllerSpec, Scenario
-from sim.strict import StrictNumbers
+from sim.strict_numbers import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
 """The controller kinds a Scenario accepts ("none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation",

@@ -137,7 +137,7 @@ async def cancel_job(request: Request, job_id: Annotated[str, Path(max_length=64
 @router.get("/scenarios", response_model=list[ScenarioInfo], tags=["scenarios"])
 def list_scenarios() -> list[dict[str, str]]:
     """The shipped scenarios."""
-    from experiments.library import load_named, scenario_names
+    from experiments.shipped_scenarios import load_named, scenario_names
 
     return [{"name": n, "description": load_named(n).description} for n in scenario_names()]
 
@@ -145,7 +145,7 @@ def list_scenarios() -> list[dict[str, str]]:
 @router.get("/scenarios/{name}", response_model=Scenario, tags=["scenarios"])
 def get_scenario(name: Annotated[str, Path(max_length=100)]) -> Scenario:
     """A shipped scenario, to edit and POST to /scenarios/run."""
-    from experiments.library import load_named
+    from experiments.shipped_scenarios import load_named
 
     try:
         return load_named(name)

@@ -20,7 +20,7 @@ from app.console.background import BackgroundWork
 from app.console.forms import InputError
 from app.console.panel_owner import PanelOwner
 from app.lab.identification import Gathered, IdentifyInputError, check_size, identify, model_overlay, run_log
-from experiments.library import load_named, scenario_names
+from experiments.shipped_scenarios import load_named, scenario_names
 from robot.params import load_params
 
 log = logging.getLogger(__name__)

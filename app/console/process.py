@@ -64,7 +64,7 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
     import viser
 
     from app.console.tabs import attach_console
-    from app.lab import heap
+    from app.lab import gc_pauses
     from app.lab.pacing import paced
 
     stop = threading.Event()
@@ -89,7 +89,7 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
         link.send(("ready", server.get_port()))
         while not stop.wait(1.0) and not link.closed.is_set():
             if not console.clients():
-                heap.compact()  # what closed tabs left, while nothing is drawn
+                gc_pauses.compact()  # what closed tabs left, while nothing is drawn
         try:
             console.stop()
         except Exception as exc:  # the server is gone: its sessions went with it

@@ -25,7 +25,7 @@ import viser
 
 from app.console.gui import SessionGui, build_session_gui, show_lab_full
 from app.console.scene import TARGET_XY, CameraFollower, RobotScene
-from app.lab import heap
+from app.lab import gc_pauses
 from app.lab.labs import LabBook
 from app.lab.protocol import SessionLimitError
 from app.lab.session import LiveSession
@@ -138,7 +138,7 @@ class Console:
                 hook(state)
             except Exception:
                 log.exception("extra controls failed for client %s", client.client_id)
-        heap.settle()  # the tab's GUI and scene live as long as the tab: out of the collector's way
+        gc_pauses.settle()  # the tab's GUI and scene live as long as the tab: out of the collector's way
 
     def add_tab_hook(self, hook: Callable[[ClientState], None]) -> None:
         """Run ``hook(state)`` for every tab, those connected now and those to come (extra controls)."""
@@ -155,7 +155,7 @@ class Console:
         with state.lock:
             state.closed = True
         self.manager.delete(state.session.id)
-        heap.released()
+        gc_pauses.released()
 
     def client_state(self, client_id: int) -> ClientState | None:
         """The console's state for a connected tab (None if unknown or refused)."""

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from app.lab import heap
+from app.lab import gc_pauses
 from app.lab.cpu_share import fair_shares, smoothed
 from app.lab.plants.sim_plant import SimPlant
 from app.lab.protocol import SessionLimitError
@@ -81,7 +81,7 @@ class SessionManager:
                         del self._building_by[client]
                 if session is not None:
                     self._sessions[session.id] = session
-        heap.settle()
+        gc_pauses.settle()
         return session
 
     def _check_room_locked(self, client: str | None, instructor: bool) -> None:
@@ -114,7 +114,7 @@ class SessionManager:
         with self._lock:
             gone = self._sessions.pop(session_id, None) is not None
         if gone:
-            heap.released()
+            gc_pauses.released()
         return gone
 
     def replace(self, session: Any) -> bool:
@@ -133,7 +133,7 @@ class SessionManager:
             if now - s.last_active > (fresh if never_used else self.idle_timeout):
                 del self._sessions[sid]
                 self._cost.pop(sid, None)
-                heap.released()
+                gc_pauses.released()
 
     def start(self) -> None:
         """Start the tick thread."""
@@ -195,6 +195,6 @@ class SessionManager:
                 reap_at = time.time() + min(60.0, (self.fresh_timeout or 240.0) / 4)
             if time.time() > compact_at:
                 if not any(s.status == "running" for s in self.list()):
-                    heap.compact()  # a full collection only while no session runs
+                    gc_pauses.compact()  # a full collection only while no session runs
                 compact_at = time.time() + 5.0
             self._stop.wait(max(0.0, period - (time.perf_counter() - now)))

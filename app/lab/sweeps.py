@@ -18,7 +18,7 @@ from app.lab.jobs import JobCancelledError
 from experiments.executors import InlineExecutor
 from experiments.sweep_store import SweepStore
 from experiments.tuning import NOISE_COUNTS, Gain, TuningResult, TuningSpec, tune_axis
-from sim.strict import StrictNumbers
+from sim.strict_numbers import StrictNumbers
 
 MAX_SWEEP_POINTS = 100
 """Largest grid side (points x points per round) the server runs."""

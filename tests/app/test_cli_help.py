@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from app.cli import build_parser, main
-from experiments.library import load_named, scenario_names
+from experiments.shipped_scenarios import load_named, scenario_names
 
 
 def _subcommands() -> dict[str, argparse.ArgumentParser]:

@@ -14,7 +14,7 @@ import pytest
 from app.console.identify_panel import ALL_RUNS, FOLDER_TITLE, NO_RUNS, IdentifyPanel
 from app.console.tabs import ClientState
 from app.lab.session_manager import SessionManager
-from experiments.library import load_named, scenario_names
+from experiments.shipped_scenarios import load_named, scenario_names
 from tests.app.support.console_tab import MODES, console_tab
 from tests.app.support.polling import wait_for
 from tests.app.test_console import click

@@ -18,7 +18,7 @@ from fastapi.testclient import TestClient
 
 from app.server import create_app
 from app.settings import Settings
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from sim.scenario import Scenario
 from sim.simulation import run_scenario
 from sim.trace import Trace

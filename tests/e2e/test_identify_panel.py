@@ -15,7 +15,7 @@ import pytest
 
 from app.console.identify_panel import FOLDER_TITLE
 from app.lab.session_manager import SessionManager
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from tests.e2e.test_browser import ARGS, CHROMIUM, _playwright, _poll, open_console, served_console
 
 M3 = 1.300

@@ -18,7 +18,7 @@ from experiments.identification import identify_logs
 from experiments.identification.excitation import fourier_samples, optimise_excitation
 from experiments.identification.logs import LogError, read_log
 from experiments.identification.regressor import standard_parameters, standard_regressor
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from robot.model import load_arm
 from sim.scenario import Scenario
 from sim.simulation import run_scenario

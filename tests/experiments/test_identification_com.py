@@ -13,7 +13,7 @@ import pytest
 
 from experiments.identification import identify_logs
 from experiments.identification.logs import Log, log_from_trace
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from robot.model import load_arm
 from sim.simulation import run_scenario
 

@@ -14,7 +14,7 @@ from app.lab.session import default_scenario
 from experiments.identification import identify_logs
 from experiments.identification.diagnostics import correlation_time, held_out, honest_fit
 from experiments.identification.logs import log_from_trace
-from experiments.library import load_named
+from experiments.shipped_scenarios import load_named
 from sim.simulation import run_scenario
 
 SHIPPED = ("identify_arm_excitation", "v1_arm_vertical", "v2_arm_horizontal", "v3_arm_elbow_pulse", "v4_base_forward",

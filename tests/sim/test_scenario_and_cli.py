@@ -14,7 +14,7 @@ import yaml
 from pydantic import ValidationError
 
 from app.cli import EXIT_USAGE, main
-from experiments.library import load_named, scenario_names
+from experiments.shipped_scenarios import load_named, scenario_names
 from experiments.validation import VALIDATION_TESTS
 from sim.scenario import MAX_SAMPLES, Scenario, describe_validation_error, scenario_json_schema
 
