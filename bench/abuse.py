@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,193 @@ def during(base: str, name: str, attack: Callable[[], str]) -> None:
     print(probe.line(name) + (f"\n    {extra}" if extra else ""), flush=True)
 
 
+@dataclass
+class Attackers:
+    """The running server and the two clients of the attacks: ``attacker`` (127.0.0.1) and ``light`` (127.0.0.2)."""
+
+    base: str
+    app: Any
+    attacker: httpx.Client
+    light: httpx.Client
+    seconds: float
+    """Length of each timed attack (s)."""
+
+
+def job_attack(a: Attackers) -> str:
+    """1: the stiff adaptive job, with another client's short run beside it."""
+    t0 = time.perf_counter()
+    job = a.attacker.post("/scenarios/run", json=attack_job_scenario(), params={"background": True}).json()
+    time.sleep(1.0)
+    s0 = time.perf_counter()
+    short = a.light.post("/scenarios/run", json=SHORT)
+    short_s = time.perf_counter() - s0
+    while (view := a.attacker.get(f"/jobs/{job['job_id']}").json())["status"] in ("queued", "running"):
+        time.sleep(0.2)
+    return (f"attack job: {view['status']} after {time.perf_counter() - t0:.1f} s ({view['error']}); "
+            f"another client's 1 s run answered {short.status_code} in {short_s:.2f} s")
+
+
+def body_attack(a: Attackers) -> str:
+    """2: 10 MB bodies from 3 processes of their own."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(3) as pool:  # the attacker in processes of its own: its sending is not this process's
+        codes = [c for batch in pool.map(send_bodies, [(a.base, a.seconds)] * 3) for c in batch]
+    counts = {c: codes.count(c) for c in sorted(set(codes))}
+    return f"{len(codes)} bodies of 10 MB from 3 processes: statuses {counts} (0: connection closed mid-send)"
+
+
+def advance_attack(a: Attackers) -> str:
+    """4: 2 sessions x 25 concurrent long advances."""
+    ids = []
+    for _ in range(2):
+        r = a.attacker.post("/sessions").json()
+        timing = {"duration": 300.0, "control": "continuous", "integrator": "radau", "substeps": 10}
+        scenario = {**r["session"]["scenario"], "timing": timing}
+        h = {"X-Session-Secret": r["secret"]}
+        a.attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=h)
+        ids.append((r["id"], h))
+    codes: list[int] = []
+
+    def advance(sid: str, h: dict[str, str], seconds: float) -> None:
+        with httpx.Client(base_url=a.base, timeout=600.0) as c:
+            r = c.post(f"/sessions/{sid}/advance", json={"seconds": seconds}, headers=h)
+            codes.append((seconds, r.status_code))
+
+    # the report's 300 s (over the request budget) and 100 s (under it: the work pool admits or says busy)
+    threads = [threading.Thread(target=advance, args=(*ids[i % 2], 300.0 if i % 4 < 2 else 100.0)) for i in range(50)]
+    for t in threads:
+        t.start()
+    time.sleep(a.seconds)
+    for sid, h in ids:
+        a.attacker.delete(f"/sessions/{sid}", headers=h)
+    a.app.state.stopping.set()  # the advances still running stop at their next slice
+    for t in threads:
+        t.join()
+    a.app.state.stopping.clear()
+    counts = {f"{seconds:g} s -> {code}": codes.count((seconds, code)) for seconds, code in sorted(set(codes))}
+    return f"50 advances: {counts} (200s cut short at the end of the attack)"
+
+
+def sessions_attack(a: Attackers) -> str:
+    """5: 8 heavy live sessions at 4x beside a light one; how far the light one falls behind real time."""
+    heavy = []
+    for _ in range(8):
+        r = a.attacker.post("/sessions", headers=INSTRUCTOR).json()
+        scenario = {**r["session"]["scenario"], "timing": {"duration": 300.0, "rate_hz": 1000.0, "substeps": 10}}
+        a.attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=INSTRUCTOR)
+        a.attacker.put(f"/sessions/{r['id']}/speed", json={"speed": 4.0}, headers=INSTRUCTOR)
+        heavy.append(r["id"])
+    r = a.light.post("/sessions").json()
+    light_session = a.app.state.manager.get(r["id"])
+    a.light.put(f"/sessions/{r['id']}/scenario", headers={"X-Session-Secret": r["secret"]},
+              json={**r["session"]["scenario"], "timing": {"duration": 300.0}})
+    for sid in heavy:
+        a.attacker.post(f"/sessions/{sid}/run", headers=INSTRUCTOR)
+    start = time.perf_counter()
+    a.light.post(f"/sessions/{r['id']}/run", headers={"X-Session-Secret": r["secret"]})
+    lags, heavy_lags = [], []
+    end = start + a.seconds
+    while light_session.t == 0.0 and time.perf_counter() < end:
+        time.sleep(0.001)
+    start, t_start = time.perf_counter(), light_session.t  # from its first tick on
+    while time.perf_counter() < end:
+        lags.append(time.perf_counter() - start - (light_session.t - t_start))
+        heavy_lags.append(max(a.app.state.manager.get(s).lag for s in heavy))
+        time.sleep(0.02)
+    behind = [max(0.0, x) for x in lags]
+    for sid in [*heavy, r["id"]]:
+        a.attacker.delete(f"/sessions/{sid}", headers=INSTRUCTOR)
+    return (f"light session behind real time: p99 {1e3 * percentile(behind, 99):.1f} ms, max {1e3 * max(behind):.1f} ms "
+            f"(target 100 ms); heavy sessions' reported lag up to {max(heavy_lags):.2f} s")
+
+
+def download_attack(a: Attackers) -> str:
+    """3: two downloads of a 2,000,000-sample run at once; first byte, throughput and peak RSS."""
+    run_id = max_size_run(a.app.state.store)
+    import gc
+
+    gc.collect()
+    before = rss_mb()
+    peak = [before]
+    first: list[float] = []
+    sizes: list[int] = []
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], rss_mb())
+            stop.wait(0.05)
+
+    def download(path: str) -> None:
+        t0 = time.perf_counter()
+        size = 0
+        with httpx.Client(base_url=a.base, timeout=600.0) as c, c.stream("GET", path) as r:
+            for chunk in r.iter_bytes():
+                if not size:
+                    first.append(time.perf_counter() - t0)
+                size += len(chunk)
+                if time.perf_counter() - t0 > a.seconds * 3:
+                    break  # enough to see memory and throughput
+        sizes.append(size)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=download, args=(f"/runs/{run_id}/{kind}",)) for kind in ("csv", "trace")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    stop.set()
+    return (f"2 downloads of a 2,000,000-sample run (CSV, JSON): first byte after {max(first):.2f} s, "
+            f"{sum(sizes) / 1e6 / wall:.1f} MB/s together ({sum(sizes) / 1e6:.0f} MB in {wall:.0f} s); process RSS "
+            f"{before:.0f} MB before, peak {peak[0]:.0f} MB (server and this client; target < 1500 MB)")
+
+
+def law_attack(a: Attackers) -> str:
+    """6: hostile control laws (refused with 422) and, every tenth request, a new law near the size limit."""
+    r = a.attacker.post("/sessions").json()
+    sid, h = r["id"], {"X-Session-Secret": r["secret"]}
+    hostile = ["tau = __import__('os')", "tau = ().__class__", "x = [y for y in q]\ntau = e",
+               "f = lambda z: z\ntau = e", "tau = e ** 99999", "tau = " + "(" * 500 + "e" + ")" * 500,
+               "tau = max(" + ", ".join(["e"] * 1000) + ")", "tau = foo"]
+    codes: list[int] = []
+    compiles: list[float] = []
+    light_runs: list[str] = []
+    end = time.perf_counter() + a.seconds
+    i = 0
+    while time.perf_counter() < end:
+        if i % 10 == 9:  # a new law near the size limit: compiled in the work pool
+            big = "A = M(q)\n" + "A = A @ A + B\n" * 6 + f"tau = A @ e + 0 * {time.time_ns() % 10**9}"
+            t0 = time.perf_counter()
+            codes.append(a.attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom", "law": big},
+                                      headers=h).status_code)
+            compiles.append(time.perf_counter() - t0)
+            light_runs.append(a.light.post("/scenarios/run", json=SHORT).json().get("status", "?"))
+        else:
+            codes.append(a.attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom",
+                                      "law": hostile[i % len(hostile)]}, headers=h).status_code)
+        i += 1
+    refused = sum(c == 422 for c in codes)
+    return (f"{len(codes)} law requests: {refused} refused with 422, {sum(c == 200 for c in codes)} accepted "
+            f"(new laws compiled in {min(compiles, default=0):.2f}-{max(compiles, default=0):.2f} s); the light "
+            f"client's runs meanwhile: {', '.join(sorted(set(light_runs))) or 'none'}")
+
+
+ATTACKS: tuple[tuple[int, str, Callable[[Attackers], str]], ...] = (
+    (1, "1. the stiff adaptive job", job_attack),
+    (2, "2. 10 MB bodies from 3 processes", body_attack),
+    (4, "4. 2 sessions x 25 advances", advance_attack),
+    (5, "5. 8 heavy live sessions at 4x", sessions_attack),
+    (6, "6. hostile and heavy control laws", law_attack),
+    (3, "3. two 2M-sample downloads", download_attack),
+)
+"""(number, line, attack) in the order they run (the downloads last: they leave the largest heap)."""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=positive(float, 600.0), default=10.0, help="length of the timed attacks (s)")
@@ -121,181 +309,14 @@ def main() -> int:
         attacker = httpx.Client(base_url=base, timeout=120.0)
         light = httpx.Client(base_url=base, timeout=120.0, transport=httpx.HTTPTransport(local_address=LIGHT))
         light.post("/scenarios/run", json=SHORT)  # the first run of a model builds it
-
+        clients = Attackers(base, app, attacker, light, args.seconds)
         during(base, "idle server (baseline)", lambda: time.sleep(args.seconds) or "")
-
-        def job_attack() -> str:
-            t0 = time.perf_counter()
-            job = attacker.post("/scenarios/run", json=attack_job_scenario(), params={"background": True}).json()
-            time.sleep(1.0)
-            s0 = time.perf_counter()
-            short = light.post("/scenarios/run", json=SHORT)
-            short_s = time.perf_counter() - s0
-            while (view := attacker.get(f"/jobs/{job['job_id']}").json())["status"] in ("queued", "running"):
-                time.sleep(0.2)
-            return (f"attack job: {view['status']} after {time.perf_counter() - t0:.1f} s ({view['error']}); "
-                    f"another client's 1 s run answered {short.status_code} in {short_s:.2f} s")
-
-        if not args.only or 1 in args.only:
-            during(base, "1. the stiff adaptive job", job_attack)
-
-        def body_attack() -> str:
-            import multiprocessing
-
-            context = multiprocessing.get_context("spawn")
-            with context.Pool(3) as pool:  # the attacker in processes of its own: its sending is not this process's
-                codes = [c for batch in pool.map(send_bodies, [(base, args.seconds)] * 3) for c in batch]
-            counts = {c: codes.count(c) for c in sorted(set(codes))}
-            return f"{len(codes)} bodies of 10 MB from 3 processes: statuses {counts} (0: connection closed mid-send)"
-
-        if not args.only or 2 in args.only:
-            during(base, "2. 10 MB bodies from 3 processes", body_attack)
-
-        def advance_attack() -> str:
-            ids = []
-            for _ in range(2):
-                r = attacker.post("/sessions").json()
-                timing = {"duration": 300.0, "control": "continuous", "integrator": "radau", "substeps": 10}
-                scenario = {**r["session"]["scenario"], "timing": timing}
-                h = {"X-Session-Secret": r["secret"]}
-                attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=h)
-                ids.append((r["id"], h))
-            codes: list[int] = []
-
-            def advance(sid: str, h: dict[str, str], seconds: float) -> None:
-                with httpx.Client(base_url=base, timeout=600.0) as c:
-                    r = c.post(f"/sessions/{sid}/advance", json={"seconds": seconds}, headers=h)
-                    codes.append((seconds, r.status_code))
-
-            # the report's 300 s (over the request budget) and 100 s (under it: the work pool admits or says busy)
-            threads = [threading.Thread(target=advance, args=(*ids[i % 2], 300.0 if i % 4 < 2 else 100.0)) for i in range(50)]
-            for t in threads:
-                t.start()
-            time.sleep(args.seconds)
-            for sid, h in ids:
-                attacker.delete(f"/sessions/{sid}", headers=h)
-            app.state.stopping.set()  # the advances still running stop at their next slice
-            for t in threads:
-                t.join()
-            app.state.stopping.clear()
-            counts = {f"{seconds:g} s -> {code}": codes.count((seconds, code)) for seconds, code in sorted(set(codes))}
-            return f"50 advances: {counts} (200s cut short at the end of the attack)"
-
-        if not args.only or 4 in args.only:
-            during(base, "4. 2 sessions x 25 advances", advance_attack)
-
-        def sessions_attack() -> str:
-            heavy = []
-            for _ in range(8):
-                r = attacker.post("/sessions", headers=INSTRUCTOR).json()
-                scenario = {**r["session"]["scenario"], "timing": {"duration": 300.0, "rate_hz": 1000.0, "substeps": 10}}
-                attacker.put(f"/sessions/{r['id']}/scenario", json=scenario, headers=INSTRUCTOR)
-                attacker.put(f"/sessions/{r['id']}/speed", json={"speed": 4.0}, headers=INSTRUCTOR)
-                heavy.append(r["id"])
-            r = light.post("/sessions").json()
-            light_session = app.state.manager.get(r["id"])
-            light.put(f"/sessions/{r['id']}/scenario", headers={"X-Session-Secret": r["secret"]},
-                      json={**r["session"]["scenario"], "timing": {"duration": 300.0}})
-            for sid in heavy:
-                attacker.post(f"/sessions/{sid}/run", headers=INSTRUCTOR)
-            start = time.perf_counter()
-            light.post(f"/sessions/{r['id']}/run", headers={"X-Session-Secret": r["secret"]})
-            lags, heavy_lags = [], []
-            end = start + args.seconds
-            while light_session.t == 0.0 and time.perf_counter() < end:
-                time.sleep(0.001)
-            start, t_start = time.perf_counter(), light_session.t  # from its first tick on
-            while time.perf_counter() < end:
-                lags.append(time.perf_counter() - start - (light_session.t - t_start))
-                heavy_lags.append(max(app.state.manager.get(s).lag for s in heavy))
-                time.sleep(0.02)
-            behind = [max(0.0, x) for x in lags]
-            for sid in [*heavy, r["id"]]:
-                attacker.delete(f"/sessions/{sid}", headers=INSTRUCTOR)
-            return (f"light session behind real time: p99 {1e3 * percentile(behind, 99):.1f} ms, max {1e3 * max(behind):.1f} ms "
-                    f"(target 100 ms); heavy sessions' reported lag up to {max(heavy_lags):.2f} s")
-
-        if not args.only or 5 in args.only:
-            during(base, "5. 8 heavy live sessions at 4x", sessions_attack)
-
-        def download_attack() -> str:
-            run_id = max_size_run(app.state.store)
-            import gc
-
-            gc.collect()
-            before = rss_mb()
-            peak = [before]
-            first: list[float] = []
-            sizes: list[int] = []
-            stop = threading.Event()
-
-            def watch() -> None:
-                while not stop.is_set():
-                    peak[0] = max(peak[0], rss_mb())
-                    stop.wait(0.05)
-
-            def download(path: str) -> None:
-                t0 = time.perf_counter()
-                size = 0
-                with httpx.Client(base_url=base, timeout=600.0) as c, c.stream("GET", path) as r:
-                    for chunk in r.iter_bytes():
-                        if not size:
-                            first.append(time.perf_counter() - t0)
-                        size += len(chunk)
-                        if time.perf_counter() - t0 > args.seconds * 3:
-                            break  # enough to see memory and throughput
-                sizes.append(size)
-
-            watcher = threading.Thread(target=watch, daemon=True)
-            watcher.start()
-            t0 = time.perf_counter()
-            threads = [threading.Thread(target=download, args=(f"/runs/{run_id}/{kind}",)) for kind in ("csv", "trace")]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            wall = time.perf_counter() - t0
-            stop.set()
-            return (f"2 downloads of a 2,000,000-sample run (CSV, JSON): first byte after {max(first):.2f} s, "
-                    f"{sum(sizes) / 1e6 / wall:.1f} MB/s together ({sum(sizes) / 1e6:.0f} MB in {wall:.0f} s); process RSS "
-                    f"{before:.0f} MB before, peak {peak[0]:.0f} MB (server and this client; target < 1500 MB)")
-
-        def law_attack() -> str:
-            r = attacker.post("/sessions").json()
-            sid, h = r["id"], {"X-Session-Secret": r["secret"]}
-            hostile = ["tau = __import__('os')", "tau = ().__class__", "x = [y for y in q]\ntau = e",
-                       "f = lambda z: z\ntau = e", "tau = e ** 99999", "tau = " + "(" * 500 + "e" + ")" * 500,
-                       "tau = max(" + ", ".join(["e"] * 1000) + ")", "tau = foo"]
-            codes: list[int] = []
-            compiles: list[float] = []
-            light_runs: list[str] = []
-            end = time.perf_counter() + args.seconds
-            i = 0
-            while time.perf_counter() < end:
-                if i % 10 == 9:  # a new law near the size limit: compiled in the work pool
-                    big = "A = M(q)\n" + "A = A @ A + B\n" * 6 + f"tau = A @ e + 0 * {time.time_ns() % 10**9}"
-                    t0 = time.perf_counter()
-                    codes.append(attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom", "law": big},
-                                              headers=h).status_code)
-                    compiles.append(time.perf_counter() - t0)
-                    light_runs.append(light.post("/scenarios/run", json=SHORT).json().get("status", "?"))
-                else:
-                    codes.append(attacker.put(f"/sessions/{sid}/controller", json={"kind": "custom",
-                                              "law": hostile[i % len(hostile)]}, headers=h).status_code)
-                i += 1
-            refused = sum(c == 422 for c in codes)
-            return (f"{len(codes)} law requests: {refused} refused with 422, {sum(c == 200 for c in codes)} accepted "
-                    f"(new laws compiled in {min(compiles, default=0):.2f}-{max(compiles, default=0):.2f} s); the light "
-                    f"client's runs meanwhile: {', '.join(sorted(set(light_runs))) or 'none'}")
-
-        if not args.only or 6 in args.only:
-            during(base, "6. hostile and heavy control laws", law_attack)
-        if not args.only or 3 in args.only:
-            during(base, "3. two 2M-sample downloads", download_attack)
+        for number, name, attack in ATTACKS:
+            if not args.only or number in args.only:
+                during(base, name, lambda attack=attack: attack(clients))
         attacker.close()
         light.close()
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

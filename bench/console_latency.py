@@ -38,6 +38,21 @@ SCENARIO = {
 GAINS = (100.0, 140.0)
 
 
+def _first_new_torque(samples: list[tuple[float, np.ndarray, np.ndarray]], guard: threading.Lock, kp: float,
+                      timeout: float = 1.0) -> float | None:
+    """Wall time (s) of the first recorded chunk whose waist torque is ``kp`` times its error (the new gain
+    in force), polled for up to ``timeout`` s; None if none came."""
+    deadline = time.perf_counter() + timeout
+    while time.perf_counter() < deadline:
+        with guard:
+            for wall, err, tau in samples:
+                hit = (np.abs(err) > 1e-4) & (np.abs(tau - kp * err) <= 1e-9 * np.maximum(1.0, np.abs(tau)))
+                if hit.any():
+                    return wall
+        time.sleep(0.001)
+    return None
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=positive(int, 1000), default=40)
@@ -85,16 +100,7 @@ def main() -> int:
             r = http.put(f"/sessions/{sid}/gains", json={"waist": {"kp": kp_new, "kd": 0.0}}, headers=headers)
             round_trips.append(time.perf_counter() - sent)
             assert r.status_code == 200, r.text
-            seen = None
-            deadline = time.perf_counter() + 1.0
-            while seen is None and time.perf_counter() < deadline:
-                with guard:
-                    for wall, err, tau in samples:
-                        hit = (np.abs(err) > 1e-4) & (np.abs(tau - kp_new * err) <= 1e-9 * np.maximum(1.0, np.abs(tau)))
-                        if hit.any():
-                            seen = wall
-                            break
-                time.sleep(0.001)
+            seen = _first_new_torque(samples, guard, kp_new)
             if seen is None:
                 missed += 1
             else:

@@ -221,6 +221,41 @@ class StepResult:
         return self._healthy() and self.worst_p99_lag <= LAG_TARGET_S and max(self.end_lags, default=0.0) <= LAG_TARGET_S
 
 
+def _prepare_sessions(app: Any, http: Any, sessions: int, seconds: float) -> tuple[Any, list[str], list[Any]]:
+    """``sessions`` sessions ready to run: headless console tabs (or POST /sessions without a console), each
+    with a long scenario, three stored runs for GET /runs, and every route called once (not measured).
+    Returns the tabs' process (None without a console), the session ids and the live sessions."""
+    sys.path.insert(0, str(BENCH))
+    from _harness import INSTRUCTOR
+    from sessions_load import long_scenario
+    from tabs import TabsProcess
+
+    tabs: TabsProcess | None = None
+    console_pid = getattr(app.state.console, "pid", None)
+    if app.state.console is not None:
+        tabs = TabsProcess(app.state.viser_port, sessions)
+        deadline = time.monotonic() + 30.0
+        while len(app.state.console.session_ids()) < sessions and time.monotonic() < deadline:
+            time.sleep(0.05)
+        ids = app.state.console.session_ids()
+        where = "a process of its own" if console_pid is not None else "the server's process"
+        print(f"  console (in {where}): {len(ids)} headless tabs connected, each with its own session", flush=True)
+    else:
+        ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(sessions)]
+        print("  console not available: sessions created over REST, no publishing", flush=True)
+    for k, sid in enumerate(ids):
+        r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(min(290.0, 2.0 * seconds + 20.0), k), headers=INSTRUCTOR)
+        assert r.status_code == 200, r.text
+    seed = {"name": "seed", "model": "arm", "timing": {"duration": 0.5}}
+    for _ in range(3):  # something for GET /runs to list
+        assert http.post("/scenarios/run", json=seed).status_code == 200
+    live = [app.state.manager.get(sid) for sid in ids]
+    warm_up = {kind: (method, path, body) for _, kind, method, path, body in reversed(plan(ids, 200.0, 1.0, seed=2))}
+    for method, path, body in warm_up.values():  # every route once before the clock starts, not measured
+        http.request(method, path, json=body, headers=INSTRUCTOR)
+    return tabs, ids, live
+
+
 def run_step(sessions: int, rate: float, seconds: float, timeout: float, console: bool = True,
              console_process: bool = True) -> StepResult:
     """A fresh server, ``sessions`` tabs running, ``seconds`` of REST traffic at ``rate`` requests/s
@@ -230,34 +265,11 @@ def run_step(sessions: int, rate: float, seconds: float, timeout: float, console
 
     sys.path.insert(0, str(BENCH))
     from _harness import INSTRUCTOR, percentile, process_cpu, running_server
-    from sessions_load import long_scenario
-    from tabs import TabsProcess
 
     with running_server(max_sessions=max(12, sessions), console=console, console_process=console_process) as (base, app), \
             httpx.Client(base_url=base, timeout=30.0) as http:
-        tabs: TabsProcess | None = None
         console_pid = getattr(app.state.console, "pid", None)
-        if app.state.console is not None:
-            tabs = TabsProcess(app.state.viser_port, sessions)
-            deadline = time.monotonic() + 30.0
-            while len(app.state.console.session_ids()) < sessions and time.monotonic() < deadline:
-                time.sleep(0.05)
-            ids = app.state.console.session_ids()
-            where = "a process of its own" if console_pid is not None else "the server's process"
-            print(f"  console (in {where}): {len(ids)} headless tabs connected, each with its own session", flush=True)
-        else:
-            ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(sessions)]
-            print("  console not available: sessions created over REST, no publishing", flush=True)
-        for k, sid in enumerate(ids):
-            r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(min(290.0, 2.0 * seconds + 20.0), k), headers=INSTRUCTOR)
-            assert r.status_code == 200, r.text
-        seed = {"name": "seed", "model": "arm", "timing": {"duration": 0.5}}
-        for _ in range(3):  # something for GET /runs to list
-            assert http.post("/scenarios/run", json=seed).status_code == 200
-        live = [app.state.manager.get(sid) for sid in ids]
-        warm_up = {kind: (method, path, body) for _, kind, method, path, body in reversed(plan(ids, 200.0, 1.0, seed=2))}
-        for method, path, body in warm_up.values():  # every route once before the clock starts, not measured
-            http.request(method, path, json=body, headers=INSTRUCTOR)
+        tabs, ids, live = _prepare_sessions(app, http, sessions, seconds)
 
         ctx = mp.get_context("spawn")
         here, there = ctx.Pipe()

@@ -47,6 +47,26 @@ def long_scenario(seconds: float, k: int) -> dict[str, Any]:
     }
 
 
+def _open_sessions(app: Any, http: httpx.Client, n: int, seconds: float, console: bool) -> tuple[TabsProcess | None, list[str]]:
+    """``n`` sessions, each with a ``seconds``-long scenario: headless console tabs (``console`` and a console
+    running) or POST /sessions; the tabs' process (None without) and the session ids."""
+    tabs: TabsProcess | None = None
+    if app.state.console is not None and console:
+        tabs = TabsProcess(app.state.viser_port, n)
+        deadline = time.monotonic() + 60.0  # the first start on a machine compiles the kernels
+        while len(app.state.console.session_ids()) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        ids = app.state.console.session_ids()
+        print(f"console: {len(ids)} headless tabs connected, each with its own session")
+    else:
+        ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(n)]
+        print("console not available: sessions created over REST, no publishing")
+    for k, sid in enumerate(ids):
+        r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(seconds, k), headers=INSTRUCTOR)
+        assert r.status_code == 200, r.text
+    return tabs, ids
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=positive(int, 64), default=8)
@@ -59,20 +79,7 @@ def main() -> int:
         sys.setswitchinterval(args.switch_interval)
     server = running_server(max_sessions=max(12, args.sessions), console=not args.no_console)
     with server as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
-        tabs: TabsProcess | None = None
-        if app.state.console is not None and not args.no_console:
-            tabs = TabsProcess(app.state.viser_port, args.sessions)
-            deadline = time.monotonic() + 60.0  # the first start on a machine compiles the kernels
-            while len(app.state.console.session_ids()) < args.sessions and time.monotonic() < deadline:
-                time.sleep(0.05)
-            ids = app.state.console.session_ids()
-            print(f"console: {len(ids)} headless tabs connected, each with its own session")
-        else:
-            ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(args.sessions)]
-            print("console not available: sessions created over REST, no publishing")
-        for k, sid in enumerate(ids):
-            r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(args.seconds, k), headers=INSTRUCTOR)
-            assert r.status_code == 200, r.text
+        tabs, ids = _open_sessions(app, http, args.sessions, args.seconds, not args.no_console)
         sessions = [app.state.manager.get(sid) for sid in ids]
         console_pid = getattr(app.state.console, "pid", None)
         cpu0, console0, wall0 = os.times(), process_cpu(console_pid), time.perf_counter()

@@ -644,7 +644,7 @@ def run_monte_carlo(report: Report, progress: Callable[[str], None] | None,
 
 def all_reading_names() -> tuple[str, ...]:
     """Names of every declared reading: the thesis protocol's, the fair protocol's and chapter 4's."""
-    from experiments.lab_protocol import HYPOTHESES
+    from experiments.lab_protocol_gaps import HYPOTHESES
 
     return (*READING_NAMES, *(h.name for h in HYPOTHESES))
 
@@ -697,7 +697,7 @@ def run_lab_protocol(report: Report, readings: list[str] | None = None) -> None:
     """Tables 4.1/4.2 on the emulated robots (simulated clock), a ratio in every cell and the tested
     cause of every gap over 3x (:func:`experiments.lab_protocol.lab_protocol_results`)."""
     try:
-        from experiments.lab_protocol import HYPOTHESES, lab_protocol_results
+        from experiments.lab_protocol_gaps import HYPOTHESES, lab_protocol_results
 
         chosen = tuple(h for h in HYPOTHESES if readings is None or h.name in readings)
         lab = lab_protocol_results(repeats=LAB_REPEATS, hypothesis_repeats=1, log=lambda _line: None, hypotheses=chosen)

@@ -175,7 +175,7 @@ def report_markdown(report: Report) -> str:
     if report.lab_protocol is None:
         lines += [f"Not in this report: {report.lab_protocol_reason}.", ""]
     else:
-        from experiments.lab_protocol import summary_markdown
+        from experiments.lab_protocol_gaps import summary_markdown
 
         lp = report.lab_protocol
         lines += [f"{lp['repeats']} repeat(s) (the thesis ran 7: `mmlab lab-protocol --repeats 7`), {lp['hardware']}.", "",

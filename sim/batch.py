@@ -90,6 +90,9 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
     ``plant``/``model`` = [I, b, alpha, beta] of the plant and of the CTP's
     model. ``noise`` (n_steps + 2) in counts, held per period as in the
     kernel's continuous mode (row k + 1 = sample k), times ``quantum``.
+
+    Long on purpose: one numba ``prange`` loop whose body keeps each candidate's integrator state, reference
+    and running metrics in local scalars; cut into calls it would pass a dozen of them back and forth per step.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -221,6 +224,9 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
     rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
+
+    Long on purpose: as :func:`simulate_axis_batch`, one ``prange`` loop over the candidates with their state
+    in local scalars.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]

@@ -85,6 +85,50 @@ def arm_samples(logs: list[Log], cutoff_hz: float = CUTOFF_HZ) -> ArmData:
     return ArmData(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
+def _physical_estimates(names: list[str], ok: np.ndarray, theta: np.ndarray, se: np.ndarray, apart: list[int],
+                        truth_phys: np.ndarray | None) -> list[Estimate]:
+    """One :class:`Estimate` per physical parameter: ``theta``/``se`` hold the identifiable ones (``ok``) in order;
+    the masses of the links in ``apart`` are told only with their COM."""
+    physical = []
+    k = 0
+    for i, name in enumerate(names):
+        t_val = None if truth_phys is None else float(truth_phys[i])
+        if ok[i] and name in (f"arm.m{j + 1}" for j in apart):
+            physical.append(Estimate(name, None, None, False, t_val, (
+                "not identifiable apart from its COM: see first_moment_*; the overlay keeps a pair with that moment")))
+            k += 1
+        elif ok[i]:
+            at_bound = theta[k] <= 1e-12
+            physical.append(Estimate(name, float(theta[k]), float(se[k]), True, t_val,
+                                     "at its bound (>= 0)" if at_bound else ""))
+            k += 1
+        else:
+            physical.append(Estimate(name, None, None, False, t_val, _why_unidentifiable(name)))
+    return physical
+
+
+def _base_parameter_estimates(Y: np.ndarray, b: np.ndarray, w: np.ndarray, truth: DynamicsModel | None,
+                              coulomb: bool) -> tuple[list[Estimate], np.ndarray, str]:
+    """The base parameters of the standard set (no geometric prior), least squares on the weighted regressor:
+    their estimates, the weighted base regressor (for its condition number) and a note on their count."""
+    std_names = standard_names(coulomb)
+    Ys = Y.reshape(-1, Y.shape[2]) * w[:, None]
+    bp = base_parameters(Ys, std_names)
+    Yb = Ys[:, bp.independent]
+    beta, *_ = np.linalg.lstsq(Yb, b * w, rcond=None)
+    rb = b * w - Yb @ beta
+    cov = float(rb @ rb) / max(Yb.shape[0] - Yb.shape[1], 1) * np.linalg.inv(Yb.T @ Yb)
+    beta_true = bp.map(standard_parameters(truth, coulomb)) if truth is not None else None
+    base = [Estimate(expr, float(beta[i]), float(np.sqrt(cov[i, i])), True,
+                     None if beta_true is None else float(beta_true[i]))
+            for i, expr in enumerate(bp.expressions())]
+    base += [Estimate(name, None, None, False, None, "no effect on any joint torque in these logs")
+             for name in bp.unidentifiable]
+    note = (f"{len(bp.independent)} base parameters of {len(std_names)} standard ones; "
+            f"{len(bp.unidentifiable)} standard parameters have no effect at all")
+    return base, Yb, note
+
+
 def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: bool = False,
                  cutoff_hz: float = CUTOFF_HZ, truth: DynamicsModel | None = None, com: bool = False) -> ArmResult:
     """Identify the arm from logs with arm positions and torques.
@@ -143,22 +187,7 @@ def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: b
         notes.append("COMs taken from the prior (arm.com_fraction); the first moments m*c show in the base "
                      "parameters (mcx_*); identify them with com=True (--com)")
     truth_phys = _physical_truth(truth, coulomb) if truth is not None else None
-    physical = []
-    k = 0
-    for i, name in enumerate(names):
-        t_val = None if truth_phys is None else float(truth_phys[i])
-        if ok[i] and name in (f"arm.m{j + 1}" for j in apart):
-            physical.append(Estimate(name, None, None, False, t_val, (
-                "not identifiable apart from its COM: see first_moment_*; the overlay keeps a pair with that moment")))
-            k += 1
-        elif ok[i]:
-            at_bound = theta[k] <= 1e-12
-            physical.append(Estimate(name, float(theta[k]), float(se[k]), True, t_val,
-                                     "at its bound (>= 0)" if at_bound else ""))
-            k += 1
-        else:
-            physical.append(Estimate(name, None, None, False, t_val, _why_unidentifiable(name)))
-    physical += com_estimates
+    physical = _physical_estimates(names, ok, theta, se, apart, truth_phys) + com_estimates
     com_overlay: dict = {}
     if com:
         com_overlay["arm.com_fraction"] = [float(c) for c in prior.params.arm.com_fraction]
@@ -168,22 +197,8 @@ def identify_arm(logs: list[Log], prior: DynamicsModel | None = None, coulomb: b
     pred = (A[:, ok] @ theta).reshape(n, 3)
     resid = data.tau - pred
     cond_phys = condition_number(A[:, ok] * w[:, None])
-    # base parameters of the standard set (no geometric prior)
-    std_names = standard_names(coulomb)
-    Ys = Y.reshape(-1, Y.shape[2]) * w[:, None]
-    bp = base_parameters(Ys, std_names)
-    Yb = Ys[:, bp.independent]
-    beta, *_ = np.linalg.lstsq(Yb, b * w, rcond=None)
-    rb = b * w - Yb @ beta
-    cov = float(rb @ rb) / max(Yb.shape[0] - Yb.shape[1], 1) * np.linalg.inv(Yb.T @ Yb)
-    beta_true = bp.map(standard_parameters(truth, coulomb)) if truth is not None else None
-    base = [Estimate(expr, float(beta[i]), float(np.sqrt(cov[i, i])), True,
-                     None if beta_true is None else float(beta_true[i]))
-            for i, expr in enumerate(bp.expressions())]
-    base += [Estimate(name, None, None, False, None, "no effect on any joint torque in these logs")
-             for name in bp.unidentifiable]
-    notes.append(f"{len(bp.independent)} base parameters of {len(std_names)} standard ones; "
-                 f"{len(bp.unidentifiable)} standard parameters have no effect at all")
+    base, Yb, note = _base_parameter_estimates(Y, b, w, truth, coulomb)
+    notes.append(note)
     return ArmResult(physical, base, cond_phys, condition_number(Yb), n * 3,
                      [float(np.sqrt(np.mean(resid[:, j] ** 2))) for j in range(3)], cutoff_hz, data, pred, notes,
                      com_overlay)

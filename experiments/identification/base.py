@@ -28,6 +28,7 @@ from experiments.identification.diagnostics import (
     PREDICTION_FLOOR,
     Z_LIMIT,
     Diagnostic,
+    HeldOut,
     agree,
     held_out,
     honest_fit,
@@ -91,6 +92,49 @@ def _base_rows(logs: list[Log], p: RobotParams, cutoff_hz: float) -> tuple[dict,
     return rows, shares, peak, np.concatenate(blocks)
 
 
+def _judged_estimates(names: tuple[str, ...], theta: np.ndarray, se: np.ndarray, ho: HeldOut | None, theta2: np.ndarray | None,
+                      se2: np.ndarray | None, theta_c: np.ndarray, se_c: np.ndarray, true: dict[str, float | None],
+                      cutoff_hz: float, cut2: float | None) -> tuple[list[Estimate], list[Diagnostic]]:
+    """Each of one direction's parameters judged by the checks (held-out halves, a doubled filter cut-off
+    ``cut2`` Hz, a Coulomb term): its estimate, reported not identifiable when a check fails, and the checks."""
+    estimates: list[Estimate] = []
+    checks: list[Diagnostic] = []
+    for j, name in enumerate(names):
+        failed, floor = [], float(se[j])
+        if ho is None or not ho.prediction_ok:
+            failed.append("the model does not predict held-out blocks" if ho is not None else
+                          "no held-out check possible")
+        if ho is not None:
+            ok, z = agree(float(ho.theta[0][j]), float(ho.theta[1][j]), float(ho.se[0][j]), float(ho.se[1][j]))
+            floor = max(floor, 0.5 * abs(float(ho.theta[0][j] - ho.theta[1][j])))
+            checks.append(Diagnostic(f"{name}: halves agree", ok, f"{ho.theta[0][j]:.4g} vs {ho.theta[1][j]:.4g} "
+                                     f"on alternate blocks, {z:.2g} standard errors apart (limit {Z_LIMIT:g})"))
+            if not ok:
+                failed.append(f"alternate blocks give {ho.theta[0][j]:.4g} and {ho.theta[1][j]:.4g}")
+        if theta2 is not None and se2 is not None:
+            ok, z2 = agree(float(theta[j]), float(theta2[j]), float(se[j]), float(se2[j]))
+            floor = max(floor, abs(float(theta[j] - theta2[j])))
+            checks.append(Diagnostic(f"{name}: independent of the filter", ok,
+                                     f"{theta[j]:.4g} at {cutoff_hz:g} Hz, {theta2[j]:.4g} at {cut2:g} Hz, "
+                                     f"{z2:.2g} standard errors apart (limit {Z_LIMIT:g})"))
+            if not ok:
+                failed.append(f"the filter's cut-off moves it from {theta[j]:.4g} to {theta2[j]:.4g}")
+        ok, zc = agree(float(theta[j]), float(theta_c[j]), float(se[j]), float(se_c[j]))
+        floor = max(floor, abs(float(theta[j] - theta_c[j])))
+        checks.append(Diagnostic(f"{name}: independent of Coulomb friction", ok,
+                                 f"{theta[j]:.4g} viscous only, {theta_c[j]:.4g} with a Coulomb term of "
+                                 f"{theta_c[2]:.3g}, {zc:.2g} standard errors apart (limit {Z_LIMIT:g})"))
+        if not ok:
+            failed.append(f"a Coulomb friction term (unmodelled: slip, dry friction) moves it from {theta[j]:.4g} "
+                          f"to {theta_c[j]:.4g}")
+        if failed:
+            estimates.append(Estimate(name, None, None, False, true[name],
+                                      f"not identifiable from these logs: {'; '.join(failed)} (fit {theta[j]:.4g})"))
+        else:
+            estimates.append(Estimate(name, float(theta[j]), floor, True, true[name]))
+    return estimates, checks
+
+
 def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: float = CUTOFF_HZ,
                   truth: RobotParams | None = None) -> BaseResult:
     """Identify (m, Cv) and (Jb, Cw) from logs with base positions and wheel torques, with the checks of
@@ -147,39 +191,9 @@ def identify_base(logs: list[Log], prior: RobotParams | None = None, cutoff_hz: 
         if share:
             notes.append(f"{names[d][0]}: the arm's part of the base's force (prior arm model, along the logged "
                          f"motion; {share:.4g} of mass or inertia at the mean pose) subtracted")
-        for j, name in enumerate(names[d]):
-            failed, floor = [], float(se[j])
-            if ho is None or not ho.prediction_ok:
-                failed.append("the model does not predict held-out blocks" if ho is not None else
-                              "no held-out check possible")
-            if ho is not None:
-                ok, z = agree(float(ho.theta[0][j]), float(ho.theta[1][j]), float(ho.se[0][j]), float(ho.se[1][j]))
-                floor = max(floor, 0.5 * abs(float(ho.theta[0][j] - ho.theta[1][j])))
-                checks.append(Diagnostic(f"{name}: halves agree", ok, f"{ho.theta[0][j]:.4g} vs {ho.theta[1][j]:.4g} "
-                                         f"on alternate blocks, {z:.2g} standard errors apart (limit {Z_LIMIT:g})"))
-                if not ok:
-                    failed.append(f"alternate blocks give {ho.theta[0][j]:.4g} and {ho.theta[1][j]:.4g}")
-            if theta2 is not None and se2 is not None:
-                ok, z2 = agree(float(theta[j]), float(theta2[j]), float(se[j]), float(se2[j]))
-                floor = max(floor, abs(float(theta[j] - theta2[j])))
-                checks.append(Diagnostic(f"{name}: independent of the filter", ok,
-                                         f"{theta[j]:.4g} at {cutoff_hz:g} Hz, {theta2[j]:.4g} at {cut2:g} Hz, "
-                                         f"{z2:.2g} standard errors apart (limit {Z_LIMIT:g})"))
-                if not ok:
-                    failed.append(f"the filter's cut-off moves it from {theta[j]:.4g} to {theta2[j]:.4g}")
-            ok, zc = agree(float(theta[j]), float(theta_c[j]), float(se[j]), float(se_c[j]))
-            floor = max(floor, abs(float(theta[j] - theta_c[j])))
-            checks.append(Diagnostic(f"{name}: independent of Coulomb friction", ok,
-                                     f"{theta[j]:.4g} viscous only, {theta_c[j]:.4g} with a Coulomb term of "
-                                     f"{theta_c[2]:.3g}, {zc:.2g} standard errors apart (limit {Z_LIMIT:g})"))
-            if not ok:
-                failed.append(f"a Coulomb friction term (unmodelled: slip, dry friction) moves it from {theta[j]:.4g} "
-                              f"to {theta_c[j]:.4g}")
-            if failed:
-                estimates.append(Estimate(name, None, None, False, true[name],
-                                          f"not identifiable from these logs: {'; '.join(failed)} (fit {theta[j]:.4g})"))
-            else:
-                estimates.append(Estimate(name, float(theta[j]), floor, True, true[name]))
+        judged, judged_checks = _judged_estimates(names[d], theta, se, ho, theta2, se2, theta_c, se_c, true, cutoff_hz, cut2)
+        estimates += judged
+        checks += judged_checks
         cond[d] = condition_number(A)
         series[d] = (y, A @ theta)
     return BaseResult(estimates, cond, rms, notes, series, share_key, checks)

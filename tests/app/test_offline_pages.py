@@ -40,8 +40,9 @@ def test_serve_prints_where_the_class_view_is(tmp_path: Path, monkeypatch, capsy
     import uvicorn
 
     import app.cli as cli
+    from app.cli import serve_command
 
-    monkeypatch.setattr(cli, "_compile_simulator", lambda: None)
+    monkeypatch.setattr(serve_command, "_compile_simulator", lambda: None)
     class NoServer:  # start-up output only: `serve` builds uvicorn.Server(config) and runs nothing
         def __init__(self, config: object) -> None:
             self.config = config

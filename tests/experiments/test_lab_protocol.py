@@ -109,7 +109,8 @@ def test_lab_protocol_in_simulated_time(tmp_path, capsys) -> None:
 def test_at_the_fast_limits_pd_has_the_itae_of_the_ideal_servo_loop(tmp_path) -> None:
     """The emulated robots at the drivers' fast limits and the arm on a planned min-jerk move follow
     their targets at once: PD's ITAE per axis is the ideal-servo loop's within 10 % (simulated time)."""
-    from experiments.lab_protocol import run_emulated, write_report
+    from experiments.lab_protocol import run_emulated
+    from experiments.lab_protocol_report import write_report
     from sim.plants.robot_loop import LoopConfig
 
     report = run_emulated(repeats=1, object_xyz=OBJECT, duration=9.0, config=LoopConfig(), arm_reference="min_jerk",
@@ -147,7 +148,8 @@ def test_lab_protocol_on_the_emulated_robots_in_real_time(tmp_path, capsys) -> N
 
 def test_report_of_runs_that_faulted_before_their_first_sample(tmp_path) -> None:
     """No samples, no rates: the tables print N.E. and 'n/a', never a 0 Hz loop or an IndexError."""
-    from experiments.lab_protocol import LabReport, RunResult, _loop_summary, tables_markdown, write_report
+    from experiments.lab_protocol import LabReport, RunResult, _loop_summary
+    from experiments.lab_protocol_report import tables_markdown, write_report
 
     runs = [RunResult("ctp_decoupled", 0, "fault", message="link lost before the first sample"),
             RunResult("pd", 0, "fault", message="link lost before the first sample")]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from experiments.firmware_study import PD_MATCH, arm_cells
-from experiments.lab_protocol import chapter4_summary, measured_rates, rate_from_times, run_emulated, summary_markdown
+from experiments.lab_protocol import measured_rates, rate_from_times, run_emulated
+from experiments.lab_protocol_gaps import chapter4_summary, summary_markdown
 
 
 def test_rate_from_times_is_periods_over_span() -> None:

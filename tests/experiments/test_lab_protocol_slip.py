@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import math
 
-from experiments.lab_protocol import HYPOTHESES, LabReport, chapter4_summary, run_emulated
+from experiments.lab_protocol import LabReport, run_emulated
+from experiments.lab_protocol_gaps import HYPOTHESES, chapter4_summary
 
 OBJECT = (2.6, 0.3, 0.3)
 

@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from experiments.lab_protocol import HYPOTHESES, LabReport, RunResult, chapter4_summary, itae_from, summary_markdown
+from experiments.lab_protocol import LabReport, RunResult
+from experiments.lab_protocol_gaps import HYPOTHESES, chapter4_summary, itae_from, summary_markdown
 
 AXES = ("waist", "shoulder", "elbow", "base_linear", "base_angular")
 THESIS = {("waist", "ctp_decoupled"): (7.8021, 17.6008), ("waist", "pd"): (7.8531, 17.1884),

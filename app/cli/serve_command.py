@@ -1,0 +1,42 @@
+"""``mmlab serve``: the REST API and the browser console, after the simulator is compiled."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from app.cli.errors import UserError
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    import uvicorn
+
+    from app.server import create_app, uvicorn_config
+    from app.settings import Settings
+
+    try:
+        settings = Settings.from_env(host=args.host, port=args.port, viser_port=args.viser_port, data_dir=args.data)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s:     %(name)s: %(message)s")
+    settings.open_store().close()  # a locked, full or unwritable data folder: one line, not a start-up traceback
+    _compile_simulator()
+    base = f"http://{settings.host}:{settings.port}"
+    print(f"mmlab: REST API on {base} (docs at /docs); data in {settings.data_dir}")
+    print(f"mmlab: instructor's class view on {base}/class/view (it asks for the instructor token)")
+    app = create_app(settings, hardware=args.hardware) if getattr(args, "hardware", None) else create_app(settings)
+    uvicorn.Server(uvicorn_config(app, settings, log_level=args.log_level)).run()
+    return 0
+
+
+def _compile_simulator() -> None:
+    """Every simulation entry point compiled before the first request (a first start compiles for
+    about two minutes; later starts load numba's disk cache in a few seconds)."""
+    from sim.warmup import compile_kernel
+
+    print("mmlab: loading the compiled simulator (the first start on a machine compiles it: a few minutes)", flush=True)
+    started = time.perf_counter()
+    compile_kernel()
+    print(f"mmlab: simulator ready in {time.perf_counter() - started:.0f} s", flush=True)
