@@ -232,9 +232,19 @@ def uvicorn_config(app: FastAPI, settings: Settings, log_level: str = "info") ->
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
     """The FastAPI app (REST under /, docs at /docs); serve with one worker.
 
-    ``hardware``: ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
-    :class:`~sim.plants.lab_robots.LabRobots` connects the robots at start-up: sessions
-    can then take them (``/sessions/{id}/hardware``, ``/hardware``; default: none).
+    Parameters
+    ----------
+    settings : Settings or None
+        Ports, data folder, limits and tokens; None: from the ``MMLAB_*`` environment variables.
+    hardware : str, LabRobots or None
+        ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
+        :class:`~sim.plants.lab_robots.LabRobots` connects the robots at start-up: sessions
+        can then take them (``/sessions/{id}/hardware``, ``/hardware``); None: no robots.
+
+    Returns
+    -------
+    fastapi.FastAPI
+        The app; its lifespan opens the run store, the session manager and the console.
     """
     settings = settings or Settings.from_env()
     app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "

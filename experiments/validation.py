@@ -322,7 +322,23 @@ ALL_TESTS = VALIDATION_TESTS + SLIP_TESTS
 
 
 def get_test(name: str) -> ValidationTest:
-    """Look a validation test up by name."""
+    """Look a validation test up by name.
+
+    Parameters
+    ----------
+    name : str
+        The test's name (``mmlab validate --only`` takes the same), one of :data:`ALL_TESTS`.
+
+    Returns
+    -------
+    ValidationTest
+        Its scenario, the label a student sees, and its checks.
+
+    Raises
+    ------
+    KeyError
+        No test has that name (the message lists them).
+    """
     for test in ALL_TESTS:
         if test.name == name:
             return test
@@ -330,7 +346,20 @@ def get_test(name: str) -> ValidationTest:
 
 
 def run_test(test: ValidationTest, scenario: Scenario | None = None) -> ValidationResult:
-    """Run one test (optionally a modified copy of its scenario) and check it."""
+    """Run one test (optionally a modified copy of its scenario) and check it.
+
+    Parameters
+    ----------
+    test : ValidationTest
+        The test, for example from :data:`VALIDATION_TESTS` or :func:`get_test`.
+    scenario : Scenario or None
+        A modified copy of the test's scenario to run instead; None: the test's own.
+
+    Returns
+    -------
+    ValidationResult
+        Each check (value, expected value and tolerance in the quantity's SI unit), the key numbers and the trace.
+    """
     sim = Simulation(scenario or test.scenario())
     trace = sim.run()
     checks, numbers = test.check(trace, sim.params)

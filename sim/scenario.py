@@ -50,14 +50,42 @@ class _Spec(StrictNumbers):
 
 
 class Gains(_Spec):
-    """Per-axis gains: PD uses tau = kp e + kd de; CTP uses them in e'' + kd e' + kp e = 0."""
+    """Per-axis gains: PD uses tau = kp e + kd de; CTP uses them in e'' + kd e' + kp e = 0.
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain, 0 to 1e7: N*m/rad for PD on a joint (N/m, N*m/rad on the base), 1/s^2 for CTP.
+    kd : float
+        Derivative gain, 0 to 1e7: N*m*s/rad for PD (N*s/m on the base's linear axis), 1/s for CTP.
+    """
 
     kp: Annotated[float, Field(ge=0.0, le=MAX_GAIN, allow_inf_nan=False)] = 0.0
     kd: Annotated[float, Field(ge=0.0, le=MAX_GAIN, allow_inf_nan=False)] = 0.0
 
 
 class ControllerSpec(_Spec):
-    """Which controller, its gains, and the model it believes in."""
+    """Which controller, its gains, and the model it believes in (each field's own docstring says more).
+
+    Parameters
+    ----------
+    kind : {"none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation", "custom"}
+        The control law; ``none`` applies only ``open_loop_torques``.
+    law : str or None
+        ``custom``: the law's text, ending in ``tau = ...`` (docs/custom_law.md).
+    gains : dict of str to Gains
+        Gains per axis name; axes left out get zero gains.
+    model_scale : float
+        The CTP model's masses, inertias and friction times this factor (1 = perfect model), 0 to 10.
+    model_params : dict
+        Parameter overrides (dotted keys, SI) seen only by the CTP model.
+    torque_limits : dict of str to float
+        Saturation per actuator (N*m); missing = none (or the robot's, with ``robot_torque_limits``).
+    robot_torque_limits : bool
+        Saturate every actuator at the robot's peak torque from the params file.
+    open_loop_torques : dict of str to float
+        Constant actuator torques (N*m) added to the controller's output.
+    """
 
     kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation", "custom"] = "none"
     """``ctp_wholebody_saturation``: whole-body CTP that, when a wheel torque saturates, computes the arm's
@@ -243,7 +271,35 @@ class TimingSpec(_Spec):
 
 
 class Scenario(_Spec):
-    """Everything that determines a run."""
+    """Everything that determines a run (load one with :meth:`load`, or :func:`experiments.load_named`).
+
+    Parameters
+    ----------
+    name : str
+        A label for the run (at most 200 characters).
+    description : str
+        What the scenario shows (at most 4000 characters).
+    model : {"arm", "base", "mobile_manipulator"}
+        Which robot is simulated.
+    base_model : {"no_slip", "slip"} or None
+        Base dynamics: the thesis's unicycle or the skid-steer with lateral sliding; None: the params file's.
+    params : dict
+        Robot parameter overrides (dotted keys into the params file, SI).
+    controller : ControllerSpec
+        The controller, its gains, limits and model.
+    reference : dict of str to ReferenceSpec
+        Reference per axis (rad, or m for ``base_linear``; times in s); axes left out hold their initial position.
+    initial : InitialState
+        Initial positions (rad, m) and velocities (rad/s, m/s) by axis name (missing = 0).
+    disturbances : list of DisturbanceSpec
+        Force pulses on axes (N*m or N) or wrenches on bodies, at most 64.
+    locked : list of str
+        Axes held still (an ideal brake) and measured exactly.
+    sensor : SensorSpec
+        What the controller measures (ideal, or encoders with noise in counts).
+    timing : TimingSpec
+        Duration (s), control and output rate (Hz), integrator.
+    """
 
     name: str = Field(default="scenario", max_length=200)
     description: str = Field(default="", max_length=4000)

@@ -271,6 +271,16 @@ def trace_from_samples(scenario: Scenario, out: dict[str, np.ndarray], status: s
 
 
 def run_scenario(scenario: Scenario) -> Trace:
-    """Run ``scenario`` from its initial state to the end; never raises on divergence
-    (the Trace's ``status`` is ``"diverged"`` with ``t_fail``)."""
+    """Run ``scenario`` from its initial state to the end; never raises on divergence.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to run: robot, controller, references, sensors and timing.
+
+    Returns
+    -------
+    Trace
+        The sampled signals and the run's ``status`` (``"diverged"`` with ``t_fail`` in s when it blew up).
+    """
     return Simulation(scenario).run()

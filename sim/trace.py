@@ -16,15 +16,46 @@ from sim.scenario import Scenario
 
 @dataclass
 class Trace:
-    """Sampled signals of a run (rows = samples).
+    """Sampled signals of a run (rows = samples), as :func:`sim.simulation.run_scenario` returns them.
 
-    ``position`` holds the axis positions (s, phi, th1, th2, th3 for the
-    mobile manipulator), ``velocity`` the quasi-velocities, ``base_xy`` the
-    base's world position (zeros without a base), ``measured`` what the
-    sensors reported, ``generalized_force`` the applied control forces,
-    ``actuator`` the applied actuator torques (wheel and joint, N*m, after
-    saturation) and ``commanded`` what the controller asked of them (before
-    saturation; None for traces recorded without it).
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that was run.
+    axes : tuple of str
+        Axis names, the columns of ``position``, ``velocity``, ``reference``, ``measured`` and
+        ``generalized_force``.
+    actuators : tuple of str
+        Actuator names, the columns of ``actuator`` and ``commanded``.
+    t : numpy.ndarray
+        Sample times (s), shape (n,).
+    position : numpy.ndarray
+        Axis positions (m for s, rad for phi, th1, th2, th3 on the mobile manipulator), shape (n, axes).
+    velocity : numpy.ndarray
+        Quasi-velocities (m/s, rad/s), shape (n, axes).
+    base_xy : numpy.ndarray
+        The base's world position (m), shape (n, 2); zeros without a base.
+    reference : numpy.ndarray
+        The reference of each axis (m, rad), shape (n, axes).
+    reference_velocity : numpy.ndarray
+        Its time derivative (m/s, rad/s), shape (n, axes).
+    measured : numpy.ndarray
+        What the sensors reported (m, rad), shape (n, axes).
+    generalized_force : numpy.ndarray
+        The applied control forces (N, N*m), shape (n, axes).
+    actuator : numpy.ndarray
+        The applied actuator torques (wheel and joint, N*m, after saturation), shape (n, actuators).
+    status : str
+        ``"finished"``; ``"diverged"`` when the simulation blew up (then ``t_fail``); on the robots also
+        ``"stopped"``, ``"estopped"`` or ``"faulted"``.
+    t_fail : float or None
+        When the run failed (s); None if it did not.
+    wall_time : float
+        Wall-clock time the run took (s).
+    info : dict
+        Notes of the run (for example the failure's cause).
+    commanded : numpy.ndarray or None
+        What the controller asked of the actuators before saturation (N*m); None for traces recorded without it.
     """
 
     scenario: Scenario

@@ -11,6 +11,19 @@ from experiments.store_errors import StoreError
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``mmlab`` command; every error reaches the user as one line.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        The command line without the program name; None: ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code: 0, :data:`~app.cli.errors.EXIT_FAILED` (a run or check that failed, a locked store),
+        :data:`~app.cli.errors.EXIT_USAGE` (bad input, with a message naming the option) or 130 (interrupted).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -72,8 +72,22 @@ def default_scenario() -> Scenario:
 class LiveSession:
     """One student's (or script's) robot: configuration, plant, live data.
 
-    Args:
-        plant: what the session drives; the simulator unless given.
+    Parameters
+    ----------
+    session_id : str
+        The session's id (in its URLs).
+    secret : str
+        What a client sends (``X-Session-Secret``) to change the session.
+    store : RunStore or None
+        Where its finished runs are saved; None: not saved.
+    scenario : Scenario or None
+        Its first configuration; None: :func:`default_scenario`.
+    owner : str
+        Who opened it: ``"student"`` (the default, a console tab), ``"api"`` (a REST client) or ``"instructor"``.
+    writer : RunWriter or None
+        Saves runs off the tick thread; None: saved inline.
+    plant : Plant or None
+        What the session drives; None: the simulator.
     """
 
     def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,

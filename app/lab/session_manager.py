@@ -23,7 +23,27 @@ __all__ = ["SessionManager"]
 
 
 class SessionManager:
-    """Creates, finds and frees sessions; ticks the running ones from one thread."""
+    """Creates, finds and frees sessions; ticks the running ones from one thread.
+
+    Parameters
+    ----------
+    store : RunStore or None
+        Where finished runs are saved; None: not saved.
+    max_sessions : int
+        Sessions open at once.
+    idle_timeout : float
+        A session nobody touched for this long is freed (s).
+    tick_hz : float
+        Rate of the thread that advances the running sessions (Hz).
+    max_per_client : int or None
+        Sessions one REST client may hold; None: no cap (the instructor has none).
+    instructor_slots : int
+        Places of ``max_sessions`` only the instructor may take.
+    fresh_timeout : float or None
+        A REST session never changed since it was opened is freed after this long (s); None: ``idle_timeout``.
+    cpu_share : float
+        Share of the tick thread's time the running sessions may compute, split fairly between them (0 to 1).
+    """
 
     def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
                  tick_hz: float = 100.0, *, max_per_client: int | None = None, instructor_slots: int = 0,

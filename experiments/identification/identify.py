@@ -82,11 +82,37 @@ class IdentificationResult:
 def identify_logs(sources: list[str | Path | Log], prior_overrides: dict[str, Any] | None = None,
                   truth_overrides: dict[str, Any] | None = None, coulomb: bool = False,
                   cutoff_hz: float = CUTOFF_HZ, torques_applied: bool = True, com: bool = False) -> IdentificationResult:
-    """Identify from logs (paths or :class:`Log`). ``truth_overrides``: the parameters a simulated log was
-    made with (``{}`` = the params file), put beside the estimates; ``None`` = truth unknown.
-    ``torques_applied=False``: the torque columns are not what the robot received (a run on the real or
-    emulated robots, where CTP's torque only feeds the model that makes position targets); they are ignored.
-    ``com``: also identify the shoulder's and the elbow's COM along their links."""
+    """Identify the robot's parameters from logs, with standard errors and diagnostics.
+
+    Parameters
+    ----------
+    sources : list of str, Path or Log
+        Trace CSVs (``mmlab run``, REST) or CSVs with time (s), positions (rad, m) and torques (N*m).
+    prior_overrides : dict or None
+        Dotted parameter keys (SI) of the prior: the geometry and the fallback values.
+    truth_overrides : dict or None
+        The parameters a simulated log was made with (``{}`` = the params file), put beside the
+        estimates; None: truth unknown.
+    coulomb : bool
+        Also identify Coulomb friction (N*m).
+    cutoff_hz : float
+        Cut-off of the zero-phase low-pass filter that gives velocities and accelerations (Hz).
+    torques_applied : bool
+        False: the torque columns are not what the robot received (a run on the real or emulated robots,
+        where CTP's torque only feeds the model that makes position targets); they are ignored.
+    com : bool
+        Also identify where the shoulder's and the elbow's COM lie along their links.
+
+    Returns
+    -------
+    IdentificationResult
+        The arm's and the base's estimates (SI), their diagnostics and the params overlay.
+
+    Raises
+    ------
+    LogError
+        No logs, or a log that cannot be read (the message names the file and the problem).
+    """
     if not sources:
         raise LogError("no logs given")
     logs = [s if isinstance(s, Log) else read_log(s) for s in sources]

@@ -132,6 +132,22 @@ def build_mjcf(params: RobotParams | None = None, variant: Variant = "mobile_man
     enforces both). ``False`` leaves them out, as the simulator does (the
     thesis's tests swing the arm beyond the joint limits; a scenario saturates
     torques only when it asks): the cross-check's model.
+
+    Parameters
+    ----------
+    params : RobotParams or None
+        The robot's numbers (SI); None: the params file.
+    variant : {"mobile_manipulator", "arm", "base"}
+        The whole robot, the arm on a fixed mount, or the base alone.
+    timestep : float
+        MuJoCo's integration step (s).
+    limits : bool
+        Joint ranges (rad) and actuator force ranges (N*m) from the params file; False leaves them out.
+
+    Returns
+    -------
+    str
+        The MJCF text.
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown MJCF variant {variant!r}; choose one of {', '.join(VARIANTS)}")

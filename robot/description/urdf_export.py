@@ -211,7 +211,26 @@ def _ros2_control(p: RobotParams, variant: Variant) -> str:
 
 
 def export_urdf(params: RobotParams | None = None, variant: Variant = "mobile_manipulator") -> str:
-    """The URDF other tools load as is (see the module docstring for what it carries)."""
+    """The URDF other tools load as is (see the module docstring for what it carries).
+
+    Parameters
+    ----------
+    params : RobotParams or None
+        The robot's numbers (SI); None: the params file. Made positive-definite by :func:`interop_params`.
+    variant : {"mobile_manipulator", "arm", "base"}
+        The whole robot, the arm on a fixed mount, or the base alone.
+
+    Returns
+    -------
+    str
+        The URDF text: links with inertias (kg, kg*m^2), joint limits (rad, N*m, rad/s), damping,
+        transmissions, collisions, wheels and ros2_control.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``variant``.
+    """
     if variant not in VARIANTS:
         raise ValueError(f"unknown URDF variant {variant!r}; choose one of {', '.join(VARIANTS)}")
     p = interop_params(params or load_params())

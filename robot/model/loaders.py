@@ -101,7 +101,28 @@ _LOADERS = {"arm": load_arm, "base": load_base, "mobile_manipulator": load_mobil
 
 
 def load_model(name: str, params: RobotParams | None = None, overrides: dict[str, Any] | None = None) -> DynamicsModel:
-    """Load a model by name: ``"arm"``, ``"base"`` or ``"mobile_manipulator"``."""
+    """Load a model by name: ``"arm"``, ``"base"`` or ``"mobile_manipulator"``.
+
+    Parameters
+    ----------
+    name : str
+        ``"arm"`` (the three Katana joints on a fixed mount), ``"base"`` (the Pioneer alone) or
+        ``"mobile_manipulator"`` (both).
+    params : RobotParams or None
+        The robot's numbers; None: :func:`robot.params.load_params` with ``overrides``.
+    overrides : dict or None
+        Dotted parameter keys and values (SI) applied to the params file when ``params`` is None.
+
+    Returns
+    -------
+    DynamicsModel
+        The pinocchio-backed model (positions in m and rad, torques in N*m).
+
+    Raises
+    ------
+    ValueError
+        An unknown ``name``.
+    """
     try:
         loader = _LOADERS[name]
     except KeyError:

@@ -171,7 +171,17 @@ class BaseParams(_Frozen):
 
 
 class RobotParams(_Frozen):
-    """All robot numbers (SI)."""
+    """All robot numbers (SI), as read from ``robot/params/mobile_manipulator.yaml`` by :func:`load_params`.
+
+    Parameters
+    ----------
+    gravity : float
+        Gravitational acceleration (m/s^2), 0 to 100.
+    arm : ArmParams
+        The Katana arm's three joints: link lengths (m), masses (kg), inertias (kg*m^2), friction, limits.
+    base : BaseParams
+        The Pioneer 3-AT base: mass (kg), yaw inertia (kg*m^2), wheel geometry (m), friction, torque limit (N*m).
+    """
 
     gravity: float = Field(ge=0.0, le=MAX_GRAVITY, allow_inf_nan=False)
     arm: ArmParams
@@ -225,8 +235,23 @@ def simulation_params() -> dict[str, Any]:
 def load_params(overrides: dict[str, Any] | None = None) -> RobotParams:
     """Load the robot parameters, optionally overriding dotted keys.
 
-    ``overrides={"arm.m3": 1.5, "arm.friction.0": 0.3}``; an unknown key raises
-    ``KeyError`` naming it, an invalid value raises ``pydantic.ValidationError``.
+    Parameters
+    ----------
+    overrides : dict or None
+        Dotted keys into the params file and their values, in its units (SI, radians), e.g.
+        ``{"arm.m3": 1.5, "arm.friction.0": 0.3}`` (kg, N*m*s/rad); None or empty: the file as is.
+
+    Returns
+    -------
+    RobotParams
+        Every robot number, validated.
+
+    Raises
+    ------
+    KeyError
+        An unknown key, naming it.
+    pydantic.ValidationError
+        A value out of its range.
     """
     tree = raw_params()
     for key, value in (overrides or {}).items():
