@@ -135,6 +135,56 @@ def shims(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
     return sorted(set(bad))
 
 
+def _module_aliases(tree: ast.Module, module: str, is_package: bool, modules: dict[str, Path]) -> dict[str, str]:
+    """Local name -> project module, for ``import a.b as c``, ``import a`` and ``from a import b`` (b a module)."""
+    aliases: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname and a.name in modules:
+                    aliases[a.asname] = a.name
+                elif not a.asname and a.name.split(".")[0] in modules:
+                    aliases[a.name.split(".")[0]] = a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom):
+            base = _resolve(node, module, is_package)
+            for a in node.names:
+                if f"{base}.{a.name}" in modules:
+                    aliases[a.asname or a.name] = f"{base}.{a.name}"
+    return aliases
+
+
+def attribute_shims(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
+    """``file:line module.name`` for every name read as an attribute of a project module that does not define it
+    (``forms.csv_with_units`` where :mod:`forms` only imports it); assignments to module attributes are left alone."""
+    modules = _modules(root, tops)
+    trees = _parse(modules)
+    defined = {name: _defined(tree) for name, tree in trees.items()}
+    curated = {name: _public_all(tree) for name, tree in trees.items() if modules[name].name == "__init__.py"}
+    bad: list[str] = []
+    for name, tree in trees.items():
+        aliases = _module_aliases(tree, name, modules[name].name == "__init__.py", modules)
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Load)):
+                continue
+            chain: list[str] = []
+            value: ast.expr = node
+            while isinstance(value, ast.Attribute):
+                chain.insert(0, value.attr)
+                value = value.value
+            if not isinstance(value, ast.Name) or value.id not in aliases:
+                continue
+            target = aliases[value.id]
+            while chain and f"{target}.{chain[0]}" in modules:  # a.b.c: walk down the submodules
+                target = f"{target}.{chain.pop(0)}"
+            if not chain or node.attr != chain[0] or len(chain) != 1:
+                continue  # judged once, at the attribute right after the last module
+            attr = chain[0]
+            if attr in defined[target] or attr in curated.get(target, set()) or attr.startswith("__"):
+                continue
+            bad.append(f"{modules[name].relative_to(root)}:{node.lineno} {target}.{attr}")
+    return sorted(set(bad))
+
+
 def listed_re_exports(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
     """``module: name`` for every name a plain module (not a package ``__init__``) lists in ``__all__`` without defining it."""
     modules = _modules(root, tops)
@@ -229,6 +279,27 @@ def cycles(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[list[str]]:
 def test_no_name_is_imported_through_a_re_export() -> None:
     bad = shims()
     assert not bad, "names imported from a module that only re-exports them:\n" + "\n".join(bad)
+
+
+def test_no_name_is_read_through_a_re_export() -> None:
+    bad = attribute_shims()
+    assert not bad, "names read as attributes of a module that only imports them:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize(("files", "expected"), [
+    ({"pkg/shim.py": "from pkg.home import Thing\n", "pkg/user.py": "from pkg import shim\n\nx = shim.Thing\n"},
+     ["pkg/user.py:3 pkg.shim.Thing"]),
+    ({"pkg/shim.py": "from pkg.home import Thing\n", "pkg/user.py": "import pkg.shim as s\n\ndef f():\n    return s.Thing()\n"},
+     ["pkg/user.py:4 pkg.shim.Thing"]),
+    ({"pkg/shim.py": "from pkg.home import Thing\n", "pkg/user.py": "import pkg.shim\n\nx = pkg.shim.Thing\n"},
+     ["pkg/user.py:3 pkg.shim.Thing"]),
+    ({"pkg/user.py": "from pkg import home\n\nx = home.Thing.__name__, home.LIMIT\nhome.OTHER = 1\n"}, []),
+])
+def test_the_attribute_check_sees_a_re_export(tmp_path: Path, files: dict[str, str], expected: list[str]) -> None:
+    """A name read off a module that only imports it is flagged (by alias, ``from`` import or dotted path);
+    a name the module defines, an attribute of that name, and an assignment to the module pass."""
+    root = _tree(tmp_path, {**HOME, **files})
+    assert attribute_shims(root, ("pkg",)) == expected
 
 
 def test_no_plain_module_re_exports_in_its_all() -> None:

@@ -27,7 +27,9 @@ from app.console.law_panel import add_law_panel
 from app.console.model_panel import add_model_folder
 from app.console.torque_panel import TorquePanel
 from app.console.tuning import add_tuning_folder
+from app.lab.downloads import csv_with_units
 from app.lab.protocol import SessionError
+from app.lab.run_record import OPEN_LOOP_NOTE
 from app.lab.session import LiveSession
 from experiments.validation import ALL_TESTS, VALIDATION_TESTS
 from robot.model.axes import AXES
@@ -261,7 +263,7 @@ class SessionGui:
             # One pair per model, shown by layout: a uPlot whose series change keeps a stale x range in the browser.
             self.error_plots: dict[str, Any] = {}
             self.itae_plots: dict[str, Any] = {}
-            self.open_loop_md = gui.add_markdown(f"*{forms.OPEN_LOOP_NOTE}: the controller is off, so there is no "
+            self.open_loop_md = gui.add_markdown(f"*{OPEN_LOOP_NOTE}: the controller is off, so there is no "
                                                  "error or ITAE to plot.*", visible=False)
             for model, axes in AXES.items():
                 shown = model == "mobile_manipulator"
@@ -401,7 +403,7 @@ class SessionGui:
         if trace.t.size < 2:
             raise InputError("nothing to download yet: run the simulation first")
         name = (self.session.test_name or trace.scenario.name).replace(" ", "_")
-        text = forms.csv_with_units(trace.to_csv(), tuple(trace.axes))
+        text = csv_with_units(trace.to_csv(), tuple(trace.axes))
         self.client.send_file_download(f"mmlab_{name}_{self.session.id}.csv", text.encode(), save_immediately=True)
         self.say(f"Sent {trace.t.size} samples as CSV.")
 

@@ -124,7 +124,7 @@ def test_the_console_process_exits_when_the_server_is_killed(tmp_path: Path) -> 
     script = (
         "import sys, time\n"
         "from app.console.process import ConsoleProcess\n"
-        "from app.lab.session import SessionManager\n"
+        "from app.lab.session_manager import SessionManager\n"
         "console = ConsoleProcess(SessionManager(), port=0)\n"
         "print('PID', console.pid, flush=True)\n"
         "time.sleep(120)\n")

@@ -15,6 +15,8 @@ from app.console import forms
 from app.console.gui import BLANK
 from app.console.scene import CameraFollower
 from app.console.tabs import ClientState
+from app.lab.downloads import csv_header, csv_with_units
+from app.lab.run_record import OPEN_LOOP_NOTE
 from app.lab.session import LiveSession
 from tests.app.support.polling import wait_for
 from tests.app.test_console import click, lab, session, tab  # noqa: F401  (fixtures)
@@ -72,15 +74,15 @@ def test_open_loop_results_show_no_itae_against_a_zero_reference() -> None:
     run = {"name": "turn", "controller": "none", "status": "finished", "gains": {},
            "metrics": {"base_angular": {"itae": 773.0, "settling_time": None}}}
     html = forms.results_html([run])
-    assert "773" not in html and forms.OPEN_LOOP_NOTE in html
+    assert "773" not in html and OPEN_LOOP_NOTE in html
 
 
 def test_csv_header_names_every_unit() -> None:
     names = ["t", "pos_base_linear", "vel_waist", "force_base_linear", "force_elbow", "u_tau1", "x", "meas_shoulder"]
-    assert forms.csv_header(names, ("base_linear", "waist")) == [
+    assert csv_header(names, ("base_linear", "waist")) == [
         "t [s]", "pos_base_linear [m]", "vel_waist [rad/s]", "force_base_linear [N]", "force_elbow [N·m]", "u_tau1 [N·m]",
         "x [m]", "meas_shoulder [rad]"]
-    text = forms.csv_with_units("t,pos_waist\n0.0,1.0\n", ("waist",))
+    text = csv_with_units("t,pos_waist\n0.0,1.0\n", ("waist",))
     assert list(csv.reader(io.StringIO(text))) == [["t [s]", "pos_waist [rad]"], ["0.0", "1.0"]]
 
 

@@ -366,10 +366,10 @@ def test_downloads_stream_the_stored_trace_as_csv_and_json(tmp_path: Path) -> No
         with client.stream("GET", f"/runs/{run_id}/csv") as r:
             assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
             chunks = list(r.iter_bytes())
-        from app.console import forms  # the console's download: the same text, units in the header
+        from app.lab.downloads import csv_with_units  # the console's download: the same text, units in the header
 
         text = b"".join(chunks).decode()
-        assert text == forms.csv_with_units(trace.to_csv(), tuple(trace.axes))
+        assert text == csv_with_units(trace.to_csv(), tuple(trace.axes))
         assert text.startswith("t [s],pos_waist [rad],pos_shoulder [rad],") and "u_tau1 [N·m]" in text.split("\n")[0]
         doc = client.get(f"/runs/{run_id}/trace").json()
         names, table = trace.columns()
