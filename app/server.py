@@ -41,16 +41,18 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api.body_limit import BodyLimit
+from app.api.dependencies import console_port
 from app.api.errors import SafeJSONResponse, install_error_handlers
 from app.api.hardware import router as hardware_router
-from app.api.routes import console_port, router
+from app.api.routes import router
 from app.lab.admission import Gate, WorkPool
 from app.lab.jobs import JobQueue, job_from_record
 from app.lab.labs import LabBook
 from app.lab.pacing import paced
-from app.lab.session import SessionManager
-from app.lab.store import RunStore, StoreError
+from app.lab.session_manager import SessionManager
+from app.lab.store import RunStore
 from app.settings import Settings
+from experiments.store_errors import StoreError
 
 log = logging.getLogger("mmlab.server")
 
@@ -230,9 +232,19 @@ def uvicorn_config(app: FastAPI, settings: Settings, log_level: str = "info") ->
 def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAPI:
     """The FastAPI app (REST under /, docs at /docs); serve with one worker.
 
-    ``hardware``: ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
-    :class:`~sim.plants.lab_robots.LabRobots` connects the robots at start-up: sessions
-    can then take them (``/sessions/{id}/hardware``, ``/hardware``; default: none).
+    Parameters
+    ----------
+    settings : Settings or None
+        Ports, data folder, limits and tokens; None: from the ``MMLAB_*`` environment variables.
+    hardware : str, LabRobots or None
+        ``"emulated"``, ``"ARM_PORT,BASE_PORT"`` or a (not yet started)
+        :class:`~sim.plants.lab_robots.LabRobots` connects the robots at start-up: sessions
+        can then take them (``/sessions/{id}/hardware``, ``/hardware``); None: no robots.
+
+    Returns
+    -------
+    fastapi.FastAPI
+        The app; its lifespan opens the run store, the session manager and the console.
     """
     settings = settings or Settings.from_env()
     app = FastAPI(title="mmlab", description="Mobile manipulator control lab: live sessions, headless runs, stored runs. "

@@ -51,6 +51,41 @@ def long_scenario(seconds: float, k: int) -> dict[str, Any]:
     }
 
 
+def _open_sessions(app: Any, http: httpx.Client, n: int, seconds: float, console: bool) -> tuple[TabsProcess | None, list[str]]:
+    """``n`` sessions, each with a ``seconds``-long scenario: headless console tabs (``console`` and a console
+    running) or POST /sessions; the tabs' process (None without) and the session ids."""
+    tabs: TabsProcess | None = None
+    if app.state.console is not None and console:
+        tabs = TabsProcess(app.state.viser_port, n)
+        deadline = time.monotonic() + 60.0  # the first start on a machine compiles the kernels
+        while len(app.state.console.session_ids()) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        ids = app.state.console.session_ids()
+        print(f"console: {len(ids)} headless tabs connected, each with its own session")
+    else:
+        ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(n)]
+        print("console not available: sessions created over REST, no publishing")
+    for k, sid in enumerate(ids):
+        r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(seconds, k), headers=INSTRUCTOR)
+        assert r.status_code == 200, r.text
+    return tabs, ids
+
+
+def _report_publishing(received: list, wall: float, console_cpu: float) -> None:
+    """Print what the console sent each tab (messages/s, MB/s) and its CPU per tab over ``wall`` seconds."""
+    tabs_n = len(received)
+    msgs = sum(m for m, _, _ in received)
+    mb = sum(b for _, b, _ in received) / 1e6
+    per_tab = [b / wall / 1e6 for _, b, _ in received]
+    print(f"console published {msgs / wall / tabs_n:.0f} messages/s and {mb / wall / tabs_n:.3f} MB/s per tab "
+          f"(largest tab {max(per_tab):.3f} MB/s; target <= 0.2 MB/s)")
+    print(f"console CPU per tab: {100 * console_cpu / wall / tabs_n:.2f} % of one core "
+          f"({1e3 * console_cpu / wall / tabs_n:.1f} ms per s)")
+    errors = {e for _, _, e in received if e}
+    if errors:
+        print(f"client errors: {errors}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=positive(int, 64), default=8)
@@ -67,20 +102,7 @@ def main() -> int:
     server = running_server(max_sessions=cap, console=not args.no_console)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores before the run")
     with server as (base, app), httpx.Client(base_url=base, timeout=10.0) as http:
-        tabs: TabsProcess | None = None
-        if app.state.console is not None and not args.no_console:
-            tabs = TabsProcess(app.state.viser_port, args.sessions)
-            deadline = time.monotonic() + 60.0  # the first start on a machine compiles the kernels
-            while len(app.state.console.session_ids()) < args.sessions and time.monotonic() < deadline:
-                time.sleep(0.05)
-            ids = app.state.console.session_ids()
-            print(f"console: {len(ids)} headless tabs connected, each with its own session")
-        else:
-            ids = [http.post("/sessions", headers=INSTRUCTOR).json()["id"] for _ in range(args.sessions)]
-            print("console not available: sessions created over REST, no publishing")
-        for k, sid in enumerate(ids):
-            r = http.put(f"/sessions/{sid}/scenario", json=long_scenario(args.seconds, k), headers=INSTRUCTOR)
-            assert r.status_code == 200, r.text
+        tabs, ids = _open_sessions(app, http, args.sessions, args.seconds, not args.no_console)
         sessions = [app.state.manager.get(sid) for sid in ids]
         console_pid = getattr(app.state.console, "pid", None)
         cpu0, console0, wall0 = os.times(), process_cpu(console_pid), time.perf_counter()
@@ -130,17 +152,7 @@ def main() -> int:
     print(f"CPU: server {100 * server_cpu / wall:.0f} % of one core{console_part} ({os.cpu_count()} cores; "
           "the tabs run in another process)")
     if received:
-        tabs_n = len(received)
-        msgs = sum(m for m, _, _ in received)
-        mb = sum(b for _, b, _ in received) / 1e6
-        per_tab = [b / wall / 1e6 for _, b, _ in received]
-        print(f"console published {msgs / wall / tabs_n:.0f} messages/s and {mb / wall / tabs_n:.3f} MB/s per tab "
-              f"(largest tab {max(per_tab):.3f} MB/s; target <= 0.2 MB/s)")
-        print(f"console CPU per tab: {100 * console_cpu / wall / tabs_n:.2f} % of one core "
-              f"({1e3 * console_cpu / wall / tabs_n:.1f} ms per s)")
-        errors = {e for _, _, e in received if e}
-        if errors:
-            print(f"client errors: {errors}")
+        _report_publishing(received, wall, console_cpu)
     if len(sessions) < args.sessions:
         print(f"only {len(sessions)} of {args.sessions} sessions started: the measurement does not count")
     ok = len(sessions) == args.sessions and worst <= 0.100 and all(st == "running" for st in statuses)

@@ -20,13 +20,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from sim.batch import ROWS, AxisTuningProblem, evaluate_gains
+from sim.law_tuning import evaluate_law_gains
 
 Chunk = tuple[np.ndarray, np.ndarray]
 """(kp, kd) arrays of one task."""
 
 
 def evaluate_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
-    """``evaluate_gains`` rows of one chunk (the function every executor ships).
+    """``evaluate_gains`` rows of one chunk (the function every executor ships; a custom law's candidates by
+    :func:`sim.law_tuning.evaluate_law_gains`).
 
     Candidates are shuffled (fixed permutation) before the parallel loop and
     put back after: a grid's costly high-gain points sit together, and
@@ -37,7 +39,8 @@ def evaluate_chunk(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     kd = np.asarray(kd, dtype=float)
     perm = np.random.default_rng(12345).permutation(kp.shape[0])
     out = np.empty((kp.shape[0], ROWS))
-    out[perm] = evaluate_gains(problem, kp[perm], kd[perm])
+    evaluate = evaluate_law_gains if problem.controller == "custom" else evaluate_gains
+    out[perm] = evaluate(problem, kp[perm], kd[perm])
     return out
 
 

@@ -34,7 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from experiments.executors import InlineExecutor, SweepExecutor, evaluate_chunk
 from experiments.sweep_store import SweepStore
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.batch import AxisTuningProblem, evaluate_gains
 from sim.scenario import MAX_LAW_TEXT, MAX_SAMPLES, ReferenceSpec
 

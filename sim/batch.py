@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 from robot.model import DynamicsModel
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.build import encode_reference, model_and_tree, sensor_quantum, snap_reference_times
 from sim.kernel.signals import reference_axis
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
@@ -90,6 +90,9 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
     ``plant``/``model`` = [I, b, alpha, beta] of the plant and of the CTP's
     model. ``noise`` (n_steps + 2) in counts, held per period as in the
     kernel's continuous mode (row k + 1 = sample k), times ``quantum``.
+
+    Long on purpose: one numba ``prange`` loop whose body keeps each candidate's integrator state, reference
+    and running metrics in local scalars; cut into calls it would pass a dozen of them back and forth per step.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -221,6 +224,9 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
     rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
+
+    Long on purpose: as :func:`simulate_axis_batch`, one ``prange`` loop over the candidates with their state
+    in local scalars.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -327,11 +333,9 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     """Rows ``[itae, iae, ise, final_error, diverged, t_fail, late_peak]`` for each candidate: ``diverged``
     1.0, or ``REJECTED`` when the discrete run broke ``problem.command_bound``; ``late_peak`` the peak
     |commanded| torque at t >= ``problem.settled_after`` (N*m or N; discrete runs only, else 0).
-    A custom law's candidates are whole-model runs (:func:`sim.law_tuning.evaluate_law_gains`)."""
+    A custom law's candidates are whole-model runs: :func:`sim.law_tuning.evaluate_law_gains`, same rows."""
     if problem.controller == "custom":
-        from sim.law_tuning import evaluate_law_gains
-
-        return evaluate_law_gains(problem, np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
+        raise ValueError("a custom law's candidates are evaluated by sim.law_tuning.evaluate_law_gains")
     model, _ = model_and_tree(problem.model_name)
     q = np.zeros(model.nq) if problem.locked is None else np.array(problem.locked, dtype=float)
     pl = axis_plant(model, problem.axis, q)

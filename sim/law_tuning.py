@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.axes import AXES
+from robot.model.axes import AXES
 from sim.scenario import Scenario
 
 if TYPE_CHECKING:

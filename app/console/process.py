@@ -26,7 +26,7 @@ from typing import Any
 from app.console.link import LinkClient, LinkServer
 from app.console.rates import PLOT_HZ, PUBLISH_HZ
 from app.console.remote import INLINE_CALLS, RemoteManager, SessionBridge
-from app.lab.session import SessionManager
+from app.lab.session_manager import SessionManager
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
     import viser
 
     from app.console.tabs import attach_console
-    from app.lab import heap
+    from app.lab import gc_pauses
     from app.lab.pacing import paced
 
     stop = threading.Event()
@@ -90,7 +90,7 @@ def console_main(conn: Connection, host: str, port: int, publish_hz: float, plot
         link.send(("ready", server.get_port()))
         while not stop.wait(1.0) and not link.closed.is_set():
             if not console.clients():
-                heap.compact()  # what closed tabs left, while nothing is drawn
+                gc_pauses.compact()  # what closed tabs left, while nothing is drawn
         try:
             console.stop()
         except Exception as exc:  # the server is gone: its sessions went with it

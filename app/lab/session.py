@@ -25,20 +25,19 @@ import numpy as np
 from pydantic import ValidationError
 
 from app.lab.labs import run_config
-from app.lab.plants.sim_plant import PLOT_RATE_HZ, PLOT_WINDOW_S, SimPlant
-from app.lab.protocol import MAX_RUN_S, Plant, SessionError, SessionLimitError, merged_gains
-from app.lab.run_record import LiveView, PlotRing, RunRecord, RunWriter
-from app.lab.store import RunStore, StoreError
-from sim.axes import ACTUATORS, AXES
+from app.lab.plants.sim_plant import PLOT_RATE_HZ, SimPlant
+from app.lab.protocol import MAX_RUN_S, Plant, SessionError, merged_gains
+from app.lab.run_record import LiveView, RunRecord, RunWriter
+from app.lab.store import RunStore
+from experiments.store_errors import StoreError
+from robot.model.axes import ACTUATORS, AXES
 from sim.build import base_model_of
 from sim.metrics import axis_metrics
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 from sim.simulation import Simulation
 from sim.trace import Trace
 
-__all__ = ["LIVE_RATE_HZ", "MAX_RUN_S", "PLOT_RATE_HZ", "PLOT_WINDOW_S", "SPEEDS", "TRAIL_POINTS", "LiveSession",
-           "PlotRing", "RunRecord", "RunWriter", "SessionError", "SessionLimitError",
-           "default_scenario"]
+__all__ = ["LIVE_RATE_HZ", "SPEEDS", "TRAIL_POINTS", "LiveSession", "default_scenario"]
 
 log = logging.getLogger("mmlab.sessions")
 
@@ -73,8 +72,22 @@ def default_scenario() -> Scenario:
 class LiveSession:
     """One student's (or script's) robot: configuration, plant, live data.
 
-    Args:
-        plant: what the session drives; the simulator unless given.
+    Parameters
+    ----------
+    session_id : str
+        The session's id (in its URLs).
+    secret : str
+        What a client sends (``X-Session-Secret``) to change the session.
+    store : RunStore or None
+        Where its finished runs are saved; None: not saved.
+    scenario : Scenario or None
+        Its first configuration; None: :func:`default_scenario`.
+    owner : str
+        Who opened it: ``"student"`` (the default, a console tab), ``"api"`` (a REST client) or ``"instructor"``.
+    writer : RunWriter or None
+        Saves runs off the tick thread; None: saved inline.
+    plant : Plant or None
+        What the session drives; None: the simulator.
     """
 
     def __init__(self, session_id: str, secret: str, store: RunStore | None = None, scenario: Scenario | None = None,
@@ -558,15 +571,6 @@ class LiveSession:
         :func:`~sim.plants.robot_gains.hardware_loop_radius`."""
         with self.lock:
             return self.plant.stability(self.scenario, self.status)
-
-
-def __getattr__(name: str) -> Any:
-    """``SessionManager`` from :mod:`app.lab.session_manager` (which imports this module)."""
-    if name == "SessionManager":
-        from app.lab.session_manager import SessionManager
-
-        return SessionManager
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _torques(last: dict[str, np.ndarray] | None, applied: np.ndarray) -> dict[str, list[Any]]:

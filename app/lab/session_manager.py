@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from app.lab import heap
+from app.lab import gc_pauses
 from app.lab.cpu_share import fair_shares, smoothed
 from app.lab.plants.sim_plant import SimPlant
 from app.lab.protocol import SessionLimitError
@@ -19,11 +19,31 @@ from app.lab.session import LiveSession
 from app.lab.store import RunStore
 from sim.scenario import Scenario
 
-__all__ = ["SessionLimitError", "SessionManager"]
+__all__ = ["SessionManager"]
 
 
 class SessionManager:
-    """Creates, finds and frees sessions; ticks the running ones from one thread."""
+    """Creates, finds and frees sessions; ticks the running ones from one thread.
+
+    Parameters
+    ----------
+    store : RunStore or None
+        Where finished runs are saved; None: not saved.
+    max_sessions : int
+        Sessions open at once.
+    idle_timeout : float
+        A session nobody touched for this long is freed (s).
+    tick_hz : float
+        Rate of the thread that advances the running sessions (Hz).
+    max_per_client : int or None
+        Sessions one REST client may hold; None: no cap (the instructor has none).
+    instructor_slots : int
+        Places of ``max_sessions`` only the instructor may take.
+    fresh_timeout : float or None
+        A REST session never changed since it was opened is freed after this long (s); None: ``idle_timeout``.
+    cpu_share : float
+        Share of the tick thread's time the running sessions may compute, split fairly between them (0 to 1).
+    """
 
     def __init__(self, store: RunStore | None = None, max_sessions: int = 12, idle_timeout: float = 1800.0,
                  tick_hz: float = 100.0, *, max_per_client: int | None = None, instructor_slots: int = 0,
@@ -81,7 +101,7 @@ class SessionManager:
                         del self._building_by[client]
                 if session is not None:
                     self._sessions[session.id] = session
-        heap.settle()
+        gc_pauses.settle()
         return session
 
     def _check_room_locked(self, client: str | None, instructor: bool) -> None:
@@ -114,7 +134,7 @@ class SessionManager:
         with self._lock:
             gone = self._sessions.pop(session_id, None) is not None
         if gone:
-            heap.released()
+            gc_pauses.released()
         return gone
 
     def replace(self, session: Any) -> bool:
@@ -133,7 +153,7 @@ class SessionManager:
             if now - s.last_active > (fresh if never_used else self.idle_timeout):
                 del self._sessions[sid]
                 self._cost.pop(sid, None)
-                heap.released()
+                gc_pauses.released()
 
     def start(self) -> None:
         """Start the tick thread."""
@@ -195,6 +215,6 @@ class SessionManager:
                 reap_at = time.time() + min(60.0, (self.fresh_timeout or 240.0) / 4)
             if time.time() > compact_at:
                 if not any(s.status == "running" for s in self.list()):
-                    heap.compact()  # a full collection only while no session runs
+                    gc_pauses.compact()  # a full collection only while no session runs
                 compact_at = time.time() + 5.0
             self._stop.wait(max(0.0, period - (time.perf_counter() - now)))

@@ -27,7 +27,7 @@ from experiments.tuning import (
     tune_axis,
 )
 from sim.scenario import MAX_LAW_TEXT
-from sim.strict import StrictNumbers
+from sim.strict_numbers import StrictNumbers
 
 MAX_SWEEP_POINTS = 100
 """Largest grid side (points x points per round) the server runs."""

@@ -64,8 +64,8 @@ from robot.hardware.katana import KatanaDriver
 from robot.hardware.pioneer import PioneerDriver
 from robot.hardware.safety import Fault, HardwareLock, SafetyLimits
 from robot.model import load_model
+from robot.model.axes import ACTUATORS, AXES
 from robot.params import load_params
-from sim.axes import ACTUATORS, AXES
 from sim.build import controller_arrays, encode_reference, model_and_tree
 from sim.custom_law.compiler import compile_law
 from sim.kernel.control_call import ControlSignals, control_once

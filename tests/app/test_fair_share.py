@@ -22,9 +22,13 @@ from app.lab.budget import STEP_CPU_S, Deadline, OverBudgetError, check_up_front
 from app.lab.cpu_share import fair_shares
 from app.lab.fair_queue import FairQueue
 from app.lab.jobs import JobQueue, RunOverBudgetError, run_headless
-from app.lab.session import LiveSession, SessionLimitError, SessionManager, default_scenario
-from app.lab.store import RunStore, StoreError
-from app.server import Settings, create_app
+from app.lab.protocol import SessionLimitError
+from app.lab.session import LiveSession, default_scenario
+from app.lab.session_manager import SessionManager
+from app.lab.store import RunStore
+from app.server import create_app
+from app.settings import Settings
+from experiments.store_errors import StoreError
 from sim.scenario import Scenario
 from tests.app.support.polling import wait_for
 from tests.app.support.scenarios import SHORT_ARM
@@ -362,10 +366,10 @@ def test_downloads_stream_the_stored_trace_as_csv_and_json(tmp_path: Path) -> No
         with client.stream("GET", f"/runs/{run_id}/csv") as r:
             assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
             chunks = list(r.iter_bytes())
-        from app.console import forms  # the console's download: the same text, units in the header
+        from app.lab.downloads import csv_with_units  # the console's download: the same text, units in the header
 
         text = b"".join(chunks).decode()
-        assert text == forms.csv_with_units(trace.to_csv(), tuple(trace.axes))
+        assert text == csv_with_units(trace.to_csv(), tuple(trace.axes))
         assert text.startswith("t [s],pos_waist [rad],pos_shoulder [rad],") and "u_tau1 [N·m]" in text.split("\n")[0]
         doc = client.get(f"/runs/{run_id}/trace").json()
         names, table = trace.columns()

@@ -18,13 +18,14 @@ import numpy as np
 import pytest
 
 from app.lab.labs import apply_setup, evaluate, judge, shipped_labs
-from app.lab.session import LiveSession, SessionManager
+from app.lab.session import LiveSession
+from app.lab.session_manager import SessionManager
 from experiments.coupling_manoeuvres import manoeuvres
 from experiments.coupling_study import pd_gains
 from experiments.law_manoeuvre import LAB_MANOEUVRE, manoeuvre_scenario, total_itae
 from robot.model import load_mobile_manipulator
+from robot.model.axes import AXES
 from robot.params import load_params
-from sim.axes import AXES
 from sim.build import robot_torque_limits
 from sim.scenario import Scenario
 from sim.simulation import run_scenario

@@ -15,7 +15,8 @@ from pathlib import Path
 import httpx
 import uvicorn
 
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 from tests.app.support.net import port_open
 
 OUR_THREADS = ("mmlab-sessions", "mmlab-job", "mmlab-console")
@@ -101,7 +102,8 @@ import json, sys, tempfile
 from pathlib import Path
 from fastapi.testclient import TestClient
 from threadpoolctl import threadpool_info
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 assert "scipy.linalg" not in sys.modules, "the probe must start without scipy"
 app = create_app(Settings(data_dir=Path(tempfile.mkdtemp()), console=False, instructor_token="t"))
 with TestClient(app) as c:

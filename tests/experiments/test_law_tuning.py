@@ -13,6 +13,7 @@ from pydantic import ValidationError
 from experiments import fair_protocol as fair
 from experiments.tuning import TuningSpec, tune_axis
 from sim.batch import REJECTED, evaluate_gains
+from sim.law_tuning import evaluate_law_gains
 
 CTP_BY_HAND = "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd"
 PD_BY_HAND = "tau = kp*e + kd*de"
@@ -37,7 +38,7 @@ def test_the_law_candidates_match_the_batch_row_by_row_with_the_bound() -> None:
     kp = np.array([5.0, 60.0, 400.0, 5000.0])
     kd = np.array([0.5, 3.0, 12.0, 40.0])
     batch = evaluate_gains(spec.problem(), kp, kd)
-    ours = evaluate_gains(law_spec.problem(), kp, kd)
+    ours = evaluate_law_gains(law_spec.problem(), kp, kd)
     assert np.array_equal(ours[:, 4], batch[:, 4])
     assert REJECTED in batch[:, 4] and 0.0 in batch[:, 4]  # both outcomes are checked
     ok = batch[:, 4] == 0.0
