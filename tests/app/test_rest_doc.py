@@ -1,4 +1,5 @@
-"""The README's "REST by example" lines, run as written against the app: every body is accepted."""
+"""The REST page's "REST by example" lines (docs/rest.md), run as written against the app: every body is accepted;
+and the command line page's list (docs/cli.md) is exactly the parser's commands."""
 
 from __future__ import annotations
 
@@ -12,12 +13,14 @@ from fastapi.testclient import TestClient
 
 from tests.app.test_api import INSTRUCTOR, lab
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+REST_PAGE = DOCS / "rest.md"
+CLI_PAGE = DOCS / "cli.md"
 
 
 def _examples() -> list[list[str]]:
-    text = README.read_text()
-    section = text[text.index("### REST by example"):]
+    text = REST_PAGE.read_text()
+    section = text[text.index("## REST by example"):]
     block = section[section.index("```sh") + 5 : section.index("```", section.index("```sh") + 5)]
     return [shlex.split(line) for line in block.splitlines() if line.startswith("curl -s -X")]
 
@@ -33,7 +36,7 @@ def _latest_run(client: TestClient, sid: str, timeout: float = 20.0) -> str:
     raise AssertionError(f"session {sid} stored no run")
 
 
-def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
+def test_every_rest_example_is_accepted(tmp_path: Path) -> None:
     examples = _examples()
     assert len(examples) >= 18
     with lab(tmp_path, console=False) as client:
@@ -55,19 +58,18 @@ def test_every_readme_example_is_accepted(tmp_path: Path) -> None:
             assert not re.search(r"\$[A-Z]", path)
 
 
-def test_the_readme_has_the_instructors_lines() -> None:
+def test_the_rest_page_has_the_instructors_lines() -> None:
     lines = [" ".join(w) for w in _examples() if "$T" in w]
     for route in ("/class ", "/class/push", "/class/freeze", "/class/names/", "/class/results.csv"):
         assert any(route in line + " " for line in lines), route
 
 
-def test_the_readme_command_list_is_the_parsers() -> None:
+def test_the_cli_page_command_list_is_the_parsers() -> None:
     import argparse
 
     from app.cli import build_parser
 
-    text = README.read_text()
-    section = text[text.index("## Command line"):]
+    section = CLI_PAGE.read_text()
     block = section[section.index("```") + 3: section.index("```", section.index("```") + 3)]
     listed = {line.split()[1] for line in block.splitlines() if line.startswith("mmlab ")}
     action = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
