@@ -5,7 +5,7 @@ A model with a mobile base uses pinocchio's planar root joint, whose velocity
 ``vy = 0`` is imposed by a constant selection ``T`` (pinocchio velocity =
 ``T @ v``): because ``T`` is constant in base-frame coordinates, the reduced
 equations are exactly ``(T' M T) v_dot + T' h(q, T v) = T' tau`` (the lateral
-constraint force does no work on ``v``). See README "Model" for how this
+constraint force does no work on ``v``). See docs/models.md for how this
 differs from the thesis's Newton-Euler derivation.
 """
 
