@@ -5,6 +5,7 @@ docs_dir: docs
 site_dir: site
 theme:
   name: mkdocs
+  highlightjs: false   # highlight.js comes from a CDN: without it the pages load nothing from another host
 strict: true
 validation:
   omitted_files: warn

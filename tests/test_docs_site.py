@@ -1,10 +1,12 @@
-"""The documentation site builds as `make docs` builds it: mkdocs with every warning an error, offline.
+"""The documentation site builds as `make docs` builds it: mkdocs with every warning an error, offline, and its
+pages load nothing from another host.
 
 mkdocs and mkdocstrings are in the test extra, so a missing install fails here instead of skipping.
 """
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +27,9 @@ def test_the_site_builds_strictly(tmp_path: Path) -> None:
         assert f'id="{name}"' in api, f"the API reference has no entry for {name}"
     where = (tmp_path / "site" / "architecture" / "index.html").read_text()
     assert 'id="where-is-x"' in where
+    remote = {m for page in (tmp_path / "site").rglob("*.html")
+              for m in re.findall(r'(?:src|href)="(https?://[^"]+\.(?:js|css))"', page.read_text())}
+    assert remote == set(), "the pages load scripts or styles from another host (the site must read offline)"
 
 
 def test_a_broken_link_fails_the_strict_build(tmp_path: Path) -> None:
