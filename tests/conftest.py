@@ -78,25 +78,6 @@ def _assert_no_threads() -> None:
     assert not left, f"threads still running after stop(): {left}"
 
 
-EMULATOR_FIXTURES = ("pioneer_emulator", "katana_emulator")
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A retry only for the driver tests that talk to an emulator thread in real time.
-
-    Those wait on wall-clock timeouts (a reply within 0.25 s, SIPs every 100 ms, link loss after
-    0.5 s): a loaded machine's process stalls (~0.2 s on a virtual machine) can outlast one, which is
-    the nature of a real link and not a fault of the driver, so such a test is retried twice. What
-    they check is functional (bytes, states, counters), never a duration. Not retried: the protocol
-    tests (pure byte functions), the modules on a simulated clock, and the ``realtime`` tests whose
-    subject is a deadline (a retry would hide a regression of it)."""
-    for item in items:
-        path = str(item.fspath).replace("\\", "/")
-        uses_emulator = any(name in getattr(item, "fixturenames", ()) for name in EMULATOR_FIXTURES)
-        if "tests/robot/hardware/" in path and uses_emulator and item.get_closest_marker("realtime") is None:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
-
-
 @pytest.fixture
 def sim_robots() -> Iterator[Any]:
     """Both emulators on ``sim://`` links, moved by the project's dynamics, in a fresh SimClock's time

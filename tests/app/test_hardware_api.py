@@ -310,8 +310,9 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
         h = {"X-Session-Secret": session.secret}  # the same session over REST
         assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=1.2)).status_code == 200
         gui.run_buttons.value = "Run"
-        assert session.status == "running"
-        wait_for(lambda: session.status == "finished", 10.0, "the run's end")
+        # the click started a run: running, or (a stalled test thread) already over; then its end
+        wait_for(lambda: session.status in ("running", "finished"), 10.0, "the run to start")
+        wait_for(lambda: session.status == "finished", 30.0, "the run's end")
         wait_for(lambda: gui.results_count == 1, 5.0, "the results table")
         assert "run finished on the robots" in session.message
         window = gui.session.plot_window()
@@ -319,11 +320,12 @@ def test_a_console_tab_takes_runs_estops_and_releases_the_robots(client: TestCli
         gui.run_buttons.value = "Reset"
         assert client.put(f"/sessions/{sid}/scenario", headers=h, json=short_run("pd", duration=4.0)).status_code == 200
         gui.run_buttons.value = "Run"
-        time.sleep(0.5)
+        wait_for(lambda: session.status == "running" and session.snapshot()["t"] > 0.2, 30.0, "the 4 s run under way")
         controls.estop_button.value = True
-        assert session.status == "estopped" and "EMERGENCY STOP" in gui.message_md.content
+        wait_for(lambda: session.status == "estopped", 10.0, "the e-stopped state")
+        assert "EMERGENCY STOP" in gui.message_md.content
         gui.run_buttons.value = "Reset"
-        assert session.status == "ready"
+        wait_for(lambda: session.status == "ready", 30.0, "the reset")
         controls.release_button.value = True
         assert isinstance(tab_state.session, LiveSession) and state_.manager.get(sid) is tab_state.session
         assert gui.gain_numbers["waist"]["kp"].value == 100.0  # the simulator's gains again

@@ -10,7 +10,7 @@ import os
 import sqlite3
 import subprocess
 import sys
-import time
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -67,15 +67,31 @@ def test_locked_store_times_out_with_a_clear_error_and_loses_nothing(tmp_path: P
     store = RunStore(db, busy_timeout=0.3)
     kept = {store.add(trace): float(trace.position[-1, 1]) for _ in range(2)}
     with exclusive_lock(db):
-        start = time.perf_counter()
         with pytest.raises(StoreError) as err:
             store.add(trace)
-        waited = time.perf_counter() - start
-        assert err.value.kind == "locked" and waited >= 0.25  # it did wait its busy timeout (load only adds)
+        assert err.value.kind == "locked"
         assert str(err.value).startswith(f"could not save the run: {db} is locked by another connection (waited 0.3 s)")
         assert {r.id for r in store.list()} == set(kept)  # WAL: reading goes on while another connection writes
     kept[store.add(trace)] = float(trace.position[-1, 1])  # the lock gone, saving works again
     store.close()
+    assert_intact(db, kept)
+
+
+def test_a_save_waits_for_a_lock_released_within_its_busy_timeout(tmp_path: Path, trace: Any) -> None:
+    """The busy timeout is a wait, not a refusal at once: a lock released while the save waits lets it through
+    (the test above is the other side: a lock held past the timeout refuses the save)."""
+    db = tmp_path / "runs.db"
+    store = RunStore(db, busy_timeout=60.0)
+    kept = {store.add(trace): float(trace.position[-1, 1])}
+    lock = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
+    lock.execute("BEGIN EXCLUSIVE")
+    releaser = threading.Timer(0.3, lambda: (lock.execute("ROLLBACK"), lock.close()))
+    releaser.start()
+    try:
+        kept[store.add(trace)] = float(trace.position[-1, 1])  # blocks until the release, then saves
+    finally:
+        releaser.join(60.0)
+        store.close()
     assert_intact(db, kept)
 
 

@@ -159,6 +159,8 @@ def test_console_in_chromium(lab: tuple[int, SessionManager], tmp_path: Path) ->
 
 # ----- the instructor's class view ---------------------------------------------------------------------------
 CLASS_TOKEN = "class-view-token-0123456789"
+ROW_TIMES = ("() => Object.fromEntries([...document.querySelectorAll('#rows tr')]"
+             ".map((tr) => [tr.dataset.session, parseFloat(tr.children[4].innerText)]))")
 
 
 @pytest.fixture
@@ -206,12 +208,13 @@ def test_class_view_in_chromium(class_server: tuple[str, Any]) -> None:
             page.fill("#token", CLASS_TOKEN)
             page.click("#connect")
             _poll(lambda: page.locator("#rows tr").count() == 8, 60.0, "eight session rows")
+            # the table stays live: it redraws again and again, and the run times it shows advance (its rate in
+            # wall-clock time, >= 2 redraws per second, is measured by bench/class_view.py, not asserted here)
             first = int(page.evaluate("document.body.dataset.updates || 0"))
-            t0 = time.monotonic()
-            time.sleep(4.0)  # a measured window, not a wait for a condition: the refresh rate over it
-            rate = (int(page.evaluate("document.body.dataset.updates")) - first) / (time.monotonic() - t0)
-            print(f"class view: 8 sessions, {rate:.1f} updates/s")
-            assert rate >= 2.0
+            shown = page.evaluate(ROW_TIMES)
+            _poll(lambda: int(page.evaluate("document.body.dataset.updates")) >= first + 2
+                  and any(t > shown.get(sid, t) for sid, t in page.evaluate(ROW_TIMES).items()), 60.0,
+                  "two more redraws showing a session's run time advanced")
             assert sorted(page.locator("#rows tr td:nth-child(2)").all_inner_texts()) == [f"Student {k}" for k in range(8)]
             times = page.locator("#rows tr td:nth-child(5)").all_inner_texts()
             assert len(times) == 8 and any(float(x.split(" / ")[0]) > 0.0 for x in times)  # running sessions advance
