@@ -190,7 +190,7 @@ class PioneerDriver:
             raise RuntimeError("already connected")
         self._reset_session()
         try:
-            self._ser = open_port(self.port, baudrate=self.baud_candidates[0], timeout=0.01)  # type: ignore[assignment]
+            self._ser = open_port(self.port, baudrate=self._first_baud(), timeout=0.01)  # type: ignore[assignment]
         except (serial.SerialException, OSError, ValueError) as exc:
             raise HandshakeError(f"cannot open {self.port}: {exc}") from exc
         try:
@@ -222,6 +222,11 @@ class PioneerDriver:
             self._shutdown()
             raise
         return identity
+
+    def _first_baud(self) -> int:
+        """The baud a handshake starts at: the last one the robot answered at (a robot keeps a HOSTBAUD
+        speed until it is powered off), else the first candidate."""
+        return self.baudrate if self.baudrate in self.baud_candidates else self.baud_candidates[0]
 
     def _reset_session(self) -> None:
         self._framer = arcos.PacketFramer()
@@ -414,17 +419,30 @@ class PioneerDriver:
             return self.config
 
     def set_baud(self, baud: int, timeout: float = 0.9) -> bool:
-        """HOSTBAUD switch: send the code, change the local speed, PULSE, wait for any packet.
+        """HOSTBAUD switch: send the code, wait until the robot has switched, change the local speed,
+        PULSE, wait for any packet.
 
-        Returns False (and restores the old speed) if nothing arrives within ``timeout`` s.
+        On a serial line the robot's switch shows as its SIPs turning to bytes that frame no packet at
+        the old speed; the local speed changes only then (at most ``timeout`` s later), so that the
+        HOSTBAUD bytes are never taken in at the new speed by a robot, or an emulator, slow to read
+        them (a fixed pause here lost the switch on a loaded machine). A TCP link has no line speed:
+        nothing to wait for. Returns False (and restores the old speed) if nothing arrives at the new
+        speed within ``timeout`` s.
         """
         if baud not in arcos.BAUD_CODES:
             raise ValueError(f"unsupported baud {baud}; use one of {sorted(arcos.BAUD_CODES)}")
         ser = self._require_port()
         old = ser.baudrate
-        self._link_check_paused_until = self.clock.now() + timeout + 0.5
+        self._link_check_paused_until = self.clock.now() + 2.0 * timeout + 0.5
+        junk0 = self._framer.stats.skipped_bytes
         self.send_command(Command.HOSTBAUD, arcos.BAUD_CODES[baud])
-        self.clock.sleep(0.01)
+        if self.port.startswith("socket://"):
+            self.clock.sleep(0.01)
+        else:
+            switched = self.clock.now() + timeout
+            with self._cond:
+                while self._framer.stats.skipped_bytes == junk0 and self.clock.now() < switched:
+                    self._cond.wait(0.01)
         ser.baudrate = baud
         self.clock.sleep(0.03)
         with self._cond:
@@ -494,20 +512,26 @@ class PioneerDriver:
             if self.clock.now() >= deadline:
                 return None
 
-    def _flush_input(self) -> None:
+    def _drain_input(self) -> bool:
+        """Drop what waits on the line (a late reply to an earlier SYNC, SIP remnants); True if it held a
+        valid packet, i.e. the robot answers at this baud, however slowly."""
         ser = self._require_port()
+        heard = False
         with contextlib.suppress(serial.SerialException, OSError):
-            ser.reset_input_buffer()
+            while waiting := ser.in_waiting:
+                heard = bool(self._framer.feed(ser.read(waiting), self.clock.now())) or heard
         self._framer.reset()
+        return heard
 
     def _handshake(self) -> RobotIdentity:
         ser = self._require_port()
         bauds = self.baud_candidates
-        baud_idx = 0
+        baud_idx = bauds.index(ser.baudrate) if ser.baudrate in bauds else 0
         silent = 0
         step = 0
+        heard = False  # a valid packet at the current baud: stay at it (a slow robot is no wrong baud)
         for _ in range(self.sync_attempts):
-            self._flush_input()
+            heard = self._drain_input() or heard
             try:
                 self._write(arcos.encode_command(step))
             except LinkLostError as exc:
@@ -516,13 +540,14 @@ class PioneerDriver:
             if payload is None:
                 silent += 1
                 step = 0
-                if len(bauds) > 1 and silent % self.attempts_per_baud == 0:
+                if len(bauds) > 1 and not heard and silent % self.attempts_per_baud == 0:
                     baud_idx = (baud_idx + 1) % len(bauds)
                     ser.baudrate = bauds[baud_idx]
                     self.baudrate = bauds[baud_idx]
                 elif silent >= 2:
                     self._write(arcos.encode_command(Command.CLOSE))
                 continue
+            heard = True
             kind = payload[0]
             if kind in arcos.SIP_TYPES:
                 self._write(arcos.encode_command(Command.CLOSE))

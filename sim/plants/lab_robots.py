@@ -22,7 +22,7 @@ class LabRobots:
         base_baud, switch_baud: the Pioneer's power-on baud and the one to switch to (None: stay).
         config, limits: loop settings and safety limits of every run.
         driver_timeouts: :func:`open_drivers` timeouts (``reply_timeout``, ``arm_link_timeout``,
-            ``base_link_timeout``, s) instead of the defaults.
+            ``base_link_timeout``, ``base_sync_timeout``, s) instead of the defaults.
     """
 
     def __init__(self, spec: str, *, base_baud: int = 9600, switch_baud: int | None = 38400,
