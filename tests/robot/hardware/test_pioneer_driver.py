@@ -132,8 +132,7 @@ def test_velocity_command_moves_the_robot(pioneer_emulator: Factory, closers: Cl
     driver.set_velocity(0.4, 0.0)
     assert wait_until(lambda: abs(latest(driver).v - 0.4) < 0.01, 2.0)
     s0 = driver.wait_for_state()
-    time.sleep(0.3)
-    s = driver.wait_for_state()
+    s = driver.wait_for_state(newer_than=s0.seq + 4)  # five SIP cycles on
     assert (s.x - s0.x) / (s.stamp - s0.stamp) == pytest.approx(0.4, abs=0.05)
     assert s.left_velocity == pytest.approx(0.4, abs=0.01) and s.right_velocity == pytest.approx(0.4, abs=0.01)
     assert s.sip.packet_type == 0x33  # moving
@@ -146,8 +145,7 @@ def test_velocity_command_moves_the_robot(pioneer_emulator: Factory, closers: Cl
     assert s.right_velocity == pytest.approx(math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert s.left_velocity == pytest.approx(-math.radians(30) / 0.0034 / 1000, abs=0.003)
     assert arcos.ClientCommand(Command.RVEL, 30) in emu.received()
-    time.sleep(0.3)
-    s1 = driver.wait_for_state()
+    s1 = driver.wait_for_state(newer_than=s.seq + 4)
     dth = (s1.theta - s.theta + math.pi) % (2 * math.pi) - math.pi
     assert dth / (s1.stamp - s.stamp) == pytest.approx(math.radians(30), abs=math.radians(5))
 
@@ -195,18 +193,18 @@ def test_watchdog_stops_and_resumes(pioneer_emulator: Factory, closers: Closers)
     seq = latest(driver).seq
     driver.wait_for_state()
     assert latest(driver).seq > seq
-    driver.pulse()  # any packet revives the last setpoints
-    assert wait_until(lambda: abs(latest(driver).v - 0.3) < 0.01, 1.0)
+    # any packet revives the last setpoints (pulsed on: one pulse alone gives the robot 0.3 s before it trips again)
+    assert wait_until(pulsing_until_at_speed, 10.0, step=0.05)
 
 
 def test_keepalive_pulses_prevent_the_watchdog(pioneer_emulator: Factory, closers: Closers) -> None:
-    emu = pioneer_emulator("pty", watchdog=0.3)
+    emu = pioneer_emulator("pty", watchdog=1.0)
     driver = connect(emu, closers, pulse_interval=0.1)
     driver.enable_motors()
-    time.sleep(0.8)
+    # 12 pulses: more than a watchdog period of client silence but for them (pulses, not a wall-clock window)
+    assert wait_until(lambda: len(emu.received(Command.PULSE)) >= 12, 30.0)
     assert not emu.watchdog_tripped and emu.watchdog_trips == 0
-    assert driver.stats.pulses_sent >= 4
-    assert len(emu.received(Command.PULSE)) >= 5
+    assert driver.stats.pulses_sent >= 10  # the keepalives (the others: the connect's PULSE, a request's)
 
 
 def test_bad_packets_are_dropped_and_counted(pioneer_emulator: Factory, closers: Closers) -> None:
@@ -219,13 +217,16 @@ def test_bad_packets_are_dropped_and_counted(pioneer_emulator: Factory, closers:
     emu.inject(arcos.frame(b"\x32\x00\x00"))  # valid checksum, SIP too short
     emu.inject(b"\x13\x37\x00")  # line noise
     emu.inject(sip[:15])  # truncated, followed by the emulator's own stream
-    time.sleep(0.25)
+
+    def counted(bad_checksum: int) -> bool:
+        d = driver.stats
+        return (d.bad_checksum - before.bad_checksum >= bad_checksum and d.truncated > before.truncated
+                and d.bad_length > before.bad_length and d.malformed > before.malformed)
+
+    assert wait_until(lambda: counted(1), 10.0)
     emu.corrupt_next(1)
-    time.sleep(0.5)
+    assert wait_until(lambda: counted(2), 10.0)
     after = driver.stats
-    assert after.bad_checksum - before.bad_checksum >= 2
-    assert after.truncated - before.truncated >= 1
-    assert after.bad_length - before.bad_length >= 1
     assert after.malformed - before.malformed == 1
     assert after.skipped_bytes > before.skipped_bytes
     assert driver.connected and driver.link_error is None
@@ -334,6 +335,21 @@ def test_hostbaud_switch(pioneer_emulator: Factory, closers: Closers) -> None:
     time.sleep(0.35)
     assert latest(driver).seq >= seq + 2
     assert driver.connected
+
+
+def test_a_reconnect_starts_at_the_baud_the_robot_was_switched_to(pioneer_emulator: Factory, closers: Closers) -> None:
+    """A robot keeps a HOSTBAUD speed until powered off: the next handshake goes straight to it, its
+    SYNC0 the first bytes the robot takes in (none sent at the power-on 9600 and garbled)."""
+    emu = pioneer_emulator("pty", throttle=True)
+    driver = connect(emu, closers, baud_candidates=(9600, 38400), attempts_per_baud=2, pulse_interval=None,
+                     request_config=False)
+    assert driver.set_baud(38400) and emu.baud == 38400
+    driver.close()
+    assert wait_until(lambda: emu.phase is Phase.WAIT_SYNC0, 5.0)
+    before = emu.bytes_received
+    driver.connect(request_config=False)
+    assert driver.baudrate == 38400
+    assert emu.bytes_received - before == 5 * 6  # SYNC0, SYNC1, SYNC2, OPEN, PULSE: nothing garbled before them
 
 
 def test_baud_cycling_finds_the_robot(pioneer_emulator: Factory, closers: Closers) -> None:
