@@ -18,9 +18,13 @@ run: $(STAMP)
 	$(VENV)/bin/mmlab validate --out out/validation
 	$(VENV)/bin/mmlab serve
 
+# the suite on TEST_WORKERS processes (pytest-xdist), whole files to a worker: a module's fixtures (a server,
+# the emulators' child process) are built once; the numba kernel is compiled once, before the workers start
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-realtime: $(STAMP)
 	$(PY) -m pytest -q -m realtime

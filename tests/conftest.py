@@ -10,8 +10,22 @@ from typing import Any
 import pytest
 
 from robot.hardware.emulators import KatanaEmulator, PioneerEmulator
+from tests.support.ci import in_ci
 
 THREAD_PREFIXES = ("PioneerEmulator", "KatanaEmulator", "pioneer-reader")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """With pytest-xdist workers (``make test``: ``-n 2``): compile the kernel here, in the controller, before
+    the workers start, so that each worker's :func:`compiled_kernel` loads it from numba's disk cache
+    (about 2 s) instead of every worker compiling it at once on a cold cache (minutes each)."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    if os.environ.get("MMLAB_SKIP_WARMUP") == "1" or config.option.collectonly:
+        return
+    from sim.warmup import compile_kernel
+
+    compile_kernel()
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -76,6 +90,42 @@ def katana_emulator(closers: list[Callable[[], None]]) -> Iterator[Callable[...,
 def _assert_no_threads() -> None:
     left = [t.name for t in threading.enumerate() if t.name.startswith(THREAD_PREFIXES)]
     assert not left, f"threads still running after stop(): {left}"
+
+
+# ----- CI: an optional tool missing is a broken CI image, not a skip ----------------------------------------
+CI_ALLOWED_SKIPS = ("cannot mount a tmpfs here",)
+"""Skip reasons allowed in CI: a privilege of the machine (mounting a tmpfs needs root), not a tool .ci/run installs."""
+
+
+def _skip_reason(report: pytest.CollectReport | pytest.TestReport) -> str:
+    longrepr = report.longrepr
+    text = str(longrepr[2]) if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+    return text.removeprefix("Skipped: ")
+
+
+def _fail_skip_in_ci(report: pytest.CollectReport | pytest.TestReport) -> None:
+    """In CI, turn a skip (a missing optional tool: Chromium, playwright, mujoco, drake, sympy, dask,
+    check_urdf...) into a failure that says so; outside CI the skip stands."""
+    if not (report.skipped and in_ci()) or hasattr(report, "wasxfail"):
+        return
+    reason = _skip_reason(report)
+    if any(allowed in reason for allowed in CI_ALLOWED_SKIPS):
+        return
+    report.outcome = "failed"
+    report.longrepr = (f"skipped in CI (CI={os.environ.get('CI')}): {reason}\n"
+                       ".ci/run installs every optional tool the suite uses; a missing one is a broken CI image")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    outcome = yield
+    _fail_skip_in_ci(outcome.get_result())  # type: ignore[attr-defined]
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Iterator[None]:
+    outcome = yield
+    _fail_skip_in_ci(outcome.get_result())  # type: ignore[attr-defined]
 
 
 @pytest.fixture

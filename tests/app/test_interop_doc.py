@@ -16,6 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.support.ci import in_ci
+
 ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "interop.md"
 ENGINES = {"mujoco": "mujoco", "pydrake": "pydrake"}
@@ -61,6 +63,7 @@ def test_the_pages_commands_run_as_written(tmp_path: Path) -> None:
             assert out.stdout.strip(), "a python block printed nothing"
             ran.append(text[:40])
     assert sum(r.startswith("mmlab export") for r in ran) >= 5 and sum(r.startswith("mmlab crosscheck") for r in ran) >= 1
+    assert not (skipped and in_ci()), f"in CI every block runs (.ci/run installs the tools); left out: {skipped}"
     assert (tmp_path / "mm.urdf").exists() and (tmp_path / "thesis_arm.urdf").exists()
 
 
