@@ -26,6 +26,7 @@ nav:
   - Interop: interop.md
   - Benchmarks: benchmarks.md
   - Tests and CI: testing.md
+  - The suite: suite.md
   - Topics:
       - Science: science.md
       - Coupling: coupling.md

@@ -10,8 +10,22 @@ from typing import Any
 import pytest
 
 from robot.hardware.emulators import KatanaEmulator, PioneerEmulator
+from tests.support.ci import in_ci
 
 THREAD_PREFIXES = ("PioneerEmulator", "KatanaEmulator", "pioneer-reader")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """With pytest-xdist workers (``make test``: ``-n 2``): compile the kernel here, in the controller, before
+    the workers start, so that each worker's :func:`compiled_kernel` loads it from numba's disk cache
+    (about 2 s) instead of every worker compiling it at once on a cold cache (minutes each)."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    if os.environ.get("MMLAB_SKIP_WARMUP") == "1" or config.option.collectonly:
+        return
+    from sim.warmup import compile_kernel
+
+    compile_kernel()
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -78,23 +92,40 @@ def _assert_no_threads() -> None:
     assert not left, f"threads still running after stop(): {left}"
 
 
-EMULATOR_FIXTURES = ("pioneer_emulator", "katana_emulator")
+# ----- CI: an optional tool missing is a broken CI image, not a skip ----------------------------------------
+CI_ALLOWED_SKIPS = ("cannot mount a tmpfs here",)
+"""Skip reasons allowed in CI: a privilege of the machine (mounting a tmpfs needs root), not a tool .ci/run installs."""
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A retry only for the driver tests that talk to an emulator thread in real time.
+def _skip_reason(report: pytest.CollectReport | pytest.TestReport) -> str:
+    longrepr = report.longrepr
+    text = str(longrepr[2]) if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+    return text.removeprefix("Skipped: ")
 
-    Those wait on wall-clock timeouts (a reply within 0.25 s, SIPs every 100 ms, link loss after
-    0.5 s): a loaded machine's process stalls (~0.2 s on a virtual machine) can outlast one, which is
-    the nature of a real link and not a fault of the driver, so such a test is retried twice. What
-    they check is functional (bytes, states, counters), never a duration. Not retried: the protocol
-    tests (pure byte functions), the modules on a simulated clock, and the ``realtime`` tests whose
-    subject is a deadline (a retry would hide a regression of it)."""
-    for item in items:
-        path = str(item.fspath).replace("\\", "/")
-        uses_emulator = any(name in getattr(item, "fixturenames", ()) for name in EMULATOR_FIXTURES)
-        if "tests/robot/hardware/" in path and uses_emulator and item.get_closest_marker("realtime") is None:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+
+def _fail_skip_in_ci(report: pytest.CollectReport | pytest.TestReport) -> None:
+    """In CI, turn a skip (a missing optional tool: Chromium, playwright, mujoco, drake, sympy, dask,
+    check_urdf...) into a failure that says so; outside CI the skip stands."""
+    if not (report.skipped and in_ci()) or hasattr(report, "wasxfail"):
+        return
+    reason = _skip_reason(report)
+    if any(allowed in reason for allowed in CI_ALLOWED_SKIPS):
+        return
+    report.outcome = "failed"
+    report.longrepr = (f"skipped in CI (CI={os.environ.get('CI')}): {reason}\n"
+                       ".ci/run installs every optional tool the suite uses; a missing one is a broken CI image")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    outcome = yield
+    _fail_skip_in_ci(outcome.get_result())  # type: ignore[attr-defined]
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Iterator[None]:
+    outcome = yield
+    _fail_skip_in_ci(outcome.get_result())  # type: ignore[attr-defined]
 
 
 @pytest.fixture
