@@ -296,14 +296,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _compile_simulator() -> None:
-    """Every simulation entry point compiled before the first request (a first start compiles for
-    about two minutes; later starts load numba's disk cache in a few seconds)."""
-    from sim.warmup import compile_kernel
+    """Every simulation entry point compiled or loaded from numba's disk cache in the background, one line
+    per entry point as it becomes ready; the server answers meanwhile, and a run that needs an entry point
+    not ready yet waits for it (the first start on a machine compiles for about half a minute, later starts
+    load the cache in a few seconds)."""
+    from sim.warmup import ORDER, Warmup
 
-    print("mmlab: loading the compiled simulator (the first start on a machine compiles it: a few minutes)", flush=True)
-    started = time.perf_counter()
-    compile_kernel()
-    print(f"mmlab: simulator ready in {time.perf_counter() - started:.0f} s", flush=True)
+    print(f"mmlab: loading the compiled simulator in the background ({len(ORDER)} entry points: "
+          f"{', '.join(ORDER)}; a first start on a machine compiles them)", flush=True)
+    Warmup(lambda line: print(f"mmlab: simulator: {line}", flush=True)).start()
 
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
@@ -370,7 +371,6 @@ def cmd_lab_protocol(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    import time
 
     from tqdm import tqdm
 

@@ -25,6 +25,7 @@ from numba import njit, prange
 from robot.model import DynamicsModel
 from sim.axes import AXES
 from sim.build import encode_reference, model_and_tree, sensor_quantum, snap_reference_times
+from sim.kernel import readiness
 from sim.kernel.signals import reference_axis
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
 from sim.scenario import ReferenceSpec
@@ -350,6 +351,8 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     kp = np.ascontiguousarray(kp, dtype=float)
     kd = np.ascontiguousarray(kd, dtype=float)
     out = np.zeros((kp.shape[0], ROWS))
+    readiness.wait_until_ready(readiness.AXIS_BATCH_DISCRETE if problem.control == "discrete"
+                               else readiness.AXIS_BATCH_CONTINUOUS)
     if problem.control == "discrete":
         limit = axis_force_limit(problem.model_name, problem.axis, model) if problem.robot_torque_limits else np.inf
         bound = problem.command_bound * limit if problem.robot_torque_limits else np.inf

@@ -25,6 +25,7 @@ from sim.build import (
     snap_reference_times,
     snap_to_grid,
 )
+from sim.kernel import readiness
 from sim.kernel.dynamics import workspace
 from sim.kernel.loop import (
     STATUS_DIVERGED,
@@ -155,6 +156,14 @@ class Simulation:
             out[:, self._locked_mask] = 0.0  # a locked axis is not part of the system: measured exactly
         return out
 
+    @property
+    def entry_point(self) -> str:
+        """The kernel entry point this simulation runs (a name of :mod:`sim.kernel.readiness`)."""
+        timing = self.scenario.timing
+        if timing.control == "discrete":
+            return readiness.DISCRETE if self.law is None else readiness.DISCRETE_CUSTOM_LAW
+        return readiness.CONTINUOUS_RADAU if timing.integrator == "radau" else readiness.CONTINUOUS_ROS2
+
     def advance(self, n_steps: int, max_steps: int = 0) -> dict[str, np.ndarray]:
         """Simulate ``n_steps`` periods from the current state.
 
@@ -180,13 +189,14 @@ class Simulation:
         timing = self.scenario.timing
         if self.status not in ("running",):
             raise RuntimeError(f"the simulation has {self.status}; reset it to run again")
+        readiness.wait_until_ready(self.entry_point)
         if timing.control == "discrete":
             noise = self._noise_rows(self.step_index, rows)  # row k: sample step_index + k
             args = (self._plant, self.wsp, self._ctrl_tuple, self._ws1, self._ws2, self.ref_kinds,
                     self.ref_params, self.sensor_mode, self.quantum, noise, self._dist, self.y, self.t, self.dt,
                     n_steps, self.substeps, P_MAX, V_MAX, self._memory, T, Y, R, RD, PM, TAU, U, UC)
             if self.law is None:
-                status, t_fail, written = simulate_discrete(*args)
+                status, t_fail, written = simulate_discrete(None, 0, *args)
             else:
                 from sim.kernel.law_loop import simulate_discrete_law
 

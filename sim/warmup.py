@@ -1,27 +1,41 @@
-"""Compile (or load from numba's disk cache) every simulation entry point before the first request.
+"""Compile (or load from numba's disk cache) every simulation entry point before it is first needed.
 
-A cold cache takes about a minute per entry point on a small machine (the discrete loop the most);
-a request that triggered that compile would hang for as long. :func:`compile_kernel` runs one tiny
-case through each entry point — discrete, the two continuous integrators, both one-axis batches, the
-discrete loop of custom laws —
-so the server starts with all of them ready. With a warm cache it takes about a second.
+A cold cache costs tens of seconds per entry point; a request that triggered that compile would hang for as
+long. :class:`Warmup` runs one tiny case through each entry point (:data:`ORDER`): in worker processes, one per
+core, which write numba's disk cache (``MMLAB_CACHE_DIR``, shared by every process), then here, where each is
+loaded from that cache as soon as its worker is done. Runs that need an entry point still being compiled wait
+for it (:mod:`sim.kernel.readiness`) instead of compiling it a second time. With a warm cache the whole warm-up
+takes a few seconds.
+
+The order puts first what the first request most likely needs (the discrete loop: the default timing), and
+gives the second worker the one-axis batches, which share no code with the whole-robot loops, while the first
+compiles the discrete loop's control law and plant, which the continuous loops then load from the cache.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 
 import numpy as np
 
+from sim.kernel import readiness
 from sim.scenario import ReferenceSpec, Scenario
 
 TINY: dict[str, dict[str, object]] = {
-    "discrete": {"control": "discrete"},
-    "continuous radau": {"control": "continuous", "integrator": "radau"},
-    "continuous ros2": {"control": "continuous", "integrator": "ros2"},
+    readiness.DISCRETE: {"control": "discrete"},
+    readiness.CONTINUOUS_RADAU: {"control": "continuous", "integrator": "radau"},
+    readiness.CONTINUOUS_ROS2: {"control": "continuous", "integrator": "ros2"},
 }
 """The timing of each whole-robot entry point's tiny case (10 ms of the arm)."""
+
+ORDER = (readiness.DISCRETE, readiness.AXIS_BATCH_DISCRETE, readiness.AXIS_BATCH_CONTINUOUS,
+         readiness.CONTINUOUS_RADAU, readiness.DISCRETE_CUSTOM_LAW, readiness.CONTINUOUS_ROS2)
+"""The entry points in the order they are compiled (see the module's docstring)."""
 
 
 def _run(timing: dict[str, object], controller: dict[str, object] | None = None) -> None:
@@ -40,21 +54,101 @@ def _batch(control: str) -> None:
 
 
 def entry_points() -> dict[str, Callable[[], None]]:
-    """Name -> a call that runs that entry point once (tiny)."""
+    """Name -> a call that runs that entry point once (tiny), in :data:`ORDER`."""
     calls: dict[str, Callable[[], None]] = {name: (lambda t=timing: _run(t)) for name, timing in TINY.items()}
-    calls["axis batch continuous"] = lambda: _batch("continuous")
-    calls["axis batch discrete"] = lambda: _batch("discrete")
-    calls["discrete custom law"] = lambda: _run({"control": "discrete"}, {"kind": "custom", "law": "tau = kp*e"})
-    return calls
+    calls[readiness.AXIS_BATCH_CONTINUOUS] = lambda: _batch("continuous")
+    calls[readiness.AXIS_BATCH_DISCRETE] = lambda: _batch("discrete")
+    calls[readiness.DISCRETE_CUSTOM_LAW] = lambda: _run({"control": "discrete"}, {"kind": "custom", "law": "tau = kp*e"})
+    return {name: calls[name] for name in ORDER}
 
 
-def compile_kernel(report: Callable[[str], None] | None = None) -> dict[str, float]:
-    """Run every entry point once; returns the seconds each took (compile or cache load included)."""
-    seconds: dict[str, float] = {}
-    for name, call in entry_points().items():
+def _compile_in_worker(name: str) -> float:
+    """Run entry point ``name`` once in a worker process (compiling it into the disk cache); seconds taken."""
+    started = time.perf_counter()
+    entry_points()[name]()
+    return time.perf_counter() - started
+
+
+def default_workers() -> int:
+    """Worker processes for a warm-up: one per core this process may use (1: compile here, in turn)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, len(ORDER)))
+
+
+class Warmup:
+    """Every entry point compiled and loaded, in :data:`ORDER`, on a thread of its own.
+
+    ``report`` gets one line per entry point as it becomes ready (its compile and load seconds, how many are
+    ready, seconds since the start). ``workers``: compile processes (1: compile in this process, in turn).
+    :attr:`seconds` maps each name to the seconds from the start until it was ready here.
+    """
+
+    def __init__(self, report: Callable[[str], None] | None = None, workers: int | None = None) -> None:
+        self.report = report or (lambda line: None)
+        self.workers = default_workers() if workers is None else max(1, workers)
+        self.seconds: dict[str, float] = {}
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="kernel-warmup", daemon=True)
+        self._started = 0.0
+
+    def start(self) -> Warmup:
+        """Begin compiling; runs needing an entry point not ready yet wait for it from now on."""
+        readiness.begin(list(ORDER))
+        self._started = time.perf_counter()
+        self._thread.start()
+        return self
+
+    def join(self, timeout: float | None = None) -> dict[str, float]:
+        """Wait for the warm-up to end (re-raises its error); :attr:`seconds`."""
+        self._thread.join(timeout)
+        if self.error is not None:
+            raise self.error
+        return self.seconds
+
+    @property
+    def done(self) -> bool:
+        return self._started > 0.0 and not self._thread.is_alive()
+
+    def _ready(self, name: str, compile_s: float | None, load_s: float) -> None:
+        self.seconds[name] = time.perf_counter() - self._started
+        how = f"compiled in {compile_s:.1f} s, loaded in {load_s:.1f} s" if compile_s is not None else f"{load_s:.1f} s"
+        self.report(f"{name} ready ({how}; {len(self.seconds)}/{len(ORDER)}, {self.seconds[name]:.0f} s since start)")
+
+    def _load(self, name: str, compile_s: float | None) -> None:
+        """Run ``name`` here: from the disk cache once its worker is done (or compiled here, in turn). Runs
+        waiting for it go on first: they load it too (numba's compiler lock makes one of them do it)."""
+        readiness.mark_ready(name)
         started = time.perf_counter()
-        call()
-        seconds[name] = time.perf_counter() - started
-        if report is not None:
-            report(f"{name}: {seconds[name]:.1f} s")
-    return seconds
+        entry_points()[name]()
+        self._ready(name, compile_s, time.perf_counter() - started)
+
+    def _run(self) -> None:
+        try:
+            if self.workers == 1:
+                for name in ORDER:
+                    self._load(name, None)
+                return
+            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures: dict[Future[float], str] = {pool.submit(_compile_in_worker, name): name for name in ORDER}
+                for future in as_completed(futures):
+                    name = futures[future]
+                    try:
+                        compile_s = future.result()
+                    except Exception as exc:  # a worker that died: compile it here instead
+                        self.report(f"{name}: the compile worker failed ({type(exc).__name__}: {exc}); compiling here")
+                        compile_s = None
+                    self._load(name, compile_s)
+        except BaseException as exc:  # kept for join(); the waiting runs are released below
+            self.error = exc
+            self.report(f"warm-up failed: {type(exc).__name__}: {exc}")
+        finally:
+            for name in ORDER:
+                readiness.mark_ready(name)
+
+
+def compile_kernel(report: Callable[[str], None] | None = None, workers: int | None = None) -> dict[str, float]:
+    """Every entry point compiled and loaded (blocking); seconds from the start until each was ready."""
+    return Warmup(report, workers).start().join()

@@ -34,8 +34,13 @@ INNER = {"cache": True, "error_model": "numpy", "no_cpython_wrapper": True}
 """Options of the kernel's internal functions (not callable from Python; no division checks)."""
 INLINE = {**INNER, "forceinline": True}
 """Options of the bodies behind the kernel's entry points: always inlined by LLVM, so a call with
-literal tree sizes (:data:`SHAPES`) is compiled for exactly that tree (loops unrolled, offsets folded;
-the same arithmetic in the same order, so the same results bit for bit)."""
+constant tree sizes (:data:`SHAPES`) becomes code for exactly that tree (loops unrolled, offsets folded;
+the same arithmetic in the same order, so the same results bit for bit).
+
+Callers pass those sizes as ``np.int64(3)`` and flags as ``np.bool_(True)``, not as bare literals: numba
+would otherwise type, lower and optimise the body once per literal value (a separate compile each, which
+made up a third of the kernel's first compile). Typed as plain ``int64``/``bool`` each body is compiled
+once, and LLVM still sees the constants in every inlined copy."""
 
 SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
 """Tree sizes (nb, nv, has_base) with code of their own when the bodies form one chain from the root
@@ -247,7 +252,7 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     from the fext block; writes the result to row G_TAU. Needs
     :func:`kinematics` for the current angles first.
     """
-    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)
@@ -323,7 +328,7 @@ def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int
 @njit(**INNER)
 def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
-    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)
@@ -528,7 +533,7 @@ def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
     diagonal and a zero right-hand side, so its acceleration is exactly zero
     (an ideal brake); then :func:`cholesky_solve`.
     """
-    return held_accelerations_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    return held_accelerations_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)

@@ -26,6 +26,8 @@ mass matrix lost positive definiteness), 2 step size underflow.
 
 from __future__ import annotations
 
+from types import FunctionType
+
 import numpy as np
 from numba import njit
 
@@ -234,39 +236,39 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
     Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form`; ``closed``, from
     :func:`_model_kind`), other trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
     if closed == 4:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
         return
     if closed == 2:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, False)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(5), np.int64(1), np.bool_(False))
         return
     if closed == 3:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
         return
     if closed == 1:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, False)
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(3), np.int64(0), np.bool_(False))
         return
     shape = shape_of(tree)
     if shape == 2:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
+        _ctp_model_n(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
     elif shape == 1:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
+        _ctp_model_n(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
     elif shape == 3:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, 0, 2, 1, True)
+        _ctp_model_n(tree, ws, off, n, cfg, sig, np.int64(0), np.int64(2), np.int64(1), np.bool_(True))
     else:
-        _ctp_model_n(tree, ws, off, n, cfg, sig, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+        _ctp_model_n(tree, ws, off, n, cfg, sig, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INNER)
 def _model_rnea(tree: np.ndarray, ws: np.ndarray, closed: int) -> None:
     """Row G_TAU = M a + C v + G of a whole-robot controller tree from rows G_Q, G_V, G_A (kinematics done)."""
     if closed == 4:
-        _closed_inverse_dynamics(tree, ws, 5, 1, True)
+        _closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(True))
     elif closed == 2:
-        _closed_inverse_dynamics(tree, ws, 5, 1, False)
+        _closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(False))
     elif shape_of(tree) == 2:
-        rnea_n(tree, ws, 1.0, 3, 5, 1, True)
+        rnea_n(tree, ws, 1.0, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
     else:
-        rnea_n(tree, ws, 1.0, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+        rnea_n(tree, ws, 1.0, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INNER)
@@ -465,12 +467,12 @@ def plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
         return _plant_rate_closed_kind(tree, ws, closed)
     shape = shape_of(tree)  # the trees of sim.kernel.dynamics.SHAPES: code of their own
     if shape == 2:
-        return _plant_rate_n(tree, ws, 3, 5, 1, True)
+        return _plant_rate_n(tree, ws, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
     if shape == 1:
-        return _plant_rate_n(tree, ws, 3, 3, 0, True)
+        return _plant_rate_n(tree, ws, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
     if shape == 3:
-        return _plant_rate_n(tree, ws, 0, 2, 1, True)
-    return _plant_rate_n(tree, ws, nb, nv, has_base, False)
+        return _plant_rate_n(tree, ws, np.int64(0), np.int64(2), np.int64(1), np.bool_(True))
+    return _plant_rate_n(tree, ws, nb, nv, has_base, np.bool_(False))
 
 
 @njit(**INLINE)
@@ -527,12 +529,12 @@ def _store_rate(ws: np.ndarray, nb: int, nv: int, has_base: int) -> None:
 def _plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bool:
     """:func:`_plant_rate_closed` for a kind of :func:`_closed_form_kind` (> 0)."""
     if closed == 1:
-        return _plant_rate_closed(tree, ws, 3, 3, 0, False)
+        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(3), np.int64(0), np.bool_(False))
     if closed == 2:
-        return _plant_rate_closed(tree, ws, 3, 5, 1, False)
+        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(5), np.int64(1), np.bool_(False))
     if closed == 3:
-        return _plant_rate_closed(tree, ws, 3, 3, 0, True)
-    return _plant_rate_closed(tree, ws, 3, 5, 1, True)
+        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
+    return _plant_rate_closed(tree, ws, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
 
 
 @njit(**INLINE)
@@ -688,20 +690,7 @@ def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: 
         UC[k, i] = sig[S_UC, i]
 
 
-@njit(cache=True, nogil=True)
-def simulate_discrete(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray, ws2: np.ndarray,
-                      ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int, quantum: np.ndarray,
-                      noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float, n_steps: int,
-                      n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray, Y: np.ndarray,
-                      Rr: np.ndarray, Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray,
-                      U: np.ndarray, UC: np.ndarray) -> tuple[int, float, int]:
-    """:func:`discrete_loop` with the built-in laws (see there)."""
-    return discrete_loop(None, 0, plant, wsp, ctrl, ws1, ws2, ref_kinds, ref_params, sensor_mode, quantum, noise,
-                         dist, y0, t0, dt, n_steps, n_sub, p_max, v_max, memory, T, Y, Rr, Rd, PM, TAU, U, UC)
-
-
-@njit(**INNER)
-def discrete_loop(law, needs: int, plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray,
+def _discrete_loop(law, needs: int, plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np.ndarray,
                   ws2: np.ndarray, ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int,
                   quantum: np.ndarray, noise: np.ndarray, dist: np.ndarray, y0: np.ndarray, t0: float, dt: float,
                   n_steps: int, n_sub: int, p_max: float, v_max: float, memory: np.ndarray, T: np.ndarray,
@@ -770,6 +759,22 @@ def discrete_loop(law, needs: int, plant: np.ndarray, wsp: np.ndarray, ctrl: tup
             if not ok or _diverged(y, nv, p_max, v_max):
                 return STATUS_DIVERGED, ts + h, k + 1
     return STATUS_OK, 0.0, n_steps + 1
+
+
+def _named_copy(fn: FunctionType, name: str) -> FunctionType:
+    """``fn`` as a function of another name: a numba dispatcher (and disk-cache file) of its own."""
+    copy = FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    copy.__doc__ = fn.__doc__
+    return copy
+
+
+discrete_loop = njit(**INNER)(_discrete_loop)
+"""The discrete loop inside other compiled code (:mod:`sim.kernel.law_loop`'s loop of custom laws)."""
+simulate_discrete = njit(cache=True, nogil=True)(_named_copy(_discrete_loop, "simulate_discrete"))
+"""The discrete loop called from Python: ``simulate_discrete(None, 0, plant, ...)`` runs the built-in laws
+of ``ctrl``. The same body as :data:`discrete_loop`, compiled as the entry point itself rather than as a
+wrapper that calls it, which would optimise the whole loop once more (about a fifth of its compile)."""
 
 
 @njit(**INNER)
@@ -1019,13 +1024,13 @@ def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.nda
         ws[o_v + i] = v[i]
         ws[o_a + i] = a[i]
     if is_mm_sparse(tree):
-        _closed_inverse_dynamics(tree, ws, 5, 1, True)
+        _closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(True))
     elif is_mm(tree):
-        _closed_inverse_dynamics(tree, ws, 5, 1, False)
+        _closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(False))
     elif is_arm_sparse(tree):
-        _closed_inverse_dynamics(tree, ws, 3, 0, True)
+        _closed_inverse_dynamics(tree, ws, np.int64(3), np.int64(0), np.bool_(True))
     elif is_arm(tree):
-        _closed_inverse_dynamics(tree, ws, 3, 0, False)
+        _closed_inverse_dynamics(tree, ws, np.int64(3), np.int64(0), np.bool_(False))
     else:
         return False
     for i in range(nv):
