@@ -62,8 +62,15 @@ def entry_points() -> dict[str, Callable[[], None]]:
     return {name: calls[name] for name in ORDER}
 
 
+BACKGROUND_NICENESS = 10
+"""Scheduling niceness of a worker compiling anything but the first entry point: when the cores are busy, the
+compile the first request waits for goes first."""
+
+
 def _compile_in_worker(name: str) -> float:
     """Run entry point ``name`` once in a worker process (compiling it into the disk cache); seconds taken."""
+    if name != ORDER[0] and hasattr(os, "setpriority"):
+        os.setpriority(os.PRIO_PROCESS, 0, BACKGROUND_NICENESS)
     started = time.perf_counter()
     entry_points()[name]()
     return time.perf_counter() - started
