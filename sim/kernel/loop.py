@@ -228,7 +228,7 @@ def _ctp_model_closed(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: n
     _ctp_outputs(tree, ws, off, n, sig, nb, nv)
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarray, sig: np.ndarray,
                closed: int) -> None:
     """One CTP model's share of the torque: tau[off:off+n] = M(q) (rdd + Kd de + Kp e) + C v + G + F v.
@@ -320,7 +320,7 @@ def _keep_arm_task(cfg: np.ndarray, tree: np.ndarray, ws: np.ndarray, sig: np.nd
         sig[S_U, i] = _saturate(s, cfg[o_max + i])
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def control(cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray, ws2: np.ndarray,
             sig: np.ndarray) -> None:
     """Controller law -> commanded actuator torques (row S_UC) -> applied, saturated at ``u_max``
@@ -432,7 +432,7 @@ def _law_control(law, needs: int, cfg: np.ndarray, tree: np.ndarray, ws: np.ndar
     return ok
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _control_step(law, needs: int, cfg: np.ndarray, tree1: np.ndarray, ws1: np.ndarray, tree2: np.ndarray,
                   ws2: np.ndarray, sig: np.ndarray, t: float, rows: np.ndarray, mats: np.ndarray) -> bool:
     """The built-in :func:`control` when ``law`` is None (compiled away), else :func:`_law_control`."""
@@ -593,7 +593,7 @@ def _plant_io(tree: np.ndarray) -> tuple[int, int, int]:
     return lay[9], lay[10], lay[7] + G_U * nv
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, step: float, dt: float,
                       y: np.ndarray, has_base: int, memory: np.ndarray, commit: bool, sig: np.ndarray) -> None:
     """Sample ``k`` (global period index ``step``) of the discrete sensor into rows S_PM, S_VM.
@@ -648,7 +648,7 @@ def _measure_discrete(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int,
         memory[M_HAVE] = 1.0
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _measure_continuous(mode: int, quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, y: np.ndarray,
                         sig: np.ndarray) -> None:
     nv = quantum.shape[0]
@@ -663,7 +663,7 @@ def _measure_continuous(mode: int, quantum: np.ndarray, noise: np.ndarray, k: in
         sig[S_VM, i] = vm
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _diverged(y: np.ndarray, nv: int, p_max: float, v_max: float) -> bool:
     for i in range(y.shape[0]):
         if not np.isfinite(y[i]):
@@ -674,7 +674,7 @@ def _diverged(y: np.ndarray, nv: int, p_max: float, v_max: float) -> bool:
     return False
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _record(k: int, t: float, y: np.ndarray, sig: np.ndarray, T: np.ndarray, Y: np.ndarray, Rr: np.ndarray,
             Rd: np.ndarray, PM: np.ndarray, TAU: np.ndarray, U: np.ndarray, UC: np.ndarray) -> None:
     T[k] = t

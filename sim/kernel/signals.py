@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim.kernel.dynamics import B_PARENT, BODY, G_TD, H_NB, H_NV, HEADER, INNER, ws_layout
+from sim.kernel.dynamics import B_PARENT, BODY, G_TD, H_NB, H_NV, HEADER, INLINE, INNER, ws_layout
 
 REF_HOLD, REF_STEP, REF_EXPONENTIAL, REF_RAMP, REF_MINJERK, REF_WAYPOINTS = 0, 1, 2, 3, 4, 5
 REF_FOURIER = 6
@@ -112,7 +112,7 @@ def reference(kinds: np.ndarray, params: np.ndarray, t: float, r: np.ndarray, rd
         rdd[i] = a
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def reference_rows(kinds: np.ndarray, params: np.ndarray, t: float, out: np.ndarray, row: int) -> None:
     """All axes' references at ``t`` (s) into rows ``row``, ``row + 1``, ``row + 2`` of ``out`` (p, v, a)."""
     for i in range(kinds.shape[0]):
