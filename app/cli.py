@@ -178,6 +178,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"final states differ by {result['max_state_difference_vs_roboticstoolbox']:.2e})")
     print(f"per CPU second of this process: whole-body CTP {result['cpu_realtime_factor_wholebody_ctp']:.1f} x, slipping "
           f"base {result['cpu_realtime_factor_wholebody_ctp_slip']:.1f} x, arm PD {result['cpu_realtime_factor_arm_pd']:.1f} x")
+    budget = result["wholebody_ctp_step_budget_ns"]
+    print(f"whole-body CTP per 1 ms step, CPU ns (parts by runs with each switched off): {budget['total']:.0f} = "
+          f"plant rate (4 RK4 stages) {budget['plant_rate']:.0f} + control law {budget['control_law']:.0f} + sensor "
+          f"{budget['sensor']:.0f} + reference {budget['reference']:.0f} + recording, loop, set-up and metrics "
+          f"{budget['recording_and_rest']:.0f}")
     print(f"machine baseline (fixed compiled workload, same run): {1e3 * result['machine_baseline_s']:.1f} ms")
     return 0
 

@@ -95,6 +95,31 @@ def realtime_factors(scenario: Scenario, repeats: int = 5) -> tuple[float, float
     return scenario.timing.duration / best, scenario.timing.duration / max(best_cpu, 1e-9), trace
 
 
+def wholebody_step_budget(repeats: int = 5, duration: float = 10.0) -> dict[str, float]:
+    """CPU nanoseconds per 1 ms step of :func:`wholebody_ctp_scenario` and of its parts, each part by a run with
+    it switched off (the difference to the whole): ``sensor`` (ideal instead of the encoder), ``reference``
+    (held instead of the minimum-jerk moves), ``control_law`` (no controller); ``plant_rate`` the four RK4
+    stages of the plant (a run with two RK4 sub-steps per period less one with one, all three parts off);
+    ``recording_and_rest`` what is left: recording, the loop itself, building the run and its metrics."""
+    base = wholebody_ctp_scenario(duration).model_dump()
+
+    def ns_per_step(**changes: Any) -> float:
+        data = {**base, **changes}
+        _, cpu_factor, _ = realtime_factors(Scenario.model_validate(data), repeats)
+        return 1e9 / cpu_factor / 1000.0  # rate 1 kHz: 1000 steps per simulated second
+
+    bare = {"sensor": {"kind": "ideal"}, "reference": {}, "controller": {"kind": "none"}}
+    total = ns_per_step()
+    parts = {
+        "sensor": total - ns_per_step(sensor=bare["sensor"]),
+        "reference": total - ns_per_step(reference=bare["reference"]),
+        "control_law": total - ns_per_step(controller=bare["controller"]),
+    }
+    rest = ns_per_step(**bare)
+    plant = ns_per_step(**bare, timing={**base["timing"], "substeps": 2}) - rest
+    return {"total": total, "plant_rate": plant, **parts, "recording_and_rest": rest - plant}
+
+
 def _toolbox_arm():
     """The same 3-DOF arm as a DHRobot (thesis table 2.1, rods, friction, armature)."""
     from roboticstoolbox import DHRobot, RevoluteDH
@@ -176,6 +201,7 @@ def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, A
         "status_wholebody_ctp_slip": slip_trace.status,
         "status_wholebody_ctp_slip_longitudinal": spin_trace.status,
         "status_arm_pd": arm_trace.status,
+        "wholebody_ctp_step_budget_ns": wholebody_step_budget(repeats),
         "machine_baseline_s": min(baseline, machine_baseline(1)),
     }
     try:
