@@ -41,7 +41,7 @@ LAB4 = "experiments/labs/4_model_error_wholebody.yaml"
 HARDWARE_API = "app/api/hardware.py"
 BUDGET = "app/lab/budget.py"
 BUILD = "sim/build.py"
-KERNEL_LOOP = "sim/kernel/loop.py"
+KERNEL_LOOP = "sim/kernel/control_law.py"
 REGRESSOR = "experiments/identification/regressor.py"
 
 METRICS_TESTS = ["tests/sim/test_metrics.py"]

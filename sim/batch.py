@@ -91,6 +91,10 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
     ``plant``/``model`` = [I, b, alpha, beta] of the plant and of the CTP's
     model. ``noise`` (n_steps + 2) in counts, held per period as in the
     kernel's continuous mode (row k + 1 = sample k), times ``quantum``.
+
+    Long by design: the whole integration is one compiled function so that its state stays in registers
+    and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
+    every array it is passed); its parts are the inlined helpers it calls.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -217,7 +221,7 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     +-``limit`` (the axis's generalized-force limit, inf = none) and held over
     one RK4 step of dt. ``sensor`` = [mode (kernel SENSOR_* code), quantum,
     period (control periods), reported-velocity quantum (0 = exact)]; see
-    :func:`sim.kernel.loop._measure_discrete`. ``noise`` (n_steps + 1) in
+    :func:`sim.kernel.sensors.measure_discrete`. ``noise`` (n_steps + 1) in
     counts, row k = sample k. ``out[j]`` as :func:`simulate_axis_batch`, plus
     ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is

@@ -18,19 +18,9 @@ import numpy as np
 from robot.model import DynamicsModel, load_model, slip_model
 from robot.params import RobotParams, load_params, scaled_params
 from sim.axes import ACTUATORS, AXES, BODIES
+from sim.kernel.control_law import CTRL_CTP, CTRL_CTP_SATURATION, CTRL_OPEN, CTRL_PD
 from sim.kernel.dynamics import workspace
-from sim.kernel.loop import (
-    CTRL_CTP,
-    CTRL_CTP_SATURATION,
-    CTRL_OPEN,
-    CTRL_PD,
-    M_SETTINGS,
-    SENSOR_ENCODER,
-    SENSOR_IDEAL,
-    SENSOR_POSITION_ONLY,
-    SENSOR_ROBOT,
-    SENSOR_SAMPLED,
-)
+from sim.kernel.sensors import M_SETTINGS, SENSOR_ENCODER, SENSOR_IDEAL, SENSOR_POSITION_ONLY, SENSOR_ROBOT, SENSOR_SAMPLED
 from sim.kernel.signals import (
     DIST_AXIS,
     DIST_BODY,
@@ -268,7 +258,7 @@ def initial_state(scenario: Scenario) -> np.ndarray:
 
 @dataclass
 class ControllerArrays:
-    """Everything :func:`sim.kernel.loop.control` needs, mutable in place (gains)."""
+    """Everything :func:`sim.kernel.control_law.control` needs, mutable in place (gains)."""
 
     kind: int
     kp: np.ndarray
@@ -341,7 +331,7 @@ def sensor_setup(scenario: Scenario, params: RobotParams) -> tuple[int, np.ndarr
 
 
 def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
-    """Initial discrete sensor memory (see :func:`sim.kernel.loop._measure_discrete`): nothing held yet,
+    """Initial discrete sensor memory (see :func:`sim.kernel.sensors.measure_discrete`): nothing held yet,
     then the arm and base sampling periods (in control periods, at least 1), the base's reported
     velocity resolution (linear m/s, angular rad/s) and the velocity filter's cutoff (Hz, 0 = none)."""
     nv = len(AXES[scenario.model])

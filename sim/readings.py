@@ -1,7 +1,7 @@
 """A scenario's discrete sensor applied to a given state series: what the controller would have measured.
 
 For checks of a velocity estimator (``SensorSpec.velocity_filter_hz``): the same compiled code as the
-loop (:func:`sim.kernel.loop.measure_series`), the same noise draws as a run of the scenario.
+loop (:func:`sim.kernel.sensors.measure_series`), the same noise draws as a run of the scenario.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.build import plant_model_and_tree, sensor_memory, sensor_setup
-from sim.kernel.loop import measure_series
+from sim.kernel.sensors import measure_series
 from sim.scenario import Scenario
 from sim.simulation import Simulation
 

@@ -26,16 +26,11 @@ from sim.build import (
     snap_to_grid,
 )
 from sim.kernel import readiness
+from sim.kernel.continuous import simulate_continuous
+from sim.kernel.discrete_loop import simulate_discrete
 from sim.kernel.dynamics import workspace
-from sim.kernel.loop import (
-    STATUS_DIVERGED,
-    STATUS_LAW,
-    STATUS_OK,
-    STATUS_STEP_CAP,
-    simulate_continuous,
-    simulate_discrete,
-)
 from sim.kernel.radau_loop import simulate_continuous_radau
+from sim.kernel.samples import STATUS_DIVERGED, STATUS_LAW, STATUS_OK, STATUS_STEP_CAP
 from sim.kernel.tree import with_locked_axes
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
 from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario, SensorSpec

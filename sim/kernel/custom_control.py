@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from sim.kernel.closed_form import (
+from sim.kernel.closed_form_generated import (
     arm_bias_and_mass,
     arm_sparse_bias_and_mass,
     mm_bias_and_mass,
@@ -51,7 +51,7 @@ LAW_TYPE = types.FunctionType(LAW_SIGNATURE)
 def _bias_and_mass(tree: np.ndarray, ws: np.ndarray, closed: int, o_q: int, o_v: int, o_h: int,
                    o_M: int) -> None:
     """Bias ``C v + G`` (row at o_h) and mass matrix (block at o_M) by the closed form ``closed`` (1..4 of
-    :func:`sim.kernel.loop._model_kind`), else by the general recursions (any tree)."""
+    :func:`sim.kernel.control_law._model_kind`), else by the general recursions (any tree)."""
     if closed == 4:
         mm_sparse_bias_and_mass(tree, ws, o_q, o_v, o_h, o_M)
     elif closed == 2:

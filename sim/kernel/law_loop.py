@@ -1,7 +1,7 @@
 """The discrete loop with a custom control law: compiled once for every law.
 
 The law is a first-class function of type :data:`sim.kernel.custom_control.LAW_TYPE`; the loop
-(:func:`sim.kernel.loop.discrete_loop`) is compiled with that type in its signature, so a new law only
+(:func:`sim.kernel.discrete_loop.discrete_loop`) is compiled with that type in its signature, so a new law only
 compiles itself (:mod:`sim.custom_law`), never the loop.
 """
 
@@ -13,7 +13,7 @@ import numba
 from numba import njit
 
 from sim.kernel.custom_control import LAW_TYPE
-from sim.kernel.loop import discrete_loop
+from sim.kernel.discrete_loop import discrete_loop
 
 _COMPILED: dict[tuple, Any] = {}
 
@@ -27,7 +27,7 @@ def _simulate_discrete_law(law, needs, plant, wsp, ctrl, ws1, ws2, ref_kinds, re
 
 
 def simulate_discrete_law(law: Any, needs: int, *args: Any) -> tuple[int, float, int]:
-    """:func:`sim.kernel.loop.simulate_discrete`'s arguments after a compiled law and its model mask
+    """:func:`sim.kernel.discrete_loop.simulate_discrete`'s arguments (after its ``law, needs``) after a compiled law and its model mask
     ``needs``; the loop is compiled (and cached on disk) once per argument types, not per law."""
     arg_types = tuple(numba.typeof(a) for a in args)
     entry = _COMPILED.get(arg_types)

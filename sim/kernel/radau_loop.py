@@ -17,21 +17,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim.kernel.continuous import closed_loop_rate
+from sim.kernel.control_law import control, pack_controller
 from sim.kernel.dynamics import INNER
-from sim.kernel.loop import (
-    S_R,
-    S_ROWS,
-    STATUS_DIVERGED,
-    STATUS_OK,
-    _closed_loop_rate,
-    _diverged,
-    _lu_factor,
-    _lu_solve,
-    _measure_continuous,
-    _record,
-    control,
-    pack_controller,
-)
+from sim.kernel.linalg import lu_factor, lu_solve
+from sim.kernel.samples import STATUS_DIVERGED, STATUS_OK, diverged, record_sample
+from sim.kernel.sensors import measure_continuous
+from sim.kernel.signal_rows import S_R, S_ROWS
 from sim.kernel.signals import clear_disturbances, reference_rows
 
 JAC_REFRESH_ITER = 6
@@ -43,7 +35,7 @@ def _jacobian(plant: np.ndarray, wsp: np.ndarray, cfg: np.ndarray, tree1: np.nda
               tree2: np.ndarray, ws2: np.ndarray, ref_kinds: np.ndarray, ref_params: np.ndarray, sensor_mode: int,
               quantum: np.ndarray, noise: np.ndarray, k: int, dt: float, dist: np.ndarray, t: float, y: np.ndarray,
               sig: np.ndarray, J: np.ndarray, f0: np.ndarray, fj: np.ndarray, yj: np.ndarray, nz: int) -> bool:
-    ok = _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode, quantum,
+    ok = closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode, quantum,
                            noise, k, dt, dist, t, y, sig, f0)
     ny = y.shape[0]
     for j in range(ny):
@@ -54,7 +46,7 @@ def _jacobian(plant: np.ndarray, wsp: np.ndarray, cfg: np.ndarray, tree1: np.nda
             yj[i] = y[i]
         eps = 1e-7 * max(1.0, abs(y[j]))
         yj[j] += eps
-        ok &= _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode, quantum,
+        ok &= closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params, sensor_mode, quantum,
                                 noise, k, dt, dist, t, yj, sig, fj)
         for i in range(ny):
             J[i, j] = (fj[i] - f0[i]) / eps
@@ -71,7 +63,7 @@ def _newton_matrix(J: np.ndarray, A: np.ndarray, h: float, W: np.ndarray, piv: n
                     W[s * ny + i, q * ny + j] = -h * A[s, q] * J[i, j]
     for i in range(3 * ny):
         W[i, i] += 1.0
-    return _lu_factor(W, piv)
+    return lu_factor(W, piv)
 
 
 @njit(cache=True, nogil=True)
@@ -90,6 +82,10 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     into ``fine`` equal steps (see :func:`sim.radau.graded_periods`). ``noise`` as for the ROS2 loop (row
     k + 1 = sample k). ``stats`` gets [steps, Newton iterations, Jacobian
     evaluations] added. ``U``/``UC``: applied (saturated) and commanded actuator torques.
+
+    Long by design: the whole integration is one compiled function so that its state stays in registers
+    and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
+    every array it is passed); its parts are the inlined helpers it calls.
     """
     cfg, tree1, tree2 = pack_controller(ctrl)
     clear_disturbances(plant, wsp)
@@ -119,10 +115,10 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     jacs = 0
     for k in range(n_steps + 1):
         t_k = (k0 + k) * dt
-        _measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
+        measure_continuous(sensor_mode, quantum, noise, k, dt, y, sig)
         reference_rows(ref_kinds, ref_params, t_k, sig, S_R)
         control(cfg, tree1, ws1, tree2, ws2, sig)
-        _record(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
+        record_sample(k, t_k, y, sig, T, Y, Rr, Rd, PM, TAU, U, UC)
         if k == n_steps:
             break
         t_left = np.nextafter((k0 + k + 1) * dt, -np.inf)
@@ -154,7 +150,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
                     for s in range(3):
                         for i in range(ny):
                             ys[i] = y[i] + Z[s * ny + i]
-                        _closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
+                        closed_loop_rate(plant, wsp, cfg, tree1, ws1, tree2, ws2, ref_kinds, ref_params,
                                           sensor_mode, quantum, noise, k, dt, dist, min(t + c[s] * h, t_left), ys,
                                           sig, fs)
                         for i in range(ny):
@@ -162,7 +158,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
                     for s in range(3):
                         for i in range(ny):
                             R[s * ny + i] = -Z[s * ny + i] + h * (A[s, 0] * F[i] + A[s, 1] * F[ny + i] + A[s, 2] * F[2 * ny + i])
-                    _lu_solve(W, piv, R)
+                    lu_solve(W, piv, R)
                     big = 0.0
                     for s in range(3):
                         for i in range(ny):
@@ -186,7 +182,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
                 y[i] += Z[2 * ny + i]
             t += h
             steps += 1
-            if _diverged(y, nv, p_max, v_max):
+            if diverged(y, nv, p_max, v_max):
                 stats[0] += steps
                 stats[1] += iters
                 stats[2] += jacs

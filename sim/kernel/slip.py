@@ -8,7 +8,7 @@ block ``[mu, v_eps, n, x (n), y (n), N (n), wheels, J, Rr, Rl, L]`` (see
 
 Plant state ``y = [p (n), v (n), x, y, v_lat]`` with ``n = nv - 1`` axes: the
 no-slip layout, with the lateral velocity appended, so the closed loops of
-:mod:`sim.kernel.loop` (controller, sensors, recording) run on it unchanged.
+:mod:`sim.kernel.discrete_loop` and :mod:`sim.kernel.continuous` (controller, sensors, recording) run on it unchanged.
 With wheel spin (:mod:`robot.model.slip_wheels`) the state ends with the
 wheel speeds ``[w_r, w_l]`` (rad/s); the applied generalized forces of the
 base rows (the thesis's ``B u``) are turned back into the two wheel torques,
@@ -124,7 +124,7 @@ def _spinning_tyres(tree: np.ndarray, ws: np.ndarray, o_t: int, o_v: int, o_rhs:
 def slip_plant_rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     """Rate of the slipping plant: workspace y block -> dy block (False if M is not SPD).
 
-    Same inputs as :func:`sim.kernel.loop.plant_rate` (applied generalized
+    Same inputs as :func:`sim.kernel.plant.plant_rate` (applied generalized
     forces in row G_U, disturbances in the fext block and row G_TD), plus the
     tyre forces at the contacts (lateral only, or the friction circle of
     spinning wheels).

@@ -1,4 +1,4 @@
-"""The closed-form dynamics (:mod:`sim.kernel.closed_form`) against pinocchio and the general kernel.
+"""The closed-form dynamics (:mod:`sim.kernel.closed_form_generated`) against pinocchio and the general kernel.
 
 * the plant rate (forward dynamics, friction included) and the CTP's inverse dynamics equal pinocchio's
   ABA / RNEA to 1e-10 relative at random states, for the shipped robot and for random other robots;
@@ -21,7 +21,7 @@ import pytest
 from experiments.benchmark import arm_pd_scenario, wholebody_ctp_scenario
 from robot.model import load_arm, load_mobile_manipulator
 from sim.kernel.dynamics import B_INERTIA, B_MASS, B_MOMENT, B_ROT, B_TRANS, BODY, HEADER, workspace
-from sim.kernel.loop import closed_form_inverse_dynamics, closed_form_rate
+from sim.kernel.plant import closed_form_inverse_dynamics, closed_form_rate
 from sim.kernel.tree import compile_tree
 from sim.simulation import Simulation
 
@@ -156,4 +156,4 @@ def test_runs_equal_the_general_kernel(scenario) -> None:
 def test_generated_module_is_current() -> None:
     pytest.importorskip("sympy")
     done = subprocess.run([sys.executable, "-m", "sim.kernel.closed_form_gen", "--check"], cwd=ROOT, timeout=600)
-    assert done.returncode == 0, "sim/kernel/closed_form.py differs from the generator's output: regenerate it"
+    assert done.returncode == 0, "sim/kernel/closed_form_generated.py differs from the generator's output: regenerate it"

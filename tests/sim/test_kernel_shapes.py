@@ -1,6 +1,6 @@
 """The kernel's code compiled for the lab's tree sizes (``SHAPES``) computes what the general code does, bit for bit.
 
-(The plant rate takes the closed form of :mod:`sim.kernel.closed_form` first where one applies, equal to round-off:
+(The plant rate takes the closed form of :mod:`sim.kernel.closed_form_generated` first where one applies, equal to round-off:
 ``tests/sim/test_closed_form.py``; here the sized bodies are called as :func:`plant_rate` calls them otherwise.)"""
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ from numba import njit
 
 from sim.build import model_and_tree
 from sim.kernel.dynamics import G_U, SHAPES, shape_of, workspace, ws_layout
-from sim.kernel.loop import _plant_rate_n
+from sim.kernel.plant import plant_rate_n
 
 
 @njit(cache=False)
 def _general_rate(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int) -> bool:
     """The plant rate through the general code: sizes known only at run time, parents read from the tree."""
-    return _plant_rate_n(tree, ws, nb, nv, has_base, False)
+    return plant_rate_n(tree, ws, nb, nv, has_base, False)
 
 
 @njit(cache=False)
@@ -25,10 +25,10 @@ def _rate(tree: np.ndarray, ws: np.ndarray) -> bool:
     """The plant rate through the code compiled for the tree's sizes (literal sizes, known chain)."""
     shape = shape_of(tree)
     if shape == 2:
-        return _plant_rate_n(tree, ws, 3, 5, 1, True)
+        return plant_rate_n(tree, ws, 3, 5, 1, True)
     if shape == 1:
-        return _plant_rate_n(tree, ws, 3, 3, 0, True)
-    return _plant_rate_n(tree, ws, 0, 2, 1, True)
+        return plant_rate_n(tree, ws, 3, 3, 0, True)
+    return plant_rate_n(tree, ws, 0, 2, 1, True)
 
 
 @njit(cache=False)
