@@ -183,16 +183,16 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
     Trees of this robot's structures run the closed form (:mod:`sim.kernel.closed_form_generated`; ``closed``, from
     :func:`_model_kind`), other trees of the sizes in :data:`sim.kernel.dynamics.SHAPES` code compiled for them."""
     if closed == 4:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, True)
         return
     if closed == 2:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(5), np.int64(1), np.bool_(False))
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 5, 1, False)
         return
     if closed == 3:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, True)
         return
     if closed == 1:
-        _ctp_model_closed(tree, ws, off, n, cfg, sig, np.int64(3), np.int64(3), np.int64(0), np.bool_(False))
+        _ctp_model_closed(tree, ws, off, n, cfg, sig, 3, 3, 0, False)
         return
     shape = shape_of(tree)
     if shape == 2:
@@ -209,9 +209,9 @@ def _ctp_model(tree: np.ndarray, ws: np.ndarray, off: int, n: int, cfg: np.ndarr
 def _model_rnea(tree: np.ndarray, ws: np.ndarray, closed: int) -> None:
     """Row G_TAU = M a + C v + G of a whole-robot controller tree from rows G_Q, G_V, G_A (kinematics done)."""
     if closed == 4:
-        closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(True))
+        closed_inverse_dynamics(tree, ws, 5, 1, True)
     elif closed == 2:
-        closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(False))
+        closed_inverse_dynamics(tree, ws, 5, 1, False)
     elif shape_of(tree) == 2:
         rnea_n(tree, ws, 1.0, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
     else:

@@ -37,10 +37,13 @@ INLINE = {**INNER, "forceinline": True}
 constant tree sizes (:data:`SHAPES`) becomes code for exactly that tree (loops unrolled, offsets folded;
 the same arithmetic in the same order, so the same results bit for bit).
 
-Callers pass those sizes as ``np.int64(3)`` and flags as ``np.bool_(True)``, not as bare literals: numba
-would otherwise type, lower and optimise the body once per literal value (a separate compile each, which
-made up a third of the kernel's first compile). Typed as plain ``int64``/``bool`` each body is compiled
-once, and LLVM still sees the constants in every inlined copy."""
+The general recursions (:func:`rnea_n`, :func:`crba_n`, :func:`held_accelerations_n`, the bodies that call
+them) take those sizes as ``np.int64(3)`` and flags as ``np.bool_(True)``, not as bare literals: numba would
+otherwise type, lower and optimise each once per literal value (a separate compile each, a third of the
+kernel's first compile). Typed as plain ``int64``/``bool`` each is compiled once, and LLVM still sees the
+constants in every inlined copy. The closed-form paths (small and hot: the plant rate, the CTP torque, the
+LDLT solve) keep literal sizes, compiled per size: that unrolls them in their own compile, about 10 % faster
+runs than unrolling after the inlining."""
 
 SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
 """Tree sizes (nb, nv, has_base) with code of their own when the bodies form one chain from the root

@@ -135,12 +135,12 @@ def _store_rate(ws: np.ndarray, nb: int, nv: int, has_base: int) -> None:
 def plant_rate_closed_kind(tree: np.ndarray, ws: np.ndarray, closed: int) -> bool:
     """:func:`_plant_rate_closed` for a kind of :func:`closed_form_kind` (> 0)."""
     if closed == 1:
-        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(3), np.int64(0), np.bool_(False))
+        return _plant_rate_closed(tree, ws, 3, 3, 0, False)
     if closed == 2:
-        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(5), np.int64(1), np.bool_(False))
+        return _plant_rate_closed(tree, ws, 3, 5, 1, False)
     if closed == 3:
-        return _plant_rate_closed(tree, ws, np.int64(3), np.int64(3), np.int64(0), np.bool_(True))
-    return _plant_rate_closed(tree, ws, np.int64(3), np.int64(5), np.int64(1), np.bool_(True))
+        return _plant_rate_closed(tree, ws, 3, 3, 0, True)
+    return _plant_rate_closed(tree, ws, 3, 5, 1, True)
 
 
 @njit(**INLINE)
@@ -232,13 +232,13 @@ def closed_form_inverse_dynamics(tree: np.ndarray, ws: np.ndarray, q_arm: np.nda
         ws[o_v + i] = v[i]
         ws[o_a + i] = a[i]
     if is_mm_sparse(tree):
-        closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(True))
+        closed_inverse_dynamics(tree, ws, 5, 1, True)
     elif is_mm(tree):
-        closed_inverse_dynamics(tree, ws, np.int64(5), np.int64(1), np.bool_(False))
+        closed_inverse_dynamics(tree, ws, 5, 1, False)
     elif is_arm_sparse(tree):
-        closed_inverse_dynamics(tree, ws, np.int64(3), np.int64(0), np.bool_(True))
+        closed_inverse_dynamics(tree, ws, 3, 0, True)
     elif is_arm(tree):
-        closed_inverse_dynamics(tree, ws, np.int64(3), np.int64(0), np.bool_(False))
+        closed_inverse_dynamics(tree, ws, 3, 0, False)
     else:
         return False
     for i in range(nv):
