@@ -7,9 +7,12 @@ loaded from that cache as soon as its worker is done. Runs that need an entry po
 for it (:mod:`sim.kernel.readiness`) instead of compiling it a second time. With a warm cache the whole warm-up
 takes a few seconds.
 
-The order puts first what the first request most likely needs (the discrete loop: the default timing), and
-gives the second worker the one-axis batches, which share no code with the whole-robot loops, while the first
-compiles the discrete loop's control law and plant, which the continuous loops then load from the cache.
+The order puts first what the first request most likely needs (the discrete loop: the default timing). Its
+two halves, the control law and the plant (:data:`PARTS`), are compiled first in two workers at once, then the
+loop, which loads them from the cache; the worker that finishes its half first goes on to the one-axis batches
+(no code shared with the whole-robot loops). The continuous loops and the custom-law loop come after and load
+the same halves. On this 2-core machine (load 4-6 from other work) a cold ``mmlab serve`` answered its first
+1 s arm run after 31.5 s (``bench/cold_start.py``).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
 
 import numpy as np
 
@@ -73,6 +76,30 @@ def _compile_in_worker(name: str) -> float:
         os.setpriority(os.PRIO_PROCESS, 0, BACKGROUND_NICENESS)
     started = time.perf_counter()
     entry_points()[name]()
+    return time.perf_counter() - started
+
+
+CONTROL_PART = "the discrete loop's control law"
+PLANT_PART = "the discrete loop's plant"
+PARTS = (CONTROL_PART, PLANT_PART)
+"""The two halves of the discrete loop's compile, compiled into the disk cache in two workers at once before
+the loop itself (which then loads them): the loop's compile alone took their sum."""
+
+
+def _compile_part_in_worker(name: str) -> float:
+    """Compile part ``name`` of :data:`PARTS` for the discrete loop's argument types; seconds taken."""
+    from numba import types as nt
+
+    from sim.kernel.control_law import control_step
+    from sim.kernel.plant import plant_rate, plant_rate_closed_kind
+
+    started = time.perf_counter()
+    vector, matrix, stack = nt.float64[::1], nt.float64[:, ::1], nt.float64[:, :, ::1]
+    if name == CONTROL_PART:  # control_step(law None, needs, cfg, tree1, ws1, tree2, ws2, sig, t, rows, mats)
+        control_step.compile((nt.none, nt.int64, vector, vector, vector, vector, vector, matrix, nt.float64, matrix, stack))
+    else:
+        plant_rate.compile((vector, vector))
+        plant_rate_closed_kind.compile((vector, vector, nt.int64))
     return time.perf_counter() - started
 
 
@@ -132,6 +159,30 @@ class Warmup:
         entry_points()[name]()
         self._ready(name, compile_s, time.perf_counter() - started)
 
+    def _submit_after_parts(self, pool: ProcessPoolExecutor) -> dict[Future[float], str]:
+        """Compile :data:`PARTS` in two workers, then every entry point, the first as soon as its control law
+        is in the cache (a worker that finished the plant part meanwhile takes the next entry point)."""
+        futures: dict[Future[float], str] = {}
+        parts = {pool.submit(_compile_part_in_worker, part): part for part in PARTS}
+        rest = list(ORDER[1:])
+        waiting = set(parts)
+        while waiting:
+            done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
+            for future in done:
+                part = parts[future]
+                try:
+                    self.report(f"{part} compiled in {future.result():.1f} s ({time.perf_counter() - self._started:.0f} s since start)")
+                except Exception as exc:  # the loop compiles it itself
+                    self.report(f"{part}: the compile worker failed ({type(exc).__name__}: {exc})")
+                if part == CONTROL_PART:
+                    for name in (ORDER[0], *rest):
+                        futures[pool.submit(_compile_in_worker, name)] = name
+                    rest = []
+                elif rest:
+                    name = rest.pop(0)
+                    futures[pool.submit(_compile_in_worker, name)] = name
+        return futures
+
     def _run(self) -> None:
         try:
             if self.workers == 1:
@@ -139,7 +190,7 @@ class Warmup:
                     self._load(name, None)
                 return
             with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures: dict[Future[float], str] = {pool.submit(_compile_in_worker, name): name for name in ORDER}
+                futures = self._submit_after_parts(pool)
                 for future in as_completed(futures):
                     name = futures[future]
                     try:
