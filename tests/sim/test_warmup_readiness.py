@@ -46,3 +46,15 @@ def test_the_warmup_covers_every_entry_point_once_with_the_default_run_first() -
     assert list(entry_points()) == list(ORDER)
     assert len(set(ORDER)) == len(ORDER) == 6
     assert ORDER[0] == readiness.DISCRETE == Scenario.model_validate({"name": "d", "model": "arm"}).timing.control
+
+
+def test_the_warmup_in_worker_processes_readies_every_entry_point_and_reports_each() -> None:
+    from sim.warmup import PARTS, Warmup
+
+    lines: list[str] = []
+    seconds = Warmup(lines.append, workers=2).start().join(600.0)
+    assert sorted(seconds) == sorted(ORDER)
+    assert readiness.pending() == []
+    for name in (*PARTS, *ORDER):
+        assert any(line.startswith(name) for line in lines), (name, lines)
+    assert f"{len(ORDER)}/{len(ORDER)}" in lines[-1]
