@@ -226,6 +226,10 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
     rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
+
+    Long by design: the whole integration is one compiled function so that its state stays in registers
+    and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
+    every array it is passed); its parts are the inlined helpers it calls.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]

@@ -336,7 +336,7 @@ def _apply(cfg: np.ndarray, sig: np.ndarray) -> None:
         sig[S_TAU, i] = s
 
 
-@njit(**INNER)
+@njit(**INLINE)
 def _law_control(law, needs: int, cfg: np.ndarray, tree: np.ndarray, ws: np.ndarray, sig: np.ndarray, t: float,
                  rows: np.ndarray, mats: np.ndarray) -> bool:
     """A custom law (:mod:`sim.kernel.custom_control`) in place of :func:`control`: fills its rows from the
