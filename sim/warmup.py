@@ -17,8 +17,11 @@ the same halves. On this 2-core machine (load 4-6 from other work) a cold ``mmla
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -101,6 +104,18 @@ def _compile_part_in_worker(name: str) -> float:
         plant_rate.compile((vector, vector))
         plant_rate_closed_kind.compile((vector, vector, nt.int64))
     return time.perf_counter() - started
+
+
+def _end_with_parent(parent: int) -> None:
+    """Worker start-up: end this worker when the process that started it dies (a server killed mid-compile
+    leaves no compile running on its own; Linux, ``PR_SET_PDEATHSIG``; elsewhere the pool's own shutdown)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the call above
+        os._exit(1)
 
 
 def default_workers() -> int:
@@ -189,7 +204,8 @@ class Warmup:
                 for name in ORDER:
                     self._load(name, None)
                 return
-            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                     initializer=_end_with_parent, initargs=(os.getpid(),)) as pool:
                 futures = self._submit_after_parts(pool)
                 for future in as_completed(futures):
                     name = futures[future]
