@@ -25,6 +25,7 @@ from numba import njit, prange
 from robot.model import DynamicsModel
 from robot.model.axes import AXES
 from sim.build import encode_reference, model_and_tree, sensor_quantum, snap_reference_times
+from sim.kernel import readiness
 from sim.kernel.signals import reference_axis
 from sim.radau import FINE_SUBSTEPS, GRADING, NEWTON_MAX_ITER, NEWTON_TOL, RADAU_A, RADAU_C, graded_periods
 from sim.scenario import ReferenceSpec
@@ -91,8 +92,9 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
     model. ``noise`` (n_steps + 2) in counts, held per period as in the
     kernel's continuous mode (row k + 1 = sample k), times ``quantum``.
 
-    Long on purpose: one numba ``prange`` loop whose body keeps each candidate's integrator state, reference
-    and running metrics in local scalars; cut into calls it would pass a dozen of them back and forth per step.
+    Long by design: the whole integration is one compiled function so that its state stays in registers
+    and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
+    every array it is passed); its parts are the inlined helpers it calls.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -219,14 +221,15 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     +-``limit`` (the axis's generalized-force limit, inf = none) and held over
     one RK4 step of dt. ``sensor`` = [mode (kernel SENSOR_* code), quantum,
     period (control periods), reported-velocity quantum (0 = exact)]; see
-    :func:`sim.kernel.loop._measure_discrete`. ``noise`` (n_steps + 1) in
+    :func:`sim.kernel.sensors.measure_discrete`. ``noise`` (n_steps + 1) in
     counts, row k = sample k. ``out[j]`` as :func:`simulate_axis_batch`, plus
     ``out[j, 6]``: the peak |commanded| torque (before the clip) at t >= ``after`` (s);
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
     rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
 
-    Long on purpose: as :func:`simulate_axis_batch`, one ``prange`` loop over the candidates with their state
-    in local scalars.
+    Long by design: the whole integration is one compiled function so that its state stays in registers
+    and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
+    every array it is passed); its parts are the inlined helpers it calls.
     """
     I, b, al, be = plant[0], plant[1], plant[2], plant[3]
     Ic, bc, alc, bec = model[0], model[1], model[2], model[3]
@@ -361,6 +364,8 @@ def evaluate_gains(problem: AxisTuningProblem, kp: np.ndarray, kd: np.ndarray) -
     kp = np.ascontiguousarray(kp, dtype=float)
     kd = np.ascontiguousarray(kd, dtype=float)
     out = np.zeros((kp.shape[0], ROWS))
+    readiness.wait_until_ready(readiness.AXIS_BATCH_DISCRETE if problem.control == "discrete"
+                               else readiness.AXIS_BATCH_CONTINUOUS)
     if problem.control == "discrete":
         limit = axis_force_limit(problem.model_name, problem.axis, model) if problem.robot_torque_limits else np.inf
         bound = problem.command_bound * limit if problem.robot_torque_limits else np.inf

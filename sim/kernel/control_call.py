@@ -1,6 +1,6 @@
 """The kernel's control law called from Python: one period of the 1 kHz loop's law, on given signals.
 
-The simulator's loops call :func:`sim.kernel.loop._control_step` inside compiled code; the hardware loop
+The simulator's loops call :func:`sim.kernel.control_law.control_step` inside compiled code; the hardware loop
 (:mod:`sim.plants.robot_loop`) calls it through :func:`control_once` with the measured state, so the
 robots and the simulator run one law (built-in or custom), not two copies of it. The entry point is
 compiled once per argument types (a custom law's type is :data:`sim.kernel.custom_control.LAW_TYPE`, so
@@ -15,15 +15,17 @@ import numba
 import numpy as np
 from numba import njit
 
+from sim.kernel import readiness
+from sim.kernel.control_law import control_step, pack_controller
 from sim.kernel.custom_control import LAW_MATRICES, LAW_ROWS, LAW_TYPE
-from sim.kernel.loop import S_PM, S_R, S_RD, S_RDD, S_ROWS, S_TAU, S_U, S_UC, S_VM, _control_step, pack_controller
+from sim.kernel.signal_rows import S_PM, S_R, S_RD, S_RDD, S_ROWS, S_TAU, S_U, S_UC, S_VM
 
 _COMPILED: dict[tuple, Any] = {}
 
 
 def _control_once(law, needs, ctrl, ws1, ws2, sig, t, rows, mats):
     cfg, tree1, tree2 = pack_controller(ctrl)
-    return _control_step(law, needs, cfg, tree1, ws1, tree2, ws2, sig, t, rows, mats)
+    return control_step(law, needs, cfg, tree1, ws1, tree2, ws2, sig, t, rows, mats)
 
 
 class ControlSignals:
@@ -56,6 +58,7 @@ def control_once(ctrl: tuple, ws: tuple[np.ndarray, np.ndarray], buffers: Contro
     arg_types = (law is None, *(numba.typeof(a) for a in args))
     entry = _COMPILED.get(arg_types)
     if entry is None:
+        readiness.wait_until_ready(readiness.CONTROL_FROM_PYTHON)  # the warm-up may be compiling it now
         first = numba.types.none if law is None else LAW_TYPE
         signature = (first, numba.types.int64, *arg_types[1:])
         entry = njit(signature, cache=True, nogil=True)(_control_once)

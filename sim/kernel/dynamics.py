@@ -34,8 +34,16 @@ INNER = {"cache": True, "error_model": "numpy", "no_cpython_wrapper": True}
 """Options of the kernel's internal functions (not callable from Python; no division checks)."""
 INLINE = {**INNER, "forceinline": True}
 """Options of the bodies behind the kernel's entry points: always inlined by LLVM, so a call with
-literal tree sizes (:data:`SHAPES`) is compiled for exactly that tree (loops unrolled, offsets folded;
-the same arithmetic in the same order, so the same results bit for bit)."""
+constant tree sizes (:data:`SHAPES`) becomes code for exactly that tree (loops unrolled, offsets folded;
+the same arithmetic in the same order, so the same results bit for bit).
+
+The general recursions (:func:`rnea_n`, :func:`crba_n`, :func:`held_accelerations_n`, the bodies that call
+them) take those sizes as ``np.int64(3)`` and flags as ``np.bool_(True)``, not as bare literals: numba would
+otherwise type, lower and optimise each once per literal value (a separate compile each, a third of the
+kernel's first compile). Typed as plain ``int64``/``bool`` each is compiled once, and LLVM still sees the
+constants in every inlined copy. The closed-form paths (small and hot: the plant rate, the CTP torque, the
+LDLT solve) keep literal sizes, compiled per size: that unrolls them in their own compile, about 10 % faster
+runs than unrolling after the inlining."""
 
 SHAPES = ((3, 3, 0), (3, 5, 1), (0, 2, 1))
 """Tree sizes (nb, nv, has_base) with code of their own when the bodies form one chain from the root
@@ -247,7 +255,7 @@ def rnea(tree: np.ndarray, ws: np.ndarray, gravity_on: float) -> None:
     from the fext block; writes the result to row G_TAU. Needs
     :func:`kinematics` for the current angles first.
     """
-    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    rnea_n(tree, ws, gravity_on, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)
@@ -323,12 +331,16 @@ def rnea_n(tree: np.ndarray, ws: np.ndarray, gravity_on: float, nb: int, nv: int
 @njit(**INNER)
 def crba(tree: np.ndarray, ws: np.ndarray) -> None:
     """Mass matrix (armature included) into the workspace's M block; needs :func:`kinematics` first."""
-    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    crba_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)
 def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> None:
-    """:func:`crba` for a tree of the given sizes (``chain``: see :func:`parent_of`)."""
+    """:func:`crba` for a tree of the given sizes (``chain``: see :func:`parent_of`).
+
+    Long by design: the composite-inertia pass and the column pass share the composite inertias and the
+    constant sizes that unroll both; split, they would go through the workspace and out of registers.
+    """
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)
     o_arm = HEADER + BODY * (nb + 1)
     off = 2 if has_base >= 1 else 0
@@ -528,7 +540,7 @@ def held_accelerations(tree: np.ndarray, ws: np.ndarray) -> bool:
     diagonal and a zero right-hand side, so its acceleration is exactly zero
     (an ideal brake); then :func:`cholesky_solve`.
     """
-    return held_accelerations_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), False)
+    return held_accelerations_n(tree, ws, int(tree[H_NB]), int(tree[H_NV]), int(tree[H_HAS_BASE]), np.bool_(False))
 
 
 @njit(**INLINE)

@@ -40,6 +40,8 @@ def _change(session: Any, lab: str, step: int) -> None:
         session.set_controller("custom", "tau = kp*e + kd*de + G(q)")
     elif (lab, step) == ("write-the-control-law", 2):
         session.set_controller("custom", "a = qdd_ref + kd*de + kp*e\ntau = M(q) @ a + h(q, qd) + friction*qd")
+    elif (lab, step) == ("write-the-control-law", 3):  # gravity-compensated CTP: beats PD on the manoeuvre
+        session.set_controller("custom", "tau = M(q) @ (qdd_ref + kd*de + kp*e) + G(q)")
     elif (lab, step) == ("model-error-and-wholebody", 2):
         sc = session.scenario
         session.load(sc.model_copy(update={"controller": sc.controller.model_copy(update={"model_scale": 1.2})}))
