@@ -92,7 +92,7 @@ def simulate_axis_batch(ctrl: int, kp: np.ndarray, kd: np.ndarray, plant: np.nda
     model. ``noise`` (n_steps + 2) in counts, held per period as in the
     kernel's continuous mode (row k + 1 = sample k), times ``quantum``.
 
-    Long by design: the whole integration is one compiled function so that its state stays in registers
+    Long on purpose: the whole integration is one compiled function so that its state stays in registers
     and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
     every array it is passed); its parts are the inlined helpers it calls.
     """
@@ -227,7 +227,7 @@ def simulate_axis_batch_discrete(ctrl: int, kp: np.ndarray, kd: np.ndarray, plan
     a candidate whose peak there exceeds ``bound`` (N*m, or N; inf = none) is
     rejected: ``out[j, 4] = REJECTED``, its ITAE kept.
 
-    Long by design: the whole integration is one compiled function so that its state stays in registers
+    Long on purpose: the whole integration is one compiled function so that its state stays in registers
     and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
     every array it is passed); its parts are the inlined helpers it calls.
     """

@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MAX_LINES = 80
 TOPS = ("robot", "sim", "experiments", "app", "bench", "examples")
-EXEMPT = ("sim/kernel/", "sim/plants/robot_loop.py")
+EXEMPT = ("sim/kernel/closed_form_generated.py",)  # generated code: sim/kernel/closed_form_gen.py writes it
 REASON = "Long on purpose:"
 
 

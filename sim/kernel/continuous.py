@@ -72,7 +72,7 @@ def simulate_continuous(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, ws1: np
     ``STATUS_STEP_CAP`` (rows 0..k written; the step size proposed at that sample is in ``stats[0]``),
     so the caller can check a deadline and resume from row k; 0 means no bound.
 
-    Long by design: the whole integration is one compiled function so that its state stays in registers
+    Long on purpose: the whole integration is one compiled function so that its state stays in registers
     and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
     every array it is passed); its parts are the inlined helpers it calls.
     """

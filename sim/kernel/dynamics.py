@@ -338,7 +338,7 @@ def crba(tree: np.ndarray, ws: np.ndarray) -> None:
 def crba_n(tree: np.ndarray, ws: np.ndarray, nb: int, nv: int, has_base: int, chain: bool) -> None:
     """:func:`crba` for a tree of the given sizes (``chain``: see :func:`parent_of`).
 
-    Long by design: the composite-inertia pass and the column pass share the composite inertias and the
+    Long on purpose: the composite-inertia pass and the column pass share the composite inertias and the
     constant sizes that unroll both; split, they would go through the workspace and out of registers.
     """
     _, _, _, _, o_c, o_M, _, _, _, _, _, _ = ws_layout(nb, nv)

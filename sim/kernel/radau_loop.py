@@ -83,7 +83,7 @@ def simulate_continuous_radau(plant: np.ndarray, wsp: np.ndarray, ctrl: tuple, w
     k + 1 = sample k). ``stats`` gets [steps, Newton iterations, Jacobian
     evaluations] added. ``U``/``UC``: applied (saturated) and commanded actuator torques.
 
-    Long by design: the whole integration is one compiled function so that its state stays in registers
+    Long on purpose: the whole integration is one compiled function so that its state stays in registers
     and its hot loop makes no calls (a call to a helper that is not inlined takes and drops a reference on
     every array it is passed); its parts are the inlined helpers it calls.
     """
