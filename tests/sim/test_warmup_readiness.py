@@ -44,7 +44,7 @@ def test_nothing_waits_without_a_warmup_and_other_entry_points_do_not_block() ->
 
 def test_the_warmup_covers_every_entry_point_once_with_the_default_run_first() -> None:
     assert list(entry_points()) == list(ORDER)
-    assert len(set(ORDER)) == len(ORDER) == 6
+    assert len(set(ORDER)) == len(ORDER) == 7
     assert ORDER[0] == readiness.DISCRETE == Scenario.model_validate({"name": "d", "model": "arm"}).timing.control
 
 
