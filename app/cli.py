@@ -158,7 +158,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiments.benchmark import run_benchmark
 
-    result = run_benchmark(toolbox_seconds=args.toolbox_seconds, repeats=args.repeats)
+    if not 0.0 < args.peer_seconds <= 3600.0:  # also refuses nan
+        raise UserError(f"--peer-seconds: must be positive and at most 3600, got {args.peer_seconds:g}")
+    result = run_benchmark(toolbox_seconds=args.toolbox_seconds, repeats=args.repeats, peers=not args.no_peers,
+                           peer_seconds=args.peer_seconds)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -178,6 +181,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"final states differ by {result['max_state_difference_vs_roboticstoolbox']:.2e})")
     print(f"per CPU second of this process: whole-body CTP {result['cpu_realtime_factor_wholebody_ctp']:.1f} x, slipping "
           f"base {result['cpu_realtime_factor_wholebody_ctp_slip']:.1f} x, arm PD {result['cpu_realtime_factor_arm_pd']:.1f} x")
+    if "peers" in result:
+        from experiments.peer_bench import peer_lines
+
+        print("\n".join(peer_lines(result["peers"])))
     print(f"machine baseline (fixed compiled workload, same run): {1e3 * result['machine_baseline_s']:.1f} ms")
     return 0
 
@@ -602,10 +609,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=cmd_scenarios)
 
-    p = command("bench", help="real-time factors and the Robotics Toolbox ratio")
+    p = command("bench", help="real-time factors, the Robotics Toolbox ratio and the MuJoCo and Drake peers")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--toolbox-seconds", type=float, default=2.0, help="simulated seconds for the toolbox run")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (default 5)")
+    p.add_argument("--no-peers", action="store_true", help="skip the MuJoCo and Drake runs (run when installed)")
+    p.add_argument("--peer-seconds", type=float, default=20.0, help="simulated seconds of the peers' CTP arm run (default 20)")
     p.set_defaults(func=cmd_bench)
 
     p = command("tune", help="grid-tune (Kp, Kd) per axis by ITAE (thesis ch. 3); --bench, --compare")

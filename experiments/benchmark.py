@@ -145,13 +145,20 @@ def toolbox_arm_pd(scenario: Scenario, duration: float) -> tuple[float, np.ndarr
     return duration / wall, np.concatenate((q, qd))
 
 
-def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, Any]:
+def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5, peers: bool = True,
+                  peer_seconds: float = 20.0) -> dict[str, Any]:
     """All figures in one dict. ``machine_baseline_s``: a fixed compiled workload's time in the same run
     (:mod:`experiments.machine_baseline`, best of before and after the runs; it grows with the machine's
-    load, not with the code). ``cpu_realtime_factor_*``: the same runs per CPU second."""
+    load, not with the code). ``cpu_realtime_factor_*``: the same runs per CPU second. ``peers``
+    (with ``peers``): mmlab, MuJoCo and Drake on one CTP arm run of ``peer_seconds`` s
+    (:func:`experiments.peer_bench.run_peers`, ``repeats`` interleaved rounds)."""
     from experiments.machine_baseline import machine_baseline
 
     baseline = machine_baseline(1)
+    if peers:
+        from experiments.peer_bench import run_peers
+
+        peer_figures = run_peers(duration=peer_seconds, rounds=repeats)
     rtf_wb, cpu_wb, wb_trace = realtime_factors(wholebody_ctp_scenario(), repeats)
     rtf_slip, cpu_slip, slip_trace = realtime_factors(wholebody_ctp_scenario(base_model="slip"), repeats)
     rtf_spin, cpu_spin, spin_trace = realtime_factors(wholebody_ctp_scenario(base_model="slip", spinning_wheels=True), repeats)
@@ -178,6 +185,8 @@ def run_benchmark(toolbox_seconds: float = 2.0, repeats: int = 5) -> dict[str, A
         "status_arm_pd": arm_trace.status,
         "machine_baseline_s": min(baseline, machine_baseline(1)),
     }
+    if peers:
+        result["peers"] = peer_figures
     try:
         import roboticstoolbox  # noqa: F401
     except ImportError:

@@ -36,18 +36,15 @@ stands), added here from the params file as a user of the export would:
 from __future__ import annotations
 
 import logging
-import time
 from typing import Any
 
 import numpy as np
 
-from experiments.mujoco_plant import Controller, _on
+from experiments.engine_plant import EnginePlant, initial_planar_pose
 from robot.description import ARM_JOINTS, export_urdf
 from robot.params import RobotParams, load_params
-from sim.axes import ACTUATORS, AXES
 from sim.build import body_com, model_and_tree
 from sim.scenario import DisturbanceSpec, Scenario
-from sim.trace import Trace
 
 PLANAR_JOINT = "base_planar"
 
@@ -61,7 +58,7 @@ def import_drake() -> Any:
     return pydrake.all
 
 
-class DrakePlant:
+class DrakePlant(EnginePlant):
     """A Drake MultibodyPlant of the exported URDF, read and written in mmlab's axis layout."""
 
     def __init__(self, scenario: Scenario, params: RobotParams | None = None) -> None:
@@ -69,27 +66,7 @@ class DrakePlant:
         self.dk = dk
         self.scenario = scenario
         self.params = p = params or load_params(scenario.params)
-        self.axes = AXES[scenario.model]
-        self.has_base = scenario.model != "arm"
-        self.has_arm = scenario.model != "base"
-        plant = dk.MultibodyPlant(0.0)
-        drake_log = logging.getLogger("drake")
-        level = drake_log.level
-        drake_log.setLevel(logging.ERROR)
-        try:
-            dk.Parser(plant).AddModelsFromString(export_urdf(p, scenario.model), "urdf")
-        finally:
-            drake_log.setLevel(level)
-        world = plant.world_frame()
-        if self.has_base:
-            b = p.base
-            damping = np.array([b.linear_friction, b.linear_friction, b.angular_friction])
-            plant.AddJoint(dk.PlanarJoint(PLANAR_JOINT, world, plant.GetFrameByName("base_link"), damping))
-        else:
-            plant.WeldFrames(world, plant.GetFrameByName("arm_mount"))
-        plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -p.gravity])
-        plant.Finalize()
-        self.plant = plant
+        self.plant = plant = multibody_plant(scenario.model, p)
         self.simulator = dk.Simulator(plant)
         self.context = self.simulator.get_mutable_context()
         integrator = dk.ResetIntegratorFromFlags(self.simulator, "runge_kutta5", scenario.timing.dt)
@@ -109,11 +86,7 @@ class DrakePlant:
         q = np.zeros(self.plant.num_positions())
         v = np.zeros(self.plant.num_velocities())
         if self.has_base:
-            phi = init.positions.get("base_angular", 0.0)
-            s0 = init.positions.get("base_linear", 0.0)
-            v0 = init.velocities.get("base_linear", 0.0)
-            q[self._base_q:self._base_q + 3] = (init.x + s0 * np.cos(phi), init.y + s0 * np.sin(phi), phi)
-            v[self._base_v:self._base_v + 3] = (v0 * np.cos(phi), v0 * np.sin(phi), init.velocities.get("base_angular", 0.0))
+            q[self._base_q:self._base_q + 3], v[self._base_v:self._base_v + 3] = initial_planar_pose(init)
         for i, axis in enumerate(ARM_JOINTS if self.has_arm else ()):
             q[self._arm_q[i]] = init.positions.get(axis, 0.0)
             v[self._arm_v[i]] = init.velocities.get(axis, 0.0)
@@ -127,14 +100,15 @@ class DrakePlant:
         return self.plant.GetVelocities(self.context)
 
     def heading(self) -> float:
-        """Base heading phi (rad); 0 without a base."""
         return float(self._q()[self._base_q + 2]) if self.has_base else 0.0
 
     def xy(self) -> np.ndarray:
         return self._q()[self._base_q:self._base_q + 2].copy()
 
+    def arm_positions(self) -> np.ndarray:
+        return self._q()[self._arm_q]
+
     def velocities(self) -> np.ndarray:
-        """Quasi-velocities in mmlab's order: [v, omega, th_d...] (base speed along the heading)."""
         v = self._v()
         arm = v[self._arm_v] if self.has_arm else np.zeros(0)
         if not self.has_base:
@@ -144,13 +118,11 @@ class DrakePlant:
         return np.concatenate(([vx * np.cos(phi) + vy * np.sin(phi), w], arm))
 
     def side_speed(self) -> float:
-        """Speed across the heading (m/s): what the thesis's no-side-slip constraint keeps at zero."""
         vx, vy = self._v()[self._base_v:self._base_v + 2]
         phi = self.heading()
         return float(-vx * np.sin(phi) + vy * np.cos(phi))
 
-    def _apply(self, u: np.ndarray, active: list[DisturbanceSpec]) -> None:
-        """Hold actuator torques ``u`` (mmlab's order) and the active pulses over the next period."""
+    def hold(self, u: np.ndarray, active: list[DisturbanceSpec]) -> None:
         plant, ctx, dk = self.plant, self.context, self.dk
         generalized = np.zeros(plant.num_velocities())
         if self.has_base:
@@ -193,40 +165,29 @@ class DrakePlant:
         else:
             generalized[self._arm_v[ARM_JOINTS.index(axis)]] += magnitude
 
-    def run(self, controller: Controller | None = None) -> Trace:
-        """Run to the scenario's end; torques from ``controller`` plus the open-loop ones, held per period."""
-        sc = self.scenario
-        dt, n = sc.timing.dt, sc.timing.n_steps
-        actuators = ACTUATORS[sc.model]
-        u_open = np.array([sc.controller.open_loop_torques.get(a, 0.0) for a in actuators])
-        nv = len(self.axes)
-        t_all = np.arange(n + 1) * dt
-        pos, vel, xy = np.zeros((n + 1, nv)), np.zeros((n + 1, nv)), np.zeros((n + 1, 2))
-        act = np.zeros((n + 1, len(actuators)))
-        side = 0.0
-        start = time.perf_counter()
-        if self.has_base:
-            pos[0, 0] = sc.initial.positions.get("base_linear", 0.0)
-        for k in range(n + 1):
-            t = k * dt
-            vel[k] = self.velocities()
-            q = self._q()
-            if self.has_base:
-                pos[k, 1], xy[k] = q[self._base_q + 2], q[self._base_q:self._base_q + 2]
-                side = max(side, abs(self.side_speed()))
-            if self.has_arm:
-                pos[k, -3:] = q[self._arm_q]
-            u = u_open + (controller(t, pos[k], vel[k]) if controller is not None else 0.0)
-            act[k] = u
-            if k == n:
-                break
-            self._apply(u, [d for d in sc.disturbances if _on(d, t, dt)])
-            self.simulator.AdvanceTo((k + 1) * dt)
-            if self.has_base:  # path length: the step's displacement along its mean heading
-                phi = 0.5 * (pos[k, 1] + self.heading())
-                step = self.xy() - xy[k]
-                pos[k + 1, 0] = pos[k, 0] + step[0] * np.cos(phi) + step[1] * np.sin(phi)
-        zeros = np.zeros_like(pos)
-        return Trace(scenario=sc, axes=self.axes, actuators=actuators, t=t_all, position=pos, velocity=vel, base_xy=xy,
-                     reference=zeros, reference_velocity=zeros, measured=pos, generalized_force=zeros, actuator=act,
-                     status="finished", wall_time=time.perf_counter() - start, info={"max_side_speed_mps": side})
+    def advance(self, t_next: float) -> None:
+        self.simulator.AdvanceTo(t_next)
+
+
+def multibody_plant(model: str, params: RobotParams) -> Any:
+    """A finalized continuous-time MultibodyPlant of the exported URDF of ``model`` ("arm", "base",
+    "mobile_manipulator"): the arm welded to the world, or the base on a damped planar joint."""
+    dk = import_drake()
+    plant = dk.MultibodyPlant(0.0)
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    drake_log.setLevel(logging.ERROR)
+    try:
+        dk.Parser(plant).AddModelsFromString(export_urdf(params, model), "urdf")
+    finally:
+        drake_log.setLevel(level)
+    world = plant.world_frame()
+    if model != "arm":
+        b = params.base
+        damping = np.array([b.linear_friction, b.linear_friction, b.angular_friction])
+        plant.AddJoint(dk.PlanarJoint(PLANAR_JOINT, world, plant.GetFrameByName("base_link"), damping))
+    else:
+        plant.WeldFrames(world, plant.GetFrameByName("arm_mount"))
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -params.gravity])
+    plant.Finalize()
+    return plant
