@@ -40,6 +40,7 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.api import declared_rules
 from app.api.body_limit import BodyLimit
 from app.api.errors import SafeJSONResponse, install_error_handlers
 from app.api.hardware import router as hardware_router
@@ -252,6 +253,7 @@ def create_app(settings: Settings | None = None, hardware: Any = None) -> FastAP
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_kb * 1024)
     app.include_router(router)
     app.include_router(hardware_router)
+    declared_rules.install(app, settings)
     app.add_api_route("/", _landing, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
     app.add_api_route("/docs", _docs, methods=["GET"], include_in_schema=False, response_class=HTMLResponse)
     app.mount(DOCS_ASSETS, StaticFiles(directory=DOCS_FILES), name="docs-assets")

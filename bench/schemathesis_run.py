@@ -2,7 +2,10 @@
 
 Starts a server in this process (loopback, REST only, caps raised so that the run tests validation rather
 than the queue) and runs the ``schemathesis`` CLI on its ``/openapi.json`` with the instructor token,
-``--max-examples`` per operation. Operations that are open to anyone by design are listed in
+``--max-examples`` per operation. Generated requests honour the rules the schema declares beyond JSON Schema
+(``x-mmlab-rules``, see ``bench/schemathesis_hooks.py``), and only those. Every response must arrive within
+``--max-response-time`` (default: the server's ``sync_timeout``, the time a short run's request waits for
+its run by design, plus ``SLACK_S``). Operations that are open to anyone by design are listed in
 ``ANONYMOUS_BY_DESIGN`` (SECURITY.md says why): their ST401 reports (a request without credentials answered)
 are counted apart, as the design. Prints schemathesis's summary, then one line: test cases, 5xx answers,
 check failures, and each failure.
@@ -14,6 +17,7 @@ check failures, and each failure.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -36,6 +40,10 @@ ANONYMOUS_BY_DESIGN = {
     "POST /sweeps/{sweep_id}/resume": "a sweep's state is checked before its credentials: 409 names the state",
 }
 """Operations open without credentials (or that answer about a resource before asking for them), and why."""
+SLACK_S = 10.0
+"""Response time beyond the server's ``sync_timeout`` allowed (s): a request queued behind the work pool on
+two shared cores."""
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def failures(out: str) -> tuple[list[str], list[str]]:
@@ -57,16 +65,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--examples", type=positive(int, 10_000), default=60, help="examples per operation and phase")
     parser.add_argument("--max-time", type=positive(float, 7200.0), default=900.0, help="time budget (s)")
+    parser.add_argument("--max-response-time", type=positive(float, 600.0), default=None,
+                        help=f"slowest response allowed (s; default: the server's sync_timeout + {SLACK_S:g})")
     args = parser.parse_args()
     cli = shutil.which("schemathesis") or str(Path(sys.executable).with_name("schemathesis"))
     with running_server(console=False, max_sessions=200, max_sessions_per_client=200, max_jobs=1000,
-                        max_jobs_per_client=1000, work_queue=1000) as (base, _), \
+                        max_jobs_per_client=1000, work_queue=1000) as (base, app), \
             tempfile.TemporaryDirectory(prefix="mmlab-st-") as tmp:
+        limit = args.max_response_time or app.state.settings.sync_timeout + SLACK_S
         command = [cli, "--no-color", "run", f"{base}/openapi.json",
                    "--phases", "examples,coverage,fuzzing,stateful", "--checks", "all",
                    "-n", str(int(args.examples)), "--max-time", str(int(args.max_time)), "--request-timeout", "60",
-                   "-H", f"Authorization: Bearer {TOKEN}", "--seed", "1"]
-        done = subprocess.run(command, capture_output=True, text=True, cwd=tmp)
+                   "--max-response-time", f"{limit:g}", "-H", f"Authorization: Bearer {TOKEN}", "--seed", "1"]
+        env = {**os.environ, "SCHEMATHESIS_HOOKS": "bench.schemathesis_hooks",
+               "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+        done = subprocess.run(command, capture_output=True, text=True, cwd=tmp, env=env)
     out = done.stdout + done.stderr
     summary = out[out.find("=== SUMMARY"):] if "=== SUMMARY" in out else out[-4000:]
     failed = [line for line in out.splitlines() if re.match(r"^_{3,} .+ _{3,}$|^- ST\d+ |^    `\{", line)]
@@ -75,6 +88,8 @@ def main() -> int:
     cases = re.search(r"(\d+) generated", out)
     server_errors = len(re.findall(r"^\[5\d\d\]", out, flags=re.MULTILINE))
     found, designed = failures(out)
+    phases = re.findall(r"^\s*(✅|❌|⏭️?|🚫)\s*(Examples|Coverage|Fuzzing|Stateful)", out, flags=re.MULTILINE)
+    print("phases: " + ", ".join(f"{name} {mark}" for mark, name in phases) + f"; responses within {limit:g} s")
     print(f"schemathesis: {cases.group(1) if cases else '?'} test cases, {server_errors} 5xx answers, {len(found)} check "
           f"failures, {len(designed)} more that are the design (anonymous by design: {', '.join(ANONYMOUS_BY_DESIGN)})")
     for entry in found:

@@ -17,6 +17,7 @@ import yaml
 from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from sim.axes import ACTUATORS, ARM_AXES, AXES, BODIES
+from sim.scenario_schema import controller_extra, disturbance_extra, reference_extra, scenario_extra
 from sim.strict import StrictNumbers
 
 MAX_SAMPLES = 2_000_000
@@ -59,6 +60,8 @@ class Gains(_Spec):
 class ControllerSpec(_Spec):
     """Which controller, its gains, and the model it believes in."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=controller_extra)
+
     kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation", "custom"] = "none"
     """``ctp_wholebody_saturation``: whole-body CTP that, when a wheel torque saturates, computes the arm's
     torques for the base acceleration the clipped wheels give, so the arm keeps its task (mobile
@@ -83,6 +86,8 @@ class ControllerSpec(_Spec):
 
 class ReferenceSpec(_Spec):
     """Reference of one axis. ``start`` defaults to the axis's initial position."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=reference_extra)
 
     kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints", "fourier"] = "step"
     start: Finite | None = None
@@ -121,6 +126,8 @@ class ReferenceSpec(_Spec):
 
 class DisturbanceSpec(_Spec):
     """A pulse over [t0, t1): a generalized force on an axis, or a wrench on a body."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=disturbance_extra)
 
     kind: Literal["axis", "body"] = "axis"
     axis: str | None = None
@@ -244,6 +251,8 @@ class TimingSpec(_Spec):
 
 class Scenario(_Spec):
     """Everything that determines a run."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=scenario_extra)
 
     name: str = Field(default="scenario", max_length=200)
     description: str = Field(default="", max_length=4000)

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictBool
 from app.api.dependencies import ERRORS, InstructorDep, session_manager
 from app.api.errors import FiniteJSONRoute
 from app.api.labs import lab_book
-from app.api.models import TestName
+from app.api.models import DisplayName, TestName
 from app.lab.labs import LabError, set_class_state
 from app.lab.protocol import SessionError
 from app.lab.run_record import OPEN_LOOP_NOTE, has_reference
@@ -29,7 +29,9 @@ PAGE = Path(__file__).resolve().parents[2] / "frontend_assets" / "class.html"
 class Push(BaseModel):
     """Exactly one of ``lab`` or ``test``."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"oneOf": [{"required": ["lab"]}, {"required": ["test"]}]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"oneOf": [
+        {"required": ["lab"], "properties": {"lab": {"type": "string"}, "test": {"type": "null"}}},
+        {"required": ["test"], "properties": {"test": {"type": "string"}, "lab": {"type": "null"}}}]})
     lab: str | None = Field(default=None, min_length=1, max_length=120, description="open this lab (name, title or 'Lab N') in every tab")
     test: TestName = Field(default=None, description="load and run this validation test in every session")  # type: ignore[assignment]
 
@@ -143,13 +145,8 @@ def class_results(request: Request, caller: InstructorDep) -> PlainTextResponse:
                              headers={"Content-Disposition": 'attachment; filename="class-results.csv"'})
 
 
-class StudentName(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    name: str = Field(max_length=200, description="the student's display name (1 to 60 printable characters)")
-
-
 @router.put("/class/names/{session_id}", tags=["class"])
-def rename(request: Request, session_id: Annotated[str, PathParam(max_length=64)], body: StudentName,
+def rename(request: Request, session_id: Annotated[str, PathParam(max_length=64)], body: DisplayName,
            caller: InstructorDep) -> dict[str, str]:
     """Set or correct a student's display name (instructor; a closed session's too)."""
     try:

@@ -10,11 +10,13 @@ from fastapi import APIRouter, Body, HTTPException, Path, Request
 
 from app.api.dependencies import ERRORS, ChangeSessionDep, InstructorDep, SessionDep, act, lab_book
 from app.api.errors import FiniteJSONRoute
-from app.api.models import SessionView
-from app.lab.labs import Lab, LabError, LabStep, apply_setup, judge, parse_lab
+from app.api.models import DisplayName, SessionView
+from app.lab.labs import Lab, LabBody, LabError, LabStep, apply_setup, judge, parse_lab
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 LabName = Annotated[str, Path(max_length=120, description="the lab's name, its title or the title's lead (Lab 3)")]
+NewLabName = Annotated[str, Path(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$", description="the lab's name: lower-case letters, "
+                                                                                     "digits, - and _")]
 StepIndex = Annotated[int, Path(ge=1, le=50, description="step number, from 1")]
 
 
@@ -45,16 +47,16 @@ def get_lab(request: Request, name: LabName) -> dict[str, Any]:
 
 
 @router.put("/labs/{name}", tags=["labs"])
-def put_lab(request: Request, name: LabName, caller: InstructorDep,
-            body: Annotated[dict[str, Any], Body(examples=[{"title": "My lab", "steps": [
+def put_lab(request: Request, name: NewLabName, caller: InstructorDep,
+            body: Annotated[LabBody, Body(examples=[{"title": "My lab", "steps": [
                 {"title": "Run PD", "text": "Press Run.", "check": {"kind": "finished", "controller": "pd"}}]}])]
             ) -> dict[str, Any]:
     """Add or replace a lab (instructor only); the body is a lab file's content as JSON, its name the path's.
     A field that does not validate gets 422 naming it (``steps.0.check.axis: ...``)."""
-    if "name" in body and body["name"] != name:
-        raise HTTPException(422, f"name: the body names {body['name']!r}, the path {name!r}")
+    if body.name is not None and body.name != name:
+        raise HTTPException(422, f"name: the body names {body.name!r}, the path {name!r}")
     try:
-        lab = parse_lab({**body, "name": name})
+        lab = parse_lab({**body.model_dump(exclude={"name"}, exclude_unset=True), "name": name})
     except LabError as exc:
         raise HTTPException(422, str(exc)) from None
     replaced = lab_book(request).put(lab)
@@ -90,10 +92,10 @@ def finished_steps(request: Request, session: SessionDep) -> list[dict[str, Any]
 
 @router.put("/sessions/{session_id}/name", tags=["labs"])
 def set_name(request: Request, session: SessionDep,
-             body: Annotated[dict[str, Any], Body(examples=[{"name": "Ada L."}])]) -> dict[str, str]:
+             body: Annotated[DisplayName, Body(examples=[{"name": "Ada L."}])]) -> dict[str, str]:
     """The student's display name for this session (the instructor's class view and export show it; allowed
     while the class is frozen: it changes no control). 1 to 60 printable characters."""
     try:
-        return {"session": session.id, "name": lab_book(request).set_name(session.id, body.get("name"))}
+        return {"session": session.id, "name": lab_book(request).set_name(session.id, body.name)}
     except LabError as exc:
         raise HTTPException(422, str(exc)) from None

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.lab.session import MAX_RUN_S
 from sim.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, ControllerSpec, Scenario
+from sim.scenario_schema import controller_extra
 from sim.strict import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
@@ -38,6 +39,14 @@ class _Request(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
 
 
+class DisplayName(BaseModel):
+    """A student's display name: 1 to 60 printable characters once runs of white space are one space."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(max_length=200, pattern=r"\S", description="the student's display name (1 to 60 printable "
+                                                                 "characters)")
+
+
 class ErrorBody(BaseModel):
     """Every error: one readable line naming the field or the reason."""
 
@@ -48,10 +57,11 @@ class SessionCreate(_Request):
     """A new live session: a full scenario, or a validation test loaded (not started), or the default."""
 
     scenario: Scenario | None = None
-    test: str | None = Field(default=None, max_length=100, description="Name of a validation test to load")
+    test: TestName | None = Field(default=None, description="Name of a validation test to load")  # type: ignore[assignment]
 
 
 class ControllerChange(_Request):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=controller_extra)
     kind: ControllerKind  # type: ignore[valid-type]
     law: str | None = Field(default=None, max_length=MAX_LAW_TEXT,
                             description="kind 'custom': the law, assignments ending in tau = ... (docs/custom_law.md)")

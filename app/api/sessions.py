@@ -152,17 +152,20 @@ async def set_controller(request: Request, body: ControllerChange, session: Chan
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
 async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
                     session: ChangeSessionDep) -> SessionView:
-    """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7)."""
-    return await act_async(request, session, lambda: session.set_gains(body))
+    """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7). 409 when they do not fit the session: an
+    axis its model does not have, or gains its loop cannot hold."""
+    return await act_async(request, session, lambda: session.set_gains(body), conflict=True)
 
 
 @router.put("/sessions/{session_id}/reference/{axis}", response_model=SessionView, tags=["sessions"])
 async def set_reference(request: Request, axis: Annotated[AxisName, Path()], body: ReferenceSpec,
                         session: ChangeSessionDep) -> SessionView:
-    """Replace one axis's reference (its times are run times, s)."""
+    """Replace one axis's reference (its times are run times, s). 409 when it does not fit the session: an axis
+    its model does not have, or a target outside the joint's range in the session's parameters."""
     if axis not in session.axes:
-        raise SessionError(f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from {', '.join(session.axes)}")
-    return await act_async(request, session, lambda: session.set_reference(axis, body))
+        raise HTTPException(409, f"axis: unknown axis {axis!r} for model '{session.scenario.model}'; choose from "
+                                 f"{', '.join(session.axes)}")
+    return await act_async(request, session, lambda: session.set_reference(axis, body), conflict=True)
 
 
 @router.put("/sessions/{session_id}/sensor", response_model=SessionView, tags=["sessions"])
@@ -188,12 +191,13 @@ async def apply_disturbance(request: Request, body: DisturbanceSpec, session: Ch
                             start_in: Annotated[float, Query(ge=0.0, le=60.0, allow_inf_nan=False,
                                                              description="Delay before the pulse starts (s)")] = 0.0
                             ) -> DisturbanceApplied:
-    """Apply a pulse now (or ``start_in`` s from now); its width is ``t1 - t0`` (s)."""
+    """Apply a pulse now (or ``start_in`` s from now); its width is ``t1 - t0`` (s). 409 for an axis or body the
+    session's model does not have."""
     model = session.scenario.model
     if body.kind == "axis" and body.axis not in session.axes:
-        raise SessionError(f"axis: unknown axis {body.axis!r} for model '{model}'; choose from {', '.join(session.axes)}")
+        raise HTTPException(409, f"axis: unknown axis {body.axis!r} for model '{model}'; choose from {', '.join(session.axes)}")
     if body.kind == "body" and body.body not in BODIES[model]:
-        raise SessionError(f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
+        raise HTTPException(409, f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
     if body.t1 - body.t0 > MAX_RUN_S:
         raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), longer than a live run ({MAX_RUN_S:g} s)")
     def place() -> DisturbanceApplied:

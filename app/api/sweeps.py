@@ -302,4 +302,4 @@ def apply_sweep_gains(request: Request, session_id: Annotated[str, Path(max_leng
     if not outcome.found:
         raise HTTPException(409, f"sweep {sweep_id} found no stable gains: every candidate diverged")
     best = outcome.best()
-    return act(request, session, lambda: session.set_gains({best["axis"]: {"kp": best["kp"], "kd": best["kd"]}}))
+    return act(request, session, lambda: session.set_gains({best["axis"]: {"kp": best["kp"], "kd": best["kd"]}}), conflict=True)

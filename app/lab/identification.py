@@ -47,7 +47,11 @@ class CsvLog(BaseModel):
 class IdentifyRequest(BaseModel):
     """Stored runs of a session (``runs``, with ``session_id``) and/or uploaded CSVs to identify from."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"allOf": [
+        {"anyOf": [{"required": ["runs"], "properties": {"runs": {"minItems": 1}}},
+                   {"required": ["csv"], "properties": {"csv": {"minItems": 1}}}]},
+        {"if": {"required": ["runs"], "properties": {"runs": {"minItems": 1}}},
+         "then": {"required": ["session_id"], "properties": {"session_id": {"type": "string"}}}}]})
 
     session_id: Annotated[str | None, Field(max_length=64, description="The session whose runs are named")] = None
     runs: Annotated[list[Annotated[str, Field(min_length=1, max_length=64)]], Field(

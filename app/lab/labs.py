@@ -37,8 +37,34 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def _setup_schema(schema: dict[str, Any]) -> None:
+    """The schema states the checks of :meth:`StepSetup._known`: a known test, a law exactly with 'custom'."""
+    from experiments.validation import ALL_TESTS  # when the schema is made: the module is not light
+
+    schema["properties"]["test"] = {"anyOf": [{"enum": [t.name for t in ALL_TESTS]}, {"type": "null"}], "default": None}
+    axes = {"enum": list(AXES["mobile_manipulator"])}
+    schema["properties"]["gains"]["propertyNames"] = axes
+    schema["properties"]["reference"]["propertyNames"] = axes
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["controller"], "properties": {"controller": {"const": "custom"}}},
+        "then": {"required": ["law"], "properties": {"law": {"type": "string"}}},
+        "else": {"properties": {"law": {"type": "null"}}}})
+
+
+def _check_schema(schema: dict[str, Any]) -> None:
+    """The schema states :meth:`StepCheck._complete`: a metric check names an axis, a metric and a bound."""
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["kind"], "properties": {"kind": {"const": "metric"}}},
+        "then": {"required": ["axis", "metric"],
+                 "properties": {"axis": {"enum": list(AXES["mobile_manipulator"])}, "metric": {"type": "string"}},
+                 "anyOf": [{"required": ["at_most"], "properties": {"at_most": {"type": "number"}}},
+                           {"required": ["at_least"], "properties": {"at_least": {"type": "number"}}}]}})
+
+
 class StepSetup(_Strict):
     """What a step applies to the student's session before they start (every part optional)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_setup_schema)
 
     test: str | None = Field(default=None, description="a validation test to load and run (its own scenario)")
     controller: ControllerKind | None = None
@@ -73,6 +99,8 @@ class StepCheck(_Strict):
     ``metric``: the axis's metric within [at_least - tolerance, at_most + tolerance]; ``finished``: a run
     ran to its end (with ``controller``, under that controller)."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_check_schema)
+
     kind: Literal["check_passed", "metric", "finished"]
     axis: str | None = None
     metric: Literal["itae", "iae", "ise", "settling_time", "overshoot_percent"] | None = None
@@ -103,6 +131,15 @@ class LabStep(_Strict):
 
 class Lab(_Strict):
     name: Name
+    title: str = Field(min_length=1, max_length=120)
+    summary: str = Field(default="", max_length=2000)
+    steps: list[LabStep] = Field(min_length=1, max_length=50)
+
+
+class LabBody(_Strict):
+    """A lab file's content as the body of ``PUT /labs/{name}``: its name is the path's (``name`` may be left out)."""
+
+    name: Name | None = None
     title: str = Field(min_length=1, max_length=120)
     summary: str = Field(default="", max_length=2000)
     steps: list[LabStep] = Field(min_length=1, max_length=50)
