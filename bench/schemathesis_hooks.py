@@ -24,4 +24,5 @@ def filter_case(context: Any, case: Any) -> bool:
         return True
     if not isinstance(case.body, dict | list):
         return True
-    return request_honours(case.operation.schema.raw_schema, case.operation.method, case.operation.path, case.body)
+    schema, operation = case.operation.schema.raw_schema, case.operation
+    return request_honours(schema, operation.method, operation.path, case.body, case.path_parameters or {})

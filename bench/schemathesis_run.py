@@ -67,6 +67,8 @@ def main() -> int:
     parser.add_argument("--max-time", type=positive(float, 7200.0), default=900.0, help="time budget (s)")
     parser.add_argument("--max-response-time", type=positive(float, 600.0), default=None,
                         help=f"slowest response allowed (s; default: the server's sync_timeout + {SLACK_S:g})")
+    parser.add_argument("--log", type=Path, default=None, help="write schemathesis's whole output (with each failure's "
+                                                               "reproduction) to this file")
     args = parser.parse_args()
     cli = shutil.which("schemathesis") or str(Path(sys.executable).with_name("schemathesis"))
     with running_server(console=False, max_sessions=200, max_sessions_per_client=200, max_jobs=1000,
@@ -81,6 +83,8 @@ def main() -> int:
                "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
         done = subprocess.run(command, capture_output=True, text=True, cwd=tmp, env=env)
     out = done.stdout + done.stderr
+    if args.log is not None:
+        args.log.write_text(out)
     summary = out[out.find("=== SUMMARY"):] if "=== SUMMARY" in out else out[-4000:]
     failed = [line for line in out.splitlines() if re.match(r"^_{3,} .+ _{3,}$|^- ST\d+ |^    `\{", line)]
     print("\n".join(line[:200] for line in failed))  # each failing operation, its checks and the server's answer
@@ -88,7 +92,7 @@ def main() -> int:
     cases = re.search(r"(\d+) generated", out)
     server_errors = len(re.findall(r"^\[5\d\d\]", out, flags=re.MULTILINE))
     found, designed = failures(out)
-    phases = re.findall(r"^\s*(✅|❌|⏭️?|🚫)\s*(Examples|Coverage|Fuzzing|Stateful)", out, flags=re.MULTILINE)
+    phases = re.findall(r"^\s*(✅|❌|⏭️?|🚫)\s*(Examples|Coverage|Fuzzing|Stateful)", summary, flags=re.MULTILINE)
     print("phases: " + ", ".join(f"{name} {mark}" for mark, name in phases) + f"; responses within {limit:g} s")
     print(f"schemathesis: {cases.group(1) if cases else '?'} test cases, {server_errors} 5xx answers, {len(found)} check "
           f"failures, {len(designed)} more that are the design (anonymous by design: {', '.join(ANONYMOUS_BY_DESIGN)})")

@@ -45,7 +45,7 @@ from sim.kernel.signals import (
 )
 from sim.kernel.slip import pack_slip_tree, slip_rate
 from sim.kernel.tree import CompiledTree, compile_tree, pack_tree
-from sim.scenario import ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
+from sim.scenario import MAX_SAMPLES, ControllerSpec, DisturbanceSpec, ReferenceSpec, Scenario
 
 REF_COLUMNS = 1 + 2 * 64
 ARM_AXES = ("waist", "shoulder", "elbow")
@@ -340,6 +340,12 @@ def sensor_setup(scenario: Scenario, params: RobotParams) -> tuple[int, np.ndarr
     return mode, sensor_quantum(scenario.model, params)
 
 
+def _held_periods(rate_hz: float, sample_hz: float) -> float:
+    """Control periods a sample is held (at least 1); a sensor slower than one sample per run is held all run
+    (capped at :data:`sim.scenario.MAX_SAMPLES` periods, so a rate of 1e-300 Hz does not overflow)."""
+    return float(max(1, round(min(rate_hz / sample_hz, MAX_SAMPLES))))
+
+
 def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
     """Initial discrete sensor memory (see :func:`sim.kernel.loop._measure_discrete`): nothing held yet,
     then the arm and base sampling periods (in control periods, at least 1), the base's reported
@@ -350,7 +356,7 @@ def sensor_memory(scenario: Scenario, params: RobotParams) -> np.ndarray:
     sensor = scenario.sensor
     arm_hz = sensor.sample_hz if (sensor.reading == "sampled" and sensor.sample_hz is not None) else params.arm.sensor_rate_hz
     b = params.base
-    memory[1 + 2 * nv:] = (max(1.0, round(rate / arm_hz)), max(1.0, round(rate / b.report_rate_hz)),
+    memory[1 + 2 * nv:] = (_held_periods(rate, arm_hz), _held_periods(rate, b.report_rate_hz),
                            b.velocity_resolution, 2.0 * b.velocity_resolution / b.track,
                            sensor.velocity_filter_hz or 0.0)
     return memory

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from sim.axes import ACTUATORS, ARM_AXES, AXES, BODIES
 from sim.scenario_schema import controller_extra, disturbance_extra, reference_extra, scenario_extra
@@ -130,8 +130,8 @@ class DisturbanceSpec(_Spec):
     model_config = ConfigDict(extra="forbid", json_schema_extra=disturbance_extra)
 
     kind: Literal["axis", "body"] = "axis"
-    axis: str | None = None
-    body: str | None = None
+    axis: str | None = Field(default=None, validate_default=True)
+    body: str | None = Field(default=None, validate_default=True)
     magnitude: Finite = 0.0
     """Axis pulse: N for base_linear, N*m otherwise."""
     force: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -147,11 +147,18 @@ class DisturbanceSpec(_Spec):
     def _check(self) -> DisturbanceSpec:
         if self.t1 <= self.t0:
             raise ValueError("t1 must be after t0")
-        if self.kind == "axis" and not self.axis:
-            raise ValueError("an axis disturbance needs 'axis'")
-        if self.kind == "body" and not self.body:
-            raise ValueError("a body disturbance needs 'body'")
         return self
+
+    @field_validator("axis", "body")
+    @classmethod
+    def _of_the_robot(cls, v: str | None, info: ValidationInfo) -> str | None:
+        """An axis pulse names an axis of the robot, a body pulse a body (the scenario's model checks its own)."""
+        kind = info.data.get("kind", "axis")
+        names = AXES["mobile_manipulator"] if info.field_name == "axis" else BODIES["mobile_manipulator"]
+        if kind == info.field_name and v not in names:
+            what = "an axis pulse names one of the robot's axes" if kind == "axis" else "a body pulse names one of its bodies"
+            raise ValueError(f"{what} ({', '.join(names)}), not {v!r}")
+        return v
 
 
 class InitialState(_Spec):

@@ -104,31 +104,39 @@ def _locked_at_rest(s: Instance, _: dict[str, Any]) -> bool:
     return all(float(velocities.get(a, 0.0)) == 0.0 for a in s.get("locked", []))
 
 
+def _within_range(r: Instance, lo: float, hi: float, initial: float) -> bool:
+    """One arm reference's aim inside [lo, hi] (rad); ``initial`` the axis's initial position."""
+    from sim.scenario import fourier_extremes
+
+    kind = r.get("kind", "step")
+    if kind in ("step", "exponential", "min_jerk"):
+        reach = [_num(r, "target", 1.0)]
+    elif kind == "waypoints":
+        reach = [float(w[1]) for w in r.get("waypoints", [])]
+    elif kind == "fourier":
+        start = initial if r.get("start") is None else float(r["start"])
+        reach = list(fourier_extremes(start, _num(r, "period", 10.0), r.get("sine", []), r.get("cosine", [])))
+    else:
+        return True
+    return all(lo <= q <= hi for q in reach)
+
+
 def _joint_targets(s: Instance, _: dict[str, Any]) -> bool:
-    from sim.scenario import fourier_extremes, joint_limits
+    from sim.scenario import joint_limits
 
     if s.get("model", "mobile_manipulator") == "base" or not any(a in s.get("reference", {}) for a in ARM_AXES):
         return True
     limits = joint_limits(s.get("params") or {})
     positions = (s.get("initial") or {}).get("positions", {})
-    for axis in ARM_AXES:
-        r = s.get("reference", {}).get(axis)
-        if r is None:
-            continue
-        lo, hi = limits[axis]
-        kind = r.get("kind", "step")
-        if kind in ("step", "exponential", "min_jerk"):
-            reach = [_num(r, "target", 1.0)]
-        elif kind == "waypoints":
-            reach = [float(w[1]) for w in r.get("waypoints", [])]
-        elif kind == "fourier":
-            start = float(positions.get(axis, 0.0)) if r.get("start") is None else float(r["start"])
-            reach = list(fourier_extremes(start, _num(r, "period", 10.0), r.get("sine", []), r.get("cosine", [])))
-        else:
-            continue
-        if not all(lo <= q <= hi for q in reach):
-            return False
-    return True
+    return all(_within_range(s["reference"][a], *limits[a], float(positions.get(a, 0.0)))
+               for a in ARM_AXES if a in s["reference"])
+
+
+def _live_joint_target(r: Instance, declared: dict[str, Any]) -> bool:
+    axis = declared.get("path", {}).get("axis")
+    if axis not in declared["joint_limits"]:
+        return True
+    return _within_range(r, *declared["joint_limits"][axis], 0.0)
 
 
 def _law_valid(law: str, axes: int) -> bool:
@@ -179,6 +187,10 @@ def _live_timing(body: Instance, _: dict[str, Any]) -> bool:
     from app.api.dependencies import LIVE_MAX_STEPS_PER_S
 
     return _num(t, "rate_hz", 1000.0) * int(t.get("substeps", 1)) <= LIVE_MAX_STEPS_PER_S
+
+
+def _lab_name(body: Instance, declared: dict[str, Any]) -> bool:
+    return body.get("name") is None or body["name"] == declared.get("path", {}).get("name")
 
 
 def _cpu_budget(s: Instance, declared: dict[str, Any]) -> bool:
@@ -271,6 +283,11 @@ RULES: tuple[Rule, ...] = (
          "substeps <= 10000 integrator steps per simulated second", _live_timing),
     Rule("live-timing-scenario", "PUT /sessions/{session_id}/scenario", ("timing.integrator", "timing.substeps"),
          "as for POST /sessions: not the adaptive 'ros2' integrator, and rate_hz x substeps <= 10000", _live_timing),
+    Rule("live-reference-joint-range", "PUT /sessions/{session_id}/reference/{axis}", ("target", "waypoints", "sine"),
+         "an arm axis's reference aims inside the joint's range (joint_limits: the params file's, or the session's "
+         "arm.joint_limits override), as in scenario-joint-targets; a Fourier series from start or the session's "
+         "initial position (0 unless its scenario sets one)", _live_joint_target),
+    Rule("lab-name", "PUT /labs/{name}", ("name",), "name, when the body gives one, is the path's name", _lab_name),
     Rule("run-cpu-budget", "POST /scenarios/run", ("timing.duration",),
          "the run's lower-bound CPU estimate (app/lab/budget.py: integrator steps x the cost of one) <= limit_s, "
          "the server's MMLAB_JOB_CPU_S", _cpu_budget),
@@ -281,7 +298,14 @@ RULES_BY_ID = {rule.id: rule for rule in RULES}
 
 
 def _operation_settings(rule: Rule, settings: Any) -> dict[str, Any]:
-    return {"limit_s": float(settings.job_cpu_s)} if rule.id == "run-cpu-budget" else {}
+    """The numbers an operation's rule carries: the server's CPU limit, the default joint ranges (rad)."""
+    if rule.id == "run-cpu-budget":
+        return {"limit_s": float(settings.job_cpu_s)}
+    if rule.id == "live-reference-joint-range":
+        from sim.scenario import joint_limits
+
+        return {"joint_limits": {a: list(r) for a, r in joint_limits().items()}}
+    return {}
 
 
 def _describe(schema: dict[str, Any], rules: list[Rule]) -> None:
@@ -341,10 +365,10 @@ def _resolve(root: dict[str, Any], ref: str) -> dict[str, Any]:
     return node
 
 
-def _meets(node: dict[str, Any], instance: Any) -> bool:
+def _meets(node: dict[str, Any], instance: Any, path_parameters: dict[str, Any] | None = None) -> bool:
     for entry in node.get("x-mmlab-rules", []):
         rule = RULES_BY_ID.get(entry.get("id"))
-        if rule is not None and not rule.holds(instance, entry):
+        if rule is not None and not rule.holds(instance, {**entry, "path": path_parameters or {}}):
             return False
     return True
 
@@ -372,11 +396,12 @@ def honours(node: Any, instance: Any, root: dict[str, Any], depth: int = 0) -> b
     return True
 
 
-def request_honours(openapi: dict[str, Any], method: str, path: str, body: Any) -> bool:
-    """Whether a JSON ``body`` sent to ``method path`` (a path template) meets every rule ``openapi`` declares
-    on that operation and on the schemas its body passes through."""
+def request_honours(openapi: dict[str, Any], method: str, path: str, body: Any,
+                    path_parameters: dict[str, Any] | None = None) -> bool:
+    """Whether a JSON ``body`` sent to ``method path`` (a path template, with ``path_parameters``) meets every
+    rule ``openapi`` declares on that operation and on the schemas its body passes through."""
     operation = openapi["paths"][path][method.lower()]
-    if not _meets(operation, body):
+    if not _meets(operation, body, path_parameters):
         return False
     content = operation.get("requestBody", {}).get("content", {}).get("application/json", {})
     return honours(content.get("schema"), body, openapi)

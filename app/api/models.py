@@ -30,8 +30,8 @@ def _test_names(schema: dict[str, Any]) -> None:
 
 TestName = Annotated[str, Field(max_length=100, json_schema_extra=_test_names, description="a validation test (GET /tests)")]
 """A validation test's name; the schema lists them."""
-AxisName = Annotated[str, Field(max_length=40, json_schema_extra={"enum": list(AXES["mobile_manipulator"])},
-                                description="an axis of the session's model")]
+AxisName = Annotated[Literal[AXES["mobile_manipulator"]],  # type: ignore[valid-type]
+                     Field(description="an axis of the robot (a session of a smaller model has fewer: 409)")]
 """An axis of the whole robot (a session of a smaller model takes fewer of them)."""
 
 

@@ -18,7 +18,7 @@ the session lookup are checked on the loop too: no thread hop per request.
 from __future__ import annotations
 
 import time
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Path, Query, Request
 
@@ -62,10 +62,12 @@ from app.api.models import (
 from app.lab.budget import check_up_front
 from app.lab.robot_session import RobotSession
 from app.lab.session import MAX_RUN_S, SessionError
-from sim.axes import BODIES
+from sim.axes import AXES, BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
+RobotAxis = Literal[AXES["mobile_manipulator"]]  # type: ignore[valid-type]
+"""An axis of the whole robot (``AXES["mobile_manipulator"]``); a session of a smaller model has fewer (409)."""
 
 
 # ----- sessions ---------------------------------------------------------------
@@ -150,7 +152,8 @@ async def set_controller(request: Request, body: ControllerChange, session: Chan
 
 
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
-async def set_gains(request: Request, body: Annotated[dict[str, Gains], Body(min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
+async def set_gains(request: Request, body: Annotated[dict[RobotAxis, Gains], Body(  # type: ignore[valid-type]
+                        min_length=1, examples=[{"waist": {"kp": 100, "kd": 10}}])],
                     session: ChangeSessionDep) -> SessionView:
     """Change the gains of some axes: ``{axis: {kp, kd}}`` (0 to 1e7). 409 when they do not fit the session: an
     axis its model does not have, or gains its loop cannot hold."""

@@ -108,20 +108,30 @@ SESSION_CASES: list[tuple[str, str, Any, str]] = [
     ("POST", "/disturbances", {"kind": "axis", "axis": "elbow", "magnitude": 1.0, "t0": -0.2, "t1": 0.1}, "t0"),
     ("POST", "/disturbances", {"kind": "axis", "axis": "elbow", "magnitude": 1.0, "t0": 0.0, "t1": 3000.0}, "t1"),
     ("POST", "/disturbances", '{"kind": "axis", "axis": "elbow", "magnitude": -Infinity, "t1": 0.1}', "magnitude"),
+    ("POST", "/disturbances", {"kind": "axis", "axis": "knee", "magnitude": 1.0, "t1": 0.1}, "axis"),
+    ("POST", "/disturbances", {"kind": "body", "body": "gripper", "force": [1.0, 0.0, 0.0], "t1": 0.1}, "body"),
+]
+CONFLICT_CASES: list[tuple[str, str, Any, str]] = [
+    # names of the robot that this session's model (the arm) does not have: the request is valid, the session's
+    # configuration does not take it (409)
     ("POST", "/disturbances", {"kind": "axis", "axis": "base_angular", "magnitude": 1.0, "t1": 0.1}, "axis"),
     ("POST", "/disturbances", {"kind": "body", "body": "base_link", "force": [1.0, 0.0, 0.0], "t1": 0.1}, "body"),
+    ("PUT", "/reference/base_linear", {"kind": "step", "target": 0.1}, "axis"),
+    ("PUT", "/gains", {"base_linear": {"kp": 1.0, "kd": 1.0}}, "gains"),
 ]
 
 
-@pytest.mark.parametrize(("method", "path", "body", "field"), SESSION_CASES,
-                         ids=[f"{m} {p} {f}" for m, p, _, f in SESSION_CASES])
-def test_session_refuses_bad_physics_naming_the_field(api: TestClient, method: str, path: str, body: Any, field: str) -> None:
+@pytest.mark.parametrize(("status", "method", "path", "body", "field"),
+                         [(422, *case) for case in SESSION_CASES] + [(409, *case) for case in CONFLICT_CASES],
+                         ids=[f"{m} {p} {f}" for m, p, _, f in SESSION_CASES + CONFLICT_CASES])
+def test_session_refuses_bad_physics_naming_the_field(api: TestClient, status: int, method: str, path: str, body: Any,
+                                                      field: str) -> None:
     sid, h = new_session(api, ARM)
     live = api.app.state.manager.get(sid)
     before, version, disturbances = live.scenario.model_dump(), live.version, list(live.sim.disturbances)
     content = body if isinstance(body, str) else json.dumps(body)
     r = api.request(method, f"/sessions/{sid}{path}", content=content, headers={**h, "content-type": "application/json"})
-    assert r.status_code == 422, r.text
+    assert r.status_code == status, r.text
     detail = r.json()["detail"]
     assert field in detail and "\n" not in detail, detail
     assert live.scenario.model_dump() == before and live.version == version and live.sim.disturbances == disturbances

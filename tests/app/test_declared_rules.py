@@ -55,6 +55,9 @@ BREAKING: dict[str, tuple[str, str, Any]] = {
     "live-timing": ("POST", "/sessions", {"scenario": {"timing": {"rate_hz": 10_000.0, "substeps": 2}}}),
     "live-timing-scenario": ("PUT", "/sessions/{session_id}/scenario",
                              {"timing": {"control": "continuous", "integrator": "ros2"}}),
+    "live-reference-joint-range": ("PUT", "/sessions/{session_id}/reference/{axis}", {"kind": "step", "target": 10.0}),
+    "lab-name": ("PUT", "/labs/{name}", {"name": "another-lab", "title": "A lab", "steps": [
+        {"title": "Run", "text": "Press Run.", "check": {"kind": "finished"}}]}),
     "run-cpu-budget": ("POST", "/scenarios/run", {"model": "arm", "timing": {"duration": 600.0, "control": "continuous",
                                                                              "substeps": 10}}),
 }
@@ -103,8 +106,9 @@ def test_a_request_breaking_a_declared_rule_gets_422_naming_its_field(api: TestC
     headers = {"X-Session-Secret": session["secret"], "Authorization": f"Bearer {TOKEN}"}
     body = _fill(body, session["id"])
     jsonschema.Draft202012Validator(body_schema(openapi, method, path)).validate(body)  # the schema accepts it
-    assert not request_honours(openapi, method, path, body)  # the declared check sees the rule broken
-    url = path.replace("{session_id}", session["id"]).replace("{axis}", "waist")
+    path_parameters = {"axis": "waist", "name": "my-lab"}
+    assert not request_honours(openapi, method, path, body, path_parameters)  # the declared check sees it broken
+    url = path.replace("{session_id}", session["id"]).replace("{axis}", "waist").replace("{name}", "my-lab")
     r = api.request(method, url, json=body, headers=headers)
     assert r.status_code == 422, (rule_id, r.status_code, r.text)
     fields = declared(openapi)[rule_id]
