@@ -1,4 +1,4 @@
-"""No silent coercion into numbers: a field typed ``float`` or ``int`` takes numbers only.
+"""No silent coercion into numbers: a field typed ``float`` or ``int`` takes numbers only (and ``bool`` booleans only).
 
 pydantic's lax mode turns ``"12"`` into 12.0 and ``true`` into 1; :func:`coercion_problem` spots a string
 or a boolean where the annotation wants a number (inside optionals, lists, tuples and dicts too), and
@@ -32,9 +32,15 @@ def coercion_problem(annotation: Any, value: Any, where: str = "") -> str | None
             kind = "a boolean" if isinstance(value, bool) else "a string"
             return f"{where}must be a number, not {kind}"
         return None
+    if annotation is bool:
+        return None if isinstance(value, bool) else f"{where}must be true or false, not {type(value).__name__}"
     if origin in (typing.Union, types.UnionType):
         members = [_strip(a) for a in typing.get_args(annotation) if a is not type(None)]
-        if value is None or any(m in (str, bool) for m in members):
+        if value is None:
+            return None
+        if members == [bool]:
+            return coercion_problem(bool, value, where)
+        if any(m in (str, bool) for m in members):
             return None
         problems = [coercion_problem(m, value, where) for m in members]
         return problems[0] if problems and all(p is not None for p in problems) else None
@@ -55,7 +61,8 @@ def coercion_problem(annotation: Any, value: Any, where: str = "") -> str | None
 
 
 class StrictNumbers(BaseModel):
-    """Base model whose number fields refuse strings and booleans (422 naming the field)."""
+    """Base model whose number fields refuse strings and booleans, and whose boolean fields refuse anything
+    but a boolean (422 naming the field)."""
 
     @field_validator("*", mode="before")
     @classmethod

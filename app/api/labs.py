@@ -7,11 +7,13 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, HTTPException, Path, Request
+from pydantic import ValidationError
 
 from app.api.dependencies import ERRORS, ChangeSessionDep, InstructorDep, SessionDep, act, lab_book
 from app.api.errors import FiniteJSONRoute
 from app.api.models import DisplayName, SessionView
 from app.lab.labs import Lab, LabBody, LabError, LabStep, apply_setup, judge, parse_lab
+from sim.scenario import describe_validation_error
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
 LabName = Annotated[str, Path(max_length=120, description="the lab's name, its title or the title's lead (Lab 3)")]
@@ -65,10 +67,14 @@ def put_lab(request: Request, name: NewLabName, caller: InstructorDep,
 
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/setup", response_model=SessionView, tags=["labs"])
 def setup_step(request: Request, name: LabName, index: StepIndex, session: ChangeSessionDep) -> SessionView:
-    """Put a step's setup on the session (a check loaded and started, or controller, gains, references, sensor)."""
+    """Put a step's setup on the session (a check loaded and started, or controller, gains, references, sensor).
+    409 naming the field when the setup does not fit the session (its model's axes, its joint ranges)."""
     lab = _lab(request, name)
     step = _step(lab, index)
-    return act(request, session, lambda: apply_setup(session, step.setup, (lab.name, index)))
+    try:
+        return act(request, session, lambda: apply_setup(session, step.setup, (lab.name, index)), conflict=True)
+    except ValidationError as exc:
+        raise HTTPException(409, f"the step's setup does not fit this session: {describe_validation_error(exc)}") from None
 
 
 @router.post("/sessions/{session_id}/labs/{name}/steps/{index}/check", tags=["labs"])

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.lab.jobs import Job, JobCancelledError
 from app.lab.store import RunStore
+from sim.strict import StrictNumbers
 from sim.trace import Trace
 
 if TYPE_CHECKING:
@@ -44,7 +45,7 @@ class CsvLog(BaseModel):
     text: Annotated[str, Field(min_length=1, description="CSV text: a header line, then one row per sample")]
 
 
-class IdentifyRequest(BaseModel):
+class IdentifyRequest(StrictNumbers):
     """Stored runs of a session (``runs``, with ``session_id``) and/or uploaded CSVs to identify from."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"allOf": [
@@ -55,8 +56,9 @@ class IdentifyRequest(BaseModel):
 
     session_id: Annotated[str | None, Field(max_length=64, description="The session whose runs are named")] = None
     runs: Annotated[list[Annotated[str, Field(min_length=1, max_length=64)]], Field(
-        max_length=MAX_LOGS, description="Run ids of the session's stored runs (GET /runs?session_id=...)")] = []
-    csv: Annotated[list[CsvLog], Field(max_length=MAX_LOGS)] = []
+        max_length=MAX_LOGS, description="Run ids of the session's stored runs (GET /runs?session_id=...)")] = Field(
+        default_factory=list)
+    csv: Annotated[list[CsvLog], Field(max_length=MAX_LOGS)] = Field(default_factory=list)
     coulomb: bool = Field(default=False, description="Also identify Coulomb friction")
     com: bool = Field(default=False, description="Also identify where the shoulder's and elbow's COM lie along "
                                                  "their links (slower: a few tens of CPU s)")

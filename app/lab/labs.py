@@ -21,11 +21,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from experiments.store_errors import store_error
 from sim.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, Gains, ReferenceSpec, SensorSpec
+from sim.strict import StrictNumbers
 
 LAB_DIR = Path(__file__).resolve().parents[2] / "experiments" / "labs"
 Name = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$", description="lower-case letters, digits, - and _")]
@@ -33,7 +34,7 @@ METRICS = ("itae", "iae", "ise", "settling_time", "overshoot_percent")
 ControllerKind = Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "custom"]
 
 
-class _Strict(BaseModel):
+class _Strict(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
 
 
@@ -86,6 +87,14 @@ class StepSetup(_Strict):
             raise ValueError(f"test: no validation test '{self.test}'")
         if (self.controller == "custom") != (self.law is not None):
             raise ValueError("law: give a law exactly when the controller is 'custom'")
+        if self.law is not None:
+            from sim.custom_law.language import LawError, check_law
+
+            for model, names in AXES.items():  # a step's law is put on a session of any model
+                try:
+                    check_law(self.law, len(names))
+                except LawError as exc:
+                    raise ValueError(f"law: for model '{model}': {exc}") from None
         axes = AXES["mobile_manipulator"]
         for field, names in (("gains", self.gains), ("reference", self.reference)):
             unknown = [a for a in names if a not in axes]
