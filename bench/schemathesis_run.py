@@ -40,6 +40,10 @@ ANONYMOUS_BY_DESIGN = {
     "POST /sweeps/{sweep_id}/resume": "a sweep's state is checked before its credentials: 409 names the state",
 }
 """Operations open without credentials (or that answer about a resource before asking for them), and why."""
+DELETE_KEEPS_A_RECORD = {
+    "DELETE /jobs/": "DELETE /jobs/{id} cancels a job; its record stays readable (status 'cancelled', the run so far)",
+}
+"""Stateful ST301 reports (a resource readable after its DELETE) that are the design, and why."""
 SLACK_S = 10.0
 """Response time beyond the server's ``sync_timeout`` allowed (s): a request queued behind the work pool on
 two shared cores."""
@@ -51,13 +55,24 @@ def failures(out: str) -> tuple[list[str], list[str]]:
     a request without credentials accepted by an operation of ``ANONYMOUS_BY_DESIGN`` is the design."""
     found, designed = [], []
     operation = ""
+    pending: str | None = None  # an ST301 entry, judged by the DELETE its report names
     for line in out.splitlines():
         head = re.match(r"^_{3,} (.+?) _{3,}$", line)
+        if pending is not None and ("deleted with" in line or head or line.startswith("- ST")):
+            by_design = "deleted with" in line and any(f"`{d}" in line for d in DELETE_KEEPS_A_RECORD)
+            (designed if by_design else found).append(pending)
+            pending = None
+            if by_design or "deleted with" in line:
+                continue
         if head:
             operation = head.group(1)
+        elif line.startswith("- ST301"):
+            pending = f"{operation}: {line[2:]}"
         elif line.startswith("- ST"):
             entry = f"{operation}: {line[2:]}"
             (designed if operation in ANONYMOUS_BY_DESIGN and line.startswith("- ST401") else found).append(entry)
+    if pending is not None:
+        found.append(pending)
     return found, designed
 
 
@@ -95,7 +110,8 @@ def main() -> int:
     phases = re.findall(r"^\s*(✅|❌|⏭️?|🚫)\s*(Examples|Coverage|Fuzzing|Stateful)", summary, flags=re.MULTILINE)
     print("phases: " + ", ".join(f"{name} {mark}" for mark, name in phases) + f"; responses within {limit:g} s")
     print(f"schemathesis: {cases.group(1) if cases else '?'} test cases, {server_errors} 5xx answers, {len(found)} check "
-          f"failures, {len(designed)} more that are the design (anonymous by design: {', '.join(ANONYMOUS_BY_DESIGN)})")
+          f"failures, {len(designed)} more that are the design (anonymous by design: {', '.join(ANONYMOUS_BY_DESIGN)}; "
+          f"{'; '.join(DELETE_KEEPS_A_RECORD.values())})")
     for entry in found:
         print(f"    {entry}")
     return 0 if not found and not server_errors else 1

@@ -67,7 +67,9 @@ def _window(d: Instance, _: dict[str, Any]) -> bool:
 
 
 def _pulse_width(d: Instance, _: dict[str, Any]) -> bool:
-    return _num(d, "t1", 0.0) - _num(d, "t0", 0.0) <= MAX_RUN_S
+    from app.api.sessions import MIN_PULSE_S
+
+    return MIN_PULSE_S <= _num(d, "t1", 0.0) - _num(d, "t0", 0.0) <= MAX_RUN_S
 
 
 def _ramp(r: Instance, _: dict[str, Any]) -> bool:
@@ -267,6 +269,9 @@ RULES: tuple[Rule, ...] = (
          "params' checks (robot/params: each value's type, bound and rule)", _params_valid),
     Rule("controller-law", "ControllerChange", ("law",),
          "kind 'custom': the law passes the checks of docs/custom_law.md for the session's axes", _live_law),
+    Rule("lab-step-law", "StepSetup", ("law",),
+         "controller 'custom': the law passes the checks of docs/custom_law.md for every model's axes (a step is "
+         "put on a session of any model)", _live_law),
     Rule("sweep-ranges", "SweepRequest", ("kp_max", "kd_max"), "kp_max > kp_min and kd_max > kd_min", _sweep_ranges),
     Rule("sweep-size", "SweepRequest", ("points",),
          f"rounds x points^2 x duration <= {MAX_SWEEP_SIMULATED_S:g} simulated seconds", _sweep_size),
@@ -277,7 +282,7 @@ RULES: tuple[Rule, ...] = (
     Rule("display-name", "DisplayName", ("name",),
          "1 to 60 printable characters once runs of white space are one space", _display_name),
     Rule("live-pulse-width", "POST /sessions/{session_id}/disturbances", ("t1",),
-         f"t1 - t0 <= {MAX_RUN_S:g} s (a live run's length)", _pulse_width),
+         f"1e-06 s <= t1 - t0 <= {MAX_RUN_S:g} s (a live run's length)", _pulse_width),
     Rule("live-timing", "POST /sessions", ("timing.integrator", "timing.substeps"),
          "a live session's scenario: not timing.integrator 'ros2' with control 'continuous', and rate_hz x "
          "substeps <= 10000 integrator steps per simulated second", _live_timing),

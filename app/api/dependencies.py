@@ -15,6 +15,7 @@ from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Path, Request
 from fastapi.concurrency import run_in_threadpool
+from pydantic import ValidationError
 
 from app.api.auth import Caller, authorize_session, get_caller, require_instructor
 from app.api.client_address import client_address
@@ -25,7 +26,7 @@ from app.api.models import (
 from app.lab.labs import LabBook
 from app.lab.session import LiveSession, SessionError, SessionManager
 from app.lab.store import RunStore
-from sim.scenario import Scenario
+from sim.scenario import Scenario, describe_validation_error
 
 ADVANCE_SLICE_S = 0.5
 """Most simulated seconds per locked slice of POST /advance."""
@@ -193,8 +194,10 @@ def view(request: Request, session: LiveSession) -> SessionView:
         return view_held(session)
 
 
-def acted(session: LiveSession, action: Callable[[], Any], conflict: bool) -> Callable[[], SessionView]:
-    """``action`` then the view, in one hold of the lock; SessionError -> 409 if ``conflict`` else 422."""
+def acted(session: LiveSession, action: Callable[[], Any], conflict: bool, misfit: bool = False) -> Callable[[], SessionView]:
+    """``action`` then the view, in one hold of the lock; SessionError -> 409 if ``conflict`` else 422; with
+    ``misfit`` the session's configuration refusing the change (a ValidationError) is 409 too: the request was
+    valid, the session's model or options do not take it."""
     def act() -> SessionView:
         try:
             action()
@@ -202,17 +205,23 @@ def acted(session: LiveSession, action: Callable[[], Any], conflict: bool) -> Ca
             if conflict:
                 raise HTTPException(409, str(exc)) from None
             raise
+        except ValidationError as exc:
+            if misfit:
+                raise HTTPException(409, describe_validation_error(exc)) from None
+            raise
         return view_held(session)
 
     return act
 
 
-def act(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False) -> SessionView:
+def act(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False,
+        misfit: bool = False) -> SessionView:
     """:func:`acted` from a worker thread."""
     with locked(request, session):
-        return acted(session, action, conflict)()
+        return acted(session, action, conflict, misfit)()
 
 
-async def act_async(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False) -> SessionView:
+async def act_async(request: Request, session: LiveSession, action: Callable[[], Any], conflict: bool = False,
+                    misfit: bool = False) -> SessionView:
     """:func:`acted` on the event loop when the lock is free (see :func:`under_lock`)."""
-    return await under_lock(request, session, acted(session, action, conflict))
+    return await under_lock(request, session, acted(session, action, conflict, misfit))

@@ -66,6 +66,8 @@ from sim.axes import AXES, BODIES
 from sim.scenario import DisturbanceSpec, Gains, ReferenceSpec, Scenario, SensorSpec
 
 router = APIRouter(route_class=FiniteJSONRoute, responses=ERRORS)
+MIN_PULSE_S = 1e-6
+"""Shortest live pulse (s): its width survives being shifted to the run's clock (up to an hour)."""
 RobotAxis = Literal[AXES["mobile_manipulator"]]  # type: ignore[valid-type]
 """An axis of the whole robot (``AXES["mobile_manipulator"]``); a session of a smaller model has fewer (409)."""
 
@@ -134,7 +136,8 @@ async def load_scenario(request: Request, body: Scenario, session: ChangeSession
 @router.put("/sessions/{session_id}/controller", response_model=SessionView, tags=["sessions"])
 async def set_controller(request: Request, body: ControllerChange, session: ChangeSessionDep) -> SessionView:
     """Switch controller kind from the next control period on; kind 'custom' takes a ``law``, checked here
-    (422 naming its line, column and problem) and compiled in the work pool (about a second, once per law)."""
+    (422 naming its line, column and problem) and compiled in the work pool (about a second, once per law).
+    409 when the session's model does not take the kind (``ctp_wholebody_saturation`` off the mobile manipulator)."""
     if body.law is not None:
         from sim.custom_law import LawError, check_law
 
@@ -144,11 +147,11 @@ async def set_controller(request: Request, body: ControllerChange, session: Chan
             check_law(body.law, len(session.scenario.axes()))
         except LawError as exc:
             raise HTTPException(422, f"law: {exc}") from None
-        return await blocking(request, lambda: act(request, session, lambda: session.set_controller(body.kind,
-                                                                                                     body.law)))
+        return await blocking(request, lambda: act(request, session, lambda: session.set_controller(body.kind, body.law),
+                                                   conflict=True, misfit=True))
     if body.kind == "custom":
         raise HTTPException(422, "law: kind 'custom' needs a law (assignments ending in tau = ...)")
-    return await act_async(request, session, lambda: session.set_controller(body.kind))
+    return await act_async(request, session, lambda: session.set_controller(body.kind), conflict=True, misfit=True)
 
 
 @router.put("/sessions/{session_id}/gains", response_model=SessionView, tags=["sessions"])
@@ -179,8 +182,9 @@ async def set_sensor(request: Request, body: SensorSpec, session: ChangeSessionD
 
 @router.put("/sessions/{session_id}/base-model", response_model=SessionView, tags=["sessions"])
 async def set_base_model(request: Request, body: BaseModelChange, session: ChangeSessionDep) -> SessionView:
-    """Base dynamics of the next run (``no_slip`` or ``slip``): at once before a run, else from the next reset."""
-    return await act_async(request, session, lambda: session.set_base_model(body.base_model))
+    """Base dynamics of the next run (``no_slip`` or ``slip``): at once before a run, else from the next reset.
+    409 for ``slip`` on a session of the arm alone."""
+    return await act_async(request, session, lambda: session.set_base_model(body.base_model), conflict=True, misfit=True)
 
 
 @router.put("/sessions/{session_id}/speed", response_model=SessionView, tags=["sessions"])
@@ -203,6 +207,9 @@ async def apply_disturbance(request: Request, body: DisturbanceSpec, session: Ch
         raise HTTPException(409, f"body: unknown body {body.body!r} for model '{model}'; choose from {', '.join(BODIES[model])}")
     if body.t1 - body.t0 > MAX_RUN_S:
         raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), longer than a live run ({MAX_RUN_S:g} s)")
+    if body.t1 - body.t0 < MIN_PULSE_S:
+        raise SessionError(f"t1: the pulse would last {body.t1 - body.t0:g} s (t1 - t0), shorter than {MIN_PULSE_S:g} s "
+                           "(placed on the run's clock it would vanish)")
     def place() -> DisturbanceApplied:
         placed = session.apply_disturbance(body, start_in)
         return DisturbanceApplied(placed=placed.model_dump(), session=view_held(session))

@@ -53,8 +53,8 @@ class SweepRequest(StrictNumbers):
     kd_max: Gain = 10_000.0
     points: Annotated[int, Field(ge=2, le=MAX_SWEEP_POINTS)] = 20
     rounds: Annotated[int, Field(ge=1, le=MAX_SWEEP_ROUNDS)] = 2
-    duration: Annotated[float, Field(gt=0.0, le=MAX_SWEEP_DURATION_S, allow_inf_nan=False)] = Field(
-        default=20.0, description="Simulated seconds per candidate (1 kHz)")
+    duration: Annotated[float, Field(gt=0.0005, le=MAX_SWEEP_DURATION_S, allow_inf_nan=False)] = Field(
+        default=20.0, description="Simulated seconds per candidate (1 kHz; more than half a period, so at least one)")
 
     @model_validator(mode="after")
     def _bounded(self) -> SweepRequest:

@@ -58,6 +58,8 @@ BREAKING: dict[str, tuple[str, str, Any]] = {
     "live-reference-joint-range": ("PUT", "/sessions/{session_id}/reference/{axis}", {"kind": "step", "target": 10.0}),
     "lab-name": ("PUT", "/labs/{name}", {"name": "another-lab", "title": "A lab", "steps": [
         {"title": "Run", "text": "Press Run.", "check": {"kind": "finished"}}]}),
+    "lab-step-law": ("PUT", "/labs/{name}", {"title": "A lab", "steps": [
+        {"title": "Run", "text": "Press Run.", "setup": {"controller": "custom", "law": ""}, "check": {"kind": "finished"}}]}),
     "run-cpu-budget": ("POST", "/scenarios/run", {"model": "arm", "timing": {"duration": 600.0, "control": "continuous",
                                                                              "substeps": 10}}),
 }

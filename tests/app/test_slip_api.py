@@ -91,6 +91,6 @@ def test_the_arm_alone_has_no_base_to_slip(client: TestClient) -> None:
     arm = {"model": "arm", "controller": {"kind": "none"}, "timing": {"duration": 2.0}}
     assert client.put(f"/sessions/{sid}/scenario", json=arm, headers=secret).status_code == 200
     bad = client.put(f"/sessions/{sid}/base-model", json={"base_model": "slip"}, headers=secret)
-    assert bad.status_code == 422 and "base_model: 'slip' needs a model with a base" in bad.text, bad.text
+    assert bad.status_code == 409 and "base_model: 'slip' needs a model with a base" in bad.text, bad.text  # the session's model
     listed = [t["name"] for t in client.get("/validation-tests").json()]
     assert listed[-1] == "v10_slip_turn" and len(listed) == 10
