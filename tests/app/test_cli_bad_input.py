@@ -114,3 +114,9 @@ def test_a_diverging_run_reports_diverged_and_the_time(tmp_path: Path, capsys: p
     printed = capsys.readouterr()
     assert "cli-bad: diverged at t = " in printed.out and "Traceback" not in printed.err
     assert (out / "metrics.json").exists() and '"status": "diverged"' in (out / "metrics.json").read_text()
+
+
+@pytest.mark.parametrize("seconds", ["-1", "0", "nan", "1e9"])
+def test_bench_refuses_a_peer_run_length_that_is_not_a_length(capsys: pytest.CaptureFixture[str], seconds: str) -> None:
+    assert main(["bench", "--peer-seconds", seconds]) == EXIT_USAGE
+    assert "--peer-seconds" in _one_line(capsys)
