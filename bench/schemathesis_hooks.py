@@ -4,7 +4,8 @@ The server's OpenAPI schema declares, as ``x-mmlab-rules`` on a component or an 
 fields that JSON Schema cannot state (:mod:`app.api.declared_rules`). A positive case (a request the schema
 says is valid) is kept only if every rule declared on its operation and on the schemas its body passes
 through holds, read from the loaded schema itself: a rule the schema does not declare is not honoured here,
-so a 422 for it is still a check failure. Negative cases are left as generated. Loaded with
+so a 422 for it is still a check failure. One rule is met by construction instead (``lab-name``: a lab
+body's name is its path's). Negative cases are left as generated. Loaded with
 ``SCHEMATHESIS_HOOKS=bench.schemathesis_hooks``.
 """
 
@@ -17,6 +18,16 @@ import schemathesis
 from app.api.declared_rules import request_honours
 
 
+def _name_from_path(case: Any) -> None:
+    """Rule ``lab-name`` (a body's name, when given, is the path's): the body takes the path's name, as a client
+    writing a lab file would (else almost every generated body breaks it, and the operation is hardly tested).
+    Done here, before the check: schemathesis runs ``filter_case`` before ``map_case``."""
+    declared = {entry.get("id") for entry in case.operation.definition.raw.get("x-mmlab-rules", [])}
+    if ("lab-name" in declared and isinstance(case.body, dict) and case.body.get("name") is not None
+            and "name" in (case.path_parameters or {})):
+        case.body = {**case.body, "name": case.path_parameters["name"]}
+
+
 @schemathesis.hook
 def filter_case(context: Any, case: Any) -> bool:
     meta = case.meta
@@ -24,5 +35,6 @@ def filter_case(context: Any, case: Any) -> bool:
         return True
     if not isinstance(case.body, dict | list):
         return True
+    _name_from_path(case)
     schema, operation = case.operation.schema.raw_schema, case.operation
     return request_honours(schema, operation.method, operation.path, case.body, case.path_parameters or {})

@@ -174,7 +174,7 @@ def _params_valid(s: Instance, _: dict[str, Any]) -> bool:
     try:
         load_params(params)
         load_params({**params, **model_params})
-    except (KeyError, ValidationError):
+    except (KeyError, ValueError, TypeError, ValidationError):  # an index that is not a number, a node replaced
         return False
     return True
 
@@ -188,7 +188,8 @@ def _live_timing(body: Instance, _: dict[str, Any]) -> bool:
         return False
     from app.api.dependencies import LIVE_MAX_STEPS_PER_S
 
-    return _num(t, "rate_hz", 1000.0) * int(t.get("substeps", 1)) <= LIVE_MAX_STEPS_PER_S
+    return (_num(t, "rate_hz", 1000.0) * int(t.get("substeps", 1)) <= LIVE_MAX_STEPS_PER_S
+            and _num(t, "duration", 20.0) <= MAX_RUN_S)
 
 
 def _lab_name(body: Instance, declared: dict[str, Any]) -> bool:
@@ -283,11 +284,13 @@ RULES: tuple[Rule, ...] = (
          "1 to 60 printable characters once runs of white space are one space", _display_name),
     Rule("live-pulse-width", "POST /sessions/{session_id}/disturbances", ("t1",),
          f"1e-06 s <= t1 - t0 <= {MAX_RUN_S:g} s (a live run's length)", _pulse_width),
-    Rule("live-timing", "POST /sessions", ("timing.integrator", "timing.substeps"),
-         "a live session's scenario: not timing.integrator 'ros2' with control 'continuous', and rate_hz x "
-         "substeps <= 10000 integrator steps per simulated second", _live_timing),
-    Rule("live-timing-scenario", "PUT /sessions/{session_id}/scenario", ("timing.integrator", "timing.substeps"),
-         "as for POST /sessions: not the adaptive 'ros2' integrator, and rate_hz x substeps <= 10000", _live_timing),
+    Rule("live-timing", "POST /sessions", ("timing.integrator", "timing.substeps", "timing.duration"),
+         "a live session's scenario: not timing.integrator 'ros2' with control 'continuous', rate_hz x "
+         f"substeps <= 10000 integrator steps per simulated second, timing.duration <= {MAX_RUN_S:g} s", _live_timing),
+    Rule("live-timing-scenario", "PUT /sessions/{session_id}/scenario", ("timing.integrator", "timing.substeps",
+                                                                          "timing.duration"),
+         f"as for POST /sessions: not the adaptive 'ros2' integrator, rate_hz x substeps <= 10000, timing.duration <= "
+         f"{MAX_RUN_S:g} s", _live_timing),
     Rule("live-reference-joint-range", "PUT /sessions/{session_id}/reference/{axis}", ("target", "waypoints", "sine"),
          "an arm axis's reference aims inside the joint's range (joint_limits: the params file's, or the session's "
          "arm.joint_limits override), as in scenario-joint-targets; a Fourier series from start or the session's "
