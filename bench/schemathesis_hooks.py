@@ -21,7 +21,8 @@ from app.api.declared_rules import request_honours
 def _name_from_path(case: Any) -> None:
     """Rule ``lab-name`` (a body's name, when given, is the path's): the body takes the path's name, as a client
     writing a lab file would (else almost every generated body breaks it, and the operation is hardly tested).
-    Done here, before the check: schemathesis runs ``filter_case`` before ``map_case``."""
+    Done before the check (schemathesis runs ``filter_case`` before ``map_case``) and again just before the call
+    (the stateful phase fills a body's fields from earlier responses after the filter)."""
     declared = {entry.get("id") for entry in case.operation.definition.raw.get("x-mmlab-rules", [])}
     if ("lab-name" in declared and isinstance(case.body, dict) and case.body.get("name") is not None
             and "name" in (case.path_parameters or {})):
@@ -38,3 +39,10 @@ def filter_case(context: Any, case: Any) -> bool:
     _name_from_path(case)
     schema, operation = case.operation.schema.raw_schema, case.operation
     return request_honours(schema, operation.method, operation.path, case.body, case.path_parameters or {})
+
+
+@schemathesis.hook
+def before_call(context: Any, case: Any, kwargs: dict[str, Any]) -> None:
+    meta = case.meta
+    if (meta is None or meta.generation.mode.is_positive) and isinstance(case.body, dict):
+        _name_from_path(case)
