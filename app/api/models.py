@@ -43,8 +43,7 @@ class DisplayName(BaseModel):
     """A student's display name: 1 to 60 printable characters once runs of white space are one space."""
 
     model_config = ConfigDict(extra="forbid")
-    name: str = Field(max_length=200, pattern=r"\S", description="the student's display name (1 to 60 printable "
-                                                                 "characters)")
+    name: str = Field(max_length=200, description="the student's display name (1 to 60 printable characters)")
 
 
 class ErrorBody(BaseModel):
