@@ -22,10 +22,10 @@ TOLERANCE = 1e-12
 
 def cases() -> dict[str, object]:
     """Name -> Scenario, each short (2 s or less)."""
-    from experiments.library import load_named, scenario_names
     from pydantic import ValidationError
 
     from experiments.benchmark import arm_pd_scenario, custom_ctp_scenario, wholebody_ctp_scenario
+    from experiments.shipped_scenarios import load_named, scenario_names
     from sim.scenario import Scenario
 
     def shorten(sc: Scenario, seconds: float = 2.0, **timing: object) -> Scenario:

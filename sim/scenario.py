@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from robot.model.axes import ACTUATORS, ARM_AXES, AXES, BODIES
+from sim.scenario_schema import controller_extra, disturbance_extra, reference_extra, scenario_extra
 from sim.strict_numbers import StrictNumbers
 
 MAX_SAMPLES = 2_000_000
@@ -87,6 +88,8 @@ class ControllerSpec(_Spec):
         Constant actuator torques (N*m) added to the controller's output.
     """
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=controller_extra)
+
     kind: Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "ctp_wholebody_saturation", "custom"] = "none"
     """``ctp_wholebody_saturation``: whole-body CTP that, when a wheel torque saturates, computes the arm's
     torques for the base acceleration the clipped wheels give, so the arm keeps its task (mobile
@@ -111,6 +114,8 @@ class ControllerSpec(_Spec):
 
 class ReferenceSpec(_Spec):
     """Reference of one axis. ``start`` defaults to the axis's initial position."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=reference_extra)
 
     kind: Literal["hold", "step", "exponential", "ramp", "min_jerk", "waypoints", "fourier"] = "step"
     start: Finite | None = None
@@ -150,9 +155,11 @@ class ReferenceSpec(_Spec):
 class DisturbanceSpec(_Spec):
     """A pulse over [t0, t1): a generalized force on an axis, or a wrench on a body."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=disturbance_extra)
+
     kind: Literal["axis", "body"] = "axis"
-    axis: str | None = None
-    body: str | None = None
+    axis: str | None = Field(default=None, validate_default=True)
+    body: str | None = Field(default=None, validate_default=True)
     magnitude: Finite = 0.0
     """Axis pulse: N for base_linear, N*m otherwise."""
     force: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -168,11 +175,18 @@ class DisturbanceSpec(_Spec):
     def _check(self) -> DisturbanceSpec:
         if self.t1 <= self.t0:
             raise ValueError("t1 must be after t0")
-        if self.kind == "axis" and not self.axis:
-            raise ValueError("an axis disturbance needs 'axis'")
-        if self.kind == "body" and not self.body:
-            raise ValueError("a body disturbance needs 'body'")
         return self
+
+    @field_validator("axis", "body")
+    @classmethod
+    def _of_the_robot(cls, v: str | None, info: ValidationInfo) -> str | None:
+        """An axis pulse names an axis of the robot, a body pulse a body (the scenario's model checks its own)."""
+        kind = info.data.get("kind", "axis")
+        names = AXES["mobile_manipulator"] if info.field_name == "axis" else BODIES["mobile_manipulator"]
+        if kind == info.field_name and v not in names:
+            what = "an axis pulse names one of the robot's axes" if kind == "axis" else "a body pulse names one of its bodies"
+            raise ValueError(f"{what} ({', '.join(names)}), not {v!r}")
+        return v
 
 
 class InitialState(_Spec):
@@ -300,6 +314,8 @@ class Scenario(_Spec):
     timing : TimingSpec
         Duration (s), control and output rate (Hz), integrator.
     """
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=scenario_extra)
 
     name: str = Field(default="scenario", max_length=200)
     description: str = Field(default="", max_length=4000)

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.lab.protocol import MAX_RUN_S
 from robot.model.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, ControllerSpec, Scenario
+from sim.scenario_schema import controller_extra
 from sim.strict_numbers import StrictNumbers
 
 ControllerKind = ControllerSpec.model_fields["kind"].annotation
@@ -29,13 +30,20 @@ def _test_names(schema: dict[str, Any]) -> None:
 
 TestName = Annotated[str, Field(max_length=100, json_schema_extra=_test_names, description="a validation test (GET /tests)")]
 """A validation test's name; the schema lists them."""
-AxisName = Annotated[str, Field(max_length=40, json_schema_extra={"enum": list(AXES["mobile_manipulator"])},
-                                description="an axis of the session's model")]
+AxisName = Annotated[Literal[AXES["mobile_manipulator"]],  # type: ignore[valid-type]
+                     Field(description="an axis of the robot (a session of a smaller model has fewer: 409)")]
 """An axis of the whole robot (a session of a smaller model takes fewer of them)."""
 
 
 class _Request(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
+
+
+class DisplayName(BaseModel):
+    """A student's display name: 1 to 60 printable characters once runs of white space are one space."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(max_length=200, description="the student's display name (1 to 60 printable characters)")
 
 
 class ErrorBody(BaseModel):
@@ -48,10 +56,11 @@ class SessionCreate(_Request):
     """A new live session: a full scenario, or a validation test loaded (not started), or the default."""
 
     scenario: Scenario | None = None
-    test: str | None = Field(default=None, max_length=100, description="Name of a validation test to load")
+    test: TestName | None = Field(default=None, description="Name of a validation test to load")  # type: ignore[assignment]
 
 
 class ControllerChange(_Request):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=controller_extra)
     kind: ControllerKind  # type: ignore[valid-type]
     law: str | None = Field(default=None, max_length=MAX_LAW_TEXT,
                             description="kind 'custom': the law, assignments ending in tau = ... (docs/custom_law.md)")

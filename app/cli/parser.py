@@ -131,10 +131,12 @@ def _add_reproduce_parser(sub: argparse._SubParsersAction) -> None:
 def _add_tuning_parsers(sub: argparse._SubParsersAction) -> None:
     """``bench`` and ``tune``."""
     command = partial(_command, sub)
-    p = command("bench", help="real-time factors and the Robotics Toolbox ratio")
+    p = command("bench", help="real-time factors, the Robotics Toolbox ratio and the MuJoCo and Drake peers")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--toolbox-seconds", type=float, default=2.0, help="simulated seconds for the toolbox run")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (default 5)")
+    p.add_argument("--no-peers", action="store_true", help="skip the MuJoCo and Drake runs (run when installed)")
+    p.add_argument("--peer-seconds", type=float, default=20.0, help="simulated seconds of the peers' CTP arm run (default 20)")
     p.set_defaults(func=cmd_bench)
 
     p = command("tune", help="grid-tune (Kp, Kd) per axis by ITAE (thesis ch. 3); --bench, --compare")

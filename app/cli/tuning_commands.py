@@ -16,7 +16,10 @@ if TYPE_CHECKING:
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiments.benchmark import run_benchmark
 
-    result = run_benchmark(toolbox_seconds=args.toolbox_seconds, repeats=args.repeats)
+    if not 0.0 < args.peer_seconds <= 3600.0:  # also refuses nan
+        raise UserError(f"--peer-seconds: must be positive and at most 3600, got {args.peer_seconds:g}")
+    result = run_benchmark(toolbox_seconds=args.toolbox_seconds, repeats=args.repeats, peers=not args.no_peers,
+                           peer_seconds=args.peer_seconds)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -36,6 +39,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"final states differ by {result['max_state_difference_vs_roboticstoolbox']:.2e})")
     print(f"per CPU second of this process: whole-body CTP {result['cpu_realtime_factor_wholebody_ctp']:.1f} x, slipping "
           f"base {result['cpu_realtime_factor_wholebody_ctp_slip']:.1f} x, arm PD {result['cpu_realtime_factor_arm_pd']:.1f} x")
+    if "peers" in result:
+        from experiments.peer_bench import peer_lines
+
+        print("\n".join(peer_lines(result["peers"])))
     budget = result["wholebody_ctp_step_budget_ns"]
     print(f"whole-body CTP per 1 ms step, CPU ns (parts by runs with each switched off): {budget['total']:.0f} = "
           f"plant rate (4 RK4 stages) {budget['plant_rate']:.0f} + control law {budget['control_law']:.0f} + sensor "

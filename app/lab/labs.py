@@ -21,11 +21,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from experiments.store_errors import store_error
 from robot.model.axes import AXES
 from sim.scenario import MAX_LAW_TEXT, Gains, ReferenceSpec, SensorSpec
+from sim.strict_numbers import StrictNumbers
 
 LAB_DIR = Path(__file__).resolve().parents[2] / "experiments" / "labs"
 Name = Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$", description="lower-case letters, digits, - and _")]
@@ -33,12 +34,59 @@ METRICS = ("itae", "iae", "ise", "settling_time", "overshoot_percent")
 ControllerKind = Literal["none", "pd", "ctp_decoupled", "ctp_wholebody", "custom"]
 
 
-class _Strict(BaseModel):
+class _Strict(StrictNumbers):
     model_config = ConfigDict(extra="forbid")
+
+
+def _setup_schema(schema: dict[str, Any]) -> None:
+    """The schema states the checks of :meth:`StepSetup._known`: a known test, a law exactly with 'custom'."""
+    from experiments.validation import ALL_TESTS  # when the schema is made: the module is not light
+
+    schema["properties"]["test"] = {"anyOf": [{"enum": [t.name for t in ALL_TESTS]}, {"type": "null"}], "default": None}
+    axes = {"enum": list(AXES["mobile_manipulator"])}
+    schema["properties"]["gains"]["propertyNames"] = axes
+    schema["properties"]["reference"]["propertyNames"] = axes
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["controller"], "properties": {"controller": {"const": "custom"}}},
+        "then": {"required": ["law"], "properties": {"law": {"type": "string"}}},
+        "else": {"properties": {"law": {"type": "null"}}}})
+    schema["allOf"].append({  # a manoeuvre sets the references itself
+        "if": {"required": ["manoeuvre"], "properties": {"manoeuvre": {"type": "string"}}},
+        "then": {"properties": {"test": {"type": "null"}, "reference": {"maxProperties": 0}}}})
+
+
+def _check_schema(schema: dict[str, Any]) -> None:
+    """The schema states :meth:`StepCheck._complete`: a metric check names an axis, a metric and a bound."""
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["kind"], "properties": {"kind": {"const": "metric"}}},
+        "then": {"required": ["axis", "metric"],
+                 "properties": {"axis": {"enum": list(AXES["mobile_manipulator"])}, "metric": {"type": "string"}},
+                 "anyOf": [{"required": ["at_most"], "properties": {"at_most": {"type": "number"}}},
+                           {"required": ["at_least"], "properties": {"at_least": {"type": "number"}}}]}})
+    metric_then = schema["allOf"][-1]["then"]
+    schema["allOf"] += [
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "law_matches"}},  # and the metric, if named
+                "anyOf": [{"required": ["axis"], "properties": {"axis": {"type": "string"}}},
+                          {"required": ["metric"], "properties": {"metric": {"type": "string"}}}]},
+         "then": metric_then},
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "law_matches"}}},
+         "then": {"required": ["matches"], "properties": {"matches": {"type": "string"}}}},
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "beats"}}},
+         "then": {"required": ["than"], "properties": {"than": {"type": "string"}}}}]
+
+
+def _step_schema(schema: dict[str, Any]) -> None:
+    """The schema states :meth:`LabStep._beats_on_a_manoeuvre`: a beats check names the step's manoeuvre."""
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["check"], "properties": {"check": {"required": ["kind"], "properties": {"kind": {"const": "beats"}}}}},
+        "then": {"required": ["setup"],
+                 "properties": {"setup": {"required": ["manoeuvre"], "properties": {"manoeuvre": {"type": "string"}}}}}})
 
 
 class StepSetup(_Strict):
     """What a step applies to the student's session before they start (every part optional)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_setup_schema)
 
     test: str | None = Field(default=None, description="a validation test to load and run (its own scenario)")
     controller: ControllerKind | None = None
@@ -64,12 +112,13 @@ class StepSetup(_Strict):
         if (self.controller == "custom") != (self.law is not None):
             raise ValueError("law: give a law exactly when the controller is 'custom'")
         if self.law is not None:  # checked (never compiled) here: a lab's law is refused when it is written
-            from sim.custom_law import LawError, check_law
+            from sim.custom_law.language import LawError, check_law
 
-            try:
-                check_law(self.law, len(AXES["mobile_manipulator"]))
-            except LawError as exc:
-                raise ValueError(f"law: {exc}") from None
+            for model, names in AXES.items():  # a step's law is put on a session of any model
+                try:
+                    check_law(self.law, len(names))
+                except LawError as exc:
+                    raise ValueError(f"law: for model '{model}': {exc}") from None
         if self.manoeuvre is not None and (self.test is not None or self.reference):
             raise ValueError("manoeuvre: a manoeuvre sets the references itself (no test, no reference with it)")
         axes = AXES["mobile_manipulator"]
@@ -91,6 +140,8 @@ class StepCheck(_Strict):
     :mod:`sim.custom_law.agreement`), and the metric too when an axis and a metric are given; ``beats``: the
     run's ITAE summed over the axes is below ``1 - margin`` times the built-in ``than``'s on the step's
     manoeuvre (:func:`experiments.law_manoeuvre.pd_baseline`)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_check_schema)
 
     kind: Literal["check_passed", "metric", "finished", "law_matches", "beats"]
     axis: str | None = None
@@ -121,6 +172,8 @@ class StepCheck(_Strict):
 
 
 class LabStep(_Strict):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_step_schema)
+
     title: str = Field(min_length=1, max_length=120)
     text: str = Field(min_length=1, max_length=4000, description="what the student reads (markdown)")
     setup: StepSetup = Field(default_factory=StepSetup)
@@ -136,6 +189,15 @@ class LabStep(_Strict):
 
 class Lab(_Strict):
     name: Name
+    title: str = Field(min_length=1, max_length=120)
+    summary: str = Field(default="", max_length=2000)
+    steps: list[LabStep] = Field(min_length=1, max_length=50)
+
+
+class LabBody(_Strict):
+    """A lab file's content as the body of ``PUT /labs/{name}``: its name is the path's (``name`` may be left out)."""
+
+    name: Name | None = None
     title: str = Field(min_length=1, max_length=120)
     summary: str = Field(default="", max_length=2000)
     steps: list[LabStep] = Field(min_length=1, max_length=50)
