@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.lab.identification import MAX_LOGS
-from app.lab.session import MAX_RUN_S
+from app.lab.protocol import MAX_RUN_S
 from app.lab.sweeps import MAX_SWEEP_SIMULATED_S
 from robot.model.axes import ARM_AXES, AXES
 from sim.scenario import MAX_INTEGRATOR_STEPS, MAX_SAMPLES

@@ -17,7 +17,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.api.declared_rules import RULES, request_honours
-from app.server import Settings, create_app
+from app.server import create_app
+from app.settings import Settings
 
 TOKEN = "instructor-declared-rules-5150"
 SESSION = "{session_id}"
