@@ -27,6 +27,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench._harness import TOKEN, SleepLoop, free_port  # noqa: E402
+from sim.warmup import ORDER  # noqa: E402
 
 SHORT_RUN = {
     "name": "cold-start", "model": "arm",
@@ -35,8 +36,8 @@ SHORT_RUN = {
     "timing": {"duration": 1.0},
 }
 """1 s of the arm under PD (default timing: discrete at 1 kHz)."""
-ALL_READY = "6/6"
-"""The server's progress line once every entry point is ready (sim.warmup.ORDER has six)."""
+ALL_READY = f"{len(ORDER)}/{len(ORDER)}"
+"""The server's progress line once every entry point of :data:`sim.warmup.ORDER` is ready."""
 
 
 def _get(url: str, timeout: float = 2.0) -> tuple[int, dict]:
