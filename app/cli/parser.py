@@ -143,7 +143,9 @@ def _add_tuning_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--axis", nargs="+", default=["all"],
                    choices=("all", "waist", "shoulder", "elbow", "base_angular", "base_linear"),
                    help="axes to tune, one at a time (default all)")
-    p.add_argument("--controller", choices=("pd", "ctp"), default="pd", help="controller whose gains are tuned (default pd)")
+    p.add_argument("--controller", choices=("pd", "ctp", "custom"), default="pd",
+                   help="controller whose gains are tuned (default pd; custom: the law of --law)")
+    p.add_argument("--law", help="custom: the control law's text, or @FILE (docs/custom_law.md); it must read kp or kd")
     p.add_argument("--noise", action="store_true", help="encoder noise of 3 counts (thesis 3.4)")
     p.add_argument("--noise-counts", type=int, help="encoder noise in counts (overrides --noise)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")

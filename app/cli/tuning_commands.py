@@ -68,18 +68,31 @@ def _print_tuning_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _law_text(law: str | None) -> str | None:
+    """``--law``: the text itself, or the file it names after ``@``; a file that cannot be read is a :class:`UserError`."""
+    if law is None or not law.startswith("@"):
+        return law
+    try:
+        return Path(law[1:]).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"--law: cannot read {law[1:]}: {exc.strerror if isinstance(exc, OSError) else exc}") from None
+
+
 def _tuning_specs(args: argparse.Namespace, axes: list[str], noise: int) -> list[TuningSpec]:
     """One validated :class:`~experiments.tuning.TuningSpec` per axis; a bad field is a :class:`UserError`."""
     from pydantic import ValidationError
 
     from experiments.tuning import TuningSpec, describe_spec_error
 
+    law = _law_text(args.law)
     specs = []
     for axis in axes:
         fields = {"axis": axis, "controller": args.controller, "kp_min": args.kp_min, "kp_max": args.kp_max,
                   "kd_min": args.kd_min, "kd_max": args.kd_max, "kp_points": args.points, "kd_points": args.points,
                   "rounds": args.rounds, "zoom": args.zoom, "duration": args.duration, "rate_hz": args.rate,
                   "noise_counts": noise, "seed": args.seed}
+        if law is not None:  # a custom law runs in the discrete loop
+            fields.update(law=law, control="discrete")
         try:
             specs.append(TuningSpec.model_validate(fields))
         except ValidationError as exc:
