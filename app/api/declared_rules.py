@@ -25,7 +25,7 @@ from typing import Any
 
 from app.lab.identification import MAX_LOGS
 from app.lab.protocol import MAX_RUN_S
-from app.lab.sweeps import MAX_SWEEP_SIMULATED_S
+from app.lab.sweeps import MAX_LAW_SWEEP_SIMULATED_S, MAX_SWEEP_SIMULATED_S
 from robot.model.axes import ARM_AXES, AXES
 from sim.scenario import MAX_INTEGRATOR_STEPS, MAX_SAMPLES
 
@@ -216,7 +216,17 @@ def _sweep_ranges(w: Instance, _: dict[str, Any]) -> bool:
 
 def _sweep_size(w: Instance, _: dict[str, Any]) -> bool:
     points = int(w.get("points", 20))
-    return int(w.get("rounds", 2)) * points**2 * _num(w, "duration", 20.0) <= MAX_SWEEP_SIMULATED_S
+    limit = MAX_LAW_SWEEP_SIMULATED_S if w.get("controller") == "custom" else MAX_SWEEP_SIMULATED_S
+    return int(w.get("rounds", 2)) * points**2 * _num(w, "duration", 20.0) <= limit
+
+
+def _sweep_law(w: Instance, _: dict[str, Any]) -> bool:
+    from experiments.tuning import law_problem
+
+    law, axis = w.get("law"), w.get("axis")
+    if w.get("controller") != "custom" or not isinstance(law, str) or not isinstance(axis, str):
+        return True
+    return law_problem(axis, "custom", law) is None
 
 
 def _log_count(b: Instance, _: dict[str, Any]) -> bool:
@@ -275,7 +285,11 @@ RULES: tuple[Rule, ...] = (
          "put on a session of any model)", _live_law),
     Rule("sweep-ranges", "SweepRequest", ("kp_max", "kd_max"), "kp_max > kp_min and kd_max > kd_min", _sweep_ranges),
     Rule("sweep-size", "SweepRequest", ("points",),
-         f"rounds x points^2 x duration <= {MAX_SWEEP_SIMULATED_S:g} simulated seconds", _sweep_size),
+         f"rounds x points^2 x duration <= {MAX_SWEEP_SIMULATED_S:g} simulated seconds ({MAX_LAW_SWEEP_SIMULATED_S:g} "
+         "with controller 'custom': each candidate a whole-model run)", _sweep_size),
+    Rule("sweep-law", "SweepRequest", ("law",),
+         "controller 'custom': the law passes the checks of docs/custom_law.md for the axis's model and reads kp "
+         "or kd (a gain to tune)", _sweep_law),
     Rule("identify-log-count", "IdentifyRequest", ("runs",), f"len(runs) + len(csv) <= {MAX_LOGS}", _log_count),
     Rule("identify-csv-log", "CsvLog", ("csv",),
          "text: a CSV log with a header line naming t and each axis's position and torque columns, then one row "

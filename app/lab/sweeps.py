@@ -52,10 +52,18 @@ AUTO_RESUME = ("interrupted", "cancelled")
 TuningAxis = TuningSpec.model_fields["axis"].annotation
 
 
+def _sweep_schema(schema: dict[str, Any]) -> None:
+    """The schema states :meth:`SweepRequest._law_tunable`'s first check: a law exactly with 'custom'."""
+    schema.setdefault("allOf", []).append({
+        "if": {"required": ["controller"], "properties": {"controller": {"const": "custom"}}},
+        "then": {"required": ["law"], "properties": {"law": {"type": "string"}}},
+        "else": {"properties": {"law": {"type": "null"}}}})
+
+
 class SweepRequest(StrictNumbers):
     """One axis's ITAE grid: ``points`` x ``points`` gains over the ranges, narrowed ``rounds - 1`` times."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_sweep_schema)
 
     axis: TuningAxis  # type: ignore[valid-type]
     controller: Literal["pd", "ctp", "custom"] = "pd"

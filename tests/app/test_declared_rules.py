@@ -47,6 +47,7 @@ BREAKING: dict[str, tuple[str, str, Any]] = {
     "controller-law": ("PUT", "/sessions/{session_id}/controller", {"kind": "custom", "law": LAW_TYPO}),
     "sweep-ranges": ("POST", "/sweeps", {"axis": "shoulder", "kp_min": 100.0, "kp_max": 50.0}),
     "sweep-size": ("POST", "/sweeps", {"axis": "shoulder", "points": 100, "rounds": 5, "duration": 60.0}),
+    "sweep-law": ("POST", "/sweeps", {"axis": "shoulder", "controller": "custom", "law": "tau = e"}),
     "identify-log-count": ("POST", "/identify", {"session_id": SESSION, "runs": ["r"] * 11,
                                                  "csv": [{"text": CSV_NOT_A_LOG}] * 10}),
     "identify-csv-log": ("POST", "/identify", {"csv": [{"text": CSV_NOT_A_LOG}]}),
