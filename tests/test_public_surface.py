@@ -52,11 +52,19 @@ def test_a_public_name_is_the_real_object_of_its_home(package: str, name: str) -
         assert obj.__module__.split(".")[0] == package
 
 
-@pytest.mark.parametrize(("package", "name"), _surface())
+def _callables() -> list[tuple[str, str]]:
+    """The public names that are callables (values, such as ``robot.AXES``, are documented in their home)."""
+    return [(p, n) for p, n in _surface() if callable(getattr(importlib.import_module(p), n))]
+
+
+def test_the_surface_has_callables_and_its_values_are_tables() -> None:
+    values = sorted(set(_surface()) - set(_callables()))
+    assert _callables() and all(isinstance(getattr(importlib.import_module(p), n), dict | tuple) for p, n in values)
+
+
+@pytest.mark.parametrize(("package", "name"), _callables())
 def test_a_public_callable_has_a_numpydoc_docstring(package: str, name: str) -> None:
     obj = getattr(importlib.import_module(package), name)
-    if not callable(obj):
-        pytest.skip(f"{package}.{name} is a value ({type(obj).__name__}); documented in its home module")
     problems = docstring_problems(obj, f"{obj.__module__}.{obj.__qualname__}")
     assert not problems, f"{package}.{name}:\n" + "\n".join(problems)
 
