@@ -11,6 +11,7 @@ straight motion; a chord instead of an arc when turning, relative error (omega d
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 import numpy as np
@@ -21,6 +22,7 @@ from sim.trace import Trace
 
 Controller = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 """``u = controller(t, positions, velocities)`` on mmlab's axes (actuator torques, N*m)."""
+
 
 def on_period(spec: DisturbanceSpec, t: float, dt: float) -> bool:
     """Pulse active over the period starting at ``t`` (times on the sample grid, as mmlab snaps them)."""
@@ -37,7 +39,7 @@ def initial_planar_pose(init: InitialState) -> tuple[tuple[float, float, float],
     return pose, (v0 * np.cos(phi), v0 * np.sin(phi), init.velocities.get("base_angular", 0.0))
 
 
-class EnginePlant:
+class EnginePlant(ABC):
     """An engine's model of a scenario's robot; subclasses read the state and hold the inputs."""
 
     scenario: Scenario
@@ -54,33 +56,33 @@ class EnginePlant:
     def has_arm(self) -> bool:
         return self.scenario.model != "base"
 
+    @abstractmethod
     def heading(self) -> float:
         """Base heading phi (rad); 0 without a base."""
-        raise NotImplementedError
 
+    @abstractmethod
     def xy(self) -> np.ndarray:
         """The base origin's world position (m)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def arm_positions(self) -> np.ndarray:
         """Waist, shoulder, elbow angles (rad)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def velocities(self) -> np.ndarray:
         """Quasi-velocities in mmlab's order: [v, omega, th_d...] (base speed along the heading)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def side_speed(self) -> float:
         """Speed across the heading (m/s): what the thesis's no-side-slip constraint keeps at zero."""
-        raise NotImplementedError
 
+    @abstractmethod
     def hold(self, u: np.ndarray, active: list[DisturbanceSpec]) -> None:
         """Hold actuator torques ``u`` (mmlab's order) and the active pulses over the next period."""
-        raise NotImplementedError
 
+    @abstractmethod
     def advance(self, t_next: float) -> None:
         """Integrate to ``t_next`` (s), one control period on."""
-        raise NotImplementedError
 
     def run(self, controller: Controller | None = None) -> Trace:
         """Run to the scenario's end; torques from ``controller`` plus the open-loop ones, held per period."""
