@@ -73,6 +73,14 @@ def process_cpu(pid: int | None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def rss_mb() -> float:
+    """This process's resident set size (MB, from /proc/self/status; nan where there is none)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
 def max_size_run(store: RunStore) -> str:
     """Store a run of the largest size a run may have (2,000,000 samples of the whole robot, random signals:
     they compress as badly as real ones); its id."""

@@ -27,7 +27,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._harness import INSTRUCTOR, SleepLoop, max_size_run, percentile, running_server
+from bench._harness import INSTRUCTOR, SleepLoop, max_size_run, percentile, rss_mb, running_server
 from bench._options import positive
 
 LIGHT = "127.0.0.2"
@@ -43,13 +43,6 @@ HOSTILE_LAWS = [
 """Escape attempts of the language's test suite (tests/sim/test_custom_law_escape.py), each refused with 422:
 the issue's list (``__import__``, attribute access, comprehension, lambda, huge exponents, a 10^5-term
 expression, deep nesting, unknown names) and the calls, imports, loops and strings a student might try."""
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 class Probe:

@@ -23,17 +23,10 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._harness import INSTRUCTOR, running_server
+from bench._harness import INSTRUCTOR, rss_mb, running_server
 from bench._options import positive
 
 MAX_RUN = {"name": "max-size", "timing": {"duration": 1999.999, "rate_hz": 1000.0}}
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 class PeakRss:

@@ -116,12 +116,19 @@ def _parse(modules: dict[str, Path]) -> dict[str, ast.Module]:
     return {name: ast.parse(path.read_text(), filename=str(path)) for name, path in modules.items()}
 
 
-def shims(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
-    """``file:line from X import name`` for every name imported from a module that does not define it."""
+def _index(root: Path, tops: tuple[str, ...]) -> tuple[dict[str, Path], dict[str, ast.Module], dict[str, set[str]],
+                                                        dict[str, set[str]]]:
+    """(module -> file, module -> tree, module -> names it defines, package -> its curated ``__all__``)."""
     modules = _modules(root, tops)
     trees = _parse(modules)
     defined = {name: _defined(tree) for name, tree in trees.items()}
     curated = {name: _public_all(tree) for name, tree in trees.items() if modules[name].name == "__init__.py"}
+    return modules, trees, defined, curated
+
+
+def shims(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
+    """``file:line from X import name`` for every name imported from a module that does not define it."""
+    modules, trees, defined, curated = _index(root, tops)
     bad: list[str] = []
     for name, tree in trees.items():
         for line, source, imported in _imports(tree, name, modules[name].name == "__init__.py"):
@@ -156,10 +163,7 @@ def _module_aliases(tree: ast.Module, module: str, is_package: bool, modules: di
 def attribute_shims(root: Path = ROOT, tops: tuple[str, ...] = TOPS) -> list[str]:
     """``file:line module.name`` for every name read as an attribute of a project module that does not define it
     (``forms.csv_with_units`` where :mod:`forms` only imports it); assignments to module attributes are left alone."""
-    modules = _modules(root, tops)
-    trees = _parse(modules)
-    defined = {name: _defined(tree) for name, tree in trees.items()}
-    curated = {name: _public_all(tree) for name, tree in trees.items() if modules[name].name == "__init__.py"}
+    modules, trees, defined, curated = _index(root, tops)
     bad: list[str] = []
     for name, tree in trees.items():
         aliases = _module_aliases(tree, name, modules[name].name == "__init__.py", modules)
